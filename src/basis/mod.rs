@@ -1,0 +1,1 @@
+//! basis (in progress).

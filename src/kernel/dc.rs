@@ -1,0 +1,1 @@
+//! Kernel family `dc` (filled in by the kernel work).

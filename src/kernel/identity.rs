@@ -1,0 +1,1 @@
+//! Kernel family `identity` (filled in by the kernel work).

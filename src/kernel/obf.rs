@@ -1,0 +1,1 @@
+//! Kernel family `obf` (filled in by the kernel work).

@@ -1,0 +1,1 @@
+//! Kernel family `ss` (filled in by the kernel work).

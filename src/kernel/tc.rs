@@ -1,0 +1,1 @@
+//! Kernel family `tc` (filled in by the kernel work).

@@ -1,0 +1,31 @@
+//! kilc: kernel-based iterative learning control (KILC).
+//!
+//! Learns feedforward `f = Psi(r) theta` from recorded trials of a motion
+//! system with a Gaussian prior `theta ~ N(0, K)`, and chooses the kernel's
+//! hyperparameters by maximising the marginal likelihood. The mathematics are
+//! fixed in `DESIGN.md`; module map:
+//!
+//! * [`model`]: transfer functions, closed loop, lifted products, simulation
+//! * [`reference`]: point-to-point reference profiles
+//! * [`basis`]: FIR and nonlinear feedforward columns `Psi(r)`
+//! * [`kernel`]: prior covariances of the FIR taps and their factors
+//! * [`evidence`]: square-root sufficient statistics, log evidence, posterior
+//! * [`learning`]: learning matrices and convergence measures
+//! * [`config`], [`data`]: the configuration JSON and trial CSV formats
+//! * [`experiment`]: closed-loop trial experiments and the printer demo
+
+pub mod basis;
+pub mod config;
+pub mod data;
+pub mod error;
+pub mod evidence;
+pub mod experiment;
+pub mod io;
+pub mod kernel;
+pub mod learning;
+pub mod linalg;
+pub mod model;
+pub mod reference;
+pub mod rng;
+
+pub use error::{KilcError, Result};

@@ -1,0 +1,14 @@
+//! Discrete-time SISO models: transfer functions, the closed loop `S = 1/(1+PC)`,
+//! `J = SP`, lifted products by filtering, and closed-loop trial simulation.
+
+pub mod closed_loop;
+pub mod file;
+pub mod simulate;
+pub mod statespace;
+pub mod tf;
+
+pub use closed_loop::ClosedLoop;
+pub use file::Model;
+pub use simulate::{simulate_trial, SimulatedTrial, TrialSettings};
+pub use statespace::StateSpace;
+pub use tf::TransferFunction;
