@@ -1,1 +1,138 @@
-//! config (in progress).
+//! The configuration JSON that `learn` and `evidence` read and `tune` writes.
+//!
+//! `{"n_ac": 100, "n_c": 100, "nonlinear": ["coulomb"], "kernel": {...},
+//! "alpha": 1.0, "gamma": 1e-10}`; no `n_ac`/`n_c` means no FIR columns.
+use crate::basis::{Basis, Nonlinear};
+use crate::error::{KilcError, Result};
+use crate::kernel::{FirLayout, KernelSpec};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A KILC configuration: structure, kernel, nonlinear prior scale and noise level.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KilcConfig {
+    /// Anti-causal FIR taps (with `n_c`; both absent: no FIR block).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub n_ac: Option<usize>,
+    /// Causal FIR taps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub n_c: Option<usize>,
+    /// Nonlinear columns, in theta order after the FIR taps.
+    #[serde(default)]
+    pub nonlinear: Vec<Nonlinear>,
+    /// Prior of the FIR taps.
+    pub kernel: KernelSpec,
+    /// Prior variance of each nonlinear coefficient.
+    #[serde(default = "default_alpha")]
+    pub alpha: f64,
+    /// Noise variance on `Y` (0: least squares, no evidence).
+    pub gamma: f64,
+    /// Written by `tune`: log evidence of this configuration on its data.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_evidence: Option<f64>,
+    /// Written by `tune`: number of candidates evaluated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub candidates_evaluated: Option<usize>,
+    /// Written by `tune`: wall time of the search in seconds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elapsed_s: Option<f64>,
+    /// Written by `tune`: the evidence backend used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backend: Option<String>,
+    /// Written by `tune`: arithmetic precision of the backend.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub precision: Option<String>,
+}
+
+fn default_alpha() -> f64 {
+    1.0
+}
+
+impl KilcConfig {
+    /// A configuration without tuner annotations.
+    pub fn new(fir: Option<FirLayout>, nonlinear: Vec<Nonlinear>, kernel: KernelSpec, alpha: f64, gamma: f64) -> Self {
+        KilcConfig {
+            n_ac: fir.map(|l| l.n_ac),
+            n_c: fir.map(|l| l.n_c),
+            nonlinear,
+            kernel,
+            alpha,
+            gamma,
+            log_evidence: None,
+            candidates_evaluated: None,
+            elapsed_s: None,
+            backend: None,
+            precision: None,
+        }
+    }
+
+    /// Parse JSON text; `origin` names the file in errors.
+    pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
+        let cfg: KilcConfig = serde_json::from_str(text).map_err(|e| {
+            let msg = e.to_string();
+            // serde_json appends " at line L column C"; move it to the front.
+            let clean = match msg.rfind(" at line ") {
+                Some(i) => msg[..i].to_string(),
+                None => msg,
+            };
+            KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), clean)
+        })?;
+        cfg.validate().map_err(|e| e.at(origin))?;
+        Ok(cfg)
+    }
+
+    /// Read and parse a configuration file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = crate::io::read_text(path)?;
+        Self::from_json_str(&text, &path.display().to_string())
+    }
+
+    /// The FIR layout, if any.
+    pub fn fir(&self) -> Option<FirLayout> {
+        match (self.n_ac, self.n_c) {
+            (Some(n_ac), Some(n_c)) => Some(FirLayout { n_ac, n_c }),
+            _ => None,
+        }
+    }
+
+    /// The basis described by this configuration.
+    pub fn basis(&self) -> Basis {
+        Basis { fir: self.fir(), nonlinear: self.nonlinear.clone() }
+    }
+
+    /// Check values that the types cannot express. Errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.n_ac.is_some() != self.n_c.is_some() {
+            return Err(KilcError::input("n_ac", "n_ac and n_c must be given together (or both omitted for no FIR block)"));
+        }
+        if !(self.gamma.is_finite() && self.gamma >= 0.0) {
+            return Err(KilcError::input("gamma", format!("must be finite and >= 0, got {}", self.gamma)));
+        }
+        if !(self.alpha.is_finite() && self.alpha > 0.0) {
+            return Err(KilcError::input("alpha", format!("must be finite and > 0, got {}", self.alpha)));
+        }
+        let mut seen = Vec::new();
+        for (i, nl) in self.nonlinear.iter().enumerate() {
+            if seen.contains(nl) {
+                return Err(KilcError::input(format!("nonlinear[{i}]"), format!("'{}' is listed twice", nl.name())));
+            }
+            seen.push(*nl);
+        }
+        if self.fir().is_none() && self.nonlinear.is_empty() {
+            return Err(KilcError::input("nonlinear", "the basis is empty: give n_ac/n_c or nonlinear columns"));
+        }
+        if let Some(layout) = self.fir() {
+            crate::kernel::build(&self.kernel, layout)?;
+        } else {
+            // Validate the kernel fields even without FIR taps (cheap, 1 tap).
+            crate::kernel::build(&self.kernel, FirLayout { n_ac: 0, n_c: 0 })?;
+        }
+        Ok(())
+    }
+
+    /// Pretty JSON text.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+}

@@ -1,1 +1,175 @@
-//! data (in progress).
+//! Trial logs (CSV with a header row): `r`, `e`, `f` required; `t`, `y`, `u` optional.
+//!
+//! A UTF-8 byte-order mark and CRLF line ends are accepted. Decimal commas,
+//! non-numeric cells, NaN and inf are errors naming the line and column.
+//! Unknown columns are ignored with a warning.
+use crate::error::{KilcError, Result};
+use std::path::Path;
+
+/// One recorded trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trial {
+    /// Where it came from (file name), for messages.
+    pub origin: String,
+    /// Reference.
+    pub r: Vec<f64>,
+    /// Measured tracking error.
+    pub e: Vec<f64>,
+    /// Feedforward applied during the trial.
+    pub f: Vec<f64>,
+    /// Optional time column.
+    pub t: Option<Vec<f64>>,
+    /// Optional measured output.
+    pub y: Option<Vec<f64>>,
+    /// Optional plant input.
+    pub u: Option<Vec<f64>>,
+    /// Warnings raised while reading (unknown columns).
+    pub warnings: Vec<String>,
+}
+
+const KNOWN: [&str; 6] = ["r", "e", "f", "t", "y", "u"];
+
+impl Trial {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.r.len()
+    }
+
+    /// True for a trial without samples (never produced by the reader).
+    pub fn is_empty(&self) -> bool {
+        self.r.is_empty()
+    }
+
+    /// Read a trial CSV file.
+    pub fn load(path: &Path) -> Result<Trial> {
+        let text = crate::io::read_text(path)?;
+        Self::from_csv_str(&text, &path.display().to_string())
+    }
+
+    /// Parse trial CSV text; `origin` names the file in errors.
+    pub fn from_csv_str(text: &str, origin: &str) -> Result<Trial> {
+        let table = read_table(text, origin)?;
+        let mut warnings = Vec::new();
+        for name in &table.headers {
+            if !KNOWN.contains(&name.as_str()) {
+                warnings.push(format!("{origin}:1: ignoring unknown column '{name}'"));
+            }
+        }
+        let need = |name: &str| -> Result<Vec<f64>> {
+            table.column(name).ok_or_else(|| {
+                KilcError::input(format!("{origin}:1"), format!("missing required column '{name}' (header has: {})", table.headers.join(", ")))
+            })
+        };
+        let r = need("r")?;
+        let e = need("e")?;
+        let f = need("f")?;
+        Ok(Trial { origin: origin.to_string(), r, e, f, t: table.column("t"), y: table.column("y"), u: table.column("u"), warnings })
+    }
+
+    /// Write this trial as CSV (`t, r, e, f` and `y`, `u` where present).
+    pub fn to_csv(&self) -> String {
+        let mut out = String::new();
+        let mut names = vec!["t", "r", "e", "f"];
+        if self.y.is_some() {
+            names.push("y");
+        }
+        if self.u.is_some() {
+            names.push("u");
+        }
+        out.push_str(&names.join(","));
+        out.push('\n');
+        for i in 0..self.len() {
+            let t = self.t.as_ref().map_or(i as f64, |t| t[i]);
+            let mut row = vec![fmt(t), fmt(self.r[i]), fmt(self.e[i]), fmt(self.f[i])];
+            if let Some(y) = &self.y {
+                row.push(fmt(y[i]));
+            }
+            if let Some(u) = &self.u {
+                row.push(fmt(u[i]));
+            }
+            out.push_str(&row.join(","));
+            out.push('\n');
+        }
+        out
+    }
+}
+
+/// Shortest round-trip representation of a float.
+pub fn fmt(x: f64) -> String {
+    format!("{x:e}")
+}
+
+/// A numeric table read from CSV.
+#[derive(Debug, Clone)]
+pub struct Table {
+    /// Column names.
+    pub headers: Vec<String>,
+    /// Columns, each as long as the table.
+    pub columns: Vec<Vec<f64>>,
+}
+
+impl Table {
+    /// A column by name.
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        self.headers.iter().position(|h| h == name).map(|i| self.columns[i].clone())
+    }
+}
+
+/// Parse numeric CSV with a header row; every error names `origin:line`.
+pub fn read_table(text: &str, origin: &str) -> Result<Table> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    if text.trim().is_empty() {
+        return Err(KilcError::input(format!("{origin}:1"), "file is empty (expected a header row and data)"));
+    }
+    let mut rdr = csv::ReaderBuilder::new().has_headers(true).flexible(true).trim(csv::Trim::All).from_reader(text.as_bytes());
+    let headers: Vec<String> = rdr
+        .headers()
+        .map_err(|e| KilcError::input(format!("{origin}:1"), format!("cannot read header: {e}")))?
+        .iter()
+        .map(|h| h.to_string())
+        .collect();
+    for (i, h) in headers.iter().enumerate() {
+        if h.is_empty() {
+            return Err(KilcError::input(format!("{origin}:1"), format!("header column {} is empty", i + 1)));
+        }
+        if headers[..i].contains(h) {
+            return Err(KilcError::input(format!("{origin}:1"), format!("duplicate column name '{h}'")));
+        }
+    }
+    let mut columns = vec![Vec::new(); headers.len()];
+    for rec in rdr.records() {
+        let rec = rec.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line());
+            KilcError::input(format!("{origin}:{line}"), format!("malformed CSV: {e}"))
+        })?;
+        let line = rec.position().map_or(0, |p| p.line());
+        if rec.len() == 1 && rec.get(0) == Some("") {
+            continue; // blank line
+        }
+        if rec.len() != headers.len() {
+            return Err(KilcError::input(format!("{origin}:{line}"), format!("row has {} fields, header has {}", rec.len(), headers.len())));
+        }
+        for (j, cell) in rec.iter().enumerate() {
+            let v = parse_cell(cell).map_err(|m| KilcError::input(format!("{origin}:{line}"), format!("column '{}': {m}", headers[j])))?;
+            columns[j].push(v);
+        }
+    }
+    if columns.first().is_none_or(|c| c.is_empty()) {
+        return Err(KilcError::input(format!("{origin}:2"), "no data rows after the header"));
+    }
+    Ok(Table { headers, columns })
+}
+
+fn parse_cell(cell: &str) -> std::result::Result<f64, String> {
+    if cell.is_empty() {
+        return Err("empty cell".into());
+    }
+    match cell.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(v) => Err(format!("'{cell}' is {} (not a finite number)", if v.is_nan() { "NaN" } else { "infinite" })),
+        Err(_) if cell.contains(',') && cell.replace(',', ".").parse::<f64>().is_ok() => {
+            Err(format!("'{cell}' uses a decimal comma; use '.' as the decimal separator"))
+        }
+        Err(_) => Err(format!("cannot parse '{cell}' as a number")),
+    }
+}

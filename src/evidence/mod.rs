@@ -1,1 +1,222 @@
-//! evidence (in progress).
+//! Log marginal likelihood (evidence) and posterior of theta, in square-root form.
+//!
+//! With statistics `R` of the scaled `[Phi Y]` (see [`stats`]) and a prior
+//! factor `K = W W^T`, one candidate costs `O(p^2 m + m^3)` independent of N:
+//! `B = R_Phi D W / s`, then the stacked `[[B, r_y], [sqrt(gamma_s) I, 0]]` is
+//! triangularised ([`sqrt`]). DESIGN.md section 1 gives the formulas.
+
+pub mod nspace;
+pub mod posterior;
+pub mod sqrt;
+pub mod stats;
+
+pub use posterior::{posterior, Posterior};
+pub use stats::{Statistics, TrialSignals};
+
+use crate::config::KilcConfig;
+use crate::error::{KilcError, Result};
+use crate::kernel;
+use faer::Mat;
+use sqrt::SqrtFactor;
+
+/// The full prior factor `W = blockdiag(W_fir, sqrt(alpha) I_nl)` (p x m).
+#[derive(Debug, Clone)]
+pub struct PriorFactor {
+    /// The factor.
+    pub w: Mat<f64>,
+    /// True when `w` is square upper triangular.
+    pub upper_triangular: bool,
+}
+
+impl PriorFactor {
+    /// Build from a FIR factor (if any) and the nonlinear block `alpha I_{n_nl}`.
+    pub fn new(fir: Option<kernel::KernelFactor>, alpha: f64, n_nl: usize) -> Self {
+        let (pf, mf, upper) = fir.as_ref().map_or((0, 0, true), |f| (f.w.nrows(), f.w.ncols(), f.upper_triangular));
+        let sa = alpha.sqrt();
+        let w = Mat::from_fn(pf + n_nl, mf + n_nl, |i, j| {
+            if i < pf && j < mf {
+                fir.as_ref().map_or(0.0, |f| f.w[(i, j)])
+            } else if i >= pf && j >= mf && i - pf == j - mf {
+                sa
+            } else {
+                0.0
+            }
+        });
+        PriorFactor { w, upper_triangular: upper && pf == mf }
+    }
+
+    /// The prior factor a configuration describes.
+    pub fn from_config(cfg: &KilcConfig) -> Result<Self> {
+        let fir = match cfg.fir() {
+            Some(layout) => Some(kernel::build(&cfg.kernel, layout)?.factor()?),
+            None => None,
+        };
+        Ok(Self::new(fir, cfg.alpha, cfg.nonlinear.len()))
+    }
+
+    /// The prior covariance `K = W W^T`.
+    pub fn kernel_matrix(&self) -> Mat<f64> {
+        &self.w * self.w.transpose()
+    }
+}
+
+/// Statistics prepared for fast repeated evaluation (column-major `R`).
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// Rows of `R`.
+    pub k: usize,
+    /// Regressor columns p.
+    pub p: usize,
+    /// `R` column-major, `k x (p+1)`.
+    pub r: Vec<f64>,
+    /// Column scales over `y_scale`: row scaling of `W` into normalised units.
+    pub row_scale: Vec<f64>,
+    /// Scale of `Y`.
+    pub y_scale: f64,
+    /// Total samples.
+    pub n_samples: usize,
+}
+
+impl Prepared {
+    /// Prepare statistics.
+    pub fn new(stats: &Statistics) -> Self {
+        let (k, p) = (stats.r.nrows(), stats.n_theta());
+        let mut r = vec![0.0; k * (p + 1)];
+        for j in 0..=p {
+            for i in 0..k.min(j + 1) {
+                r[j * k + i] = stats.r[(i, j)];
+            }
+        }
+        let row_scale = stats.col_scale.iter().map(|d| d / stats.y_scale).collect();
+        Prepared { k, p, r, row_scale, y_scale: stats.y_scale, n_samples: stats.n_samples }
+    }
+
+    /// `[B, r_y]` column-major (`k x (m+1)`) with `B = R_Phi D W / s`.
+    pub fn form_b(&self, w: &Mat<f64>, upper: bool) -> Vec<f64> {
+        let (k, p, m) = (self.k, self.p, w.ncols());
+        assert_eq!(w.nrows(), p, "factor rows must equal the number of regressor columns");
+        let mut b = vec![0.0; k * (m + 1)];
+        for c in 0..m {
+            let lmax = if upper { (c + 1).min(p) } else { p };
+            let bc = &mut b[c * k..(c + 1) * k];
+            for l in 0..lmax {
+                let wl = w[(l, c)] * self.row_scale[l];
+                if wl == 0.0 {
+                    continue;
+                }
+                let rows = k.min(l + 1);
+                let rl = &self.r[l * k..l * k + rows];
+                for (x, &rv) in bc[..rows].iter_mut().zip(rl) {
+                    *x += rv * wl;
+                }
+            }
+        }
+        b[m * k..(m + 1) * k].copy_from_slice(&self.r[p * k..(p + 1) * k]);
+        b
+    }
+
+    /// Square-root factor of one candidate, checked for numerical failure.
+    pub fn factor(&self, w: &Mat<f64>, upper: bool, gamma: f64) -> Result<Solved> {
+        if !(gamma.is_finite() && gamma >= 0.0) {
+            return Err(KilcError::input("gamma", format!("must be finite and >= 0, got {gamma}")));
+        }
+        let m = w.ncols();
+        let gamma_s = gamma / (self.y_scale * self.y_scale);
+        let sf = if m < self.k {
+            let b = self.form_b(w, upper);
+            sqrt::triangularise(&b, self.k, m, upper, gamma_s)
+        } else {
+            dense_factor(&self.form_b(w, upper), self.k, m, gamma_s)
+        };
+        for j in 0..=m {
+            let d = sf.get(j, j);
+            if !d.is_finite() {
+                return Err(KilcError::numerical("evidence", format!("non-finite pivot {j} in the square-root factor")));
+            }
+            if j < m && d == 0.0 {
+                return Err(KilcError::numerical(
+                    "evidence",
+                    format!("zero pivot {j}: the regressor times the kernel factor is rank deficient (gamma = 0)"),
+                ));
+            }
+        }
+        Ok(Solved { factor: sf, gamma_s, n: self.n_samples, y_scale: self.y_scale })
+    }
+
+    /// Log evidence `log p(Y)` in the user's units (needs `gamma > 0`).
+    pub fn log_evidence(&self, w: &Mat<f64>, upper: bool, gamma: f64) -> Result<f64> {
+        if gamma <= 0.0 {
+            return Err(KilcError::input("gamma", "the evidence needs gamma > 0"));
+        }
+        self.factor(w, upper, gamma)?.log_evidence()
+    }
+}
+
+/// Fallback when there are at least as many factor columns as rows of `R`.
+fn dense_factor(b: &[f64], k: usize, m: usize, gamma_s: f64) -> SqrtFactor {
+    let rows = k + m;
+    let sg = gamma_s.sqrt();
+    let a = Mat::from_fn(rows, m + 1, |i, j| {
+        if i < k {
+            b[j * k + i]
+        } else if j == i - k {
+            sg
+        } else {
+            0.0
+        }
+    });
+    let r = stats::upper_factor(&a);
+    let mut t = vec![0.0; (m + 1) * (m + 1)];
+    for c in 0..=m {
+        for i in 0..(c + 1).min(r.nrows()) {
+            t[c * (m + 1) + i] = r[(i, c)];
+        }
+    }
+    SqrtFactor { m, t }
+}
+
+/// A triangularised candidate: everything the evidence and posterior need.
+#[derive(Debug, Clone)]
+pub struct Solved {
+    /// The square-root factor in normalised units.
+    pub factor: SqrtFactor,
+    /// Noise variance in normalised units, `gamma / s^2`.
+    pub gamma_s: f64,
+    /// Total samples N.
+    pub n: usize,
+    /// Scale `s` of `Y`.
+    pub y_scale: f64,
+}
+
+impl Solved {
+    /// `log p(Y)` including `-N/2 log(2 pi)`, in the user's units.
+    pub fn log_evidence(&self) -> Result<f64> {
+        let (n, m) = (self.n as f64, self.factor.m as f64);
+        let g = self.gamma_s;
+        let quad = self.factor.residual() / g;
+        let lp = -0.5 * (quad + (n - m) * g.ln() + self.factor.log_det_a() + n * (2.0 * std::f64::consts::PI).ln())
+            - n * self.y_scale.ln();
+        if lp.is_finite() {
+            Ok(lp)
+        } else {
+            Err(KilcError::numerical("evidence", "log evidence is not finite"))
+        }
+    }
+}
+
+/// Log evidence of a configuration on statistics whose basis contains its structure.
+pub fn log_evidence(stats: &Statistics, cfg: &KilcConfig) -> Result<f64> {
+    let stats = matching(stats, cfg)?;
+    let prior = PriorFactor::from_config(cfg)?;
+    Prepared::new(&stats).log_evidence(&prior.w, prior.upper_triangular, cfg.gamma)
+}
+
+/// The statistics for exactly the configuration's structure (a subset when needed).
+pub fn matching(stats: &Statistics, cfg: &KilcConfig) -> Result<Statistics> {
+    let basis = cfg.basis();
+    if stats.basis == basis {
+        Ok(stats.clone())
+    } else {
+        stats.subset(&basis)
+    }
+}

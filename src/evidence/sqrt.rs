@@ -1,0 +1,143 @@
+//! The per-candidate square-root step (Chen and Ljung's algorithm).
+//!
+//! Triangularises the stacked matrix
+//! `M = [[B, r_y], [sqrt(gamma) I_m, 0]]` by Householder reflections that
+//! skip the structural zeros of the lower block (and of `B` when it is upper
+//! triangular), giving `T` with `T^T T = M^T M`:
+//! `T[..m, ..m]^T T[..m, ..m] = B^T B + gamma I = A`, and `T[m, m]^2` the
+//! regularised residual `||r_y - B w||^2 + gamma ||w||^2`.
+
+/// The triangular factor of the stacked matrix, in a compact form.
+#[derive(Debug, Clone)]
+pub struct SqrtFactor {
+    /// Number of factor columns m.
+    pub m: usize,
+    /// Upper-triangular `(m+1) x (m+1)` factor, column-major (`t[c * (m+1) + r]`).
+    pub t: Vec<f64>,
+}
+
+impl SqrtFactor {
+    /// Entry `(r, c)` of T.
+    #[inline]
+    pub fn get(&self, r: usize, c: usize) -> f64 {
+        self.t[c * (self.m + 1) + r]
+    }
+
+    /// `log det A = 2 sum log |T_jj|`, j < m.
+    pub fn log_det_a(&self) -> f64 {
+        (0..self.m).map(|j| 2.0 * self.get(j, j).abs().ln()).sum()
+    }
+
+    /// The regularised residual `T[m, m]^2`.
+    pub fn residual(&self) -> f64 {
+        let v = self.get(self.m, self.m);
+        v * v
+    }
+
+    /// Smallest |T_jj| relative to the largest (0 when singular).
+    pub fn min_pivot_ratio(&self) -> f64 {
+        let d: Vec<f64> = (0..self.m).map(|j| self.get(j, j).abs()).collect();
+        let max = d.iter().cloned().fold(0.0, f64::max);
+        let min = d.iter().cloned().fold(f64::INFINITY, f64::min);
+        if max > 0.0 {
+            min / max
+        } else {
+            0.0
+        }
+    }
+
+    /// `w = T[..m,..m]^{-1} T[..m, m]` (the factor-space solution).
+    pub fn solution(&self) -> Vec<f64> {
+        let m = self.m;
+        let mut w: Vec<f64> = (0..m).map(|r| self.get(r, m)).collect();
+        for r in (0..m).rev() {
+            let mut s = w[r];
+            for c in r + 1..m {
+                s -= self.get(r, c) * w[c];
+            }
+            w[r] = s / self.get(r, r);
+        }
+        w
+    }
+
+    /// Solve `v T[..m,..m] = x` for a row vector `x` (length m), in place.
+    pub fn solve_row(&self, x: &mut [f64]) {
+        let m = self.m;
+        for c in 0..m {
+            let mut s = x[c];
+            for r in 0..c {
+                s -= x[r] * self.get(r, c);
+            }
+            x[c] = s / self.get(c, c);
+        }
+    }
+}
+
+/// Triangularise `[[B, r_y], [sqrt(gamma) I_m, 0]]`.
+///
+/// `b_and_y` is column-major with `k` rows and `m + 1` columns (`B` then
+/// `r_y`). `upper` declares `B` upper triangular (`B[i, c] = 0` for `i > c`),
+/// which lowers the cost from `~2 k m^2` to `~2 m^3 / 3`. Requires `m < k`;
+/// `gamma = 0` omits the lower block (plain least squares).
+pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f64) -> SqrtFactor {
+    assert!(m < k, "triangularise needs fewer factor columns than rows");
+    assert_eq!(b_and_y.len(), k * (m + 1));
+    let nb = if gamma > 0.0 { m } else { 0 };
+    let rows = k + nb;
+    let cols = m + 1;
+    let mut a = vec![0.0; rows * cols];
+    for c in 0..cols {
+        a[c * rows..c * rows + k].copy_from_slice(&b_and_y[c * k..(c + 1) * k]);
+    }
+    let sg = gamma.sqrt();
+    for j in 0..nb {
+        a[j * rows + k + j] = sg;
+    }
+    let mut v = vec![0.0; rows];
+    for j in 0..m {
+        // Active rows: pivot j, then the contiguous range [lo, hi).
+        let lo = if upper { k } else { j + 1 };
+        let hi = k + nb.min(j + 1);
+        let colj = &a[j * rows..(j + 1) * rows];
+        let x0 = colj[j];
+        let tail = &colj[lo..hi];
+        let sigma: f64 = tail.iter().map(|x| x * x).sum();
+        if sigma == 0.0 {
+            continue; // already triangular in this column
+        }
+        let norm = (x0 * x0 + sigma).sqrt();
+        let alpha = if x0 > 0.0 { -norm } else { norm };
+        let v0 = x0 - alpha;
+        v[lo..hi].copy_from_slice(tail);
+        let vtv = v0 * v0 + sigma;
+        let beta = 2.0 / vtv;
+        for c in j + 1..cols {
+            let col = &mut a[c * rows..(c + 1) * rows];
+            let mut s = v0 * col[j];
+            s += v[lo..hi].iter().zip(&col[lo..hi]).map(|(p, q)| p * q).sum::<f64>();
+            let f = beta * s;
+            if f != 0.0 {
+                col[j] -= f * v0;
+                for (q, p) in col[lo..hi].iter_mut().zip(&v[lo..hi]) {
+                    *q -= f * p;
+                }
+            }
+        }
+        let colj = &mut a[j * rows..(j + 1) * rows];
+        colj[j] = alpha;
+        for x in colj[lo..hi].iter_mut() {
+            *x = 0.0;
+        }
+    }
+    // T: pivot rows 0..m of every column; T[m, m] = norm of what is left of r_y.
+    let mut t = vec![0.0; cols * cols];
+    for c in 0..cols {
+        for r in 0..m.min(c + 1) {
+            t[c * cols + r] = a[c * rows + r];
+        }
+    }
+    let last = &a[m * rows..(m + 1) * rows];
+    let rest: f64 = last[m..].iter().map(|x| x * x).sum();
+    t[m * cols + m] = rest.sqrt();
+    SqrtFactor { m, t }
+}
