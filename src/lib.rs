@@ -15,6 +15,7 @@
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 
 pub mod basis;
+pub mod cli;
 pub mod config;
 pub mod data;
 pub mod error;

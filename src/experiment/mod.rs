@@ -1,1 +1,14 @@
-//! experiment (in progress).
+//! Closed-loop learning experiments: the experiment file, the trial runner,
+//! and the embedded printer demo.
+
+pub mod file;
+pub mod report;
+pub mod runner;
+
+pub use file::{Experiment, Method, Mismatch};
+pub use runner::{run_methods, MethodRun};
+
+/// The printer model shipped with the tool (`experiments/printer/model.toml`).
+pub const PRINTER_MODEL: &str = include_str!("../../experiments/printer/model.toml");
+/// The printer experiment shipped with the tool (`experiments/printer/experiment.toml`).
+pub const PRINTER_EXPERIMENT: &str = include_str!("../../experiments/printer/experiment.toml");

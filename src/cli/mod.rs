@@ -1,0 +1,115 @@
+//! The `kilc-tune` command line: argument parsing apart from the commands.
+//!
+//! `run()` returns the exit code; errors are printed once, as one line
+//! `error: ...`, with exit code 2.
+
+mod commands;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Kernel-based iterative learning control: tune kernels by marginal likelihood,
+/// learn the next trial's feedforward, simulate trials.
+#[derive(Debug, Parser)]
+#[command(name = "kilc-tune", version, about, long_about = None)]
+pub struct Cli {
+    /// The command to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The commands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Closed-loop poles, stability and impulse responses of a model.
+    Inspect {
+        /// Model file (TOML).
+        #[arg(long)]
+        model: PathBuf,
+        /// Number of impulse-response samples.
+        #[arg(long, default_value_t = 1200)]
+        samples: usize,
+        /// Print JSON instead of a summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Posterior feedforward for the next trial from recorded trials.
+    Learn {
+        /// Model file (TOML).
+        #[arg(long)]
+        model: PathBuf,
+        /// Trial CSV (columns r, e, f); repeat for several trials.
+        #[arg(long, required = true)]
+        data: Vec<PathBuf>,
+        /// Configuration JSON (as written by `tune`).
+        #[arg(long)]
+        config: PathBuf,
+        /// Output CSV with columns f, f_std over the reference of the last data file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print theta, its standard deviation and the evidence as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Log marginal likelihood of recorded trials under a configuration.
+    Evidence {
+        /// Model file (TOML).
+        #[arg(long)]
+        model: PathBuf,
+        /// Trial CSV; repeat for several trials.
+        #[arg(long, required = true)]
+        data: Vec<PathBuf>,
+        /// Configuration JSON.
+        #[arg(long)]
+        config: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Closed-loop trials of an experiment file; writes trial logs and summary.json.
+    Simulate {
+        /// Experiment file (TOML).
+        #[arg(long)]
+        experiment: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write results.md here.
+        #[arg(long)]
+        results: Option<PathBuf>,
+    },
+    /// The embedded printer case end to end: ILCBF against KILC.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        /// Where to write the results page (default: experiments/printer/results.md
+        /// when that folder exists here, else OUT/results.md only).
+        #[arg(long)]
+        results: Option<PathBuf>,
+    },
+}
+
+/// Parse the process arguments and run; the exit code of the process.
+pub fn main_entry() -> ExitCode {
+    let cli = Cli::parse();
+    match commands::dispatch(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn one_line(e: &anyhow::Error) -> String {
+    let mut s = e.to_string();
+    if let Some(src) = e.source() {
+        let cause = src.to_string();
+        if !s.contains(&cause) {
+            s = format!("{s}: {cause}");
+        }
+    }
+    s.replace('\n', " ")
+}
