@@ -14,6 +14,7 @@
 //! * [`config`], [`data`]: the configuration JSON and trial CSV formats
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 
+pub mod backend;
 pub mod basis;
 pub mod cli;
 pub mod config;
@@ -28,5 +29,6 @@ pub mod linalg;
 pub mod model;
 pub mod reference;
 pub mod rng;
+pub mod tune;
 
 pub use error::{KilcError, Result};

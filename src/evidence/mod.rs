@@ -105,6 +105,11 @@ impl Prepared {
 
     /// `[B, r_y]` column-major (`k x (m+1)`) with `B = R_Phi D W / s`.
     pub fn form_b(&self, w: &Mat<f64>, upper: bool) -> Vec<f64> {
+        self.form_b_scaled(w, upper, 1.0)
+    }
+
+    /// `[B, r_y]` with `B = R_Phi D W * mult / s`.
+    fn form_b_scaled(&self, w: &Mat<f64>, upper: bool, mult: f64) -> Vec<f64> {
         let (k, p, m) = (self.k, self.p, w.ncols());
         assert_eq!(
             w.nrows(),
@@ -116,7 +121,7 @@ impl Prepared {
             let lmax = if upper { (c + 1).min(p) } else { p };
             let bc = &mut b[c * k..(c + 1) * k];
             for l in 0..lmax {
-                let wl = w[(l, c)] * self.row_scale[l];
+                let wl = w[(l, c)] * self.row_scale[l] * mult;
                 if wl == 0.0 {
                     continue;
                 }
@@ -170,6 +175,31 @@ impl Prepared {
         })
     }
 
+    /// Evidence with the overall scale profiled out.
+    ///
+    /// `w` factors `K / gamma` (a ratio-form prior). Then `Sigma = gamma Sigma_1`
+    /// with `Sigma_1 = Phi (K/gamma) Phi^T + I`, and the evidence is maximised over
+    /// `gamma` in closed form: `gamma* = Y^T Sigma_1^-1 Y / N`.
+    pub fn profiled(&self, w: &Mat<f64>, upper: bool) -> Result<Profiled> {
+        let m = w.ncols();
+        if m >= self.k {
+            return Err(KilcError::numerical("evidence", format!("{m} factor columns need more than {} rows of statistics", self.k)));
+        }
+        let b = self.form_b_scaled(w, upper, self.y_scale);
+        let sf = sqrt::triangularise(&b, self.k, m, upper, 1.0);
+        let n = self.n_samples as f64;
+        let gamma_s = sf.residual() / n;
+        if !(gamma_s > 0.0 && gamma_s.is_finite()) {
+            return Err(KilcError::numerical("evidence", format!("profiled noise variance {gamma_s} is not positive")));
+        }
+        let log_det = sf.log_det_a();
+        let lp = -0.5 * (n + n * gamma_s.ln() + log_det + n * (2.0 * std::f64::consts::PI).ln()) - n * self.y_scale.ln();
+        if !lp.is_finite() {
+            return Err(KilcError::numerical("evidence", "log evidence is not finite"));
+        }
+        Ok(Profiled { log_evidence: lp, gamma: gamma_s * self.y_scale * self.y_scale, factor: sf })
+    }
+
     /// Log evidence `log p(Y)` in the user's units (needs `gamma > 0`).
     pub fn log_evidence(&self, w: &Mat<f64>, upper: bool, gamma: f64) -> Result<f64> {
         if gamma <= 0.0 {
@@ -200,6 +230,17 @@ fn dense_factor(b: &[f64], k: usize, m: usize, gamma_s: f64) -> SqrtFactor {
         }
     }
     SqrtFactor { m, t }
+}
+
+/// The result of a profiled evaluation.
+#[derive(Debug, Clone)]
+pub struct Profiled {
+    /// Log evidence at the optimal overall scale.
+    pub log_evidence: f64,
+    /// The optimal noise variance `gamma*` in the user's units.
+    pub gamma: f64,
+    /// The square-root factor (computed with unit noise in ratio form).
+    pub factor: SqrtFactor,
 }
 
 /// A triangularised candidate: everything the evidence and posterior need.
