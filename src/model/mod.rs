@@ -9,6 +9,6 @@ pub mod tf;
 
 pub use closed_loop::ClosedLoop;
 pub use file::Model;
-pub use simulate::{simulate_trial, SimulatedTrial, TrialSettings};
+pub use simulate::{simulate_trial, try_simulate_trial, SimulatedTrial, TrialSettings};
 pub use statespace::StateSpace;
 pub use tf::TransferFunction;
