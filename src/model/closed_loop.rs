@@ -33,7 +33,10 @@ impl ClosedLoop {
         if den == 0.0 || !den.is_finite() {
             return Err(KilcError::input(
                 "",
-                format!("ill-posed loop: 1 + P(inf) C(inf) = 1 + {} * {} = 0", p.d, c.d),
+                format!(
+                    "ill-posed loop: 1 + P(inf) C(inf) = 1 + {} * {} = 0",
+                    p.d, c.d
+                ),
             ));
         }
         let k = 1.0 / den;
@@ -63,8 +66,20 @@ impl ClosedLoop {
         bf.extend(c.b.iter().map(|x| -k * p.d * x));
         let mut br: Vec<f64> = p.b.iter().map(|x| k * c.d * x).collect();
         br.extend(c.b.iter().map(|x| k * x));
-        let sp = StateSpace { n, a: a.clone(), b: bf, c: cy.clone(), d: k * p.d };
-        let s = StateSpace { n, a, b: br, c: cy.iter().map(|x| -x).collect(), d: k };
+        let sp = StateSpace {
+            n,
+            a: a.clone(),
+            b: bf,
+            c: cy.clone(),
+            d: k * p.d,
+        };
+        let s = StateSpace {
+            n,
+            a,
+            b: br,
+            c: cy.iter().map(|x| -x).collect(),
+            d: k,
+        };
         Ok(ClosedLoop { sp, s })
     }
 
