@@ -106,7 +106,10 @@ impl ClosedLoop {
     /// Error [`crate::KilcError::Unstable`] naming `origin` unless stable.
     pub fn ensure_stable(&self, origin: &str) -> Result<()> {
         let poles = self.poles();
-        let count = poles.iter().filter(|p| !(p.norm() < 1.0)).count();
+        let count = poles
+            .iter()
+            .filter(|p| p.norm().is_nan() || p.norm() >= 1.0)
+            .count();
         if count == 0 {
             return Ok(());
         }

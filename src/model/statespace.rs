@@ -55,8 +55,8 @@ impl StateSpace {
     /// `next = A x + B u`.
     pub fn step(&self, x: &[f64], u: f64, next: &mut [f64]) {
         let n = self.n;
-        for i in 0..n {
-            next[i] = dot(&self.a[i * n..(i + 1) * n], x) + self.b[i] * u;
+        for (i, xi) in next.iter_mut().enumerate().take(n) {
+            *xi = dot(&self.a[i * n..(i + 1) * n], x) + self.b[i] * u;
         }
     }
 
