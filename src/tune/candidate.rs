@@ -80,20 +80,6 @@ impl ParamDef {
     }
 }
 
-/// A pole of the OBF kernel as tuned: real, or a conjugate pair.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum PoleParam {
-    /// A real pole.
-    Real(f64),
-    /// A pair `r e^{+-j phi}`.
-    Pair {
-        /// Modulus.
-        modulus: f64,
-        /// Angle in (0, pi).
-        angle: f64,
-    },
-}
-
 /// The discrete part of a candidate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Template {
