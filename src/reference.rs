@@ -17,8 +17,14 @@ pub enum Segment {
     /// Hold the current position.
     Rest { duration: f64 },
     /// Move by `distance` metres in `duration` seconds with `profile`.
-    Move { distance: f64, duration: f64, profile: Profile },
+    Move {
+        distance: f64,
+        duration: f64,
+        profile: Profile,
+    },
 }
 
 /// Sample the segments at `ts`, starting at position 0. End points are sample-exact.
-pub fn build(_segments: &[Segment], _ts: f64) -> Result<Vec<f64>> { todo!() }
+pub fn build(_segments: &[Segment], _ts: f64) -> Result<Vec<f64>> {
+    todo!()
+}

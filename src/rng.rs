@@ -8,9 +8,15 @@ pub struct Rng {
 
 impl Rng {
     /// A generator from a seed.
-    pub fn new(_seed: u64) -> Self { todo!() }
+    pub fn new(_seed: u64) -> Self {
+        todo!()
+    }
     /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 { todo!() }
+    pub fn uniform(&mut self) -> f64 {
+        todo!()
+    }
     /// Standard normal.
-    pub fn normal(&mut self) -> f64 { todo!() }
+    pub fn normal(&mut self) -> f64 {
+        todo!()
+    }
 }

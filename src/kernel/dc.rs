@@ -1,1 +1,143 @@
-//! Kernel family `dc` (filled in by the kernel work).
+//! Kernel family `dc` (diagonal/correlated), per side:
+//! `lambda * beta^((i + i')/2) * rho^|i - i'|` with `i = tau` (causal) and
+//! `i = -tau - 1` (anti-causal).
+//!
+//! Factor: `rho^|i - i'|` is the covariance of a stationary AR(1) process, so a
+//! backward recursion (causal side) and a forward recursion (anti-causal side)
+//! give an exact triangular factor that is upper triangular in the global tap
+//! order: `W[i, j] = sqrt(lambda) beta^(i/2) rho^|i-j| s_j`, with
+//! `s_j = sqrt(1 - rho^2)` except `s_j = 1` at the end of the recursion.
+use super::{check_correlation, check_open_unit, check_scale, per_side_matrix};
+use super::{FirKernel, FirLayout, KernelFactor};
+use crate::error::Result;
+use faer::Mat;
+
+/// The DC kernel with independent causal and anti-causal blocks.
+#[derive(Debug, Clone)]
+pub struct DcKernel {
+    layout: FirLayout,
+    lambda_c: f64,
+    beta_c: f64,
+    rho_c: f64,
+    lambda_ac: f64,
+    beta_ac: f64,
+    rho_ac: f64,
+}
+
+impl DcKernel {
+    /// Validate the hyperparameters (fields `kernel.lambda_c`, ...) and build the kernel.
+    pub fn new(
+        layout: FirLayout,
+        lambda_c: f64,
+        beta_c: f64,
+        rho_c: f64,
+        lambda_ac: f64,
+        beta_ac: f64,
+        rho_ac: f64,
+    ) -> Result<Self> {
+        check_scale("kernel.lambda_c", lambda_c)?;
+        check_open_unit("kernel.beta_c", beta_c)?;
+        check_correlation("kernel.rho_c", rho_c)?;
+        check_scale("kernel.lambda_ac", lambda_ac)?;
+        check_open_unit("kernel.beta_ac", beta_ac)?;
+        check_correlation("kernel.rho_ac", rho_ac)?;
+        Ok(Self {
+            layout,
+            lambda_c,
+            beta_c,
+            rho_c,
+            lambda_ac,
+            beta_ac,
+            rho_ac,
+        })
+    }
+}
+
+/// Visit the structurally non-zero entries of one side's triangular factor.
+///
+/// Calls `f(row, col, i, d, end)` with global row/column, the side index `i`
+/// of the row, the distance `d = |i - j|` and whether column `j` is the end of
+/// the AR(1) recursion (where `s_j = 1`).
+pub(crate) fn for_each_side_entry(
+    layout: FirLayout,
+    causal: bool,
+    mut f: impl FnMut(usize, usize, usize, usize, bool),
+) {
+    let n_ac = layout.n_ac;
+    if causal {
+        let n = layout.n_c + 1;
+        for i in 0..n {
+            for j in i..n {
+                f(n_ac + i, n_ac + j, i, j - i, j == n - 1);
+            }
+        }
+    } else {
+        for i in 0..n_ac {
+            for j in 0..=i {
+                f(n_ac - 1 - i, n_ac - 1 - j, i, i - j, j == 0);
+            }
+        }
+    }
+}
+
+/// `x^d` for a non-negative integer power (`0^0 = 1`).
+pub(crate) fn ipow(x: f64, d: usize) -> f64 {
+    x.powi(d.min(i32::MAX as usize) as i32)
+}
+
+/// Write the exact DC factor of one side into `w`.
+pub(crate) fn write_dc_side(
+    w: &mut Mat<f64>,
+    layout: FirLayout,
+    causal: bool,
+    lambda: f64,
+    beta: f64,
+    rho: f64,
+) {
+    let sl = lambda.sqrt();
+    let s = (1.0 - rho * rho).sqrt();
+    for_each_side_entry(layout, causal, |r, c, i, d, end| {
+        let sj = if end { 1.0 } else { s };
+        w[(r, c)] = sl * beta.powf(i as f64 / 2.0) * ipow(rho, d) * sj;
+    });
+}
+
+impl FirKernel for DcKernel {
+    fn layout(&self) -> FirLayout {
+        self.layout
+    }
+    fn matrix(&self) -> Mat<f64> {
+        per_side_matrix(self.layout, |causal, t, s| {
+            let (i, ip, lambda, beta, rho) = if causal {
+                (t, s, self.lambda_c, self.beta_c, self.rho_c)
+            } else {
+                (-t - 1, -s - 1, self.lambda_ac, self.beta_ac, self.rho_ac)
+            };
+            lambda * beta.powf((i + ip) as f64 / 2.0) * ipow(rho, (i - ip).unsigned_abs() as usize)
+        })
+    }
+    fn factor(&self) -> Result<KernelFactor> {
+        let n = self.layout.n_taps();
+        let mut w = Mat::zeros(n, n);
+        write_dc_side(
+            &mut w,
+            self.layout,
+            true,
+            self.lambda_c,
+            self.beta_c,
+            self.rho_c,
+        );
+        write_dc_side(
+            &mut w,
+            self.layout,
+            false,
+            self.lambda_ac,
+            self.beta_ac,
+            self.rho_ac,
+        );
+        Ok(KernelFactor {
+            w,
+            upper_triangular: true,
+        })
+    }
+}

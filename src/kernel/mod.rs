@@ -13,7 +13,7 @@ pub mod tc;
 
 pub use spec::KernelSpec;
 
-use crate::error::Result;
+use crate::error::{KilcError, Result};
 use faer::Mat;
 
 /// Extent of the FIR block: taps `tau = -n_ac..=n_c`.
@@ -58,6 +58,102 @@ pub trait FirKernel: Send + Sync {
 /// Validate a specification and build its kernel for `layout`.
 ///
 /// Errors name the offending field (e.g. `kernel.beta_c`).
-pub fn build(_spec: &KernelSpec, _layout: FirLayout) -> Result<Box<dyn FirKernel>> {
-    todo!()
+pub fn build(spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+    Ok(match *spec {
+        KernelSpec::Tc {
+            lambda_c,
+            beta_c,
+            lambda_ac,
+            beta_ac,
+        } => Box::new(tc::TcKernel::new(
+            layout, lambda_c, beta_c, lambda_ac, beta_ac,
+        )?),
+        KernelSpec::Dc {
+            lambda_c,
+            beta_c,
+            rho_c,
+            lambda_ac,
+            beta_ac,
+            rho_ac,
+        } => Box::new(dc::DcKernel::new(
+            layout, lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac,
+        )?),
+        KernelSpec::Ss {
+            lambda_c,
+            beta_c,
+            lambda_ac,
+            beta_ac,
+        } => Box::new(ss::SsKernel::new(
+            layout, lambda_c, beta_c, lambda_ac, beta_ac,
+        )?),
+        KernelSpec::Obf {
+            ref causal_poles,
+            ref anticausal_poles,
+            lambda,
+            functions_c,
+            functions_ac,
+            decay,
+        } => Box::new(obf::ObfKernel::new(
+            layout,
+            causal_poles,
+            anticausal_poles,
+            lambda,
+            functions_c,
+            functions_ac,
+            decay,
+        )?),
+        KernelSpec::Identity { lambda } => Box::new(identity::IdentityKernel::new(layout, lambda)?),
+    })
+}
+
+/// Check a scale (`lambda`): positive and finite.
+pub(crate) fn check_scale(field: &str, value: f64) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(KilcError::input(
+            field,
+            format!("must be positive and finite, got {value}"),
+        ))
+    }
+}
+
+/// Check a decay rate (`beta`): strictly inside `(0, 1)`.
+pub(crate) fn check_open_unit(field: &str, value: f64) -> Result<()> {
+    if value > 0.0 && value < 1.0 {
+        Ok(())
+    } else {
+        Err(KilcError::input(
+            field,
+            format!("must lie strictly between 0 and 1, got {value}"),
+        ))
+    }
+}
+
+/// Check a correlation (`rho`): strictly inside `(-1, 1)`.
+pub(crate) fn check_correlation(field: &str, value: f64) -> Result<()> {
+    if value > -1.0 && value < 1.0 {
+        Ok(())
+    } else {
+        Err(KilcError::input(
+            field,
+            format!("must lie strictly between -1 and 1, got {value}"),
+        ))
+    }
+}
+
+/// Fill the two diagonal blocks of a per-side kernel: `f(side_is_causal, tau, tau')`.
+pub(crate) fn per_side_matrix(layout: FirLayout, f: impl Fn(bool, i64, i64) -> f64) -> Mat<f64> {
+    let n = layout.n_taps();
+    let n_ac = layout.n_ac as i64;
+    Mat::from_fn(n, n, |r, c| {
+        let (t, s) = (r as i64 - n_ac, c as i64 - n_ac);
+        if t >= 0 && s >= 0 {
+            f(true, t, s)
+        } else if t < 0 && s < 0 {
+            f(false, t, s)
+        } else {
+            0.0
+        }
+    })
 }

@@ -16,11 +16,19 @@ pub struct Model {
 
 impl Model {
     /// Parse model TOML text; `origin` (a file name) prefixes error locations.
-    pub fn from_toml_str(_text: &str, _origin: &str) -> Result<Model> { todo!() }
+    pub fn from_toml_str(_text: &str, _origin: &str) -> Result<Model> {
+        todo!()
+    }
     /// Read and parse a model file.
-    pub fn load(_path: &Path) -> Result<Model> { todo!() }
+    pub fn load(_path: &Path) -> Result<Model> {
+        todo!()
+    }
     /// The closed loop (not checked for stability; see [`ClosedLoop::ensure_stable`]).
-    pub fn closed_loop(&self) -> ClosedLoop { todo!() }
+    pub fn closed_loop(&self) -> ClosedLoop {
+        todo!()
+    }
     /// The same model with the plant gain multiplied by `factor` (model mismatch studies).
-    pub fn with_plant_gain(&self, _factor: f64) -> Model { todo!() }
+    pub fn with_plant_gain(&self, _factor: f64) -> Model {
+        todo!()
+    }
 }

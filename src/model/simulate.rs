@@ -27,6 +27,12 @@ pub struct SimulatedTrial {
 }
 
 /// Simulate one trial of `truth` tracking `r` with feedforward `f`.
-pub fn simulate_trial(_truth: &Model, _r: &[f64], _f: &[f64], _settings: &TrialSettings, _rng: &mut Rng) -> SimulatedTrial {
+pub fn simulate_trial(
+    _truth: &Model,
+    _r: &[f64],
+    _f: &[f64],
+    _settings: &TrialSettings,
+    _rng: &mut Rng,
+) -> SimulatedTrial {
     todo!()
 }

@@ -17,5 +17,7 @@ pub struct StateSpace {
 
 impl StateSpace {
     /// Output for input `u` from zero initial state.
-    pub fn filter(&self, _u: &[f64]) -> Vec<f64> { todo!() }
+    pub fn filter(&self, _u: &[f64]) -> Vec<f64> {
+        todo!()
+    }
 }
