@@ -674,3 +674,198 @@ fn validation_errors_name_the_field() {
         assert!(e.starts_with(&format!("{field}:")), "{spec:?}: {e}");
     }
 }
+
+// ---------- derivatives (phase 2) ----------
+
+use kilc::kernel::grad::{factor_derivatives, from_unconstrained, to_unconstrained};
+
+fn factor_at(template: &KernelSpec, values: &[f64], layout: FirLayout) -> Mat<f64> {
+    let spec = from_unconstrained(template, values).unwrap();
+    build(&spec, layout).unwrap().factor().unwrap().w
+}
+
+/// Analytic dW against central finite differences of `factor()` through `from_unconstrained`.
+fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
+    let (f, ders) = factor_derivatives(spec, layout).unwrap();
+    let w = build(spec, layout).unwrap().factor().unwrap().w;
+    assert_eq!(
+        rel_diff(&f.w, &w),
+        0.0,
+        "factor_derivatives returns a different W"
+    );
+    let coords = to_unconstrained(spec);
+    let names: Vec<&str> = coords.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, expect);
+    let dnames: Vec<&str> = ders.iter().map(|d| d.name.as_str()).collect();
+    assert_eq!(dnames, expect);
+    let v0: Vec<f64> = coords.iter().map(|(_, v)| *v).collect();
+    // the round trip reproduces the same factor
+    assert!(rel_diff(&factor_at(spec, &v0, layout), &w) < 1e-12);
+    let h = 1e-5;
+    for (i, d) in ders.iter().enumerate() {
+        let (mut vp, mut vm) = (v0.clone(), v0.clone());
+        vp[i] += h;
+        vm[i] -= h;
+        let fd = (factor_at(spec, &vp, layout) - factor_at(spec, &vm, layout))
+            * faer::Scale(1.0 / (2.0 * h));
+        let scale = max_abs(&d.dw) + 1e-8 * max_abs(&w);
+        let err = max_abs(&(&fd - &d.dw)) / scale;
+        assert!(err < 1e-6, "{spec:?}: d/d{}: rel err {err}", d.name);
+        assert!(max_abs(&d.dw) > 0.0, "{}: zero derivative", d.name);
+    }
+}
+
+#[test]
+fn gradients_tc_dc_ss_identity() {
+    let layout = FirLayout { n_ac: 4, n_c: 6 };
+    let tc_names = [
+        "log_lambda_c",
+        "logit_beta_c",
+        "log_lambda_ac",
+        "logit_beta_ac",
+    ];
+    check_gradient(&tc(2.0, 0.7, 0.5, 0.4), layout, &tc_names);
+    check_gradient(
+        &tc(1e6, 0.95, 3.0, 0.05),
+        FirLayout { n_ac: 10, n_c: 25 },
+        &tc_names,
+    );
+    let dc_names = [
+        "log_lambda_c",
+        "logit_beta_c",
+        "atanh_rho_c",
+        "log_lambda_ac",
+        "logit_beta_ac",
+        "atanh_rho_ac",
+    ];
+    check_gradient(&dc(2.0, 0.7, 0.3, 0.5, 0.4, -0.6), layout, &dc_names);
+    check_gradient(
+        &dc(1.0, 0.9, 0.0, 4.0, 0.2, 0.95),
+        FirLayout { n_ac: 8, n_c: 12 },
+        &dc_names,
+    );
+    check_gradient(
+        &ss(2.0, 0.7, 0.5, 0.6),
+        FirLayout { n_ac: 3, n_c: 4 },
+        &tc_names,
+    );
+    check_gradient(
+        &KernelSpec::Identity { lambda: 3.0 },
+        layout,
+        &["log_lambda"],
+    );
+}
+
+#[test]
+fn gradients_obf() {
+    let layout = FirLayout { n_ac: 12, n_c: 20 };
+    let spec = obf(
+        &[[0.6, 0.0], [0.3, 0.5], [0.3, -0.5]],
+        &[[-0.4, 0.0], [0.1, -0.8], [-0.68, 0.0], [0.1, 0.8]],
+        2.0,
+        Some(7),
+        Some(5),
+        Some(0.8),
+    );
+    check_gradient(
+        &spec,
+        layout,
+        &[
+            "log_lambda",
+            "logit_decay",
+            "obf_c0_atanh",
+            "obf_c1_logit_mod",
+            "obf_c1_logit_angle",
+            "obf_ac0_atanh",
+            "obf_ac1_logit_mod",
+            "obf_ac1_logit_angle",
+            "obf_ac2_atanh",
+        ],
+    );
+    // default decay (1) is held fixed; repeated listed poles get their own coordinates
+    let spec = obf(
+        &[[0.141, 0.0], [-0.0905, 0.0], [0.141, 0.0]],
+        &[[1.0 / -29.8, 0.0]],
+        1.0,
+        None,
+        Some(3),
+        None,
+    );
+    check_gradient(
+        &spec,
+        FirLayout { n_ac: 6, n_c: 9 },
+        &[
+            "log_lambda",
+            "obf_c0_atanh",
+            "obf_c1_atanh",
+            "obf_c2_atanh",
+            "obf_ac0_atanh",
+        ],
+    );
+}
+
+#[test]
+fn unconstrained_round_trip_and_errors() {
+    let specs = [
+        tc(2.0, 0.7, 0.5, 0.4),
+        dc(2.0, 0.7, -0.3, 0.5, 0.4, 0.6),
+        ss(2.0, 0.7, 0.5, 0.6),
+        KernelSpec::Identity { lambda: 1e-9 },
+        obf(
+            &[[0.3, -0.5], [0.6, 0.0], [0.3, 0.5]],
+            &[[-0.2, 0.0]],
+            2.0,
+            None,
+            None,
+            Some(0.5),
+        ),
+    ];
+    for spec in &specs {
+        let v: Vec<f64> = to_unconstrained(spec).into_iter().map(|(_, x)| x).collect();
+        let back = from_unconstrained(spec, &v).unwrap();
+        let a = serde_json::to_value(spec).unwrap();
+        let b = serde_json::to_value(&back).unwrap();
+        let (a, b) = (a.as_object().unwrap(), b.as_object().unwrap());
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+        let flat = |x: &serde_json::Value| -> Vec<f64> {
+            let mut out = Vec::new();
+            fn walk(x: &serde_json::Value, out: &mut Vec<f64>) {
+                match x {
+                    serde_json::Value::Number(n) => out.push(n.as_f64().unwrap()),
+                    serde_json::Value::Array(a) => a.iter().for_each(|y| walk(y, out)),
+                    _ => {}
+                }
+            }
+            walk(x, &mut out);
+            out
+        };
+        for k in a.keys() {
+            for (x, y) in flat(&a[k]).iter().zip(flat(&b[k])) {
+                assert!(
+                    (x - y).abs() <= 1e-12 * x.abs().max(1.0),
+                    "{spec:?} field {k}: {x} vs {y}"
+                );
+            }
+        }
+    }
+    let t = tc(2.0, 0.7, 0.5, 0.4);
+    assert!(from_unconstrained(&t, &[0.0, 0.0]).is_err());
+    let e = from_unconstrained(&t, &[0.0, f64::NAN, 0.0, 0.0])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("kernel.logit_beta_c"), "{e}");
+    // values whose image rounds onto the boundary are rejected
+    let e = from_unconstrained(&t, &[0.0, 50.0, 0.0, 0.0])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("kernel.beta_c"), "{e}");
+    let o = obf(&[[0.5, 0.0]], &[], 1.0, None, None, Some(0.5));
+    let e = from_unconstrained(&o, &[0.0, -800.0, 0.0])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("kernel.decay"), "{e}");
+    let e = from_unconstrained(&o, &[0.0, 0.0, 40.0])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("kernel.causal_poles[0]"), "{e}");
+}

@@ -5,6 +5,7 @@
 //! `tau + n_ac`, i.e. from `tau = -n_ac` up to `tau = n_c`.
 
 pub mod dc;
+pub mod grad;
 pub mod identity;
 pub mod obf;
 pub mod spec;

@@ -370,13 +370,13 @@ pub fn takenaka_malmquist(poles: &[c64], count: usize, n: usize) -> Vec<Vec<c64>
 /// The OBF kernel of a validated specification.
 #[derive(Debug, Clone)]
 pub struct ObfKernel {
-    layout: FirLayout,
-    groups_c: Vec<PoleGroup>,
-    groups_ac: Vec<PoleGroup>,
-    count_c: usize,
-    count_ac: usize,
-    lambda: f64,
-    decay: f64,
+    pub(crate) layout: FirLayout,
+    pub(crate) groups_c: Vec<PoleGroup>,
+    pub(crate) groups_ac: Vec<PoleGroup>,
+    pub(crate) count_c: usize,
+    pub(crate) count_ac: usize,
+    pub(crate) lambda: f64,
+    pub(crate) decay: f64,
 }
 
 /// Group poles as `(pole, is_pair)` in f64.

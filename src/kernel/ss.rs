@@ -52,7 +52,6 @@ impl SsKernel {
     }
 
     /// Derivatives of the matrix with respect to `log lambda` and `logit beta` of one side.
-    #[allow(dead_code)]
     pub(crate) fn matrix_derivatives(&self, causal: bool) -> (Mat<f64>, Mat<f64>) {
         let dl = per_side_matrix(self.layout, |c, t, s| {
             if c == causal {
