@@ -331,15 +331,11 @@ fn tm_matches_long_division() {
         c64::new(-0.5, 0.0),
     ];
     let f = takenaka_malmquist(&poles, 9, 60);
-    for k in 0..9 {
+    assert_eq!(f.len(), 9);
+    for (k, fk) in f.iter().enumerate() {
         let h = tm_by_division(&poles, k, 60);
-        for t in 0..60 {
-            assert!(
-                (f[k][t] - h[t]).norm() < 1e-12,
-                "k={k} t={t}: {} vs {}",
-                f[k][t],
-                h[t]
-            );
+        for (t, (a, b)) in fk.iter().zip(&h).enumerate() {
+            assert!((a - b).norm() < 1e-12, "k={k} t={t}: {a} vs {b}");
         }
     }
 }
