@@ -51,13 +51,7 @@ fn default_alpha() -> f64 {
 
 impl KilcConfig {
     /// A configuration without tuner annotations.
-    pub fn new(
-        fir: Option<FirLayout>,
-        nonlinear: Vec<Nonlinear>,
-        kernel: KernelSpec,
-        alpha: f64,
-        gamma: f64,
-    ) -> Self {
+    pub fn new(fir: Option<FirLayout>, nonlinear: Vec<Nonlinear>, kernel: KernelSpec, alpha: f64, gamma: f64) -> Self {
         KilcConfig {
             n_ac: fir.map(|l| l.n_ac),
             n_c: fir.map(|l| l.n_c),
@@ -104,47 +98,29 @@ impl KilcConfig {
 
     /// The basis described by this configuration.
     pub fn basis(&self) -> Basis {
-        Basis {
-            fir: self.fir(),
-            nonlinear: self.nonlinear.clone(),
-        }
+        Basis { fir: self.fir(), nonlinear: self.nonlinear.clone() }
     }
 
     /// Check values that the types cannot express. Errors name the field.
     pub fn validate(&self) -> Result<()> {
         if self.n_ac.is_some() != self.n_c.is_some() {
-            return Err(KilcError::input(
-                "n_ac",
-                "n_ac and n_c must be given together (or both omitted for no FIR block)",
-            ));
+            return Err(KilcError::input("n_ac", "n_ac and n_c must be given together (or both omitted for no FIR block)"));
         }
         if !(self.gamma.is_finite() && self.gamma >= 0.0) {
-            return Err(KilcError::input(
-                "gamma",
-                format!("must be finite and >= 0, got {}", self.gamma),
-            ));
+            return Err(KilcError::input("gamma", format!("must be finite and >= 0, got {}", self.gamma)));
         }
         if !(self.alpha.is_finite() && self.alpha > 0.0) {
-            return Err(KilcError::input(
-                "alpha",
-                format!("must be finite and > 0, got {}", self.alpha),
-            ));
+            return Err(KilcError::input("alpha", format!("must be finite and > 0, got {}", self.alpha)));
         }
         let mut seen = Vec::new();
         for (i, nl) in self.nonlinear.iter().enumerate() {
             if seen.contains(nl) {
-                return Err(KilcError::input(
-                    format!("nonlinear[{i}]"),
-                    format!("'{}' is listed twice", nl.name()),
-                ));
+                return Err(KilcError::input(format!("nonlinear[{i}]"), format!("'{}' is listed twice", nl.name())));
             }
             seen.push(*nl);
         }
         if self.fir().is_none() && self.nonlinear.is_empty() {
-            return Err(KilcError::input(
-                "nonlinear",
-                "the basis is empty: give n_ac/n_c or nonlinear columns",
-            ));
+            return Err(KilcError::input("nonlinear", "the basis is empty: give n_ac/n_c or nonlinear columns"));
         }
         if let Some(layout) = self.fir() {
             crate::kernel::build(&self.kernel, layout)?;

@@ -59,26 +59,14 @@ impl Trial {
             table.column(name).ok_or_else(|| {
                 KilcError::input(
                     format!("{origin}:1"),
-                    format!(
-                        "missing required column '{name}' (header has: {})",
-                        table.headers.join(", ")
-                    ),
+                    format!("missing required column '{name}' (header has: {})", table.headers.join(", ")),
                 )
             })
         };
         let r = need("r")?;
         let e = need("e")?;
         let f = need("f")?;
-        Ok(Trial {
-            origin: origin.to_string(),
-            r,
-            e,
-            f,
-            t: table.column("t"),
-            y: table.column("y"),
-            u: table.column("u"),
-            warnings,
-        })
+        Ok(Trial { origin: origin.to_string(), r, e, f, t: table.column("t"), y: table.column("y"), u: table.column("u"), warnings })
     }
 
     /// Write this trial as CSV (`t, r, e, f` and `y`, `u` where present).
@@ -126,10 +114,7 @@ pub struct Table {
 impl Table {
     /// A column by name.
     pub fn column(&self, name: &str) -> Option<Vec<f64>> {
-        self.headers
-            .iter()
-            .position(|h| h == name)
-            .map(|i| self.columns[i].clone())
+        self.headers.iter().position(|h| h == name).map(|i| self.columns[i].clone())
     }
 }
 
@@ -137,16 +122,9 @@ impl Table {
 pub fn read_table(text: &str, origin: &str) -> Result<Table> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     if text.trim().is_empty() {
-        return Err(KilcError::input(
-            format!("{origin}:1"),
-            "file is empty (expected a header row and data)",
-        ));
+        return Err(KilcError::input(format!("{origin}:1"), "file is empty (expected a header row and data)"));
     }
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(text.as_bytes());
+    let mut rdr = csv::ReaderBuilder::new().has_headers(true).flexible(true).trim(csv::Trim::All).from_reader(text.as_bytes());
     let headers: Vec<String> = rdr
         .headers()
         .map_err(|e| KilcError::input(format!("{origin}:1"), format!("cannot read header: {e}")))?
@@ -155,16 +133,10 @@ pub fn read_table(text: &str, origin: &str) -> Result<Table> {
         .collect();
     for (i, h) in headers.iter().enumerate() {
         if h.is_empty() {
-            return Err(KilcError::input(
-                format!("{origin}:1"),
-                format!("header column {} is empty", i + 1),
-            ));
+            return Err(KilcError::input(format!("{origin}:1"), format!("header column {} is empty", i + 1)));
         }
         if headers[..i].contains(h) {
-            return Err(KilcError::input(
-                format!("{origin}:1"),
-                format!("duplicate column name '{h}'"),
-            ));
+            return Err(KilcError::input(format!("{origin}:1"), format!("duplicate column name '{h}'")));
         }
     }
     let mut columns = vec![Vec::new(); headers.len()];
@@ -184,20 +156,12 @@ pub fn read_table(text: &str, origin: &str) -> Result<Table> {
             ));
         }
         for (j, cell) in rec.iter().enumerate() {
-            let v = parse_cell(cell).map_err(|m| {
-                KilcError::input(
-                    format!("{origin}:{line}"),
-                    format!("column '{}': {m}", headers[j]),
-                )
-            })?;
+            let v = parse_cell(cell).map_err(|m| KilcError::input(format!("{origin}:{line}"), format!("column '{}': {m}", headers[j])))?;
             columns[j].push(v);
         }
     }
     if columns.first().is_none_or(|c| c.is_empty()) {
-        return Err(KilcError::input(
-            format!("{origin}:2"),
-            "no data rows after the header",
-        ));
+        return Err(KilcError::input(format!("{origin}:2"), "no data rows after the header"));
     }
     Ok(Table { headers, columns })
 }
@@ -208,13 +172,10 @@ fn parse_cell(cell: &str) -> std::result::Result<f64, String> {
     }
     match cell.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
-        Ok(v) => Err(format!(
-            "'{cell}' is {} (not a finite number)",
-            if v.is_nan() { "NaN" } else { "infinite" }
-        )),
-        Err(_) if cell.contains(',') && cell.replace(',', ".").parse::<f64>().is_ok() => Err(
-            format!("'{cell}' uses a decimal comma; use '.' as the decimal separator"),
-        ),
+        Ok(v) => Err(format!("'{cell}' is {} (not a finite number)", if v.is_nan() { "NaN" } else { "infinite" })),
+        Err(_) if cell.contains(',') && cell.replace(',', ".").parse::<f64>().is_ok() => {
+            Err(format!("'{cell}' uses a decimal comma; use '.' as the decimal separator"))
+        }
         Err(_) => Err(format!("cannot parse '{cell}' as a number")),
     }
 }

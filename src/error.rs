@@ -17,7 +17,9 @@ pub enum KilcError {
         message: String,
     },
     /// The closed loop `1 + P C` has a pole on or outside the unit circle.
-    #[error("{origin}: closed loop is unstable: pole {worst} has |p| = {modulus:.6} >= 1 ({count} of {total} poles outside the open unit disk)")]
+    #[error(
+        "{origin}: closed loop is unstable: pole {worst} has |p| = {modulus:.6} >= 1 ({count} of {total} poles outside the open unit disk)"
+    )]
     Unstable {
         /// The model file (or description) whose loop is unstable.
         origin: String,
@@ -52,31 +54,19 @@ pub enum KilcError {
 impl KilcError {
     /// Shorthand for an [`KilcError::Input`] error.
     pub fn input(location: impl Into<String>, message: impl Into<String>) -> Self {
-        KilcError::Input {
-            location: location.into(),
-            message: message.into(),
-        }
+        KilcError::Input { location: location.into(), message: message.into() }
     }
 
     /// Shorthand for a [`KilcError::Numerical`] error.
     pub fn numerical(what: impl Into<String>, reason: impl Into<String>) -> Self {
-        KilcError::Numerical {
-            what: what.into(),
-            reason: reason.into(),
-        }
+        KilcError::Numerical { what: what.into(), reason: reason.into() }
     }
 
     /// Prefix the location of an input error (e.g. add the file name to a field path).
     pub fn at(self, prefix: &str) -> Self {
         match self {
-            KilcError::Input { location, message } if location.is_empty() => KilcError::Input {
-                location: prefix.to_string(),
-                message,
-            },
-            KilcError::Input { location, message } => KilcError::Input {
-                location: format!("{prefix}: {location}"),
-                message,
-            },
+            KilcError::Input { location, message } if location.is_empty() => KilcError::Input { location: prefix.to_string(), message },
+            KilcError::Input { location, message } => KilcError::Input { location: format!("{prefix}: {location}"), message },
             other => other,
         }
     }

@@ -8,16 +8,9 @@ use std::path::{Path, PathBuf};
 
 /// Read a UTF-8 text file; errors name the path.
 pub fn read_text(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|source| KilcError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    String::from_utf8(bytes).map_err(|e| {
-        KilcError::input(
-            path.display().to_string(),
-            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
-        )
-    })
+    let bytes = std::fs::read(path).map_err(|source| KilcError::Io { path: path.display().to_string(), source })?;
+    String::from_utf8(bytes)
+        .map_err(|e| KilcError::input(path.display().to_string(), format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to())))
 }
 
 /// Files staged under temporary names, renamed into place by [`OutputSet::commit`].
@@ -36,38 +29,23 @@ impl OutputSet {
 
     /// Check that `dir` exists or can be created and is writable.
     pub fn prepare_dir(dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|source| KilcError::Io {
-            path: dir.display().to_string(),
-            source,
-        })?;
+        std::fs::create_dir_all(dir).map_err(|source| KilcError::Io { path: dir.display().to_string(), source })?;
         let probe = dir.join(format!(".kilc-write-test-{}", std::process::id()));
-        std::fs::write(&probe, b"").map_err(|source| KilcError::Io {
-            path: dir.display().to_string(),
-            source,
-        })?;
+        std::fs::write(&probe, b"").map_err(|source| KilcError::Io { path: dir.display().to_string(), source })?;
         let _ = std::fs::remove_file(&probe);
         Ok(())
     }
 
     /// Stage `contents` for `path` (written now to a temporary sibling).
     pub fn write(&mut self, path: &Path, contents: &[u8]) -> Result<()> {
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_else(|| "out".into());
+        let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
         let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
         if let Some(parent) = path.parent() {
             if !parent.as_os_str().is_empty() {
-                std::fs::create_dir_all(parent).map_err(|source| KilcError::Io {
-                    path: parent.display().to_string(),
-                    source,
-                })?;
+                std::fs::create_dir_all(parent).map_err(|source| KilcError::Io { path: parent.display().to_string(), source })?;
             }
         }
-        std::fs::write(&tmp, contents).map_err(|source| KilcError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        std::fs::write(&tmp, contents).map_err(|source| KilcError::Io { path: path.display().to_string(), source })?;
         self.staged.push((tmp, path.to_path_buf()));
         Ok(())
     }
@@ -75,10 +53,7 @@ impl OutputSet {
     /// Rename every staged file into place.
     pub fn commit(mut self) -> Result<()> {
         for (tmp, dest) in &self.staged {
-            std::fs::rename(tmp, dest).map_err(|source| KilcError::Io {
-                path: dest.display().to_string(),
-                source,
-            })?;
+            std::fs::rename(tmp, dest).map_err(|source| KilcError::Io { path: dest.display().to_string(), source })?;
         }
         self.committed = true;
         Ok(())
@@ -98,9 +73,7 @@ impl Drop for OutputSet {
 /// Parse TOML into `T`; errors become `FILE:LINE: message` (one line).
 pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T> {
     toml::from_str(text).map_err(|e| {
-        let line = e.span().map_or(1, |s| {
-            text[..s.start.min(text.len())].matches('\n').count() + 1
-        });
+        let line = e.span().map_or(1, |s| text[..s.start.min(text.len())].matches('\n').count() + 1);
         let msg = e.message().replace('\n', " ");
         KilcError::input(format!("{origin}:{line}"), msg.trim().to_string())
     })

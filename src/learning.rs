@@ -7,9 +7,7 @@
 //! informative against a different "true" system.
 use crate::error::{KilcError, Result};
 use crate::evidence::PriorFactor;
-use faer::linalg::triangular_solve::{
-    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
-};
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::{Mat, Par};
 use serde::Serialize;
 
@@ -24,11 +22,7 @@ pub struct LearningMatrices {
 
 /// `L = W A^-1 W^T Phi^T` with `A = W^T Phi^T Phi W + gamma I = T^T T` from a QR of
 /// `[Phi W; sqrt(gamma) I]` (square-root form; `gamma = 0` is least squares).
-pub fn learning_matrices(
-    phi: &Mat<f64>,
-    prior: &PriorFactor,
-    gamma: f64,
-) -> Result<LearningMatrices> {
+pub fn learning_matrices(phi: &Mat<f64>, prior: &PriorFactor, gamma: f64) -> Result<LearningMatrices> {
     let w = &prior.w;
     let (n, m) = (phi.nrows(), w.ncols());
     let c = phi * w;
@@ -44,10 +38,7 @@ pub fn learning_matrices(
     });
     let t = crate::evidence::stats::upper_factor(&stacked);
     if t.nrows() < m || (0..m).any(|j| t[(j, j)] == 0.0 || !t[(j, j)].is_finite()) {
-        return Err(KilcError::numerical(
-            "learning matrices",
-            "A = W^T Phi^T Phi W + gamma I is singular",
-        ));
+        return Err(KilcError::numerical("learning matrices", "A = W^T Phi^T Phi W + gamma I is singular"));
     }
     let t = t.subrows(0, m).subcols(0, m).to_owned();
     // Z = T^-T C^T, then L = W T^-1 Z.
@@ -71,18 +62,10 @@ pub struct Convergence {
 }
 
 /// Measures of the learning update against `phi_true = J_true Psi`.
-pub fn convergence(
-    lm: &LearningMatrices,
-    phi_true: &Mat<f64>,
-    against: &str,
-) -> Result<Convergence> {
+pub fn convergence(lm: &LearningMatrices, phi_true: &Mat<f64>, against: &str) -> Result<Convergence> {
     let m = &lm.q - &lm.l * phi_true;
-    let sv = m
-        .singular_values()
-        .map_err(|e| KilcError::numerical("convergence measure", format!("SVD failed: {e:?}")))?;
-    let ev = m.eigenvalues().map_err(|e| {
-        KilcError::numerical("convergence measure", format!("eigenvalues failed: {e:?}"))
-    })?;
+    let sv = m.singular_values().map_err(|e| KilcError::numerical("convergence measure", format!("SVD failed: {e:?}")))?;
+    let ev = m.eigenvalues().map_err(|e| KilcError::numerical("convergence measure", format!("eigenvalues failed: {e:?}")))?;
     Ok(Convergence {
         sigma_max: sv.iter().cloned().fold(0.0, f64::max),
         spectral_radius: ev.iter().map(|z| z.norm()).fold(0.0, f64::max),

@@ -65,18 +65,12 @@ impl Segment {
 fn intervals(duration: f64, ts: f64, index: usize) -> Result<usize> {
     let loc = format!("segments[{index}].duration");
     if !duration.is_finite() || duration < 0.0 {
-        return Err(KilcError::input(
-            loc,
-            format!("duration {duration} must be finite and non-negative"),
-        ));
+        return Err(KilcError::input(loc, format!("duration {duration} must be finite and non-negative")));
     }
     let q = duration / ts;
     let n = q.round();
     if (q - n).abs() > 1e-9 * n.max(1.0) {
-        return Err(KilcError::input(
-            loc,
-            format!("duration {duration} s is not a multiple of the sample time {ts} s"),
-        ));
+        return Err(KilcError::input(loc, format!("duration {duration} s is not a multiple of the sample time {ts} s")));
     }
     Ok(n as usize)
 }
@@ -84,10 +78,7 @@ fn intervals(duration: f64, ts: f64, index: usize) -> Result<usize> {
 /// Number of samples `N` that [`build`] returns: the sum of `round(duration / ts)`.
 pub fn total_samples(segments: &[Segment], ts: f64) -> Result<usize> {
     if !ts.is_finite() || ts <= 0.0 {
-        return Err(KilcError::input(
-            "sample_time",
-            format!("sample time {ts} must be finite and positive"),
-        ));
+        return Err(KilcError::input("sample_time", format!("sample time {ts} must be finite and positive")));
     }
     let mut total = 0usize;
     for (i, s) in segments.iter().enumerate() {
@@ -115,20 +106,12 @@ pub fn build(segments: &[Segment], ts: f64) -> Result<Vec<f64>> {
                     last_is_move = false;
                 }
             }
-            Segment::Move {
-                distance, profile, ..
-            } => {
+            Segment::Move { distance, profile, .. } => {
                 if !distance.is_finite() {
-                    return Err(KilcError::input(
-                        format!("segments[{i}].distance"),
-                        "distance must be finite",
-                    ));
+                    return Err(KilcError::input(format!("segments[{i}].distance"), "distance must be finite"));
                 }
                 if n == 0 {
-                    return Err(KilcError::input(
-                        format!("segments[{i}].duration"),
-                        "a move needs a positive duration",
-                    ));
+                    return Err(KilcError::input(format!("segments[{i}].duration"), "a move needs a positive duration"));
                 }
                 x.extend((1..=n).map(|k| x0 + distance * profile.eval(k as f64 / n as f64)));
                 last_is_move = true;

@@ -10,19 +10,14 @@ use kilc::kernel::{FirLayout, KernelFactor, KernelSpec};
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
     }
 }
 
 fn random_problem(seed: u64, n: usize, p: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
     let mut g = Lcg(seed);
-    let cols: Vec<Vec<f64>> = (0..p)
-        .map(|j| (0..n).map(|_| g.next() * (1.0 + j as f64)).collect())
-        .collect();
+    let cols: Vec<Vec<f64>> = (0..p).map(|j| (0..n).map(|_| g.next() * (1.0 + j as f64)).collect()).collect();
     let y = (0..n).map(|_| g.next()).collect();
     (cols, y)
 }
@@ -33,13 +28,7 @@ fn to_mat(cols: &[Vec<f64>]) -> Mat<f64> {
 
 fn basis_of(p: usize) -> Basis {
     // p FIR taps (tau = 0..p-1) as bookkeeping for explicit columns.
-    Basis {
-        fir: Some(FirLayout {
-            n_ac: 0,
-            n_c: p - 1,
-        }),
-        nonlinear: vec![],
-    }
+    Basis { fir: Some(FirLayout { n_ac: 0, n_c: p - 1 }), nonlinear: vec![] }
 }
 
 fn check_against_nspace(w: Mat<f64>, upper: bool, gamma: f64, seed: u64) {
@@ -51,17 +40,8 @@ fn check_against_nspace(w: Mat<f64>, upper: bool, gamma: f64, seed: u64) {
     let lp = solved.log_evidence().unwrap();
     let k = &w * w.transpose();
     let (lp_ref, theta_ref) = nspace::evidence_and_mean(&to_mat(&cols), &k, gamma, &y).unwrap();
-    assert!(
-        (lp - lp_ref).abs() < 1e-9 * lp_ref.abs().max(1.0),
-        "log evidence {lp} vs N-space {lp_ref}"
-    );
-    let cfg = KilcConfig::new(
-        None,
-        vec![Nonlinear::Coulomb],
-        KernelSpec::Identity { lambda: 1.0 },
-        1.0,
-        gamma,
-    );
+    assert!((lp - lp_ref).abs() < 1e-9 * lp_ref.abs().max(1.0), "log evidence {lp} vs N-space {lp_ref}");
+    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity { lambda: 1.0 }, 1.0, gamma);
     let post = posterior::from_solved(&solved, &w, &cfg);
     for (a, b) in post.theta.iter().zip(&theta_ref) {
         assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "theta {a} vs {b}");
@@ -104,13 +84,7 @@ fn posterior_covariance_matches_nspace() {
     let (cols, y) = random_problem(4, n, p);
     let stats = Statistics::from_columns(&basis_of(p), &cols, &y).unwrap();
     let solved = Prepared::new(&stats).factor(&w, false, gamma).unwrap();
-    let cfg = KilcConfig::new(
-        None,
-        vec![Nonlinear::Coulomb],
-        KernelSpec::Identity { lambda: 1.0 },
-        1.0,
-        gamma,
-    );
+    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity { lambda: 1.0 }, 1.0, gamma);
     let post = posterior::from_solved(&solved, &w, &cfg);
     // Cov = K - K Phi^T Sigma^-1 Phi K, by the N-space formula with explicit inverse.
     let phi = to_mat(&cols);
@@ -123,11 +97,7 @@ fn posterior_covariance_matches_nspace() {
     let cov = &k - &k * phi.transpose() * &sinv * &phi * &k;
     for i in 0..p {
         let s = cov[(i, i)].sqrt();
-        assert!(
-            (post.theta_std[i] - s).abs() < 1e-9 * s,
-            "std {} vs {s}",
-            post.theta_std[i]
-        );
+        assert!((post.theta_std[i] - s).abs() < 1e-9 * s, "std {} vs {s}", post.theta_std[i]);
     }
 }
 
@@ -138,13 +108,7 @@ fn least_squares_with_zero_gamma_matches_normal_equations() {
     let stats = Statistics::from_columns(&basis_of(p), &cols, &y).unwrap();
     let w = Mat::<f64>::identity(p, p);
     let solved = Prepared::new(&stats).factor(&w, true, 0.0).unwrap();
-    let cfg = KilcConfig::new(
-        None,
-        vec![Nonlinear::Coulomb],
-        KernelSpec::Identity { lambda: 1.0 },
-        1.0,
-        0.0,
-    );
+    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity { lambda: 1.0 }, 1.0, 0.0);
     let post = posterior::from_solved(&solved, &w, &cfg);
     // Normal equations (well conditioned here), solved by Cramer-free LU.
     let phi = to_mat(&cols);
@@ -178,25 +142,17 @@ fn combined_statistics_equal_stacked_data() {
 #[test]
 fn subset_statistics_equal_direct_statistics() {
     let n = 50;
-    let full = Basis {
-        fir: Some(FirLayout { n_ac: 2, n_c: 3 }),
-        nonlinear: vec![Nonlinear::Coulomb, Nonlinear::Velocity],
-    };
+    let full = Basis { fir: Some(FirLayout { n_ac: 2, n_c: 3 }), nonlinear: vec![Nonlinear::Coulomb, Nonlinear::Velocity] };
     let (cols, y) = random_problem(21, n, full.n_theta());
     let stats = Statistics::from_columns(&full, &cols, &y).unwrap();
-    let sub = Basis {
-        fir: Some(FirLayout { n_ac: 1, n_c: 2 }),
-        nonlinear: vec![Nonlinear::Velocity],
-    };
+    let sub = Basis { fir: Some(FirLayout { n_ac: 1, n_c: 2 }), nonlinear: vec![Nonlinear::Velocity] };
     // taps -1..=2 are full indices 1..=4; velocity is index 7.
     let sel: Vec<Vec<f64>> = [1, 2, 3, 4, 7].iter().map(|&j| cols[j].clone()).collect();
     let direct = Statistics::from_columns(&sub, &sel, &y).unwrap();
     let via = stats.subset(&sub).unwrap();
     let mut g = Lcg(4);
     let w = Mat::from_fn(5, 5, |_, _| g.next());
-    let a = Prepared::new(&direct)
-        .log_evidence(&w, false, 0.07)
-        .unwrap();
+    let a = Prepared::new(&direct).log_evidence(&w, false, 0.07).unwrap();
     let b = Prepared::new(&via).log_evidence(&w, false, 0.07).unwrap();
     assert!((a - b).abs() < 1e-10 * a.abs(), "{a} vs {b}");
 }
@@ -225,12 +181,5 @@ fn triangularise_reproduces_gram_matrix() {
             assert!((gram[(i, j)] - tt[(i, j)]).abs() < 1e-12 * (1.0 + gram[(i, j)].abs()));
         }
     }
-    let _ = PriorFactor::new(
-        Some(KernelFactor {
-            w: Mat::identity(2, 2),
-            upper_triangular: true,
-        }),
-        1.0,
-        1,
-    );
+    let _ = PriorFactor::new(Some(KernelFactor { w: Mat::identity(2, 2), upper_triangular: true }), 1.0, 1);
 }

@@ -7,10 +7,7 @@ use kilc::kernel::{build, FirLayout, KernelSpec};
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (self.0 >> 11) as f64 / (1u64 << 53) as f64
     }
     fn range(&mut self, a: f64, b: f64) -> f64 {
@@ -52,65 +49,27 @@ fn check_entries(k: &Mat<f64>, layout: FirLayout, f: impl Fn(i64, i64) -> f64) {
         for (c, &s) in ts.iter().enumerate() {
             let want = f(t, s);
             let got = k[(r, c)];
-            assert!(
-                (got - want).abs() <= 1e-13 * want.abs().max(1e-300),
-                "entry tau={t}, tau'={s}: got {got}, want {want}"
-            );
+            assert!((got - want).abs() <= 1e-13 * want.abs().max(1e-300), "entry tau={t}, tau'={s}: got {got}, want {want}");
         }
     }
 }
 
 fn tc(lc: f64, bc: f64, la: f64, ba: f64) -> KernelSpec {
-    KernelSpec::Tc {
-        lambda_c: lc,
-        beta_c: bc,
-        lambda_ac: la,
-        beta_ac: ba,
-    }
+    KernelSpec::Tc { lambda_c: lc, beta_c: bc, lambda_ac: la, beta_ac: ba }
 }
 fn dc(lc: f64, bc: f64, rc: f64, la: f64, ba: f64, ra: f64) -> KernelSpec {
-    KernelSpec::Dc {
-        lambda_c: lc,
-        beta_c: bc,
-        rho_c: rc,
-        lambda_ac: la,
-        beta_ac: ba,
-        rho_ac: ra,
-    }
+    KernelSpec::Dc { lambda_c: lc, beta_c: bc, rho_c: rc, lambda_ac: la, beta_ac: ba, rho_ac: ra }
 }
 fn ss(lc: f64, bc: f64, la: f64, ba: f64) -> KernelSpec {
-    KernelSpec::Ss {
-        lambda_c: lc,
-        beta_c: bc,
-        lambda_ac: la,
-        beta_ac: ba,
-    }
+    KernelSpec::Ss { lambda_c: lc, beta_c: bc, lambda_ac: la, beta_ac: ba }
 }
-fn obf(
-    c: &[[f64; 2]],
-    ac: &[[f64; 2]],
-    lambda: f64,
-    fc: Option<usize>,
-    fa: Option<usize>,
-    decay: Option<f64>,
-) -> KernelSpec {
-    KernelSpec::Obf {
-        causal_poles: c.to_vec(),
-        anticausal_poles: ac.to_vec(),
-        lambda,
-        functions_c: fc,
-        functions_ac: fa,
-        decay,
-    }
+fn obf(c: &[[f64; 2]], ac: &[[f64; 2]], lambda: f64, fc: Option<usize>, fa: Option<usize>, decay: Option<f64>) -> KernelSpec {
+    KernelSpec::Obf { causal_poles: c.to_vec(), anticausal_poles: ac.to_vec(), lambda, functions_c: fc, functions_ac: fa, decay }
 }
 
 #[test]
 fn tc_entries() {
-    for &(lc, bc, la, ba) in &[
-        (1.0, 0.5, 2.0, 0.8),
-        (3e4, 0.95, 0.1, 0.2),
-        (1e-3, 0.01, 7.0, 0.99),
-    ] {
+    for &(lc, bc, la, ba) in &[(1.0, 0.5, 2.0, 0.8), (3e4, 0.95, 0.1, 0.2), (1e-3, 0.01, 7.0, 0.99)] {
         let k = build(&tc(lc, bc, la, ba), L).unwrap().matrix();
         check_entries(&k, L, |t, s| {
             if t >= 0 && s >= 0 {
@@ -126,11 +85,7 @@ fn tc_entries() {
 
 #[test]
 fn dc_entries() {
-    for &(lc, bc, rc, la, ba, ra) in &[
-        (1.0, 0.5, 0.3, 2.0, 0.8, -0.6),
-        (3e4, 0.95, -0.9, 0.1, 0.2, 0.0),
-        (0.5, 0.7, 0.99, 4.0, 0.3, 0.5),
-    ] {
+    for &(lc, bc, rc, la, ba, ra) in &[(1.0, 0.5, 0.3, 2.0, 0.8, -0.6), (3e4, 0.95, -0.9, 0.1, 0.2, 0.0), (0.5, 0.7, 0.99, 4.0, 0.3, 0.5)] {
         let k = build(&dc(lc, bc, rc, la, ba, ra), L).unwrap().matrix();
         check_entries(&k, L, |t, s| {
             if t >= 0 && s >= 0 {
@@ -185,12 +140,7 @@ fn assert_upper(w: &Mat<f64>) {
 
 #[test]
 fn triangular_factors_reproduce_matrix() {
-    let layouts = [
-        L,
-        FirLayout { n_ac: 0, n_c: 6 },
-        FirLayout { n_ac: 5, n_c: 0 },
-        FirLayout { n_ac: 20, n_c: 30 },
-    ];
+    let layouts = [L, FirLayout { n_ac: 0, n_c: 6 }, FirLayout { n_ac: 5, n_c: 0 }, FirLayout { n_ac: 20, n_c: 30 }];
     let specs = [
         tc(1.0, 0.5, 2.0, 0.8),
         tc(1e10, 0.97, 1e-3, 0.3),
@@ -227,10 +177,7 @@ fn tc_is_dc_with_sqrt_beta() {
 #[test]
 fn tiny_beta_no_nan() {
     let layout = FirLayout { n_ac: 50, n_c: 80 };
-    for spec in [
-        tc(1e10, 1e-300, 1e-20, 1e-200),
-        dc(1e10, 1e-300, 0.5, 1.0, 1e-250, -0.99),
-    ] {
+    for spec in [tc(1e10, 1e-300, 1e-20, 1e-200), dc(1e10, 1e-300, 0.5, 1.0, 1e-250, -0.99)] {
         let k = build(&spec, layout).unwrap();
         let f = k.factor().unwrap();
         for j in 0..f.w.ncols() {
@@ -247,10 +194,7 @@ fn ss_non_positive_definite_is_reported() {
     // beta tiny: entries underflow, the matrix is singular.
     let k = build(&ss(1.0, 1e-200, 1.0, 0.5), FirLayout { n_ac: 2, n_c: 5 }).unwrap();
     let err = k.factor().unwrap_err().to_string();
-    assert!(
-        err.contains("ss kernel factor") && err.contains("tau ="),
-        "{err}"
-    );
+    assert!(err.contains("ss kernel factor") && err.contains("tau ="), "{err}");
 }
 
 // ---------- OBF ----------
@@ -260,10 +204,7 @@ fn ss_non_positive_definite_is_reported() {
 fn tm_by_division(poles: &[c64], k: usize, n: usize) -> Vec<c64> {
     let seq: Vec<c64> = (0..=k).map(|j| poles[j % poles.len()]).collect();
     let xk = seq[k];
-    let mut num = vec![
-        c64::new(0.0, 0.0),
-        c64::new((1.0 - xk.norm_sqr()).sqrt(), 0.0),
-    ];
+    let mut num = vec![c64::new(0.0, 0.0), c64::new((1.0 - xk.norm_sqr()).sqrt(), 0.0)];
     let mut den = vec![c64::new(1.0, 0.0)];
     let mul = |p: &Vec<c64>, a0: c64, a1: c64| {
         let mut r = vec![c64::new(0.0, 0.0); p.len() + 1];
@@ -281,11 +222,7 @@ fn tm_by_division(poles: &[c64], k: usize, n: usize) -> Vec<c64> {
     }
     let mut h = vec![c64::new(0.0, 0.0); n + 1];
     for t in 0..=n {
-        let mut v = if t < num.len() {
-            num[t]
-        } else {
-            c64::new(0.0, 0.0)
-        };
+        let mut v = if t < num.len() { num[t] } else { c64::new(0.0, 0.0) };
         for j in 1..den.len().min(t + 1) {
             v -= den[j] * h[t - j];
         }
@@ -324,12 +261,7 @@ fn tm_single_and_two_poles_closed_form() {
 
 #[test]
 fn tm_matches_long_division() {
-    let poles = [
-        c64::new(0.9, 0.0),
-        c64::new(0.3, 0.6),
-        c64::new(0.3, -0.6),
-        c64::new(-0.5, 0.0),
-    ];
+    let poles = [c64::new(0.9, 0.0), c64::new(0.3, 0.6), c64::new(0.3, -0.6), c64::new(-0.5, 0.0)];
     let f = takenaka_malmquist(&poles, 9, 60);
     assert_eq!(f.len(), 9);
     for (k, fk) in f.iter().enumerate() {
@@ -352,12 +284,7 @@ fn check_orthonormal(cols: &[Vec<f64>], tol: f64) {
 
 #[test]
 fn tm_complex_orthonormal() {
-    let poles = [
-        c64::new(0.9, 0.0),
-        c64::new(0.3, 0.6),
-        c64::new(0.3, -0.6),
-        c64::new(-0.5, 0.0),
-    ];
+    let poles = [c64::new(0.9, 0.0), c64::new(0.3, 0.6), c64::new(0.3, -0.6), c64::new(-0.5, 0.0)];
     let f = takenaka_malmquist(&poles, 12, 400);
     for i in 0..12 {
         for j in 0..12 {
@@ -368,57 +295,31 @@ fn tm_complex_orthonormal() {
     }
 }
 
-const POLES_MIX: [[f64; 2]; 5] = [
-    [0.9, 0.0],
-    [0.5, 0.7],
-    [-0.2, 0.0],
-    [0.5, -0.7],
-    [-0.85, 0.0],
-];
+const POLES_MIX: [[f64; 2]; 5] = [[0.9, 0.0], [0.5, 0.7], [-0.2, 0.0], [0.5, -0.7], [-0.85, 0.0]];
 
 #[test]
 fn obf_real_functions_orthonormal_causal_and_anticausal() {
     // causal side only, 400 taps, three cycles (repeated poles)
-    let k = build(
-        &obf(&POLES_MIX, &[], 1.0, Some(15), None, None),
-        FirLayout { n_ac: 0, n_c: 400 },
-    )
-    .unwrap();
+    let k = build(&obf(&POLES_MIX, &[], 1.0, Some(15), None, None), FirLayout { n_ac: 0, n_c: 400 }).unwrap();
     let w = k.factor().unwrap().w;
     assert_eq!(w.ncols(), 15);
-    let cols: Vec<Vec<f64>> = (0..15)
-        .map(|j| (0..w.nrows()).map(|i| w[(i, j)]).collect())
-        .collect();
+    let cols: Vec<Vec<f64>> = (0..15).map(|j| (0..w.nrows()).map(|i| w[(i, j)]).collect()).collect();
     for c in &cols {
         assert_eq!(c[0], 0.0, "causal function at tau = 0");
     }
     check_orthonormal(&cols, 1e-10);
     // anti-causal side only
-    let k = build(
-        &obf(&[], &POLES_MIX, 1.0, None, Some(10), None),
-        FirLayout { n_ac: 400, n_c: 0 },
-    )
-    .unwrap();
+    let k = build(&obf(&[], &POLES_MIX, 1.0, None, Some(10), None), FirLayout { n_ac: 400, n_c: 0 }).unwrap();
     let w = k.factor().unwrap().w;
     assert_eq!(w.ncols(), 10);
-    let cols: Vec<Vec<f64>> = (0..10)
-        .map(|j| (0..w.nrows()).map(|i| w[(i, j)]).collect())
-        .collect();
+    let cols: Vec<Vec<f64>> = (0..10).map(|j| (0..w.nrows()).map(|i| w[(i, j)]).collect()).collect();
     check_orthonormal(&cols, 1e-10);
 }
 
 /// Independent OBF kernel: TM functions by long division, pole lists already in
 /// group order (pairs adjacent), weights lambda decay^k with a pair's second
 /// function taking the first's weight.
-fn obf_reference(
-    layout: FirLayout,
-    c: &[[f64; 2]],
-    ac: &[[f64; 2]],
-    lambda: f64,
-    fc: usize,
-    fa: usize,
-    decay: f64,
-) -> Mat<f64> {
+fn obf_reference(layout: FirLayout, c: &[[f64; 2]], ac: &[[f64; 2]], lambda: f64, fc: usize, fa: usize, decay: f64) -> Mat<f64> {
     let n = layout.n_taps();
     let mut k = Mat::<f64>::zeros(n, n);
     for (poles, count, causal) in [(c, fc, true), (ac, fa, false)] {
@@ -430,11 +331,7 @@ fn obf_reference(
         for f in 0..count {
             let h = tm_by_division(&pl, f, len);
             let p = poles[f % poles.len()];
-            let prev = if f % poles.len() > 0 {
-                poles[f % poles.len() - 1]
-            } else {
-                [0.0, 0.0]
-            };
+            let prev = if f % poles.len() > 0 { poles[f % poles.len() - 1] } else { [0.0, 0.0] };
             let second = p[1] < 0.0 && prev[0] == p[0] && prev[1] == -p[1];
             let e = if second { f - 1 } else { f };
             let w = lambda * decay.powi(e as i32);
@@ -464,11 +361,7 @@ fn obf_matrix_and_factor_against_reference() {
         let k = build(&spec, layout).unwrap();
         let want = obf_reference(layout, &c, &ac, lambda, fc, fa, decay);
         let m = k.matrix();
-        assert!(
-            rel_diff(&m, &want) < 1e-12,
-            "matrix {spec:?}: {}",
-            rel_diff(&m, &want)
-        );
+        assert!(rel_diff(&m, &want) < 1e-12, "matrix {spec:?}: {}", rel_diff(&m, &want));
         let f = k.factor().unwrap();
         assert!(!f.upper_triangular);
         assert_eq!(f.w.ncols(), fc + fa);
@@ -480,48 +373,16 @@ fn obf_matrix_and_factor_against_reference() {
 fn obf_pair_order_in_list_does_not_matter_for_full_cycles() {
     // Conjugates listed apart and in reverse order: same span and, with decay 1, same kernel.
     let layout = FirLayout { n_ac: 4, n_c: 10 };
-    let a = build(
-        &obf(
-            &[[0.3, -0.5], [0.6, 0.0], [0.3, 0.5]],
-            &[],
-            2.0,
-            None,
-            None,
-            None,
-        ),
-        layout,
-    )
-    .unwrap();
-    let b = build(
-        &obf(
-            &[[0.6, 0.0], [0.3, 0.5], [0.3, -0.5]],
-            &[],
-            2.0,
-            None,
-            None,
-            None,
-        ),
-        layout,
-    )
-    .unwrap();
+    let a = build(&obf(&[[0.3, -0.5], [0.6, 0.0], [0.3, 0.5]], &[], 2.0, None, None, None), layout).unwrap();
+    let b = build(&obf(&[[0.6, 0.0], [0.3, 0.5], [0.3, -0.5]], &[], 2.0, None, None, None), layout).unwrap();
     assert!(rel_diff(&a.matrix(), &b.matrix()) < 1e-12);
     assert!(rel_diff(&wwt(&a.factor().unwrap().w), &b.matrix()) < 1e-12);
 }
 
 #[test]
 fn obf_printer_poles_and_empty_sides() {
-    let layout = FirLayout {
-        n_ac: 100,
-        n_c: 100,
-    };
-    let spec = obf(
-        &[[0.141, 0.0], [-0.0905, 0.0]],
-        &[[1.0 / -29.8, 0.0], [1.0 / -1.46, 0.0]],
-        1.0,
-        None,
-        None,
-        None,
-    );
+    let layout = FirLayout { n_ac: 100, n_c: 100 };
+    let spec = obf(&[[0.141, 0.0], [-0.0905, 0.0]], &[[1.0 / -29.8, 0.0], [1.0 / -1.46, 0.0]], 1.0, None, None, None);
     let k = build(&spec, layout).unwrap();
     let f = k.factor().unwrap();
     assert_eq!(f.w.ncols(), 4);
@@ -531,11 +392,7 @@ fn obf_printer_poles_and_empty_sides() {
     assert_eq!(k.factor().unwrap().w.ncols(), 0);
     assert_eq!(max_abs(&k.matrix()), 0.0);
     // zero functions on one side
-    let k = build(
-        &obf(&[[0.5, 0.0]], &[[0.5, 0.0]], 1.0, Some(0), None, None),
-        L,
-    )
-    .unwrap();
+    let k = build(&obf(&[[0.5, 0.0]], &[[0.5, 0.0]], 1.0, Some(0), None, None), L).unwrap();
     assert_eq!(k.factor().unwrap().w.ncols(), 1);
 }
 
@@ -546,35 +403,14 @@ fn random_kernels_symmetric_psd() {
     for _ in 0..40 {
         let lam = |g: &mut Lcg| 10f64.powf(g.range(-3.0, 3.0));
         let specs = vec![
-            tc(
-                lam(&mut g),
-                g.range(0.01, 0.99),
-                lam(&mut g),
-                g.range(0.01, 0.99),
-            ),
-            dc(
-                lam(&mut g),
-                g.range(0.01, 0.99),
-                g.range(-0.99, 0.99),
-                lam(&mut g),
-                g.range(0.01, 0.99),
-                g.range(-0.99, 0.99),
-            ),
-            ss(
-                lam(&mut g),
-                g.range(0.3, 0.95),
-                lam(&mut g),
-                g.range(0.3, 0.95),
-            ),
+            tc(lam(&mut g), g.range(0.01, 0.99), lam(&mut g), g.range(0.01, 0.99)),
+            dc(lam(&mut g), g.range(0.01, 0.99), g.range(-0.99, 0.99), lam(&mut g), g.range(0.01, 0.99), g.range(-0.99, 0.99)),
+            ss(lam(&mut g), g.range(0.3, 0.95), lam(&mut g), g.range(0.3, 0.95)),
             {
                 let r = g.range(0.0, 0.9);
                 let a = g.range(0.1, 3.0);
                 obf(
-                    &[
-                        [g.range(-0.9, 0.9), 0.0],
-                        [r * a.cos(), r * a.sin()],
-                        [r * a.cos(), -r * a.sin()],
-                    ],
+                    &[[g.range(-0.9, 0.9), 0.0], [r * a.cos(), r * a.sin()], [r * a.cos(), -r * a.sin()]],
                     &[[g.range(-0.9, 0.9), 0.0]],
                     lam(&mut g),
                     Some(6),
@@ -582,19 +418,14 @@ fn random_kernels_symmetric_psd() {
                     Some(g.range(0.1, 1.0)),
                 )
             },
-            KernelSpec::Identity {
-                lambda: lam(&mut g),
-            },
+            KernelSpec::Identity { lambda: lam(&mut g) },
         ];
         for spec in &specs {
             let k = build(spec, layout).unwrap();
             let m = k.matrix();
             for i in 0..m.nrows() {
                 for j in 0..m.ncols() {
-                    assert!(
-                        (m[(i, j)] - m[(j, i)]).abs() <= 1e-14 * max_abs(&m),
-                        "{spec:?} not symmetric"
-                    );
+                    assert!((m[(i, j)] - m[(j, i)]).abs() <= 1e-14 * max_abs(&m), "{spec:?} not symmetric");
                 }
             }
             let ev = m.self_adjoint_eigenvalues(Side::Lower).unwrap();
@@ -628,42 +459,15 @@ fn validation_errors_name_the_field() {
         (ss(1.0, 0.0, 1.0, 0.5), "kernel.beta_c"),
         (ss(1.0, 0.5, f64::NAN, 0.5), "kernel.lambda_ac"),
         (KernelSpec::Identity { lambda: -2.0 }, "kernel.lambda"),
-        (
-            obf(&[[0.5, 0.0]], &[], 0.0, None, None, None),
-            "kernel.lambda",
-        ),
-        (
-            obf(&[[0.5, 0.0]], &[], 1.0, None, None, Some(0.0)),
-            "kernel.decay",
-        ),
-        (
-            obf(&[[0.5, 0.0]], &[], 1.0, None, None, Some(1.5)),
-            "kernel.decay",
-        ),
-        (
-            obf(&[[0.5, 0.0], [1.0, 0.0]], &[], 1.0, None, None, None),
-            "kernel.causal_poles[1]",
-        ),
-        (
-            obf(&[], &[[0.8, 0.8]], 1.0, None, None, None),
-            "kernel.anticausal_poles[0]",
-        ),
-        (
-            obf(&[[0.1, 0.3], [0.1, 0.2]], &[], 1.0, None, None, None),
-            "kernel.causal_poles[0]",
-        ),
-        (
-            obf(&[], &[[0.0, 0.0], [0.1, -0.3]], 1.0, None, None, None),
-            "kernel.anticausal_poles[1]",
-        ),
-        (
-            obf(&[[0.1, 0.3], [0.1, -0.3]], &[], 1.0, Some(3), None, None),
-            "kernel.functions_c",
-        ),
-        (
-            obf(&[], &[[0.1, 0.3], [0.1, -0.3]], 1.0, None, Some(1), None),
-            "kernel.functions_ac",
-        ),
+        (obf(&[[0.5, 0.0]], &[], 0.0, None, None, None), "kernel.lambda"),
+        (obf(&[[0.5, 0.0]], &[], 1.0, None, None, Some(0.0)), "kernel.decay"),
+        (obf(&[[0.5, 0.0]], &[], 1.0, None, None, Some(1.5)), "kernel.decay"),
+        (obf(&[[0.5, 0.0], [1.0, 0.0]], &[], 1.0, None, None, None), "kernel.causal_poles[1]"),
+        (obf(&[], &[[0.8, 0.8]], 1.0, None, None, None), "kernel.anticausal_poles[0]"),
+        (obf(&[[0.1, 0.3], [0.1, 0.2]], &[], 1.0, None, None, None), "kernel.causal_poles[0]"),
+        (obf(&[], &[[0.0, 0.0], [0.1, -0.3]], 1.0, None, None, None), "kernel.anticausal_poles[1]"),
+        (obf(&[[0.1, 0.3], [0.1, -0.3]], &[], 1.0, Some(3), None, None), "kernel.functions_c"),
+        (obf(&[], &[[0.1, 0.3], [0.1, -0.3]], 1.0, None, Some(1), None), "kernel.functions_ac"),
     ];
     for (spec, field) in cases {
         let e = err_of(spec.clone());
@@ -684,11 +488,7 @@ fn factor_at(template: &KernelSpec, values: &[f64], layout: FirLayout) -> Mat<f6
 fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
     let (f, ders) = factor_derivatives(spec, layout).unwrap();
     let w = build(spec, layout).unwrap().factor().unwrap().w;
-    assert_eq!(
-        rel_diff(&f.w, &w),
-        0.0,
-        "factor_derivatives returns a different W"
-    );
+    assert_eq!(rel_diff(&f.w, &w), 0.0, "factor_derivatives returns a different W");
     let coords = to_unconstrained(spec);
     let names: Vec<&str> = coords.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, expect);
@@ -702,8 +502,7 @@ fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
         let (mut vp, mut vm) = (v0.clone(), v0.clone());
         vp[i] += h;
         vm[i] -= h;
-        let fd = (factor_at(spec, &vp, layout) - factor_at(spec, &vm, layout))
-            * faer::Scale(1.0 / (2.0 * h));
+        let fd = (factor_at(spec, &vp, layout) - factor_at(spec, &vm, layout)) * faer::Scale(1.0 / (2.0 * h));
         let scale = max_abs(&d.dw) + 1e-8 * max_abs(&w);
         let err = max_abs(&(&fd - &d.dw)) / scale;
         assert!(err < 1e-6, "{spec:?}: d/d{}: rel err {err}", d.name);
@@ -714,42 +513,14 @@ fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
 #[test]
 fn gradients_tc_dc_ss_identity() {
     let layout = FirLayout { n_ac: 4, n_c: 6 };
-    let tc_names = [
-        "log_lambda_c",
-        "logit_beta_c",
-        "log_lambda_ac",
-        "logit_beta_ac",
-    ];
+    let tc_names = ["log_lambda_c", "logit_beta_c", "log_lambda_ac", "logit_beta_ac"];
     check_gradient(&tc(2.0, 0.7, 0.5, 0.4), layout, &tc_names);
-    check_gradient(
-        &tc(1e6, 0.95, 3.0, 0.05),
-        FirLayout { n_ac: 10, n_c: 25 },
-        &tc_names,
-    );
-    let dc_names = [
-        "log_lambda_c",
-        "logit_beta_c",
-        "atanh_rho_c",
-        "log_lambda_ac",
-        "logit_beta_ac",
-        "atanh_rho_ac",
-    ];
+    check_gradient(&tc(1e6, 0.95, 3.0, 0.05), FirLayout { n_ac: 10, n_c: 25 }, &tc_names);
+    let dc_names = ["log_lambda_c", "logit_beta_c", "atanh_rho_c", "log_lambda_ac", "logit_beta_ac", "atanh_rho_ac"];
     check_gradient(&dc(2.0, 0.7, 0.3, 0.5, 0.4, -0.6), layout, &dc_names);
-    check_gradient(
-        &dc(1.0, 0.9, 0.0, 4.0, 0.2, 0.95),
-        FirLayout { n_ac: 8, n_c: 12 },
-        &dc_names,
-    );
-    check_gradient(
-        &ss(2.0, 0.7, 0.5, 0.6),
-        FirLayout { n_ac: 3, n_c: 4 },
-        &tc_names,
-    );
-    check_gradient(
-        &KernelSpec::Identity { lambda: 3.0 },
-        layout,
-        &["log_lambda"],
-    );
+    check_gradient(&dc(1.0, 0.9, 0.0, 4.0, 0.2, 0.95), FirLayout { n_ac: 8, n_c: 12 }, &dc_names);
+    check_gradient(&ss(2.0, 0.7, 0.5, 0.6), FirLayout { n_ac: 3, n_c: 4 }, &tc_names);
+    check_gradient(&KernelSpec::Identity { lambda: 3.0 }, layout, &["log_lambda"]);
 }
 
 #[test]
@@ -779,25 +550,8 @@ fn gradients_obf() {
         ],
     );
     // default decay (1) is held fixed; repeated listed poles get their own coordinates
-    let spec = obf(
-        &[[0.141, 0.0], [-0.0905, 0.0], [0.141, 0.0]],
-        &[[1.0 / -29.8, 0.0]],
-        1.0,
-        None,
-        Some(3),
-        None,
-    );
-    check_gradient(
-        &spec,
-        FirLayout { n_ac: 6, n_c: 9 },
-        &[
-            "log_lambda",
-            "obf_c0_atanh",
-            "obf_c1_atanh",
-            "obf_c2_atanh",
-            "obf_ac0_atanh",
-        ],
-    );
+    let spec = obf(&[[0.141, 0.0], [-0.0905, 0.0], [0.141, 0.0]], &[[1.0 / -29.8, 0.0]], 1.0, None, Some(3), None);
+    check_gradient(&spec, FirLayout { n_ac: 6, n_c: 9 }, &["log_lambda", "obf_c0_atanh", "obf_c1_atanh", "obf_c2_atanh", "obf_ac0_atanh"]);
 }
 
 #[test]
@@ -807,14 +561,7 @@ fn unconstrained_round_trip_and_errors() {
         dc(2.0, 0.7, -0.3, 0.5, 0.4, 0.6),
         ss(2.0, 0.7, 0.5, 0.6),
         KernelSpec::Identity { lambda: 1e-9 },
-        obf(
-            &[[0.3, -0.5], [0.6, 0.0], [0.3, 0.5]],
-            &[[-0.2, 0.0]],
-            2.0,
-            None,
-            None,
-            Some(0.5),
-        ),
+        obf(&[[0.3, -0.5], [0.6, 0.0], [0.3, 0.5]], &[[-0.2, 0.0]], 2.0, None, None, Some(0.5)),
     ];
     for spec in &specs {
         let v: Vec<f64> = to_unconstrained(spec).into_iter().map(|(_, x)| x).collect();
@@ -837,31 +584,20 @@ fn unconstrained_round_trip_and_errors() {
         };
         for k in a.keys() {
             for (x, y) in flat(&a[k]).iter().zip(flat(&b[k])) {
-                assert!(
-                    (x - y).abs() <= 1e-12 * x.abs().max(1.0),
-                    "{spec:?} field {k}: {x} vs {y}"
-                );
+                assert!((x - y).abs() <= 1e-12 * x.abs().max(1.0), "{spec:?} field {k}: {x} vs {y}");
             }
         }
     }
     let t = tc(2.0, 0.7, 0.5, 0.4);
     assert!(from_unconstrained(&t, &[0.0, 0.0]).is_err());
-    let e = from_unconstrained(&t, &[0.0, f64::NAN, 0.0, 0.0])
-        .unwrap_err()
-        .to_string();
+    let e = from_unconstrained(&t, &[0.0, f64::NAN, 0.0, 0.0]).unwrap_err().to_string();
     assert!(e.starts_with("kernel.logit_beta_c"), "{e}");
     // values whose image rounds onto the boundary are rejected
-    let e = from_unconstrained(&t, &[0.0, 50.0, 0.0, 0.0])
-        .unwrap_err()
-        .to_string();
+    let e = from_unconstrained(&t, &[0.0, 50.0, 0.0, 0.0]).unwrap_err().to_string();
     assert!(e.starts_with("kernel.beta_c"), "{e}");
     let o = obf(&[[0.5, 0.0]], &[], 1.0, None, None, Some(0.5));
-    let e = from_unconstrained(&o, &[0.0, -800.0, 0.0])
-        .unwrap_err()
-        .to_string();
+    let e = from_unconstrained(&o, &[0.0, -800.0, 0.0]).unwrap_err().to_string();
     assert!(e.starts_with("kernel.decay"), "{e}");
-    let e = from_unconstrained(&o, &[0.0, 0.0, 40.0])
-        .unwrap_err()
-        .to_string();
+    let e = from_unconstrained(&o, &[0.0, 0.0, 40.0]).unwrap_err().to_string();
     assert!(e.starts_with("kernel.causal_poles[0]"), "{e}");
 }

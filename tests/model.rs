@@ -21,10 +21,7 @@ struct Dd {
 fn two_sum(a: f64, b: f64) -> Dd {
     let s = a + b;
     let bb = s - a;
-    Dd {
-        hi: s,
-        lo: (a - (s - bb)) + (b - bb),
-    }
+    Dd { hi: s, lo: (a - (s - bb)) + (b - bb) }
 }
 
 impl Dd {
@@ -38,10 +35,7 @@ impl Dd {
         two_sum(u.hi, u.lo + t.lo)
     }
     fn neg(self) -> Dd {
-        Dd {
-            hi: -self.hi,
-            lo: -self.lo,
-        }
+        Dd { hi: -self.hi, lo: -self.lo }
     }
     fn sub(self, o: Dd) -> Dd {
         self.add(o.neg())
@@ -139,14 +133,8 @@ fn printer_polys(controller_gain: f64) -> (Vec<Dd>, Vec<Dd>, Vec<Dd>) {
         dp = dd_mul(&dp, &[Dd::new(1.0), Dd::new(-p)]);
     }
     let (s, w) = (Dd::new(PAIR.0), Dd::new(PAIR.1));
-    dp = dd_mul(
-        &dp,
-        &[Dd::new(1.0), s.mul(Dd::new(-2.0)), s.mul(s).add(w.mul(w))],
-    );
-    let nc: Vec<Dd> = C_NUM
-        .iter()
-        .map(|&c| Dd::new(c).mul(Dd::new(controller_gain)))
-        .collect();
+    dp = dd_mul(&dp, &[Dd::new(1.0), s.mul(Dd::new(-2.0)), s.mul(s).add(w.mul(w))]);
+    let nc: Vec<Dd> = C_NUM.iter().map(|&c| Dd::new(c).mul(Dd::new(controller_gain))).collect();
     let dc = dd_vec(&C_DEN);
     let num_sp = dd_mul(&np, &dc);
     let num_s = dd_mul(&dp, &dc);
@@ -212,18 +200,13 @@ fn printer_file_matches_the_paper_data() {
     let poles = m.controller.poles();
     assert_eq!(poles.len(), 2);
     for p in &poles {
-        assert!(
-            (p.re - 0.825).abs() < 1e-12 && (p.im.abs() - im).abs() < 1e-12,
-            "{poles:?}"
-        );
+        assert!((p.re - 0.825).abs() < 1e-12 && (p.im.abs() - im).abs() < 1e-12, "{poles:?}");
     }
     assert!((poles[0].im + poles[1].im).abs() < 1e-12);
     // Controller zeros: 109 z^2 + 4.28 z - 104.
     let disc = 4.28f64 * 4.28 + 4.0 * 109.0 * 104.0;
     for z in m.controller.zeros() {
-        let ok = [(-4.28 - disc.sqrt()) / 218.0, (-4.28 + disc.sqrt()) / 218.0]
-            .iter()
-            .any(|r| (z.re - r).abs() < 1e-12);
+        let ok = [(-4.28 - disc.sqrt()) / 218.0, (-4.28 + disc.sqrt()) / 218.0].iter().any(|r| (z.re - r).abs() < 1e-12);
         assert!(ok && z.im.abs() < 1e-12, "{z:?}");
     }
     // Plant zeros and gain round-trip.
@@ -240,10 +223,7 @@ fn printer_closed_loop_poles_and_stability() {
     assert_eq!(poles.len(), 9);
     // DESIGN.md section 6 (independent implementation): 0.99869 +- 0.01299j, |p| = 0.99878.
     for target in [c64::new(0.99869, 0.01299), c64::new(0.99869, -0.01299)] {
-        let best = poles
-            .iter()
-            .map(|p| (p - target).norm())
-            .fold(f64::INFINITY, f64::min);
+        let best = poles.iter().map(|p| (p - target).norm()).fold(f64::INFINITY, f64::min);
         assert!(best < 1e-5, "no pole near {target:?}: {poles:?}");
     }
     let max_mod = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
@@ -255,51 +235,29 @@ fn printer_closed_loop_poles_and_stability() {
     assert!((sum + a[1]).abs() < 1e-10, "sum {sum} vs {}", -a[1]);
     assert!(cl.is_stable());
     assert!(cl.ensure_stable("printer").is_ok());
-    assert!(
-        schur_cohn_stable(&den),
-        "Schur-Cohn disagrees with the nominal loop"
-    );
+    assert!(schur_cohn_stable(&den), "Schur-Cohn disagrees with the nominal loop");
 }
 
 #[test]
 fn destabilised_loop_is_reported_unstable() {
     let m = printer();
-    let hot = Model {
-        controller: m.controller.scaled(100.0),
-        ..m.clone()
-    };
+    let hot = Model { controller: m.controller.scaled(100.0), ..m.clone() };
     // Independent argument: Schur-Cohn on the expanded polynomial Dp Dc + 100 Np Nc.
     let (_, _, den) = printer_polys(100.0);
     assert!(!schur_cohn_stable(&den));
     let cl = hot.closed_loop();
     assert!(!cl.is_stable());
     match cl.ensure_stable("hot.toml") {
-        Err(KilcError::Unstable {
-            origin,
-            modulus,
-            count,
-            total,
-            worst,
-        }) => {
+        Err(KilcError::Unstable { origin, modulus, count, total, worst }) => {
             assert_eq!(origin, "hot.toml");
-            assert!(
-                modulus >= 1.0 && count >= 1 && total == 9,
-                "{modulus} {count} {total}"
-            );
+            assert!(modulus >= 1.0 && count >= 1 && total == 9, "{modulus} {count} {total}");
             assert!(worst.ends_with('j'), "{worst}");
         }
         other => panic!("expected Unstable, got {other:?}"),
     }
     // The message is one line.
-    let msg = cl
-        .ensure_stable("hot.toml")
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
-    assert!(
-        msg.starts_with("hot.toml: closed loop is unstable") && !msg.contains('\n'),
-        "{msg}"
-    );
+    let msg = cl.ensure_stable("hot.toml").err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(msg.starts_with("hot.toml: closed loop is unstable") && !msg.contains('\n'), "{msg}");
 }
 
 #[test]
@@ -335,9 +293,7 @@ fn apply_sp_equals_dense_toeplitz_product() {
     let mut rng = Rng::new(7);
     let u: Vec<f64> = (0..n).map(|_| rng.normal()).collect();
     let j = cl.dense_sp(n);
-    let dense: Vec<f64> = (0..n)
-        .map(|i| (0..n).map(|k| j[(i, k)] * u[k]).sum())
-        .collect();
+    let dense: Vec<f64> = (0..n).map(|i| (0..n).map(|k| j[(i, k)] * u[k]).sum()).collect();
     // The Toeplitz structure itself, from the impulse response.
     let h = cl.impulse_sp(n);
     assert_eq!(j[(n - 1, 0)], h[n - 1]);
@@ -357,17 +313,9 @@ fn apply_sp_equals_dense_toeplitz_product() {
 fn printer_reference() -> Vec<f64> {
     let segs = vec![
         Segment::Rest { duration: 0.1 },
-        Segment::Move {
-            distance: 0.3,
-            duration: 0.4,
-            profile: Profile::Cubic,
-        },
+        Segment::Move { distance: 0.3, duration: 0.4, profile: Profile::Cubic },
         Segment::Rest { duration: 0.2 },
-        Segment::Move {
-            distance: -0.3,
-            duration: 0.4,
-            profile: Profile::Cubic,
-        },
+        Segment::Move { distance: -0.3, duration: 0.4, profile: Profile::Cubic },
         Segment::Rest { duration: 0.1 },
     ];
     match build(&segs, 1e-3) {
@@ -398,21 +346,14 @@ fn linear_simulation_matches_lifted_error_model() {
 
     // Noise: e - e_linear = -S v with v drawn from the same seed, one normal per sample.
     let sigma = 1e-5;
-    let settings = TrialSettings {
-        noise_std: sigma,
-        ..TrialSettings::linear()
-    };
+    let settings = TrialSettings { noise_std: sigma, ..TrialSettings::linear() };
     let noisy = simulate_trial(&m, &r, &f, &settings, &mut Rng::new(42));
     let mut rng = Rng::new(42);
     let v: Vec<f64> = (0..n).map(|_| sigma * rng.normal()).collect();
     let sv = cl.apply_s(&v);
     let diff: Vec<f64> = noisy.e.iter().zip(&sim.e).map(|(a, b)| a - b).collect();
     let minus_sv: Vec<f64> = sv.iter().map(|x| -x).collect();
-    assert!(
-        rel_err(&diff, &minus_sv) < 1e-8,
-        "{:e}",
-        rel_err(&diff, &minus_sv)
-    );
+    assert!(rel_err(&diff, &minus_sv) < 1e-8, "{:e}", rel_err(&diff, &minus_sv));
     // Measured minus true output is the noise itself.
     for t in 0..n {
         let meas = r[t] - noisy.e[t];
@@ -448,10 +389,7 @@ fn nonlinear_effects() {
     let zero = vec![0.0; n];
     // Quantisation: the measured output is a multiple of q within q/2 of the truth.
     let q = 0.0254 / 600.0;
-    let s = TrialSettings {
-        quantisation: Some(q),
-        ..TrialSettings::linear()
-    };
+    let s = TrialSettings { quantisation: Some(q), ..TrialSettings::linear() };
     let sim = simulate_trial(&m, &r, &zero, &s, &mut Rng::new(1));
     for t in 0..n {
         let meas = r[t] - sim.e[t];
@@ -460,21 +398,12 @@ fn nonlinear_effects() {
         assert!((meas - sim.y[t]).abs() <= 0.5 * q * (1.0 + 1e-9));
     }
     // Saturation bounds the applied input.
-    let s = TrialSettings {
-        saturation: Some(2.5),
-        ..TrialSettings::linear()
-    };
+    let s = TrialSettings { saturation: Some(2.5), ..TrialSettings::linear() };
     let sim = simulate_trial(&m, &r, &zero, &s, &mut Rng::new(1));
     assert!(sim.u.iter().all(|u| u.abs() <= 2.5));
-    assert!(
-        sim.u.iter().any(|u| u.abs() == 2.5),
-        "the printer move saturates at 2.5 V"
-    );
+    assert!(sim.u.iter().any(|u| u.abs() == 2.5), "the printer move saturates at 2.5 V");
     // Friction at rest does nothing (sign(0) = 0): nothing moves.
-    let s = TrialSettings {
-        coulomb: 0.3,
-        ..TrialSettings::linear()
-    };
+    let s = TrialSettings { coulomb: 0.3, ..TrialSettings::linear() };
     let sim = simulate_trial(&m, &zero, &zero, &s, &mut Rng::new(1));
     assert!(sim.e.iter().chain(&sim.y).all(|&x| x == 0.0));
     // Friction opposes motion: a positive constant force moves the axis less than without friction.
@@ -497,20 +426,13 @@ fn transfer_function_validation() {
     assert_eq!(tf.relative_degree(), 1);
     assert_eq!(tf.den(), vec![1.0, -0.5]);
     // 1/(z - 0.5): impulse 0, 1, 0.5, 0.25
-    assert_eq!(
-        tf.state_space().filter(&[1.0, 0.0, 0.0, 0.0]),
-        vec![0.0, 1.0, 0.5, 0.25]
-    );
+    assert_eq!(tf.state_space().filter(&[1.0, 0.0, 0.0, 0.0]), vec![0.0, 1.0, 0.5, 0.25]);
     let c = |re, im| c64::new(re, im);
     assert!(Tf::from_zpk(vec![c(0.1, 0.2)], vec![c(0.5, 0.0), c(0.4, 0.0)], 1.0).is_err());
     assert!(Tf::from_zpk(vec![c(0.0, 0.0); 2], vec![c(0.5, 0.0)], 1.0).is_err());
     // Complex zeros on real poles and complex poles: compare impulse with the coefficient form.
-    let zpk = Tf::from_zpk(
-        vec![c(0.3, 0.4), c(0.3, -0.4), c(-0.2, 0.0)],
-        vec![c(0.5, 0.0), c(-0.6, 0.0), c(0.2, 0.7), c(0.2, -0.7)],
-        2.0,
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    let zpk = Tf::from_zpk(vec![c(0.3, 0.4), c(0.3, -0.4), c(-0.2, 0.0)], vec![c(0.5, 0.0), c(-0.6, 0.0), c(0.2, 0.7), c(0.2, -0.7)], 2.0)
+        .unwrap_or_else(|e| panic!("{e}"));
     // num = 2 (z^2 - 0.6 z + 0.25)(z + 0.2), den = (z - 0.5)(z + 0.6)(z^2 - 0.4 z + 0.53), by hand:
     let num = [2.0, -0.8, 0.26, 0.1];
     let den = [1.0, -0.3, 0.19, 0.173, -0.159];
@@ -524,11 +446,7 @@ fn transfer_function_validation() {
     u[0] = 1.0;
     let reference = f64_impulse(&num, &den, 60);
     assert!(rel_err(&zpk.state_space().filter(&u), &reference) < 1e-13);
-    let biproper = Tf::from_zpk(
-        vec![c(0.3, 0.4), c(0.3, -0.4)],
-        vec![c(0.1, 0.0), c(0.9, 0.0)],
-        1.5,
-    );
+    let biproper = Tf::from_zpk(vec![c(0.3, 0.4), c(0.3, -0.4)], vec![c(0.1, 0.0), c(0.9, 0.0)], 1.5);
     let biproper = biproper.unwrap_or_else(|e| panic!("{e}"));
     let reference = f64_impulse(&[1.5, -0.9, 0.375], &[1.0, -1.0, 0.09], 60);
     assert!(rel_err(&biproper.state_space().filter(&u), &reference) < 1e-13);
@@ -537,8 +455,7 @@ fn transfer_function_validation() {
 #[test]
 fn biproper_plant_loop_and_ill_posed_loop() {
     // P = (z + 0.5)/(z - 0.2) with D = 1, C = 2 (static, D = 2): S = 1/(1 + PC).
-    let p = TransferFunction::from_num_den(vec![1.0, 0.5], vec![1.0, -0.2])
-        .unwrap_or_else(|e| panic!("{e}"));
+    let p = TransferFunction::from_num_den(vec![1.0, 0.5], vec![1.0, -0.2]).unwrap_or_else(|e| panic!("{e}"));
     let c = TransferFunction::from_num_den(vec![2.0], vec![1.0]).unwrap_or_else(|e| panic!("{e}"));
     let cl = ClosedLoop::new(&p, &c).unwrap_or_else(|e| panic!("{e}"));
     // 1 + PC = (3 z + 0.8)/(z - 0.2): S = (z - 0.2)/(3 z + 0.8), SP = (z + 0.5)/(3 z + 0.8).
@@ -548,10 +465,8 @@ fn biproper_plant_loop_and_ill_posed_loop() {
     assert!(rel_err(&cl.impulse_sp(20), &sp_ref) < 1e-14);
     assert!((cl.poles()[0].re + 0.8 / 3.0).abs() < 1e-15);
     // 1 + Dp Dc = 0: ill-posed.
-    let bad =
-        TransferFunction::from_num_den(vec![-1.0], vec![1.0]).unwrap_or_else(|e| panic!("{e}"));
-    let p1 = TransferFunction::from_num_den(vec![1.0, 0.0], vec![1.0, -0.2])
-        .unwrap_or_else(|e| panic!("{e}"));
+    let bad = TransferFunction::from_num_den(vec![-1.0], vec![1.0]).unwrap_or_else(|e| panic!("{e}"));
+    let p1 = TransferFunction::from_num_den(vec![1.0, 0.0], vec![1.0, -0.2]).unwrap_or_else(|e| panic!("{e}"));
     assert!(ClosedLoop::new(&p1, &bad).is_err());
 }
 
@@ -592,16 +507,9 @@ fn model_file_errors() {
     let e = load_err(&GOOD.replace("num = [1.0]", "num = [1.0, 0.0, 0.0, 0.0]"));
     assert!(e.starts_with(": plant: not proper"), "{e}");
     let zpk = "sample_time = 1e-3\n[plant]\nzeros = [[0.5, 0.1]]\npoles = [[0.2, 0.0], [0.3, 0.0]]\ngain = 1\n[controller]\nnum = [1]\nden = [1]\n";
-    assert!(Model::from_toml_str(
-        &zpk.replace("[[0.5, 0.1]]", "[[0.5, 0.1], [0.5, -0.1]]"),
-        "m"
-    )
-    .is_ok());
+    assert!(Model::from_toml_str(&zpk.replace("[[0.5, 0.1]]", "[[0.5, 0.1], [0.5, -0.1]]"), "m").is_ok());
     let e = load_err(zpk);
-    assert!(
-        e.starts_with(": plant.zeros: ") && e.contains("conjugate"),
-        "{e}"
-    );
+    assert!(e.starts_with(": plant.zeros: ") && e.contains("conjugate"), "{e}");
     let e = load_err(&zpk.replace("gain = 1", "gain = 1\nden = [1.0]"));
     assert!(e.starts_with(": plant: mixed forms"), "{e}");
     let e = load_err(&GOOD.replace("[controller]\nnum = [2.0, -1.0]\nden = [1.0, 0.5]\n", ""));
@@ -615,9 +523,7 @@ fn model_file_errors() {
     let e = load_err(&zpk.replace("[[0.5, 0.1]]", "[[0.5]]"));
     assert!(e.starts_with(": plant.zeros[0]: "), "{e}");
     // Ill-posed loop: P(inf) C(inf) = -1.
-    let e = load_err(
-        "sample_time = 1\n[plant]\nnum = [1]\nden = [1]\n[controller]\nnum = [-1]\nden = [1]\n",
-    );
+    let e = load_err("sample_time = 1\n[plant]\nnum = [1]\nden = [1]\n[controller]\nnum = [-1]\nden = [1]\n");
     assert!(e.starts_with(": controller: ill-posed"), "{e}");
     match Model::load(std::path::Path::new("/nonexistent/model.toml")) {
         Err(KilcError::Io { path, .. }) => assert_eq!(path, "/nonexistent/model.toml"),
@@ -629,11 +535,7 @@ fn model_file_errors() {
 fn with_plant_gain_scales_j() {
     let m = printer();
     let p1 = m.plant.state_space().filter(&[1.0, 0.0, 0.0, 0.0, 0.0]);
-    let p2 = m
-        .with_plant_gain(1.2)
-        .plant
-        .state_space()
-        .filter(&[1.0, 0.0, 0.0, 0.0, 0.0]);
+    let p2 = m.with_plant_gain(1.2).plant.state_space().filter(&[1.0, 0.0, 0.0, 0.0, 0.0]);
     assert!((p2[3] - 1.2 * p1[3]).abs() < 1e-24);
     assert!((p1[3] - GAIN).abs() < 1e-24);
 }
@@ -646,17 +548,9 @@ fn reference_profiles_and_sample_count() {
     assert_eq!(r.len(), 1200);
     let segs = [
         Segment::Rest { duration: 0.1 },
-        Segment::Move {
-            distance: 0.3,
-            duration: 0.4,
-            profile: Profile::Cubic,
-        },
+        Segment::Move { distance: 0.3, duration: 0.4, profile: Profile::Cubic },
         Segment::Rest { duration: 0.2 },
-        Segment::Move {
-            distance: -0.3,
-            duration: 0.4,
-            profile: Profile::Cubic,
-        },
+        Segment::Move { distance: -0.3, duration: 0.4, profile: Profile::Cubic },
         Segment::Rest { duration: 0.1 },
     ];
     assert_eq!(total_samples(&segs, 1e-3).ok(), Some(1200));
@@ -673,14 +567,7 @@ fn reference_profiles_and_sample_count() {
     let x: f64 = 0.25;
     assert!((r[200] - 0.3 * (3.0 * x * x - 2.0 * x * x * x)).abs() < 1e-16);
 
-    let quintic = [
-        Segment::Move {
-            distance: 1.5,
-            duration: 0.03,
-            profile: Profile::Quintic,
-        },
-        Segment::Rest { duration: 0.01 },
-    ];
+    let quintic = [Segment::Move { distance: 1.5, duration: 0.03, profile: Profile::Quintic }, Segment::Rest { duration: 0.01 }];
     let q = build(&quintic, 1e-3).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(q.len(), 40);
     assert_eq!(q[0], 0.0);
@@ -698,11 +585,7 @@ fn reference_profiles_and_sample_count() {
     assert!(bad(&[Segment::Rest { duration: f64::NAN }]));
     assert!(bad(&[]));
     assert!(bad(&[Segment::Rest { duration: 0.0 }]));
-    assert!(bad(&[Segment::Move {
-        distance: 0.1,
-        duration: 0.1,
-        profile: Profile::Cubic
-    }]));
+    assert!(bad(&[Segment::Move { distance: 0.1, duration: 0.1, profile: Profile::Cubic }]));
     assert!(build(&[Segment::Rest { duration: 0.1 }], 0.0).is_err());
 }
 
@@ -714,14 +597,7 @@ fn segments_deserialise_from_toml() {
     }
     let text = r#"segments = [{kind = "rest", duration = 0.1}, {kind = "move", distance = 0.3, duration = 0.4, profile = "cubic"}, {kind = "rest", duration = 0.1}]"#;
     let r: R = toml::from_str(text).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(
-        r.segments[1],
-        Segment::Move {
-            distance: 0.3,
-            duration: 0.4,
-            profile: Profile::Cubic
-        }
-    );
+    assert_eq!(r.segments[1], Segment::Move { distance: 0.3, duration: 0.4, profile: Profile::Cubic });
     assert_eq!(build(&r.segments, 1e-3).map(|x| x.len()).ok(), Some(600));
     let unknown = r#"segments = [{kind = "rest", duration = 0.1, speed = 2}]"#;
     assert!(toml::from_str::<R>(unknown).is_err());

@@ -87,18 +87,12 @@ impl Basis {
             if l.n_ac + l.n_c >= n {
                 return Err(KilcError::input(
                     location,
-                    format!(
-                        "n_ac + n_c = {} must be smaller than the record length N = {n}",
-                        l.n_ac + l.n_c
-                    ),
+                    format!("n_ac + n_c = {} must be smaller than the record length N = {n}", l.n_ac + l.n_c),
                 ));
             }
         }
         if n < 3 && !self.nonlinear.is_empty() {
-            return Err(KilcError::input(
-                location,
-                format!("record of {n} samples is too short for derivatives"),
-            ));
+            return Err(KilcError::input(location, format!("record of {n} samples is too short for derivatives")));
         }
         Ok(())
     }
@@ -132,11 +126,7 @@ impl Basis {
 
     /// `f = Psi(r) theta`, without forming `Psi`.
     pub fn apply(&self, r: &[f64], ts: f64, theta: &[f64]) -> Vec<f64> {
-        assert_eq!(
-            theta.len(),
-            self.n_theta(),
-            "theta length must equal n_theta"
-        );
+        assert_eq!(theta.len(), self.n_theta(), "theta length must equal n_theta");
         let n = r.len();
         let mut f = vec![0.0; n];
         let mut k = 0;

@@ -1,12 +1,15 @@
 //! The commands behind `kilc-tune`.
-use super::Command;
+use super::{BackendChoice, Command};
+use crate::backend::{cpu::CpuBackend, EvidenceBackend};
 use crate::config::KilcConfig;
 use crate::data::{fmt, Trial};
 use crate::evidence::{posterior, Statistics, TrialSignals};
 use crate::experiment::{report, run_methods, Experiment};
 use crate::io::OutputSet;
+use crate::kernel::{FirLayout, KernelSpec};
 use crate::learning::SELF_MODEL_NOTE;
 use crate::model::{ClosedLoop, Model};
+use crate::tune::space::SearchSpace;
 use anyhow::Result;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -14,29 +17,13 @@ use std::path::{Path, PathBuf};
 /// Run one command.
 pub fn dispatch(cmd: Command) -> Result<()> {
     match cmd {
-        Command::Inspect {
-            model,
-            samples,
-            json,
-        } => inspect(&model, samples, json),
-        Command::Learn {
-            model,
-            data,
-            config,
-            out,
-            json,
-        } => learn(&model, &data, &config, &out, json),
-        Command::Evidence {
-            model,
-            data,
-            config,
-            json,
-        } => evidence(&model, &data, &config, json),
-        Command::Simulate {
-            experiment,
-            out,
-            results,
-        } => {
+        Command::Inspect { model, samples, json } => inspect(&model, samples, json),
+        Command::Learn { model, data, config, out, json } => learn(&model, &data, &config, &out, json),
+        Command::Evidence { model, data, config, json } => evidence(&model, &data, &config, json),
+        Command::Tune { model, data, space, backend, seed, out, json, quiet } => {
+            tune(&model, &data, space.as_deref(), backend, seed, &out, json, quiet)
+        }
+        Command::Simulate { experiment, out, results } => {
             let exp = Experiment::load(&experiment)?;
             simulate(&exp, &out, results.as_deref())
         }
@@ -79,24 +66,14 @@ fn inspect(path: &Path, samples: usize, as_json: bool) -> Result<()> {
             if stable { "stable" } else { "UNSTABLE" }
         );
         for p in &poles {
-            println!(
-                "  pole {:+.6} {:+.6}j  |p| = {:.6}",
-                p[0],
-                p[1],
-                (p[0] * p[0] + p[1] * p[1]).sqrt()
-            );
+            println!("  pole {:+.6} {:+.6}j  |p| = {:.6}", p[0], p[1], (p[0] * p[0] + p[1] * p[1]).sqrt());
         }
     }
     Ok(())
 }
 
 /// Read trial files and form `Y = e + J f` for each.
-fn load_trials(
-    paths: &[PathBuf],
-    cl: &ClosedLoop,
-    cfg: &KilcConfig,
-    config_path: &Path,
-) -> Result<Vec<(Trial, TrialSignals)>> {
+fn load_trials(paths: &[PathBuf], cl: &ClosedLoop, cfg: &KilcConfig, config_path: &Path) -> Result<Vec<(Trial, TrialSignals)>> {
     let mut out = Vec::with_capacity(paths.len());
     for p in paths {
         let trial = Trial::load(p)?;
@@ -105,63 +82,31 @@ fn load_trials(
         }
         cfg.basis().check_length(
             trial.len(),
-            &format!(
-                "{}: n_ac + n_c (data {} has {} samples)",
-                config_path.display(),
-                p.display(),
-                trial.len()
-            ),
+            &format!("{}: n_ac + n_c (data {} has {} samples)", config_path.display(), p.display(), trial.len()),
         )?;
         let jf = cl.apply_sp(&trial.f);
         let y = trial.e.iter().zip(&jf).map(|(e, g)| e + g).collect();
-        let sig = TrialSignals {
-            r: trial.r.clone(),
-            y,
-        };
+        let sig = TrialSignals { r: trial.r.clone(), y };
         out.push((trial, sig));
     }
     Ok(out)
 }
 
-fn statistics(
-    model: &Model,
-    cl: &ClosedLoop,
-    cfg: &KilcConfig,
-    trials: &[(Trial, TrialSignals)],
-) -> Result<Statistics> {
+fn statistics(model: &Model, cl: &ClosedLoop, cfg: &KilcConfig, trials: &[(Trial, TrialSignals)]) -> Result<Statistics> {
     let signals: Vec<TrialSignals> = trials.iter().map(|(_, s)| s.clone()).collect();
-    Ok(Statistics::from_trials(
-        cl,
-        model.sample_time,
-        &cfg.basis(),
-        &signals,
-    )?)
+    Ok(Statistics::from_trials(cl, model.sample_time, &cfg.basis(), &signals)?)
 }
 
-fn learn(
-    model_path: &Path,
-    data: &[PathBuf],
-    config_path: &Path,
-    out: &Path,
-    as_json: bool,
-) -> Result<()> {
+fn learn(model_path: &Path, data: &[PathBuf], config_path: &Path, out: &Path, as_json: bool) -> Result<()> {
     let (model, cl) = load_stable(model_path)?;
     let cfg = KilcConfig::load(config_path)?;
     let trials = load_trials(data, &cl, &cfg, config_path)?;
     let stats = statistics(&model, &cl, &cfg, &trials)?;
     let post = posterior(&stats, &cfg)?;
-    let last_r = &trials
-        .last()
-        .ok_or_else(|| anyhow::anyhow!("no --data given"))?
-        .1
-        .r;
+    let last_r = &trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?.1.r;
     let (f, f_std) = post.feedforward(last_r, model.sample_time);
-    let mut csv = String::from("f,f_std\n");
-    for (a, b) in f.iter().zip(&f_std) {
-        csv.push_str(&format!("{},{}\n", fmt(*a), fmt(*b)));
-    }
     let mut outputs = OutputSet::new();
-    outputs.write(out, csv.as_bytes())?;
+    outputs.write(out, feedforward_csv(&f, &f_std).as_bytes())?;
     outputs.commit()?;
     if as_json {
         let v = json!({
@@ -198,52 +143,49 @@ fn evidence(model_path: &Path, data: &[PathBuf], config_path: &Path, as_json: bo
     let stats = statistics(&model, &cl, &cfg, &trials)?;
     let lp = crate::evidence::log_evidence(&stats, &cfg)?;
     if as_json {
-        println!(
-            "{}",
-            serde_json::to_string(
-                &json!({"log_evidence": lp, "n_samples": stats.n_samples, "n_theta": stats.n_theta()})
-            )?
-        );
+        println!("{}", serde_json::to_string(&json!({"log_evidence": lp, "n_samples": stats.n_samples, "n_theta": stats.n_theta()}))?);
     } else {
-        println!(
-            "log evidence {lp:.9} ({} samples, {} parameters)",
-            stats.n_samples,
-            stats.n_theta()
-        );
+        println!("log evidence {lp:.9} ({} samples, {} parameters)", stats.n_samples, stats.n_theta());
     }
     Ok(())
 }
 
 fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>) -> Result<()> {
     OutputSet::prepare_dir(out)?;
-    eprintln!(
-        "simulating {} trials of {} method(s), N = {} samples",
-        exp.trials,
-        exp.methods.len(),
-        exp.reference.len()
-    );
+    let mut exp = exp.clone();
+    let mut tuned_result = None;
+    if let Some(t) = exp.tuned.clone() {
+        eprintln!("tuning '{}' on the first recorded trial (marginal likelihood, CPU backend)", t.name);
+        let res = crate::experiment::tune_on_first_trial(&exp, &exp.model, &t, &CpuBackend, &|_, _, _| {})?;
+        let mut cfg = res.best.clone();
+        eprintln!(
+            "  best: {} (n_ac {}, n_c {}), log evidence {:.3}, {} candidates in {:.2} s",
+            cfg.kernel.family(),
+            cfg.n_ac.unwrap_or(0),
+            cfg.n_c.unwrap_or(0),
+            cfg.log_evidence.unwrap_or(f64::NAN),
+            res.evaluations,
+            res.elapsed_s
+        );
+        cfg.elapsed_s = None;
+        exp.methods.push(crate::experiment::Method { name: t.name.clone(), config: cfg });
+        tuned_result = Some(res);
+    }
+    let exp = &exp;
+    eprintln!("simulating {} trials of {} method(s), N = {} samples", exp.trials, exp.methods.len(), exp.reference.len());
     let nominal = run_methods(exp, &exp.model, &exp.methods, None)?;
     let mut mismatch_runs = Vec::new();
     for mm in &exp.mismatches {
-        eprintln!(
-            "mismatch run '{}': true plant gain x{}",
-            mm.name, mm.plant_gain
-        );
+        eprintln!("mismatch run '{}': true plant gain x{}", mm.name, mm.plant_gain);
         let truth = exp.model.with_plant_gain(mm.plant_gain);
         let label = format!("true plant gain x{}", mm.plant_gain);
-        mismatch_runs.push((
-            mm.clone(),
-            run_methods(exp, &truth, &exp.methods, Some(&label))?,
-        ));
+        mismatch_runs.push((mm.clone(), run_methods(exp, &truth, &exp.methods, Some(&label))?));
     }
     let mut outputs = OutputSet::new();
     let mut write_logs = |group: &str, runs: &[crate::experiment::MethodRun]| -> Result<()> {
         for run in runs {
             for (j, log) in run.logs.iter().enumerate() {
-                let path = out
-                    .join(group)
-                    .join(&run.name)
-                    .join(format!("trial_{:02}.csv", j + 1));
+                let path = out.join(group).join(&run.name).join(format!("trial_{:02}.csv", j + 1));
                 outputs.write(&path, log.to_csv().as_bytes())?;
             }
         }
@@ -258,10 +200,11 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>) -> Result<()> 
         "mismatch": mismatch_runs.iter().map(|(mm, runs)| json!({"name": mm.name, "plant_gain": mm.plant_gain, "methods": runs, "note": "convergence measures against the true (mismatched) plant"})).collect::<Vec<_>>(),
         "note": SELF_MODEL_NOTE,
     });
-    outputs.write(
-        &out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
+    outputs.write(&out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    if let Some(res) = &tuned_result {
+        outputs.write(&out.join("tuned").join("best.json"), res.best.to_json().as_bytes())?;
+        outputs.write(&out.join("tuned").join("candidates.csv"), crate::tune::output::candidates_csv(res).as_bytes())?;
+    }
     let page = report::results_page(exp, &nominal, &mismatch_runs);
     outputs.write(&out.join("results.md"), page.as_bytes())?;
     if let Some(r) = results {
@@ -269,17 +212,99 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>) -> Result<()> 
     }
     outputs.commit()?;
     for run in &nominal {
+        eprintln!("  {:<12} final RMSE {:.4} mm, max {:.4} mm", run.name, run.final_rmse * 1e3, run.final_max_abs_error * 1e3);
+    }
+    eprintln!("wrote {}/summary.json{}", out.display(), results.map_or(String::new(), |r| format!(" and {}", r.display())));
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn tune(
+    model_path: &Path,
+    data: &[PathBuf],
+    space_path: Option<&Path>,
+    backend: BackendChoice,
+    seed: u64,
+    out: &Path,
+    as_json: bool,
+    quiet: bool,
+) -> Result<()> {
+    let (model, cl) = load_stable(model_path)?;
+    let space = match space_path {
+        Some(p) => SearchSpace::from_toml_str(&crate::io::read_text(p)?, &p.display().to_string())?,
+        None => SearchSpace::default(),
+    };
+    let backend_impl: Box<dyn EvidenceBackend> = match backend {
+        BackendChoice::Auto => {
+            eprintln!("backend auto: no GPU backend in this build, using the CPU");
+            Box::new(CpuBackend)
+        }
+        BackendChoice::Cpu => Box::new(CpuBackend),
+    };
+    let full = KilcConfig::new(
+        Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
+        space.nonlinear.clone(),
+        KernelSpec::Identity { lambda: 1.0 },
+        1.0,
+        1.0,
+    );
+    let where_ = space_path.map_or("search space (default)".to_string(), |p| p.display().to_string());
+    let trials = load_trials(data, &cl, &full, Path::new(&where_))?;
+    OutputSet::prepare_dir(out)?;
+    let stats = statistics(&model, &cl, &full, &trials)?;
+    let bar = progress_bar(quiet);
+    let report = |done: usize, total: usize, stage: &str| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+        bar.set_message(stage.to_string());
+    };
+    let result = crate::tune::tune(&stats, &space, &model.plant.zeros(), backend_impl.as_ref(), seed, &report)?;
+    bar.finish_and_clear();
+    let best = &result.best;
+    let post = posterior(&stats, best)?;
+    let last_r = &trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?.1.r;
+    let (f, f_std) = post.feedforward(last_r, model.sample_time);
+    let mut outputs = OutputSet::new();
+    let best_json = best.to_json();
+    outputs.write(&out.join("best.json"), best_json.as_bytes())?;
+    outputs.write(&out.join("candidates.csv"), crate::tune::output::candidates_csv(&result).as_bytes())?;
+    outputs.write(&out.join("feedforward.csv"), feedforward_csv(&f, &f_std).as_bytes())?;
+    outputs.commit()?;
+    if as_json {
+        println!("{best_json}");
+    }
+    if !quiet {
         eprintln!(
-            "  {:<12} final RMSE {:.4} mm, max {:.4} mm",
-            run.name,
-            run.final_rmse * 1e3,
-            run.final_max_abs_error * 1e3
+            "best: {} (n_ac {}, n_c {}), log evidence {:.6}; {} candidates in {:.2} s on {}; wrote {}",
+            best.kernel.family(),
+            best.n_ac.unwrap_or(0),
+            best.n_c.unwrap_or(0),
+            best.log_evidence.unwrap_or(f64::NAN),
+            result.evaluations,
+            result.elapsed_s,
+            result.backend,
+            out.display()
         );
     }
-    eprintln!(
-        "wrote {}/summary.json{}",
-        out.display(),
-        results.map_or(String::new(), |r| format!(" and {}", r.display()))
-    );
     Ok(())
+}
+
+fn progress_bar(quiet: bool) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(1);
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{msg:28} [{bar:40}] {pos}/{len} ({elapsed})") {
+        bar.set_style(style);
+    }
+    bar
+}
+
+fn feedforward_csv(f: &[f64], f_std: &[f64]) -> String {
+    let mut csv = String::from("f,f_std\n");
+    for (a, b) in f.iter().zip(f_std) {
+        csv.push_str(&format!("{},{}\n", fmt(*a), fmt(*b)));
+    }
+    csv
 }

@@ -67,6 +67,33 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Choose the kernel configuration that maximises the marginal likelihood of recorded trials.
+    Tune {
+        /// Model file (TOML).
+        #[arg(long)]
+        model: PathBuf,
+        /// Trial CSV (columns r, e, f); repeat for several trials.
+        #[arg(long, required = true)]
+        data: Vec<PathBuf>,
+        /// Search space (TOML); every part has a default.
+        #[arg(long)]
+        space: Option<PathBuf>,
+        /// Evidence backend.
+        #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+        backend: BackendChoice,
+        /// Seed of the quasi-random design.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder for best.json, candidates.csv, feedforward.csv.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print best.json on stdout.
+        #[arg(long)]
+        json: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Closed-loop trials of an experiment file; writes trial logs and summary.json.
     Simulate {
         /// Experiment file (TOML).
@@ -89,6 +116,15 @@ pub enum Command {
         #[arg(long)]
         results: Option<PathBuf>,
     },
+}
+
+/// Which evidence backend evaluates the candidates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendChoice {
+    /// A GPU adapter when one is found, else the CPU (says which on stderr).
+    Auto,
+    /// The CPU (rayon) backend.
+    Cpu,
 }
 
 /// Parse the process arguments and run; the exit code of the process.

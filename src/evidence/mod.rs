@@ -31,9 +31,7 @@ pub struct PriorFactor {
 impl PriorFactor {
     /// Build from a FIR factor (if any) and the nonlinear block `alpha I_{n_nl}`.
     pub fn new(fir: Option<kernel::KernelFactor>, alpha: f64, n_nl: usize) -> Self {
-        let (pf, mf, upper) = fir.as_ref().map_or((0, 0, true), |f| {
-            (f.w.nrows(), f.w.ncols(), f.upper_triangular)
-        });
+        let (pf, mf, upper) = fir.as_ref().map_or((0, 0, true), |f| (f.w.nrows(), f.w.ncols(), f.upper_triangular));
         let sa = alpha.sqrt();
         let w = Mat::from_fn(pf + n_nl, mf + n_nl, |i, j| {
             if i < pf && j < mf {
@@ -44,10 +42,7 @@ impl PriorFactor {
                 0.0
             }
         });
-        PriorFactor {
-            w,
-            upper_triangular: upper && pf == mf,
-        }
+        PriorFactor { w, upper_triangular: upper && pf == mf }
     }
 
     /// The prior factor a configuration describes.
@@ -93,14 +88,7 @@ impl Prepared {
             }
         }
         let row_scale = stats.col_scale.iter().map(|d| d / stats.y_scale).collect();
-        Prepared {
-            k,
-            p,
-            r,
-            row_scale,
-            y_scale: stats.y_scale,
-            n_samples: stats.n_samples,
-        }
+        Prepared { k, p, r, row_scale, y_scale: stats.y_scale, n_samples: stats.n_samples }
     }
 
     /// `[B, r_y]` column-major (`k x (m+1)`) with `B = R_Phi D W / s`.
@@ -111,11 +99,7 @@ impl Prepared {
     /// `[B, r_y]` with `B = R_Phi D W * mult / s`.
     fn form_b_scaled(&self, w: &Mat<f64>, upper: bool, mult: f64) -> Vec<f64> {
         let (k, p, m) = (self.k, self.p, w.ncols());
-        assert_eq!(
-            w.nrows(),
-            p,
-            "factor rows must equal the number of regressor columns"
-        );
+        assert_eq!(w.nrows(), p, "factor rows must equal the number of regressor columns");
         let mut b = vec![0.0; k * (m + 1)];
         for c in 0..m {
             let lmax = if upper { (c + 1).min(p) } else { p };
@@ -139,10 +123,7 @@ impl Prepared {
     /// Square-root factor of one candidate, checked for numerical failure.
     pub fn factor(&self, w: &Mat<f64>, upper: bool, gamma: f64) -> Result<Solved> {
         if !(gamma.is_finite() && gamma >= 0.0) {
-            return Err(KilcError::input(
-                "gamma",
-                format!("must be finite and >= 0, got {gamma}"),
-            ));
+            return Err(KilcError::input("gamma", format!("must be finite and >= 0, got {gamma}")));
         }
         let m = w.ncols();
         let gamma_s = gamma / (self.y_scale * self.y_scale);
@@ -155,10 +136,7 @@ impl Prepared {
         for j in 0..=m {
             let d = sf.get(j, j);
             if !d.is_finite() {
-                return Err(KilcError::numerical(
-                    "evidence",
-                    format!("non-finite pivot {j} in the square-root factor"),
-                ));
+                return Err(KilcError::numerical("evidence", format!("non-finite pivot {j} in the square-root factor")));
             }
             if j < m && d == 0.0 {
                 return Err(KilcError::numerical(
@@ -167,12 +145,7 @@ impl Prepared {
                 ));
             }
         }
-        Ok(Solved {
-            factor: sf,
-            gamma_s,
-            n: self.n_samples,
-            y_scale: self.y_scale,
-        })
+        Ok(Solved { factor: sf, gamma_s, n: self.n_samples, y_scale: self.y_scale })
     }
 
     /// Evidence with the overall scale profiled out.
@@ -262,19 +235,11 @@ impl Solved {
         let (n, m) = (self.n as f64, self.factor.m as f64);
         let g = self.gamma_s;
         let quad = self.factor.residual() / g;
-        let lp = -0.5
-            * (quad
-                + (n - m) * g.ln()
-                + self.factor.log_det_a()
-                + n * (2.0 * std::f64::consts::PI).ln())
-            - n * self.y_scale.ln();
+        let lp = -0.5 * (quad + (n - m) * g.ln() + self.factor.log_det_a() + n * (2.0 * std::f64::consts::PI).ln()) - n * self.y_scale.ln();
         if lp.is_finite() {
             Ok(lp)
         } else {
-            Err(KilcError::numerical(
-                "evidence",
-                "log evidence is not finite",
-            ))
+            Err(KilcError::numerical("evidence", "log evidence is not finite"))
         }
     }
 }

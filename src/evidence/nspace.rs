@@ -8,20 +8,13 @@ use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
 
 /// Log evidence and posterior mean by the N-space formula.
-pub fn evidence_and_mean(
-    phi: &Mat<f64>,
-    k: &Mat<f64>,
-    gamma: f64,
-    y: &[f64],
-) -> Result<(f64, Vec<f64>)> {
+pub fn evidence_and_mean(phi: &Mat<f64>, k: &Mat<f64>, gamma: f64, y: &[f64]) -> Result<(f64, Vec<f64>)> {
     let n = phi.nrows();
     let mut sigma = phi * k * phi.transpose();
     for i in 0..n {
         sigma[(i, i)] += gamma;
     }
-    let llt = sigma
-        .llt(Side::Lower)
-        .map_err(|e| KilcError::numerical("N-space oracle", format!("{e:?}")))?;
+    let llt = sigma.llt(Side::Lower).map_err(|e| KilcError::numerical("N-space oracle", format!("{e:?}")))?;
     let l = llt.L();
     let logdet: f64 = (0..n).map(|i| 2.0 * l[(i, i)].ln()).sum();
     let yv = Mat::from_fn(n, 1, |i, _| y[i]);

@@ -40,9 +40,7 @@ pub fn from_solved(solved: &Solved, w: &Mat<f64>, cfg: &KilcConfig) -> Posterior
     let sf = &solved.factor;
     let (p, m) = (w.nrows(), w.ncols());
     let sol = sf.solution();
-    let theta: Vec<f64> = (0..p)
-        .map(|i| (0..m).map(|j| w[(i, j)] * sol[j]).sum())
-        .collect();
+    let theta: Vec<f64> = (0..p).map(|i| (0..m).map(|j| w[(i, j)] * sol[j]).sum()).collect();
     let noise = if cfg.gamma > 0.0 {
         solved.gamma_s
     } else if solved.n > m {
@@ -62,21 +60,9 @@ pub fn from_solved(solved: &Solved, w: &Mat<f64>, cfg: &KilcConfig) -> Posterior
             v[(i, j)] = x * sn;
         }
     }
-    let theta_std = (0..p)
-        .map(|i| (0..m).map(|j| v[(i, j)].powi(2)).sum::<f64>().sqrt())
-        .collect();
-    let log_evidence = if cfg.gamma > 0.0 {
-        solved.log_evidence().ok()
-    } else {
-        None
-    };
-    Posterior {
-        theta,
-        theta_std,
-        log_evidence,
-        cov_factor: v,
-        config: cfg.clone(),
-    }
+    let theta_std = (0..p).map(|i| (0..m).map(|j| v[(i, j)].powi(2)).sum::<f64>().sqrt()).collect();
+    let log_evidence = if cfg.gamma > 0.0 { solved.log_evidence().ok() } else { None };
+    Posterior { theta, theta_std, log_evidence, cov_factor: v, config: cfg.clone() }
 }
 
 impl Posterior {

@@ -114,11 +114,7 @@ pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f6
         for c in j + 1..cols {
             let col = &mut a[c * rows..(c + 1) * rows];
             let mut s = v0 * col[j];
-            s += v[lo..hi]
-                .iter()
-                .zip(&col[lo..hi])
-                .map(|(p, q)| p * q)
-                .sum::<f64>();
+            s += v[lo..hi].iter().zip(&col[lo..hi]).map(|(p, q)| p * q).sum::<f64>();
             let f = beta * s;
             if f != 0.0 {
                 col[j] -= f * v0;

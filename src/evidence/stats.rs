@@ -48,12 +48,7 @@ fn scale_or_one(v: f64) -> f64 {
 
 impl Statistics {
     /// Statistics of trials under `basis`: `Phi = J Psi(r)` by filtering, then QR.
-    pub fn from_trials(
-        cl: &ClosedLoop,
-        ts: f64,
-        basis: &Basis,
-        trials: &[TrialSignals],
-    ) -> Result<Self> {
+    pub fn from_trials(cl: &ClosedLoop, ts: f64, basis: &Basis, trials: &[TrialSignals]) -> Result<Self> {
         if trials.is_empty() {
             return Err(KilcError::input("data", "no trials given"));
         }
@@ -65,9 +60,7 @@ impl Statistics {
             parts.push(Self::from_columns(basis, &phi_cols, &tr.y)?);
         }
         let mut it = parts.into_iter();
-        let mut acc = it
-            .next()
-            .ok_or_else(|| KilcError::input("data", "no trials given"))?;
+        let mut acc = it.next().ok_or_else(|| KilcError::input("data", "no trials given"))?;
         for p in it {
             acc = acc.combine(&p)?;
         }
@@ -79,43 +72,19 @@ impl Statistics {
         let n = y.len();
         let p = phi_cols.len();
         if p != basis.n_theta() {
-            return Err(KilcError::input(
-                "basis",
-                format!("{p} columns given, basis has {}", basis.n_theta()),
-            ));
+            return Err(KilcError::input("basis", format!("{p} columns given, basis has {}", basis.n_theta())));
         }
         if let Some(c) = phi_cols.iter().position(|c| c.len() != n) {
-            return Err(KilcError::input(
-                "data",
-                format!("column {c} has {} samples, Y has {n}", phi_cols[c].len()),
-            ));
+            return Err(KilcError::input("data", format!("column {c} has {} samples, Y has {n}", phi_cols[c].len())));
         }
-        if y.iter()
-            .chain(phi_cols.iter().flatten())
-            .any(|v| !v.is_finite())
-        {
-            return Err(KilcError::numerical(
-                "statistics",
-                "regressor or Y contains NaN or inf",
-            ));
+        if y.iter().chain(phi_cols.iter().flatten()).any(|v| !v.is_finite()) {
+            return Err(KilcError::numerical("statistics", "regressor or Y contains NaN or inf"));
         }
         let col_scale: Vec<f64> = phi_cols.iter().map(|c| scale_or_one(rms(c))).collect();
         let y_scale = scale_or_one(rms(y));
-        let a = Mat::from_fn(n, p + 1, |i, j| {
-            if j < p {
-                phi_cols[j][i] / col_scale[j]
-            } else {
-                y[i] / y_scale
-            }
-        });
+        let a = Mat::from_fn(n, p + 1, |i, j| if j < p { phi_cols[j][i] / col_scale[j] } else { y[i] / y_scale });
         let r = upper_factor(&a);
-        Ok(Statistics {
-            basis: basis.clone(),
-            n_samples: n,
-            r,
-            col_scale,
-            y_scale,
-        })
+        Ok(Statistics { basis: basis.clone(), n_samples: n, r, col_scale, y_scale })
     }
 
     /// Number of regressor columns p.
@@ -126,45 +95,23 @@ impl Statistics {
     /// `R` for other scales `D'`, `s'`: `R diag(D, s) diag(D', s')^-1`.
     fn rescaled(&self, col_scale: &[f64], y_scale: f64) -> Mat<f64> {
         let p = self.n_theta();
-        let f: Vec<f64> = (0..=p)
-            .map(|j| {
-                if j < p {
-                    self.col_scale[j] / col_scale[j]
-                } else {
-                    self.y_scale / y_scale
-                }
-            })
-            .collect();
+        let f: Vec<f64> = (0..=p).map(|j| if j < p { self.col_scale[j] / col_scale[j] } else { self.y_scale / y_scale }).collect();
         Mat::from_fn(self.r.nrows(), p + 1, |i, j| self.r[(i, j)] * f[j])
     }
 
     /// Statistics of the stacked data of `self` and `other` (same basis).
     pub fn combine(&self, other: &Statistics) -> Result<Statistics> {
         if self.basis != other.basis {
-            return Err(KilcError::input(
-                "data",
-                "cannot combine statistics of different structures",
-            ));
+            return Err(KilcError::input("data", "cannot combine statistics of different structures"));
         }
         let (na, nb) = (self.n_samples as f64, other.n_samples as f64);
         let mix = |a: f64, b: f64| scale_or_one(((na * a * a + nb * b * b) / (na + nb)).sqrt());
-        let col_scale: Vec<f64> = self
-            .col_scale
-            .iter()
-            .zip(&other.col_scale)
-            .map(|(&a, &b)| mix(a, b))
-            .collect();
+        let col_scale: Vec<f64> = self.col_scale.iter().zip(&other.col_scale).map(|(&a, &b)| mix(a, b)).collect();
         let y_scale = mix(self.y_scale, other.y_scale);
         let ra = self.rescaled(&col_scale, y_scale);
         let rb = other.rescaled(&col_scale, y_scale);
         let (ka, kb) = (ra.nrows(), rb.nrows());
-        let stacked = Mat::from_fn(ka + kb, ra.ncols(), |i, j| {
-            if i < ka {
-                ra[(i, j)]
-            } else {
-                rb[(i - ka, j)]
-            }
-        });
+        let stacked = Mat::from_fn(ka + kb, ra.ncols(), |i, j| if i < ka { ra[(i, j)] } else { rb[(i - ka, j)] });
         Ok(Statistics {
             basis: self.basis.clone(),
             n_samples: self.n_samples + other.n_samples,
@@ -203,16 +150,11 @@ impl Statistics {
 pub fn column_map(full: &Basis, sub: &Basis) -> Result<Vec<usize>> {
     let mut cols = Vec::with_capacity(sub.n_theta());
     if let Some(s) = sub.fir {
-        let f = full
-            .fir
-            .ok_or_else(|| KilcError::input("n_ac", "the statistics have no FIR columns"))?;
+        let f = full.fir.ok_or_else(|| KilcError::input("n_ac", "the statistics have no FIR columns"))?;
         if s.n_ac > f.n_ac || s.n_c > f.n_c {
             return Err(KilcError::input(
                 "n_ac",
-                format!(
-                    "structure (n_ac {}, n_c {}) exceeds the statistics' (n_ac {}, n_c {})",
-                    s.n_ac, s.n_c, f.n_ac, f.n_c
-                ),
+                format!("structure (n_ac {}, n_c {}) exceeds the statistics' (n_ac {}, n_c {})", s.n_ac, s.n_c, f.n_ac, f.n_c),
             ));
         }
         for tau in -(s.n_ac as i64)..=(s.n_c as i64) {
@@ -221,12 +163,11 @@ pub fn column_map(full: &Basis, sub: &Basis) -> Result<Vec<usize>> {
     }
     let nf = full.n_fir();
     for nl in &sub.nonlinear {
-        let i = full.nonlinear.iter().position(|x| x == nl).ok_or_else(|| {
-            KilcError::input(
-                "nonlinear",
-                format!("'{}' is not in the statistics", nl.name()),
-            )
-        })?;
+        let i = full
+            .nonlinear
+            .iter()
+            .position(|x| x == nl)
+            .ok_or_else(|| KilcError::input("nonlinear", format!("'{}' is not in the statistics", nl.name())))?;
         cols.push(nf + i);
     }
     Ok(cols)

@@ -4,6 +4,7 @@ use crate::data::read_table;
 use crate::error::{KilcError, Result};
 use crate::model::{Model, TrialSettings};
 use crate::reference::{self, Segment};
+use crate::tune::space::SearchSpace;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -24,6 +25,22 @@ struct RawExperiment {
     methods: Vec<Method>,
     #[serde(default, rename = "mismatch")]
     mismatches: Vec<Mismatch>,
+    #[serde(default)]
+    tuned: Option<TunedMethod>,
+}
+
+/// A method whose configuration the tuner chooses on the first recorded trial.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TunedMethod {
+    /// Name of the method (`kilc-tuned`).
+    pub name: String,
+    /// Search space (defaults where omitted).
+    #[serde(default)]
+    pub space: Option<SearchSpace>,
+    /// Seed of the design.
+    #[serde(default)]
+    pub seed: u64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -87,6 +104,8 @@ pub struct Experiment {
     pub methods: Vec<Method>,
     /// Mismatch runs.
     pub mismatches: Vec<Mismatch>,
+    /// The tuned method, if any.
+    pub tuned: Option<TunedMethod>,
 }
 
 impl Experiment {
@@ -102,14 +121,9 @@ impl Experiment {
     }
 
     /// Parse experiment text; `resolve` reads a referenced file and returns (text, origin).
-    pub fn parse(
-        text: &str,
-        origin: &str,
-        resolve: impl Fn(&str) -> Result<(String, String)>,
-    ) -> Result<Experiment> {
+    pub fn parse(text: &str, origin: &str, resolve: impl Fn(&str) -> Result<(String, String)>) -> Result<Experiment> {
         let raw: RawExperiment = crate::io::parse_toml(text, origin)?;
-        let (model_text, model_origin) =
-            resolve(&raw.model).map_err(|e| e.at(&format!("{origin}: model")))?;
+        let (model_text, model_origin) = resolve(&raw.model).map_err(|e| e.at(&format!("{origin}: model")))?;
         let model = Model::from_toml_str(&model_text, &model_origin)?;
         let at = |field: &str, msg: String| KilcError::input(format!("{origin}: {field}"), msg);
         if raw.trials == 0 {
@@ -119,21 +133,12 @@ impl Experiment {
             (Some(csv), true) => {
                 let (t, o) = resolve(csv).map_err(|e| e.at(&format!("{origin}: reference.csv")))?;
                 let col = raw.reference.column.clone().unwrap_or_else(|| "r".into());
-                read_table(&t, &o)?.column(&col).ok_or_else(|| {
-                    at(
-                        "reference.column",
-                        format!("column '{col}' not found in {o}"),
-                    )
-                })?
+                read_table(&t, &o)?.column(&col).ok_or_else(|| at("reference.column", format!("column '{col}' not found in {o}")))?
             }
-            (None, false) => reference::build(&raw.reference.segments, model.sample_time)
-                .map_err(|e| e.at(&format!("{origin}: reference")))?,
-            _ => {
-                return Err(at(
-                    "reference",
-                    "give either `segments` or `csv` (not both)".into(),
-                ))
+            (None, false) => {
+                reference::build(&raw.reference.segments, model.sample_time).map_err(|e| e.at(&format!("{origin}: reference")))?
             }
+            _ => return Err(at("reference", "give either `segments` or `csv` (not both)".into())),
         };
         let s = &raw.simulation;
         let nonneg = |name: &str, v: f64| {
@@ -147,12 +152,7 @@ impl Experiment {
         nonneg("simulation.noise_std", s.noise_std)?;
         let quantisation = match s.counts_per_inch {
             Some(c) if c.is_finite() && c > 0.0 => Some(METRES_PER_INCH / c),
-            Some(c) => {
-                return Err(at(
-                    "simulation.counts_per_inch",
-                    format!("must be > 0, got {c}"),
-                ))
-            }
+            Some(c) => return Err(at("simulation.counts_per_inch", format!("must be > 0, got {c}"))),
             None => None,
         };
         if let Some(v) = s.saturation {
@@ -164,19 +164,17 @@ impl Experiment {
             return Err(at("method", "at least one [[method]] is needed".into()));
         }
         for (i, m) in raw.methods.iter().enumerate() {
-            m.config
-                .validate()
-                .map_err(|e| e.at(&format!("{origin}: method[{i}].config")))?;
-            m.config
-                .basis()
-                .check_length(reference.len(), &format!("{origin}: method[{i}].config"))?;
+            m.config.validate().map_err(|e| e.at(&format!("{origin}: method[{i}].config")))?;
+            m.config.basis().check_length(reference.len(), &format!("{origin}: method[{i}].config"))?;
+        }
+        if let Some(t) = &raw.tuned {
+            let space = t.space.clone().unwrap_or_default();
+            space.validate().map_err(|e| e.at(&format!("{origin}: tuned.space")))?;
+            space.check_length(reference.len()).map_err(|e| e.at(&format!("{origin}: tuned.space")))?;
         }
         for (i, m) in raw.mismatches.iter().enumerate() {
             if !(m.plant_gain.is_finite() && m.plant_gain > 0.0) {
-                return Err(at(
-                    &format!("mismatch[{i}].plant_gain"),
-                    format!("must be > 0, got {}", m.plant_gain),
-                ));
+                return Err(at(&format!("mismatch[{i}].plant_gain"), format!("must be > 0, got {}", m.plant_gain)));
             }
         }
         Ok(Experiment {
@@ -184,32 +182,18 @@ impl Experiment {
             trials: raw.trials,
             seed: raw.seed,
             reference,
-            settings: TrialSettings {
-                coulomb: s.coulomb,
-                quantisation,
-                noise_std: s.noise_std,
-                saturation: s.saturation,
-            },
+            settings: TrialSettings { coulomb: s.coulomb, quantisation, noise_std: s.noise_std, saturation: s.saturation },
             methods: raw.methods,
             mismatches: raw.mismatches,
+            tuned: raw.tuned,
         })
     }
 
     /// The embedded printer experiment (`kilc-tune demo`).
     pub fn printer() -> Result<Experiment> {
-        Self::parse(
-            super::PRINTER_EXPERIMENT,
-            "experiments/printer/experiment.toml",
-            |name| match name {
-                "model.toml" => Ok((
-                    super::PRINTER_MODEL.to_string(),
-                    "experiments/printer/model.toml".into(),
-                )),
-                other => Err(KilcError::input(
-                    "experiments/printer/experiment.toml",
-                    format!("embedded demo cannot read '{other}'"),
-                )),
-            },
-        )
+        Self::parse(super::PRINTER_EXPERIMENT, "experiments/printer/experiment.toml", |name| match name {
+            "model.toml" => Ok((super::PRINTER_MODEL.to_string(), "experiments/printer/model.toml".into())),
+            other => Err(KilcError::input("experiments/printer/experiment.toml", format!("embedded demo cannot read '{other}'"))),
+        })
     }
 }

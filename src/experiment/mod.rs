@@ -5,8 +5,8 @@ pub mod file;
 pub mod report;
 pub mod runner;
 
-pub use file::{Experiment, Method, Mismatch};
-pub use runner::{run_methods, MethodRun};
+pub use file::{Experiment, Method, Mismatch, TunedMethod};
+pub use runner::{run_methods, tune_on_first_trial, MethodRun};
 
 /// The printer model shipped with the tool (`experiments/printer/model.toml`).
 pub const PRINTER_MODEL: &str = include_str!("../../experiments/printer/model.toml");

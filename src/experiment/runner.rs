@@ -42,12 +42,7 @@ fn rms(x: &[f64]) -> f64 {
 /// Each method sees the same noise sequence (the generator is re-seeded per method).
 /// `truth_label` names the true system in the convergence measures; `None` means the
 /// truth is the learning model, where the measures are identically zero and skipped.
-pub fn run_methods(
-    exp: &Experiment,
-    truth: &Model,
-    methods: &[Method],
-    truth_label: Option<&str>,
-) -> Result<Vec<MethodRun>> {
+pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_label: Option<&str>) -> Result<Vec<MethodRun>> {
     let ts = exp.model.sample_time;
     let cl = exp.model.closed_loop();
     cl.ensure_stable("model")?;
@@ -77,8 +72,7 @@ pub fn run_methods(
                     u: Some(sim.u),
                     warnings: vec![],
                 });
-                let stats =
-                    Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y }])?;
+                let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y }])?;
                 let post = posterior(&stats, &method.config)?;
                 theta = post.theta;
                 f = basis.apply(r, ts, &theta);
@@ -88,11 +82,7 @@ pub fn run_methods(
                     let cols = basis.columns(r, ts);
                     let phi = dense_regressor(&cl.apply_sp_columns(&cols));
                     let phi_true = dense_regressor(&truth.closed_loop().apply_sp_columns(&cols));
-                    let lm = learning_matrices(
-                        &phi,
-                        &PriorFactor::from_config(&method.config)?,
-                        method.config.gamma,
-                    )?;
+                    let lm = learning_matrices(&phi, &PriorFactor::from_config(&method.config)?, method.config.gamma)?;
                     Some(convergence(&lm, &phi_true, label)?)
                 }
                 None => None,
@@ -109,4 +99,30 @@ pub fn run_methods(
             })
         })
         .collect()
+}
+
+/// Tune a configuration on the first trial (zero feedforward) of `exp`'s truth.
+///
+/// The first trial is the same for every method (theta_0 = 0, same noise seed),
+/// so this is "the demo's first recorded trial".
+pub fn tune_on_first_trial(
+    exp: &Experiment,
+    truth: &Model,
+    tuned: &super::file::TunedMethod,
+    backend: &dyn crate::backend::EvidenceBackend,
+    progress: crate::tune::Progress,
+) -> Result<crate::tune::TuneResult> {
+    let ts = exp.model.sample_time;
+    let cl = exp.model.closed_loop();
+    cl.ensure_stable("model")?;
+    let r = &exp.reference;
+    let mut rng = Rng::new(exp.seed);
+    let sim = simulate_trial(truth, r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let space = tuned.space.clone().unwrap_or_default();
+    let basis = crate::basis::Basis {
+        fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
+        nonlinear: space.nonlinear.clone(),
+    };
+    let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y: sim.e }])?;
+    crate::tune::tune(&stats, &space, &exp.model.plant.zeros(), backend, tuned.seed, progress)
 }

@@ -26,30 +26,14 @@ pub struct DcKernel {
 
 impl DcKernel {
     /// Validate the hyperparameters (fields `kernel.lambda_c`, ...) and build the kernel.
-    pub fn new(
-        layout: FirLayout,
-        lambda_c: f64,
-        beta_c: f64,
-        rho_c: f64,
-        lambda_ac: f64,
-        beta_ac: f64,
-        rho_ac: f64,
-    ) -> Result<Self> {
+    pub fn new(layout: FirLayout, lambda_c: f64, beta_c: f64, rho_c: f64, lambda_ac: f64, beta_ac: f64, rho_ac: f64) -> Result<Self> {
         check_scale("kernel.lambda_c", lambda_c)?;
         check_open_unit("kernel.beta_c", beta_c)?;
         check_correlation("kernel.rho_c", rho_c)?;
         check_scale("kernel.lambda_ac", lambda_ac)?;
         check_open_unit("kernel.beta_ac", beta_ac)?;
         check_correlation("kernel.rho_ac", rho_ac)?;
-        Ok(Self {
-            layout,
-            lambda_c,
-            beta_c,
-            rho_c,
-            lambda_ac,
-            beta_ac,
-            rho_ac,
-        })
+        Ok(Self { layout, lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac })
     }
 }
 
@@ -58,11 +42,7 @@ impl DcKernel {
 /// Calls `f(row, col, i, d, end)` with global row/column, the side index `i`
 /// of the row, the distance `d = |i - j|` and whether column `j` is the end of
 /// the AR(1) recursion (where `s_j = 1`).
-pub(crate) fn for_each_side_entry(
-    layout: FirLayout,
-    causal: bool,
-    mut f: impl FnMut(usize, usize, usize, usize, bool),
-) {
+pub(crate) fn for_each_side_entry(layout: FirLayout, causal: bool, mut f: impl FnMut(usize, usize, usize, usize, bool)) {
     let n_ac = layout.n_ac;
     if causal {
         let n = layout.n_c + 1;
@@ -86,14 +66,7 @@ pub(crate) fn ipow(x: f64, d: usize) -> f64 {
 }
 
 /// Write the exact DC factor of one side into `w`.
-pub(crate) fn write_dc_side(
-    w: &mut Mat<f64>,
-    layout: FirLayout,
-    causal: bool,
-    lambda: f64,
-    beta: f64,
-    rho: f64,
-) {
+pub(crate) fn write_dc_side(w: &mut Mat<f64>, layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho: f64) {
     let sl = lambda.sqrt();
     let s = (1.0 - rho * rho).sqrt();
     for_each_side_entry(layout, causal, |r, c, i, d, end| {
@@ -119,25 +92,8 @@ impl FirKernel for DcKernel {
     fn factor(&self) -> Result<KernelFactor> {
         let n = self.layout.n_taps();
         let mut w = Mat::zeros(n, n);
-        write_dc_side(
-            &mut w,
-            self.layout,
-            true,
-            self.lambda_c,
-            self.beta_c,
-            self.rho_c,
-        );
-        write_dc_side(
-            &mut w,
-            self.layout,
-            false,
-            self.lambda_ac,
-            self.beta_ac,
-            self.rho_ac,
-        );
-        Ok(KernelFactor {
-            w,
-            upper_triangular: true,
-        })
+        write_dc_side(&mut w, self.layout, true, self.lambda_c, self.beta_c, self.rho_c);
+        write_dc_side(&mut w, self.layout, false, self.lambda_ac, self.beta_ac, self.rho_ac);
+        Ok(KernelFactor { w, upper_triangular: true })
     }
 }

@@ -49,47 +49,32 @@ pub(crate) struct Dual {
 impl Add for Dual {
     type Output = Dual;
     fn add(self, o: Dual) -> Dual {
-        Dual {
-            v: self.v + o.v,
-            d: self.d + o.d,
-        }
+        Dual { v: self.v + o.v, d: self.d + o.d }
     }
 }
 impl Sub for Dual {
     type Output = Dual;
     fn sub(self, o: Dual) -> Dual {
-        Dual {
-            v: self.v - o.v,
-            d: self.d - o.d,
-        }
+        Dual { v: self.v - o.v, d: self.d - o.d }
     }
 }
 impl Mul for Dual {
     type Output = Dual;
     fn mul(self, o: Dual) -> Dual {
-        Dual {
-            v: self.v * o.v,
-            d: self.d * o.v + self.v * o.d,
-        }
+        Dual { v: self.v * o.v, d: self.d * o.v + self.v * o.d }
     }
 }
 impl Div for Dual {
     type Output = Dual;
     fn div(self, o: Dual) -> Dual {
         let v = self.v / o.v;
-        Dual {
-            v,
-            d: (self.d - v * o.d) / o.v,
-        }
+        Dual { v, d: (self.d - v * o.d) / o.v }
     }
 }
 impl Neg for Dual {
     type Output = Dual;
     fn neg(self) -> Dual {
-        Dual {
-            v: -self.v,
-            d: -self.d,
-        }
+        Dual { v: -self.v, d: -self.d }
     }
 }
 impl Scalar for Dual {
@@ -98,10 +83,7 @@ impl Scalar for Dual {
     }
     fn sqrt(self) -> Self {
         let v = self.v.sqrt();
-        Dual {
-            v,
-            d: self.d / (2.0 * v),
-        }
+        Dual { v, d: self.d / (2.0 * v) }
     }
 }
 
@@ -149,31 +131,13 @@ fn pole_coordinates(side: &str, groups: &[PoleGroup], out: &mut Vec<(String, f64
 pub fn to_unconstrained(spec: &KernelSpec) -> Vec<(String, f64)> {
     let s = |n: &str, v: f64| (n.to_string(), v);
     match *spec {
-        KernelSpec::Tc {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac,
-        }
-        | KernelSpec::Ss {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac,
-        } => vec![
+        KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } | KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } => vec![
             s("log_lambda_c", lambda_c.ln()),
             s("logit_beta_c", logit(beta_c)),
             s("log_lambda_ac", lambda_ac.ln()),
             s("logit_beta_ac", logit(beta_ac)),
         ],
-        KernelSpec::Dc {
-            lambda_c,
-            beta_c,
-            rho_c,
-            lambda_ac,
-            beta_ac,
-            rho_ac,
-        } => vec![
+        KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } => vec![
             s("log_lambda_c", lambda_c.ln()),
             s("logit_beta_c", logit(beta_c)),
             s("atanh_rho_c", rho_c.atanh()),
@@ -182,38 +146,20 @@ pub fn to_unconstrained(spec: &KernelSpec) -> Vec<(String, f64)> {
             s("atanh_rho_ac", rho_ac.atanh()),
         ],
         KernelSpec::Identity { lambda } => vec![s("log_lambda", lambda.ln())],
-        KernelSpec::Obf {
-            ref causal_poles,
-            ref anticausal_poles,
-            lambda,
-            decay,
-            ..
-        } => {
+        KernelSpec::Obf { ref causal_poles, ref anticausal_poles, lambda, decay, .. } => {
             let mut out = vec![s("log_lambda", lambda.ln())];
             if let Some(d) = decay.filter(|_| tunes_decay(decay)) {
                 out.push(s("logit_decay", logit(d)));
             }
-            pole_coordinates(
-                "c",
-                &groups_or_empty("kernel.causal_poles", causal_poles),
-                &mut out,
-            );
-            pole_coordinates(
-                "ac",
-                &groups_or_empty("kernel.anticausal_poles", anticausal_poles),
-                &mut out,
-            );
+            pole_coordinates("c", &groups_or_empty("kernel.causal_poles", causal_poles), &mut out);
+            pole_coordinates("ac", &groups_or_empty("kernel.anticausal_poles", anticausal_poles), &mut out);
             out
         }
     }
 }
 
 /// Write a side's poles back from its coordinates, advancing `values`.
-fn poles_from(
-    template: &[[f64; 2]],
-    groups: &[PoleGroup],
-    values: &mut impl Iterator<Item = f64>,
-) -> Vec<[f64; 2]> {
+fn poles_from(template: &[[f64; 2]], groups: &[PoleGroup], values: &mut impl Iterator<Item = f64>) -> Vec<[f64; 2]> {
     let mut poles = template.to_vec();
     for g in groups {
         if let Some(ci) = g.conj_index {
@@ -236,48 +182,29 @@ fn poles_from(
 /// is not a valid kernel (e.g. a decay rate rounding to 1).
 pub fn from_unconstrained(spec_template: &KernelSpec, values: &[f64]) -> Result<KernelSpec> {
     let names = to_unconstrained(spec_template);
-    if let KernelSpec::Obf {
-        causal_poles,
-        anticausal_poles,
-        ..
-    } = spec_template
-    {
+    if let KernelSpec::Obf { causal_poles, anticausal_poles, .. } = spec_template {
         group_poles("kernel.causal_poles", causal_poles)?;
         group_poles("kernel.anticausal_poles", anticausal_poles)?;
     }
     if names.len() != values.len() {
         return Err(KilcError::input(
             "kernel",
-            format!(
-                "{} kernel has {} unconstrained coordinates, got {} values",
-                spec_template.family(),
-                names.len(),
-                values.len()
-            ),
+            format!("{} kernel has {} unconstrained coordinates, got {} values", spec_template.family(), names.len(), values.len()),
         ));
     }
     for ((name, _), v) in names.iter().zip(values) {
         if !v.is_finite() {
-            return Err(KilcError::input(
-                format!("kernel.{name}"),
-                format!("is not finite ({v})"),
-            ));
+            return Err(KilcError::input(format!("kernel.{name}"), format!("is not finite ({v})")));
         }
     }
     let v = values;
     let spec = match spec_template {
-        KernelSpec::Tc { .. } => KernelSpec::Tc {
-            lambda_c: v[0].exp(),
-            beta_c: sigmoid(v[1]),
-            lambda_ac: v[2].exp(),
-            beta_ac: sigmoid(v[3]),
-        },
-        KernelSpec::Ss { .. } => KernelSpec::Ss {
-            lambda_c: v[0].exp(),
-            beta_c: sigmoid(v[1]),
-            lambda_ac: v[2].exp(),
-            beta_ac: sigmoid(v[3]),
-        },
+        KernelSpec::Tc { .. } => {
+            KernelSpec::Tc { lambda_c: v[0].exp(), beta_c: sigmoid(v[1]), lambda_ac: v[2].exp(), beta_ac: sigmoid(v[3]) }
+        }
+        KernelSpec::Ss { .. } => {
+            KernelSpec::Ss { lambda_c: v[0].exp(), beta_c: sigmoid(v[1]), lambda_ac: v[2].exp(), beta_ac: sigmoid(v[3]) }
+        }
         KernelSpec::Dc { .. } => KernelSpec::Dc {
             lambda_c: v[0].exp(),
             beta_c: sigmoid(v[1]),
@@ -287,33 +214,15 @@ pub fn from_unconstrained(spec_template: &KernelSpec, values: &[f64]) -> Result<
             rho_ac: v[5].tanh(),
         },
         KernelSpec::Identity { .. } => KernelSpec::Identity { lambda: v[0].exp() },
-        KernelSpec::Obf {
-            causal_poles,
-            anticausal_poles,
-            functions_c,
-            functions_ac,
-            decay,
-            ..
-        } => {
+        KernelSpec::Obf { causal_poles, anticausal_poles, functions_c, functions_ac, decay, .. } => {
             let mut it = v.iter().copied();
             let lambda = it.next().unwrap_or(f64::NAN).exp();
-            let decay = if tunes_decay(*decay) {
-                Some(sigmoid(it.next().unwrap_or(f64::NAN)))
-            } else {
-                *decay
-            };
+            let decay = if tunes_decay(*decay) { Some(sigmoid(it.next().unwrap_or(f64::NAN))) } else { *decay };
             let gc = groups_or_empty("kernel.causal_poles", causal_poles);
             let ga = groups_or_empty("kernel.anticausal_poles", anticausal_poles);
             let causal_poles = poles_from(causal_poles, &gc, &mut it);
             let anticausal_poles = poles_from(anticausal_poles, &ga, &mut it);
-            KernelSpec::Obf {
-                causal_poles,
-                anticausal_poles,
-                lambda,
-                functions_c: *functions_c,
-                functions_ac: *functions_ac,
-                decay,
-            }
+            KernelSpec::Obf { causal_poles, anticausal_poles, lambda, functions_c: *functions_c, functions_ac: *functions_ac, decay }
         }
     };
     build(&spec, FirLayout { n_ac: 0, n_c: 0 })?;
@@ -322,21 +231,13 @@ pub fn from_unconstrained(spec_template: &KernelSpec, values: &[f64]) -> Result<
 
 /// `W` and its derivatives with respect to every unconstrained coordinate
 /// (names and order of [`to_unconstrained`]).
-pub fn factor_derivatives(
-    spec: &KernelSpec,
-    layout: FirLayout,
-) -> Result<(KernelFactor, Vec<FactorDerivative>)> {
+pub fn factor_derivatives(spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<FactorDerivative>)> {
     let kernel = build(spec, layout)?;
     let factor = kernel.factor()?;
     let names: Vec<String> = to_unconstrained(spec).into_iter().map(|(n, _)| n).collect();
     let n = layout.n_taps();
     let dws: Vec<Mat<f64>> = match *spec {
-        KernelSpec::Tc {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac,
-        } => {
+        KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } => {
             let mut out = Vec::new();
             for (causal, lambda, beta) in [(true, lambda_c, beta_c), (false, lambda_ac, beta_ac)] {
                 let (dl, db) = tc_side_derivatives(layout, causal, lambda, beta);
@@ -345,30 +246,15 @@ pub fn factor_derivatives(
             }
             out
         }
-        KernelSpec::Dc {
-            lambda_c,
-            beta_c,
-            rho_c,
-            lambda_ac,
-            beta_ac,
-            rho_ac,
-        } => {
+        KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } => {
             let mut out = Vec::new();
-            for (causal, l, b, r) in [
-                (true, lambda_c, beta_c, rho_c),
-                (false, lambda_ac, beta_ac, rho_ac),
-            ] {
+            for (causal, l, b, r) in [(true, lambda_c, beta_c, rho_c), (false, lambda_ac, beta_ac, rho_ac)] {
                 out.extend(dc_side_derivatives(layout, causal, l, b, r));
             }
             out
         }
         KernelSpec::Identity { .. } => vec![Mat::from_fn(n, n, |r, c| factor.w[(r, c)] / 2.0)],
-        KernelSpec::Ss {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac,
-        } => {
+        KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } => {
             let ss = SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?;
             let mut out = Vec::new();
             for causal in [true, false] {
@@ -378,42 +264,18 @@ pub fn factor_derivatives(
             }
             out
         }
-        KernelSpec::Obf {
-            ref causal_poles,
-            ref anticausal_poles,
-            lambda,
-            functions_c,
-            functions_ac,
-            decay,
-        } => {
-            let obf = ObfKernel::new(
-                layout,
-                causal_poles,
-                anticausal_poles,
-                lambda,
-                functions_c,
-                functions_ac,
-                decay,
-            )?;
+        KernelSpec::Obf { ref causal_poles, ref anticausal_poles, lambda, functions_c, functions_ac, decay } => {
+            let obf = ObfKernel::new(layout, causal_poles, anticausal_poles, lambda, functions_c, functions_ac, decay)?;
             obf_derivatives(&obf, tunes_decay(decay))
         }
     };
     debug_assert_eq!(dws.len(), names.len());
-    let derivs = names
-        .into_iter()
-        .zip(dws)
-        .map(|(name, dw)| FactorDerivative { name, dw })
-        .collect();
+    let derivs = names.into_iter().zip(dws).map(|(name, dw)| FactorDerivative { name, dw }).collect();
     Ok((factor, derivs))
 }
 
 /// TC: `W = sqrt(lambda) beta^(e/2) s`, `e = i + d`, `s = sqrt(1 - beta)` (1 at the end).
-fn tc_side_derivatives(
-    layout: FirLayout,
-    causal: bool,
-    lambda: f64,
-    beta: f64,
-) -> (Mat<f64>, Mat<f64>) {
+fn tc_side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64) -> (Mat<f64>, Mat<f64>) {
     let n = layout.n_taps();
     let (mut dl, mut db) = (Mat::zeros(n, n), Mat::zeros(n, n));
     let sl = lambda.sqrt();
@@ -430,13 +292,7 @@ fn tc_side_derivatives(
 }
 
 /// DC: `W = sqrt(lambda) beta^(i/2) rho^d s`, `s = sqrt(1 - rho^2)` (1 at the end).
-fn dc_side_derivatives(
-    layout: FirLayout,
-    causal: bool,
-    lambda: f64,
-    beta: f64,
-    rho: f64,
-) -> [Mat<f64>; 3] {
+fn dc_side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho: f64) -> [Mat<f64>; 3] {
     let n = layout.n_taps();
     let (mut dl, mut db, mut dr) = (Mat::zeros(n, n), Mat::zeros(n, n), Mat::zeros(n, n));
     let sl = lambda.sqrt();
@@ -448,11 +304,7 @@ fn dc_side_derivatives(
         dl[(r, c)] = w / 2.0;
         db[(r, c)] = w * (i as f64 / 2.0) * (1.0 - beta);
         // rho' = 1 - rho^2 in atanh coordinates; d s / datanh rho = -rho s.
-        let from_power = if d > 0 {
-            d as f64 * ipow(rho, d - 1) * (1.0 - rho * rho) * sj
-        } else {
-            0.0
-        };
+        let from_power = if d > 0 { d as f64 * ipow(rho, d - 1) * (1.0 - rho * rho) * sj } else { 0.0 };
         let from_s = if end { 0.0 } else { ipow(rho, d + 1) * s };
         dr[(r, c)] = p * (from_power - from_s);
     });
@@ -523,13 +375,7 @@ fn dual_poles(groups: &[PoleGroup], causal: bool, seed: Seed) -> Vec<(Cx<Dual>, 
                 dre = -r * angle.sin() * da;
                 dim = r * angle.cos() * da;
             }
-            (
-                Cx {
-                    re: Dual { v: re, d: dre },
-                    im: Dual { v: im, d: dim },
-                },
-                g.conj_index.is_some(),
-            )
+            (Cx { re: Dual { v: re, d: dre }, im: Dual { v: im, d: dim } }, g.conj_index.is_some())
         })
         .collect()
 }
@@ -552,15 +398,8 @@ fn obf_derivatives(k: &ObfKernel, with_decay: bool) -> Vec<Mat<f64>> {
     seeds
         .into_iter()
         .map(|seed| {
-            let lambda = Dual {
-                v: k.lambda,
-                d: if seed == Seed::Lambda { k.lambda } else { 0.0 },
-            };
-            let dd = if seed == Seed::Decay {
-                k.decay * (1.0 - k.decay)
-            } else {
-                0.0
-            };
+            let lambda = Dual { v: k.lambda, d: if seed == Seed::Lambda { k.lambda } else { 0.0 } };
+            let dd = if seed == Seed::Decay { k.decay * (1.0 - k.decay) } else { 0.0 };
             let decay = Dual { v: k.decay, d: dd };
             let cols = factor_columns(
                 k.layout,

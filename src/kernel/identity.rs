@@ -29,9 +29,6 @@ impl FirKernel for IdentityKernel {
     fn factor(&self) -> Result<KernelFactor> {
         let n = self.layout.n_taps();
         let s = self.lambda.sqrt();
-        Ok(KernelFactor {
-            w: Mat::from_fn(n, n, |r, c| if r == c { s } else { 0.0 }),
-            upper_triangular: true,
-        })
+        Ok(KernelFactor { w: Mat::from_fn(n, n, |r, c| if r == c { s } else { 0.0 }), upper_triangular: true })
     }
 }

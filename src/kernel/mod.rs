@@ -61,48 +61,18 @@ pub trait FirKernel: Send + Sync {
 /// Errors name the offending field (e.g. `kernel.beta_c`).
 pub fn build(spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
     Ok(match *spec {
-        KernelSpec::Tc {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac,
-        } => Box::new(tc::TcKernel::new(
-            layout, lambda_c, beta_c, lambda_ac, beta_ac,
-        )?),
-        KernelSpec::Dc {
-            lambda_c,
-            beta_c,
-            rho_c,
-            lambda_ac,
-            beta_ac,
-            rho_ac,
-        } => Box::new(dc::DcKernel::new(
-            layout, lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac,
-        )?),
-        KernelSpec::Ss {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac,
-        } => Box::new(ss::SsKernel::new(
-            layout, lambda_c, beta_c, lambda_ac, beta_ac,
-        )?),
-        KernelSpec::Obf {
-            ref causal_poles,
-            ref anticausal_poles,
-            lambda,
-            functions_c,
-            functions_ac,
-            decay,
-        } => Box::new(obf::ObfKernel::new(
-            layout,
-            causal_poles,
-            anticausal_poles,
-            lambda,
-            functions_c,
-            functions_ac,
-            decay,
-        )?),
+        KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } => {
+            Box::new(tc::TcKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?)
+        }
+        KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } => {
+            Box::new(dc::DcKernel::new(layout, lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)?)
+        }
+        KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } => {
+            Box::new(ss::SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?)
+        }
+        KernelSpec::Obf { ref causal_poles, ref anticausal_poles, lambda, functions_c, functions_ac, decay } => {
+            Box::new(obf::ObfKernel::new(layout, causal_poles, anticausal_poles, lambda, functions_c, functions_ac, decay)?)
+        }
         KernelSpec::Identity { lambda } => Box::new(identity::IdentityKernel::new(layout, lambda)?),
     })
 }
@@ -112,10 +82,7 @@ pub(crate) fn check_scale(field: &str, value: f64) -> Result<()> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(KilcError::input(
-            field,
-            format!("must be positive and finite, got {value}"),
-        ))
+        Err(KilcError::input(field, format!("must be positive and finite, got {value}")))
     }
 }
 
@@ -124,10 +91,7 @@ pub(crate) fn check_open_unit(field: &str, value: f64) -> Result<()> {
     if value > 0.0 && value < 1.0 {
         Ok(())
     } else {
-        Err(KilcError::input(
-            field,
-            format!("must lie strictly between 0 and 1, got {value}"),
-        ))
+        Err(KilcError::input(field, format!("must lie strictly between 0 and 1, got {value}")))
     }
 }
 
@@ -136,10 +100,7 @@ pub(crate) fn check_correlation(field: &str, value: f64) -> Result<()> {
     if value > -1.0 && value < 1.0 {
         Ok(())
     } else {
-        Err(KilcError::input(
-            field,
-            format!("must lie strictly between -1 and 1, got {value}"),
-        ))
+        Err(KilcError::input(field, format!("must lie strictly between -1 and 1, got {value}")))
     }
 }
 

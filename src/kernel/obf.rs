@@ -25,12 +25,7 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// Real arithmetic the function recursions are written in (f64, or dual numbers for gradients).
 pub(crate) trait Scalar:
-    Copy
-    + Add<Output = Self>
-    + Sub<Output = Self>
-    + Mul<Output = Self>
-    + Div<Output = Self>
-    + Neg<Output = Self>
+    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Div<Output = Self> + Neg<Output = Self>
 {
     /// A constant.
     fn cst(x: f64) -> Self;
@@ -58,30 +53,18 @@ pub(crate) struct Cx<T> {
 
 impl<T: Scalar> Cx<T> {
     fn add(self, o: Self) -> Self {
-        Cx {
-            re: self.re + o.re,
-            im: self.im + o.im,
-        }
+        Cx { re: self.re + o.re, im: self.im + o.im }
     }
     fn mul(self, o: Self) -> Self {
-        Cx {
-            re: self.re * o.re - self.im * o.im,
-            im: self.re * o.im + self.im * o.re,
-        }
+        Cx { re: self.re * o.re - self.im * o.im, im: self.re * o.im + self.im * o.re }
     }
     fn norm2(self) -> T {
         self.re * self.re + self.im * self.im
     }
     fn div(self, o: Self) -> Self {
         let d = o.norm2();
-        let n = self.mul(Cx {
-            re: o.re,
-            im: -o.im,
-        });
-        Cx {
-            re: n.re / d,
-            im: n.im / d,
-        }
+        let n = self.mul(Cx { re: o.re, im: -o.im });
+        Cx { re: n.re / d, im: n.im / d }
     }
 }
 
@@ -112,21 +95,13 @@ pub(crate) fn group_poles(field: &str, poles: &[[f64; 2]]) -> Result<Vec<PoleGro
     for (i, p) in poles.iter().enumerate() {
         let at = format!("{field}[{i}]");
         if !(p[0].is_finite() && p[1].is_finite()) {
-            return Err(KilcError::input(
-                at,
-                format!("pole [{}, {}] is not finite", p[0], p[1]),
-            ));
+            return Err(KilcError::input(at, format!("pole [{}, {}] is not finite", p[0], p[1])));
         }
         let m2 = p[0] * p[0] + p[1] * p[1];
         if m2 >= 1.0 {
             return Err(KilcError::input(
                 at,
-                format!(
-                    "pole [{}, {}] has modulus {} but must lie strictly inside the unit disk",
-                    p[0],
-                    p[1],
-                    m2.sqrt()
-                ),
+                format!("pole [{}, {}] has modulus {} but must lie strictly inside the unit disk", p[0], p[1], m2.sqrt()),
             ));
         }
     }
@@ -139,31 +114,18 @@ pub(crate) fn group_poles(field: &str, poles: &[[f64; 2]]) -> Result<Vec<PoleGro
         used[i] = true;
         let p = poles[i];
         if p[1] == 0.0 {
-            groups.push(PoleGroup {
-                pole: [p[0], 0.0],
-                index: i,
-                conj_index: None,
-            });
+            groups.push(PoleGroup { pole: [p[0], 0.0], index: i, conj_index: None });
             continue;
         }
-        let j = (i + 1..poles.len())
-            .find(|&j| !used[j] && poles[j][0] == p[0] && poles[j][1] == -p[1])
-            .ok_or_else(|| {
-                KilcError::input(
-                    format!("{field}[{i}]"),
-                    format!(
-                        "complex pole [{}, {}] needs its conjugate [{}, {}] in the list",
-                        p[0], p[1], p[0], -p[1]
-                    ),
-                )
-            })?;
+        let j = (i + 1..poles.len()).find(|&j| !used[j] && poles[j][0] == p[0] && poles[j][1] == -p[1]).ok_or_else(|| {
+            KilcError::input(
+                format!("{field}[{i}]"),
+                format!("complex pole [{}, {}] needs its conjugate [{}, {}] in the list", p[0], p[1], p[0], -p[1]),
+            )
+        })?;
         used[j] = true;
         let (index, conj_index) = if p[1] > 0.0 { (i, j) } else { (j, i) };
-        groups.push(PoleGroup {
-            pole: poles[index],
-            index,
-            conj_index: Some(conj_index),
-        });
+        groups.push(PoleGroup { pole: poles[index], index, conj_index: Some(conj_index) });
     }
     Ok(groups)
 }
@@ -196,13 +158,7 @@ pub(crate) fn check_count(field: &str, groups: &[PoleGroup], count: usize) -> Re
 /// Weighted real orthonormal functions of one side, `t = 1..=n`.
 ///
 /// `poles[g] = (pole, is_pair)` in group order; returns one column per function.
-pub(crate) fn side_columns<T: Scalar>(
-    poles: &[(Cx<T>, bool)],
-    count: usize,
-    n: usize,
-    lambda: T,
-    decay: T,
-) -> Vec<Vec<T>> {
+pub(crate) fn side_columns<T: Scalar>(poles: &[(Cx<T>, bool)], count: usize, n: usize, lambda: T, decay: T) -> Vec<Vec<T>> {
     let zero = T::cst(0.0);
     let one = T::cst(1.0);
     let mut cols = Vec::with_capacity(count);
@@ -247,10 +203,7 @@ pub(crate) fn side_columns<T: Scalar>(
             let mut v = Vec::with_capacity(n);
             let mut y = Cx { re: zero, im: zero };
             for t in 1..=n {
-                y = xi.mul(y).add(Cx {
-                    re: c * a[t - 1],
-                    im: zero,
-                });
+                y = xi.mul(y).add(Cx { re: c * a[t - 1], im: zero });
                 u.push(y.re);
                 v.push(y.im);
             }
@@ -259,16 +212,9 @@ pub(crate) fn side_columns<T: Scalar>(
             // <u,u> = 1 - Re h/2, <u,v> = -Im h/2, <v,v> = Re h/2 and
             // det = (1 - |g|^2)/4 = im^2/|1 - xi^2|^2 (written without cancellation).
             let xi2 = xi.mul(xi);
-            let d = Cx {
-                re: one - xi2.re,
-                im: -xi2.im,
-            };
+            let d = Cx { re: one - xi2.re, im: -xi2.im };
             let two_im = xi.im * T::cst(2.0);
-            let h = Cx {
-                re: two_im * xi.im,
-                im: -(two_im * xi.re),
-            }
-            .div(d);
+            let h = Cx { re: two_im * xi.im, im: -(two_im * xi.re) }.div(d);
             let half = T::cst(0.5);
             let g11 = one - h.re * half;
             let g12 = -(h.im * half);
@@ -381,18 +327,7 @@ pub struct ObfKernel {
 
 /// Group poles as `(pole, is_pair)` in f64.
 pub(crate) fn group_values(groups: &[PoleGroup]) -> Vec<(Cx<f64>, bool)> {
-    groups
-        .iter()
-        .map(|g| {
-            (
-                Cx {
-                    re: g.pole[0],
-                    im: g.pole[1],
-                },
-                g.conj_index.is_some(),
-            )
-        })
-        .collect()
+    groups.iter().map(|g| (Cx { re: g.pole[0], im: g.pole[1] }, g.conj_index.is_some())).collect()
 }
 
 impl ObfKernel {
@@ -410,34 +345,15 @@ impl ObfKernel {
         check_scale("kernel.lambda", lambda)?;
         let decay = decay.unwrap_or(1.0);
         if !(decay > 0.0 && decay <= 1.0) {
-            return Err(KilcError::input(
-                "kernel.decay",
-                format!("must lie in (0, 1], got {decay}"),
-            ));
+            return Err(KilcError::input("kernel.decay", format!("must lie in (0, 1], got {decay}")));
         }
         let groups_c = group_poles("kernel.causal_poles", causal_poles)?;
         let groups_ac = group_poles("kernel.anticausal_poles", anticausal_poles)?;
-        let count_c = if groups_c.is_empty() {
-            0
-        } else {
-            functions_c.unwrap_or(causal_poles.len())
-        };
-        let count_ac = if groups_ac.is_empty() {
-            0
-        } else {
-            functions_ac.unwrap_or(anticausal_poles.len())
-        };
+        let count_c = if groups_c.is_empty() { 0 } else { functions_c.unwrap_or(causal_poles.len()) };
+        let count_ac = if groups_ac.is_empty() { 0 } else { functions_ac.unwrap_or(anticausal_poles.len()) };
         check_count("kernel.functions_c", &groups_c, count_c)?;
         check_count("kernel.functions_ac", &groups_ac, count_ac)?;
-        Ok(Self {
-            layout,
-            groups_c,
-            groups_ac,
-            count_c,
-            count_ac,
-            lambda,
-            decay,
-        })
+        Ok(Self { layout, groups_c, groups_ac, count_c, count_ac, lambda, decay })
     }
 
     /// Number of factor columns (`functions_c + functions_ac`, zero for a side without poles).
@@ -496,9 +412,6 @@ impl FirKernel for ObfKernel {
             self.decay,
         );
         let w = Mat::from_fn(self.layout.n_taps(), cols.len(), |r, c| cols[c][r]);
-        Ok(KernelFactor {
-            w,
-            upper_triangular: false,
-        })
+        Ok(KernelFactor { w, upper_triangular: false })
     }
 }

@@ -6,28 +6,11 @@ use serde::{Deserialize, Serialize};
 #[serde(tag = "family", rename_all = "lowercase", deny_unknown_fields)]
 pub enum KernelSpec {
     /// First-order stable spline (tuned/correlated), per side.
-    Tc {
-        lambda_c: f64,
-        beta_c: f64,
-        lambda_ac: f64,
-        beta_ac: f64,
-    },
+    Tc { lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64 },
     /// Diagonal/correlated kernel, per side.
-    Dc {
-        lambda_c: f64,
-        beta_c: f64,
-        rho_c: f64,
-        lambda_ac: f64,
-        beta_ac: f64,
-        rho_ac: f64,
-    },
+    Dc { lambda_c: f64, beta_c: f64, rho_c: f64, lambda_ac: f64, beta_ac: f64, rho_ac: f64 },
     /// Second-order stable spline, per side.
-    Ss {
-        lambda_c: f64,
-        beta_c: f64,
-        lambda_ac: f64,
-        beta_ac: f64,
-    },
+    Ss { lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64 },
     /// Non-causal orthonormal basis functions (Takenaka-Malmquist).
     Obf {
         /// Causal poles `[re, im]` inside the unit disk; complex ones with both conjugates.

@@ -22,24 +22,12 @@ pub struct SsKernel {
 
 impl SsKernel {
     /// Validate the hyperparameters (fields `kernel.lambda_c`, ...) and build the kernel.
-    pub fn new(
-        layout: FirLayout,
-        lambda_c: f64,
-        beta_c: f64,
-        lambda_ac: f64,
-        beta_ac: f64,
-    ) -> Result<Self> {
+    pub fn new(layout: FirLayout, lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64) -> Result<Self> {
         check_scale("kernel.lambda_c", lambda_c)?;
         check_open_unit("kernel.beta_c", beta_c)?;
         check_scale("kernel.lambda_ac", lambda_ac)?;
         check_open_unit("kernel.beta_ac", beta_ac)?;
-        Ok(Self {
-            layout,
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac,
-        })
+        Ok(Self { layout, lambda_c, beta_c, lambda_ac, beta_ac })
     }
 
     /// Side parameters and spline index of a pair of taps of the same side.
@@ -94,13 +82,7 @@ pub(crate) fn reverse_cholesky(k: &Mat<f64>, n_ac: usize, what: &str) -> Result<
             d -= u[(c, j)] * u[(c, j)];
         }
         if !(d > 0.0 && d.is_finite()) {
-            return Err(KilcError::numerical(
-                what,
-                format!(
-                    "non-positive pivot at tap tau = {} ({d:e})",
-                    c as i64 - n_ac as i64
-                ),
-            ));
+            return Err(KilcError::numerical(what, format!("non-positive pivot at tap tau = {} ({d:e})", c as i64 - n_ac as i64)));
         }
         let p = d.sqrt();
         u[(c, c)] = p;
@@ -127,9 +109,6 @@ impl FirKernel for SsKernel {
     }
     fn factor(&self) -> Result<KernelFactor> {
         let w = reverse_cholesky(&self.matrix(), self.layout.n_ac, "ss kernel factor")?;
-        Ok(KernelFactor {
-            w,
-            upper_triangular: true,
-        })
+        Ok(KernelFactor { w, upper_triangular: true })
     }
 }

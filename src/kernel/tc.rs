@@ -24,35 +24,17 @@ pub struct TcKernel {
 
 impl TcKernel {
     /// Validate the hyperparameters (fields `kernel.lambda_c`, ...) and build the kernel.
-    pub fn new(
-        layout: FirLayout,
-        lambda_c: f64,
-        beta_c: f64,
-        lambda_ac: f64,
-        beta_ac: f64,
-    ) -> Result<Self> {
+    pub fn new(layout: FirLayout, lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64) -> Result<Self> {
         check_scale("kernel.lambda_c", lambda_c)?;
         check_open_unit("kernel.beta_c", beta_c)?;
         check_scale("kernel.lambda_ac", lambda_ac)?;
         check_open_unit("kernel.beta_ac", beta_ac)?;
-        Ok(Self {
-            layout,
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac,
-        })
+        Ok(Self { layout, lambda_c, beta_c, lambda_ac, beta_ac })
     }
 }
 
 /// Write the exact TC factor of one side into `w`.
-pub(crate) fn write_tc_side(
-    w: &mut Mat<f64>,
-    layout: FirLayout,
-    causal: bool,
-    lambda: f64,
-    beta: f64,
-) {
+pub(crate) fn write_tc_side(w: &mut Mat<f64>, layout: FirLayout, causal: bool, lambda: f64, beta: f64) {
     let sl = lambda.sqrt();
     let s = (1.0 - beta).sqrt();
     for_each_side_entry(layout, causal, |r, c, i, d, end| {
@@ -79,9 +61,6 @@ impl FirKernel for TcKernel {
         let mut w = Mat::zeros(n, n);
         write_tc_side(&mut w, self.layout, true, self.lambda_c, self.beta_c);
         write_tc_side(&mut w, self.layout, false, self.lambda_ac, self.beta_ac);
-        Ok(KernelFactor {
-            w,
-            upper_triangular: true,
-        })
+        Ok(KernelFactor { w, upper_triangular: true })
     }
 }

@@ -31,13 +31,7 @@ impl ClosedLoop {
         let c = controller.state_space();
         let den = 1.0 + p.d * c.d;
         if den == 0.0 || !den.is_finite() {
-            return Err(KilcError::input(
-                "",
-                format!(
-                    "ill-posed loop: 1 + P(inf) C(inf) = 1 + {} * {} = 0",
-                    p.d, c.d
-                ),
-            ));
+            return Err(KilcError::input("", format!("ill-posed loop: 1 + P(inf) C(inf) = 1 + {} * {} = 0", p.d, c.d)));
         }
         let k = 1.0 / den;
         let (np, nc) = (p.n, c.n);
@@ -66,20 +60,8 @@ impl ClosedLoop {
         bf.extend(c.b.iter().map(|x| -k * p.d * x));
         let mut br: Vec<f64> = p.b.iter().map(|x| k * c.d * x).collect();
         br.extend(c.b.iter().map(|x| k * x));
-        let sp = StateSpace {
-            n,
-            a: a.clone(),
-            b: bf,
-            c: cy.clone(),
-            d: k * p.d,
-        };
-        let s = StateSpace {
-            n,
-            a,
-            b: br,
-            c: cy.iter().map(|x| -x).collect(),
-            d: k,
-        };
+        let sp = StateSpace { n, a: a.clone(), b: bf, c: cy.clone(), d: k * p.d };
+        let s = StateSpace { n, a, b: br, c: cy.iter().map(|x| -x).collect(), d: k };
         Ok(ClosedLoop { sp, s })
     }
 
@@ -106,10 +88,7 @@ impl ClosedLoop {
     /// Error [`crate::KilcError::Unstable`] naming `origin` unless stable.
     pub fn ensure_stable(&self, origin: &str) -> Result<()> {
         let poles = self.poles();
-        let count = poles
-            .iter()
-            .filter(|p| p.norm().is_nan() || p.norm() >= 1.0)
-            .count();
+        let count = poles.iter().filter(|p| p.norm().is_nan() || p.norm() >= 1.0).count();
         if count == 0 {
             return Ok(());
         }
@@ -122,13 +101,7 @@ impl ClosedLoop {
                 ma.is_nan().cmp(&mb.is_nan()).then(ma.total_cmp(&mb))
             })
             .unwrap_or(c64::new(f64::NAN, f64::NAN));
-        Err(KilcError::Unstable {
-            origin: origin.to_string(),
-            worst: fmt_c(worst),
-            modulus: worst.norm(),
-            count,
-            total: poles.len(),
-        })
+        Err(KilcError::Unstable { origin: origin.to_string(), worst: fmt_c(worst), modulus: worst.norm(), count, total: poles.len() })
     }
 
     /// Impulse response h(0..n-1) of SP (unit sample at t = 0, not divided by Ts).

@@ -39,10 +39,7 @@ impl Model {
             let message = e.message().trim().replace('\n', " ");
             match e.span() {
                 Some(span) => {
-                    let line = 1 + text.as_bytes()[..span.start.min(text.len())]
-                        .iter()
-                        .filter(|&&b| b == b'\n')
-                        .count();
+                    let line = 1 + text.as_bytes()[..span.start.min(text.len())].iter().filter(|&&b| b == b'\n').count();
                     KilcError::input(format!("{origin}:{line}"), message)
                 }
                 None => KilcError::input(origin, message),
@@ -54,10 +51,7 @@ impl Model {
     /// Read and parse a model file.
     pub fn load(path: &Path) -> Result<Model> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| KilcError::Io {
-            path: origin.clone(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|source| KilcError::Io { path: origin.clone(), source })?;
         Model::from_toml_str(&text, &origin)
     }
 
@@ -82,10 +76,7 @@ impl Model {
 
     /// The same model with the plant gain multiplied by `factor` (model mismatch studies).
     pub fn with_plant_gain(&self, factor: f64) -> Model {
-        Model {
-            plant: self.plant.scaled(factor),
-            ..self.clone()
-        }
+        Model { plant: self.plant.scaled(factor), ..self.clone() }
     }
 }
 
@@ -93,19 +84,12 @@ fn parse_model(table: &Table) -> Result<Model> {
     check_keys(table, "", &["sample_time", "plant", "controller"])?;
     let sample_time = number(required(table, "", "sample_time")?, "sample_time")?;
     if sample_time <= 0.0 {
-        return Err(KilcError::input(
-            "sample_time",
-            format!("must be positive, got {sample_time}"),
-        ));
+        return Err(KilcError::input("sample_time", format!("must be positive, got {sample_time}")));
     }
     let plant = parse_tf(table, "plant")?;
     let controller = parse_tf(table, "controller")?;
     ClosedLoop::new(&plant, &controller).map_err(|e| e.at("controller"))?;
-    Ok(Model {
-        sample_time,
-        plant,
-        controller,
-    })
+    Ok(Model { sample_time, plant, controller })
 }
 
 fn join(prefix: &str, key: &str) -> String {
@@ -118,18 +102,13 @@ fn join(prefix: &str, key: &str) -> String {
 
 fn check_keys(table: &Table, prefix: &str, allowed: &[&str]) -> Result<()> {
     match table.keys().find(|k| !allowed.contains(&k.as_str())) {
-        Some(k) => Err(KilcError::input(
-            join(prefix, k),
-            format!("unknown key (expected one of: {})", allowed.join(", ")),
-        )),
+        Some(k) => Err(KilcError::input(join(prefix, k), format!("unknown key (expected one of: {})", allowed.join(", ")))),
         None => Ok(()),
     }
 }
 
 fn required<'a>(table: &'a Table, prefix: &str, key: &str) -> Result<&'a Value> {
-    table
-        .get(key)
-        .ok_or_else(|| KilcError::input(join(prefix, key), "missing"))
+    table.get(key).ok_or_else(|| KilcError::input(join(prefix, key), "missing"))
 }
 
 /// A finite number (TOML integer or float).
@@ -137,12 +116,7 @@ fn number(v: &Value, path: &str) -> Result<f64> {
     let x = match v {
         Value::Float(x) => *x,
         Value::Integer(i) => *i as f64,
-        other => {
-            return Err(KilcError::input(
-                path,
-                format!("expected a number, found {}", other.type_str()),
-            ))
-        }
+        other => return Err(KilcError::input(path, format!("expected a number, found {}", other.type_str()))),
     };
     if !x.is_finite() {
         return Err(KilcError::input(path, format!("{x} is not finite")));
@@ -151,8 +125,7 @@ fn number(v: &Value, path: &str) -> Result<f64> {
 }
 
 fn array<'a>(v: &'a Value, path: &str) -> Result<&'a Vec<Value>> {
-    v.as_array()
-        .ok_or_else(|| KilcError::input(path, format!("expected an array, found {}", v.type_str())))
+    v.as_array().ok_or_else(|| KilcError::input(path, format!("expected an array, found {}", v.type_str())))
 }
 
 fn numbers(v: &Value, path: &str) -> Result<Vec<f64>> {
@@ -160,11 +133,7 @@ fn numbers(v: &Value, path: &str) -> Result<Vec<f64>> {
     if items.is_empty() {
         return Err(KilcError::input(path, "has no coefficients"));
     }
-    items
-        .iter()
-        .enumerate()
-        .map(|(i, x)| number(x, &format!("{path}[{i}]")))
-        .collect()
+    items.iter().enumerate().map(|(i, x)| number(x, &format!("{path}[{i}]"))).collect()
 }
 
 fn complexes(v: &Value, path: &str) -> Result<Vec<c64>> {
@@ -183,19 +152,14 @@ fn complexes(v: &Value, path: &str) -> Result<Vec<c64>> {
 }
 
 fn parse_tf(table: &Table, name: &str) -> Result<TransferFunction> {
-    let t = required(table, "", name)?
-        .as_table()
-        .ok_or_else(|| KilcError::input(name, "expected a table"))?;
+    let t = required(table, "", name)?.as_table().ok_or_else(|| KilcError::input(name, "expected a table"))?;
     check_keys(t, name, &["num", "den", "zeros", "poles", "gain"])?;
     let has = |k: &str| t.contains_key(k);
     let poly = has("num") || has("den");
     let zpk = has("zeros") || has("poles") || has("gain");
     let path = |k: &str| join(name, k);
     if poly && zpk {
-        return Err(KilcError::input(
-            name,
-            "mixed forms: give either num/den or zeros/poles/gain, not both",
-        ));
+        return Err(KilcError::input(name, "mixed forms: give either num/den or zeros/poles/gain, not both"));
     }
     let tf = if poly {
         let num = numbers(required(t, name, "num")?, &path("num"))?;
@@ -215,10 +179,7 @@ fn parse_tf(table: &Table, name: &str) -> Result<TransferFunction> {
         check_conjugates(&poles, "pole").map_err(|e| e.at(&path("poles")))?;
         TransferFunction::from_zpk(zeros, poles, gain)
     } else {
-        return Err(KilcError::input(
-            name,
-            "missing transfer function: give num/den or zeros/poles/gain",
-        ));
+        return Err(KilcError::input(name, "missing transfer function: give num/den or zeros/poles/gain"));
     };
     tf.map_err(|e| e.at(name))
 }

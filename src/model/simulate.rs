@@ -35,38 +35,21 @@ pub struct TrialSettings {
 impl TrialSettings {
     /// The linear case: no friction, quantisation, noise or saturation.
     pub fn linear() -> Self {
-        TrialSettings {
-            coulomb: 0.0,
-            quantisation: None,
-            noise_std: 0.0,
-            saturation: None,
-        }
+        TrialSettings { coulomb: 0.0, quantisation: None, noise_std: 0.0, saturation: None }
     }
 
     /// Check the settings: finite, non-negative friction and noise, positive resolution and range.
     pub fn validate(&self) -> Result<()> {
         if !self.coulomb.is_finite() || self.coulomb < 0.0 {
-            return Err(KilcError::input(
-                "coulomb",
-                format!("must be finite and non-negative, got {}", self.coulomb),
-            ));
+            return Err(KilcError::input("coulomb", format!("must be finite and non-negative, got {}", self.coulomb)));
         }
         if !self.noise_std.is_finite() || self.noise_std < 0.0 {
-            return Err(KilcError::input(
-                "noise_std",
-                format!("must be finite and non-negative, got {}", self.noise_std),
-            ));
+            return Err(KilcError::input("noise_std", format!("must be finite and non-negative, got {}", self.noise_std)));
         }
-        for (name, v) in [
-            ("quantisation", self.quantisation),
-            ("saturation", self.saturation),
-        ] {
+        for (name, v) in [("quantisation", self.quantisation), ("saturation", self.saturation)] {
             if let Some(x) = v {
                 if !x.is_finite() || x <= 0.0 {
-                    return Err(KilcError::input(
-                        name,
-                        format!("must be finite and positive, got {x}"),
-                    ));
+                    return Err(KilcError::input(name, format!("must be finite and positive, got {x}")));
                 }
             }
         }
@@ -91,13 +74,7 @@ pub struct SimulatedTrial {
 /// If [`try_simulate_trial`] fails: `r` and `f` differ in length, the settings
 /// are invalid, or the plant has direct feedthrough (`P(inf) != 0`, which
 /// would make the sampled loop algebraic; physical sampled plants have none).
-pub fn simulate_trial(
-    truth: &Model,
-    r: &[f64],
-    f: &[f64],
-    settings: &TrialSettings,
-    rng: &mut Rng,
-) -> SimulatedTrial {
+pub fn simulate_trial(truth: &Model, r: &[f64], f: &[f64], settings: &TrialSettings, rng: &mut Rng) -> SimulatedTrial {
     match try_simulate_trial(truth, r, f, settings, rng) {
         Ok(trial) => trial,
         Err(e) => panic!("simulate_trial: {e}"),
@@ -106,37 +83,21 @@ pub fn simulate_trial(
 
 /// Simulate one trial, or an error for mismatched lengths, invalid settings or a
 /// plant with direct feedthrough.
-pub fn try_simulate_trial(
-    truth: &Model,
-    r: &[f64],
-    f: &[f64],
-    settings: &TrialSettings,
-    rng: &mut Rng,
-) -> Result<SimulatedTrial> {
+pub fn try_simulate_trial(truth: &Model, r: &[f64], f: &[f64], settings: &TrialSettings, rng: &mut Rng) -> Result<SimulatedTrial> {
     settings.validate()?;
     if r.len() != f.len() {
-        return Err(KilcError::input(
-            "f",
-            format!("has {} samples but r has {}", f.len(), r.len()),
-        ));
+        return Err(KilcError::input("f", format!("has {} samples but r has {}", f.len(), r.len())));
     }
     let plant = truth.plant.state_space();
     if plant.d != 0.0 {
-        return Err(KilcError::input(
-            "plant",
-            "has direct feedthrough (P(inf) != 0); the simulation needs a strictly proper plant",
-        ));
+        return Err(KilcError::input("plant", "has direct feedthrough (P(inf) != 0); the simulation needs a strictly proper plant"));
     }
     let ctrl = truth.controller.state_space();
     let ts = truth.sample_time;
     let (mut xp, mut xp_next) = (vec![0.0; plant.n], vec![0.0; plant.n]);
     let (mut xc, mut xc_next) = (vec![0.0; ctrl.n], vec![0.0; ctrl.n]);
     let n = r.len();
-    let mut out = SimulatedTrial {
-        e: Vec::with_capacity(n),
-        y: Vec::with_capacity(n),
-        u: Vec::with_capacity(n),
-    };
+    let mut out = SimulatedTrial { e: Vec::with_capacity(n), y: Vec::with_capacity(n), u: Vec::with_capacity(n) };
     let mut y_prev = 0.0;
     for t in 0..n {
         let y = plant.state_output(&xp);

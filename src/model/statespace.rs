@@ -19,13 +19,7 @@ pub struct StateSpace {
 impl StateSpace {
     /// The static gain `y = d u` (no states).
     pub fn gain(d: f64) -> Self {
-        StateSpace {
-            n: 0,
-            a: Vec::new(),
-            b: Vec::new(),
-            c: Vec::new(),
-            d,
-        }
+        StateSpace { n: 0, a: Vec::new(), b: Vec::new(), c: Vec::new(), d }
     }
 
     /// Output for input `u` from zero initial state.
@@ -79,13 +73,7 @@ impl StateSpace {
         b.extend(other.b.iter().map(|&bi| bi * self.d));
         let mut c: Vec<f64> = self.c.iter().map(|&cj| other.d * cj).collect();
         c.extend_from_slice(&other.c);
-        StateSpace {
-            n,
-            a,
-            b,
-            c,
-            d: other.d * self.d,
-        }
+        StateSpace { n, a, b, c, d: other.d * self.d }
     }
 
     /// Multiply the output by `k` (scales C and D).
@@ -106,8 +94,7 @@ pub(crate) fn eigenvalues_row_major(n: usize, a: &[f64]) -> Vec<c64> {
         return Vec::new();
     }
     let m = Mat::from_fn(n, n, |i, j| a[i * n + j]);
-    m.eigenvalues()
-        .unwrap_or_else(|_| vec![c64::new(f64::NAN, f64::NAN); n])
+    m.eigenvalues().unwrap_or_else(|_| vec![c64::new(f64::NAN, f64::NAN); n])
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {

@@ -22,11 +22,7 @@ enum Form {
     /// `num` without leading zeros (empty for the zero function), `den` monic.
     Poly { num: Vec<f64>, den: Vec<f64> },
     /// Real values and complex values with `im > 0` (each standing for a conjugate pair).
-    Zpk {
-        zeros: Roots,
-        poles: Roots,
-        gain: f64,
-    },
+    Zpk { zeros: Roots, poles: Roots, gain: f64 },
 }
 
 /// Roots split into real ones and the upper halves of conjugate pairs.
@@ -43,10 +39,7 @@ impl Roots {
         let mut lower = Vec::new();
         for v in values {
             if !v.re.is_finite() || !v.im.is_finite() {
-                return Err(KilcError::input(
-                    "",
-                    format!("{what} {} is not finite", fmt_c(*v)),
-                ));
+                return Err(KilcError::input("", format!("{what} {} is not finite", fmt_c(*v))));
             }
             if v.im == 0.0 {
                 real.push(v.re);
@@ -58,34 +51,17 @@ impl Roots {
         }
         for u in &upper {
             let tol = 1e-12 * u.norm();
-            match lower
-                .iter()
-                .position(|l| (l.re - u.re).abs() <= tol && (l.im + u.im).abs() <= tol)
-            {
+            match lower.iter().position(|l| (l.re - u.re).abs() <= tol && (l.im + u.im).abs() <= tol) {
                 Some(k) => {
                     lower.swap_remove(k);
                 }
                 None => {
-                    return Err(KilcError::input(
-                        "",
-                        format!(
-                            "complex {what} {} has no conjugate {}",
-                            fmt_c(*u),
-                            fmt_c(u.conj())
-                        ),
-                    ));
+                    return Err(KilcError::input("", format!("complex {what} {} has no conjugate {}", fmt_c(*u), fmt_c(u.conj()))));
                 }
             }
         }
         if let Some(l) = lower.first() {
-            return Err(KilcError::input(
-                "",
-                format!(
-                    "complex {what} {} has no conjugate {}",
-                    fmt_c(*l),
-                    fmt_c(l.conj())
-                ),
-            ));
+            return Err(KilcError::input("", format!("complex {what} {} has no conjugate {}", fmt_c(*l), fmt_c(l.conj()))));
         }
         Ok(Roots { real, pairs: upper })
     }
@@ -163,35 +139,23 @@ impl TransferFunction {
                 return Err(KilcError::input("", format!("{name} has no coefficients")));
             }
             if let Some(k) = c.iter().position(|x| !x.is_finite()) {
-                return Err(KilcError::input(
-                    "",
-                    format!("{name} coefficient {k} is not finite"),
-                ));
+                return Err(KilcError::input("", format!("{name} coefficient {k} is not finite")));
             }
         }
         let d0 = den[0];
         if d0 == 0.0 {
-            return Err(KilcError::input(
-                "",
-                "leading denominator coefficient is zero",
-            ));
+            return Err(KilcError::input("", "leading denominator coefficient is zero"));
         }
         let first = num.iter().position(|&x| x != 0.0).unwrap_or(num.len());
         let num: Vec<f64> = num[first..].iter().map(|x| x / d0).collect();
         if num.len() > den.len() {
             return Err(KilcError::input(
                 "",
-                format!(
-                    "not proper: numerator degree {} exceeds denominator degree {}",
-                    num.len() - 1,
-                    den.len() - 1
-                ),
+                format!("not proper: numerator degree {} exceeds denominator degree {}", num.len() - 1, den.len() - 1),
             ));
         }
         let den: Vec<f64> = den.iter().map(|x| x / d0).collect();
-        Ok(TransferFunction {
-            form: Form::Poly { num, den },
-        })
+        Ok(TransferFunction { form: Form::Poly { num, den } })
     }
 
     /// From zeros, poles (complex values; conjugate pairs required) and gain:
@@ -203,27 +167,16 @@ impl TransferFunction {
         let zeros = Roots::from_values(&zeros, "zero")?;
         let poles = Roots::from_values(&poles, "pole")?;
         if zeros.count() > poles.count() {
-            return Err(KilcError::input(
-                "",
-                format!(
-                    "not proper: {} zeros but only {} poles",
-                    zeros.count(),
-                    poles.count()
-                ),
-            ));
+            return Err(KilcError::input("", format!("not proper: {} zeros but only {} poles", zeros.count(), poles.count())));
         }
-        Ok(TransferFunction {
-            form: Form::Zpk { zeros, poles, gain },
-        })
+        Ok(TransferFunction { form: Form::Zpk { zeros, poles, gain } })
     }
 
     /// Numerator coefficients, descending powers (empty for the zero function).
     pub fn num(&self) -> Vec<f64> {
         match &self.form {
             Form::Poly { num, .. } => num.clone(),
-            Form::Zpk { zeros, gain, .. } if *gain != 0.0 => {
-                zeros.poly().iter().map(|c| c * gain).collect()
-            }
+            Form::Zpk { zeros, gain, .. } if *gain != 0.0 => zeros.poly().iter().map(|c| c * gain).collect(),
             Form::Zpk { .. } => Vec::new(),
         }
     }
@@ -279,20 +232,9 @@ impl TransferFunction {
                 if gain == 0.0 {
                     num.clear();
                 }
-                Form::Poly {
-                    num,
-                    den: den.clone(),
-                }
+                Form::Poly { num, den: den.clone() }
             }
-            Form::Zpk {
-                zeros,
-                poles,
-                gain: g,
-            } => Form::Zpk {
-                zeros: zeros.clone(),
-                poles: poles.clone(),
-                gain: g * gain,
-            },
+            Form::Zpk { zeros, poles, gain: g } => Form::Zpk { zeros: zeros.clone(), poles: poles.clone(), gain: g * gain },
         };
         TransferFunction { form }
     }
@@ -344,11 +286,7 @@ struct Section {
 
 impl Section {
     fn free(&self) -> usize {
-        let cap = if matches!(self.poles, SecPoles::Real(_)) {
-            1
-        } else {
-            2
-        };
+        let cap = if matches!(self.poles, SecPoles::Real(_)) { 1 } else { 2 };
         cap - self.real_zeros.len() - 2 * usize::from(self.zero_pair.is_some())
     }
 
@@ -376,21 +314,9 @@ impl Section {
         let num = self.numerator();
         match self.poles {
             SecPoles::Real(p) => match num.len() {
-                1 => StateSpace {
-                    n: 1,
-                    a: vec![p],
-                    b: vec![1.0],
-                    c: vec![1.0],
-                    d: 0.0,
-                },
+                1 => StateSpace { n: 1, a: vec![p], b: vec![1.0], c: vec![1.0], d: 0.0 },
                 // (z - z0)/(z - p) = 1 + (p - z0)/(z - p)
-                _ => StateSpace {
-                    n: 1,
-                    a: vec![p],
-                    b: vec![1.0],
-                    c: vec![p + num[1]],
-                    d: 1.0,
-                },
+                _ => StateSpace { n: 1, a: vec![p], b: vec![1.0], c: vec![p + num[1]], d: 1.0 },
             },
             SecPoles::Pair(q) => {
                 // A = [[s, -w], [w, s]], B = e1: C (zI - A)^-1 B = (c1 (z - s) + c2 w) / ((z - s)^2 + w^2)
@@ -403,13 +329,7 @@ impl Section {
                         (c1, (num[2] - (s * s + w * w) + c1 * s) / w, 1.0)
                     }
                 };
-                StateSpace {
-                    n: 2,
-                    a: vec![s, -w, w, s],
-                    b: vec![1.0, 0.0],
-                    c: vec![c1, c2],
-                    d,
-                }
+                StateSpace { n: 2, a: vec![s, -w, w, s], b: vec![1.0, 0.0], c: vec![c1, c2], d }
             }
             SecPoles::TwoReal(p, q) => {
                 // x1 = u/(z - p), x2 = x1/(z - q): y = d u + c1 x1 + c2 x2
@@ -421,13 +341,7 @@ impl Section {
                         (c1, num[2] - p * q + c1 * q, 1.0)
                     }
                 };
-                StateSpace {
-                    n: 2,
-                    a: vec![p, 0.0, 1.0, q],
-                    b: vec![1.0, 0.0],
-                    c: vec![c1, c2],
-                    d,
-                }
+                StateSpace { n: 2, a: vec![p, 0.0, 1.0, q], b: vec![1.0, 0.0], c: vec![c1, c2], d }
             }
         }
     }
@@ -435,15 +349,8 @@ impl Section {
 
 /// Cascade realisation of a factored transfer function; the gain scales the output.
 fn cascade(zeros: &Roots, poles: &Roots, gain: f64) -> StateSpace {
-    let mut sections: Vec<Section> = poles
-        .pairs
-        .iter()
-        .map(|&q| Section {
-            poles: SecPoles::Pair(q),
-            real_zeros: Vec::new(),
-            zero_pair: None,
-        })
-        .collect();
+    let mut sections: Vec<Section> =
+        poles.pairs.iter().map(|&q| Section { poles: SecPoles::Pair(q), real_zeros: Vec::new(), zero_pair: None }).collect();
     let mut real_poles = poles.real.clone();
     let mut zero_pairs = zeros.pairs.iter();
     // Complex zero pairs go to complex pole pairs first, then to two real poles.
@@ -455,29 +362,15 @@ fn cascade(zeros: &Roots, poles: &Roots, gain: f64) -> StateSpace {
     }
     for &q in zero_pairs {
         // Properness guarantees two unused real poles remain.
-        let (p1, p2) = (
-            real_poles.pop().unwrap_or(0.0),
-            real_poles.pop().unwrap_or(0.0),
-        );
-        sections.push(Section {
-            poles: SecPoles::TwoReal(p1, p2),
-            real_zeros: Vec::new(),
-            zero_pair: Some(q),
-        });
+        let (p1, p2) = (real_poles.pop().unwrap_or(0.0), real_poles.pop().unwrap_or(0.0));
+        sections.push(Section { poles: SecPoles::TwoReal(p1, p2), real_zeros: Vec::new(), zero_pair: Some(q) });
     }
-    sections.extend(real_poles.iter().map(|&p| Section {
-        poles: SecPoles::Real(p),
-        real_zeros: Vec::new(),
-        zero_pair: None,
-    }));
+    sections.extend(real_poles.iter().map(|&p| Section { poles: SecPoles::Real(p), real_zeros: Vec::new(), zero_pair: None }));
     // Real zeros, smallest first, each to the nearest section with a free slot.
     let mut real_zeros = zeros.real.clone();
     real_zeros.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
     for z in real_zeros {
-        let best = sections
-            .iter_mut()
-            .filter(|s| s.free() > 0)
-            .min_by(|a, b| a.distance(z).total_cmp(&b.distance(z)));
+        let best = sections.iter_mut().filter(|s| s.free() > 0).min_by(|a, b| a.distance(z).total_cmp(&b.distance(z)));
         if let Some(sec) = best {
             sec.real_zeros.push(z);
         }

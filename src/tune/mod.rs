@@ -148,7 +148,9 @@ pub fn templates(space: &SearchSpace, zeros: &[c64], scale_ref: f64, alpha_ref: 
                 let beta = |n: &str| ParamDef::new(n, Transform::Logit, space.beta.min, space.beta.max);
                 let rho = |n: &str| ParamDef::new(n, Transform::Atanh, space.rho.min, space.rho.max);
                 match fam.as_str() {
-                    "tc" | "ss" => base(vec![lam("lambda_c"), beta("beta_c"), lam("lambda_ac"), beta("beta_ac")], vec![None; 4], None, "grid"),
+                    "tc" | "ss" => {
+                        base(vec![lam("lambda_c"), beta("beta_c"), lam("lambda_ac"), beta("beta_ac")], vec![None; 4], None, "grid")
+                    }
                     "dc" => base(
                         vec![lam("lambda_c"), beta("beta_c"), rho("rho_c"), lam("lambda_ac"), beta("beta_ac"), rho("rho_ac")],
                         vec![None; 6],
@@ -159,7 +161,10 @@ pub fn templates(space: &SearchSpace, zeros: &[c64], scale_ref: f64, alpha_ref: 
                     _ => {
                         for (origin, c, a) in &pole_sets {
                             for &functions in &space.obf.functions {
-                                let mut params = vec![lam("lambda"), ParamDef::new("decay", Transform::Logit, space.obf.decay.min.max(1e-3), space.obf.decay.max.min(0.999))];
+                                let mut params = vec![
+                                    lam("lambda"),
+                                    ParamDef::new("decay", Transform::Logit, space.obf.decay.min.max(1e-3), space.obf.decay.max.min(0.999)),
+                                ];
                                 let mut fixed = vec![None, None];
                                 let mut seedx = Vec::new();
                                 let mut pairs = Vec::new();
@@ -191,7 +196,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Run the whole search on statistics of the largest structure.
-pub fn tune(stats: &Statistics, space: &SearchSpace, zeros: &[c64], backend: &dyn EvidenceBackend, seed: u64, progress: Progress) -> Result<TuneResult> {
+pub fn tune(
+    stats: &Statistics,
+    space: &SearchSpace,
+    zeros: &[c64],
+    backend: &dyn EvidenceBackend,
+    seed: u64,
+    progress: Progress,
+) -> Result<TuneResult> {
     let start = Instant::now();
     space.validate()?;
     let full = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.clone() };
@@ -247,10 +259,7 @@ pub fn tune(stats: &Statistics, space: &SearchSpace, zeros: &[c64], backend: &dy
             starts.push(r.candidate.clone());
         }
     }
-    let refined: Vec<(Vec<Ranked>, usize)> = starts
-        .par_iter()
-        .map(|s| refine::refine(&bank, &templates, s, space.iterations))
-        .collect();
+    let refined: Vec<(Vec<Ranked>, usize)> = starts.par_iter().map(|s| refine::refine(&bank, &templates, s, space.iterations)).collect();
     for (rs, n) in refined {
         evaluations += n;
         ranked.extend(rs);

@@ -4,8 +4,27 @@ use crate::data::fmt;
 use crate::kernel::KernelSpec;
 
 const COLUMNS: [&str; 21] = [
-    "rank", "stage", "family", "n_ac", "n_c", "nonlinear", "origin", "lambda_c", "beta_c", "rho_c", "lambda_ac", "beta_ac", "rho_ac", "lambda",
-    "decay", "functions", "causal_poles", "anticausal_poles", "alpha", "gamma", "log_evidence",
+    "rank",
+    "stage",
+    "family",
+    "n_ac",
+    "n_c",
+    "nonlinear",
+    "origin",
+    "lambda_c",
+    "beta_c",
+    "rho_c",
+    "lambda_ac",
+    "beta_ac",
+    "rho_ac",
+    "lambda",
+    "decay",
+    "functions",
+    "causal_poles",
+    "anticausal_poles",
+    "alpha",
+    "gamma",
+    "log_evidence",
 ];
 
 fn poles(p: &[[f64; 2]]) -> String {

@@ -226,7 +226,10 @@ impl SearchSpace {
         for (name, poles) in [("obf.causal_poles", &self.obf.causal_poles), ("obf.anticausal_poles", &self.obf.anticausal_poles)] {
             for (i, p) in poles.iter().enumerate() {
                 if !(p[0].is_finite() && p[1].is_finite()) || p[0].hypot(p[1]) >= 1.0 {
-                    return Err(KilcError::input(format!("{name}[{i}]"), format!("pole [{}, {}] must lie strictly inside the unit disk", p[0], p[1])));
+                    return Err(KilcError::input(
+                        format!("{name}[{i}]"),
+                        format!("pole [{}, {}] must lie strictly inside the unit disk", p[0], p[1]),
+                    ));
                 }
             }
         }
