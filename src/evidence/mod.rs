@@ -16,7 +16,8 @@ pub use stats::{Statistics, TrialSignals};
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::kernel;
-use faer::Mat;
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
+use faer::{Mat, Par};
 use sqrt::SqrtFactor;
 
 /// The full prior factor `W = blockdiag(W_fir, sqrt(alpha) I_nl)` (p x m).
@@ -171,6 +172,35 @@ impl Prepared {
             return Err(KilcError::numerical("evidence", "log evidence is not finite"));
         }
         Ok(Profiled { log_evidence: lp, gamma: gamma_s * self.y_scale * self.y_scale, factor: sf })
+    }
+
+    /// The profiled evidence and its gradient `d log p / d W` (p x m), the
+    /// sensitivity to every entry of the ratio-form factor `w`.
+    ///
+    /// With `B = M W`, `M = R_Phi D`, `q = min ||y - B w||^2 + ||w||^2` and
+    /// `A = B^T B + I = T^T T`: `d log p = <G_B, dB>` with
+    /// `G_B = (N / q) res w^T - B A^-1` (envelope theorem for `q`, and
+    /// `d log det A = 2 tr(A^-1 B^T dB)`), so `d log p / dW = M^T G_B`.
+    pub fn profiled_with_sensitivity(&self, w: &Mat<f64>, upper: bool) -> Result<(Profiled, Mat<f64>)> {
+        let prof = self.profiled(w, upper)?;
+        let (k, p, m) = (self.k, self.p, w.ncols());
+        let b = self.form_b_scaled(w, upper, self.y_scale);
+        let sf = &prof.factor;
+        let sol = sf.solution();
+        let q = sf.residual();
+        let nq = self.n_samples as f64 / q;
+        let t = Mat::from_fn(m, m, |r, c| if r <= c { sf.get(r, c) } else { 0.0 });
+        // Z = A^-1 B^T = T^-1 T^-T B^T (m x k), by two triangular solves.
+        let mut z = Mat::from_fn(m, k, |c, i| b[c * k + i]);
+        solve_lower_triangular_in_place(t.transpose(), z.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(t.as_ref(), z.as_mut(), Par::Seq);
+        // G_B^T = (N/q) w res^T - Z, res = y - B w.
+        let res: Vec<f64> = (0..k).map(|i| b[m * k + i] - (0..m).map(|c| b[c * k + i] * sol[c]).sum::<f64>()).collect();
+        let g_bt = Mat::from_fn(m, k, |c, i| nq * sol[c] * res[i] - z[(c, i)]);
+        // G_W^T = G_B^T M with M = R_Phi diag(row_scale * y_scale) (k x p).
+        let mmat = Mat::from_fn(k, p, |i, l| if i <= l { self.r[l * k + i] * self.row_scale[l] * self.y_scale } else { 0.0 });
+        let g_w = (&g_bt * &mmat).transpose().to_owned();
+        Ok((prof, g_w))
     }
 
     /// Log evidence `log p(Y)` in the user's units (needs `gamma > 0`).

@@ -60,6 +60,18 @@ impl SqrtFactor {
         w
     }
 
+    /// Solve `T[..m,..m] v = x` for a column vector `x` (length m), in place.
+    pub fn solve_col(&self, x: &mut [f64]) {
+        let m = self.m;
+        for r in (0..m).rev() {
+            let mut s = x[r];
+            for c in r + 1..m {
+                s -= self.get(r, c) * x[c];
+            }
+            x[r] = s / self.get(r, r);
+        }
+    }
+
     /// Solve `v T[..m,..m] = x` for a row vector `x` (length m), in place.
     pub fn solve_row(&self, x: &mut [f64]) {
         let m = self.m;

@@ -128,6 +128,20 @@ fn pole_values(template: &Template, x: &[f64], start: usize, count: usize, pairs
     (poles, i)
 }
 
+/// The smallest count `>= functions` whose cut does not split a conjugate pair
+/// when cycling through `poles` (pairs are listed as two adjacent entries).
+fn whole_pairs(poles: &[[f64; 2]], functions: usize) -> usize {
+    if poles.is_empty() {
+        return 0;
+    }
+    let mut f = functions;
+    // The last function taken is entry (f - 1) mod len; it must not be the first of a pair.
+    while poles[(f - 1) % poles.len()][1] > 0.0 {
+        f += 1;
+    }
+    f
+}
+
 impl Template {
     /// Natural value of parameter `name` at `x`.
     pub fn value(&self, x: &[f64], name: &str) -> f64 {
@@ -154,8 +168,8 @@ impl Template {
                 let first = self.params.iter().position(|p| p.name.starts_with("pole")).unwrap_or(self.params.len());
                 let (causal, next) = pole_values(self, x, first, o.n_causal, &o.pairs[..o.n_causal]);
                 let (anti, _) = pole_values(self, x, next, o.n_anticausal, &o.pairs[o.n_causal..]);
-                let fc = if causal.is_empty() { 0 } else { o.functions };
-                let fa = if anti.is_empty() { 0 } else { o.functions };
+                let fc = whole_pairs(&causal, o.functions);
+                let fa = whole_pairs(&anti, o.functions);
                 KernelSpec::Obf {
                     causal_poles: causal,
                     anticausal_poles: anti,

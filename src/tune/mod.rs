@@ -7,8 +7,10 @@
 
 pub mod candidate;
 pub mod design;
+pub mod gradient;
 pub mod output;
 pub mod refine;
+pub mod region;
 pub mod space;
 
 use crate::backend::{EvidenceBackend, StatsBank};
@@ -48,6 +50,8 @@ pub struct TuneResult {
     pub elapsed_s: f64,
     /// Backend name.
     pub backend: String,
+    /// 95 % Laplace intervals of the best candidate's hyperparameters (empty when unavailable).
+    pub region: Vec<region::Interval>,
 }
 
 impl TuneResult {
@@ -273,13 +277,17 @@ pub fn tune(
     let t = &templates[best_r.candidate.template];
     let eval = best_r.outcome.clone().map_err(|e| KilcError::numerical("tuner", e))?;
     let mut best = scaled_config(&t.ratio_config(&best_r.candidate.x), eval.gamma);
+    let region = bank
+        .get(t.layout)
+        .and_then(|p| region::laplace_region(p, t, &best_r.candidate.x, eval.gamma, region::Z95).ok())
+        .unwrap_or_default();
     let elapsed_s = start.elapsed().as_secs_f64();
     best.log_evidence = Some(eval.log_evidence);
     best.candidates_evaluated = Some(evaluations);
     best.elapsed_s = Some(elapsed_s);
     best.backend = Some(backend.name());
     best.precision = Some(backend.precision().into());
-    Ok(TuneResult { templates, ranked, best, evaluations, elapsed_s, backend: backend.name() })
+    Ok(TuneResult { templates, ranked, best, evaluations, elapsed_s, backend: backend.name(), region })
 }
 
 /// Best first; failures last (in their original order).

@@ -164,7 +164,7 @@ fn default_refine() -> usize {
     4
 }
 fn default_iterations() -> u64 {
-    60
+    40
 }
 fn default_scale() -> Range {
     Range::new(1e-2, 1e14)

@@ -1,0 +1,161 @@
+//! The tuner: analytic gradients against finite differences, profiling against
+//! the explicit evidence, search-space validation, and recovery of known priors.
+use faer::c64;
+use kilc::backend::cpu::{evaluate_one, CpuBackend};
+use kilc::backend::StatsBank;
+use kilc::basis::{Basis, Nonlinear};
+use kilc::evidence::{log_evidence, Prepared, PriorFactor, Statistics};
+use kilc::kernel::{FirLayout, KernelSpec};
+use kilc::tune::candidate::{scaled_config, Candidate};
+use kilc::tune::space::SearchSpace;
+use kilc::tune::{design, gradient, templates, tune};
+use std::collections::HashMap;
+
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
+    }
+    fn normal(&mut self) -> f64 {
+        // Sum of 12 uniforms on [0,1) minus 6: adequate for test data.
+        (0..12).map(|_| 0.5 * (self.next() + 1.0)).sum::<f64>() - 6.0
+    }
+}
+
+fn random_stats(layout: FirLayout, n: usize, seed: u64) -> Statistics {
+    let basis = Basis { fir: Some(layout), nonlinear: vec![Nonlinear::Coulomb] };
+    let mut g = Lcg(seed);
+    let r: Vec<f64> = (0..n).map(|_| g.next()).collect();
+    let cols = basis.columns(&r, 1.0);
+    let y: Vec<f64> = (0..n).map(|i| 0.7 * cols[2][i] - 0.3 * cols[3][i] + 0.1 * g.next()).collect();
+    Statistics::from_columns(&basis, &cols, &y).unwrap()
+}
+
+fn small_space(layout: FirLayout) -> SearchSpace {
+    let text = format!(
+        "families = [\"tc\", \"dc\", \"ss\", \"obf\", \"identity\"]\nn_ac = [{}]\nn_c = [{}]\npoints = 8\nrefine = 1\nunits = \"user\"\nscale = {{ min = 1e-2, max = 1e2 }}\nalpha = {{ min = 1e-2, max = 1e2 }}\n[obf]\nrandom_sets = 1\nfunctions = [2, 3]\n",
+        layout.n_ac, layout.n_c
+    );
+    SearchSpace::from_toml_str(&text, "test space").unwrap()
+}
+
+#[test]
+fn gradient_matches_finite_differences_for_every_family() {
+    let layout = FirLayout { n_ac: 3, n_c: 5 };
+    let stats = random_stats(layout, 80, 3);
+    let prepared = Prepared::new(&stats);
+    let zeros = vec![c64::new(0.3, 0.0), c64::new(-2.0, 0.0), c64::new(0.4, 0.5), c64::new(0.4, -0.5)];
+    let tmpl = templates(&small_space(layout), &zeros, 1.0, 1.0, 5);
+    let mut families = std::collections::HashSet::new();
+    for (t, fixed) in &tmpl {
+        let x = design::points(t, fixed, 3, 9)[2].clone();
+        let (lp, g) = gradient::log_evidence_and_gradient(&prepared, t, &x).unwrap();
+        let f = |x: &[f64]| {
+            let prior = PriorFactor::from_config(&t.ratio_config(x)).unwrap();
+            prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence
+        };
+        assert!((lp - f(&x)).abs() < 1e-10 * lp.abs().max(1.0));
+        for i in 0..x.len() {
+            let h = 1e-5;
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[i] += h;
+            xm[i] -= h;
+            let fd = (f(&xp) - f(&xm)) / (2.0 * h);
+            assert!((g[i] - fd).abs() <= 2e-5 * fd.abs().max(1.0), "{} ({}): analytic {} vs finite difference {fd}", t.family, t.params[i].name, g[i]);
+        }
+        families.insert(t.family.clone());
+    }
+    assert_eq!(families.len(), 5, "every family was checked");
+}
+
+#[test]
+fn profiled_evidence_equals_explicit_evidence_at_its_gamma() {
+    // The profiled optimum, written back in the user's units, must give the same
+    // evidence through the plain (non-profiled) path, and any other gamma less.
+    let layout = FirLayout { n_ac: 2, n_c: 4 };
+    let stats = random_stats(layout, 60, 4);
+    let tmpl = templates(&small_space(layout), &[], 1.0, 1.0, 1);
+    let bank = StatsBank { by_layout: HashMap::from([((2, 4), Prepared::new(&stats))]) };
+    let ts: Vec<_> = tmpl.iter().map(|(t, _)| t.clone()).collect();
+    for (i, (t, fixed)) in tmpl.iter().enumerate() {
+        let x = design::points(t, fixed, 2, 3)[1].clone();
+        let e = evaluate_one(&bank, &ts, &Candidate { template: i, x: x.clone(), stage: "grid" }).unwrap();
+        let cfg = scaled_config(&t.ratio_config(&x), e.gamma);
+        let lp = log_evidence(&stats, &cfg).unwrap();
+        assert!((lp - e.log_evidence).abs() < 1e-9 * lp.abs(), "{}: {lp} vs {}", t.family, e.log_evidence);
+        for f in [0.5, 2.0] {
+            let other = scaled_config(&t.ratio_config(&x), e.gamma * f);
+            let mut o2 = other.clone();
+            // Same ratios, other overall scale: must be lower.
+            o2.gamma = e.gamma * f;
+            assert!(log_evidence(&stats, &o2).unwrap() < lp);
+        }
+    }
+}
+
+#[test]
+fn tuner_beats_the_true_hyperparameters_on_data_from_a_tc_prior() {
+    // Draw theta from a known TC prior, Y = Phi theta + noise; the tuner's best
+    // evidence must be at least the evidence of the true hyperparameters, and
+    // the true decay rates must lie in the region the search reports as good.
+    let layout = FirLayout { n_ac: 4, n_c: 60 };
+    let basis = Basis { fir: Some(layout), nonlinear: vec![Nonlinear::Coulomb] };
+    let n = 400;
+    let mut g = Lcg(77);
+    let r: Vec<f64> = (0..n).map(|_| g.next()).collect();
+    let cols = basis.columns(&r, 1.0);
+    let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.6 };
+    let (alpha, gamma) = (2.0f64, 0.01f64);
+    let kf = kilc::kernel::build(&truth, layout).unwrap().factor().unwrap();
+    let prior = PriorFactor::new(Some(kf), alpha, 1);
+    let z: Vec<f64> = (0..prior.w.ncols()).map(|_| g.normal()).collect();
+    let theta: Vec<f64> = (0..prior.w.nrows()).map(|i| (0..z.len()).map(|j| prior.w[(i, j)] * z[j]).sum()).collect();
+    let y: Vec<f64> = (0..n).map(|t| (0..theta.len()).map(|j| cols[j][t] * theta[j]).sum::<f64>() + gamma.sqrt() * g.normal()).collect();
+    let stats = Statistics::from_columns(&basis, &cols, &y).unwrap();
+    let true_cfg = kilc::config::KilcConfig::new(Some(layout), vec![Nonlinear::Coulomb], truth, alpha, gamma);
+    let lp_true = log_evidence(&stats, &true_cfg).unwrap();
+    let space = SearchSpace::from_toml_str(
+        "families = [\"tc\"]\nn_ac = [4]\nn_c = [60]\npoints = 256\nrefine = 2\nunits = \"user\"\nscale = { min = 1e-1, max = 1e5 }\nalpha = { min = 1e-1, max = 1e5 }\nbeta = { min = 0.3, max = 0.99 }\n",
+        "tc space",
+    )
+    .unwrap();
+    let res = tune(&stats, &space, &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
+    let best = res.best.log_evidence.unwrap();
+    assert!(best >= lp_true, "tuned {best} < true {lp_true}");
+    // The reported region (95 % Laplace intervals) contains the true decay rates.
+    for (name, truth) in [("beta_c", 0.9), ("beta_ac", 0.6)] {
+        let iv = res.region.iter().find(|iv| iv.name == name).expect("interval reported");
+        assert!(iv.lo <= truth && truth <= iv.hi, "true {name} {truth} outside the reported region [{}, {}]", iv.lo, iv.hi);
+        if name == "beta_c" {
+            // 61 causal taps determine beta_c well (4 anti-causal taps do not determine beta_ac).
+            assert!(iv.hi - iv.lo < 0.1, "{name} interval [{}, {}] is uninformative", iv.lo, iv.hi);
+        }
+    }
+    let bc = match res.best.kernel {
+        KernelSpec::Tc { beta_c, .. } => beta_c,
+        _ => unreachable!(),
+    };
+    assert!((bc - 0.9).abs() < 0.06, "best beta_c {bc} far from the true 0.9");
+}
+
+#[test]
+fn bad_search_spaces_are_rejected_naming_the_field() {
+    let cases = [
+        ("n_ac = []", "n_ac"),
+        ("beta = { min = 0.5, max = 1.0 }", "beta"),
+        ("beta = { min = 0.9, max = 0.5 }", "beta"),
+        ("families = [\"tc\", \"nope\"]", "families[1]"),
+        ("[obf]\ncausal_poles = [[1.2, 0.0]]", "obf.causal_poles[0]"),
+        ("bogus = 1", "bogus"),
+        ("scale = { min = -1.0, max = 1.0 }", "scale"),
+    ];
+    for (text, field) in cases {
+        let err = SearchSpace::from_toml_str(text, "space.toml").unwrap_err().to_string();
+        assert!(err.contains("space.toml") && err.contains(field), "'{text}': {err}");
+        assert!(!err.contains('\n'));
+    }
+    let s = SearchSpace::from_toml_str("n_ac = [100]\nn_c = [100]", "space.toml").unwrap();
+    assert!(s.check_length(200).unwrap_err().to_string().contains("n_ac"));
+    assert!(s.check_length(201).is_ok());
+}
