@@ -269,6 +269,13 @@ fn tune(
     outputs.write(&out.join("best.json"), best_json.as_bytes())?;
     outputs.write(&out.join("candidates.csv"), crate::tune::output::candidates_csv(&result).as_bytes())?;
     outputs.write(&out.join("feedforward.csv"), feedforward_csv(&f, &f_std).as_bytes())?;
+    let region = json!({
+        "level": 0.95,
+        "method": "Laplace approximation of the profiled log evidence in the search coordinates; scales in the user's units at gamma*",
+        "family": best.kernel.family(),
+        "intervals": result.region,
+    });
+    outputs.write(&out.join("region.json"), serde_json::to_string_pretty(&region)?.as_bytes())?;
     outputs.commit()?;
     if as_json {
         println!("{best_json}");
