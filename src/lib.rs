@@ -27,6 +27,7 @@ pub mod learning;
 pub mod linalg;
 pub mod model;
 pub mod reference;
+pub mod report;
 pub mod rng;
 
 pub use error::{KilcError, Result};
