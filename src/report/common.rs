@@ -20,12 +20,10 @@ impl<E: std::error::Error> From<E> for DrawError {
 }
 
 /// Result of a drawing closure.
-pub(crate) type DrawResult = std::result::Result<(), DrawError>;
+pub(crate) type Drawn = std::result::Result<(), DrawError>;
 
 /// Sans-serif font family name registered with plotters.
 pub(crate) const SANS: &str = "sans-serif";
-/// Monospace font family name registered with plotters.
-pub(crate) const MONO: &str = "monospace";
 
 /// Register the embedded DejaVu fonts once; `false` if a font was rejected.
 fn fonts_ready() -> bool {
@@ -34,7 +32,6 @@ fn fonts_ready() -> bool {
         let regs = [
             plotters::style::register_font(SANS, FontStyle::Normal, dejavu::sans::regular()),
             plotters::style::register_font(SANS, FontStyle::Bold, dejavu::sans::bold()),
-            plotters::style::register_font(MONO, FontStyle::Normal, dejavu::sans_mono::regular()),
         ];
         regs.iter().all(|r| r.is_ok())
     })
@@ -47,7 +44,7 @@ fn fonts_ready() -> bool {
 pub(crate) fn render_png(
     fig: &str,
     size: (u32, u32),
-    draw: impl FnOnce(&Area) -> DrawResult,
+    draw: impl FnOnce(&Area) -> Drawn,
 ) -> Result<Vec<u8>> {
     check_size(fig, size)?;
     if !fonts_ready() {
@@ -58,7 +55,7 @@ pub(crate) fn render_png(
     }
     let (w, h) = size;
     let mut buf = vec![255u8; w as usize * h as usize * 3];
-    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> DrawResult {
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Drawn {
         let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
         root.fill(&WHITE)?;
         draw(&root)?;
@@ -235,9 +232,6 @@ impl Fonts {
     pub(crate) fn legend(&self) -> (&'static str, f64) {
         (SANS, 15.0 * self.scale)
     }
-    pub(crate) fn mono(&self) -> (&'static str, f64) {
-        (MONO, 15.0 * self.scale)
-    }
 }
 
 /// Draw the figure title on top of `root` and return the area below it.
@@ -246,6 +240,8 @@ pub(crate) fn titled<'a>(
     fonts: Fonts,
     title: &str,
 ) -> std::result::Result<Area<'a>, DrawError> {
+    let top = fonts.px(8.0);
+    let root = root.margin(top, 0, 0, 0);
     Ok(root.titled(title, fonts.title().into_font().style(FontStyle::Bold))?)
 }
 
@@ -337,4 +333,29 @@ pub(crate) fn anchored(
     v: plotters::style::text_anchor::VPos,
 ) -> TextStyle<'static> {
     TextStyle::from(font.into_font()).pos(plotters::style::text_anchor::Pos::new(h, v))
+}
+
+/// Extend the top of `r` by `frac` of its span (room for a legend).
+pub(crate) fn headroom(r: std::ops::Range<f64>, frac: f64) -> std::ops::Range<f64> {
+    let span = r.end - r.start;
+    r.start..(r.end + frac * span)
+}
+
+/// Tick values `delta >= 0` for a symmetric-log axis `log10(1 + delta)` up to
+/// `max_delta`: 0, 1, 3, 10, 30, ... (0, 1, 10, 100, ... over many decades).
+pub(crate) fn symlog_ticks(max_delta: f64) -> Vec<f64> {
+    let mut ticks = vec![0.0];
+    let decades = (1.0 + max_delta.max(0.0)).log10();
+    let mults: &[f64] = if decades > 4.0 { &[1.0] } else { &[1.0, 3.0] };
+    let mut p = 1.0;
+    while p <= max_delta && ticks.len() < 40 {
+        for m in mults {
+            let v = m * p;
+            if v <= max_delta {
+                ticks.push(v);
+            }
+        }
+        p *= 10.0;
+    }
+    ticks
 }

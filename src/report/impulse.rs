@@ -79,12 +79,9 @@ pub fn impulse_response_png(
     let taus: Vec<f64> = (0..n_fir).map(|i| i as f64 - n_ac as f64).collect();
     let upper: Vec<f64> = theta.iter().zip(std).map(|(m, s)| m + 2.0 * s).collect();
     let lower: Vec<f64> = theta.iter().zip(std).map(|(m, s)| m - 2.0 * s).collect();
-    let rows: Vec<String> = nonlinear
+    let rows: Vec<(String, String, String)> = nonlinear
         .iter()
-        .map(|(name, m, s)| {
-            let name: String = name.chars().take(14).collect();
-            format!("{name:<14}{:>11} {:>10}", fmt_sci(*m), fmt_sci(*s))
-        })
+        .map(|(name, m, s)| (name.chars().take(16).collect(), fmt_sci(*m), fmt_sci(*s)))
         .collect();
 
     render_png(IR, size, |root| {
@@ -112,6 +109,7 @@ pub fn impulse_response_png(
         c.configure_mesh()
             .x_desc("tap tau [samples] (negative: look-ahead)")
             .y_desc("tap value [V/m]")
+            .x_label_formatter(&|v| fmt_num(*v))
             .y_label_formatter(&|v| fmt_num(*v))
             .label_style(fonts.tick())
             .axis_desc_style(fonts.label())
@@ -175,36 +173,46 @@ pub fn impulse_response_png(
             .draw()?;
 
         if let Some(side) = side {
-            let mono = fonts.mono().into_font();
-            let line_h = fonts.px(22.0) as i32;
-            let x0 = fonts.px(8.0) as i32;
-            let y0 = fonts.px(40.0) as i32;
+            // a small table: name left-aligned, mean and std right-aligned columns
+            let line_h = fonts.px(24.0) as i32;
+            let x0 = fonts.px(10.0) as i32;
+            let c_mean = fonts.px(225.0) as i32;
+            let c_std = fonts.px(315.0) as i32;
+            let top = fonts.px(40.0) as i32;
             let (sw, _) = side.dim_in_pixel();
-            let rows_h = line_h * (rows.len() as i32 + 2) + fonts.px(10.0) as i32;
-            side.draw(&Rectangle::new(
-                [(x0 - 6, y0 - 8), (sw as i32 - 8, y0 + rows_h)],
-                WHITE.filled(),
-            ))?;
-            side.draw(&Rectangle::new(
-                [(x0 - 6, y0 - 8), (sw as i32 - 8, y0 + rows_h)],
-                BLACK.stroke_width(1),
-            ))?;
+            let bottom = top + line_h * (rows.len() as i32 + 2);
+            let frame = [(x0 - 6, top - 10), ((sw as i32 - 6).max(c_std + 6), bottom)];
+            side.draw(&Rectangle::new(frame, WHITE.filled()))?;
+            side.draw(&Rectangle::new(frame, BLACK.stroke_width(1)))?;
             side.draw(&Text::new(
                 "nonlinear coefficients",
-                (x0, y0),
+                (x0, top),
                 fonts.label().into_font().style(FontStyle::Bold),
             ))?;
-            side.draw(&Text::new(
-                format!("{:<14}{:>11} {:>10}", "term", "mean", "std"),
-                (x0, y0 + line_h + 4),
-                mono.clone(),
-            ))?;
-            for (k, row) in rows.iter().enumerate() {
+            let row = |y: i32, cells: [&str; 3]| -> Drawn {
                 side.draw(&Text::new(
-                    row.as_str(),
-                    (x0, y0 + line_h * (k as i32 + 2) + 4),
-                    mono.clone(),
+                    cells[0],
+                    (x0, y),
+                    anchored(fonts.legend(), HPos::Left, VPos::Top),
                 ))?;
+                side.draw(&Text::new(
+                    cells[1],
+                    (c_mean, y),
+                    anchored(fonts.legend(), HPos::Right, VPos::Top),
+                ))?;
+                side.draw(&Text::new(
+                    cells[2],
+                    (c_std, y),
+                    anchored(fonts.legend(), HPos::Right, VPos::Top),
+                ))?;
+                Ok(())
+            };
+            row(top + line_h + 2, ["term", "mean", "std"])?;
+            for (k, (name, mean, std)) in rows.iter().enumerate() {
+                row(
+                    top + line_h * (k as i32 + 2) + 2,
+                    [name.as_str(), mean.as_str(), std.as_str()],
+                )?;
             }
         }
         Ok(())

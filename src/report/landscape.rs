@@ -285,10 +285,10 @@ pub fn evidence_landscape_png(size: (u32, u32), l: &Landscape) -> Result<Vec<u8>
         if let Some((x, y, name)) = l.reference_point {
             let s = fonts.px(9.0);
             let p = (tx(x), ty(y));
+            c.draw_series([TriangleMarker::new(p, s + 3, BLACK.filled())])?;
             c.draw_series([TriangleMarker::new(p, s, MAGENTA.filled())])?
                 .label(name)
                 .legend(move |(x, y)| TriangleMarker::new((x + 8, y), s, MAGENTA.filled()));
-            c.draw_series([TriangleMarker::new(p, s, BLACK.stroke_width(1))])?;
         }
         if let Some((x, y)) = l.optimum {
             let s = fonts.px(10.0);
@@ -305,22 +305,14 @@ pub fn evidence_landscape_png(size: (u32, u32), l: &Landscape) -> Result<Vec<u8>
             .label_font(fonts.legend())
             .draw()?;
 
-        // colour bar: axis in the symlog coordinate, labelled in value - max
+        // colour bar: axis u = -log10(1 + delta) (0, the best, on top),
+        // ticks labelled in value - max at 0, -1, -3, -10, ...
         let mut cb = ChartBuilder::on(&bar)
             .margin_top(fonts.px(15.0))
             .margin_bottom(fonts.px(65.0))
             .margin_right(fonts.px(10.0))
             .y_label_area_size(fonts.px(80.0))
             .build_cartesian_2d(0.0..1.0, -smax..0.0)?;
-        // u = -log10(1 + delta): 0 (best) at the top
-        let bar_fmt = |u: &f64| fmt_num(-(10f64.powf(-*u) - 1.0));
-        cb.configure_mesh()
-            .disable_mesh()
-            .disable_x_axis()
-            .y_labels(8)
-            .y_label_formatter(&bar_fmt)
-            .label_style(fonts.tick())
-            .draw()?;
         let steps = 200;
         cb.draw_series((0..steps).map(|k| {
             let a = smax * k as f64 / steps as f64;
@@ -331,23 +323,29 @@ pub fn evidence_landscape_png(size: (u32, u32), l: &Landscape) -> Result<Vec<u8>
             [(0.0, -smax), (1.0, 0.0)],
             BLACK.stroke_width(1),
         ))?;
+        let max_delta = 10f64.powf(smax) - 1.0;
+        let tick_len = fonts.px(6.0) as i32;
+        for d in symlog_ticks(max_delta) {
+            let (px, py) = cb.backend_coord(&(0.0, -symlog_below(d)));
+            root.draw(&PathElement::new(
+                vec![(px - tick_len, py), (px, py)],
+                BLACK.stroke_width(1),
+            ))?;
+            root.draw(&Text::new(
+                fmt_num(-d),
+                (px - tick_len - 3, py),
+                anchored(fonts.tick(), HPos::Right, VPos::Center),
+            ))?;
+        }
         let (bw, bh) = bar.dim_in_pixel();
-        bar.draw(&Text::new(
-            "log evidence − max",
-            (
-                bw as i32 / 2 + fonts.px(20.0) as i32,
-                bh as i32 - fonts.px(55.0) as i32,
-            ),
-            anchored(fonts.tick(), HPos::Center, VPos::Top),
-        ))?;
-        bar.draw(&Text::new(
-            "(symlog)",
-            (
-                bw as i32 / 2 + fonts.px(20.0) as i32,
-                bh as i32 - fonts.px(35.0) as i32,
-            ),
-            anchored(fonts.tick(), HPos::Center, VPos::Top),
-        ))?;
+        let xc = bw as i32 / 2 + fonts.px(25.0) as i32;
+        for (k, line) in ["log evidence", "− max (symlog)"].iter().enumerate() {
+            bar.draw(&Text::new(
+                *line,
+                (xc, bh as i32 - fonts.px(55.0 - 20.0 * k as f64) as i32),
+                anchored(fonts.tick(), HPos::Center, VPos::Top),
+            ))?;
+        }
         Ok(())
     })
 }

@@ -75,13 +75,7 @@ pub fn family_ranking_png(size: (u32, u32), bars: &[(String, f64)]) -> Result<Ve
             .x_label_area_size(fonts.px(50.0))
             .y_label_area_size(label_w)
             .build_cartesian_2d(xr, (0..hi).into_segmented())?;
-        let x_fmt = |u: &f64| {
-            if symlog {
-                fmt_num(-(10f64.powf(-*u) - 1.0))
-            } else {
-                fmt_num(*u)
-            }
-        };
+        let x_fmt = |u: &f64| fmt_num(*u);
         let y_fmt = |v: &SegmentValue<usize>| match v {
             SegmentValue::CenterOf(i) if *i < n => names[n - 1 - *i].clone(),
             _ => String::new(),
@@ -94,12 +88,39 @@ pub fn family_ranking_png(size: (u32, u32), bars: &[(String, f64)]) -> Result<Ve
         c.configure_mesh()
             .disable_y_mesh()
             .x_desc(x_desc)
+            .x_labels(if symlog { 0 } else { 10 })
             .x_label_formatter(&x_fmt)
             .y_label_formatter(&y_fmt)
             .y_labels(n)
             .label_style(fonts.tick())
             .axis_desc_style(fonts.label())
             .draw()?;
+        if symlog {
+            // ticks at 0, -1, -10, -100, ... in value - best
+            let tick_len = fonts.px(5.0) as i32;
+            let top = if hi > 0 {
+                SegmentValue::Last
+            } else {
+                SegmentValue::Exact(1)
+            };
+            for d in symlog_ticks(-worst) {
+                let u = g(-d);
+                c.draw_series([PathElement::new(
+                    vec![(u, SegmentValue::Exact(0)), (u, top.clone())],
+                    BLACK.mix(0.15).stroke_width(1),
+                )])?;
+                let (px, py) = c.backend_coord(&(u, SegmentValue::Exact(0)));
+                root.draw(&PathElement::new(
+                    vec![(px, py), (px, py + tick_len)],
+                    BLACK.stroke_width(1),
+                ))?;
+                root.draw(&Text::new(
+                    fmt_num(-d),
+                    (px, py + tick_len + 2),
+                    anchored(fonts.tick(), HPos::Center, VPos::Top),
+                ))?;
+            }
+        }
         c.draw_series(deltas.iter().enumerate().map(|(k, d)| {
             let seg = n - 1 - k;
             let col = if k == 0 { colour(2) } else { colour(0) };
@@ -127,11 +148,12 @@ pub fn family_ranking_png(size: (u32, u32), bars: &[(String, f64)]) -> Result<Ve
             } else {
                 fmt_num(*d)
             };
-            Text::new(
-                text,
-                (g(*d), SegmentValue::CenterOf(seg)),
-                anchored(fonts.tick(), HPos::Right, VPos::Center),
-            )
+            EmptyElement::at((g(*d), SegmentValue::CenterOf(seg)))
+                + Text::new(
+                    text,
+                    (-(fonts.px(6.0) as i32), 0),
+                    anchored(fonts.tick(), HPos::Right, VPos::Center),
+                )
         }))?;
         Ok(())
     })

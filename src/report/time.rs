@@ -94,10 +94,15 @@ pub fn time_domain_png(
             .margin(fonts.px(12.0))
             .x_label_area_size(fonts.px(45.0))
             .y_label_area_size(fonts.px(90.0))
-            .build_cartesian_2d(xr.clone(), padded(lo, hi, 0.08))?;
+            .build_cartesian_2d(
+                xr.clone(),
+                headroom(padded(lo, hi, 0.05), 0.12 + 0.06 * series.len() as f64),
+            )?;
         c.configure_mesh()
             .x_desc("time [s]")
             .y_desc("error [mm]")
+            .x_label_formatter(&|v| fmt_num(*v))
+            .y_label_formatter(&|v| fmt_num(*v))
             .label_style(fonts.tick())
             .axis_desc_style(fonts.label())
             .light_line_style(WHITE.mix(0.0))
@@ -134,10 +139,15 @@ pub fn time_domain_png(
             .margin(fonts.px(12.0))
             .x_label_area_size(fonts.px(45.0))
             .y_label_area_size(fonts.px(90.0))
-            .build_cartesian_2d(xr, padded(lo, hi, 0.08))?;
+            .build_cartesian_2d(
+                xr,
+                headroom(padded(lo, hi, 0.05), 0.06 + 0.06 * series.len() as f64),
+            )?;
         c.configure_mesh()
             .x_desc("time [s]")
             .y_desc("feedforward [V]")
+            .x_label_formatter(&|v| fmt_num(*v))
+            .y_label_formatter(&|v| fmt_num(*v))
             .label_style(fonts.tick())
             .axis_desc_style(fonts.label())
             .light_line_style(WHITE.mix(0.0))
@@ -232,10 +242,12 @@ pub fn prediction_check_png(
             .margin(fonts.px(15.0))
             .x_label_area_size(fonts.px(50.0))
             .y_label_area_size(fonts.px(90.0))
-            .build_cartesian_2d(padded(t0, t1, 0.0), padded(lo, hi, 0.08))?;
+            .build_cartesian_2d(padded(t0, t1, 0.0), headroom(padded(lo, hi, 0.05), 0.15))?;
         c.configure_mesh()
             .x_desc("time [s]")
             .y_desc("error [mm]")
+            .x_label_formatter(&|v| fmt_num(*v))
+            .y_label_formatter(&|v| fmt_num(*v))
             .label_style(fonts.tick())
             .axis_desc_style(fonts.label())
             .light_line_style(WHITE.mix(0.0))
