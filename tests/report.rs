@@ -52,20 +52,9 @@ fn check_figure(path: &Path, size: (u32, u32)) {
     let lum: Vec<f64> = px.chunks_exact(3).map(luminance).collect();
     let mean = lum.iter().sum::<f64>() / n;
     let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / n;
-    assert!(
-        var > 100.0,
-        "{}: pixel variance {var} too small",
-        path.display()
-    );
-    let non_white = px
-        .chunks_exact(3)
-        .filter(|p| p.iter().any(|c| *c < 250))
-        .count();
-    assert!(
-        non_white as f64 > 0.01 * n,
-        "{}: only {non_white} non-background pixels",
-        path.display()
-    );
+    assert!(var > 100.0, "{}: pixel variance {var} too small", path.display());
+    let non_white = px.chunks_exact(3).filter(|p| p.iter().any(|c| *c < 250)).count();
+    assert!(non_white as f64 > 0.01 * n, "{}: only {non_white} non-background pixels", path.display());
     // the title is centred at the top: dark pixels in the top band
     let band_h = (h as f64 * 0.06) as u32;
     let mut dark = 0;
@@ -77,25 +66,15 @@ fn check_figure(path: &Path, size: (u32, u32)) {
             }
         }
     }
-    assert!(
-        dark > 200,
-        "{}: title text missing ({dark} dark pixels)",
-        path.display()
-    );
+    assert!(dark > 200, "{}: title text missing ({dark} dark pixels)", path.display());
 }
 
 fn assert_input_error(r: kilc::Result<impl std::fmt::Debug>, figure: &str, series: &str) {
     match r {
         Err(KilcError::Input { location, message }) => {
             let text = format!("{location}: {message}");
-            assert!(
-                text.contains(figure),
-                "error '{text}' does not name {figure}"
-            );
-            assert!(
-                text.contains(series),
-                "error '{text}' does not name {series}"
-            );
+            assert!(text.contains(figure), "error '{text}' does not name {figure}");
+            assert!(text.contains(series), "error '{text}' does not name {series}");
         }
         other => panic!("expected an input error naming {figure}/{series}, got {other:?}"),
     }
@@ -148,24 +127,15 @@ fn data() -> Data {
         .collect();
     let mk = |name: &str, e_gain: f64, f_gain: f64, phase: f64| Series {
         name: name.into(),
-        error: (0..n)
-            .map(|k| e_gain * (acc[k] * 1e-3 + 0.2 * (k as f64 * 0.05 + phase).sin() * 1e-3))
-            .collect(),
-        feedforward: (0..n)
-            .map(|k| f_gain * (acc[k] + 0.3 * vel[k].signum() * (vel[k].abs() > 1e-6) as u8 as f64))
-            .collect(),
+        error: (0..n).map(|k| e_gain * (acc[k] * 1e-3 + 0.2 * (k as f64 * 0.05 + phase).sin() * 1e-3)).collect(),
+        feedforward: (0..n).map(|k| f_gain * (acc[k] + 0.3 * vel[k].signum() * (vel[k].abs() > 1e-6) as u8 as f64)).collect(),
     };
-    let series = vec![
-        mk("ILCBF (r'', sign(r'))", 1.0, 0.9, 0.0),
-        mk("KILC (FIR + OBF)", 0.25, 1.0, 1.0),
-    ];
+    let series = vec![mk("ILCBF (r'', sign(r'))", 1.0, 0.9, 0.0), mk("KILC (FIR + OBF)", 0.25, 1.0, 1.0)];
     Data { t, r, series }
 }
 
 fn landscape_grid() -> (Vec<f64>, Vec<f64>, Vec<Vec<f64>>) {
-    let xs: Vec<f64> = (0..25)
-        .map(|i| 10f64.powf(-12.0 + 0.25 * i as f64))
-        .collect();
+    let xs: Vec<f64> = (0..25).map(|i| 10f64.powf(-12.0 + 0.25 * i as f64)).collect();
     let ys: Vec<f64> = (0..20).map(|j| 0.5 + 0.025 * j as f64).collect();
     let values = ys
         .iter()
@@ -200,22 +170,13 @@ fn impulse_data(n_ac: usize, n_c: usize) -> (Vec<f64>, Vec<f64>, Vec<(String, f6
             }
         })
         .collect();
-    let std: Vec<f64> = taus
-        .iter()
-        .map(|&t| 2e6 * (1.0 + 0.02 * (t as f64).abs()))
-        .collect();
-    let nl = vec![
-        ("coulomb".to_string(), 0.2987, 0.0042),
-        ("acceleration".to_string(), 1.05e-3, 2.2e-5),
-    ];
+    let std: Vec<f64> = taus.iter().map(|&t| 2e6 * (1.0 + 0.02 * (t as f64).abs())).collect();
+    let nl = vec![("coulomb".to_string(), 0.2987, 0.0042), ("acceleration".to_string(), 1.05e-3, 2.2e-5)];
     (theta, std, nl)
 }
 
 fn spectra_signals(d: &Data) -> Vec<(String, Vec<f64>)> {
-    d.series
-        .iter()
-        .map(|s| (format!("{} error [m]", s.name), s.error.clone()))
-        .collect()
+    d.series.iter().map(|s| (format!("{} error [m]", s.name), s.error.clone())).collect()
 }
 
 fn convergence_runs() -> Vec<(String, Vec<f64>, Vec<f64>)> {
@@ -223,10 +184,7 @@ fn convergence_runs() -> Vec<(String, Vec<f64>, Vec<f64>)> {
     let ilcbf_max: Vec<f64> = ilcbf_rmse.iter().map(|v| 4.3 * v).collect();
     let kilc_rmse: Vec<f64> = (0..10).map(|j| 1.0e-5 + 8e-3 * 0.15f64.powi(j)).collect();
     let kilc_max: Vec<f64> = kilc_rmse.iter().map(|v| 4.0 * v).collect();
-    vec![
-        ("ILCBF".to_string(), ilcbf_rmse, ilcbf_max),
-        ("KILC tuned TC".to_string(), kilc_rmse, kilc_max),
-    ]
+    vec![("ILCBF".to_string(), ilcbf_rmse, ilcbf_max), ("KILC tuned TC".to_string(), kilc_rmse, kilc_max)]
 }
 
 fn ranking_bars() -> Vec<(String, f64)> {
@@ -253,24 +211,11 @@ fn render_all(dir: &Path, size: (u32, u32)) -> Vec<String> {
     files.push("convergence.png".to_string());
 
     let (theta, std, nl) = impulse_data(100, 100);
-    report::impulse_response(
-        &p("impulse_response.png"),
-        size,
-        100,
-        100,
-        &theta,
-        &std,
-        &nl,
-    )
-    .unwrap();
+    report::impulse_response(&p("impulse_response.png"), size, 100, 100, &theta, &std, &nl).unwrap();
     files.push("impulse_response.png".to_string());
 
     let (xs, ys, values) = landscape_grid();
-    let grid: Vec<(f64, f64)> = xs
-        .iter()
-        .step_by(4)
-        .flat_map(|&x| ys.iter().step_by(4).map(move |&y| (x, y)))
-        .collect();
+    let grid: Vec<(f64, f64)> = xs.iter().step_by(4).flat_map(|&x| ys.iter().step_by(4).map(move |&y| (x, y))).collect();
     let l = Landscape {
         x_name: "gamma [m^2]",
         y_name: "beta_c",
@@ -313,10 +258,7 @@ fn every_figure_is_a_nonblank_png_of_the_requested_size() {
             check_figure(&sub.join(f), size);
         }
         // no temporary files left behind
-        let names: Vec<String> = std::fs::read_dir(&sub)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
-            .collect();
+        let names: Vec<String> = std::fs::read_dir(&sub).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
         assert_eq!(names.len(), 7, "{names:?}");
     }
 }
@@ -338,53 +280,25 @@ fn nan_and_inf_are_input_errors_not_panics() {
     let d = data();
     let mut bad = d.series.clone();
     bad[1].error[17] = f64::NAN;
-    assert_input_error(
-        report::time_domain_png(SIZE, &d.t, &d.r, &bad),
-        "time_domain",
-        "KILC (FIR + OBF) error",
-    );
+    assert_input_error(report::time_domain_png(SIZE, &d.t, &d.r, &bad), "time_domain", "KILC (FIR + OBF) error");
     let mut bad = d.series.clone();
     bad[0].feedforward[3] = f64::INFINITY;
-    assert_input_error(
-        report::time_domain_png(SIZE, &d.t, &d.r, &bad),
-        "time_domain",
-        "feedforward",
-    );
+    assert_input_error(report::time_domain_png(SIZE, &d.t, &d.r, &bad), "time_domain", "feedforward");
     let mut r = d.r.clone();
     r[0] = f64::NAN;
-    assert_input_error(
-        report::time_domain_png(SIZE, &d.t, &r, &d.series),
-        "time_domain",
-        "reference",
-    );
+    assert_input_error(report::time_domain_png(SIZE, &d.t, &r, &d.series), "time_domain", "reference");
 
     let mut runs = convergence_runs();
     runs[0].1[2] = f64::NAN;
-    assert_input_error(
-        report::convergence_png(SIZE, &runs, None),
-        "convergence",
-        "ILCBF RMSE",
-    );
-    assert_input_error(
-        report::convergence_png(SIZE, &convergence_runs(), Some(f64::NAN)),
-        "convergence",
-        "noise floor",
-    );
+    assert_input_error(report::convergence_png(SIZE, &runs, None), "convergence", "ILCBF RMSE");
+    assert_input_error(report::convergence_png(SIZE, &convergence_runs(), Some(f64::NAN)), "convergence", "noise floor");
 
     let (mut theta, std, nl) = impulse_data(5, 7);
     theta[4] = f64::NAN;
-    assert_input_error(
-        report::impulse_response_png(SIZE, 5, 7, &theta, &std, &nl),
-        "impulse_response",
-        "theta",
-    );
+    assert_input_error(report::impulse_response_png(SIZE, 5, 7, &theta, &std, &nl), "impulse_response", "theta");
     let (theta, std, mut nl) = impulse_data(5, 7);
     nl[0].2 = f64::NAN;
-    assert_input_error(
-        report::impulse_response_png(SIZE, 5, 7, &theta, &std, &nl),
-        "impulse_response",
-        "coulomb std",
-    );
+    assert_input_error(report::impulse_response_png(SIZE, 5, 7, &theta, &std, &nl), "impulse_response", "coulomb std");
 
     let (xs, ys, values) = landscape_grid();
     let mut bad_xs = xs.clone();
@@ -401,121 +315,55 @@ fn nan_and_inf_are_input_errors_not_panics() {
         optimum: Some((f64::NAN, 0.7)),
         reference_point: None,
     };
-    assert_input_error(
-        report::evidence_landscape_png(SIZE, &l),
-        "evidence_landscape",
-        "gamma",
-    );
+    assert_input_error(report::evidence_landscape_png(SIZE, &l), "evidence_landscape", "gamma");
     l.xs = &xs;
-    assert_input_error(
-        report::evidence_landscape_png(SIZE, &l),
-        "evidence_landscape",
-        "optimum",
-    );
+    assert_input_error(report::evidence_landscape_png(SIZE, &l), "evidence_landscape", "optimum");
     l.optimum = None;
     let mut inf_values = values.clone();
     inf_values[1][1] = f64::INFINITY;
     l.values = &inf_values;
-    assert_input_error(
-        report::evidence_landscape_png(SIZE, &l),
-        "evidence_landscape",
-        "values",
-    );
+    assert_input_error(report::evidence_landscape_png(SIZE, &l), "evidence_landscape", "values");
     let all_nan: Vec<Vec<f64>> = values.iter().map(|r| vec![f64::NAN; r.len()]).collect();
     l.values = &all_nan;
-    assert_input_error(
-        report::evidence_landscape_png(SIZE, &l),
-        "evidence_landscape",
-        "values",
-    );
+    assert_input_error(report::evidence_landscape_png(SIZE, &l), "evidence_landscape", "values");
 
     let mut bars = ranking_bars();
     bars[2].1 = f64::NAN;
-    assert_input_error(
-        report::family_ranking_png(SIZE, &bars),
-        "family_ranking",
-        "dc",
-    );
+    assert_input_error(report::family_ranking_png(SIZE, &bars), "family_ranking", "dc");
 
     let mut pred = d.series[0].error.clone();
     pred[5] = f64::NEG_INFINITY;
     assert_input_error(
-        report::prediction_check_png(
-            SIZE,
-            &d.t,
-            &d.series[0].error,
-            &pred,
-            &vec![1e-6; d.t.len()],
-        ),
+        report::prediction_check_png(SIZE, &d.t, &d.series[0].error, &pred, &vec![1e-6; d.t.len()]),
         "prediction_check",
         "predicted error",
     );
 
     let mut sig = spectra_signals(&d);
     sig[0].1[100] = f64::NAN;
-    assert_input_error(
-        report::spectra_png(SIZE, 1e-3, &sig),
-        "spectra",
-        &sig[0].0.clone(),
-    );
-    assert_input_error(
-        report::spectra_png(SIZE, f64::NAN, &spectra_signals(&d)),
-        "spectra",
-        "ts",
-    );
+    assert_input_error(report::spectra_png(SIZE, 1e-3, &sig), "spectra", &sig[0].0.clone());
+    assert_input_error(report::spectra_png(SIZE, f64::NAN, &spectra_signals(&d)), "spectra", "ts");
 }
 
 #[test]
 fn empty_and_mismatched_inputs_are_input_errors() {
     let d = data();
-    assert_input_error(
-        report::time_domain_png(SIZE, &d.t, &d.r, &[]),
-        "time_domain",
-        "series",
-    );
-    assert_input_error(
-        report::time_domain_png(SIZE, &[], &[], &d.series),
-        "time_domain",
-        "'t'",
-    );
+    assert_input_error(report::time_domain_png(SIZE, &d.t, &d.r, &[]), "time_domain", "series");
+    assert_input_error(report::time_domain_png(SIZE, &[], &[], &d.series), "time_domain", "'t'");
     let mut short = d.series.clone();
     short[0].error.pop();
-    assert_input_error(
-        report::time_domain_png(SIZE, &d.t, &d.r, &short),
-        "time_domain",
-        "ILCBF (r'', sign(r')) error",
-    );
-    assert_input_error(
-        report::convergence_png(SIZE, &[], None),
-        "convergence",
-        "runs",
-    );
+    assert_input_error(report::time_domain_png(SIZE, &d.t, &d.r, &short), "time_domain", "ILCBF (r'', sign(r')) error");
+    assert_input_error(report::convergence_png(SIZE, &[], None), "convergence", "runs");
     let mut runs = convergence_runs();
     runs[1].2.pop();
-    assert_input_error(
-        report::convergence_png(SIZE, &runs, None),
-        "convergence",
-        "KILC tuned TC max abs error",
-    );
+    assert_input_error(report::convergence_png(SIZE, &runs, None), "convergence", "KILC tuned TC max abs error");
     let mut runs = convergence_runs();
     runs[0].1[0] = 0.0;
-    assert_input_error(
-        report::convergence_png(SIZE, &runs, None),
-        "convergence",
-        "log axis",
-    );
+    assert_input_error(report::convergence_png(SIZE, &runs, None), "convergence", "log axis");
 
     let (theta, std, nl) = impulse_data(5, 7);
-    assert_input_error(
-        report::impulse_response_png(SIZE, 5, 6, &theta, &std, &nl),
-        "impulse_response",
-        "theta",
-    );
-    assert_input_error(
-        report::impulse_response_png(SIZE, 5, 7, &theta, &std[1..], &nl),
-        "impulse_response",
-        "theta std",
-    );
+    assert_input_error(report::impulse_response_png(SIZE, 5, 6, &theta, &std, &nl), "impulse_response", "theta");
+    assert_input_error(report::impulse_response_png(SIZE, 5, 7, &theta, &std[1..], &nl), "impulse_response", "theta std");
 
     let (xs, ys, values) = landscape_grid();
     let l = Landscape {
@@ -530,51 +378,19 @@ fn empty_and_mismatched_inputs_are_input_errors() {
         optimum: None,
         reference_point: None,
     };
-    assert_input_error(
-        report::evidence_landscape_png(SIZE, &l),
-        "evidence_landscape",
-        "beta",
-    );
+    assert_input_error(report::evidence_landscape_png(SIZE, &l), "evidence_landscape", "beta");
     let rev: Vec<f64> = xs.iter().rev().copied().collect();
-    let l = Landscape {
-        xs: &rev,
-        ys: &ys,
-        ..l
-    };
-    assert_input_error(
-        report::evidence_landscape_png(SIZE, &l),
-        "evidence_landscape",
-        "increasing",
-    );
+    let l = Landscape { xs: &rev, ys: &ys, ..l };
+    assert_input_error(report::evidence_landscape_png(SIZE, &l), "evidence_landscape", "increasing");
 
-    assert_input_error(
-        report::family_ranking_png(SIZE, &[]),
-        "family_ranking",
-        "bars",
-    );
-    assert_input_error(
-        report::prediction_check_png(SIZE, &d.t, &d.r, &d.r[1..], &d.r),
-        "prediction_check",
-        "predicted error",
-    );
+    assert_input_error(report::family_ranking_png(SIZE, &[]), "family_ranking", "bars");
+    assert_input_error(report::prediction_check_png(SIZE, &d.t, &d.r, &d.r[1..], &d.r), "prediction_check", "predicted error");
     let neg = vec![-1e-6; d.t.len()];
-    assert_input_error(
-        report::prediction_check_png(SIZE, &d.t, &d.r, &d.r, &neg),
-        "prediction_check",
-        "predicted std",
-    );
+    assert_input_error(report::prediction_check_png(SIZE, &d.t, &d.r, &d.r, &neg), "prediction_check", "predicted std");
     assert_input_error(report::spectra_png(SIZE, 1e-3, &[]), "spectra", "signals");
-    assert_input_error(
-        report::spectra_png(SIZE, 1e-3, &[("x".to_string(), vec![1.0, 2.0])]),
-        "spectra",
-        "'x'",
-    );
+    assert_input_error(report::spectra_png(SIZE, 1e-3, &[("x".to_string(), vec![1.0, 2.0])]), "spectra", "'x'");
     // figure size out of range
-    assert_input_error(
-        report::family_ranking_png((10, 10), &ranking_bars()),
-        "family_ranking",
-        "size",
-    );
+    assert_input_error(report::family_ranking_png((10, 10), &ranking_bars()), "family_ranking", "size");
 }
 
 #[test]
@@ -586,11 +402,7 @@ fn single_entries_and_constant_data_render() {
     check_figure(&p, SIZE);
     let t: Vec<f64> = (0..50).map(|k| k as f64 * 1e-3).collect();
     let zeros = vec![0.0; 50];
-    let s = vec![Series {
-        name: "flat".into(),
-        error: zeros.clone(),
-        feedforward: zeros.clone(),
-    }];
+    let s = vec![Series { name: "flat".into(), error: zeros.clone(), feedforward: zeros.clone() }];
     let p = dir.path().join("flat.png");
     report::time_domain(&p, SIZE, &t, &zeros, &s).unwrap();
     check_figure(&p, SIZE);
@@ -634,27 +446,15 @@ fn write_error_names_the_path() {
 
 fn check_sine(n: usize, k: usize, amp: f64, phase: f64) {
     let ts = 1e-3;
-    let x: Vec<f64> = (0..n)
-        .map(|j| amp * (2.0 * PI * k as f64 * j as f64 / n as f64 + phase).cos())
-        .collect();
+    let x: Vec<f64> = (0..n).map(|j| amp * (2.0 * PI * k as f64 * j as f64 / n as f64 + phase).cos()).collect();
     let (f, a) = report::amplitude_spectrum(&x, ts);
     assert_eq!(f.len(), n / 2 + 1);
     assert_eq!(a.len(), n / 2 + 1);
     let fk = k as f64 / (n as f64 * ts);
-    let (imax, amax) = a
-        .iter()
-        .enumerate()
-        .fold((0, 0.0), |m, (i, v)| if *v > m.1 { (i, *v) } else { m });
+    let (imax, amax) = a.iter().enumerate().fold((0, 0.0), |m, (i, v)| if *v > m.1 { (i, *v) } else { m });
     assert_eq!(imax, k, "N = {n}: peak bin");
-    assert!(
-        (f[imax] - fk).abs() < 1e-9 * fk,
-        "N = {n}: peak frequency {}",
-        f[imax]
-    );
-    assert!(
-        (amax - amp).abs() < 1e-9 * amp,
-        "N = {n}: peak amplitude {amax} vs {amp}"
-    );
+    assert!((f[imax] - fk).abs() < 1e-9 * fk, "N = {n}: peak frequency {}", f[imax]);
+    assert!((amax - amp).abs() < 1e-9 * amp, "N = {n}: peak amplitude {amax} vs {amp}");
     // Hann main lobe: A/2 on both neighbours, (numerically) zero elsewhere
     assert!((a[k - 1] - amp / 2.0).abs() < 1e-9 * amp);
     assert!((a[k + 1] - amp / 2.0).abs() < 1e-9 * amp);
@@ -685,16 +485,11 @@ fn amplitude_spectrum_dc_and_edge_cases() {
     assert!((a[1] - 0.4).abs() < 1e-12);
     assert!(a[2..].iter().all(|v| *v < 1e-12));
     // Nyquist-frequency alternation (even N): amplitude A at N/2
-    let x: Vec<f64> = (0..64)
-        .map(|j| if j % 2 == 0 { 1.5 } else { -1.5 })
-        .collect();
+    let x: Vec<f64> = (0..64).map(|j| if j % 2 == 0 { 1.5 } else { -1.5 }).collect();
     let (_, a) = report::amplitude_spectrum(&x, 1e-3);
     assert!((a[32] - 1.5).abs() < 1e-12);
     assert_eq!(report::amplitude_spectrum(&[], 1e-3), (vec![], vec![]));
-    assert_eq!(
-        report::amplitude_spectrum(&[-2.0], 1e-3),
-        (vec![0.0], vec![2.0])
-    );
+    assert_eq!(report::amplitude_spectrum(&[-2.0], 1e-3), (vec![0.0], vec![2.0]));
 }
 
 #[test]
@@ -704,9 +499,7 @@ fn amplitude_spectrum_matches_a_direct_dft() {
         let mut s = 12345u64;
         let x: Vec<f64> = (0..n)
             .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                 (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
             })
             .collect();
@@ -721,10 +514,7 @@ fn amplitude_spectrum_matches_a_direct_dft() {
             }
             let edge = k == 0 || (n % 2 == 0 && k == n / 2);
             let expect = (if edge { 1.0 } else { 2.0 }) * re.hypot(im) / (n as f64 / 2.0);
-            assert!(
-                (ak - expect).abs() < 1e-10,
-                "N = {n}, bin {k}: {ak} vs {expect}"
-            );
+            assert!((ak - expect).abs() < 1e-10, "N = {n}, bin {k}: {ak} vs {expect}");
         }
     }
 }
@@ -734,22 +524,10 @@ fn amplitude_spectrum_matches_a_direct_dft() {
 #[test]
 fn index_md_lists_figures_and_key_numbers() {
     let entries = vec![
-        (
-            "time_domain.png".to_string(),
-            "error and feedforward per method".to_string(),
-        ),
-        (
-            "convergence.png".to_string(),
-            "RMSE | max\nper trial".to_string(),
-        ),
+        ("time_domain.png".to_string(), "error and feedforward per method".to_string()),
+        ("convergence.png".to_string(), "RMSE | max\nper trial".to_string()),
     ];
-    let keys = vec![
-        ("best family".to_string(), "tc".to_string()),
-        (
-            "RMSE after 10 trials [mm]".to_string(),
-            "0.0101".to_string(),
-        ),
-    ];
+    let keys = vec![("best family".to_string(), "tc".to_string()), ("RMSE after 10 trials [mm]".to_string(), "0.0101".to_string())];
     let md = report::index_md(&entries, &keys);
     assert!(md.starts_with("# "));
     assert!(md.contains("[`time_domain.png`](time_domain.png): error and feedforward per method"));
@@ -770,15 +548,8 @@ fn render_examples() {
     let dir = Path::new("/tmp/report-examples");
     std::fs::create_dir_all(dir).unwrap();
     let files = render_all(dir, SIZE);
-    let entries: Vec<(String, String)> = files
-        .iter()
-        .map(|f| (f.clone(), format!("example {f}")))
-        .collect();
-    std::fs::write(
-        dir.join("index.md"),
-        report::index_md(&entries, &[("example".into(), "yes".into())]),
-    )
-    .unwrap();
+    let entries: Vec<(String, String)> = files.iter().map(|f| (f.clone(), format!("example {f}"))).collect();
+    std::fs::write(dir.join("index.md"), report::index_md(&entries, &[("example".into(), "yes".into())])).unwrap();
     for f in &files {
         check_figure(&dir.join(f), SIZE);
     }

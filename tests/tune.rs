@@ -62,7 +62,13 @@ fn gradient_matches_finite_differences_for_every_family() {
             xp[i] += h;
             xm[i] -= h;
             let fd = (f(&xp) - f(&xm)) / (2.0 * h);
-            assert!((g[i] - fd).abs() <= 2e-5 * fd.abs().max(1.0), "{} ({}): analytic {} vs finite difference {fd}", t.family, t.params[i].name, g[i]);
+            assert!(
+                (g[i] - fd).abs() <= 2e-5 * fd.abs().max(1.0),
+                "{} ({}): analytic {} vs finite difference {fd}",
+                t.family,
+                t.params[i].name,
+                g[i]
+            );
         }
         families.insert(t.family.clone());
     }

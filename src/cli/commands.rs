@@ -1,5 +1,5 @@
 //! The commands behind `kilc-tune`.
-use super::{BackendChoice, Command};
+use super::{figures, BackendChoice, Command};
 use crate::backend::{cpu::CpuBackend, EvidenceBackend};
 use crate::config::KilcConfig;
 use crate::data::{fmt, Trial};
@@ -18,22 +18,22 @@ use std::path::{Path, PathBuf};
 pub fn dispatch(cmd: Command) -> Result<()> {
     match cmd {
         Command::Inspect { model, samples, json } => inspect(&model, samples, json),
-        Command::Learn { model, data, config, out, json } => learn(&model, &data, &config, &out, json),
+        Command::Learn { model, data, config, out, json, no_plots } => learn(&model, &data, &config, &out, json, !no_plots),
         Command::Evidence { model, data, config, json } => evidence(&model, &data, &config, json),
-        Command::Tune { model, data, space, backend, seed, out, json, quiet } => {
-            tune(&model, &data, space.as_deref(), backend, seed, &out, json, quiet)
+        Command::Tune { model, data, space, backend, seed, out, json, quiet, no_plots } => {
+            tune(&model, &data, space.as_deref(), backend, seed, &out, json, quiet, !no_plots)
         }
-        Command::Simulate { experiment, out, results } => {
+        Command::Simulate { experiment, out, results, no_plots } => {
             let exp = Experiment::load(&experiment)?;
-            simulate(&exp, &out, results.as_deref())
+            simulate(&exp, &out, results.as_deref(), !no_plots)
         }
-        Command::Demo { out, results } => {
+        Command::Demo { out, results, no_plots } => {
             let exp = Experiment::printer()?;
             let results = results.or_else(|| {
                 let default = PathBuf::from("experiments/printer");
                 default.is_dir().then(|| default.join("results.md"))
             });
-            simulate(&exp, &out, results.as_deref())
+            simulate(&exp, &out, results.as_deref(), !no_plots)
         }
     }
 }
@@ -97,7 +97,7 @@ fn statistics(model: &Model, cl: &ClosedLoop, cfg: &KilcConfig, trials: &[(Trial
     Ok(Statistics::from_trials(cl, model.sample_time, &cfg.basis(), &signals)?)
 }
 
-fn learn(model_path: &Path, data: &[PathBuf], config_path: &Path, out: &Path, as_json: bool) -> Result<()> {
+fn learn(model_path: &Path, data: &[PathBuf], config_path: &Path, out: &Path, as_json: bool, plots: bool) -> Result<()> {
     let (model, cl) = load_stable(model_path)?;
     let cfg = KilcConfig::load(config_path)?;
     let trials = load_trials(data, &cl, &cfg, config_path)?;
@@ -107,6 +107,17 @@ fn learn(model_path: &Path, data: &[PathBuf], config_path: &Path, out: &Path, as
     let (f, f_std) = post.feedforward(last_r, model.sample_time);
     let mut outputs = OutputSet::new();
     outputs.write(out, feedforward_csv(&f, &f_std).as_bytes())?;
+    if plots {
+        let (trial, sig) = trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?;
+        let (pred, std) = post.predicted_error(&cl, &sig.r, &sig.y, model.sample_time);
+        let dir = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let prefix = format!("{}_", out.file_stem().map_or("learn".into(), |s| s.to_string_lossy().to_string()));
+        let mut index = figures::Index::default();
+        figures::learned(&mut index, &mut outputs, dir, &prefix, model.sample_time, &post, &trial.e, &pred, &std)?;
+        index.number("log evidence", post.log_evidence.map_or("n/a (gamma = 0)".into(), |v| format!("{v:.6}")));
+        index.number("parameters", post.theta.len().to_string());
+        index.finish(&mut outputs, dir, &format!("{prefix}index.md"))?;
+    }
     outputs.commit()?;
     if as_json {
         let v = json!({
@@ -150,7 +161,7 @@ fn evidence(model_path: &Path, data: &[PathBuf], config_path: &Path, as_json: bo
     Ok(())
 }
 
-fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>) -> Result<()> {
+fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -> Result<()> {
     OutputSet::prepare_dir(out)?;
     let mut exp = exp.clone();
     let mut tuned_result = None;
@@ -210,6 +221,20 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>) -> Result<()> 
     if let Some(r) = results {
         outputs.write(r, page.as_bytes())?;
     }
+    if plots {
+        let mut index = figures::Index::default();
+        let floor = (exp.settings.quantisation.map_or(0.0, |q| q * q / 12.0) + exp.settings.noise_std.powi(2)).sqrt();
+        figures::experiment(&mut index, &mut outputs, out, exp.model.sample_time, &exp.reference, &nominal, floor)?;
+        if let Some(run) = nominal.iter().rev().find(|r| r.theta.len() > 1) {
+            if let Some(m) = exp.methods.iter().find(|m| m.name == run.name) {
+                figures::impulse(&mut index, &mut outputs, out, "impulse_response.png", &run.theta, &run.theta_std, &m.config)?;
+            }
+        }
+        if let Some(res) = &tuned_result {
+            figures::tuning(&mut index, &mut outputs, out, res)?;
+        }
+        index.finish(&mut outputs, out, "index.md")?;
+    }
     outputs.commit()?;
     for run in &nominal {
         eprintln!("  {:<12} final RMSE {:.4} mm, max {:.4} mm", run.name, run.final_rmse * 1e3, run.final_max_abs_error * 1e3);
@@ -228,6 +253,7 @@ fn tune(
     out: &Path,
     as_json: bool,
     quiet: bool,
+    plots: bool,
 ) -> Result<()> {
     let (model, cl) = load_stable(model_path)?;
     let space = match space_path {
@@ -276,6 +302,15 @@ fn tune(
         "intervals": result.region,
     });
     outputs.write(&out.join("region.json"), serde_json::to_string_pretty(&region)?.as_bytes())?;
+    if plots {
+        let mut index = figures::Index::default();
+        figures::tuning(&mut index, &mut outputs, out, &result)?;
+        figures::impulse(&mut index, &mut outputs, out, "impulse_response.png", &post.theta, &post.theta_std, best)?;
+        let (trial, sig) = trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?;
+        let (pred, std) = post.predicted_error(&cl, &sig.r, &sig.y, model.sample_time);
+        figures::prediction(&mut index, &mut outputs, out, "prediction_check.png", model.sample_time, &trial.e, &pred, &std)?;
+        index.finish(&mut outputs, out, "index.md")?;
+    }
     outputs.commit()?;
     if as_json {
         println!("{best_json}");

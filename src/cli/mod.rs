@@ -4,6 +4,7 @@
 //! `error: ...`, with exit code 2.
 
 mod commands;
+mod figures;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -51,6 +52,9 @@ pub enum Command {
         /// Print theta, its standard deviation and the evidence as JSON.
         #[arg(long)]
         json: bool,
+        /// Skip the PNG figures and index.md.
+        #[arg(long)]
+        no_plots: bool,
     },
     /// Log marginal likelihood of recorded trials under a configuration.
     Evidence {
@@ -93,6 +97,9 @@ pub enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Skip the PNG figures and index.md.
+        #[arg(long)]
+        no_plots: bool,
     },
     /// Closed-loop trials of an experiment file; writes trial logs and summary.json.
     Simulate {
@@ -105,6 +112,9 @@ pub enum Command {
         /// Also write results.md here.
         #[arg(long)]
         results: Option<PathBuf>,
+        /// Skip the PNG figures and index.md.
+        #[arg(long)]
+        no_plots: bool,
     },
     /// The embedded printer case end to end: ILCBF against KILC.
     Demo {
@@ -115,6 +125,9 @@ pub enum Command {
         /// when that folder exists here, else OUT/results.md only).
         #[arg(long)]
         results: Option<PathBuf>,
+        /// Skip the PNG figures and index.md.
+        #[arg(long)]
+        no_plots: bool,
     },
 }
 

@@ -85,3 +85,27 @@ impl Posterior {
         (f, var.into_iter().map(f64::sqrt).collect())
     }
 }
+
+impl Posterior {
+    /// The error predicted for the next trial on data `(r, Y)`: `Y - J Psi(r) theta*`,
+    /// with the standard deviation of `J Psi(r) theta*` from the posterior covariance.
+    pub fn predicted_error(&self, cl: &crate::model::ClosedLoop, r: &[f64], y: &[f64], ts: f64) -> (Vec<f64>, Vec<f64>) {
+        let basis: Basis = self.config.basis();
+        let fit = cl.apply_sp(&basis.apply(r, ts, &self.theta));
+        let pred = y.iter().zip(&fit).map(|(a, b)| a - b).collect();
+        let cols: Vec<Vec<f64>> = (0..self.cov_factor.ncols())
+            .map(|j| {
+                let c: Vec<f64> = (0..self.theta.len()).map(|i| self.cov_factor[(i, j)]).collect();
+                basis.apply(r, ts, &c)
+            })
+            .collect();
+        let filtered = cl.apply_sp_columns(&cols);
+        let mut var = vec![0.0; r.len()];
+        for c in &filtered {
+            for (v, x) in var.iter_mut().zip(c) {
+                *v += x * x;
+            }
+        }
+        (pred, var.into_iter().map(f64::sqrt).collect())
+    }
+}

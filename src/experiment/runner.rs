@@ -31,6 +31,9 @@ pub struct MethodRun {
     /// theta learned after the last trial.
     #[serde(skip)]
     pub theta: Vec<f64>,
+    /// Posterior standard deviation of theta after the last trial.
+    #[serde(skip)]
+    pub theta_std: Vec<f64>,
 }
 
 fn rms(x: &[f64]) -> f64 {
@@ -55,6 +58,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
             let mut rng = Rng::new(exp.seed);
             let mut f = vec![0.0; r.len()];
             let mut theta = vec![0.0; basis.n_theta()];
+            let mut theta_std = vec![0.0; basis.n_theta()];
             let (mut rmse, mut maxe, mut logs) = (Vec::new(), Vec::new(), Vec::new());
             for j in 0..exp.trials {
                 let sim = simulate_trial(truth, r, &f, &exp.settings, &mut rng);
@@ -75,6 +79,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
                 let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y }])?;
                 let post = posterior(&stats, &method.config)?;
                 theta = post.theta;
+                theta_std = post.theta_std;
                 f = basis.apply(r, ts, &theta);
             }
             let convergence = match truth_label {
@@ -96,6 +101,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
                 convergence,
                 logs,
                 theta,
+                theta_std,
             })
         })
         .collect()

@@ -41,17 +41,10 @@ fn fonts_ready() -> bool {
 ///
 /// `fig` names the figure in errors. Panics inside plotters are caught and
 /// reported as numerical errors, so a figure never takes the process down.
-pub(crate) fn render_png(
-    fig: &str,
-    size: (u32, u32),
-    draw: impl FnOnce(&Area) -> Drawn,
-) -> Result<Vec<u8>> {
+pub(crate) fn render_png(fig: &str, size: (u32, u32), draw: impl FnOnce(&Area) -> Drawn) -> Result<Vec<u8>> {
     check_size(fig, size)?;
     if !fonts_ready() {
-        return Err(KilcError::numerical(
-            format!("figure {fig}"),
-            "the embedded DejaVu font could not be loaded",
-        ));
+        return Err(KilcError::numerical(format!("figure {fig}"), "the embedded DejaVu font could not be loaded"));
     }
     let (w, h) = size;
     let mut buf = vec![255u8; w as usize * h as usize * 3];
@@ -64,15 +57,8 @@ pub(crate) fn render_png(
     }));
     match outcome {
         Ok(Ok(())) => {}
-        Ok(Err(DrawError(reason))) => {
-            return Err(KilcError::numerical(format!("figure {fig}"), reason))
-        }
-        Err(_) => {
-            return Err(KilcError::numerical(
-                format!("figure {fig}"),
-                "the plotting library panicked while drawing",
-            ))
-        }
+        Ok(Err(DrawError(reason))) => return Err(KilcError::numerical(format!("figure {fig}"), reason)),
+        Err(_) => return Err(KilcError::numerical(format!("figure {fig}"), "the plotting library panicked while drawing")),
     }
     encode_png(fig, w, h, &buf)
 }
@@ -80,9 +66,7 @@ pub(crate) fn render_png(
 /// Encode an RGB8 buffer as PNG bytes.
 fn encode_png(fig: &str, w: u32, h: u32, rgb: &[u8]) -> Result<Vec<u8>> {
     let mut out = Vec::new();
-    let fail = |e: png::EncodingError| {
-        KilcError::numerical(format!("figure {fig}"), format!("PNG encoding: {e}"))
-    };
+    let fail = |e: png::EncodingError| KilcError::numerical(format!("figure {fig}"), format!("PNG encoding: {e}"));
     {
         let mut enc = png::Encoder::new(&mut out, w, h);
         enc.set_color(png::ColorType::Rgb);
@@ -97,10 +81,7 @@ fn encode_png(fig: &str, w: u32, h: u32, rgb: &[u8]) -> Result<Vec<u8>> {
 /// Write rendered PNG bytes to `path`; drawing errors get the path prefixed.
 pub(crate) fn write_figure(path: &Path, png: Result<Vec<u8>>) -> Result<()> {
     let bytes = png.map_err(|e| match e {
-        KilcError::Numerical { what, reason } => KilcError::Numerical {
-            what: format!("{what} ({})", path.display()),
-            reason,
-        },
+        KilcError::Numerical { what, reason } => KilcError::Numerical { what: format!("{what} ({})", path.display()), reason },
         other => other,
     })?;
     super::write_png(path, &bytes)
@@ -111,10 +92,7 @@ fn check_size(fig: &str, (w, h): (u32, u32)) -> Result<()> {
     if w < mw || h < mh || w > super::MAX_SIDE || h > super::MAX_SIDE {
         return Err(KilcError::input(
             format!("figure {fig}"),
-            format!(
-                "size {w}x{h} is outside {mw}x{mh} .. {m}x{m} pixels",
-                m = super::MAX_SIDE
-            ),
+            format!("size {w}x{h} is outside {mw}x{mh} .. {m}x{m} pixels", m = super::MAX_SIDE),
         ));
     }
     Ok(())
@@ -125,10 +103,7 @@ fn check_size(fig: &str, (w, h): (u32, u32)) -> Result<()> {
 /// `data` must be non-empty and finite.
 pub(crate) fn check_series(fig: &str, name: &str, data: &[f64]) -> Result<()> {
     if data.is_empty() {
-        return Err(KilcError::input(
-            format!("figure {fig}"),
-            format!("series '{name}' is empty"),
-        ));
+        return Err(KilcError::input(format!("figure {fig}"), format!("series '{name}' is empty")));
     }
     check_finite(fig, name, data)
 }
@@ -136,29 +111,17 @@ pub(crate) fn check_series(fig: &str, name: &str, data: &[f64]) -> Result<()> {
 /// Every value of `data` must be finite.
 pub(crate) fn check_finite(fig: &str, name: &str, data: &[f64]) -> Result<()> {
     if let Some((i, v)) = data.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(KilcError::input(
-            format!("figure {fig}"),
-            format!("series '{name}' has a non-finite value {v} at index {i}"),
-        ));
+        return Err(KilcError::input(format!("figure {fig}"), format!("series '{name}' has a non-finite value {v} at index {i}")));
     }
     Ok(())
 }
 
 /// `data` must have length `n` (the length of `reference_name`).
-pub(crate) fn check_len(
-    fig: &str,
-    name: &str,
-    data: &[f64],
-    n: usize,
-    reference_name: &str,
-) -> Result<()> {
+pub(crate) fn check_len(fig: &str, name: &str, data: &[f64], n: usize, reference_name: &str) -> Result<()> {
     if data.len() != n {
         return Err(KilcError::input(
             format!("figure {fig}"),
-            format!(
-                "series '{name}' has {} values but '{reference_name}' has {n}",
-                data.len()
-            ),
+            format!("series '{name}' has {} values but '{reference_name}' has {n}", data.len()),
         ));
     }
     Ok(())
@@ -168,10 +131,7 @@ pub(crate) fn check_len(
 pub(crate) fn check_value(fig: &str, name: &str, v: f64, positive: bool) -> Result<()> {
     if !v.is_finite() || (positive && v <= 0.0) {
         let need = if positive { "finite and > 0" } else { "finite" };
-        return Err(KilcError::input(
-            format!("figure {fig}"),
-            format!("'{name}' = {v} must be {need}"),
-        ));
+        return Err(KilcError::input(format!("figure {fig}"), format!("'{name}' = {v} must be {need}")));
     }
     Ok(())
 }
@@ -235,11 +195,7 @@ impl Fonts {
 }
 
 /// Draw the figure title on top of `root` and return the area below it.
-pub(crate) fn titled<'a>(
-    root: &Area<'a>,
-    fonts: Fonts,
-    title: &str,
-) -> std::result::Result<Area<'a>, DrawError> {
+pub(crate) fn titled<'a>(root: &Area<'a>, fonts: Fonts, title: &str) -> std::result::Result<Area<'a>, DrawError> {
     let top = fonts.px(8.0);
     let root = root.margin(top, 0, 0, 0);
     Ok(root.titled(title, fonts.title().into_font().style(FontStyle::Bold))?)
@@ -270,11 +226,7 @@ pub(crate) fn fmt_num(x: f64) -> String {
         // 1.00e-5 -> 1e-5, 1.50e-5 -> 1.5e-5
         match s.split_once('e') {
             Some((m, e)) => {
-                let m = if m.contains('.') {
-                    m.trim_end_matches('0').trim_end_matches('.')
-                } else {
-                    m
-                };
+                let m = if m.contains('.') { m.trim_end_matches('0').trim_end_matches('.') } else { m };
                 format!("{m}e{e}")
             }
             None => s,
@@ -319,10 +271,7 @@ pub(crate) fn padded(lo: f64, hi: f64, frac: f64) -> std::ops::Range<f64> {
 }
 
 /// Legend sample line for a style.
-pub(crate) fn legend_line(
-    style: ShapeStyle,
-    len: i32,
-) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+pub(crate) fn legend_line(style: ShapeStyle, len: i32) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
     move |(x, y)| PathElement::new(vec![(x, y), (x + len, y)], style)
 }
 

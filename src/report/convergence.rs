@@ -15,21 +15,12 @@ const CV: &str = "convergence";
 /// per method. All values must be finite and positive (a log axis cannot show
 /// zero). `noise_floor_m` [m], if given, is drawn as a horizontal black dotted
 /// line labelled "noise floor".
-pub fn convergence(
-    path: &Path,
-    size: (u32, u32),
-    runs: &[(String, Vec<f64>, Vec<f64>)],
-    noise_floor_m: Option<f64>,
-) -> Result<()> {
+pub fn convergence(path: &Path, size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], noise_floor_m: Option<f64>) -> Result<()> {
     write_figure(path, convergence_png(size, runs, noise_floor_m))
 }
 
 /// [`convergence`] rendered into PNG bytes.
-pub fn convergence_png(
-    size: (u32, u32),
-    runs: &[(String, Vec<f64>, Vec<f64>)],
-    noise_floor_m: Option<f64>,
-) -> Result<Vec<u8>> {
+pub fn convergence_png(size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], noise_floor_m: Option<f64>) -> Result<Vec<u8>> {
     if runs.is_empty() {
         return Err(input_error(CV, "no runs to plot"));
     }
@@ -41,12 +32,7 @@ pub fn convergence_png(
         check_finite(CV, &mn, maxe)?;
         for (label, s) in [(&rn, rmse), (&mn, maxe)] {
             if let Some((i, v)) = s.iter().enumerate().find(|(_, v)| **v <= 0.0) {
-                return Err(input_error(
-                    CV,
-                    format!(
-                        "series '{label}' has a non-positive value {v} at trial {i} (log axis)"
-                    ),
-                ));
+                return Err(input_error(CV, format!("series '{label}' has a non-positive value {v} at trial {i} (log axis)")));
             }
         }
     }
@@ -56,12 +42,7 @@ pub fn convergence_png(
     let fonts = Fonts::for_size(size);
     let log_mm = |v: &f64| (v * 1e3).log10();
     let trials = runs.iter().map(|r| r.1.len()).max().unwrap_or(1);
-    let (lo, hi) = min_max(
-        runs.iter()
-            .flat_map(|r| r.1.iter().chain(r.2.iter()))
-            .chain(noise_floor_m.iter()),
-    )
-    .unwrap_or((1e-3, 1e-2));
+    let (lo, hi) = min_max(runs.iter().flat_map(|r| r.1.iter().chain(r.2.iter())).chain(noise_floor_m.iter())).unwrap_or((1e-3, 1e-2));
     let (lo, hi) = (log_mm(&lo), log_mm(&hi));
     let yr = if hi - lo < 1.0 {
         let mid = 0.5 * (lo + hi);
@@ -97,58 +78,33 @@ pub fn convergence_png(
         for (i, (name, rmse, maxe)) in runs.iter().enumerate() {
             let col = colour(i);
             let solid = col.stroke_width(2);
-            let pts: Vec<(f64, f64)> = rmse
-                .iter()
-                .enumerate()
-                .map(|(k, v)| (k as f64, log_mm(v)))
-                .collect();
-            c.draw_series(LineSeries::new(pts.iter().copied(), solid))?
-                .label(format!("{name}: RMSE"))
+            let pts: Vec<(f64, f64)> = rmse.iter().enumerate().map(|(k, v)| (k as f64, log_mm(v))).collect();
+            c.draw_series(LineSeries::new(pts.iter().copied(), solid))?.label(format!("{name}: RMSE")).legend(move |(x, y)| {
+                EmptyElement::at((x, y)) + PathElement::new(vec![(0, 0), (24, 0)], solid) + Circle::new((12, 0), marker, col.filled())
+            });
+            c.draw_series(pts.iter().map(|p| Circle::new(*p, marker, col.filled())))?;
+            let pts: Vec<(f64, f64)> = maxe.iter().enumerate().map(|(k, v)| (k as f64, log_mm(v))).collect();
+            c.draw_series(DashedLineSeries::new(pts.iter().copied(), fonts.px(10.0), fonts.px(6.0), solid))?
+                .label(format!("{name}: max |e|"))
                 .legend(move |(x, y)| {
                     EmptyElement::at((x, y))
-                        + PathElement::new(vec![(0, 0), (24, 0)], solid)
-                        + Circle::new((12, 0), marker, col.filled())
+                        + PathElement::new(vec![(0, 0), (7, 0)], solid)
+                        + PathElement::new(vec![(17, 0), (24, 0)], solid)
+                        + TriangleMarker::new((12, 0), marker + 1, col.filled())
                 });
-            c.draw_series(pts.iter().map(|p| Circle::new(*p, marker, col.filled())))?;
-            let pts: Vec<(f64, f64)> = maxe
-                .iter()
-                .enumerate()
-                .map(|(k, v)| (k as f64, log_mm(v)))
-                .collect();
-            c.draw_series(DashedLineSeries::new(
-                pts.iter().copied(),
-                fonts.px(10.0),
-                fonts.px(6.0),
-                solid,
-            ))?
-            .label(format!("{name}: max |e|"))
-            .legend(move |(x, y)| {
-                EmptyElement::at((x, y))
-                    + PathElement::new(vec![(0, 0), (7, 0)], solid)
-                    + PathElement::new(vec![(17, 0), (24, 0)], solid)
-                    + TriangleMarker::new((12, 0), marker + 1, col.filled())
-            });
-            c.draw_series(
-                pts.iter()
-                    .map(|p| TriangleMarker::new(*p, marker + 1, col.filled())),
-            )?;
+            c.draw_series(pts.iter().map(|p| TriangleMarker::new(*p, marker + 1, col.filled())))?;
         }
         if let Some(nf) = noise_floor_m {
             let y = log_mm(&nf);
             let style = BLACK.stroke_width(2);
-            c.draw_series(DashedLineSeries::new(
-                [(-0.5, y), (trials as f64 - 0.5, y)],
-                fonts.px(3.0),
-                fonts.px(5.0),
-                style,
-            ))?
-            .label(format!("noise floor ({} mm)", fmt_num(nf * 1e3)))
-            .legend(move |(x, y)| {
-                EmptyElement::at((x, y))
-                    + PathElement::new(vec![(0, 0), (4, 0)], style)
-                    + PathElement::new(vec![(10, 0), (14, 0)], style)
-                    + PathElement::new(vec![(20, 0), (24, 0)], style)
-            });
+            c.draw_series(DashedLineSeries::new([(-0.5, y), (trials as f64 - 0.5, y)], fonts.px(3.0), fonts.px(5.0), style))?
+                .label(format!("noise floor ({} mm)", fmt_num(nf * 1e3)))
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (4, 0)], style)
+                        + PathElement::new(vec![(10, 0), (14, 0)], style)
+                        + PathElement::new(vec![(20, 0), (24, 0)], style)
+                });
         }
         c.configure_series_labels()
             .position(SeriesLabelPosition::UpperRight)

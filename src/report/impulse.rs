@@ -28,10 +28,7 @@ pub fn impulse_response(
     theta_std: &[f64],
     nonlinear: &[(String, f64, f64)],
 ) -> Result<()> {
-    write_figure(
-        path,
-        impulse_response_png(size, n_ac, n_c, theta, theta_std, nonlinear),
-    )
+    write_figure(path, impulse_response_png(size, n_ac, n_c, theta, theta_std, nonlinear))
 }
 
 /// [`impulse_response`] rendered into PNG bytes.
@@ -43,18 +40,11 @@ pub fn impulse_response_png(
     theta_std: &[f64],
     nonlinear: &[(String, f64, f64)],
 ) -> Result<Vec<u8>> {
-    let n_fir = n_ac
-        .checked_add(n_c)
-        .and_then(|n| n.checked_add(1))
-        .ok_or_else(|| input_error(IR, "n_ac + n_c overflows"))?;
+    let n_fir = n_ac.checked_add(n_c).and_then(|n| n.checked_add(1)).ok_or_else(|| input_error(IR, "n_ac + n_c overflows"))?;
     if theta.len() != n_fir && theta.len() != n_fir + nonlinear.len() {
         return Err(input_error(
             IR,
-            format!(
-                "series 'theta' has {} values but n_ac + 1 + n_c = {n_fir} (plus {} nonlinear)",
-                theta.len(),
-                nonlinear.len()
-            ),
+            format!("series 'theta' has {} values but n_ac + 1 + n_c = {n_fir} (plus {} nonlinear)", theta.len(), nonlinear.len()),
         ));
     }
     check_len(IR, "theta std", theta_std, theta.len(), "theta")?;
@@ -63,10 +53,7 @@ pub fn impulse_response_png(
     check_finite(IR, "theta", theta)?;
     check_finite(IR, "theta std", std)?;
     if let Some((i, v)) = std.iter().enumerate().find(|(_, v)| **v < 0.0) {
-        return Err(input_error(
-            IR,
-            format!("series 'theta std' has a negative value {v} at index {i}"),
-        ));
+        return Err(input_error(IR, format!("series 'theta std' has a negative value {v} at index {i}")));
     }
     for (name, m, s) in nonlinear {
         check_value(IR, &format!("{name} mean"), *m, false)?;
@@ -79,17 +66,11 @@ pub fn impulse_response_png(
     let taus: Vec<f64> = (0..n_fir).map(|i| i as f64 - n_ac as f64).collect();
     let upper: Vec<f64> = theta.iter().zip(std).map(|(m, s)| m + 2.0 * s).collect();
     let lower: Vec<f64> = theta.iter().zip(std).map(|(m, s)| m - 2.0 * s).collect();
-    let rows: Vec<(String, String, String)> = nonlinear
-        .iter()
-        .map(|(name, m, s)| (name.chars().take(16).collect(), fmt_sci(*m), fmt_sci(*s)))
-        .collect();
+    let rows: Vec<(String, String, String)> =
+        nonlinear.iter().map(|(name, m, s)| (name.chars().take(16).collect(), fmt_sci(*m), fmt_sci(*s))).collect();
 
     render_png(IR, size, |root| {
-        let area = titled(
-            root,
-            fonts,
-            "Learned feedforward filter: posterior of the FIR taps",
-        )?;
+        let area = titled(root, fonts, "Learned feedforward filter: posterior of the FIR taps")?;
         let (w, _) = area.dim_in_pixel();
         let (plot_area, side) = if rows.is_empty() {
             (area.clone(), None)
@@ -115,55 +96,26 @@ pub fn impulse_response_png(
             .axis_desc_style(fonts.label())
             .draw()?;
         let band_col = colour(0);
-        let band: Vec<(f64, f64)> = taus
-            .iter()
-            .copied()
-            .zip(upper.iter().copied())
-            .chain(taus.iter().copied().zip(lower.iter().copied()).rev())
-            .collect();
-        c.draw_series(std::iter::once(Polygon::new(
-            band,
-            band_col.mix(0.25).filled(),
-        )))?
-        .label("±2 std")
-        .legend(move |(x, y)| {
-            Rectangle::new([(x, y - 6), (x + 24, y + 6)], band_col.mix(0.25).filled())
-        });
+        let band: Vec<(f64, f64)> =
+            taus.iter().copied().zip(upper.iter().copied()).chain(taus.iter().copied().zip(lower.iter().copied()).rev()).collect();
+        c.draw_series(std::iter::once(Polygon::new(band, band_col.mix(0.25).filled())))?
+            .label("±2 std")
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 24, y + 6)], band_col.mix(0.25).filled()));
         let style = band_col.stroke_width(2);
-        c.draw_series(LineSeries::new(
-            taus.iter().copied().zip(theta.iter().copied()),
-            style,
-        ))?
-        .label("posterior mean")
-        .legend(legend_line(style, fonts.px(24.0) as i32));
+        c.draw_series(LineSeries::new(taus.iter().copied().zip(theta.iter().copied()), style))?
+            .label("posterior mean")
+            .legend(legend_line(style, fonts.px(24.0) as i32));
         if n_fir <= 80 {
             let r = fonts.px(3.0);
-            c.draw_series(
-                taus.iter()
-                    .zip(theta)
-                    .map(|(t, v)| Circle::new((*t, *v), r, band_col.filled())),
-            )?;
+            c.draw_series(taus.iter().zip(theta).map(|(t, v)| Circle::new((*t, *v), r, band_col.filled())))?;
         }
         // tau = 0 divider with side labels
-        c.draw_series(DashedLineSeries::new(
-            [(0.0, y0), (0.0, y1)],
-            fonts.px(6.0),
-            fonts.px(4.0),
-            BLACK.stroke_width(1),
-        ))?;
+        c.draw_series(DashedLineSeries::new([(0.0, y0), (0.0, y1)], fonts.px(6.0), fonts.px(4.0), BLACK.stroke_width(1)))?;
         let ytxt = y1 - 0.03 * (y1 - y0);
         let gap = 0.01 * (n_ac + n_c).max(1) as f64;
         c.draw_series([
-            Text::new(
-                "anti-causal",
-                (-gap - 0.5, ytxt),
-                anchored(fonts.label(), HPos::Right, VPos::Top),
-            ),
-            Text::new(
-                "causal",
-                (gap + 0.5, ytxt),
-                anchored(fonts.label(), HPos::Left, VPos::Top),
-            ),
+            Text::new("anti-causal", (-gap - 0.5, ytxt), anchored(fonts.label(), HPos::Right, VPos::Top)),
+            Text::new("causal", (gap + 0.5, ytxt), anchored(fonts.label(), HPos::Left, VPos::Top)),
         ])?;
         c.configure_series_labels()
             .position(SeriesLabelPosition::LowerRight)
@@ -184,35 +136,16 @@ pub fn impulse_response_png(
             let frame = [(x0 - 6, top - 10), ((sw as i32 - 6).max(c_std + 6), bottom)];
             side.draw(&Rectangle::new(frame, WHITE.filled()))?;
             side.draw(&Rectangle::new(frame, BLACK.stroke_width(1)))?;
-            side.draw(&Text::new(
-                "nonlinear coefficients",
-                (x0, top),
-                fonts.label().into_font().style(FontStyle::Bold),
-            ))?;
+            side.draw(&Text::new("nonlinear coefficients", (x0, top), fonts.label().into_font().style(FontStyle::Bold)))?;
             let row = |y: i32, cells: [&str; 3]| -> Drawn {
-                side.draw(&Text::new(
-                    cells[0],
-                    (x0, y),
-                    anchored(fonts.legend(), HPos::Left, VPos::Top),
-                ))?;
-                side.draw(&Text::new(
-                    cells[1],
-                    (c_mean, y),
-                    anchored(fonts.legend(), HPos::Right, VPos::Top),
-                ))?;
-                side.draw(&Text::new(
-                    cells[2],
-                    (c_std, y),
-                    anchored(fonts.legend(), HPos::Right, VPos::Top),
-                ))?;
+                side.draw(&Text::new(cells[0], (x0, y), anchored(fonts.legend(), HPos::Left, VPos::Top)))?;
+                side.draw(&Text::new(cells[1], (c_mean, y), anchored(fonts.legend(), HPos::Right, VPos::Top)))?;
+                side.draw(&Text::new(cells[2], (c_std, y), anchored(fonts.legend(), HPos::Right, VPos::Top)))?;
                 Ok(())
             };
             row(top + line_h + 2, ["term", "mean", "std"])?;
             for (k, (name, mean, std)) in rows.iter().enumerate() {
-                row(
-                    top + line_h * (k as i32 + 2) + 2,
-                    [name.as_str(), mean.as_str(), std.as_str()],
-                )?;
+                row(top + line_h * (k as i32 + 2) + 2, [name.as_str(), mean.as_str(), std.as_str()])?;
             }
         }
         Ok(())

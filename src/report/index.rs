@@ -28,10 +28,7 @@ pub fn index_md(entries: &[(String, String)], key_numbers: &[(String, String)]) 
     for (file, line) in entries {
         let file = cell(file);
         let link = file.replace(' ', "%20");
-        out.push_str(&format!(
-            "- [`{file}`]({link}): {}\n\n  ![{file}]({link})\n\n",
-            cell(line)
-        ));
+        out.push_str(&format!("- [`{file}`]({link}): {}\n\n  ![{file}]({link})\n\n", cell(line)));
     }
     out
 }

@@ -46,11 +46,7 @@ fn viridis(s: f64) -> RGBColor {
         (170.0, 220.0, 50.0),
         (253.0, 231.0, 37.0),
     ];
-    let s = if s.is_finite() {
-        s.clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let s = if s.is_finite() { s.clamp(0.0, 1.0) } else { 0.0 };
     let x = s * (ANCHORS.len() - 1) as f64;
     let i = (x.floor() as usize).min(ANCHORS.len() - 2);
     let f = x - i as f64;
@@ -84,65 +80,31 @@ fn validate(l: &Landscape) -> Result<()> {
     check_series(EL, l.y_name, l.ys)?;
     for (name, c, log) in [(l.x_name, l.xs, l.log_x), (l.y_name, l.ys, l.log_y)] {
         if let Some(k) = (1..c.len()).find(|&k| c[k] <= c[k - 1]) {
-            return Err(input_error(
-                EL,
-                format!("grid '{name}' is not strictly increasing at index {k}"),
-            ));
+            return Err(input_error(EL, format!("grid '{name}' is not strictly increasing at index {k}")));
         }
         if log && c[0] <= 0.0 {
-            return Err(input_error(
-                EL,
-                format!(
-                    "grid '{name}' has a non-positive value {} on a log axis",
-                    c[0]
-                ),
-            ));
+            return Err(input_error(EL, format!("grid '{name}' has a non-positive value {} on a log axis", c[0])));
         }
     }
     if l.values.len() != l.ys.len() {
-        return Err(input_error(
-            EL,
-            format!(
-                "'values' has {} rows but '{}' has {} values",
-                l.values.len(),
-                l.y_name,
-                l.ys.len()
-            ),
-        ));
+        return Err(input_error(EL, format!("'values' has {} rows but '{}' has {} values", l.values.len(), l.y_name, l.ys.len())));
     }
     let mut any = false;
     for (iy, row) in l.values.iter().enumerate() {
         if row.len() != l.xs.len() {
-            return Err(input_error(
-                EL,
-                format!(
-                    "'values' row {iy} has {} values but '{}' has {}",
-                    row.len(),
-                    l.x_name,
-                    l.xs.len()
-                ),
-            ));
+            return Err(input_error(EL, format!("'values' row {iy} has {} values but '{}' has {}", row.len(), l.x_name, l.xs.len())));
         }
         if let Some((ix, v)) = row.iter().enumerate().find(|(_, v)| v.is_infinite()) {
-            return Err(input_error(
-                EL,
-                format!("'values' [{iy}][{ix}] is {v} (use NaN for a failed candidate)"),
-            ));
+            return Err(input_error(EL, format!("'values' [{iy}][{ix}] is {v} (use NaN for a failed candidate)")));
         }
         any |= row.iter().any(|v| v.is_finite());
     }
     if !any {
-        return Err(input_error(
-            EL,
-            "every candidate of 'values' failed (all NaN)",
-        ));
+        return Err(input_error(EL, "every candidate of 'values' failed (all NaN)"));
     }
     let check_point = |what: &str, x: f64, y: f64| -> Result<()> {
         if !x.is_finite() || !y.is_finite() || (l.log_x && x <= 0.0) || (l.log_y && y <= 0.0) {
-            return Err(input_error(
-                EL,
-                format!("{what} ({x}, {y}) is not finite or not positive on a log axis"),
-            ));
+            return Err(input_error(EL, format!("{what} ({x}, {y}) is not finite or not positive on a log axis")));
         }
         Ok(())
     };
@@ -183,51 +145,24 @@ pub fn evidence_landscape_png(size: (u32, u32), l: &Landscape) -> Result<Vec<u8>
     let ex = edges(&cx);
     let ey = edges(&cy);
     let (_, vmax) = min_max(l.values.iter().flatten()).unwrap_or((0.0, 0.0));
-    let smax = l
-        .values
-        .iter()
-        .flatten()
-        .filter(|v| v.is_finite())
-        .map(|v| symlog_below(vmax - v))
-        .fold(0.0f64, f64::max);
+    let smax = l.values.iter().flatten().filter(|v| v.is_finite()).map(|v| symlog_below(vmax - v)).fold(0.0f64, f64::max);
     let smax = if smax > 0.0 { smax } else { 1.0 };
     // plotted range: the cells plus every marker
     let mut xs_all = vec![ex[0], ex[ex.len() - 1]];
     let mut ys_all = vec![ey[0], ey[ey.len() - 1]];
-    let markers = l
-        .grid_points
-        .iter()
-        .copied()
-        .chain(l.optimum)
-        .chain(l.reference_point.map(|(x, y, _)| (x, y)));
+    let markers = l.grid_points.iter().copied().chain(l.optimum).chain(l.reference_point.map(|(x, y, _)| (x, y)));
     for (x, y) in markers {
         xs_all.push(tx(x));
         ys_all.push(ty(y));
     }
     let (x0, x1) = min_max(&xs_all).unwrap_or((0.0, 1.0));
     let (y0, y1) = min_max(&ys_all).unwrap_or((0.0, 1.0));
-    let xr = if x0 < ex[0] || x1 > ex[ex.len() - 1] {
-        padded(x0, x1, 0.03)
-    } else {
-        x0..x1
-    };
-    let yr = if y0 < ey[0] || y1 > ey[ey.len() - 1] {
-        padded(y0, y1, 0.03)
-    } else {
-        y0..y1
-    };
+    let xr = if x0 < ex[0] || x1 > ex[ex.len() - 1] { padded(x0, x1, 0.03) } else { x0..x1 };
+    let yr = if y0 < ey[0] || y1 > ey[ey.len() - 1] { padded(y0, y1, 0.03) } else { y0..y1 };
     let any_failed = l.values.iter().flatten().any(|v| v.is_nan());
     let title = format!("Log evidence relative to its maximum ({})", fmt_num(vmax));
-    let x_desc = if l.log_x {
-        format!("{} (log scale)", l.x_name)
-    } else {
-        l.x_name.to_string()
-    };
-    let y_desc = if l.log_y {
-        format!("{} (log scale)", l.y_name)
-    } else {
-        l.y_name.to_string()
-    };
+    let x_desc = if l.log_x { format!("{} (log scale)", l.x_name) } else { l.x_name.to_string() };
+    let y_desc = if l.log_y { format!("{} (log scale)", l.y_name) } else { l.y_name.to_string() };
 
     render_png(EL, size, |root| {
         let area = titled(root, fonts, &title)?;
@@ -253,34 +188,21 @@ pub fn evidence_landscape_png(size: (u32, u32), l: &Landscape) -> Result<Vec<u8>
         let mut cells = Vec::with_capacity(cx.len() * cy.len());
         for (iy, row) in l.values.iter().enumerate() {
             for (ix, v) in row.iter().enumerate() {
-                let col = if v.is_nan() {
-                    LIGHT_GREY
-                } else {
-                    viridis(1.0 - symlog_below(vmax - v) / smax)
-                };
-                cells.push(Rectangle::new(
-                    [(ex[ix], ey[iy]), (ex[ix + 1], ey[iy + 1])],
-                    col.filled(),
-                ));
+                let col = if v.is_nan() { LIGHT_GREY } else { viridis(1.0 - symlog_below(vmax - v) / smax) };
+                cells.push(Rectangle::new([(ex[ix], ey[iy]), (ex[ix + 1], ey[iy + 1])], col.filled()));
             }
         }
         c.draw_series(cells)?;
         if any_failed {
             c.draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())?
                 .label("failed candidate")
-                .legend(|(x, y)| {
-                    Rectangle::new([(x, y - 6), (x + 16, y + 6)], LIGHT_GREY.filled())
-                });
+                .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], LIGHT_GREY.filled()));
         }
         let r = fonts.px(3.0);
         if !l.grid_points.is_empty() {
-            c.draw_series(
-                l.grid_points
-                    .iter()
-                    .map(|&(x, y)| Circle::new((tx(x), ty(y)), r, BLACK.stroke_width(1))),
-            )?
-            .label("grid candidates")
-            .legend(move |(x, y)| Circle::new((x + 8, y), r, BLACK.stroke_width(1)));
+            c.draw_series(l.grid_points.iter().map(|&(x, y)| Circle::new((tx(x), ty(y)), r, BLACK.stroke_width(1))))?
+                .label("grid candidates")
+                .legend(move |(x, y)| Circle::new((x + 8, y), r, BLACK.stroke_width(1)));
         }
         if let Some((x, y, name)) = l.reference_point {
             let s = fonts.px(9.0);
@@ -319,23 +241,13 @@ pub fn evidence_landscape_png(size: (u32, u32), l: &Landscape) -> Result<Vec<u8>
             let b = smax * (k + 1) as f64 / steps as f64;
             Rectangle::new([(0.0, -b), (1.0, -a)], viridis(1.0 - a / smax).filled())
         }))?;
-        cb.plotting_area().draw(&Rectangle::new(
-            [(0.0, -smax), (1.0, 0.0)],
-            BLACK.stroke_width(1),
-        ))?;
+        cb.plotting_area().draw(&Rectangle::new([(0.0, -smax), (1.0, 0.0)], BLACK.stroke_width(1)))?;
         let max_delta = 10f64.powf(smax) - 1.0;
         let tick_len = fonts.px(6.0) as i32;
         for d in symlog_ticks(max_delta) {
             let (px, py) = cb.backend_coord(&(0.0, -symlog_below(d)));
-            root.draw(&PathElement::new(
-                vec![(px - tick_len, py), (px, py)],
-                BLACK.stroke_width(1),
-            ))?;
-            root.draw(&Text::new(
-                fmt_num(-d),
-                (px - tick_len - 3, py),
-                anchored(fonts.tick(), HPos::Right, VPos::Center),
-            ))?;
+            root.draw(&PathElement::new(vec![(px - tick_len, py), (px, py)], BLACK.stroke_width(1)))?;
+            root.draw(&Text::new(fmt_num(-d), (px - tick_len - 3, py), anchored(fonts.tick(), HPos::Right, VPos::Center)))?;
         }
         let (bw, bh) = bar.dim_in_pixel();
         let xc = bw as i32 / 2 + fonts.px(25.0) as i32;

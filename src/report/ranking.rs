@@ -47,27 +47,17 @@ pub fn family_ranking_png(size: (u32, u32), bars: &[(String, f64)]) -> Result<Ve
         }
     };
     let n = bars.len();
-    let names: Vec<String> = order
-        .iter()
-        .map(|&i| bars[i].0.chars().take(40).collect())
-        .collect();
+    let names: Vec<String> = order.iter().map(|&i| bars[i].0.chars().take(40).collect()).collect();
     let longest = names.iter().map(|s| s.chars().count()).max().unwrap_or(1);
     let label_w = fonts.px(20.0 + 9.0 * longest as f64).min(size.0 / 2);
     let gmin = g(worst);
-    let xr = if gmin < 0.0 {
-        (gmin * 1.25)..(-gmin * 0.05)
-    } else {
-        -1.0..0.1
-    };
+    let xr = if gmin < 0.0 { (gmin * 1.25)..(-gmin * 0.05) } else { -1.0..0.1 };
 
     // segments 0..=hi (plotters' integer ranges include their end); row k
     // from the top is segment n - 1 - k
     let hi = (n - 1).max(1);
     render_png(FR, size, |root| {
-        let title = format!(
-            "Best log evidence per family, relative to the best ({})",
-            fmt_num(best)
-        );
+        let title = format!("Best log evidence per family, relative to the best ({})", fmt_num(best));
         let area = titled(root, fonts, &title)?;
         let mut c = ChartBuilder::on(&area)
             .margin(fonts.px(15.0))
@@ -80,11 +70,7 @@ pub fn family_ranking_png(size: (u32, u32), bars: &[(String, f64)]) -> Result<Ve
             SegmentValue::CenterOf(i) if *i < n => names[n - 1 - *i].clone(),
             _ => String::new(),
         };
-        let x_desc = if symlog {
-            "log evidence − best (symmetric-log scale)"
-        } else {
-            "log evidence − best"
-        };
+        let x_desc = if symlog { "log evidence − best (symmetric-log scale)" } else { "log evidence − best" };
         c.configure_mesh()
             .disable_y_mesh()
             .x_desc(x_desc)
@@ -98,44 +84,20 @@ pub fn family_ranking_png(size: (u32, u32), bars: &[(String, f64)]) -> Result<Ve
         if symlog {
             // ticks at 0, -1, -10, -100, ... in value - best
             let tick_len = fonts.px(5.0) as i32;
-            let top = if hi > 0 {
-                SegmentValue::Last
-            } else {
-                SegmentValue::Exact(1)
-            };
+            let top = if hi > 0 { SegmentValue::Last } else { SegmentValue::Exact(1) };
             for d in symlog_ticks(-worst) {
                 let u = g(-d);
-                c.draw_series([PathElement::new(
-                    vec![(u, SegmentValue::Exact(0)), (u, top.clone())],
-                    BLACK.mix(0.15).stroke_width(1),
-                )])?;
+                c.draw_series([PathElement::new(vec![(u, SegmentValue::Exact(0)), (u, top.clone())], BLACK.mix(0.15).stroke_width(1))])?;
                 let (px, py) = c.backend_coord(&(u, SegmentValue::Exact(0)));
-                root.draw(&PathElement::new(
-                    vec![(px, py), (px, py + tick_len)],
-                    BLACK.stroke_width(1),
-                ))?;
-                root.draw(&Text::new(
-                    fmt_num(-d),
-                    (px, py + tick_len + 2),
-                    anchored(fonts.tick(), HPos::Center, VPos::Top),
-                ))?;
+                root.draw(&PathElement::new(vec![(px, py), (px, py + tick_len)], BLACK.stroke_width(1)))?;
+                root.draw(&Text::new(fmt_num(-d), (px, py + tick_len + 2), anchored(fonts.tick(), HPos::Center, VPos::Top)))?;
             }
         }
         c.draw_series(deltas.iter().enumerate().map(|(k, d)| {
             let seg = n - 1 - k;
             let col = if k == 0 { colour(2) } else { colour(0) };
             let mut r = Rectangle::new(
-                [
-                    (g(*d), SegmentValue::Exact(seg)),
-                    (
-                        0.0,
-                        if seg < hi {
-                            SegmentValue::Exact(seg + 1)
-                        } else {
-                            SegmentValue::Last
-                        },
-                    ),
-                ],
+                [(g(*d), SegmentValue::Exact(seg)), (0.0, if seg < hi { SegmentValue::Exact(seg + 1) } else { SegmentValue::Last })],
                 col.filled(),
             );
             r.set_margin(fonts.px(4.0), fonts.px(4.0), 0, 0);
@@ -143,17 +105,9 @@ pub fn family_ranking_png(size: (u32, u32), bars: &[(String, f64)]) -> Result<Ve
         }))?;
         c.draw_series(deltas.iter().enumerate().map(|(k, d)| {
             let seg = n - 1 - k;
-            let text = if k == 0 {
-                format!("best: {}", fmt_num(best))
-            } else {
-                fmt_num(*d)
-            };
+            let text = if k == 0 { format!("best: {}", fmt_num(best)) } else { fmt_num(*d) };
             EmptyElement::at((g(*d), SegmentValue::CenterOf(seg)))
-                + Text::new(
-                    text,
-                    (-(fonts.px(6.0) as i32), 0),
-                    anchored(fonts.tick(), HPos::Right, VPos::Center),
-                )
+                + Text::new(text, (-(fonts.px(6.0) as i32), 0), anchored(fonts.tick(), HPos::Right, VPos::Center))
         }))?;
         Ok(())
     })

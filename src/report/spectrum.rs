@@ -18,10 +18,7 @@ impl C64 {
         C64 { re, im }
     }
     fn mul(self, o: C64) -> C64 {
-        C64::new(
-            self.re * o.re - self.im * o.im,
-            self.re * o.im + self.im * o.re,
-        )
+        C64::new(self.re * o.re - self.im * o.im, self.re * o.im + self.im * o.re)
     }
     fn conj(self) -> C64 {
         C64::new(self.re, -self.im)
@@ -137,11 +134,7 @@ pub fn amplitude_spectrum(x: &[f64], ts: f64) -> (Vec<f64>, Vec<f64>) {
     }
     let w = |j: usize| 0.5 * (1.0 - (2.0 * PI * j as f64 / n as f64).cos());
     let wsum = n as f64 / 2.0;
-    let windowed: Vec<C64> = x
-        .iter()
-        .enumerate()
-        .map(|(j, v)| C64::new(v * w(j), 0.0))
-        .collect();
+    let windowed: Vec<C64> = x.iter().enumerate().map(|(j, v)| C64::new(v * w(j), 0.0)).collect();
     let spec = dft(&windowed);
     let half = n / 2;
     let df = 1.0 / (n as f64 * ts);
@@ -169,12 +162,7 @@ const DECADES_SHOWN: f64 = 10.0;
 /// The amplitude axis spans at most 10 decades below the largest amplitude;
 /// smaller amplitudes (and exact zeros) are drawn on the lower edge.
 /// Every signal needs at least 4 finite samples.
-pub fn spectra(
-    path: &Path,
-    size: (u32, u32),
-    ts: f64,
-    signals: &[(String, Vec<f64>)],
-) -> Result<()> {
+pub fn spectra(path: &Path, size: (u32, u32), ts: f64, signals: &[(String, Vec<f64>)]) -> Result<()> {
     write_figure(path, spectra_png(size, ts, signals))
 }
 
@@ -187,35 +175,15 @@ pub fn spectra_png(size: (u32, u32), ts: f64, signals: &[(String, Vec<f64>)]) ->
     for (name, x) in signals {
         check_series(SP, name, x)?;
         if x.len() < 4 {
-            return Err(input_error(
-                SP,
-                format!(
-                    "series '{name}' has {} samples; a spectrum needs at least 4",
-                    x.len()
-                ),
-            ));
+            return Err(input_error(SP, format!("series '{name}' has {} samples; a spectrum needs at least 4", x.len())));
         }
     }
     let fonts = Fonts::for_size(size);
-    let spectra: Vec<(Vec<f64>, Vec<f64>)> = signals
-        .iter()
-        .map(|(_, x)| amplitude_spectrum(x, ts))
-        .collect();
-    let amax = spectra
-        .iter()
-        .flat_map(|s| s.1.iter().skip(1))
-        .fold(0.0f64, |m, a| m.max(*a));
+    let spectra: Vec<(Vec<f64>, Vec<f64>)> = signals.iter().map(|(_, x)| amplitude_spectrum(x, ts)).collect();
+    let amax = spectra.iter().flat_map(|s| s.1.iter().skip(1)).fold(0.0f64, |m, a| m.max(*a));
     let top = if amax > 0.0 { amax.log10() } else { 0.0 };
-    let amin_pos = spectra
-        .iter()
-        .flat_map(|s| s.1.iter().skip(1))
-        .filter(|a| **a > 0.0)
-        .fold(f64::INFINITY, |m, a| m.min(*a));
-    let bottom = if amin_pos.is_finite() {
-        amin_pos.log10().max(top - DECADES_SHOWN)
-    } else {
-        top - 1.0
-    };
+    let amin_pos = spectra.iter().flat_map(|s| s.1.iter().skip(1)).filter(|a| **a > 0.0).fold(f64::INFINITY, |m, a| m.min(*a));
+    let bottom = if amin_pos.is_finite() { amin_pos.log10().max(top - DECADES_SHOWN) } else { top - 1.0 };
     let (bottom, top) = if top - bottom < 1.0 {
         (top - 1.0, top + 0.2)
     } else {
@@ -223,10 +191,7 @@ pub fn spectra_png(size: (u32, u32), ts: f64, signals: &[(String, Vec<f64>)]) ->
         (bottom - pad, top + pad)
     };
     let fmin = spectra.iter().map(|s| s.0[1]).fold(f64::INFINITY, f64::min);
-    let fmax = spectra
-        .iter()
-        .map(|s| s.0[s.0.len() - 1])
-        .fold(0.0, f64::max);
+    let fmax = spectra.iter().map(|s| s.0[s.0.len() - 1]).fold(0.0, f64::max);
     let xr = fmin.log10()..fmax.log10();
     let curves: Vec<Vec<(f64, f64)>> = spectra
         .iter()
@@ -235,11 +200,7 @@ pub fn spectra_png(size: (u32, u32), ts: f64, signals: &[(String, Vec<f64>)]) ->
                 .zip(a)
                 .skip(1)
                 .map(|(f, a)| {
-                    let y = if *a > 0.0 {
-                        a.log10().max(bottom)
-                    } else {
-                        bottom
-                    };
+                    let y = if *a > 0.0 { a.log10().max(bottom) } else { bottom };
                     (f.log10(), y)
                 })
                 .collect()

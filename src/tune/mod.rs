@@ -8,6 +8,7 @@
 pub mod candidate;
 pub mod design;
 pub mod gradient;
+pub mod landscape;
 pub mod output;
 pub mod refine;
 pub mod region;
@@ -50,6 +51,8 @@ pub struct TuneResult {
     pub elapsed_s: f64,
     /// Backend name.
     pub backend: String,
+    /// A two-parameter slice of the evidence through the optimum (for the landscape figure).
+    pub landscape: Option<landscape::Slice>,
     /// 95 % Laplace intervals of the best candidate's hyperparameters (empty when unavailable).
     pub region: Vec<region::Interval>,
 }
@@ -281,13 +284,14 @@ pub fn tune(
         .get(t.layout)
         .and_then(|p| region::laplace_region(p, t, &best_r.candidate.x, eval.gamma, region::Z95).ok())
         .unwrap_or_default();
+    let landscape = landscape::slice(&bank, &templates, backend, &best_r.candidate, 21, eval.gamma);
     let elapsed_s = start.elapsed().as_secs_f64();
     best.log_evidence = Some(eval.log_evidence);
     best.candidates_evaluated = Some(evaluations);
     best.elapsed_s = Some(elapsed_s);
     best.backend = Some(backend.name());
     best.precision = Some(backend.precision().into());
-    Ok(TuneResult { templates, ranked, best, evaluations, elapsed_s, backend: backend.name(), region })
+    Ok(TuneResult { templates, ranked, best, evaluations, elapsed_s, backend: backend.name(), region, landscape })
 }
 
 /// Best first; failures last (in their original order).

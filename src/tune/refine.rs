@@ -72,7 +72,10 @@ fn lbfgs(bank: &StatsBank, templates: &[Template], start: &Candidate, iterations
     let prepared = bank.get(t.layout)?;
     log_evidence_and_gradient(prepared, t, &start.x).ok()?;
     let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7).with_tolerance_grad(1e-6).ok()?.with_tolerance_cost(1e-12).ok()?;
-    let res = Executor::new(problem(bank, templates, start.template), solver).configure(|s| s.param(start.x.clone()).max_iters(iterations)).run().ok()?;
+    let res = Executor::new(problem(bank, templates, start.template), solver)
+        .configure(|s| s.param(start.x.clone()).max_iters(iterations))
+        .run()
+        .ok()?;
     let n = res.problem.problem.as_ref().map_or(0, |p| p.count.load(Ordering::Relaxed));
     res.state().get_best_param().cloned().map(|x| (x, n))
 }
