@@ -1,0 +1,99 @@
+//! Evidence throughput at the printer size (N = 1200, n_ac = n_c = 100, one
+//! `coulomb` column: n_theta = 202), against the plain N-space formula, and a
+//! whole default `tune` on one printer trial.
+//!
+//! Run with `cargo bench --bench evidence`; the README's table comes from it.
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use kilc::backend::cpu::CpuBackend;
+use kilc::basis::{Basis, Nonlinear};
+use kilc::evidence::{nspace, Prepared, PriorFactor, Statistics, TrialSignals};
+use kilc::experiment::Experiment;
+use kilc::kernel::{FirLayout, KernelSpec};
+use kilc::learning::dense_regressor;
+use kilc::model::simulate_trial;
+use kilc::rng::Rng;
+use kilc::tune::space::SearchSpace;
+use std::hint::black_box;
+
+struct Printer {
+    stats: Statistics,
+    phi: faer::Mat<f64>,
+    y: Vec<f64>,
+    zeros: Vec<faer::c64>,
+}
+
+fn printer() -> Printer {
+    let exp = Experiment::printer().expect("embedded printer experiment");
+    let r = exp.reference.clone();
+    let mut rng = Rng::new(exp.seed);
+    let sim = simulate_trial(&exp.model, &r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let cl = exp.model.closed_loop();
+    let basis = Basis { fir: Some(FirLayout { n_ac: 100, n_c: 100 }), nonlinear: vec![Nonlinear::Coulomb] };
+    let ts = exp.model.sample_time;
+    let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y: sim.e.clone() }]).expect("statistics");
+    let phi = dense_regressor(&cl.apply_sp_columns(&basis.columns(&r, ts)));
+    Printer { stats, phi, y: sim.e, zeros: exp.model.plant.zeros() }
+}
+
+fn configs() -> Vec<(&'static str, KernelSpec)> {
+    let obf = |f: usize| KernelSpec::Obf {
+        causal_poles: vec![[0.141, 0.0], [-0.0905, 0.0]],
+        anticausal_poles: vec![[-1.0 / 29.8, 0.0], [-1.0 / 1.46, 0.0]],
+        lambda: 1e10,
+        functions_c: Some(f),
+        functions_ac: Some(f),
+        decay: Some(0.8),
+    };
+    vec![
+        ("tc", KernelSpec::Tc { lambda_c: 1e10, beta_c: 0.99, lambda_ac: 1e9, beta_ac: 0.9 }),
+        ("dc", KernelSpec::Dc { lambda_c: 1e10, beta_c: 0.99, rho_c: -0.9, lambda_ac: 1e9, beta_ac: 0.9, rho_ac: 0.5 }),
+        ("ss", KernelSpec::Ss { lambda_c: 1e10, beta_c: 0.95, lambda_ac: 1e9, beta_ac: 0.9 }),
+        ("obf-4", obf(2)),
+        ("obf-8", obf(4)),
+        ("obf-16", obf(8)),
+    ]
+}
+
+fn bench_evidence(c: &mut Criterion) {
+    let p = printer();
+    let prepared = Prepared::new(&p.stats);
+    let layout = FirLayout { n_ac: 100, n_c: 100 };
+    let mut g = c.benchmark_group("evidence_printer_n202");
+    for (name, spec) in configs() {
+        // Factor construction included: this is what one candidate costs.
+        g.bench_function(format!("{name} (factor + square-root evidence)"), |b| {
+            b.iter(|| {
+                let f = kilc::kernel::build(black_box(&spec), layout).unwrap().factor().unwrap();
+                let prior = PriorFactor::new(Some(f), 1.0, 1);
+                black_box(prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence)
+            })
+        });
+    }
+    let tc = &configs()[0].1;
+    let f = kilc::kernel::build(tc, layout).unwrap().factor().unwrap();
+    let prior = PriorFactor::new(Some(f), 1.0, 1);
+    let k = prior.kernel_matrix();
+    g.sample_size(10);
+    g.bench_function("tc (N-space formula, plain)", |b| {
+        b.iter(|| black_box(nspace::evidence_and_mean(&p.phi, &k, 1e-10, &p.y).map(|r| r.0).unwrap_or(f64::NAN)))
+    });
+    g.finish();
+}
+
+fn bench_tune(c: &mut Criterion) {
+    let p = printer();
+    let space = SearchSpace::default();
+    let mut g = c.benchmark_group("tune_printer_default");
+    g.sample_size(10);
+    g.bench_function("default tune, one trial (stage 1 + 2)", |b| {
+        b.iter_batched(
+            || (),
+            |_| black_box(kilc::tune::tune(&p.stats, &space, &p.zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap().best.log_evidence),
+            BatchSize::PerIteration,
+        )
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench_evidence, bench_tune);
+criterion_main!(benches);
