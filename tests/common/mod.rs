@@ -1,0 +1,3 @@
+//! Helpers for the precision tests: double-double arithmetic and the N-space oracle.
+pub mod dd;
+pub mod reference;
