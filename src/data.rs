@@ -48,7 +48,7 @@ impl Trial {
 
     /// Parse trial CSV text; `origin` names the file in errors.
     pub fn from_csv_str(text: &str, origin: &str) -> Result<Trial> {
-        let table = read_table(text, origin)?;
+        let table = read_table_with(text, origin, &["r", "e", "f"])?;
         let mut warnings = Vec::new();
         for name in &table.headers {
             if !KNOWN.contains(&name.as_str()) {
@@ -120,6 +120,12 @@ impl Table {
 
 /// Parse numeric CSV with a header row; every error names `origin:line`.
 pub fn read_table(text: &str, origin: &str) -> Result<Table> {
+    read_table_with(text, origin, &[])
+}
+
+/// [`read_table`] that first checks the header for the `required` columns, so a
+/// missing column (or a file with another separator) is reported at line 1.
+pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Table> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     if text.trim().is_empty() {
         return Err(KilcError::input(format!("{origin}:1"), "file is empty (expected a header row and data)"));
@@ -138,6 +144,14 @@ pub fn read_table(text: &str, origin: &str) -> Result<Table> {
         if headers[..i].contains(h) {
             return Err(KilcError::input(format!("{origin}:1"), format!("duplicate column name '{h}'")));
         }
+    }
+    if let Some(name) = required.iter().find(|r| !headers.iter().any(|h| h == *r)) {
+        let sep = [';', '\t', '|'].into_iter().find(|c| headers.len() == 1 && headers[0].contains(*c));
+        let hint = sep.map_or(String::new(), |c| format!("; the separator must be ',' (this header uses {c:?})"));
+        return Err(KilcError::input(
+            format!("{origin}:1"),
+            format!("missing required column '{name}' (header has: {}){hint}", headers.join(", ")),
+        ));
     }
     let mut columns = vec![Vec::new(); headers.len()];
     for rec in rdr.records() {

@@ -9,8 +9,11 @@ use std::path::{Path, PathBuf};
 /// Read a UTF-8 text file; errors name the path.
 pub fn read_text(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|source| KilcError::Io { path: path.display().to_string(), source })?;
-    String::from_utf8(bytes)
-        .map_err(|e| KilcError::input(path.display().to_string(), format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to())))
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let line = 1 + e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count();
+        KilcError::input(format!("{}:{line}", path.display()), format!("not UTF-8 text (byte {at})"))
+    })
 }
 
 /// Files staged under temporary names, renamed into place by [`OutputSet::commit`].

@@ -57,17 +57,18 @@ fn inspect(path: &Path, samples: usize, as_json: bool) -> Result<()> {
             "impulse_sp": cl.impulse_sp(samples),
             "impulse_s": cl.impulse_s(samples),
         });
-        println!("{}", serde_json::to_string(&v)?);
+        emit(&serde_json::to_string(&v)?)?;
     } else {
-        println!(
+        let mut text = format!(
             "model {}: sample time {} s, closed loop {}",
             path.display(),
             model.sample_time,
             if stable { "stable" } else { "UNSTABLE" }
         );
         for p in &poles {
-            println!("  pole {:+.6} {:+.6}j  |p| = {:.6}", p[0], p[1], (p[0] * p[0] + p[1] * p[1]).sqrt());
+            text.push_str(&format!("\n  pole {:+.6} {:+.6}j  |p| = {:.6}", p[0], p[1], (p[0] * p[0] + p[1] * p[1]).sqrt()));
         }
+        emit(&text)?;
     }
     Ok(())
 }
@@ -115,7 +116,7 @@ fn learn(model_path: &Path, data: &[PathBuf], config_path: &Path, out: &Path, as
             "log_evidence": post.log_evidence,
             "n_theta": post.theta.len(),
         });
-        println!("{}", serde_json::to_string(&v)?);
+        emit(&serde_json::to_string(&v)?)?;
     } else {
         eprintln!(
             "learned {} parameters from {} trial(s), {} samples; log evidence {}; feedforward written to {}",
@@ -143,9 +144,9 @@ fn evidence(model_path: &Path, data: &[PathBuf], config_path: &Path, as_json: bo
     let stats = statistics(&model, &cl, &cfg, &trials)?;
     let lp = crate::evidence::log_evidence(&stats, &cfg)?;
     if as_json {
-        println!("{}", serde_json::to_string(&json!({"log_evidence": lp, "n_samples": stats.n_samples, "n_theta": stats.n_theta()}))?);
+        emit(&serde_json::to_string(&json!({"log_evidence": lp, "n_samples": stats.n_samples, "n_theta": stats.n_theta()}))?)?;
     } else {
-        println!("log evidence {lp:.9} ({} samples, {} parameters)", stats.n_samples, stats.n_theta());
+        emit(&format!("log evidence {lp:.9} ({} samples, {} parameters)", stats.n_samples, stats.n_theta()))?;
     }
     Ok(())
 }
@@ -234,13 +235,6 @@ fn tune(
         Some(p) => SearchSpace::from_toml_str(&crate::io::read_text(p)?, &p.display().to_string())?,
         None => SearchSpace::default(),
     };
-    let backend_impl: Box<dyn EvidenceBackend> = match backend {
-        BackendChoice::Auto => {
-            eprintln!("backend auto: no GPU backend in this build, using the CPU");
-            Box::new(CpuBackend)
-        }
-        BackendChoice::Cpu => Box::new(CpuBackend),
-    };
     let full = KilcConfig::new(
         Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
         space.nonlinear.clone(),
@@ -251,6 +245,14 @@ fn tune(
     let where_ = space_path.map_or("search space (default)".to_string(), |p| p.display().to_string());
     let trials = load_trials(data, &cl, &full, Path::new(&where_))?;
     OutputSet::prepare_dir(out)?;
+    // Chosen (and announced) only once the inputs are known to be valid.
+    let backend_impl: Box<dyn EvidenceBackend> = match backend {
+        BackendChoice::Auto => {
+            eprintln!("backend auto: no GPU backend in this build, using the CPU");
+            Box::new(CpuBackend)
+        }
+        BackendChoice::Cpu => Box::new(CpuBackend),
+    };
     let stats = statistics(&model, &cl, &full, &trials)?;
     let bar = progress_bar(quiet);
     let report = |done: usize, total: usize, stage: &str| {
@@ -271,7 +273,7 @@ fn tune(
     outputs.write(&out.join("feedforward.csv"), feedforward_csv(&f, &f_std).as_bytes())?;
     outputs.commit()?;
     if as_json {
-        println!("{best_json}");
+        emit(&best_json)?;
     }
     if !quiet {
         eprintln!(
@@ -287,6 +289,17 @@ fn tune(
         );
     }
     Ok(())
+}
+
+/// Print `text` and a newline on stdout. A reader that went away (`| head`)
+/// ends the output quietly instead of panicking like `println!`.
+fn emit(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{text}").and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }
 
 fn progress_bar(quiet: bool) -> indicatif::ProgressBar {

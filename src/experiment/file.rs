@@ -125,6 +125,8 @@ impl Experiment {
         let raw: RawExperiment = crate::io::parse_toml(text, origin)?;
         let (model_text, model_origin) = resolve(&raw.model).map_err(|e| e.at(&format!("{origin}: model")))?;
         let model = Model::from_toml_str(&model_text, &model_origin)?;
+        // Refused here, with the model file named, before any output is prepared.
+        model.try_closed_loop()?.ensure_stable(&model_origin)?;
         let at = |field: &str, msg: String| KilcError::input(format!("{origin}: {field}"), msg);
         if raw.trials == 0 {
             return Err(at("trials", "must be at least 1".into()));
@@ -176,6 +178,8 @@ impl Experiment {
             if !(m.plant_gain.is_finite() && m.plant_gain > 0.0) {
                 return Err(at(&format!("mismatch[{i}].plant_gain"), format!("must be > 0, got {}", m.plant_gain)));
             }
+            let truth = model.with_plant_gain(m.plant_gain).try_closed_loop()?;
+            truth.ensure_stable(&format!("{origin}: mismatch[{i}] (true plant gain x{})", m.plant_gain))?;
         }
         Ok(Experiment {
             model,

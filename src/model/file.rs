@@ -51,7 +51,7 @@ impl Model {
     /// Read and parse a model file.
     pub fn load(path: &Path) -> Result<Model> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| KilcError::Io { path: origin.clone(), source })?;
+        let text = crate::io::read_text(path)?;
         Model::from_toml_str(&text, &origin)
     }
 

@@ -232,6 +232,11 @@ impl SearchSpace {
                     ));
                 }
             }
+            // Complex poles need their conjugates, as in a configuration.
+            crate::kernel::obf::group_poles(name, poles)?;
+        }
+        if self.obf.random_sets > 0 && self.obf.random_poles == 0 {
+            return Err(KilcError::input("obf.random_poles", "must be at least 1 when random_sets > 0"));
         }
         Ok(())
     }
