@@ -717,6 +717,7 @@ fn bad_search_space_corpus_rejected_before_work() {
         ("obf lonely complex", format!("{SMALL_SPACE}[obf]\ncausal_poles = [[0.5, 0.3]]\n"), vec!["obf.causal_poles"]),
         ("obf zero functions", format!("{SMALL_SPACE}[obf]\nfunctions = [0]\n"), vec!["obf.functions"]),
         ("obf zero random poles", format!("{SMALL_SPACE}[obf]\nrandom_poles = 0\n"), vec!["obf.random_poles"]),
+        ("obf without poles", format!("{SMALL_SPACE}[obf]\nmodel_zeros = false\nrandom_sets = 0\n"), vec!["obf", "no pole set"]),
         ("obf decay zero", format!("{SMALL_SPACE}[obf]\ndecay = {{ min = 0.0, max = 1.0 }}\n"), vec!["obf.decay"]),
         ("unknown units", format!("{SMALL_SPACE}units = \"furlongs\"\n"), vec!["space.bad.toml:7", "furlongs"]),
         ("wrong type", SMALL_SPACE.replace("points = 32", "points = \"many\""), vec!["space.bad.toml:4", "many"]),

@@ -87,6 +87,9 @@ fn parse_model(table: &Table) -> Result<Model> {
         return Err(KilcError::input("sample_time", format!("must be positive, got {sample_time}")));
     }
     let plant = parse_tf(table, "plant")?;
+    if plant.num().is_empty() {
+        return Err(KilcError::input("plant", "is identically zero (zero gain or numerator): there is nothing to learn"));
+    }
     let controller = parse_tf(table, "controller")?;
     ClosedLoop::new(&plant, &controller).map_err(|e| e.at("controller"))?;
     Ok(Model { sample_time, plant, controller })

@@ -235,6 +235,13 @@ impl SearchSpace {
             // Complex poles need their conjugates, as in a configuration.
             crate::kernel::obf::group_poles(name, poles)?;
         }
+        let no_poles = self.obf.causal_poles.is_empty() && self.obf.anticausal_poles.is_empty();
+        if self.families.iter().any(|f| f == "obf") && !self.obf.model_zeros && no_poles && self.obf.random_sets == 0 {
+            return Err(KilcError::input(
+                "obf",
+                "family 'obf' has no pole set to try (model_zeros = false, no poles given, random_sets = 0)",
+            ));
+        }
         if self.obf.random_sets > 0 && self.obf.random_poles == 0 {
             return Err(KilcError::input("obf.random_poles", "must be at least 1 when random_sets > 0"));
         }
