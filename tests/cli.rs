@@ -804,11 +804,7 @@ fn simulate_small_experiment_and_bad_experiments() {
         ("negative noise", good.replace("noise_std = 1e-6", "noise_std = -1e-6"), vec!["simulation.noise_std"]),
         ("missing model file", experiment_toml("nope.toml", ""), vec!["nope.toml"]),
         ("unstable model", experiment_toml("unstable.toml", ""), vec!["unstable.toml", "unstable"]),
-        (
-            "bad method structure",
-            good.replace("config = {", "config = { n_ac = 200, n_c = 100,").replace("family = \"identity\"", "family = \"identity\""),
-            vec!["method[0]", "n_ac + n_c"],
-        ),
+        ("bad method structure", good.replace("config = {", "config = { n_ac = 200, n_c = 100,"), vec!["method[0]", "n_ac + n_c"]),
         (
             "tuned space too long",
             format!("{good}\n[tuned]\nname = \"t\"\nspace = {{ n_ac = [200], n_c = [100] }}\n"),

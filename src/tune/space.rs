@@ -220,7 +220,7 @@ impl SearchSpace {
         if self.obf.decay.min <= 0.0 {
             return Err(KilcError::input("obf.decay", "must be > 0"));
         }
-        if self.obf.functions.iter().any(|&f| f == 0) || self.obf.functions.is_empty() {
+        if self.obf.functions.contains(&0) || self.obf.functions.is_empty() {
             return Err(KilcError::input("obf.functions", "give at least one number of functions, each >= 1"));
         }
         for (name, poles) in [("obf.causal_poles", &self.obf.causal_poles), ("obf.anticausal_poles", &self.obf.anticausal_poles)] {
