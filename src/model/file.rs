@@ -51,7 +51,7 @@ impl Model {
     /// Read and parse a model file.
     pub fn load(path: &Path) -> Result<Model> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| KilcError::Io { path: origin.clone(), source })?;
+        let text = crate::io::read_text(path)?;
         Model::from_toml_str(&text, &origin)
     }
 
@@ -87,6 +87,9 @@ fn parse_model(table: &Table) -> Result<Model> {
         return Err(KilcError::input("sample_time", format!("must be positive, got {sample_time}")));
     }
     let plant = parse_tf(table, "plant")?;
+    if plant.num().is_empty() {
+        return Err(KilcError::input("plant", "is identically zero (zero gain or numerator): there is nothing to learn"));
+    }
     let controller = parse_tf(table, "controller")?;
     ClosedLoop::new(&plant, &controller).map_err(|e| e.at("controller"))?;
     Ok(Model { sample_time, plant, controller })
