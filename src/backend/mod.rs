@@ -4,6 +4,7 @@
 //! against it.
 
 pub mod cpu;
+pub mod gpu;
 
 use crate::error::Result;
 use crate::evidence::Prepared;

@@ -1,0 +1,297 @@
+// Batched square-root evidence (Chen and Ljung), one workgroup per candidate.
+//
+// For candidate g of a dispatch:
+//   B = R_Phi (D W)            (k x m, R_Phi upper triangular, column-major)
+//   M = [[B, r_y], [I_m, 0]]   ((k + m) x (m + 1), in the candidate's scratch)
+// is triangularised by Householder reflections that skip the structural
+// zeros exactly as `evidence::sqrt::triangularise` does (profiled ratio form,
+// unit noise). The output row of the candidate holds the m pivots T_jj and,
+// last, the residual T[m, m]^2; the host takes the logarithms (Vulkan has no
+// f64 `log`).
+//
+// W comes from one of two places (`mode`):
+//   0: the host packs D W (p x m, column-major) per candidate into `cand`;
+//   1: TC/DC closed form built here from 12 numbers per candidate:
+//      per side (causal, anti-causal) sqrt(lambda), a, b, s, then sqrt(alpha):
+//      W[r, c] = sqrt(lambda) a^i b^d s_j (s_j = 1 at the recursion end),
+//      TC: a = b = sqrt(beta), s = sqrt(1 - beta); DC: a = sqrt(beta),
+//      b = rho, s = sqrt(1 - rho^2) (see src/kernel/tc.rs and dc.rs).
+//
+// The host replaces the alias below to build the f32 variant.
+alias real = f64;
+
+struct Params {
+    k: u32,
+    p: u32,
+    m: u32,
+    upper: u32,
+    mode: u32,
+    n_ac: u32,
+    n_c: u32,
+    n_cand: u32,
+    stride: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}
+
+@group(0) @binding(0) var<uniform> P: Params;
+// R column-major (k x (p+1)), then the row scales (p), then y_scale.
+@group(0) @binding(1) var<storage, read> stats: array<real>;
+// Per candidate: D W (mode 0, p * m) or 12 closed-form numbers (mode 1).
+@group(0) @binding(2) var<storage, read> cand: array<real>;
+// Per candidate: M ((k + m) * (m + 1)), then (mode 1) D W (p x m).
+@group(0) @binding(3) var<storage, read_write> scratch: array<real>;
+// Per candidate: m pivots then the residual.
+@group(0) @binding(4) var<storage, read_write> outv: array<real>;
+// The Householder step of a `step` dispatch (dynamic offset per step).
+@group(0) @binding(5) var<uniform> S: Step;
+
+struct Step {
+    j: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}
+
+const WG: u32 = 64u;
+var<workgroup> red: array<real, 64>;
+
+// Sum over the workgroup (call in uniform control flow).
+fn wg_sum(lid: u32, x: real) -> real {
+    red[lid] = x;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s = s >> 1u) {
+        if lid < s {
+            red[lid] = red[lid] + red[lid + s];
+        }
+        workgroupBarrier();
+    }
+    let r = red[0];
+    workgroupBarrier();
+    return r;
+}
+
+// x^n for an integer n by repeated squaring (0^0 = 1).
+fn ipow(x: real, n: u32) -> real {
+    var r = real(1.0);
+    var b = x;
+    var e = n;
+    loop {
+        if e == 0u {
+            break;
+        }
+        if (e & 1u) == 1u {
+            r = r * b;
+        }
+        b = b * b;
+        e = e >> 1u;
+    }
+    return r;
+}
+
+// Entry (r, c) of the TC/DC factor (upper triangular, r <= c) of candidate g.
+fn w_closed(g: u32, r: u32, c: u32) -> real {
+    let nt = P.n_ac + P.n_c + 1u;
+    let o = g * 12u;
+    if r >= nt || c >= nt {
+        if r == c {
+            return cand[o + 8u];
+        }
+        return real(0.0);
+    }
+    if r >= P.n_ac {
+        if c < r {
+            return real(0.0);
+        }
+        let i = r - P.n_ac;
+        let d = c - r;
+        let s = select(cand[o + 3u], real(1.0), c - P.n_ac == P.n_c);
+        return cand[o] * ipow(cand[o + 1u], i) * ipow(cand[o + 2u], d) * s;
+    }
+    if c >= P.n_ac || c < r {
+        return real(0.0);
+    }
+    let i = P.n_ac - 1u - r;
+    let d = c - r;
+    let s = select(cand[o + 7u], real(1.0), c == P.n_ac - 1u);
+    return cand[o + 4u] * ipow(cand[o + 5u], i) * ipow(cand[o + 6u], d) * s;
+}
+
+// Shapes shared by the entry points.
+struct Shape {
+    k: u32,
+    p: u32,
+    m: u32,
+    cols: u32,
+    rows: u32,
+    base: u32,
+    wbase: u32,
+    ob: u32,
+    upper: bool,
+}
+
+fn shape(g: u32) -> Shape {
+    let rows = P.k + P.m;
+    let cols = P.m + 1u;
+    let base = g * P.stride;
+    return Shape(P.k, P.p, P.m, cols, rows, base, base + rows * cols, g * cols, P.upper == 1u);
+}
+
+// Mode 1: D W (p x m) into the candidate's scratch. Grid: x over entries, y = candidate.
+@compute @workgroup_size(64)
+fn form_w(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.y;
+    let sh = shape(g);
+    let e = gid.x;
+    if g >= P.n_cand || e >= sh.p * sh.m {
+        return;
+    }
+    let c = e / sh.p;
+    let l = e % sh.p;
+    let rs0 = sh.k * (sh.p + 1u);
+    var w = real(0.0);
+    if !sh.upper || l <= c {
+        w = w_closed(g, l, c) * stats[rs0 + l] * stats[rs0 + sh.p];
+    }
+    scratch[sh.wbase + e] = w;
+}
+
+// M = [[R_Phi D W, r_y], [I_m, 0]]. Grid: x over the (k + m) x (m + 1) entries, y = candidate.
+@compute @workgroup_size(64)
+fn form_m(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.y;
+    let sh = shape(g);
+    let e = gid.x;
+    if g >= P.n_cand || e >= sh.rows * sh.cols {
+        return;
+    }
+    let c = e / sh.rows;
+    let i = e % sh.rows;
+    var v = real(0.0);
+    if c == sh.m {
+        if i < sh.k {
+            v = stats[sh.p * sh.k + i];
+        }
+    } else if i >= sh.k {
+        v = select(real(0.0), real(1.0), i - sh.k == c);
+    } else {
+        let lmax = select(sh.p, min(c + 1u, sh.p), sh.upper);
+        if P.mode == 1u {
+            let wsrc = sh.wbase + c * sh.p;
+            for (var l = i; l < lmax; l = l + 1u) {
+                v = v + stats[l * sh.k + i] * scratch[wsrc + l];
+            }
+        } else {
+            let wsrc = (g * sh.m + c) * sh.p;
+            for (var l = i; l < lmax; l = l + 1u) {
+                v = v + stats[l * sh.k + i] * cand[wsrc + l];
+            }
+        }
+    }
+    scratch[sh.base + e] = v;
+}
+
+// Householder step S.j of every candidate; one workgroup per candidate.
+// The reflector is column j itself (rows lo..hi) with v0 = x0 - alpha at
+// row j; column j is not needed afterwards and is left as it is.
+@compute @workgroup_size(64)
+fn step(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
+    let g = wid.x;
+    if g >= P.n_cand {
+        return;
+    }
+    let sh = shape(g);
+    let lid = lid3.x;
+    let j = S.j;
+    let base = sh.base;
+    let rows = sh.rows;
+    let cols = sh.cols;
+    let lo = select(j + 1u, sh.k, sh.upper);
+    let hi = sh.k + min(j + 1u, sh.m);
+    let cj = base + j * rows;
+    var part = real(0.0);
+    for (var r = lo + lid; r < hi; r = r + WG) {
+        let x = scratch[cj + r];
+        part = part + x * x;
+    }
+    let sigma = wg_sum(lid, part);
+    let x0 = scratch[cj + j];
+    let norm = sqrt(x0 * x0 + sigma);
+    let alpha = select(select(norm, -norm, x0 > 0.0), x0, sigma == 0.0);
+    let v0 = x0 - alpha;
+    let vtv = v0 * v0 + sigma;
+    let beta = select(2.0 / vtv, real(0.0), sigma == 0.0);
+    if lid == 0u {
+        outv[sh.ob + j] = alpha;
+    }
+    let ncol = cols - j - 1u;
+    let tpc = 1u << firstLeadingBit(max(1u, WG / ncol));
+    if tpc == 1u {
+        for (var c = j + 1u + lid; c < cols; c = c + WG) {
+            let cc = base + c * rows;
+            var s = v0 * scratch[cc + j];
+            for (var r = lo; r < hi; r = r + 1u) {
+                s = s + scratch[cj + r] * scratch[cc + r];
+            }
+            let f = beta * s;
+            scratch[cc + j] = scratch[cc + j] - f * v0;
+            for (var r = lo; r < hi; r = r + 1u) {
+                scratch[cc + r] = scratch[cc + r] - f * scratch[cj + r];
+            }
+        }
+    } else {
+        let grp = lid / tpc;
+        let sub = lid % tpc;
+        let c = j + 1u + grp;
+        let live = c < cols;
+        let cc = base + min(c, cols - 1u) * rows;
+        var s = real(0.0);
+        if live {
+            if sub == 0u {
+                s = v0 * scratch[cc + j];
+            }
+            for (var r = lo + sub; r < hi; r = r + tpc) {
+                s = s + scratch[cj + r] * scratch[cc + r];
+            }
+        }
+        red[lid] = s;
+        workgroupBarrier();
+        for (var st = tpc / 2u; st > 0u; st = st >> 1u) {
+            if sub < st {
+                red[lid] = red[lid] + red[lid + st];
+            }
+            workgroupBarrier();
+        }
+        let f = beta * red[grp * tpc];
+        if live {
+            if sub == 0u {
+                scratch[cc + j] = scratch[cc + j] - f * v0;
+            }
+            for (var r = lo + sub; r < hi; r = r + tpc) {
+                scratch[cc + r] = scratch[cc + r] - f * scratch[cj + r];
+            }
+        }
+    }
+}
+
+// The residual: what is left of r_y below row m. One workgroup per candidate.
+@compute @workgroup_size(64)
+fn residual(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
+    let g = wid.x;
+    if g >= P.n_cand {
+        return;
+    }
+    let sh = shape(g);
+    let lid = lid3.x;
+    let yb = sh.base + sh.m * sh.rows;
+    var part = real(0.0);
+    for (var r = sh.m + lid; r < sh.rows; r = r + WG) {
+        let x = scratch[yb + r];
+        part = part + x * x;
+    }
+    let rest = wg_sum(lid, part);
+    if lid == 0u {
+        outv[sh.ob + sh.m] = rest;
+    }
+}

@@ -1,0 +1,223 @@
+//! The wgpu evidence backend against the CPU reference.
+//!
+//! Needs a wgpu adapter (lavapipe on machines without a GPU). Without one the
+//! tests print `SKIPPED: no GPU adapter` and pass, unless `KILC_REQUIRE_GPU=1`.
+
+use kilc::backend::cpu::CpuBackend;
+use kilc::backend::gpu::{list_adapters, GpuBackend, GpuOptions};
+use kilc::backend::{Evaluation, EvidenceBackend, StatsBank};
+use kilc::basis::Basis;
+use kilc::error::Result;
+use kilc::evidence::{Prepared, Statistics, TrialSignals};
+use kilc::kernel::FirLayout;
+use kilc::tune::candidate::{Candidate, Template};
+use kilc::tune::space::SearchSpace;
+use std::collections::HashMap;
+
+fn backend(opts: GpuOptions) -> Option<GpuBackend> {
+    let required = std::env::var("KILC_REQUIRE_GPU").map(|v| v == "1").unwrap_or(false);
+    if list_adapters().is_empty() {
+        assert!(!required, "KILC_REQUIRE_GPU=1 but no GPU adapter was found");
+        eprintln!("SKIPPED: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+        return None;
+    }
+    match GpuBackend::with_options(&opts) {
+        Ok(b) => Some(b),
+        Err(e) => panic!("an adapter exists but the GPU backend failed: {e}"),
+    }
+}
+
+fn f64_backend() -> Option<GpuBackend> {
+    backend(GpuOptions { adapter: std::env::var("KILC_ADAPTER").ok(), ..Default::default() })
+}
+
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+}
+
+/// Random well-conditioned statistics for a layout with one nonlinear column.
+fn random_prepared(layout: FirLayout, seed: u64) -> Prepared {
+    let mut g = Lcg(seed);
+    let p = layout.n_taps() + 1;
+    let k = p + 1;
+    let mut r = vec![0.0; k * (p + 1)];
+    for j in 0..=p {
+        for i in 0..k.min(j + 1) {
+            r[j * k + i] = if i == j { 1.0 + g.next() } else { (g.next() - 0.5) / (p as f64).sqrt() };
+        }
+    }
+    let row_scale = (0..p).map(|_| 0.5 + 1.5 * g.next()).collect();
+    Prepared { k, p, r, row_scale, y_scale: 0.7, n_samples: 40 * p }
+}
+
+fn space(toml: &str) -> SearchSpace {
+    toml::from_str(toml).expect("valid search space")
+}
+
+/// Templates and quasi-random candidates of a space.
+fn candidates(space: &SearchSpace, scale_ref: f64, alpha_ref: f64) -> (Vec<Template>, Vec<Candidate>) {
+    let zeros = [faer::c64::new(0.141, 0.0), faer::c64::new(-0.0905, 0.0), faer::c64::new(-29.8, 0.0), faer::c64::new(-1.46, 0.0)];
+    let tmpl = kilc::tune::templates(space, &zeros, scale_ref, alpha_ref, 7);
+    let mut batch = Vec::new();
+    let mut templates = Vec::new();
+    for (ti, (t, fixed)) in tmpl.into_iter().enumerate() {
+        for x in kilc::tune::design::points(&t, &fixed, space.points, 11 + ti as u64) {
+            batch.push(Candidate { template: ti, x, stage: "grid" });
+        }
+        templates.push(t);
+    }
+    (templates, batch)
+}
+
+fn best(results: &[Result<Evaluation>]) -> Option<usize> {
+    results
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.as_ref().ok().map(|e| (i, e.log_evidence)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|x| x.0)
+}
+
+/// Evidence equal to `tol` relative, the same failures and the same winner.
+fn assert_parity(gpu: &GpuBackend, bank: &StatsBank, templates: &[Template], batch: &[Candidate], tol: f64) {
+    let cpu = CpuBackend.evaluate(bank, templates, batch);
+    let dev = gpu.evaluate(bank, templates, batch);
+    assert_eq!(cpu.len(), dev.len());
+    let mut ok = 0;
+    let mut worst = 0.0f64;
+    for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
+        let fam = &templates[batch[i].template].family;
+        match (c, d) {
+            (Ok(c), Ok(d)) => {
+                let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs().max(1.0);
+                let relg = (c.gamma - d.gamma).abs() / c.gamma.abs();
+                worst = worst.max(rel);
+                assert!(rel <= tol, "candidate {i} ({fam}): cpu {} gpu {} (rel {rel:e})", c.log_evidence, d.log_evidence);
+                assert!(relg <= 1e3 * tol, "candidate {i} ({fam}): gamma cpu {} gpu {}", c.gamma, d.gamma);
+                ok += 1;
+            }
+            (Err(_), Err(_)) => {}
+            (c, d) => panic!("candidate {i} ({fam}): cpu {c:?} but gpu {d:?}"),
+        }
+    }
+    assert!(ok > 0, "no candidate evaluated");
+    assert_eq!(best(&cpu), best(&dev), "winner differs");
+    eprintln!("parity: {ok} of {} candidates, worst relative difference {worst:e}", batch.len());
+}
+
+#[test]
+fn adapters_are_listed_and_selected() {
+    let Some(gpu) = f64_backend() else { return };
+    let list = list_adapters();
+    assert!(list.iter().any(|a| a == gpu.adapter()));
+    let json = serde_json::to_value(kilc::backend::gpu::AdapterList { adapters: list }).expect("serialisable");
+    for a in json["adapters"].as_array().expect("array") {
+        for key in ["name", "backend", "device_type", "f64"] {
+            assert!(a.get(key).is_some(), "missing {key}");
+        }
+    }
+    assert!(gpu.name().contains(&gpu.adapter().name));
+    let err = GpuBackend::with_options(&GpuOptions { adapter: Some("no-such-adapter-xyz".into()), ..Default::default() })
+        .expect_err("no adapter has that name");
+    let msg = err.to_string();
+    assert!(msg.contains("no-such-adapter-xyz") && msg.contains(&gpu.adapter().name), "{msg}");
+}
+
+#[test]
+fn small_random_statistics_all_families() {
+    let Some(gpu) = f64_backend() else { return };
+    if gpu.precision() != "f64" {
+        eprintln!("SKIPPED: adapter {} has no SHADER_F64", gpu.name());
+        return;
+    }
+    let s = space("families = ['tc', 'dc', 'ss', 'obf', 'identity']\nn_ac = [3, 5]\nn_c = [6]\npoints = 12\nunits = 'user'\n[obf]\nfunctions = [1, 3]\n");
+    let (templates, batch) = candidates(&s, 1.0, 1.0);
+    let mut by_layout = HashMap::new();
+    for (i, t) in templates.iter().enumerate() {
+        by_layout.entry((t.layout.n_ac, t.layout.n_c)).or_insert_with(|| random_prepared(t.layout, 100 + i as u64));
+    }
+    let bank = StatsBank { by_layout };
+    assert_parity(&gpu, &bank, &templates, &batch, 1e-9);
+}
+
+#[test]
+fn many_chunks_per_batch() {
+    let Some(gpu) = backend(GpuOptions { max_buffer_bytes: Some(64 << 10), ..Default::default() }) else { return };
+    if gpu.precision() != "f64" {
+        return;
+    }
+    let s =
+        space("families = ['tc', 'obf']\nn_ac = [4]\nn_c = [8]\npoints = 40\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
+    let (templates, batch) = candidates(&s, 1.0, 1.0);
+    let layout = FirLayout { n_ac: 4, n_c: 8 };
+    let bank = StatsBank { by_layout: HashMap::from([((4, 8), random_prepared(layout, 5))]) };
+    assert_parity(&gpu, &bank, &templates, &batch, 1e-9);
+    // The statistics stay cached across batches.
+    assert_parity(&gpu, &bank, &templates, &batch[..7], 1e-9);
+}
+
+#[test]
+fn printer_size_random_statistics() {
+    let Some(gpu) = f64_backend() else { return };
+    if gpu.precision() != "f64" {
+        return;
+    }
+    let s = space(
+        "families = ['tc', 'dc', 'obf']\nn_ac = [100]\nn_c = [100]\npoints = 6\nunits = 'user'\n[obf]\nfunctions = [4]\nrandom_sets = 0\n",
+    );
+    let (templates, batch) = candidates(&s, 1.0, 1.0);
+    let layout = FirLayout { n_ac: 100, n_c: 100 };
+    let bank = StatsBank { by_layout: HashMap::from([((100, 100), random_prepared(layout, 9))]) };
+    assert_eq!(bank.by_layout[&(100, 100)].p, 202);
+    assert_parity(&gpu, &bank, &templates, &batch, 1e-9);
+}
+
+#[test]
+fn printer_statistics_from_simulation() {
+    let Some(gpu) = f64_backend() else { return };
+    if gpu.precision() != "f64" {
+        return;
+    }
+    let exp = kilc::experiment::Experiment::printer().expect("embedded printer experiment");
+    let r = exp.reference.clone();
+    let mut rng = kilc::rng::Rng::new(exp.seed);
+    let sim = kilc::model::simulate_trial(&exp.model, &r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let s = space("families = ['tc', 'dc', 'obf']\nn_ac = [100]\nn_c = [100]\npoints = 6\n[obf]\nfunctions = [2, 8]\nrandom_sets = 0\n");
+    let basis = Basis { fir: Some(FirLayout { n_ac: 100, n_c: 100 }), nonlinear: s.nonlinear.clone() };
+    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[TrialSignals { r, y: sim.e }])
+        .expect("statistics");
+    let nf = basis.n_fir();
+    let med = |mut v: Vec<f64>| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    let (scale_ref, alpha_ref) = (med(stats.col_scale[..nf].to_vec()), med(stats.col_scale[nf..].to_vec()));
+    let (templates, batch) = candidates(&s, scale_ref, alpha_ref);
+    let bank = StatsBank { by_layout: HashMap::from([((100, 100), Prepared::new(&stats))]) };
+    assert_parity(&gpu, &bank, &templates, &batch, 1e-9);
+}
+
+#[test]
+fn f32_path_verifies_the_winner_on_the_cpu() {
+    let Some(gpu) = backend(GpuOptions { force_f32: true, verify_top: 4, ..Default::default() }) else { return };
+    assert_eq!(gpu.precision(), "f32");
+    let s =
+        space("families = ['tc', 'obf']\nn_ac = [3]\nn_c = [6]\npoints = 16\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
+    let (templates, batch) = candidates(&s, 1.0, 1.0);
+    let layout = FirLayout { n_ac: 3, n_c: 6 };
+    let bank = StatsBank { by_layout: HashMap::from([((3, 6), random_prepared(layout, 3))]) };
+    let cpu = CpuBackend.evaluate(&bank, &templates, &batch);
+    let dev = gpu.evaluate(&bank, &templates, &batch);
+    let (bc, bd) = (best(&cpu).expect("a winner"), best(&dev).expect("a winner"));
+    assert_eq!(bc, bd, "winner differs");
+    assert_eq!(cpu[bc].as_ref().ok(), dev[bd].as_ref().ok(), "the winner is re-evaluated in f64");
+    for (c, d) in cpu.iter().zip(&dev) {
+        if let (Ok(c), Ok(d)) = (c, d) {
+            assert!((c.log_evidence - d.log_evidence).abs() <= 1e-2 * c.log_evidence.abs().max(1.0));
+        }
+    }
+}
