@@ -1,4 +1,13 @@
-// Batched square-root evidence (Chen and Ljung), one workgroup per candidate.
+// Batched square-root evidence (Chen and Ljung).
+//
+// Entry points, dispatched in this order per chunk of candidates:
+//   form_w   (mode 1 only) D W from the closed form, grid (entries, candidates);
+//   form_m   M below, grid (entries, candidates);
+//   step     one Householder step S.j, one workgroup per candidate, m dispatches
+//            (separate dispatches keep each shader short: a single dispatch
+//            looping over all steps with barriers gave wrong results on
+//            lavapipe at m ~ 200);
+//   residual the residual, one workgroup per candidate.
 //
 // For candidate g of a dispatch:
 //   B = R_Phi (D W)            (k x m, R_Phi upper triangular, column-major)
