@@ -103,7 +103,12 @@ fn lifted_ilc_is_the_regularised_inverse_of_j() {
     for r in 0..30 {
         for c in 0..30 {
             // The normal-equations reference has condition ~1e8 here: 1e-6 is its accuracy.
-            assert!((lm.l[(r, c)] - l_ref[(r, c)]).abs() < 1e-6 * (1.0 + l_ref[(r, c)].abs()), "L[{r},{c}] {} vs {}", lm.l[(r, c)], l_ref[(r, c)]);
+            assert!(
+                (lm.l[(r, c)] - l_ref[(r, c)]).abs() < 1e-6 * (1.0 + l_ref[(r, c)].abs()),
+                "L[{r},{c}] {} vs {}",
+                lm.l[(r, c)],
+                l_ref[(r, c)]
+            );
         }
     }
 }
@@ -120,4 +125,3 @@ fn kilc_with_the_paper_settings_beats_ilcbf_on_the_printer() {
     assert!(kilc.final_max_abs_error < ilcbf.final_max_abs_error);
     assert!(kilc.final_rmse < 0.05 * kilc.rmse[0], "learning reduced the error");
 }
-

@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 /// Run one command.
 pub fn dispatch(cmd: Command) -> Result<()> {
     match cmd {
+        Command::Devices { json } => devices(json),
         Command::Inspect { model, samples, json } => inspect(&model, samples, json),
         Command::Learn { model, data, config, out, json, no_plots } => learn(&model, &data, &config, &out, json, !no_plots),
         Command::Evidence { model, data, config, json } => evidence(&model, &data, &config, json),
@@ -272,13 +273,7 @@ fn tune(
     let trials = load_trials(data, &cl, &full, Path::new(&where_))?;
     OutputSet::prepare_dir(out)?;
     // Chosen (and announced) only once the inputs are known to be valid.
-    let backend_impl: Box<dyn EvidenceBackend> = match backend {
-        BackendChoice::Auto => {
-            eprintln!("backend auto: no GPU backend in this build, using the CPU");
-            Box::new(CpuBackend)
-        }
-        BackendChoice::Cpu => Box::new(CpuBackend),
-    };
+    let backend_impl = choose_backend(backend, quiet)?;
     let stats = statistics(&model, &cl, &full, &trials)?;
     let bar = progress_bar(quiet);
     let report = |done: usize, total: usize, stage: &str| {
@@ -342,6 +337,54 @@ fn emit(text: &str) -> Result<()> {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
         _ => Ok(()),
     }
+}
+
+/// The evidence backend for `--backend`: `gpu` insists on an adapter; `auto`
+/// takes a hardware adapter when there is one (a software rasteriser such as
+/// lavapipe is slower than the CPU backend) and says which; `cpu` is the CPU.
+fn choose_backend(choice: BackendChoice, quiet: bool) -> Result<Box<dyn EvidenceBackend>> {
+    use crate::backend::gpu::{list_adapters, GpuBackend};
+    Ok(match choice {
+        BackendChoice::Cpu => Box::new(CpuBackend),
+        BackendChoice::Gpu => {
+            let g = GpuBackend::new()?;
+            if !quiet {
+                eprintln!("backend gpu: {} ({})", g.name(), g.precision());
+            }
+            Box::new(g)
+        }
+        BackendChoice::Auto => {
+            let hardware = list_adapters().into_iter().any(|a| a.device_type != "cpu");
+            match (hardware, hardware.then(GpuBackend::new)) {
+                (true, Some(Ok(g))) => {
+                    if !quiet {
+                        eprintln!("backend auto: using GPU adapter {} ({})", g.name(), g.precision());
+                    }
+                    Box::new(g)
+                }
+                _ => {
+                    if !quiet {
+                        eprintln!("backend auto: no hardware GPU adapter found, using the CPU backend");
+                    }
+                    Box::new(CpuBackend)
+                }
+            }
+        }
+    })
+}
+
+fn devices(as_json: bool) -> Result<()> {
+    let list = crate::backend::gpu::AdapterList { adapters: crate::backend::gpu::list_adapters() };
+    if as_json {
+        emit(&serde_json::to_string(&list)?)?;
+    } else if list.adapters.is_empty() {
+        emit("no GPU adapter found (on Debian, `apt-get install mesa-vulkan-drivers libvulkan1` gives the software adapter lavapipe)")?;
+    } else {
+        for a in &list.adapters {
+            emit(&format!("{} ({}, {}, f64: {})", a.name, a.backend, a.device_type, if a.f64 { "yes" } else { "no" }))?;
+        }
+    }
+    Ok(())
 }
 
 fn progress_bar(quiet: bool) -> indicatif::ProgressBar {

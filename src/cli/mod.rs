@@ -23,6 +23,12 @@ pub struct Cli {
 /// The commands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// GPU adapters found by wgpu, with backend, device type and f64 support.
+    Devices {
+        /// Print `{"adapters": [...]}`.
+        #[arg(long)]
+        json: bool,
+    },
     /// Closed-loop poles, stability and impulse responses of a model.
     Inspect {
         /// Model file (TOML).
@@ -138,6 +144,8 @@ pub enum BackendChoice {
     Auto,
     /// The CPU (rayon) backend.
     Cpu,
+    /// A GPU adapter (wgpu); an error when none is found.
+    Gpu,
 }
 
 /// Parse the process arguments and run; the exit code of the process.
