@@ -5,6 +5,7 @@
 //! Run with `cargo bench --bench evidence`; the README's table comes from it.
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use kilc::backend::cpu::CpuBackend;
+use kilc::backend::{EvidenceBackend, StatsBank};
 use kilc::basis::{Basis, Nonlinear};
 use kilc::evidence::{nspace, Prepared, PriorFactor, Statistics, TrialSignals};
 use kilc::experiment::Experiment;
@@ -12,7 +13,10 @@ use kilc::kernel::{FirLayout, KernelSpec};
 use kilc::learning::dense_regressor;
 use kilc::model::simulate_trial;
 use kilc::rng::Rng;
+use kilc::tune::candidate::{Candidate, Template};
+use kilc::tune::design;
 use kilc::tune::space::SearchSpace;
+use std::collections::HashMap;
 use std::hint::black_box;
 
 struct Printer {
@@ -80,6 +84,29 @@ fn bench_evidence(c: &mut Criterion) {
     g.finish();
 }
 
+fn bench_batch(c: &mut Criterion) {
+    // Throughput of the rayon CPU backend over a stage-1 batch (all cores).
+    let p = printer();
+    let layout = FirLayout { n_ac: 100, n_c: 100 };
+    let bank = StatsBank { by_layout: HashMap::from([((100, 100), Prepared::new(&p.stats))]) };
+    let mut g = c.benchmark_group("batch_printer_n202");
+    g.sample_size(10);
+    for fam in ["tc", "obf"] {
+        let text = format!("families = [\"{fam}\"]\nn_ac = [100]\nn_c = [100]\n[obf]\nrandom_sets = 0\nfunctions = [4]\n");
+        let space = SearchSpace::from_toml_str(&text, "bench").unwrap();
+        let tmpl = kilc::tune::templates(&space, &p.zeros, 1e-3, 1.0, 0);
+        let (templates, fixed): (Vec<Template>, Vec<_>) = tmpl.into_iter().unzip();
+        let batch: Vec<Candidate> =
+            design::points(&templates[0], &fixed[0], 512, 1).into_iter().map(|x| Candidate { template: 0, x, stage: "grid" }).collect();
+        g.throughput(criterion::Throughput::Elements(batch.len() as u64));
+        g.bench_function(format!("{fam}: 512 candidates, CpuBackend ({} threads)", rayon::current_num_threads()), |b| {
+            b.iter(|| black_box(CpuBackend.evaluate(&bank, &templates, &batch).len()))
+        });
+    }
+    let _ = layout;
+    g.finish();
+}
+
 fn bench_tune(c: &mut Criterion) {
     let p = printer();
     let space = SearchSpace::default();
@@ -95,5 +122,5 @@ fn bench_tune(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_evidence, bench_tune);
+criterion_group!(benches, bench_evidence, bench_batch, bench_tune);
 criterion_main!(benches);

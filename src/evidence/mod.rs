@@ -97,8 +97,26 @@ impl Prepared {
         self.form_b_scaled(w, upper, 1.0)
     }
 
-    /// `[B, r_y]` with `B = R_Phi D W * mult / s`.
+    /// `[B, r_y]` with `B = R_Phi D W * mult / s` (runtime-dispatched to AVX2/FMA).
     fn form_b_scaled(&self, w: &Mat<f64>, upper: bool, mult: f64) -> Vec<f64> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU supports the features the clone is compiled for.
+                return unsafe { self.form_b_avx2(w, upper, mult) };
+            }
+        }
+        self.form_b_impl(w, upper, mult)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn form_b_avx2(&self, w: &Mat<f64>, upper: bool, mult: f64) -> Vec<f64> {
+        self.form_b_impl(w, upper, mult)
+    }
+
+    #[inline(always)]
+    fn form_b_impl(&self, w: &Mat<f64>, upper: bool, mult: f64) -> Vec<f64> {
         let (k, p, m) = (self.k, self.p, w.ncols());
         assert_eq!(w.nrows(), p, "factor rows must equal the number of regressor columns");
         let mut b = vec![0.0; k * (m + 1)];

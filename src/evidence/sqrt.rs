@@ -92,6 +92,41 @@ impl SqrtFactor {
 /// which lowers the cost from `~2 k m^2` to `~2 m^3 / 3`. Requires `m < k`;
 /// `gamma = 0` omits the lower block (plain least squares).
 pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f64) -> SqrtFactor {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the features the clone is compiled for.
+            return unsafe { triangularise_avx2(b_and_y, k, m, upper, gamma) };
+        }
+    }
+    triangularise_impl(b_and_y, k, m, upper, gamma)
+}
+
+/// [`triangularise`] compiled for AVX2 and FMA (runtime-dispatched).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn triangularise_avx2(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f64) -> SqrtFactor {
+    triangularise_impl(b_and_y, k, m, upper, gamma)
+}
+
+/// Dot product with eight independent accumulators (so that it vectorises).
+#[inline(always)]
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
+#[inline(always)]
+fn triangularise_impl(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f64) -> SqrtFactor {
     assert!(m < k, "triangularise needs fewer factor columns than rows");
     assert_eq!(b_and_y.len(), k * (m + 1));
     let nb = if gamma > 0.0 { m } else { 0 };
@@ -113,7 +148,7 @@ pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f6
         let colj = &a[j * rows..(j + 1) * rows];
         let x0 = colj[j];
         let tail = &colj[lo..hi];
-        let sigma: f64 = tail.iter().map(|x| x * x).sum();
+        let sigma: f64 = dot(tail, tail);
         if sigma == 0.0 {
             continue; // already triangular in this column
         }
@@ -126,7 +161,7 @@ pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f6
         for c in j + 1..cols {
             let col = &mut a[c * rows..(c + 1) * rows];
             let mut s = v0 * col[j];
-            s += v[lo..hi].iter().zip(&col[lo..hi]).map(|(p, q)| p * q).sum::<f64>();
+            s += dot(&v[lo..hi], &col[lo..hi]);
             let f = beta * s;
             if f != 0.0 {
                 col[j] -= f * v0;
@@ -149,7 +184,7 @@ pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f6
         }
     }
     let last = &a[m * rows..(m + 1) * rows];
-    let rest: f64 = last[m..].iter().map(|x| x * x).sum();
+    let rest: f64 = dot(&last[m..], &last[m..]);
     t[m * cols + m] = rest.sqrt();
     SqrtFactor { m, t }
 }
