@@ -171,15 +171,7 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
         eprintln!("tuning '{}' on the first recorded trial (marginal likelihood, CPU backend)", t.name);
         let res = crate::experiment::tune_on_first_trial(&exp, &exp.model, &t, &CpuBackend, &|_, _, _| {})?;
         let mut cfg = res.best.clone();
-        eprintln!(
-            "  best: {} (n_ac {}, n_c {}), log evidence {:.3}, {} candidates in {:.2} s",
-            cfg.kernel.family(),
-            cfg.n_ac.unwrap_or(0),
-            cfg.n_c.unwrap_or(0),
-            cfg.log_evidence.unwrap_or(f64::NAN),
-            res.evaluations,
-            res.elapsed_s
-        );
+        eprintln!("  {}", best_summary(&cfg, &res));
         cfg.elapsed_s = None;
         exp.methods.push(crate::experiment::Method { name: t.name.clone(), config: cfg });
         tuned_result = Some(res);
@@ -313,17 +305,7 @@ fn tune(
         emit(&best_json)?;
     }
     if !quiet {
-        eprintln!(
-            "best: {} (n_ac {}, n_c {}), log evidence {:.6}; {} candidates in {:.2} s on {}; wrote {}",
-            best.kernel.family(),
-            best.n_ac.unwrap_or(0),
-            best.n_c.unwrap_or(0),
-            best.log_evidence.unwrap_or(f64::NAN),
-            result.evaluations,
-            result.elapsed_s,
-            result.backend,
-            out.display()
-        );
+        eprintln!("{}; wrote {}", best_summary(best, &result), out.display());
     }
     Ok(())
 }
@@ -337,6 +319,20 @@ fn emit(text: &str) -> Result<()> {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
         _ => Ok(()),
     }
+}
+
+/// One line describing the winner of a search.
+fn best_summary(best: &KilcConfig, res: &crate::tune::TuneResult) -> String {
+    format!(
+        "best: {} (n_ac {}, n_c {}), log evidence {:.6}; {} candidates in {:.2} s on {}",
+        best.kernel.family(),
+        best.n_ac.unwrap_or(0),
+        best.n_c.unwrap_or(0),
+        best.log_evidence.unwrap_or(f64::NAN),
+        res.evaluations,
+        res.elapsed_s,
+        res.backend
+    )
 }
 
 /// The evidence backend for `--backend`: `gpu` insists on an adapter; `auto`
