@@ -140,7 +140,7 @@ pub enum Command {
 /// Which evidence backend evaluates the candidates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BackendChoice {
-    /// A GPU adapter when one is found, else the CPU (says which on stderr).
+    /// A hardware GPU adapter when one is found (not a software rasteriser), else the CPU; says which on stderr.
     Auto,
     /// The CPU (rayon) backend.
     Cpu,
