@@ -446,7 +446,7 @@ fn plot(path: &Path, m: &Machine, args: &Args, points: &[Point]) -> anyhow::Resu
     let (lo, hi) = measured.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.evals_per_s), b.max(p.evals_per_s)));
     let (lo, hi) = if lo <= hi { (lo, hi) } else { (1.0, 10.0) };
     let ylo = 10f64.powf(lo.log10().floor());
-    let yhi = 10f64.powf(hi.log10().ceil() + 0.6); // headroom for the legend
+    let yhi = 10f64.powf(hi.log10().ceil());
     let bmax = args.batches.iter().copied().max().unwrap_or(10) as f64;
     let xhi = 10f64.powf(bmax.log10().ceil()).max(10.0) * 1.5;
     {
@@ -475,7 +475,7 @@ fn plot(path: &Path, m: &Machine, args: &Args, points: &[Point]) -> anyhow::Resu
                 0 => "1".into(),
                 1 => "10".into(),
                 2 => "100".into(),
-                3 => "1,000".into(),
+                e @ 3..=6 => grouped(&10u64.pow(e as u32).to_string()),
                 e => format!("1e{e}"),
             }
         };
@@ -527,7 +527,7 @@ fn plot(path: &Path, m: &Machine, args: &Args, points: &[Point]) -> anyhow::Resu
             }
         }
         c.configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
+            .position(SeriesLabelPosition::LowerRight)
             .background_style(WHITE.mix(0.9))
             .border_style(RGBColor(180, 180, 180))
             .label_font((SANS, 16))
