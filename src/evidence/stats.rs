@@ -3,11 +3,25 @@
 //! `[Phi D^-1, Y / s] = Q R` with `R` upper triangular, column scales `D`
 //! (root-mean-square of each column, 1 for an all-zero column) and `s` (rms of
 //! `Y`). `R` is all the evidence needs; the N-length signals are touched once.
+//!
+//! Memory: the signals are streamed in blocks of [`BLOCK_ROWS`] rows. Each
+//! block of `[Phi Y]` is built by filtering (per-column filter state carried
+//! from block to block) and folded into the factor by a QR of `[R; block]`, so
+//! the working set is O((BLOCK_ROWS + p) p) plus a few N-length vectors per
+//! trial (`J r`, the filtered nonlinear columns); nothing N x p and nothing
+//! N x N is ever allocated (`J` is never formed: it is applied as the
+//! closed-loop difference equation).
 use crate::basis::Basis;
 use crate::error::{KilcError, Result};
-use crate::model::ClosedLoop;
+use crate::model::{ClosedLoop, StateSpace};
 use faer::Mat;
 use rayon::prelude::*;
+
+/// Rows of `[Phi Y]` per streamed block.
+pub const BLOCK_ROWS: usize = 8192;
+
+/// Columns per parallel task (and per vectorised filter group).
+const LANES: usize = 8;
 
 /// One trial reduced to what the statistics need: reference and `Y = e + J f`.
 #[derive(Debug, Clone)]
@@ -47,27 +61,75 @@ fn scale_or_one(v: f64) -> f64 {
 }
 
 impl Statistics {
-    /// Statistics of trials under `basis`: `Phi = J Psi(r)` by filtering, then QR.
+    /// Statistics of trials under `basis`: `Phi = J Psi(r)` by filtering, then QR,
+    /// streamed in row blocks (see the module documentation).
+    ///
+    /// All trials are folded into one running factor. It is accumulated with
+    /// provisional column scales (those of the first trial, from `J r`, the
+    /// filtered nonlinear columns and `Y`) and rescaled at the end to the exact
+    /// rms scales, which are the same as those of `combine`-ing the trials one
+    /// by one (column scaling commutes with the QR up to rounding).
     pub fn from_trials(cl: &ClosedLoop, ts: f64, basis: &Basis, trials: &[TrialSignals]) -> Result<Self> {
         if trials.is_empty() {
             return Err(KilcError::input("data", "no trials given"));
         }
-        let mut parts = Vec::with_capacity(trials.len());
+        let p = basis.n_theta();
+        let p1 = p + 1;
+        let n_ac = basis.fir.map_or(0, |l| l.n_ac);
+        let n_fir = basis.n_fir();
+        let sp = cl.sp_state_space();
+        let mut r = Mat::zeros(0, p1);
+        let mut provisional: Option<Vec<f64>> = None;
+        let mut acc: Option<(Vec<f64>, usize)> = None;
         for tr in trials {
             basis.check_length(tr.r.len(), "n_ac + n_c")?;
-            let cols = basis.columns(&tr.r, ts);
-            let phi_cols: Vec<Vec<f64>> = cols.par_iter().map(|c| cl.apply_sp(c)).collect();
-            parts.push(Self::from_columns(basis, &phi_cols, &tr.y)?);
+            let n = tr.y.len();
+            if p > 0 && tr.r.len() != n {
+                return Err(KilcError::input("data", format!("column 0 has {} samples, Y has {n}", tr.r.len())));
+            }
+            // A few N-length vectors per trial: `J r` (the causal FIR column of tap
+            // tau >= 0 is exactly its shift by tau: filtering the leading zeros from
+            // rest keeps the state at zero) and the filtered nonlinear columns.
+            let g0 = if basis.fir.is_some() { cl.apply_sp(&tr.r) } else { Vec::new() };
+            let nl: Vec<Vec<f64>> = basis.nonlinear.par_iter().map(|c| cl.apply_sp(&c.column(&tr.r, ts))).collect();
+            let prov: &[f64] = provisional.get_or_insert_with(|| {
+                let fir = scale_or_one(rms(&g0));
+                (0..p1)
+                    .map(|j| {
+                        if j < n_fir {
+                            fir
+                        } else if j < p {
+                            scale_or_one(rms(&nl[j - n_fir]))
+                        } else {
+                            scale_or_one(rms(&tr.y))
+                        }
+                    })
+                    .collect()
+            });
+            let src = Sources { sp, r: &tr.r, y: &tr.y, g0: &g0, nl: &nl, n_ac, n_fir, p, prov };
+            let mut states: Vec<ChunkState> =
+                (0..p1.div_ceil(LANES)).map(|c| ChunkState::new(if c * LANES < n_ac { sp.n } else { 0 })).collect();
+            r = stream_rows(r, n, &mut states, |st, j0, t0, b, out| src.fill(st, j0, t0, b, out))?;
+            // This trial's rms scales (the same sums, in the same order, as `rms`),
+            // mixed into the running ones exactly as `combine` mixes them.
+            let nn = n.max(1) as f64;
+            let scales: Vec<f64> = states.iter().flat_map(|s| s.ss).take(p1).map(|s| scale_or_one((s / nn).sqrt())).collect();
+            acc = Some(match acc.take() {
+                None => (scales, n),
+                Some((a, na)) => (a.iter().zip(&scales).map(|(&x, &y)| mix_scale(na, x, n, y)).collect(), na + n),
+            });
         }
-        let mut it = parts.into_iter();
-        let mut acc = it.next().ok_or_else(|| KilcError::input("data", "no trials given"))?;
-        for p in it {
-            acc = acc.combine(&p)?;
-        }
-        Ok(acc)
+        let (scales, n_samples) = acc.ok_or_else(|| KilcError::input("data", "no trials given"))?;
+        let prov = provisional.ok_or_else(|| KilcError::input("data", "no trials given"))?;
+        let f: Vec<f64> = prov.iter().zip(&scales).map(|(a, b)| a / b).collect();
+        let r = Mat::from_fn(r.nrows(), p1, |i, j| r[(i, j)] * f[j]);
+        let mut col_scale = scales;
+        let y_scale = col_scale.pop().unwrap_or(1.0);
+        Ok(Statistics { basis: basis.clone(), n_samples, r, col_scale, y_scale })
     }
 
-    /// Statistics of an explicit regressor given by columns and `Y`.
+    /// Statistics of an explicit regressor given by columns and `Y` (streamed in
+    /// row blocks, so no second N x (p+1) copy is made).
     pub fn from_columns(basis: &Basis, phi_cols: &[Vec<f64>], y: &[f64]) -> Result<Self> {
         let n = y.len();
         let p = phi_cols.len();
@@ -82,8 +144,15 @@ impl Statistics {
         }
         let col_scale: Vec<f64> = phi_cols.iter().map(|c| scale_or_one(rms(c))).collect();
         let y_scale = scale_or_one(rms(y));
-        let a = Mat::from_fn(n, p + 1, |i, j| if j < p { phi_cols[j][i] / col_scale[j] } else { y[i] / y_scale });
-        let r = upper_factor(&a);
+        let mut units = vec![(); (p + 1).div_ceil(LANES)];
+        let r = stream_rows(Mat::zeros(0, p + 1), n, &mut units, |_, j0, t0, b, out| {
+            for (g, col) in out.chunks_mut(b).enumerate() {
+                let j = j0 + g;
+                let (src, s) = if j < p { (&phi_cols[j][t0..t0 + b], col_scale[j]) } else { (&y[t0..t0 + b], y_scale) };
+                col.iter_mut().zip(src).for_each(|(o, v)| *o = v / s);
+            }
+            true
+        })?;
         Ok(Statistics { basis: basis.clone(), n_samples: n, r, col_scale, y_scale })
     }
 
@@ -104,8 +173,8 @@ impl Statistics {
         if self.basis != other.basis {
             return Err(KilcError::input("data", "cannot combine statistics of different structures"));
         }
-        let (na, nb) = (self.n_samples as f64, other.n_samples as f64);
-        let mix = |a: f64, b: f64| scale_or_one(((na * a * a + nb * b * b) / (na + nb)).sqrt());
+        let (na, nb) = (self.n_samples, other.n_samples);
+        let mix = |a: f64, b: f64| mix_scale(na, a, nb, b);
         let col_scale: Vec<f64> = self.col_scale.iter().zip(&other.col_scale).map(|(&a, &b)| mix(a, b)).collect();
         let y_scale = mix(self.y_scale, other.y_scale);
         let ra = self.rescaled(&col_scale, y_scale);
@@ -143,6 +212,162 @@ impl Statistics {
         let p = self.n_theta();
         let s: f64 = (0..self.r.nrows()).map(|i| self.r[(i, p)].powi(2)).sum();
         s * self.y_scale * self.y_scale
+    }
+}
+
+/// The rms scale of stacked data from the rms scales `a`, `b` of `na`, `nb` samples.
+fn mix_scale(na: usize, a: f64, nb: usize, b: f64) -> f64 {
+    let (na, nb) = (na as f64, nb as f64);
+    scale_or_one(((na * a * a + nb * b * b) / (na + nb)).sqrt())
+}
+
+/// Fold `n` rows of a `r.ncols()`-column matrix into the triangular factor `r`,
+/// [`BLOCK_ROWS`] rows at a time: `R <- triu(qr([R; block]))`.
+///
+/// The block is column-major (`b` rows per column) and filled in parallel in
+/// chunks of [`LANES`] columns: `fill(state, j0, t0, b, out)` writes rows
+/// `t0 .. t0 + b` of columns `j0 ..` into `out` (one chunk, `b` entries per
+/// column) and returns `false` on a non-finite value. `states` holds one
+/// mutable state per chunk, carried from block to block. Memory: one block,
+/// the stacked `(k + b) x (p + 1)` matrix and its QR workspace.
+fn stream_rows<S, F>(mut r: Mat<f64>, n: usize, states: &mut [S], fill: F) -> Result<Mat<f64>>
+where
+    S: Send,
+    F: Fn(&mut S, usize, usize, usize, &mut [f64]) -> bool + Sync,
+{
+    let p1 = r.ncols();
+    debug_assert_eq!(states.len(), p1.div_ceil(LANES));
+    let mut block = Vec::new();
+    let mut t0 = 0;
+    while t0 < n {
+        let b = BLOCK_ROWS.min(n - t0);
+        block.clear();
+        block.resize(b * p1, 0.0);
+        let ok = block
+            .par_chunks_mut(b * LANES)
+            .zip(states.par_iter_mut())
+            .enumerate()
+            .map(|(c, (out, st))| fill(st, c * LANES, t0, b, out))
+            .reduce(|| true, |x, y| x && y);
+        if !ok {
+            return Err(KilcError::numerical("statistics", "regressor or Y contains NaN or inf"));
+        }
+        let k = r.nrows();
+        let stacked = Mat::from_fn(k + b, p1, |i, j| if i < k { r[(i, j)] } else { block[j * b + i - k] });
+        r = upper_factor(&stacked);
+        t0 += b;
+    }
+    Ok(r)
+}
+
+/// Per-chunk state of the streamed `from_trials`: the closed-loop filter state
+/// of each anti-causal FIR lane (`x[q][lane]`) and the sums of squares of the
+/// chunk's unscaled columns.
+struct ChunkState {
+    x: Vec<[f64; LANES]>,
+    next: Vec<[f64; LANES]>,
+    ss: [f64; LANES],
+}
+
+impl ChunkState {
+    fn new(n_states: usize) -> Self {
+        ChunkState { x: vec![[0.0; LANES]; n_states], next: vec![[0.0; LANES]; n_states], ss: [0.0; LANES] }
+    }
+}
+
+/// What one trial's block rows are made of (see `from_trials`).
+struct Sources<'a> {
+    sp: &'a StateSpace,
+    r: &'a [f64],
+    y: &'a [f64],
+    g0: &'a [f64],
+    nl: &'a [Vec<f64>],
+    n_ac: usize,
+    n_fir: usize,
+    p: usize,
+    prov: &'a [f64],
+}
+
+impl Sources<'_> {
+    /// Rows `t0 .. t0 + b` of the chunk of columns starting at `j0`, divided by
+    /// the provisional scales; sums of squares of the unscaled values into `st`.
+    fn fill(&self, st: &mut ChunkState, j0: usize, t0: usize, b: usize, out: &mut [f64]) -> bool {
+        if j0 < self.n_ac {
+            self.filter_lanes(st, j0, t0, b, out);
+        }
+        let mut ok = true;
+        for (g, col) in out.chunks_mut(b).enumerate() {
+            let j = j0 + g;
+            if j < self.n_ac {
+                // filled above
+            } else if j < self.n_fir {
+                let tau = j - self.n_ac;
+                for (i, o) in col.iter_mut().enumerate() {
+                    let t = t0 + i;
+                    *o = if t >= tau { self.g0[t - tau] } else { 0.0 };
+                }
+            } else if j < self.p {
+                col.copy_from_slice(&self.nl[j - self.n_fir][t0..t0 + b]);
+            } else {
+                col.copy_from_slice(&self.y[t0..t0 + b]);
+            }
+            let s = self.prov[j];
+            let mut ss = st.ss[g];
+            for o in col.iter_mut() {
+                ok &= o.is_finite();
+                ss += *o * *o;
+                *o /= s;
+            }
+            st.ss[g] = ss;
+        }
+        ok
+    }
+
+    /// The anti-causal FIR columns of the chunk (tap `tau = j - n_ac < 0`, input
+    /// `r(t - tau)`, zero past the end): the closed-loop difference equation of
+    /// `StateSpace::filter`, the same operations in the same order, run for
+    /// [`LANES`] columns side by side from the state left by the previous block.
+    fn filter_lanes(&self, st: &mut ChunkState, j0: usize, t0: usize, b: usize, out: &mut [f64]) {
+        let sp = self.sp;
+        let nx = sp.n;
+        let n = self.r.len();
+        let lanes = (self.n_ac - j0).min(LANES).min(out.len() / b);
+        let lead: [usize; LANES] = std::array::from_fn(|g| self.n_ac.saturating_sub(j0 + g));
+        for i in 0..b {
+            let t = t0 + i;
+            let mut u = [0.0; LANES];
+            for g in 0..lanes {
+                let s = t + lead[g];
+                if s < n {
+                    u[g] = self.r[s];
+                }
+            }
+            let mut yv = [0.0; LANES];
+            for (cq, xq) in sp.c.iter().zip(&st.x) {
+                for g in 0..LANES {
+                    yv[g] += cq * xq[g];
+                }
+            }
+            for g in 0..LANES {
+                yv[g] += sp.d * u[g];
+            }
+            for q in 0..nx {
+                let mut acc = [0.0; LANES];
+                for (aqj, xj) in sp.a[q * nx..(q + 1) * nx].iter().zip(&st.x) {
+                    for g in 0..LANES {
+                        acc[g] += aqj * xj[g];
+                    }
+                }
+                let bq = sp.b[q];
+                for g in 0..LANES {
+                    st.next[q][g] = acc[g] + bq * u[g];
+                }
+            }
+            std::mem::swap(&mut st.x, &mut st.next);
+            for (g, &v) in yv.iter().enumerate().take(lanes) {
+                out[g * b + i] = v;
+            }
+        }
     }
 }
 
