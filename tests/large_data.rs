@@ -11,9 +11,9 @@
 //! each trial in blocks of `BLOCK_ROWS` rows (`src/evidence/stats.rs`); `J` is
 //! applied as the closed-loop difference equation (never formed); per trial it
 //! keeps only N-length vectors (`r`, `Y`, `J r`, the filtered `coulomb`
-//! column), one block of `BLOCK_ROWS x (p + 1)`, the stacked
-//! `(p + 1 + BLOCK_ROWS) x (p + 1)` matrix with its QR workspace, and the
-//! `(p + 1) x (p + 1)` factor. `combine` and the evidence work on
+//! column) and one reused `(p + 1 + BLOCK_ROWS) x (p + 1)` buffer holding the
+//! factor with the next block below it (QR in place, plus its small
+//! Householder workspace). `combine` and the evidence work on
 //! `(p + 1)`-sized matrices only. The data below are generated with
 //! N-length vectors too (`Basis::apply`, `ClosedLoop::apply_sp`).
 //!

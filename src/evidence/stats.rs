@@ -14,7 +14,10 @@
 use crate::basis::Basis;
 use crate::error::{KilcError, Result};
 use crate::model::{ClosedLoop, StateSpace};
-use faer::Mat;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::qr::no_pivoting::factor as qr;
+use faer::reborrow::ReborrowMut;
+use faer::{get_global_parallelism, Mat, MatMut};
 use rayon::prelude::*;
 
 /// Rows of `[Phi Y]` per streamed block.
@@ -78,7 +81,7 @@ impl Statistics {
         let n_ac = basis.fir.map_or(0, |l| l.n_ac);
         let n_fir = basis.n_fir();
         let sp = cl.sp_state_space();
-        let mut r = Mat::zeros(0, p1);
+        let mut folder = Folder::new(p1);
         let mut provisional: Option<Vec<f64>> = None;
         let mut acc: Option<(Vec<f64>, usize)> = None;
         for tr in trials {
@@ -109,7 +112,7 @@ impl Statistics {
             let src = Sources { sp, r: &tr.r, y: &tr.y, g0: &g0, nl: &nl, n_ac, n_fir, p, prov };
             let mut states: Vec<ChunkState> =
                 (0..p1.div_ceil(LANES)).map(|c| ChunkState::new(if c * LANES < n_ac { sp.n } else { 0 })).collect();
-            r = stream_rows(r, n, &mut states, |st, j0, t0, b, out| src.fill(st, j0, t0, b, out))?;
+            folder.push(n, &mut states, |st, j0, t0, cols| src.fill(st, j0, t0, cols))?;
             // This trial's rms scales (the same sums, in the same order, as `rms`),
             // mixed into the running ones exactly as `combine` mixes them.
             let nn = n.max(1) as f64;
@@ -122,7 +125,7 @@ impl Statistics {
         let (scales, n_samples) = acc.ok_or_else(|| KilcError::input("data", "no trials given"))?;
         let prov = provisional.ok_or_else(|| KilcError::input("data", "no trials given"))?;
         let f: Vec<f64> = prov.iter().zip(&scales).map(|(a, b)| a / b).collect();
-        let r = Mat::from_fn(r.nrows(), p1, |i, j| r[(i, j)] * f[j]);
+        let r = folder.finish(Some(&f));
         let mut col_scale = scales;
         let y_scale = col_scale.pop().unwrap_or(1.0);
         Ok(Statistics { basis: basis.clone(), n_samples, r, col_scale, y_scale })
@@ -145,14 +148,17 @@ impl Statistics {
         let col_scale: Vec<f64> = phi_cols.iter().map(|c| scale_or_one(rms(c))).collect();
         let y_scale = scale_or_one(rms(y));
         let mut units = vec![(); (p + 1).div_ceil(LANES)];
-        let r = stream_rows(Mat::zeros(0, p + 1), n, &mut units, |_, j0, t0, b, out| {
-            for (g, col) in out.chunks_mut(b).enumerate() {
+        let mut folder = Folder::new(p + 1);
+        folder.push(n, &mut units, |_, j0, t0, cols| {
+            for (g, col) in cols.iter_mut().enumerate() {
                 let j = j0 + g;
+                let b = col.len();
                 let (src, s) = if j < p { (&phi_cols[j][t0..t0 + b], col_scale[j]) } else { (&y[t0..t0 + b], y_scale) };
                 col.iter_mut().zip(src).for_each(|(o, v)| *o = v / s);
             }
             true
         })?;
+        let r = folder.finish(None);
         Ok(Statistics { basis: basis.clone(), n_samples: n, r, col_scale, y_scale })
     }
 
@@ -221,43 +227,81 @@ fn mix_scale(na: usize, a: f64, nb: usize, b: f64) -> f64 {
     scale_or_one(((na * a * a + nb * b * b) / (na + nb)).sqrt())
 }
 
-/// Fold `n` rows of a `r.ncols()`-column matrix into the triangular factor `r`,
-/// [`BLOCK_ROWS`] rows at a time: `R <- triu(qr([R; block]))`.
+/// A triangular factor that rows are folded into, [`BLOCK_ROWS`] at a time:
+/// `R <- triu(qr([R; block]))`, in place in one reused buffer.
 ///
-/// The block is column-major (`b` rows per column) and filled in parallel in
-/// chunks of [`LANES`] columns: `fill(state, j0, t0, b, out)` writes rows
-/// `t0 .. t0 + b` of columns `j0 ..` into `out` (one chunk, `b` entries per
-/// column) and returns `false` on a non-finite value. `states` holds one
-/// mutable state per chunk, carried from block to block. Memory: one block,
-/// the stacked `(k + b) x (p + 1)` matrix and its QR workspace.
-fn stream_rows<S, F>(mut r: Mat<f64>, n: usize, states: &mut [S], fill: F) -> Result<Mat<f64>>
-where
-    S: Send,
-    F: Fn(&mut S, usize, usize, usize, &mut [f64]) -> bool + Sync,
-{
-    let p1 = r.ncols();
-    debug_assert_eq!(states.len(), p1.div_ceil(LANES));
-    let mut block = Vec::new();
-    let mut t0 = 0;
-    while t0 < n {
-        let b = BLOCK_ROWS.min(n - t0);
-        block.clear();
-        block.resize(b * p1, 0.0);
-        let ok = block
-            .par_chunks_mut(b * LANES)
-            .zip(states.par_iter_mut())
-            .enumerate()
-            .map(|(c, (out, st))| fill(st, c * LANES, t0, b, out))
-            .reduce(|| true, |x, y| x && y);
-        if !ok {
-            return Err(KilcError::numerical("statistics", "regressor or Y contains NaN or inf"));
-        }
-        let k = r.nrows();
-        let stacked = Mat::from_fn(k + b, p1, |i, j| if i < k { r[(i, j)] } else { block[j * b + i - k] });
-        r = upper_factor(&stacked);
-        t0 += b;
+/// The buffer is column-major with leading dimension `p + 1 + BLOCK_ROWS`: `R`
+/// lives in its top `k` rows and each new block is written right below it, so
+/// neither `R` nor the block is copied, and nothing is reallocated per block.
+/// Memory: this buffer (`(p + 1 + BLOCK_ROWS) x (p + 1)`, 28 MB at p = 402) plus
+/// the QR's Householder coefficients and scratch (`block_size x (p + 1)`).
+struct Folder {
+    p1: usize,
+    ld: usize,
+    k: usize,
+    work: Vec<f64>,
+}
+
+impl Folder {
+    fn new(p1: usize) -> Self {
+        Folder { p1, ld: p1 + BLOCK_ROWS, k: 0, work: Vec::new() }
     }
-    Ok(r)
+
+    /// Fold `n` rows: the block is filled in parallel in chunks of [`LANES`]
+    /// columns, `fill(state, j0, t0, cols)` writing rows `t0 .. t0 + b` of
+    /// columns `j0 .. j0 + cols.len()` (one slice of `b` entries per column) and
+    /// returning `false` on a non-finite value. `states` holds one mutable state
+    /// per chunk, carried from block to block.
+    fn push<S, F>(&mut self, n: usize, states: &mut [S], fill: F) -> Result<()>
+    where
+        S: Send,
+        F: Fn(&mut S, usize, usize, &mut [&mut [f64]]) -> bool + Sync,
+    {
+        let (p1, ld) = (self.p1, self.ld);
+        debug_assert_eq!(states.len(), p1.div_ceil(LANES));
+        if n > 0 && self.work.is_empty() {
+            self.work = vec![0.0; ld * p1];
+        }
+        let mut t0 = 0;
+        while t0 < n {
+            let b = BLOCK_ROWS.min(n - t0);
+            let k = self.k;
+            let ok = self
+                .work
+                .par_chunks_mut(ld * LANES)
+                .zip(states.par_iter_mut())
+                .enumerate()
+                .map(|(c, (chunk, st))| {
+                    let mut cols: Vec<&mut [f64]> = chunk.chunks_mut(ld).map(|col| &mut col[k..k + b]).collect();
+                    fill(st, c * LANES, t0, &mut cols)
+                })
+                .reduce(|| true, |x, y| x && y);
+            if !ok {
+                return Err(KilcError::numerical("statistics", "regressor or Y contains NaN or inf"));
+            }
+            let rows = k + b;
+            let mut a = MatMut::from_column_major_slice_with_stride_mut(&mut self.work, rows, p1, ld);
+            let size = rows.min(p1);
+            let block_size = qr::recommended_block_size::<f64>(rows, p1);
+            let mut q_coeff = Mat::<f64>::zeros(block_size, size);
+            let par = get_global_parallelism();
+            let mut mem = MemBuffer::new(qr::qr_in_place_scratch::<f64>(rows, p1, block_size, par, Default::default()));
+            qr::qr_in_place(a.rb_mut(), q_coeff.as_mut(), par, MemStack::new(&mut mem), Default::default());
+            // Keep R: clear the Householder vectors below its diagonal.
+            for j in 0..size {
+                a.rb_mut().col_mut(j).subrows_mut(j + 1, size - j - 1).fill(0.0);
+            }
+            self.k = size;
+            t0 += b;
+        }
+        Ok(())
+    }
+
+    /// The factor (`k x (p + 1)`, upper triangular) times `diag(f)`.
+    fn finish(&self, f: Option<&[f64]>) -> Mat<f64> {
+        let ld = self.ld;
+        Mat::from_fn(self.k, self.p1, |i, j| if j >= i { self.work[j * ld + i] * f.map_or(1.0, |f| f[j]) } else { 0.0 })
+    }
 }
 
 /// Per-chunk state of the streamed `from_trials`: the closed-loop filter state
@@ -291,12 +335,12 @@ struct Sources<'a> {
 impl Sources<'_> {
     /// Rows `t0 .. t0 + b` of the chunk of columns starting at `j0`, divided by
     /// the provisional scales; sums of squares of the unscaled values into `st`.
-    fn fill(&self, st: &mut ChunkState, j0: usize, t0: usize, b: usize, out: &mut [f64]) -> bool {
+    fn fill(&self, st: &mut ChunkState, j0: usize, t0: usize, cols: &mut [&mut [f64]]) -> bool {
         if j0 < self.n_ac {
-            self.filter_lanes(st, j0, t0, b, out);
+            self.filter_lanes(st, j0, t0, cols);
         }
         let mut ok = true;
-        for (g, col) in out.chunks_mut(b).enumerate() {
+        for (g, col) in cols.iter_mut().enumerate() {
             let j = j0 + g;
             if j < self.n_ac {
                 // filled above
@@ -307,9 +351,9 @@ impl Sources<'_> {
                     *o = if t >= tau { self.g0[t - tau] } else { 0.0 };
                 }
             } else if j < self.p {
-                col.copy_from_slice(&self.nl[j - self.n_fir][t0..t0 + b]);
+                col.copy_from_slice(&self.nl[j - self.n_fir][t0..t0 + col.len()]);
             } else {
-                col.copy_from_slice(&self.y[t0..t0 + b]);
+                col.copy_from_slice(&self.y[t0..t0 + col.len()]);
             }
             let s = self.prov[j];
             let mut ss = st.ss[g];
@@ -327,11 +371,13 @@ impl Sources<'_> {
     /// `r(t - tau)`, zero past the end): the closed-loop difference equation of
     /// `StateSpace::filter`, the same operations in the same order, run for
     /// [`LANES`] columns side by side from the state left by the previous block.
-    fn filter_lanes(&self, st: &mut ChunkState, j0: usize, t0: usize, b: usize, out: &mut [f64]) {
+    #[allow(clippy::needless_range_loop)] // `i` indexes the time step and every lane's column
+    fn filter_lanes(&self, st: &mut ChunkState, j0: usize, t0: usize, cols: &mut [&mut [f64]]) {
         let sp = self.sp;
         let nx = sp.n;
         let n = self.r.len();
-        let lanes = (self.n_ac - j0).min(LANES).min(out.len() / b);
+        let b = cols[0].len();
+        let lanes = (self.n_ac - j0).min(LANES).min(cols.len());
         let lead: [usize; LANES] = std::array::from_fn(|g| self.n_ac.saturating_sub(j0 + g));
         for i in 0..b {
             let t = t0 + i;
@@ -365,7 +411,7 @@ impl Sources<'_> {
             }
             std::mem::swap(&mut st.x, &mut st.next);
             for (g, &v) in yv.iter().enumerate().take(lanes) {
-                out[g * b + i] = v;
+                cols[g][i] = v;
             }
         }
     }
