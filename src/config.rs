@@ -76,7 +76,8 @@ impl KilcConfig {
                 Some(i) => msg[..i].to_string(),
                 None => msg,
             };
-            KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), clean)
+            // A quoted string with a newline escape is echoed: keep the message on one line.
+            KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), crate::data::one_line(&clean))
         })?;
         cfg.validate().map_err(|e| e.at(origin))?;
         Ok(cfg)

@@ -52,14 +52,14 @@ impl Trial {
         let mut warnings = Vec::new();
         for name in &table.headers {
             if !KNOWN.contains(&name.as_str()) {
-                warnings.push(format!("{origin}:1: ignoring unknown column '{name}'"));
+                warnings.push(format!("{origin}:1: ignoring unknown column '{}'", one_line(name)));
             }
         }
         let need = |name: &str| -> Result<Vec<f64>> {
             table.column(name).ok_or_else(|| {
                 KilcError::input(
                     format!("{origin}:1"),
-                    format!("missing required column '{name}' (header has: {})", table.headers.join(", ")),
+                    format!("missing required column '{name}' (header has: {})", header_list(&table.headers)),
                 )
             })
         };
@@ -142,7 +142,7 @@ pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Ta
             return Err(KilcError::input(format!("{origin}:1"), format!("header column {} is empty", i + 1)));
         }
         if headers[..i].contains(h) {
-            return Err(KilcError::input(format!("{origin}:1"), format!("duplicate column name '{h}'")));
+            return Err(KilcError::input(format!("{origin}:1"), format!("duplicate column name '{}'", one_line(h))));
         }
     }
     if let Some(name) = required.iter().find(|r| !headers.iter().any(|h| h == *r)) {
@@ -150,7 +150,7 @@ pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Ta
         let hint = sep.map_or(String::new(), |c| format!("; the separator must be ',' (this header uses {c:?})"));
         return Err(KilcError::input(
             format!("{origin}:1"),
-            format!("missing required column '{name}' (header has: {}){hint}", headers.join(", ")),
+            format!("missing required column '{name}' (header has: {}){hint}", header_list(&headers)),
         ));
     }
     let mut columns = vec![Vec::new(); headers.len()];
@@ -170,7 +170,8 @@ pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Ta
             ));
         }
         for (j, cell) in rec.iter().enumerate() {
-            let v = parse_cell(cell).map_err(|m| KilcError::input(format!("{origin}:{line}"), format!("column '{}': {m}", headers[j])))?;
+            let v = parse_cell(cell)
+                .map_err(|m| KilcError::input(format!("{origin}:{line}"), format!("column '{}': {m}", one_line(&headers[j]))))?;
             columns[j].push(v);
         }
     }
@@ -180,16 +181,28 @@ pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Ta
     Ok(Table { headers, columns })
 }
 
+/// `text` with its control characters (a quoted newline, a carriage return)
+/// escaped, so that a message quoting it stays on one line.
+pub(crate) fn one_line(text: &str) -> String {
+    text.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect()
+}
+
+/// Header names for a message, each through [`one_line`].
+fn header_list(headers: &[String]) -> String {
+    headers.iter().map(|h| one_line(h)).collect::<Vec<_>>().join(", ")
+}
+
 fn parse_cell(cell: &str) -> std::result::Result<f64, String> {
+    let shown = one_line(cell);
     if cell.is_empty() {
         return Err("empty cell".into());
     }
     match cell.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
-        Ok(v) => Err(format!("'{cell}' is {} (not a finite number)", if v.is_nan() { "NaN" } else { "infinite" })),
+        Ok(v) => Err(format!("'{shown}' is {} (not a finite number)", if v.is_nan() { "NaN" } else { "infinite" })),
         Err(_) if cell.contains(',') && cell.replace(',', ".").parse::<f64>().is_ok() => {
-            Err(format!("'{cell}' uses a decimal comma; use '.' as the decimal separator"))
+            Err(format!("'{shown}' uses a decimal comma; use '.' as the decimal separator"))
         }
-        Err(_) => Err(format!("cannot parse '{cell}' as a number")),
+        Err(_) => Err(format!("cannot parse '{shown}' as a number")),
     }
 }

@@ -8,6 +8,9 @@ use crate::tune::space::SearchSpace;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
+/// Longest reference an experiment may describe by segments (about 2.8 h at 1 ms).
+pub const MAX_REFERENCE_SAMPLES: usize = 10_000_000;
+
 /// Metres per inch, for encoder resolutions given in counts per inch.
 pub const METRES_PER_INCH: f64 = 0.0254;
 
@@ -138,6 +141,23 @@ impl Experiment {
                 read_table(&t, &o)?.column(&col).ok_or_else(|| at("reference.column", format!("column '{col}' not found in {o}")))?
             }
             (None, false) => {
+                // Checked in f64 before any count or allocation: a mistyped duration must
+                // neither overflow the sample count nor ask for terabytes.
+                let n: f64 = raw
+                    .reference
+                    .segments
+                    .iter()
+                    .map(|s| match s {
+                        Segment::Rest { duration } | Segment::Move { duration, .. } => duration / model.sample_time,
+                    })
+                    .filter(|q| *q > 0.0)
+                    .sum();
+                if n > MAX_REFERENCE_SAMPLES as f64 {
+                    return Err(at(
+                        "reference",
+                        format!("{n:.3e} samples exceed the limit of {MAX_REFERENCE_SAMPLES}; check the durations"),
+                    ));
+                }
                 reference::build(&raw.reference.segments, model.sample_time).map_err(|e| e.at(&format!("{origin}: reference")))?
             }
             _ => return Err(at("reference", "give either `segments` or `csv` (not both)".into())),
