@@ -276,3 +276,47 @@ proptest! {
         prop_assert!(err <= 1e-6 * norm, "{:?}: |theta* - theta| = {} for |theta| = {}", spec, err, norm);
     }
 }
+
+/// A data set without excitation (a constant reference) is refused with one
+/// clear error line by `evidence`, `learn` and `tune`, not answered with a
+/// meaningless optimum.
+#[test]
+fn constant_reference_is_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let model = dir.path().join("model.toml");
+    std::fs::write(&model, kilc::experiment::PRINTER_MODEL).expect("write model");
+    let data = dir.path().join("still.csv");
+    let mut g = Rng::new(3);
+    let mut csv = String::from("r,e,f\n");
+    for _ in 0..300 {
+        csv.push_str(&format!("0.1,{:e},0\n", 1e-6 * g.normal()));
+    }
+    std::fs::write(&data, csv).expect("write data");
+    let config = dir.path().join("config.json");
+    std::fs::write(
+        &config,
+        r#"{"n_ac": 5, "n_c": 5, "nonlinear": ["coulomb"], "kernel": {"family": "identity", "lambda": 1.0}, "gamma": 1e-10}"#,
+    )
+    .expect("write config");
+    let space = dir.path().join("space.toml");
+    std::fs::write(&space, "families = [\"tc\"]\nn_ac = [5]\nn_c = [5]\npoints = 8\nrefine = 0\n").expect("write space");
+    let (m, d, c, s) = (model.display().to_string(), data.display().to_string(), config.display().to_string(), space.display().to_string());
+    let out = dir.path().join("out");
+    let o = out.display().to_string();
+    let ff = dir.path().join("ff.csv").display().to_string();
+    let runs: Vec<Vec<&str>> = vec![
+        vec!["evidence", "--model", &m, "--data", &d, "--config", &c],
+        vec!["learn", "--model", &m, "--data", &d, "--config", &c, "--out", &ff, "--no-plots"],
+        vec!["tune", "--model", &m, "--data", &d, "--space", &s, "--out", &o, "--backend", "cpu", "--quiet", "--no-plots"],
+    ];
+    for args in runs {
+        let r = std::process::Command::new(env!("CARGO_BIN_EXE_kilc-tune")).args(&args).output().expect("spawn kilc-tune");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
+        let lines: Vec<&str> = err.lines().filter(|l| !l.starts_with("warning:")).collect();
+        assert_eq!(lines.len(), 1, "{args:?}: {err}");
+        assert!(lines[0].starts_with("error: ") && lines[0].contains("still.csv") && lines[0].contains("no excitation"), "{args:?}: {err}");
+    }
+    assert!(!out.exists() || std::fs::read_dir(&out).map(|mut d| d.next().is_none()).unwrap_or(true), "tune left output behind");
+    assert!(!dir.path().join("ff.csv").exists(), "learn left output behind");
+}

@@ -91,6 +91,16 @@ fn load_trials(paths: &[PathBuf], cl: &ClosedLoop, cfg: &KilcConfig, config_path
         let sig = TrialSignals { r: trial.r.clone(), y };
         out.push((trial, sig));
     }
+    // No excitation: a constant reference makes every column of Psi a (shifted)
+    // constant or zero, so the evidence has no information to rank configurations by.
+    if out.iter().all(|(t, _)| t.r.iter().all(|&v| v == t.r[0])) {
+        let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+        return Err(crate::KilcError::input(
+            format!("{}: column 'r'", names.join(", ")),
+            "the reference is constant (no excitation): nothing can be learned or tuned from it; record a trial with motion",
+        )
+        .into());
+    }
     Ok(out)
 }
 
