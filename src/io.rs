@@ -77,7 +77,7 @@ impl Drop for OutputSet {
 pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T> {
     toml::from_str(text).map_err(|e| {
         let line = e.span().map_or(1, |s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-        let msg = e.message().replace('\n', " ");
+        let msg = e.message().replace(['\n', '\r'], " ");
         KilcError::input(format!("{origin}:{line}"), msg.trim().to_string())
     })
 }

@@ -342,3 +342,12 @@ fn corpus_replays_without_panic() {
     }
     assert!(failures.is_empty(), "{} of {replayed} corpus input(s) fail:\n{}", failures.len(), failures.join("\n"));
 }
+
+#[test]
+fn huge_obf_function_counts_are_refused_quickly() {
+    let text = r#"{"n_ac": 2, "n_c": 3, "kernel": {"family": "obf", "causal_poles": [[0.5, 0.0]], "anticausal_poles": [], "lambda": 1, "functions_c": 39999999999}, "gamma": 1e-3}"#;
+    let t = std::time::Instant::now();
+    let err = kilc::config::KilcConfig::from_json_str(text, "cfg.json").unwrap_err().to_string();
+    assert!(err.contains("cfg.json") && err.contains("functions_c") && err.contains("limit"), "{err}");
+    assert!(t.elapsed().as_secs_f64() < 1.0, "validation took {:?}", t.elapsed());
+}

@@ -168,5 +168,5 @@ fn one_line(e: &anyhow::Error) -> String {
             s = format!("{s}: {cause}");
         }
     }
-    s.replace('\n', " ")
+    s.replace(['\n', '\r'], " ")
 }

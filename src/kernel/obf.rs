@@ -130,8 +130,14 @@ pub(crate) fn group_poles(field: &str, poles: &[[f64; 2]]) -> Result<Vec<PoleGro
     Ok(groups)
 }
 
+/// Most functions per side (a factor column each); far beyond any useful FIR length.
+pub const MAX_FUNCTIONS: usize = 10_000;
+
 /// Check that `count` functions cycling through `groups` do not split a conjugate pair.
 pub(crate) fn check_count(field: &str, groups: &[PoleGroup], count: usize) -> Result<()> {
+    if count > MAX_FUNCTIONS {
+        return Err(KilcError::input(field, format!("{count} functions exceed the limit of {MAX_FUNCTIONS} per side")));
+    }
     if groups.is_empty() {
         return Ok(());
     }
