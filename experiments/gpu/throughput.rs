@@ -26,6 +26,7 @@ use kilc::evidence::{Prepared, Statistics, TrialSignals};
 use kilc::experiment::Experiment;
 use kilc::kernel::FirLayout;
 use kilc::model::simulate_trial;
+use kilc::report::{fonts_ready, PALETTE, SANS};
 use kilc::rng::Rng;
 use kilc::tune::candidate::{Candidate, Template};
 use kilc::tune::design;
@@ -422,24 +423,10 @@ fn markdown(m: &Machine, args: &Args, points: &[Point], origins: &[(usize, Strin
     s
 }
 
-const SANS: &str = "sans-serif";
-
-static PALETTE: [RGBColor; 8] = [
-    RGBColor(0, 114, 178),
-    RGBColor(213, 94, 0),
-    RGBColor(0, 158, 115),
-    RGBColor(204, 121, 167),
-    RGBColor(86, 180, 233),
-    RGBColor(230, 159, 0),
-    RGBColor(120, 120, 120),
-    RGBColor(240, 228, 66),
-];
-
 fn plot(path: &Path, m: &Machine, args: &Args, points: &[Point]) -> anyhow::Result<()> {
-    plotters::style::register_font(SANS, FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| anyhow::anyhow!("embedded DejaVu font rejected"))?;
-    plotters::style::register_font(SANS, FontStyle::Bold, dejavu::sans::bold())
-        .map_err(|_| anyhow::anyhow!("embedded DejaVu font rejected"))?;
+    if !fonts_ready() {
+        anyhow::bail!("embedded DejaVu font rejected");
+    }
     let (w, h) = (1400u32, 900u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     let measured: Vec<&Point> = points.iter().filter(|p| p.status == "measured" && p.evals_per_s.is_finite()).collect();

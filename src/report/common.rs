@@ -23,10 +23,10 @@ impl<E: std::error::Error> From<E> for DrawError {
 pub(crate) type Drawn = std::result::Result<(), DrawError>;
 
 /// Sans-serif font family name registered with plotters.
-pub(crate) const SANS: &str = "sans-serif";
+pub const SANS: &str = "sans-serif";
 
-/// Register the embedded DejaVu fonts once; `false` if a font was rejected.
-fn fonts_ready() -> bool {
+/// Register the embedded DejaVu fonts (as [`SANS`]) once; `false` if a font was rejected.
+pub fn fonts_ready() -> bool {
     static READY: OnceLock<bool> = OnceLock::new();
     *READY.get_or_init(|| {
         let regs = [
@@ -144,7 +144,7 @@ pub(crate) fn input_error(fig: &str, msg: impl Into<String>) -> KilcError {
 // ------------------------------------------------------------------- styling
 
 /// Distinct line colours (a colour-blind friendly qualitative palette).
-pub(crate) static PALETTE: [RGBColor; 8] = [
+pub static PALETTE: [RGBColor; 8] = [
     RGBColor(0, 114, 178),
     RGBColor(213, 94, 0),
     RGBColor(0, 158, 115),

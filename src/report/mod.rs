@@ -31,6 +31,7 @@ mod ranking;
 mod spectrum;
 mod time;
 
+pub use common::{fonts_ready, PALETTE, SANS};
 pub use convergence::{convergence, convergence_png};
 pub use impulse::{impulse_response, impulse_response_png};
 pub use index::index_md;
