@@ -28,6 +28,8 @@ use std::hash::{Hash, Hasher};
 use std::sync::Mutex;
 use wgpu::util::DeviceExt;
 
+pub mod lifted;
+
 /// WGSL source of the evidence shader (f64; the f32 variant is derived from it).
 pub const EVIDENCE_WGSL: &str = include_str!("../../../shaders/evidence.wgsl");
 
