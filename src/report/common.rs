@@ -275,6 +275,17 @@ pub(crate) fn legend_line(style: ShapeStyle, len: i32) -> impl Fn((i32, i32)) ->
     move |(x, y)| PathElement::new(vec![(x, y), (x + len, y)], style)
 }
 
+/// Draw the series legend in the figures' style (white box, black border) at `pos`.
+pub(crate) fn draw_legend<'a, DB, CT>(c: &mut ChartContext<'a, DB, CT>, fonts: Fonts, pos: SeriesLabelPosition, opacity: f64) -> Drawn
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    CT: plotters::coord::CoordTranslate,
+{
+    c.configure_series_labels().position(pos).background_style(WHITE.mix(opacity)).border_style(BLACK).label_font(fonts.legend()).draw()?;
+    Ok(())
+}
+
 /// A text style of `font` anchored at `pos` (e.g. right-top).
 pub(crate) fn anchored(
     font: (&'static str, f64),

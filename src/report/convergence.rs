@@ -106,12 +106,7 @@ pub fn convergence_png(size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], 
                         + PathElement::new(vec![(20, 0), (24, 0)], style)
                 });
         }
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(fonts.legend())
-            .draw()?;
+        draw_legend(&mut c, fonts, SeriesLabelPosition::UpperRight, 0.85)?;
         Ok(())
     })
 }

@@ -117,12 +117,7 @@ pub fn impulse_response_png(
             Text::new("anti-causal", (-gap - 0.5, ytxt), anchored(fonts.label(), HPos::Right, VPos::Top)),
             Text::new("causal", (gap + 0.5, ytxt), anchored(fonts.label(), HPos::Left, VPos::Top)),
         ])?;
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(fonts.legend())
-            .draw()?;
+        draw_legend(&mut c, fonts, SeriesLabelPosition::LowerRight, 0.85)?;
 
         if let Some(side) = side {
             // a small table: name left-aligned, mean and std right-aligned columns

@@ -220,12 +220,7 @@ pub fn evidence_landscape_png(size: (u32, u32), l: &Landscape) -> Result<Vec<u8>
                 .label("refined optimum")
                 .legend(move |(x, y)| Cross::new((x + 8, y), s, RED.stroke_width(3)));
         }
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font(fonts.legend())
-            .draw()?;
+        draw_legend(&mut c, fonts, SeriesLabelPosition::UpperRight, 0.9)?;
 
         // colour bar: axis u = -log10(1 + delta) (0, the best, on top),
         // ticks labelled in value - max at 0, -1, -3, -10, ...

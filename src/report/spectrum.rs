@@ -229,12 +229,7 @@ pub fn spectra_png(size: (u32, u32), ts: f64, signals: &[(String, Vec<f64>)]) ->
                 .label(name.as_str())
                 .legend(legend_line(style, fonts.px(24.0) as i32));
         }
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(fonts.legend())
-            .draw()?;
+        draw_legend(&mut c, fonts, SeriesLabelPosition::UpperRight, 0.85)?;
         Ok(())
     })
 }

@@ -92,12 +92,7 @@ pub fn time_domain_png(size: (u32, u32), t: &[f64], reference: &[f64], series: &
                 .label(s.name.as_str())
                 .legend(legend_line(style, fonts.px(24.0) as i32));
         }
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(fonts.legend())
-            .draw()?;
+        draw_legend(&mut c, fonts, SeriesLabelPosition::UpperRight, 0.85)?;
 
         // feedforward panel
         let (lo, hi) = min_max(series.iter().flat_map(|s| s.feedforward.iter())).unwrap_or((-1.0, 1.0));
@@ -121,12 +116,7 @@ pub fn time_domain_png(size: (u32, u32), t: &[f64], reference: &[f64], series: &
                 .label(s.name.as_str())
                 .legend(legend_line(style, fonts.px(24.0) as i32));
         }
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(fonts.legend())
-            .draw()?;
+        draw_legend(&mut c, fonts, SeriesLabelPosition::UpperRight, 0.85)?;
         Ok(())
     })
 }
@@ -204,12 +194,7 @@ pub fn prediction_check_png(
         c.draw_series(LineSeries::new(t.iter().copied().zip(pred.iter().copied()), pstyle))?
             .label("predicted next-trial error")
             .legend(legend_line(pstyle, fonts.px(24.0) as i32));
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(fonts.legend())
-            .draw()?;
+        draw_legend(&mut c, fonts, SeriesLabelPosition::UpperRight, 0.85)?;
         Ok(())
     })
 }
