@@ -7,7 +7,7 @@
 //! one buffer, one dispatch filters them all, and the outputs come back in
 //! one read-back. Needs an adapter with `SHADER_F64`.
 
-use super::{device_error, GpuBackend, Precision};
+use super::{GpuBackend, Precision};
 use crate::error::{KilcError, Result};
 use crate::model::StateSpace;
 use wgpu::util::DeviceExt;
@@ -151,26 +151,7 @@ pub fn filter_columns(gpu: &GpuBackend, ss: &StateSpace, columns: &[Vec<f64>]) -
         pass.dispatch_workgroups(groups as u32, 1, 1);
     }
     enc.copy_buffer_to_buffer(&out, 0, &staging, 0, bytes);
-    let index = gpu.queue.submit([enc.finish()]);
-    let (tx, rx) = std::sync::mpsc::channel();
-    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-        let _ = tx.send(r);
-    });
-    let oom = pollster::block_on(scope_m.pop());
-    let invalid = pollster::block_on(scope_v.pop());
-    if let Some(e) = invalid.or(oom) {
-        return Err(lifted_error(format!("{}: {e}", gpu.info.name)));
-    }
-    device
-        .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: None })
-        .map_err(|e| device_error(format!("waiting for {}: {e}", gpu.info.name)))?;
-    rx.recv()
-        .map_err(|_| device_error("read-back callback dropped"))?
-        .map_err(|e| device_error(format!("read-back from {} failed: {e}", gpu.info.name)))?;
-    let values: Vec<f64> = {
-        let view = staging.get_mapped_range(..).map_err(|e| device_error(format!("read-back mapping: {e}")))?;
-        bytemuck::pod_collect_to_vec::<u8, f64>(&view)
-    };
-    staging.unmap();
+    let values: Vec<f64> =
+        gpu.submit_and_read(enc, &staging, scope_v, scope_m, "gpu lifted products", bytemuck::pod_collect_to_vec::<u8, f64>)?;
     Ok(values.chunks_exact(len).map(<[f64]>::to_vec).collect())
 }

@@ -226,6 +226,44 @@ impl std::fmt::Debug for GpuBackend {
     }
 }
 
+impl GpuBackend {
+    /// Submit `enc`, check the validation and out-of-memory scopes pushed before it
+    /// was recorded (errors name `what`), wait for the queue, and decode the mapped
+    /// bytes of `staging` with `decode`.
+    pub(crate) fn submit_and_read<T>(
+        &self,
+        enc: wgpu::CommandEncoder,
+        staging: &wgpu::Buffer,
+        scope_v: wgpu::ErrorScopeGuard,
+        scope_m: wgpu::ErrorScopeGuard,
+        what: &str,
+        decode: impl FnOnce(&[u8]) -> T,
+    ) -> Result<T> {
+        let index = self.queue.submit([enc.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        let oom = pollster::block_on(scope_m.pop());
+        let invalid = pollster::block_on(scope_v.pop());
+        if let Some(e) = invalid.or(oom) {
+            return Err(KilcError::numerical(what, format!("{}: {e}", self.info.name)));
+        }
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: None })
+            .map_err(|e| device_error(format!("waiting for {}: {e}", self.info.name)))?;
+        rx.recv()
+            .map_err(|_| device_error("read-back callback dropped"))?
+            .map_err(|e| device_error(format!("read-back from {} failed: {e}", self.info.name)))?;
+        let value = {
+            let view = staging.get_mapped_range(..).map_err(|e| device_error(format!("read-back mapping: {e}")))?;
+            decode(&view)
+        };
+        staging.unmap();
+        Ok(value)
+    }
+}
+
 fn device_error(reason: impl Into<String>) -> KilcError {
     KilcError::numerical("gpu backend", reason)
 }
@@ -626,27 +664,7 @@ impl GpuBackend {
             enc.copy_buffer_to_buffer(&c.out, 0, &staging, offset, c.out_bytes);
             offset += c.out_bytes;
         }
-        let index = self.queue.submit([enc.finish()]);
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        let oom = pollster::block_on(scope_m.pop());
-        let invalid = pollster::block_on(scope_v.pop());
-        if let Some(e) = invalid.or(oom) {
-            return Err(device_error(format!("{}: {e}", self.info.name)));
-        }
-        self.device
-            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: None })
-            .map_err(|e| device_error(format!("waiting for {}: {e}", self.info.name)))?;
-        rx.recv()
-            .map_err(|_| device_error("read-back callback dropped"))?
-            .map_err(|e| device_error(format!("read-back from {} failed: {e}", self.info.name)))?;
-        let values = {
-            let view = staging.get_mapped_range(..).map_err(|e| device_error(format!("read-back mapping: {e}")))?;
-            self.precision.decode(&view)
-        };
-        staging.unmap();
+        let values = self.submit_and_read(enc, &staging, scope_v, scope_m, "gpu backend", |bytes| self.precision.decode(bytes))?;
         let mut outs: Vec<Vec<f64>> = vec![Vec::new(); groups.len()];
         let mut at = 0usize;
         for c in &chunks {
