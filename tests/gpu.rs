@@ -14,18 +14,9 @@ use kilc::tune::candidate::{Candidate, Template};
 use kilc::tune::space::SearchSpace;
 use std::collections::HashMap;
 
-fn backend(opts: GpuOptions) -> Option<GpuBackend> {
-    let required = std::env::var("KILC_REQUIRE_GPU").map(|v| v == "1").unwrap_or(false);
-    if list_adapters().is_empty() {
-        assert!(!required, "KILC_REQUIRE_GPU=1 but no GPU adapter was found");
-        eprintln!("SKIPPED: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
-        return None;
-    }
-    match GpuBackend::with_options(&opts) {
-        Ok(b) => Some(b),
-        Err(e) => panic!("an adapter exists but the GPU backend failed: {e}"),
-    }
-}
+#[path = "common/gpu.rs"]
+mod gpu_common;
+use gpu_common::backend;
 
 fn f64_backend() -> Option<GpuBackend> {
     backend(GpuOptions { adapter: std::env::var("KILC_ADAPTER").ok(), ..Default::default() })

@@ -5,25 +5,16 @@
 //! pass, unless `KILC_REQUIRE_GPU=1`.
 
 use kilc::backend::gpu::lifted::{filter_columns, MAX_STATE};
-use kilc::backend::gpu::{list_adapters, GpuBackend, GpuOptions};
+use kilc::backend::gpu::{GpuBackend, GpuOptions};
 use kilc::basis::{Basis, Nonlinear};
 use kilc::error::Result;
 use kilc::experiment::{Experiment, PRINTER_MODEL};
 use kilc::kernel::FirLayout;
 use kilc::model::{Model, StateSpace};
 
-fn backend(opts: GpuOptions) -> Option<GpuBackend> {
-    let required = std::env::var("KILC_REQUIRE_GPU").map(|v| v == "1").unwrap_or(false);
-    if list_adapters().is_empty() {
-        assert!(!required, "KILC_REQUIRE_GPU=1 but no GPU adapter was found");
-        eprintln!("SKIPPED: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
-        return None;
-    }
-    match GpuBackend::with_options(&opts) {
-        Ok(b) => Some(b),
-        Err(e) => panic!("an adapter exists but the GPU backend failed: {e}"),
-    }
-}
+#[path = "common/gpu.rs"]
+mod gpu_common;
+use gpu_common::backend;
 
 fn f64_backend() -> Option<GpuBackend> {
     let gpu = backend(GpuOptions { adapter: std::env::var("KILC_ADAPTER").ok(), ..Default::default() })?;
