@@ -227,7 +227,7 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
     }
     if plots {
         let mut index = figures::Index::default();
-        let floor = (exp.settings.quantisation.map_or(0.0, |q| q * q / 12.0) + exp.settings.noise_std.powi(2)).sqrt();
+        let floor = exp.measurement_floor();
         figures::experiment(&mut index, &mut outputs, out, exp.model.sample_time, &exp.reference, &nominal, floor)?;
         if let Some(run) = nominal.iter().rev().find(|r| r.theta.len() > 1) {
             if let Some(m) = exp.methods.iter().find(|m| m.name == run.name) {

@@ -56,7 +56,7 @@ pub fn results_page(exp: &Experiment, nominal: &[MethodRun], mismatch: &[(Mismat
     );
     let _ =
         writeln!(s, "* {} trials per method from theta_0 = 0; each method sees the same noise sequence (seed {}).", exp.trials, exp.seed);
-    let floor = (exp.settings.quantisation.map_or(0.0, |q| q * q / 12.0) + exp.settings.noise_std.powi(2)).sqrt();
+    let floor = exp.measurement_floor();
     let _ = writeln!(s, "* Measurement floor (quantisation and noise): about {:.4} mm RMSE.\n", floor * 1e3);
     s.push_str("## Methods\n\n");
     for m in &exp.methods {
