@@ -5,7 +5,7 @@
 //! Run with `cargo bench --bench evidence`; the README's table comes from it.
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use kilc::backend::cpu::CpuBackend;
-use kilc::backend::{EvidenceBackend, StatsBank};
+use kilc::backend::StatsBank;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::evidence::{nspace, Prepared, PriorFactor, Statistics, TrialSignals};
 use kilc::experiment::Experiment;
@@ -15,6 +15,7 @@ use kilc::model::simulate_trial;
 use kilc::rng::Rng;
 use kilc::tune::candidate::{Candidate, Template};
 use kilc::tune::design;
+use kilc::tune::CandidateEvaluation;
 use kilc::tune::space::SearchSpace;
 use std::collections::HashMap;
 use std::hint::black_box;

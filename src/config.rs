@@ -4,7 +4,7 @@
 //! "alpha": 1.0, "gamma": 1e-10}`; no `n_ac`/`n_c` means no FIR columns.
 use crate::basis::{Basis, Nonlinear};
 use crate::error::{KilcError, Result};
-use crate::kernel::{FirLayout, KernelSpec};
+use crate::kernel::{FirLayout, Hyper, KernelSpec, Transform};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -130,6 +130,39 @@ impl KilcConfig {
             crate::kernel::build(&self.kernel, FirLayout { n_ac: 0, n_c: 0 })?;
         }
         Ok(())
+    }
+
+    /// The continuous hyperparameters: the kernel's (in its coordinate order),
+    /// then `alpha` when there are nonlinear columns.
+    pub fn hyperparameters(&self) -> Vec<Hyper> {
+        let mut h = self.kernel.family_impl().hyperparameters(&self.kernel);
+        if !self.nonlinear.is_empty() {
+            h.push(Hyper::standard("alpha", Transform::Log, self.alpha));
+        }
+        h
+    }
+
+    /// This configuration with its hyperparameters set to natural `values`
+    /// (order of [`Self::hyperparameters`]); structure and `gamma` kept. Not validated.
+    pub fn with_values(&self, values: &[f64]) -> KilcConfig {
+        let n_kernel = self.kernel.family_impl().hyperparameters(&self.kernel).len();
+        let mut c = self.clone();
+        c.kernel = self.kernel.family_impl().with_values(&self.kernel, &values[..n_kernel.min(values.len())]);
+        if !self.nonlinear.is_empty() {
+            c.alpha = values.get(n_kernel).copied().unwrap_or(f64::NAN);
+        }
+        c
+    }
+
+    /// A ratio-form configuration (`gamma = 1`) in the user's units at noise
+    /// variance `gamma`: every prior scale (and `alpha`) times `gamma`.
+    pub fn scaled(&self, gamma: f64) -> KilcConfig {
+        let values: Vec<f64> =
+            self.hyperparameters().iter().map(|h| if h.transform.is_scale() { h.value * gamma } else { h.value }).collect();
+        let mut c = self.with_values(&values);
+        c.alpha = self.alpha * gamma;
+        c.gamma = gamma;
+        c
     }
 
     /// Pretty JSON text.

@@ -25,7 +25,6 @@ pub mod experiment;
 pub mod io;
 pub mod kernel;
 pub mod learning;
-pub mod linalg;
 pub mod model;
 pub mod reference;
 pub mod report;

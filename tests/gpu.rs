@@ -12,6 +12,7 @@ use kilc::evidence::{Prepared, Statistics, TrialSignals};
 use kilc::kernel::FirLayout;
 use kilc::tune::candidate::{Candidate, Template};
 use kilc::tune::space::SearchSpace;
+use kilc::tune::CandidateEvaluation;
 use std::collections::HashMap;
 
 #[path = "common/gpu.rs"]

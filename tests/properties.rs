@@ -122,6 +122,7 @@ fn scaled_kernel(spec: &KernelSpec, f: f64) -> KernelSpec {
             *lambda_ac *= f;
         }
         KernelSpec::Obf { lambda, .. } | KernelSpec::Identity { lambda } => *lambda *= f,
+        KernelSpec::Sum { terms } => terms.iter_mut().for_each(|t| *t = scaled_kernel(t, f)),
     }
     s
 }

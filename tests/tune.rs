@@ -1,14 +1,14 @@
 //! The tuner: analytic gradients against finite differences, profiling against
 //! the explicit evidence, search-space validation, and recovery of known priors.
 use faer::c64;
-use kilc::backend::cpu::{evaluate_one, CpuBackend};
+use kilc::backend::cpu::CpuBackend;
 use kilc::backend::StatsBank;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::evidence::{log_evidence, Prepared, PriorFactor, Statistics};
 use kilc::kernel::{FirLayout, KernelSpec};
 use kilc::tune::candidate::{scaled_config, Candidate};
 use kilc::tune::space::SearchSpace;
-use kilc::tune::{design, gradient, templates, tune};
+use kilc::tune::{design, evaluate_one, gradient, templates, tune};
 use std::collections::HashMap;
 
 struct Lcg(u64);

@@ -22,6 +22,7 @@ use kilc::backend::cpu::{self, CpuBackend};
 use kilc::backend::gpu::{list_adapters, AdapterInfo, GpuBackend, GpuOptions};
 use kilc::backend::{EvidenceBackend, StatsBank};
 use kilc::basis::{Basis, Nonlinear};
+use kilc::config::KilcConfig;
 use kilc::evidence::{Prepared, Statistics, TrialSignals};
 use kilc::experiment::Experiment;
 use kilc::kernel::FirLayout;
@@ -84,8 +85,8 @@ struct Workload {
     family: String,
     origin: String,
     bank: StatsBank,
-    templates: Vec<Template>,
-    candidates: Vec<Candidate>,
+    /// The batch as ratio-form configurations (what a backend scores).
+    candidates: Vec<KilcConfig>,
     /// CPU reference of the first candidates: (log evidence, gamma).
     reference: Vec<Option<(f64, f64)>>,
 }
@@ -151,13 +152,14 @@ fn workloads(args: &Args) -> anyhow::Result<Vec<Workload>> {
                 .into_iter()
                 .map(|x| Candidate { template: 0, x, stage: "grid" })
                 .collect();
+            let candidates: Vec<KilcConfig> = candidates.iter().map(|c| templates[0].ratio_config(&c.x)).collect();
             let reference = candidates
                 .iter()
                 .take(args.check)
-                .map(|c| cpu::evaluate_one(&bank, &templates, c).ok().map(|e| (e.log_evidence, e.gamma)))
+                .map(|c| cpu::evaluate_one(&bank, c, false).ok().map(|e| (e.log_evidence, e.gamma)))
                 .collect();
             let origin = templates[0].origin.clone();
-            out.push(Workload { n_theta, family: fam.clone(), origin, bank: bank.clone(), templates, candidates, reference });
+            out.push(Workload { n_theta, family: fam.clone(), origin, bank: bank.clone(), candidates, reference });
         }
     }
     Ok(out)
@@ -189,7 +191,7 @@ fn series(backend: &dyn EvidenceBackend, label: &str, is_cpu: bool, w: &Workload
         parity: String::new(),
     };
     // Warm-up: uploads the statistics to the device (and warms caches on the CPU).
-    let _ = backend.evaluate(&w.bank, &w.templates, &w.candidates[..1]);
+    let _ = backend.evaluate_configs(&w.bank, &w.candidates[..1], false);
     let mut stop: Option<String> = None;
     let mut last_rate: Option<f64> = None;
     for &batch in &args.batches {
@@ -212,7 +214,7 @@ fn series(backend: &dyn EvidenceBackend, label: &str, is_cpu: bool, w: &Workload
         let mut calls = 0;
         let mut results;
         loop {
-            results = backend.evaluate(&w.bank, &w.templates, cands);
+            results = backend.evaluate_configs(&w.bank, cands, false);
             calls += 1;
             let el = t0.elapsed().as_secs_f64();
             if el >= args.min_time_s || el > args.budget_s {

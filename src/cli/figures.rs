@@ -73,8 +73,7 @@ pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &Tune
         let opt = (natural(t, &best.candidate.x, ix, gamma), natural(t, &best.candidate.x, iy, gamma));
         let xl = format!("{}{}", sl.x_name, if sl.log_x { " (user units)" } else { "" });
         let yl = format!("{}{}", sl.y_name, if sl.log_y { " (user units)" } else { "" });
-        let paper =
-            (t.family == "obf" && sl.x_name == "lambda" && sl.y_name == "decay").then_some((1.0, 0.999, "paper (lambda 1, decay 1)"));
+        let paper = t.kernel.family_impl().reference_point(&sl.x_name, &sl.y_name);
         let l = Landscape {
             x_name: &xl,
             y_name: &yl,

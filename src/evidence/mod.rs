@@ -5,11 +5,13 @@
 //! `B = R_Phi D W / s`, then the stacked `[[B, r_y], [sqrt(gamma_s) I, 0]]` is
 //! triangularised ([`sqrt`]). DESIGN.md section 1 gives the formulas.
 
+pub mod bank;
 pub mod nspace;
 pub mod posterior;
 pub mod sqrt;
 pub mod stats;
 
+pub use bank::{Evaluation, StatsBank};
 pub use posterior::{posterior, Posterior};
 pub use stats::{Statistics, TrialSignals};
 
@@ -174,11 +176,9 @@ impl Prepared {
     /// `gamma` in closed form: `gamma* = Y^T Sigma_1^-1 Y / N`.
     pub fn profiled(&self, w: &Mat<f64>, upper: bool) -> Result<Profiled> {
         let m = w.ncols();
-        if m >= self.k {
-            return Err(KilcError::numerical("evidence", format!("{m} factor columns need more than {} rows of statistics", self.k)));
-        }
         let b = self.form_b_scaled(w, upper, self.y_scale);
-        let sf = sqrt::triangularise(&b, self.k, m, upper, 1.0);
+        // A wide factor (a kernel sum with a full-rank term) takes the dense QR.
+        let sf = if m < self.k { sqrt::triangularise(&b, self.k, m, upper, 1.0) } else { dense_factor(&b, self.k, m, 1.0) };
         let n = self.n_samples as f64;
         let gamma_s = sf.residual() / n;
         if !(gamma_s > 0.0 && gamma_s.is_finite()) {

@@ -7,8 +7,12 @@
 //! give an exact triangular factor that is upper triangular in the global tap
 //! order: `W[i, j] = sqrt(lambda) beta^(i/2) rho^|i-j| s_j`, with
 //! `s_j = sqrt(1 - rho^2)` except `s_j = 1` at the end of the recursion.
+//! Coordinates: `log_lambda_c`, `logit_beta_c`, `atanh_rho_c`, then the same
+//! for the anti-causal side.
+use super::coords::{Hyper, Transform};
+use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate};
 use super::{check_correlation, check_open_unit, check_scale, per_side_matrix};
-use super::{FirKernel, FirLayout, KernelFactor};
+use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
 use faer::Mat;
 
@@ -95,5 +99,85 @@ impl FirKernel for DcKernel {
         write_dc_side(&mut w, self.layout, true, self.lambda_c, self.beta_c, self.rho_c);
         write_dc_side(&mut w, self.layout, false, self.lambda_ac, self.beta_ac, self.rho_ac);
         Ok(KernelFactor { w, upper_triangular: true })
+    }
+}
+
+/// `dW / d(log lambda, logit beta, atanh rho)` of one side:
+/// `W = sqrt(lambda) beta^(i/2) rho^d s`, `s = sqrt(1 - rho^2)` (1 at the end).
+fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho: f64) -> [Mat<f64>; 3] {
+    let n = layout.n_taps();
+    let (mut dl, mut db, mut dr) = (Mat::zeros(n, n), Mat::zeros(n, n), Mat::zeros(n, n));
+    let sl = lambda.sqrt();
+    let s = (1.0 - rho * rho).sqrt();
+    for_each_side_entry(layout, causal, |r, c, i, d, end| {
+        let p = sl * beta.powf(i as f64 / 2.0);
+        let sj = if end { 1.0 } else { s };
+        let w = p * ipow(rho, d) * sj;
+        dl[(r, c)] = w / 2.0;
+        db[(r, c)] = w * (i as f64 / 2.0) * (1.0 - beta);
+        // rho' = 1 - rho^2 in atanh coordinates; d s / datanh rho = -rho s.
+        let from_power = if d > 0 { d as f64 * ipow(rho, d - 1) * (1.0 - rho * rho) * sj } else { 0.0 };
+        let from_s = if end { 0.0 } else { ipow(rho, d + 1) * s };
+        dr[(r, c)] = p * (from_power - from_s);
+    });
+    [dl, db, dr]
+}
+
+/// The family `dc`.
+#[derive(Debug, Clone, Copy)]
+pub struct Dc;
+
+impl KernelFamily for Dc {
+    fn name(&self) -> &'static str {
+        "dc"
+    }
+    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else {
+            return Err(wrong_family(self.name(), spec));
+        };
+        Ok(Box::new(DcKernel::new(layout, lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)?))
+    }
+    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
+        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else { return vec![] };
+        vec![
+            Hyper::standard("lambda_c", Transform::Log, lambda_c),
+            Hyper::standard("beta_c", Transform::Logit, beta_c),
+            Hyper::standard("rho_c", Transform::Atanh, rho_c),
+            Hyper::standard("lambda_ac", Transform::Log, lambda_ac),
+            Hyper::standard("beta_ac", Transform::Logit, beta_ac),
+            Hyper::standard("rho_ac", Transform::Atanh, rho_ac),
+        ]
+    }
+    fn with_values(&self, _template: &KernelSpec, v: &[f64]) -> KernelSpec {
+        KernelSpec::Dc { lambda_c: v[0], beta_c: v[1], rho_c: v[2], lambda_ac: v[3], beta_ac: v[4], rho_ac: v[5] }
+    }
+    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        let factor = self.kernel(spec, layout)?.factor()?;
+        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else {
+            return Err(wrong_family(self.name(), spec));
+        };
+        let mut out = Vec::with_capacity(6);
+        for (causal, l, b, r) in [(true, lambda_c, beta_c, rho_c), (false, lambda_ac, beta_ac, rho_ac)] {
+            out.extend(side_derivatives(layout, causal, l, b, r));
+        }
+        Ok((factor, out))
+    }
+    fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
+        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else { return None };
+        let side = |l: f64, b: f64, r: f64| [l.sqrt(), b.sqrt(), r, (1.0 - r * r).sqrt()];
+        Some(ClosedForm { causal: side(lambda_c, beta_c, rho_c), anticausal: side(lambda_ac, beta_ac, rho_ac) })
+    }
+    fn columns(&self) -> &'static [&'static str] {
+        &["lambda_c", "beta_c", "rho_c", "lambda_ac", "beta_ac", "rho_ac"]
+    }
+    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
+        value_cells(&self.hyperparameters(spec))
+    }
+    fn landscape_axes(&self, _spec: &KernelSpec) -> (String, String) {
+        ("beta_c".into(), "beta_ac".into())
+    }
+    fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
+        let start = KernelSpec::Dc { lambda_c: 1.0, beta_c: 0.9, rho_c: 0.0, lambda_ac: 1.0, beta_ac: 0.9, rho_ac: 0.0 };
+        grid_template(self, start, ctx)
     }
 }

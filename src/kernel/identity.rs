@@ -1,5 +1,8 @@
 //! Kernel family `identity`: the ridge prior `lambda * I`.
-use super::{check_scale, FirKernel, FirLayout, KernelFactor};
+//! Coordinate: `log_lambda`.
+use super::coords::{Hyper, Transform};
+use super::family::{grid_template, value_cells, wrong_family, KernelFamily, SearchContext, SearchTemplate};
+use super::{check_scale, FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
 use faer::Mat;
 
@@ -30,5 +33,45 @@ impl FirKernel for IdentityKernel {
         let n = self.layout.n_taps();
         let s = self.lambda.sqrt();
         Ok(KernelFactor { w: Mat::from_fn(n, n, |r, c| if r == c { s } else { 0.0 }), upper_triangular: true })
+    }
+}
+
+/// The family `identity`.
+#[derive(Debug, Clone, Copy)]
+pub struct Identity;
+
+impl KernelFamily for Identity {
+    fn name(&self) -> &'static str {
+        "identity"
+    }
+    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        let KernelSpec::Identity { lambda } = *spec else { return Err(wrong_family(self.name(), spec)) };
+        Ok(Box::new(IdentityKernel::new(layout, lambda)?))
+    }
+    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
+        let KernelSpec::Identity { lambda } = *spec else { return vec![] };
+        vec![Hyper::standard("lambda", Transform::Log, lambda)]
+    }
+    fn with_values(&self, _template: &KernelSpec, v: &[f64]) -> KernelSpec {
+        KernelSpec::Identity { lambda: v[0] }
+    }
+    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        let factor = self.kernel(spec, layout)?.factor()?;
+        let n = layout.n_taps();
+        // W = sqrt(lambda) I: dW / dlog lambda = W / 2.
+        let d = Mat::from_fn(n, n, |r, c| factor.w[(r, c)] / 2.0);
+        Ok((factor, vec![d]))
+    }
+    fn columns(&self) -> &'static [&'static str] {
+        &["lambda"]
+    }
+    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
+        value_cells(&self.hyperparameters(spec))
+    }
+    fn landscape_axes(&self, _spec: &KernelSpec) -> (String, String) {
+        ("lambda".into(), "alpha".into())
+    }
+    fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
+        grid_template(self, KernelSpec::Identity { lambda: 1.0 }, ctx)
     }
 }

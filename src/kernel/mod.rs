@@ -1,18 +1,28 @@
 //! Prior covariances of the FIR taps `tau = -n_ac..=n_c` (DESIGN.md section 2).
 //!
-//! Each family implements [`FirKernel`]: the kernel matrix, and a factor
+//! Each family lives in one file and implements [`KernelFamily`]
+//! ([`family`]): its fields, hyperparameters in the one unconstrained
+//! parametrisation ([`coords`]), factor and exact factor derivatives, GPU
+//! closed form, table cells and search templates. The registry ([`spec`])
+//! generates the configuration enum [`KernelSpec`] and lists the families.
+//! Each built kernel implements [`FirKernel`]: the kernel matrix, and a factor
 //! `K = W W^T` that is exact (closed form) where one exists. Taps are indexed
 //! `tau + n_ac`, i.e. from `tau = -n_ac` up to `tau = n_c`.
 
+pub mod coords;
 pub mod dc;
+pub mod family;
 pub mod grad;
 pub mod identity;
 pub mod obf;
 pub mod spec;
 pub mod ss;
+pub mod sum;
 pub mod tc;
 
-pub use spec::KernelSpec;
+pub use coords::{Hyper, Transform};
+pub use family::{ClosedForm, KernelFamily, SearchContext, SearchTemplate};
+pub use spec::{family_by_name, family_names, KernelSpec, FAMILIES};
 
 use crate::error::{KilcError, Result};
 use faer::Mat;
@@ -60,21 +70,7 @@ pub trait FirKernel: Send + Sync {
 ///
 /// Errors name the offending field (e.g. `kernel.beta_c`).
 pub fn build(spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
-    Ok(match *spec {
-        KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } => {
-            Box::new(tc::TcKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?)
-        }
-        KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } => {
-            Box::new(dc::DcKernel::new(layout, lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)?)
-        }
-        KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } => {
-            Box::new(ss::SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?)
-        }
-        KernelSpec::Obf { ref causal_poles, ref anticausal_poles, lambda, functions_c, functions_ac, decay } => {
-            Box::new(obf::ObfKernel::new(layout, causal_poles, anticausal_poles, lambda, functions_c, functions_ac, decay)?)
-        }
-        KernelSpec::Identity { lambda } => Box::new(identity::IdentityKernel::new(layout, lambda)?),
-    })
+    spec.family_impl().kernel(spec, layout)
 }
 
 /// Check a scale (`lambda`): positive and finite.

@@ -1,18 +1,46 @@
-//! The kernel part of the configuration JSON, as the user writes it.
+//! The registry of kernel families and the kernel part of the configuration JSON.
+//!
+//! One entry per family: the JSON variant with its fields, and the unit struct
+//! that implements [`KernelFamily`] for it. The macro generates the
+//! [`KernelSpec`] enum (tagged by `"family"`), the dispatch
+//! [`KernelSpec::family_impl`] and the list [`FAMILIES`]. Adding a family is a
+//! new file in `src/kernel/` and one entry here.
+use super::family::KernelFamily;
+use super::{dc, identity, obf, ss, sum, tc};
 use serde::{Deserialize, Serialize};
 
-/// Kernel family and hyperparameters, tagged by `"family"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "family", rename_all = "lowercase", deny_unknown_fields)]
-pub enum KernelSpec {
+macro_rules! registry {
+    ($( $(#[$vmeta:meta])* $variant:ident => $family:path { $( $(#[$fmeta:meta])* $field:ident : $ty:ty ),* $(,)? } ),* $(,)?) => {
+        /// Kernel family and hyperparameters, tagged by `"family"`.
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(tag = "family", rename_all = "lowercase", deny_unknown_fields)]
+        pub enum KernelSpec {
+            $( $(#[$vmeta])* $variant { $( $(#[$fmeta])* $field: $ty ),* } ),*
+        }
+
+        impl KernelSpec {
+            /// The family that implements this specification.
+            pub fn family_impl(&self) -> &'static dyn KernelFamily {
+                match self {
+                    $( KernelSpec::$variant { .. } => &$family ),*
+                }
+            }
+        }
+
+        /// Every registered family, in registry order.
+        pub static FAMILIES: &[&dyn KernelFamily] = &[ $( &$family ),* ];
+    };
+}
+
+registry! {
     /// First-order stable spline (tuned/correlated), per side.
-    Tc { lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64 },
+    Tc => tc::Tc { lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64 },
     /// Diagonal/correlated kernel, per side.
-    Dc { lambda_c: f64, beta_c: f64, rho_c: f64, lambda_ac: f64, beta_ac: f64, rho_ac: f64 },
+    Dc => dc::Dc { lambda_c: f64, beta_c: f64, rho_c: f64, lambda_ac: f64, beta_ac: f64, rho_ac: f64 },
     /// Second-order stable spline, per side.
-    Ss { lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64 },
+    Ss => ss::Ss { lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64 },
     /// Non-causal orthonormal basis functions (Takenaka-Malmquist).
-    Obf {
+    Obf => obf::Obf {
         /// Causal poles `[re, im]` inside the unit disk; complex ones with both conjugates.
         causal_poles: Vec<[f64; 2]>,
         /// Anti-causal poles `[re, im]` inside the unit disk (the inverse system's poles are `1/xi`).
@@ -30,18 +58,32 @@ pub enum KernelSpec {
         decay: Option<f64>,
     },
     /// Ridge `lambda * I`.
-    Identity { lambda: f64 },
+    Identity => identity::Identity { lambda: f64 },
+    /// A sum of kernels, `K = sum_i K_i`: the factors side by side, `W = [W_1 W_2 ...]`.
+    Sum => sum::Sum {
+        /// The terms, each a non-sum family with its own scale.
+        terms: Vec<KernelSpec>,
+    },
 }
 
 impl KernelSpec {
     /// The family name as written in JSON.
     pub fn family(&self) -> &'static str {
-        match self {
-            KernelSpec::Tc { .. } => "tc",
-            KernelSpec::Dc { .. } => "dc",
-            KernelSpec::Ss { .. } => "ss",
-            KernelSpec::Obf { .. } => "obf",
-            KernelSpec::Identity { .. } => "identity",
-        }
+        self.family_impl().name()
     }
+
+    /// A short label for tables (`tc`, or `obf+tc` for a sum).
+    pub fn label(&self) -> String {
+        self.family_impl().label(self)
+    }
+}
+
+/// The registered family called `name`.
+pub fn family_by_name(name: &str) -> Option<&'static dyn KernelFamily> {
+    FAMILIES.iter().copied().find(|f| f.name() == name)
+}
+
+/// Names of all registered families, in registry order.
+pub fn family_names() -> Vec<&'static str> {
+    FAMILIES.iter().map(|f| f.name()).collect()
 }

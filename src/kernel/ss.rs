@@ -5,10 +5,19 @@
 //! No closed-form factor: [`FirKernel::factor`] runs a reverse-order Cholesky
 //! (from the last tap backwards), giving an upper-triangular `W` with
 //! `W W^T = K`, block-diagonal over the two sides.
+//!
+//! Coordinates as `tc`; the factor derivative is that of the reverse-order
+//! Cholesky factor, `dU = U Phi(U^-1 dK U^-T)` with `Phi` taking the upper
+//! triangle and half the diagonal (exact, but as ill-conditioned as the SS
+//! matrix itself on long windows).
+use super::coords::Hyper;
+use super::family::{grid_template, value_cells, wrong_family, KernelFamily, SearchContext, SearchTemplate};
+use super::tc::per_side_hypers;
 use super::{check_open_unit, check_scale, per_side_matrix};
-use super::{FirKernel, FirLayout, KernelFactor};
+use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::{KilcError, Result};
-use faer::Mat;
+use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
+use faer::{Mat, Par};
 
 /// The SS kernel with independent causal and anti-causal blocks.
 #[derive(Debug, Clone)]
@@ -110,5 +119,70 @@ impl FirKernel for SsKernel {
     fn factor(&self) -> Result<KernelFactor> {
         let w = reverse_cholesky(&self.matrix(), self.layout.n_ac, "ss kernel factor")?;
         Ok(KernelFactor { w, upper_triangular: true })
+    }
+}
+
+/// Derivative of the upper factor `U` (`U U^T = K`) along `dK`.
+fn cholesky_derivative(u: &Mat<f64>, dk: &Mat<f64>) -> Mat<f64> {
+    let n = u.nrows();
+    let mut y = dk.clone();
+    solve_upper_triangular_in_place(u.as_ref(), y.as_mut(), Par::Seq); // U^-1 dK
+    let mut z = y.transpose().to_owned();
+    solve_upper_triangular_in_place(u.as_ref(), z.as_mut(), Par::Seq); // U^-1 dK U^-T
+    let phi = Mat::from_fn(n, n, |r, c| {
+        let m = (z[(r, c)] + z[(c, r)]) / 2.0;
+        match r.cmp(&c) {
+            std::cmp::Ordering::Less => m,
+            std::cmp::Ordering::Equal => m / 2.0,
+            std::cmp::Ordering::Greater => 0.0,
+        }
+    });
+    u * phi
+}
+
+/// The family `ss`.
+#[derive(Debug, Clone, Copy)]
+pub struct Ss;
+
+impl KernelFamily for Ss {
+    fn name(&self) -> &'static str {
+        "ss"
+    }
+    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        let KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
+        Ok(Box::new(SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?))
+    }
+    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
+        match *spec {
+            KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } => per_side_hypers(lambda_c, beta_c, lambda_ac, beta_ac),
+            _ => vec![],
+        }
+    }
+    fn with_values(&self, _template: &KernelSpec, v: &[f64]) -> KernelSpec {
+        KernelSpec::Ss { lambda_c: v[0], beta_c: v[1], lambda_ac: v[2], beta_ac: v[3] }
+    }
+    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        let KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
+        let ss = SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?;
+        let factor = ss.factor()?;
+        let mut out = Vec::with_capacity(4);
+        for causal in [true, false] {
+            let (dl, db) = ss.matrix_derivatives(causal);
+            out.push(cholesky_derivative(&factor.w, &dl));
+            out.push(cholesky_derivative(&factor.w, &db));
+        }
+        Ok((factor, out))
+    }
+    fn columns(&self) -> &'static [&'static str] {
+        &["lambda_c", "beta_c", "lambda_ac", "beta_ac"]
+    }
+    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
+        value_cells(&self.hyperparameters(spec))
+    }
+    fn landscape_axes(&self, _spec: &KernelSpec) -> (String, String) {
+        ("beta_c".into(), "beta_ac".into())
+    }
+    fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
+        grid_template(self, KernelSpec::Ss { lambda_c: 1.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.9 }, ctx)
     }
 }

@@ -6,9 +6,11 @@
 //! `W[i, j] = sqrt(lambda) beta^(e/2) s_j` with `e = i + |i - j|` and
 //! `s_j = sqrt(1 - beta)` except `s_j = 1` at the end of the recursion
 //! (see [`super::dc`]), upper triangular in the global tap order.
+//! Coordinates: `log_lambda_c`, `logit_beta_c`, `log_lambda_ac`, `logit_beta_ac`.
+use super::coords::{Hyper, Transform};
 use super::dc::for_each_side_entry;
-use super::{check_open_unit, check_scale, per_side_matrix};
-use super::{FirKernel, FirLayout, KernelFactor};
+use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate};
+use super::{check_open_unit, check_scale, per_side_matrix, FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
 use faer::Mat;
 
@@ -62,5 +64,84 @@ impl FirKernel for TcKernel {
         write_tc_side(&mut w, self.layout, true, self.lambda_c, self.beta_c);
         write_tc_side(&mut w, self.layout, false, self.lambda_ac, self.beta_ac);
         Ok(KernelFactor { w, upper_triangular: true })
+    }
+}
+
+/// `dW / dlog lambda` and `dW / dlogit beta` of one side:
+/// `W = sqrt(lambda) beta^(e/2) s`, `e = i + d`, `s = sqrt(1 - beta)` (1 at the end).
+fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64) -> (Mat<f64>, Mat<f64>) {
+    let n = layout.n_taps();
+    let (mut dl, mut db) = (Mat::zeros(n, n), Mat::zeros(n, n));
+    let sl = lambda.sqrt();
+    let s = (1.0 - beta).sqrt();
+    for_each_side_entry(layout, causal, |r, c, i, d, end| {
+        let e = (i + d) as f64;
+        let p = sl * beta.powf(e / 2.0);
+        let sj = if end { 1.0 } else { s };
+        dl[(r, c)] = p * sj / 2.0;
+        // d/dlogit beta: beta' = beta (1 - beta); d s / dlogit beta = -beta s / 2.
+        db[(r, c)] = p * (e / 2.0 * (1.0 - beta) * sj - if end { 0.0 } else { beta * s / 2.0 });
+    });
+    (dl, db)
+}
+
+/// The hyperparameters shared by the per-side families `tc` and `ss`.
+pub(crate) fn per_side_hypers(lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64) -> Vec<Hyper> {
+    vec![
+        Hyper::standard("lambda_c", Transform::Log, lambda_c),
+        Hyper::standard("beta_c", Transform::Logit, beta_c),
+        Hyper::standard("lambda_ac", Transform::Log, lambda_ac),
+        Hyper::standard("beta_ac", Transform::Logit, beta_ac),
+    ]
+}
+
+/// The family `tc`.
+#[derive(Debug, Clone, Copy)]
+pub struct Tc;
+
+impl KernelFamily for Tc {
+    fn name(&self) -> &'static str {
+        "tc"
+    }
+    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
+        Ok(Box::new(TcKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?))
+    }
+    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
+        match *spec {
+            KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } => per_side_hypers(lambda_c, beta_c, lambda_ac, beta_ac),
+            _ => vec![],
+        }
+    }
+    fn with_values(&self, _template: &KernelSpec, v: &[f64]) -> KernelSpec {
+        KernelSpec::Tc { lambda_c: v[0], beta_c: v[1], lambda_ac: v[2], beta_ac: v[3] }
+    }
+    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        let factor = self.kernel(spec, layout)?.factor()?;
+        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
+        let mut out = Vec::with_capacity(4);
+        for (causal, lambda, beta) in [(true, lambda_c, beta_c), (false, lambda_ac, beta_ac)] {
+            let (dl, db) = side_derivatives(layout, causal, lambda, beta);
+            out.push(dl);
+            out.push(db);
+        }
+        Ok((factor, out))
+    }
+    fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
+        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return None };
+        let side = |l: f64, b: f64| [l.sqrt(), b.sqrt(), b.sqrt(), (1.0 - b).sqrt()];
+        Some(ClosedForm { causal: side(lambda_c, beta_c), anticausal: side(lambda_ac, beta_ac) })
+    }
+    fn columns(&self) -> &'static [&'static str] {
+        &["lambda_c", "beta_c", "lambda_ac", "beta_ac"]
+    }
+    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
+        value_cells(&self.hyperparameters(spec))
+    }
+    fn landscape_axes(&self, _spec: &KernelSpec) -> (String, String) {
+        ("beta_c".into(), "beta_ac".into())
+    }
+    fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
+        grid_template(self, KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.9 }, ctx)
     }
 }

@@ -1,5 +1,6 @@
 //! A two-parameter slice of the evidence through the optimum, for the landscape figure.
 use super::candidate::{Candidate, Template, Transform};
+use super::CandidateEvaluation;
 use crate::backend::{EvidenceBackend, StatsBank};
 
 /// Log evidence on an `n x n` grid over parameters `ix`, `iy` of a template,
@@ -22,16 +23,12 @@ pub struct Slice {
     pub log_y: bool,
 }
 
-/// The two parameters shown for a family (decay rates where they exist).
+/// The two parameters shown for a template: the family's landscape axes, else the first two.
 pub fn axes(t: &Template) -> Option<(usize, usize)> {
     let find = |n: &str| t.params.iter().position(|p| p.name == n);
-    let pair = match t.family.as_str() {
-        "tc" | "ss" | "dc" => (find("beta_c"), find("beta_ac")),
-        "obf" => (find("lambda"), find("decay")),
-        _ => (find("lambda"), find("alpha")),
-    };
-    match pair {
-        (Some(a), Some(b)) => Some((a, b)),
+    let (x, y) = t.kernel.family_impl().landscape_axes(&t.kernel);
+    match (find(&x), find(&y)) {
+        (Some(a), Some(b)) if a != b => Some((a, b)),
         _ if t.params.len() >= 2 => Some((0, 1)),
         _ => None,
     }
@@ -65,7 +62,7 @@ pub fn slice(
     let res = backend.evaluate(bank, templates, &batch);
     let values = (0..n).map(|j| (0..n).map(|i| res[j * n + i].as_ref().map_or(f64::NAN, |e| e.log_evidence)).collect()).collect();
     let nat = |i: usize, c: &[f64]| -> Vec<f64> {
-        let unit = if t.params[i].transform == Transform::Log10 { gamma_unit } else { 1.0 };
+        let unit = if t.params[i].transform == Transform::Log { gamma_unit } else { 1.0 };
         c.iter().map(|&v| t.params[i].transform.value(v) * unit).collect()
     };
     Some(Slice {
@@ -74,13 +71,13 @@ pub fn slice(
         xs: nat(ix, &cx),
         ys: nat(iy, &cy),
         values,
-        log_x: t.params[ix].transform == Transform::Log10,
-        log_y: t.params[iy].transform == Transform::Log10,
+        log_x: t.params[ix].transform == Transform::Log,
+        log_y: t.params[iy].transform == Transform::Log,
     })
 }
 
 /// Natural value (user units for scales) of coordinate `i` of `x`.
 pub fn natural(t: &Template, x: &[f64], i: usize, gamma_unit: f64) -> f64 {
-    let unit = if t.params[i].transform == Transform::Log10 { gamma_unit } else { 1.0 };
+    let unit = if t.params[i].transform == Transform::Log { gamma_unit } else { 1.0 };
     t.params[i].transform.value(x[i]) * unit
 }

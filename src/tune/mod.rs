@@ -14,13 +14,13 @@ pub mod refine;
 pub mod region;
 pub mod space;
 
-use crate::backend::{EvidenceBackend, StatsBank};
+use crate::backend::{Evaluation, EvidenceBackend, StatsBank};
 use crate::basis::Basis;
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::evidence::{Prepared, Statistics};
-use crate::kernel::FirLayout;
-use candidate::{scaled_config, Candidate, ObfChoice, ParamDef, Template, Transform};
+use crate::kernel::{family_by_name, FirLayout, KernelFamily, SearchContext, FAMILIES};
+use candidate::{scaled_config, Candidate, ParamDef, Template, Transform};
 use faer::c64;
 use rayon::prelude::*;
 use space::{ScaleUnits, SearchSpace};
@@ -68,126 +68,103 @@ impl TuneResult {
 /// Progress reporting hook: (done, total, stage).
 pub type Progress<'a> = &'a (dyn Fn(usize, usize, &str) + Sync);
 
-/// Poles seeded from the plant's zeros: stable zeros causal, unstable ones
-/// anti-causal as `1/z` (zeros on the unit circle are skipped).
-pub fn poles_from_zeros(zeros: &[c64]) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
-    let (mut causal, mut anti) = (Vec::new(), Vec::new());
-    for z in zeros {
-        let r = z.norm();
-        if r < 1.0 - 1e-9 && r > 1e-12 {
-            causal.push([z.re, z.im]);
-        } else if r > 1.0 + 1e-9 {
-            let inv = c64::new(1.0, 0.0) / z;
-            anti.push([inv.re, if inv.im.abs() < 1e-14 { 0.0 } else { inv.im }]);
-        }
-    }
-    (causal, anti)
+pub use crate::kernel::obf::poles_from_zeros;
+
+/// Scoring candidates of templates through any backend (the tuner's view of
+/// [`EvidenceBackend::evaluate_configs`]).
+pub trait CandidateEvaluation {
+    /// Evaluate a batch of candidates; one result per candidate, in order.
+    fn evaluate(&self, bank: &StatsBank, templates: &[Template], batch: &[Candidate]) -> Vec<Result<Evaluation>>;
 }
 
-fn pole_params(poles: &[[f64; 2]], side: &str, params: &mut Vec<ParamDef>, seed: &mut Vec<f64>, pairs: &mut Vec<bool>) {
-    let mut i = 0;
-    let mut k = 0;
-    while i < poles.len() {
-        let p = poles[i];
-        if p[1].abs() < 1e-12 {
-            let d = ParamDef::new(&format!("pole_{side}{k}"), Transform::Atanh, -0.99, 0.99);
-            seed.push(d.transform.coord(p[0].clamp(-0.98, 0.98)));
-            params.push(d);
-            pairs.push(false);
-            i += 1;
-        } else {
-            let (r, a) = (p[0].hypot(p[1]).clamp(0.01, 0.98), p[1].abs().atan2(p[0]).clamp(0.01, std::f64::consts::PI - 0.01));
-            let dm = ParamDef::new(&format!("pole_{side}{k}_mod"), Transform::Logit, 0.01, 0.99);
-            let da = ParamDef::new(&format!("pole_{side}{k}_angle"), Transform::LogitAngle, 0.005, std::f64::consts::PI - 0.005);
-            seed.push(dm.transform.coord(r));
-            seed.push(da.transform.coord(a));
-            params.push(dm);
-            params.push(da);
-            pairs.push(true);
-            // Skip the conjugate (listed next to it).
-            i += if i + 1 < poles.len() && (poles[i + 1][1] + p[1]).abs() < 1e-9 { 2 } else { 1 };
+impl<B: EvidenceBackend + ?Sized> CandidateEvaluation for B {
+    fn evaluate(&self, bank: &StatsBank, templates: &[Template], batch: &[Candidate]) -> Vec<Result<Evaluation>> {
+        let configs: Vec<Result<KilcConfig>> = batch.iter().map(|c| candidate_config(templates, c)).collect();
+        let ok: Vec<KilcConfig> = configs.iter().filter_map(|c| c.as_ref().ok().cloned()).collect();
+        let mut scored = self.evaluate_configs(bank, &ok, false).into_iter();
+        configs.into_iter().map(|c| c.and_then(|_| scored.next().unwrap_or_else(|| Err(KilcError::numerical("backend", "result missing"))))).collect()
+    }
+}
+
+/// The ratio-form configuration of a candidate.
+fn candidate_config(templates: &[Template], c: &Candidate) -> Result<KilcConfig> {
+    let t = templates.get(c.template).ok_or_else(|| {
+        KilcError::numerical("tuner", format!("candidate refers to template {} of {}", c.template, templates.len()))
+    })?;
+    Ok(t.ratio_config(&c.x))
+}
+
+/// Evaluate one candidate on the CPU (the reference computation).
+pub fn evaluate_one(bank: &StatsBank, templates: &[Template], cand: &Candidate) -> Result<Evaluation> {
+    crate::evidence::bank::evaluate(bank, &candidate_config(templates, cand)?)
+}
+
+/// The families a search asks: those listed (in the space's order), then
+/// every other registered family (which answers with no template unless the
+/// space asks for it in its own way, as sums do).
+fn family_order(space: &SearchSpace) -> Vec<&'static dyn KernelFamily> {
+    let mut out: Vec<&'static dyn KernelFamily> = space.families.iter().filter_map(|f| family_by_name(f)).collect();
+    for f in FAMILIES.iter().copied() {
+        if !out.iter().any(|g| g.name() == f.name()) {
+            out.push(f);
         }
-        k += 1;
+    }
+    out
+}
+
+/// The search context of a space (scale ranges converted with `scale_ref`).
+pub fn search_context<'a>(space: &'a SearchSpace, zeros: &'a [c64], scale_ref: f64, seed: u64) -> SearchContext<'a> {
+    let (slo, shi) = match space.units {
+        ScaleUnits::Normalised => (space.scale.min / (scale_ref * scale_ref), space.scale.max / (scale_ref * scale_ref)),
+        ScaleUnits::User => (space.scale.min, space.scale.max),
+    };
+    SearchContext {
+        families: &space.families,
+        sums: space.sums.as_deref(),
+        scale: (slo, shi),
+        rate: (space.beta.min, space.beta.max),
+        correlation: (space.rho.min, space.rho.max),
+        obf: &space.obf,
+        zeros,
+        seed,
     }
 }
 
 /// Templates of a search space; `scale_ref`, `alpha_ref` convert normalised ratios.
 pub fn templates(space: &SearchSpace, zeros: &[c64], scale_ref: f64, alpha_ref: f64, seed: u64) -> Vec<(Template, Vec<Option<f64>>)> {
-    let conv = |r: space::Range, d: f64| match space.units {
-        ScaleUnits::Normalised => (r.min / (d * d), r.max / (d * d)),
-        ScaleUnits::User => (r.min, r.max),
+    let (alo, ahi) = match space.units {
+        ScaleUnits::Normalised => (space.alpha.min / (alpha_ref * alpha_ref), space.alpha.max / (alpha_ref * alpha_ref)),
+        ScaleUnits::User => (space.alpha.min, space.alpha.max),
     };
-    let (slo, shi) = conv(space.scale, scale_ref);
-    let (alo, ahi) = conv(space.alpha, alpha_ref);
+    let ctx = search_context(space, zeros, scale_ref, seed);
+    let families = family_order(space);
+    let per_family: Vec<_> = families.iter().map(|f| f.search_templates(&ctx)).collect();
     let nl = space.nonlinear.clone();
     let mut out = Vec::new();
-    let mut rng = crate::rng::Rng::new(seed ^ 0x0bf);
-    let mut pole_sets: Vec<(String, Vec<[f64; 2]>, Vec<[f64; 2]>)> = Vec::new();
-    if space.obf.model_zeros {
-        let (c, a) = poles_from_zeros(zeros);
-        if !c.is_empty() || !a.is_empty() {
-            pole_sets.push(("model zeros".into(), c, a));
-        }
-    }
-    if !space.obf.causal_poles.is_empty() || !space.obf.anticausal_poles.is_empty() {
-        pole_sets.push(("space poles".into(), space.obf.causal_poles.clone(), space.obf.anticausal_poles.clone()));
-    }
-    for s in 0..space.obf.random_sets {
-        let mut draw = || (0..space.obf.random_poles).map(|_| [rng.uniform() * 1.8 - 0.9, 0.0]).collect::<Vec<_>>();
-        let c = draw();
-        let a = draw();
-        pole_sets.push((format!("random poles {}", s + 1), c, a));
-    }
     for &n_ac in &space.n_ac {
         for &n_c in &space.n_c {
             let layout = FirLayout { n_ac, n_c };
-            for fam in &space.families {
-                let mut base = |params: Vec<ParamDef>, fixed: Vec<Option<f64>>, obf: Option<ObfChoice>, origin: &str| {
-                    let mut params = params;
-                    let mut fixed = fixed;
-                    if !nl.is_empty() {
-                        params.push(ParamDef::new("alpha", Transform::Log10, alo, ahi));
-                        fixed.push(None);
-                    }
-                    out.push((Template { family: fam.clone(), layout, nonlinear: nl.clone(), obf, params, origin: origin.into() }, fixed));
-                };
-                let lam = |n: &str| ParamDef::new(n, Transform::Log10, slo, shi);
-                let beta = |n: &str| ParamDef::new(n, Transform::Logit, space.beta.min, space.beta.max);
-                let rho = |n: &str| ParamDef::new(n, Transform::Atanh, space.rho.min, space.rho.max);
-                match fam.as_str() {
-                    "tc" | "ss" => {
-                        base(vec![lam("lambda_c"), beta("beta_c"), lam("lambda_ac"), beta("beta_ac")], vec![None; 4], None, "grid")
-                    }
-                    "dc" => base(
-                        vec![lam("lambda_c"), beta("beta_c"), rho("rho_c"), lam("lambda_ac"), beta("beta_ac"), rho("rho_ac")],
-                        vec![None; 6],
-                        None,
-                        "grid",
-                    ),
-                    "identity" => base(vec![lam("lambda")], vec![None], None, "grid"),
-                    _ => {
-                        for (origin, c, a) in &pole_sets {
-                            for &functions in &space.obf.functions {
-                                let mut params = vec![
-                                    lam("lambda"),
-                                    ParamDef::new("decay", Transform::Logit, space.obf.decay.min.max(1e-3), space.obf.decay.max.min(0.999)),
-                                ];
-                                let mut fixed = vec![None, None];
-                                let mut seedx = Vec::new();
-                                let mut pairs = Vec::new();
-                                let before = params.len();
-                                pole_params(c, "c", &mut params, &mut seedx, &mut pairs);
-                                let n_causal = pairs.len();
-                                pole_params(a, "ac", &mut params, &mut seedx, &mut pairs);
-                                let n_anticausal = pairs.len() - n_causal;
-                                debug_assert_eq!(params.len() - before, seedx.len());
-                                fixed.extend(seedx.into_iter().map(Some));
-                                let choice = ObfChoice { n_causal, n_anticausal, pairs, functions };
-                                base(params, fixed, Some(choice), &format!("{origin}, {functions} functions per side"));
-                            }
-                        }
-                    }
+            for st in per_family.iter().flatten() {
+                let hypers = st.kernel.family_impl().hyperparameters(&st.kernel);
+                let mut params: Vec<ParamDef> = hypers
+                    .iter()
+                    .zip(&st.bounds)
+                    .map(|(h, &(lo, hi))| ParamDef { name: h.name.clone(), transform: h.transform, lo, hi })
+                    .collect();
+                let mut fixed = st.fixed.clone();
+                if !nl.is_empty() {
+                    params.push(ParamDef::new("alpha", Transform::Log, alo, ahi));
+                    fixed.push(None);
                 }
+                let t = Template {
+                    family: st.kernel.label(),
+                    kernel: st.kernel.clone(),
+                    layout,
+                    nonlinear: nl.clone(),
+                    params,
+                    origin: st.origin.clone(),
+                };
+                out.push((t, fixed));
             }
         }
     }

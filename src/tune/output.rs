@@ -1,46 +1,42 @@
 //! Tuner outputs: the ranking as CSV (`candidates.csv`).
 use super::TuneResult;
 use crate::data::fmt;
-use crate::kernel::KernelSpec;
+use crate::kernel::FAMILIES;
 
-const COLUMNS: [&str; 21] = [
-    "rank",
-    "stage",
-    "family",
-    "n_ac",
-    "n_c",
-    "nonlinear",
-    "origin",
-    "lambda_c",
-    "beta_c",
-    "rho_c",
-    "lambda_ac",
-    "beta_ac",
-    "rho_ac",
-    "lambda",
-    "decay",
-    "functions",
-    "causal_poles",
-    "anticausal_poles",
-    "alpha",
-    "gamma",
-    "log_evidence",
-];
+/// Columns before the kernel's.
+const LEAD: [&str; 7] = ["rank", "stage", "family", "n_ac", "n_c", "nonlinear", "origin"];
+/// Columns after the kernel's.
+const TAIL: [&str; 3] = ["alpha", "gamma", "log_evidence"];
 
-fn poles(p: &[[f64; 2]]) -> String {
-    p.iter().map(|z| if z[1] == 0.0 { fmt(z[0]) } else { format!("{}{:+e}j", fmt(z[0]), z[1]) }).collect::<Vec<_>>().join(" ")
+/// The kernel columns of every registered family, merged so that each
+/// family's own order is kept (a new column goes right after its predecessor
+/// in that family's list).
+pub fn kernel_columns() -> Vec<&'static str> {
+    let mut out: Vec<&'static str> = Vec::new();
+    for f in FAMILIES {
+        let mut prev: Option<&str> = None;
+        for &c in f.columns() {
+            if !out.contains(&c) {
+                let at = prev.and_then(|p| out.iter().position(|x| *x == p)).map_or(out.len(), |i| i + 1);
+                out.insert(at, c);
+            }
+            prev = Some(c);
+        }
+    }
+    out
 }
 
 /// One row per evaluated candidate, best first, failures last with their reason.
 pub fn candidates_csv(res: &TuneResult) -> String {
-    let mut out = COLUMNS.join(",");
+    let columns: Vec<&str> = LEAD.iter().copied().chain(kernel_columns()).chain(TAIL).collect();
+    let mut out = columns.join(",");
     out.push_str(",status\n");
     for (i, r) in res.ranked.iter().enumerate() {
         let t = &res.templates[r.candidate.template];
         let cfg = res.config_of(r).unwrap_or_else(|| t.ratio_config(&r.candidate.x));
-        let mut cells = vec![String::new(); COLUMNS.len()];
+        let mut cells = vec![String::new(); columns.len()];
         let mut set = |name: &str, v: String| {
-            if let Some(j) = COLUMNS.iter().position(|c| *c == name) {
+            if let Some(j) = columns.iter().position(|c| *c == name) {
                 cells[j] = v;
             }
         };
@@ -51,29 +47,8 @@ pub fn candidates_csv(res: &TuneResult) -> String {
         set("n_c", t.layout.n_c.to_string());
         set("nonlinear", t.nonlinear.iter().map(|n| n.name()).collect::<Vec<_>>().join(" "));
         set("origin", t.origin.replace(',', ";"));
-        match &cfg.kernel {
-            KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } | KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } => {
-                set("lambda_c", fmt(*lambda_c));
-                set("beta_c", fmt(*beta_c));
-                set("lambda_ac", fmt(*lambda_ac));
-                set("beta_ac", fmt(*beta_ac));
-            }
-            KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } => {
-                set("lambda_c", fmt(*lambda_c));
-                set("beta_c", fmt(*beta_c));
-                set("rho_c", fmt(*rho_c));
-                set("lambda_ac", fmt(*lambda_ac));
-                set("beta_ac", fmt(*beta_ac));
-                set("rho_ac", fmt(*rho_ac));
-            }
-            KernelSpec::Obf { causal_poles, anticausal_poles, lambda, functions_c, decay, .. } => {
-                set("lambda", fmt(*lambda));
-                set("decay", decay.map(fmt).unwrap_or_default());
-                set("functions", functions_c.map(|f| f.to_string()).unwrap_or_default());
-                set("causal_poles", poles(causal_poles));
-                set("anticausal_poles", poles(anticausal_poles));
-            }
-            KernelSpec::Identity { lambda } => set("lambda", fmt(*lambda)),
+        for (c, v) in cfg.kernel.family_impl().cells(&cfg.kernel) {
+            set(&c, v.replace(',', ";"));
         }
         if !t.nonlinear.is_empty() {
             set("alpha", fmt(cfg.alpha));

@@ -7,7 +7,7 @@
 use super::candidate::{Candidate, Template};
 use super::gradient::log_evidence_and_gradient;
 use super::Ranked;
-use crate::backend::cpu::evaluate_one;
+use super::evaluate_one;
 use crate::backend::StatsBank;
 use crate::error::KilcError;
 use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient, State};

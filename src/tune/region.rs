@@ -61,7 +61,7 @@ pub fn laplace_region(prepared: &Prepared, t: &Template, x: &[f64], gamma: f64, 
         .map(|(i, p)| {
             let (lo_box, hi_box) = (p.lo.min(p.hi), p.lo.max(p.hi));
             let half = z * var[i].max(0.0).sqrt();
-            let unit = if p.transform == Transform::Log10 { gamma } else { 1.0 };
+            let unit = if p.transform == Transform::Log { gamma } else { 1.0 };
             let nat = |v: f64| p.transform.value(v.clamp(lo_box, hi_box)) * unit;
             let (a, b) = (nat(x[i] - half), nat(x[i] + half));
             Interval { name: p.name.clone(), lo: a.min(b), best: nat(x[i]), hi: a.max(b) }

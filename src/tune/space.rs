@@ -6,6 +6,8 @@
 //! them literally.
 use crate::basis::Nonlinear;
 use crate::error::{KilcError, Result};
+use crate::kernel::obf::ObfSearch;
+use crate::kernel::{family_by_name, family_names, FAMILIES};
 use serde::Deserialize;
 
 /// A closed range `[min, max]`.
@@ -44,63 +46,6 @@ pub enum ScaleUnits {
     Normalised,
     /// Ratios in the user's units.
     User,
-}
-
-/// OBF pole choices.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ObfSpace {
-    /// Seed the poles from the model's zeros (stable causal, unstable anti-causal as 1/z).
-    #[serde(default = "yes")]
-    pub model_zeros: bool,
-    /// Extra pole sets drawn at random (real poles, each side `random_poles` of them).
-    #[serde(default = "default_random_sets")]
-    pub random_sets: usize,
-    /// Poles per side in a random set.
-    #[serde(default = "default_random_poles")]
-    pub random_poles: usize,
-    /// Explicit causal poles `[re, im]` (both conjugates for complex ones).
-    #[serde(default)]
-    pub causal_poles: Vec<[f64; 2]>,
-    /// Explicit anti-causal poles.
-    #[serde(default)]
-    pub anticausal_poles: Vec<[f64; 2]>,
-    /// Functions per side to try (cycling through the poles).
-    #[serde(default = "default_functions")]
-    pub functions: Vec<usize>,
-    /// Weight decay range.
-    #[serde(default = "default_decay")]
-    pub decay: Range,
-}
-
-fn yes() -> bool {
-    true
-}
-fn default_random_sets() -> usize {
-    2
-}
-fn default_random_poles() -> usize {
-    2
-}
-fn default_functions() -> Vec<usize> {
-    vec![2, 4, 8]
-}
-fn default_decay() -> Range {
-    Range::new(0.3, 1.0)
-}
-
-impl Default for ObfSpace {
-    fn default() -> Self {
-        ObfSpace {
-            model_zeros: true,
-            random_sets: default_random_sets(),
-            random_poles: default_random_poles(),
-            causal_poles: vec![],
-            anticausal_poles: vec![],
-            functions: default_functions(),
-            decay: default_decay(),
-        }
-    }
 }
 
 /// The search space of the tuner.
@@ -143,9 +88,13 @@ pub struct SearchSpace {
     /// Range of the DC correlation `rho`, inside (-1, 1).
     #[serde(default = "default_rho")]
     pub rho: Range,
+    /// Kernel sums to try, each a list of families (`[["obf", "tc"]]`); absent:
+    /// OBF+TC whenever both are searched; `[]`: none.
+    #[serde(default)]
+    pub sums: Option<Vec<Vec<String>>>,
     /// OBF pole choices.
     #[serde(default)]
-    pub obf: ObfSpace,
+    pub obf: ObfSearch,
 }
 
 fn default_families() -> Vec<String> {
@@ -182,9 +131,6 @@ impl Default for SearchSpace {
     }
 }
 
-/// The families the tuner knows.
-pub const FAMILIES: [&str; 5] = ["tc", "dc", "ss", "obf", "identity"];
-
 impl SearchSpace {
     /// Parse TOML text (`origin` names the file) and validate.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
@@ -199,8 +145,8 @@ impl SearchSpace {
             return Err(KilcError::input("families", "no kernel family to search"));
         }
         for (i, f) in self.families.iter().enumerate() {
-            if !FAMILIES.contains(&f.as_str()) {
-                return Err(KilcError::input(format!("families[{i}]"), format!("unknown family '{f}' (known: {})", FAMILIES.join(", "))));
+            if family_by_name(f).is_none() {
+                return Err(KilcError::input(format!("families[{i}]"), format!("unknown family '{f}' (known: {})", family_names().join(", "))));
             }
         }
         if self.n_ac.is_empty() {
@@ -216,34 +162,9 @@ impl SearchSpace {
         self.alpha.check("alpha", 0.0, f64::INFINITY, true)?;
         self.beta.check("beta", 0.0, 1.0, true)?;
         self.rho.check("rho", -1.0, 1.0, true)?;
-        self.obf.decay.check("obf.decay", 0.0, 1.0, false)?;
-        if self.obf.decay.min <= 0.0 {
-            return Err(KilcError::input("obf.decay", "must be > 0"));
-        }
-        if self.obf.functions.contains(&0) || self.obf.functions.is_empty() {
-            return Err(KilcError::input("obf.functions", "give at least one number of functions, each >= 1"));
-        }
-        for (name, poles) in [("obf.causal_poles", &self.obf.causal_poles), ("obf.anticausal_poles", &self.obf.anticausal_poles)] {
-            for (i, p) in poles.iter().enumerate() {
-                if !(p[0].is_finite() && p[1].is_finite()) || p[0].hypot(p[1]) >= 1.0 {
-                    return Err(KilcError::input(
-                        format!("{name}[{i}]"),
-                        format!("pole [{}, {}] must lie strictly inside the unit disk", p[0], p[1]),
-                    ));
-                }
-            }
-            // Complex poles need their conjugates, as in a configuration.
-            crate::kernel::obf::group_poles(name, poles)?;
-        }
-        let no_poles = self.obf.causal_poles.is_empty() && self.obf.anticausal_poles.is_empty();
-        if self.families.iter().any(|f| f == "obf") && !self.obf.model_zeros && no_poles && self.obf.random_sets == 0 {
-            return Err(KilcError::input(
-                "obf",
-                "family 'obf' has no pole set to try (model_zeros = false, no poles given, random_sets = 0)",
-            ));
-        }
-        if self.obf.random_sets > 0 && self.obf.random_poles == 0 {
-            return Err(KilcError::input("obf.random_poles", "must be at least 1 when random_sets > 0"));
+        let ctx = crate::tune::search_context(self, &[], 1.0, 0);
+        for f in FAMILIES {
+            f.check_space(&ctx)?;
         }
         Ok(())
     }

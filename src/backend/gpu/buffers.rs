@@ -1,0 +1,108 @@
+//! Buffers and transfers: precision encoding, the statistics cache, submit and read back.
+use super::{device_error, GpuBackend, MAX_CACHED_STATS};
+use crate::error::{KilcError, Result};
+use crate::evidence::Prepared;
+use std::collections::HashMap;
+use std::hash::{Hash, Hasher};
+use wgpu::util::DeviceExt;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Precision {
+    F64,
+    F32,
+}
+
+impl Precision {
+    pub(super) fn bytes(self) -> u64 {
+        match self {
+            Precision::F64 => 8,
+            Precision::F32 => 4,
+        }
+    }
+    pub(super) fn encode(self, data: &[f64]) -> Vec<u8> {
+        match self {
+            Precision::F64 => bytemuck::cast_slice(data).to_vec(),
+            Precision::F32 => {
+                let v: Vec<f32> = data.iter().map(|&x| x as f32).collect();
+                bytemuck::cast_slice(&v).to_vec()
+            }
+        }
+    }
+    pub(super) fn decode(self, bytes: &[u8]) -> Vec<f64> {
+        match self {
+            Precision::F64 => bytemuck::pod_collect_to_vec::<u8, f64>(bytes),
+            Precision::F32 => bytemuck::pod_collect_to_vec::<u8, f32>(bytes).into_iter().map(f64::from).collect(),
+        }
+    }
+}
+
+#[derive(Default)]
+pub(super) struct State {
+    pub(super) stats: HashMap<(usize, usize, u64), wgpu::Buffer>,
+    pub(super) scratch: Option<wgpu::Buffer>,
+}
+
+impl GpuBackend {
+    /// Submit `enc`, check the validation and out-of-memory scopes pushed before it
+    /// was recorded (errors name `what`), wait for the queue, and decode the mapped
+    /// bytes of `staging` with `decode`.
+    pub(crate) fn submit_and_read<T>(
+        &self,
+        enc: wgpu::CommandEncoder,
+        staging: &wgpu::Buffer,
+        scope_v: wgpu::ErrorScopeGuard,
+        scope_m: wgpu::ErrorScopeGuard,
+        what: &str,
+        decode: impl FnOnce(&[u8]) -> T,
+    ) -> Result<T> {
+        let index = self.queue.submit([enc.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        let oom = pollster::block_on(scope_m.pop());
+        let invalid = pollster::block_on(scope_v.pop());
+        if let Some(e) = invalid.or(oom) {
+            return Err(KilcError::numerical(what, format!("{}: {e}", self.info.name)));
+        }
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: None })
+            .map_err(|e| device_error(format!("waiting for {}: {e}", self.info.name)))?;
+        rx.recv()
+            .map_err(|_| device_error("read-back callback dropped"))?
+            .map_err(|e| device_error(format!("read-back from {} failed: {e}", self.info.name)))?;
+        let value = {
+            let view = staging.get_mapped_range(..).map_err(|e| device_error(format!("read-back mapping: {e}")))?;
+            decode(&view)
+        };
+        staging.unmap();
+        Ok(value)
+    }
+
+    /// The statistics buffer of a layout (uploaded on first use).
+    pub(super) fn stats_buffer(&self, state: &mut State, layout: (usize, usize), prep: &Prepared) -> wgpu::Buffer {
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        (prep.k, prep.p, prep.n_samples, prep.y_scale.to_bits()).hash(&mut h);
+        for x in prep.r.iter().chain(&prep.row_scale) {
+            x.to_bits().hash(&mut h);
+        }
+        let key = (layout.0, layout.1, h.finish());
+        if let Some(b) = state.stats.get(&key) {
+            return b.clone();
+        }
+        if state.stats.len() >= MAX_CACHED_STATS {
+            state.stats.clear();
+        }
+        let mut data = prep.r.clone();
+        data.extend_from_slice(&prep.row_scale);
+        data.push(prep.y_scale);
+        let buf = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("kilc statistics"),
+            contents: &self.precision.encode(&data),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        state.stats.insert(key, buf.clone());
+        buf
+    }
+
+}

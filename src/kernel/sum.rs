@@ -1,0 +1,243 @@
+//! Kernel family `sum`: `K = K_1 + K_2 + ...`, each term a non-sum family
+//! with its own scale.
+//!
+//! In square-root form a sum is the terms' factors side by side,
+//! `W = [W_1 W_2 ...]` (`W W^T = sum W_i W_i^T`), so the evidence stays exact
+//! and the factor derivatives are the terms' own, placed in their columns.
+//! The useful case for KILC: OBF from the model's zeros (what the model
+//! knows) plus TC (a smooth remainder for what it does not know).
+//!
+//! Hyperparameters are the terms' in term order, named `<family>.<name>`
+//! (`obf.lambda`, `tc.beta_c`), or `<family><i>.<name>` when a family appears
+//! twice. Searches: `sums = [["obf", "tc"]]` in the space file; by default
+//! OBF+TC whenever both are searched.
+use super::coords::Hyper;
+use super::family::{wrong_family, KernelFamily, SearchContext, SearchTemplate};
+use super::spec::family_by_name;
+use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
+use crate::error::{KilcError, Result};
+use faer::Mat;
+
+/// The sum kernel of validated terms.
+pub struct SumKernel {
+    layout: FirLayout,
+    terms: Vec<Box<dyn FirKernel>>,
+}
+
+impl FirKernel for SumKernel {
+    fn layout(&self) -> FirLayout {
+        self.layout
+    }
+    fn matrix(&self) -> Mat<f64> {
+        let n = self.layout.n_taps();
+        let mut k = Mat::zeros(n, n);
+        for t in &self.terms {
+            k += t.matrix();
+        }
+        k
+    }
+    fn factor(&self) -> Result<KernelFactor> {
+        let factors = self.terms.iter().map(|t| t.factor().map(|f| f.w)).collect::<Result<Vec<_>>>()?;
+        Ok(KernelFactor { w: side_by_side(self.layout.n_taps(), &factors), upper_triangular: false })
+    }
+}
+
+/// `[W_1 W_2 ...]`.
+fn side_by_side(rows: usize, blocks: &[Mat<f64>]) -> Mat<f64> {
+    let cols: usize = blocks.iter().map(|b| b.ncols()).sum();
+    let mut w = Mat::zeros(rows, cols);
+    let mut at = 0;
+    for b in blocks {
+        w.as_mut().submatrix_mut(0, at, rows, b.ncols()).copy_from(b.as_ref());
+        at += b.ncols();
+    }
+    w
+}
+
+fn terms_of(spec: &KernelSpec) -> Result<&[KernelSpec]> {
+    match spec {
+        KernelSpec::Sum { terms } => Ok(terms),
+        other => Err(wrong_family("sum", other)),
+    }
+}
+
+/// Move a term's error location `kernel.x` to `kernel.terms[i].x`.
+fn in_term(e: KilcError, i: usize) -> KilcError {
+    match e {
+        KilcError::Input { location, message } => {
+            let rest = location.strip_prefix("kernel").unwrap_or(&location);
+            KilcError::Input { location: format!("kernel.terms[{i}]{rest}"), message }
+        }
+        other => other,
+    }
+}
+
+/// Name prefixes of the terms: `<family>.`, or `<family><i>.` for a repeated family.
+fn prefixes(terms: &[KernelSpec]) -> Vec<String> {
+    terms
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let f = t.family();
+            if terms.iter().filter(|u| u.family() == f).count() > 1 {
+                format!("{f}{}.", i + 1)
+            } else {
+                format!("{f}.")
+            }
+        })
+        .collect()
+}
+
+/// The family `sum`.
+#[derive(Debug, Clone, Copy)]
+pub struct Sum;
+
+impl Sum {
+    /// The sums a search asks for: the space's list, or OBF+TC when both are searched.
+    fn requested(ctx: &SearchContext) -> Vec<Vec<String>> {
+        match ctx.sums {
+            Some(s) => s.to_vec(),
+            None if ctx.searches("obf") && ctx.searches("tc") => vec![vec!["obf".into(), "tc".into()]],
+            None => vec![],
+        }
+    }
+}
+
+impl KernelFamily for Sum {
+    fn name(&self) -> &'static str {
+        "sum"
+    }
+    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        let terms = terms_of(spec)?;
+        if terms.len() < 2 {
+            return Err(KilcError::input("kernel.terms", format!("a sum needs at least two terms, got {}", terms.len())));
+        }
+        let mut built = Vec::with_capacity(terms.len());
+        for (i, t) in terms.iter().enumerate() {
+            if matches!(t, KernelSpec::Sum { .. }) {
+                return Err(KilcError::input(format!("kernel.terms[{i}]"), "a term of a sum cannot be a sum (list its terms instead)"));
+            }
+            built.push(t.family_impl().kernel(t, layout).map_err(|e| in_term(e, i))?);
+        }
+        Ok(Box::new(SumKernel { layout, terms: built }))
+    }
+    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
+        let Ok(terms) = terms_of(spec) else { return vec![] };
+        let mut out = Vec::new();
+        for (t, p) in terms.iter().zip(prefixes(terms)) {
+            for h in t.family_impl().hyperparameters(t) {
+                out.push(Hyper { name: format!("{p}{}", h.name), coordinate: format!("{p}{}", h.coordinate), ..h });
+            }
+        }
+        out
+    }
+    fn with_values(&self, template: &KernelSpec, values: &[f64]) -> KernelSpec {
+        let Ok(terms) = terms_of(template) else { return template.clone() };
+        let mut at = 0;
+        let terms = terms
+            .iter()
+            .map(|t| {
+                let f = t.family_impl();
+                let n = f.hyperparameters(t).len();
+                let v = values.get(at..at + n).map_or_else(|| vec![f64::NAN; n], |s| s.to_vec());
+                at += n;
+                f.with_values(t, &v)
+            })
+            .collect();
+        KernelSpec::Sum { terms }
+    }
+    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        self.kernel(spec, layout)?;
+        let terms = terms_of(spec)?;
+        let parts = terms.iter().map(|t| t.family_impl().factor_derivatives(t, layout)).collect::<Result<Vec<_>>>()?;
+        let n = layout.n_taps();
+        let blocks: Vec<Mat<f64>> = parts.iter().map(|(f, _)| f.w.clone()).collect();
+        let w = side_by_side(n, &blocks);
+        let mut derivs = Vec::new();
+        let mut at = 0;
+        for (f, ds) in &parts {
+            for d in ds {
+                let mut full = Mat::zeros(n, w.ncols());
+                full.as_mut().submatrix_mut(0, at, n, d.ncols()).copy_from(d.as_ref());
+                derivs.push(full);
+            }
+            at += f.w.ncols();
+        }
+        Ok((KernelFactor { w, upper_triangular: false }, derivs))
+    }
+    fn label(&self, spec: &KernelSpec) -> String {
+        terms_of(spec).map(|t| t.iter().map(|t| t.label()).collect::<Vec<_>>().join("+")).unwrap_or_else(|_| "sum".into())
+    }
+    fn columns(&self) -> &'static [&'static str] {
+        &[]
+    }
+    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
+        // The terms' cells; where two terms fill the same column, their values are joined by " | ".
+        let mut out: Vec<(String, String)> = Vec::new();
+        for t in terms_of(spec).unwrap_or(&[]) {
+            for (c, v) in t.family_impl().cells(t) {
+                match out.iter_mut().find(|(oc, _)| *oc == c) {
+                    Some((_, ov)) => *ov = format!("{ov} | {v}"),
+                    None => out.push((c, v)),
+                }
+            }
+        }
+        out
+    }
+    fn landscape_axes(&self, spec: &KernelSpec) -> (String, String) {
+        // The first hyperparameter (the scale) of the first two terms: how the prior splits between them.
+        let h = self.hyperparameters(spec);
+        let terms = terms_of(spec).unwrap_or(&[]);
+        let first_len = terms.first().map_or(0, |t| t.family_impl().hyperparameters(t).len());
+        let name = |i: usize| h.get(i).map(|h| h.name.clone()).unwrap_or_default();
+        (name(0), name(first_len))
+    }
+    fn check_space(&self, ctx: &SearchContext) -> Result<()> {
+        if let Some(i) = ctx.families.iter().position(|f| f == self.name()) {
+            return Err(KilcError::input(format!("families[{i}]"), "sums are searched through `sums = [[\"obf\", \"tc\"]]`, not as a family"));
+        }
+        for (i, s) in ctx.sums.unwrap_or(&[]).iter().enumerate() {
+            if s.len() < 2 {
+                return Err(KilcError::input(format!("sums[{i}]"), format!("a sum needs at least two families, got {}", s.len())));
+            }
+            for (j, f) in s.iter().enumerate() {
+                if f == self.name() || family_by_name(f).is_none() {
+                    return Err(KilcError::input(format!("sums[{i}][{j}]"), format!("'{f}' is not a family that can be a term of a sum")));
+                }
+            }
+        }
+        Ok(())
+    }
+    fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
+        let mut out = Vec::new();
+        for combo in Self::requested(ctx) {
+            // The cartesian product of the terms' templates.
+            let mut partial: Vec<Vec<SearchTemplate>> = vec![vec![]];
+            for name in &combo {
+                let Some(f) = family_by_name(name) else { continue };
+                let only = [name.clone()];
+                let sub = SearchContext { families: &only, ..ctx.clone() };
+                let options = f.search_templates(&sub);
+                partial = partial
+                    .into_iter()
+                    .flat_map(|p| {
+                        options.iter().map(move |o| {
+                            let mut q = p.clone();
+                            q.push(o.clone());
+                            q
+                        })
+                    })
+                    .collect();
+            }
+            for parts in partial.into_iter().filter(|p| p.len() == combo.len()) {
+                out.push(SearchTemplate {
+                    kernel: KernelSpec::Sum { terms: parts.iter().map(|p| p.kernel.clone()).collect() },
+                    bounds: parts.iter().flat_map(|p| p.bounds.clone()).collect(),
+                    fixed: parts.iter().flat_map(|p| p.fixed.clone()).collect(),
+                    origin: parts.iter().zip(&combo).map(|(p, f)| format!("{f}: {}", p.origin)).collect::<Vec<_>>().join(" + "),
+                });
+            }
+        }
+        out
+    }
+}
