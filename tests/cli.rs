@@ -384,7 +384,8 @@ fn tune_small_space_outputs_and_reproducible_best() {
     let best_text = std::fs::read_to_string(&best_path).unwrap();
     assert_eq!(json(&r.stdout), json(&best_text), "--json prints best.json");
     let best = KilcConfig::from_json_str(&best_text, "best.json").unwrap();
-    assert!(["tc", "obf"].contains(&best.kernel.family()));
+    // The space searches tc and obf, and by default their sum.
+    assert!(["tc", "obf", "sum"].contains(&best.kernel.family()));
     assert_eq!(best.n_ac, Some(10));
     assert!(matches!(best.n_c, Some(10) | Some(20)));
     let lp = best.log_evidence.expect("best.json has log_evidence");

@@ -153,6 +153,26 @@ fn many_chunks_per_batch() {
 }
 
 #[test]
+fn kernel_sums_pack_dense_factors() {
+    // Sums have no closed form: the host packs [W_1 W_2]; OBF+TC is wider than the
+    // statistics and is compressed to p columns with the same K, OBF+OBF is not.
+    let Some(gpu) = f64_backend() else { return };
+    if gpu.precision() != "f64" {
+        return;
+    }
+    let s = space(
+        "families = ['tc', 'obf']\nsums = [['obf', 'tc'], ['obf', 'obf']]\nn_ac = [3]\nn_c = [6]\npoints = 10\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 1\n",
+    );
+    let (templates, batch) = candidates(&s, 1.0, 1.0);
+    for label in ["obf+tc", "obf+obf"] {
+        assert!(templates.iter().any(|t| t.family == label), "no {label} template");
+    }
+    let layout = FirLayout { n_ac: 3, n_c: 6 };
+    let bank = StatsBank { by_layout: HashMap::from([((3, 6), random_prepared(layout, 21))]) };
+    assert_parity(&gpu, &bank, &templates, &batch, 1e-9);
+}
+
+#[test]
 fn printer_size_random_statistics() {
     let Some(gpu) = f64_backend() else { return };
     if gpu.precision() != "f64" {

@@ -72,7 +72,8 @@ fn gradient_matches_finite_differences_for_every_family() {
         }
         families.insert(t.family.clone());
     }
-    assert_eq!(families.len(), 5, "every family was checked");
+    // The five families and, by default, the OBF+TC sum.
+    assert_eq!(families.len(), 6, "every family was checked");
 }
 
 #[test]

@@ -267,7 +267,7 @@ fn tune(
     let full = KilcConfig::new(
         Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
         space.nonlinear.clone(),
-        KernelSpec::Identity { lambda: 1.0 },
+        KernelSpec::default(),
         1.0,
         1.0,
     );
@@ -297,7 +297,7 @@ fn tune(
     let region = json!({
         "level": 0.95,
         "method": "Laplace approximation of the profiled log evidence in the search coordinates; scales in the user's units at gamma*",
-        "family": best.kernel.family(),
+        "family": best.kernel.label(),
         "intervals": result.region,
     });
     outputs.write(&out.join("region.json"), serde_json::to_string_pretty(&region)?.as_bytes())?;
@@ -335,7 +335,7 @@ fn emit(text: &str) -> Result<()> {
 fn best_summary(best: &KilcConfig, res: &crate::tune::TuneResult) -> String {
     format!(
         "best: {} (n_ac {}, n_c {}), log evidence {:.6}; {} candidates in {:.2} s on {}",
-        best.kernel.family(),
+        best.kernel.label(),
         best.n_ac.unwrap_or(0),
         best.n_c.unwrap_or(0),
         best.log_evidence.unwrap_or(f64::NAN),

@@ -7,6 +7,9 @@
 //! `T[..m, ..m]^T T[..m, ..m] = B^T B + gamma I = A`, and `T[m, m]^2` the
 //! regularised residual `||r_y - B w||^2 + gamma ||w||^2`.
 
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
+use faer::{MatMut, MatRef, Par};
+
 /// The triangular factor of the stacked matrix, in a compact form.
 #[derive(Debug, Clone)]
 pub struct SqrtFactor {
@@ -46,42 +49,28 @@ impl SqrtFactor {
         }
     }
 
+    /// The leading `m x m` block `T[..m, ..m]` as a matrix view.
+    fn leading(&self) -> MatRef<'_, f64> {
+        MatRef::from_column_major_slice(&self.t, self.m + 1, self.m + 1).submatrix(0, 0, self.m, self.m)
+    }
+
     /// `w = T[..m,..m]^{-1} T[..m, m]` (the factor-space solution).
     pub fn solution(&self) -> Vec<f64> {
-        let m = self.m;
-        let mut w: Vec<f64> = (0..m).map(|r| self.get(r, m)).collect();
-        for r in (0..m).rev() {
-            let mut s = w[r];
-            for c in r + 1..m {
-                s -= self.get(r, c) * w[c];
-            }
-            w[r] = s / self.get(r, r);
-        }
+        let mut w: Vec<f64> = (0..self.m).map(|r| self.get(r, self.m)).collect();
+        self.solve_col(&mut w);
         w
     }
 
     /// Solve `T[..m,..m] v = x` for a column vector `x` (length m), in place.
     pub fn solve_col(&self, x: &mut [f64]) {
         let m = self.m;
-        for r in (0..m).rev() {
-            let mut s = x[r];
-            for c in r + 1..m {
-                s -= self.get(r, c) * x[c];
-            }
-            x[r] = s / self.get(r, r);
-        }
+        solve_upper_triangular_in_place(self.leading(), MatMut::from_column_major_slice_mut(x, m, 1), Par::Seq);
     }
 
     /// Solve `v T[..m,..m] = x` for a row vector `x` (length m), in place.
     pub fn solve_row(&self, x: &mut [f64]) {
         let m = self.m;
-        for c in 0..m {
-            let mut s = x[c];
-            for r in 0..c {
-                s -= x[r] * self.get(r, c);
-            }
-            x[c] = s / self.get(c, c);
-        }
+        solve_lower_triangular_in_place(self.leading().transpose(), MatMut::from_column_major_slice_mut(x, m, 1), Par::Seq);
     }
 }
 

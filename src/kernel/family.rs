@@ -111,6 +111,11 @@ pub trait KernelFamily: Sync + Send {
         None
     }
 
+    /// Whether the default search space searches this family (composites such as sums are asked for explicitly).
+    fn searched_by_default(&self) -> bool {
+        true
+    }
+
     /// Check the family's part of a search space before any work.
     fn check_space(&self, _ctx: &SearchContext) -> Result<()> {
         Ok(())

@@ -78,6 +78,14 @@ impl KernelSpec {
     }
 }
 
+impl Default for KernelSpec {
+    /// The unit ridge `K = I` (`identity`, `lambda = 1`): the prior of plain ILC
+    /// with basis functions, and a placeholder where only the structure matters.
+    fn default() -> Self {
+        KernelSpec::Identity { lambda: 1.0 }
+    }
+}
+
 /// The registered family called `name`.
 pub fn family_by_name(name: &str) -> Option<&'static dyn KernelFamily> {
     FAMILIES.iter().copied().find(|f| f.name() == name)

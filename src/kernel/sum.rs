@@ -165,6 +165,9 @@ impl KernelFamily for Sum {
         }
         Ok((KernelFactor { w, upper_triangular: false }, derivs))
     }
+    fn searched_by_default(&self) -> bool {
+        false
+    }
     fn label(&self, spec: &KernelSpec) -> String {
         terms_of(spec).map(|t| t.iter().map(|t| t.label()).collect::<Vec<_>>().join("+")).unwrap_or_else(|_| "sum".into())
     }

@@ -98,7 +98,7 @@ pub struct SearchSpace {
 }
 
 fn default_families() -> Vec<String> {
-    ["tc", "dc", "ss", "obf", "identity"].iter().map(|s| s.to_string()).collect()
+    FAMILIES.iter().filter(|f| f.searched_by_default()).map(|f| f.name().to_string()).collect()
 }
 fn default_orders() -> Vec<usize> {
     vec![50, 100]
