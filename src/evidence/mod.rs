@@ -96,11 +96,11 @@ impl Prepared {
 
     /// `[B, r_y]` column-major (`k x (m+1)`) with `B = R_Phi D W / s`.
     pub fn form_b(&self, w: &Mat<f64>, upper: bool) -> Vec<f64> {
-        self.form_b_scaled(w, upper, 1.0)
+        self.form_b_scaled(w, upper_prefix(w, upper), 1.0)
     }
 
     /// `[B, r_y]` with `B = R_Phi D W * mult / s` (runtime-dispatched to AVX2/FMA).
-    fn form_b_scaled(&self, w: &Mat<f64>, upper: bool, mult: f64) -> Vec<f64> {
+    fn form_b_scaled(&self, w: &Mat<f64>, upper: usize, mult: f64) -> Vec<f64> {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
@@ -113,17 +113,17 @@ impl Prepared {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn form_b_avx2(&self, w: &Mat<f64>, upper: bool, mult: f64) -> Vec<f64> {
+    unsafe fn form_b_avx2(&self, w: &Mat<f64>, upper: usize, mult: f64) -> Vec<f64> {
         self.form_b_impl(w, upper, mult)
     }
 
     #[inline(always)]
-    fn form_b_impl(&self, w: &Mat<f64>, upper: bool, mult: f64) -> Vec<f64> {
+    fn form_b_impl(&self, w: &Mat<f64>, upper: usize, mult: f64) -> Vec<f64> {
         let (k, p, m) = (self.k, self.p, w.ncols());
         assert_eq!(w.nrows(), p, "factor rows must equal the number of regressor columns");
         let mut b = vec![0.0; k * (m + 1)];
         for c in 0..m {
-            let lmax = if upper { (c + 1).min(p) } else { p };
+            let lmax = if c < upper { (c + 1).min(p) } else { p };
             let bc = &mut b[c * k..(c + 1) * k];
             for l in 0..lmax {
                 let wl = w[(l, c)] * self.row_scale[l] * mult;
@@ -148,9 +148,9 @@ impl Prepared {
         }
         let m = w.ncols();
         let gamma_s = gamma / (self.y_scale * self.y_scale);
-        let sf = if m < self.k {
-            let b = self.form_b(w, upper);
-            sqrt::triangularise(&b, self.k, m, upper, gamma_s)
+        let q = upper_prefix(w, upper);
+        let sf = if m < self.k || gamma_s > 0.0 {
+            sqrt::triangularise_prefix(&self.form_b_scaled(w, q, 1.0), self.k, m, q, gamma_s)
         } else {
             dense_factor(&self.form_b(w, upper), self.k, m, gamma_s)
         };
@@ -176,9 +176,11 @@ impl Prepared {
     /// `gamma` in closed form: `gamma* = Y^T Sigma_1^-1 Y / N`.
     pub fn profiled(&self, w: &Mat<f64>, upper: bool) -> Result<Profiled> {
         let m = w.ncols();
-        let b = self.form_b_scaled(w, upper, self.y_scale);
-        // A wide factor (a kernel sum with a full-rank term) takes the dense QR.
-        let sf = if m < self.k { sqrt::triangularise(&b, self.k, m, upper, 1.0) } else { dense_factor(&b, self.k, m, 1.0) };
+        let q = upper_prefix(w, upper);
+        let b = self.form_b_scaled(w, q, self.y_scale);
+        // Any width: a kernel sum's factor (a full-rank triangular term, then
+        // low-rank terms) may be wider than the statistics.
+        let sf = sqrt::triangularise_prefix(&b, self.k, m, q, 1.0);
         let n = self.n_samples as f64;
         let gamma_s = sf.residual() / n;
         if !(gamma_s > 0.0 && gamma_s.is_finite()) {
@@ -202,7 +204,7 @@ impl Prepared {
     pub fn profiled_with_sensitivity(&self, w: &Mat<f64>, upper: bool) -> Result<(Profiled, Mat<f64>)> {
         let prof = self.profiled(w, upper)?;
         let (k, p, m) = (self.k, self.p, w.ncols());
-        let b = self.form_b_scaled(w, upper, self.y_scale);
+        let b = self.form_b_scaled(w, upper_prefix(w, upper), self.y_scale);
         let sf = &prof.factor;
         let sol = sf.solution();
         let q = sf.residual();
@@ -230,7 +232,16 @@ impl Prepared {
     }
 }
 
-/// Fallback when there are at least as many factor columns as rows of `R`.
+/// How many leading columns of `w` are upper triangular (`w[i, c] = 0` for
+/// `i > c`): all when `upper` says so, else counted.
+pub fn upper_prefix(w: &Mat<f64>, upper: bool) -> usize {
+    if upper {
+        return w.ncols();
+    }
+    (0..w.ncols()).take_while(|&c| (c + 1..w.nrows()).all(|i| w[(i, c)] == 0.0)).count()
+}
+
+/// Least squares (`gamma = 0`) with at least as many factor columns as rows of `R`.
 fn dense_factor(b: &[f64], k: usize, m: usize, gamma_s: f64) -> SqrtFactor {
     let rows = k + m;
     let sg = gamma_s.sqrt();

@@ -78,24 +78,31 @@ impl SqrtFactor {
 ///
 /// `b_and_y` is column-major with `k` rows and `m + 1` columns (`B` then
 /// `r_y`). `upper` declares `B` upper triangular (`B[i, c] = 0` for `i > c`),
-/// which lowers the cost from `~2 k m^2` to `~2 m^3 / 3`. Requires `m < k`;
-/// `gamma = 0` omits the lower block (plain least squares).
+/// which lowers the cost from `~2 k m^2` to `~2 m^3 / 3`. `gamma = 0` omits
+/// the lower block (plain least squares; then `m < k` is needed).
 pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f64) -> SqrtFactor {
+    triangularise_prefix(b_and_y, k, m, if upper { m } else { 0 }, gamma)
+}
+
+/// [`triangularise`] where only the first `upper_cols` columns of `B` are
+/// upper triangular and the rest are dense (a kernel sum: a full-rank
+/// triangular term first, low-rank terms after). Any `m` when `gamma > 0`,
+/// including `m >= k`: the pivots of the later columns lie in the lower block.
+pub fn triangularise_prefix(b_and_y: &[f64], k: usize, m: usize, upper_cols: usize, gamma: f64) -> SqrtFactor {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU supports the features the clone is compiled for.
-            return unsafe { triangularise_avx2(b_and_y, k, m, upper, gamma) };
+            return unsafe { triangularise_avx2(b_and_y, k, m, upper_cols, gamma) };
         }
     }
-    triangularise_impl(b_and_y, k, m, upper, gamma)
+    triangularise_impl(b_and_y, k, m, upper_cols, gamma)
 }
 
-/// [`triangularise`] compiled for AVX2 and FMA (runtime-dispatched).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn triangularise_avx2(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f64) -> SqrtFactor {
-    triangularise_impl(b_and_y, k, m, upper, gamma)
+unsafe fn triangularise_avx2(b_and_y: &[f64], k: usize, m: usize, upper_cols: usize, gamma: f64) -> SqrtFactor {
+    triangularise_impl(b_and_y, k, m, upper_cols, gamma)
 }
 
 /// Dot product with eight independent accumulators (so that it vectorises).
@@ -115,10 +122,10 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 #[inline(always)]
-fn triangularise_impl(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f64) -> SqrtFactor {
-    assert!(m < k, "triangularise needs fewer factor columns than rows");
+fn triangularise_impl(b_and_y: &[f64], k: usize, m: usize, upper_cols: usize, gamma: f64) -> SqrtFactor {
     assert_eq!(b_and_y.len(), k * (m + 1));
     let nb = if gamma > 0.0 { m } else { 0 };
+    assert!(m < k + nb, "least squares (gamma = 0) needs fewer factor columns than rows");
     let rows = k + nb;
     let cols = m + 1;
     let mut a = vec![0.0; rows * cols];
@@ -132,7 +139,7 @@ fn triangularise_impl(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f
     let mut v = vec![0.0; rows];
     for j in 0..m {
         // Active rows: pivot j, then the contiguous range [lo, hi).
-        let lo = if upper { k } else { j + 1 };
+        let lo = if j < upper_cols { k.max(j + 1) } else { j + 1 };
         let hi = k + nb.min(j + 1);
         let colj = &a[j * rows..(j + 1) * rows];
         let x0 = colj[j];

@@ -65,6 +65,9 @@ pub struct SearchTemplate {
     pub fixed: Vec<Option<f64>>,
     /// Where the template came from (`grid`, `model zeros, 4 functions per side`).
     pub origin: String,
+    /// A random exploration (e.g. OBF poles drawn at random) rather than a
+    /// choice from the model or the user: kernel sums leave such templates out.
+    pub exploratory: bool,
 }
 
 /// One kernel family. Implementations are unit structs listed in the registry.
@@ -151,7 +154,7 @@ pub(crate) fn grid_template(family: &dyn KernelFamily, start: KernelSpec, ctx: &
     }
     let hypers = family.hyperparameters(&start);
     let bounds = hypers.iter().map(|h| shared_box(h, ctx)).collect();
-    vec![SearchTemplate { fixed: vec![None; hypers.len()], kernel: start, bounds, origin: "grid".into() }]
+    vec![SearchTemplate { fixed: vec![None; hypers.len()], kernel: start, bounds, origin: "grid".into(), exploratory: false }]
 }
 
 /// `(name, formatted value)` cells of the hyperparameters' natural values.

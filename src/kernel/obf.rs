@@ -883,7 +883,8 @@ impl KernelFamily for Obf {
                 }
                 let mut fixed = vec![None, None];
                 fixed.extend(xc.iter().chain(&xa).map(|&x| Some(x)));
-                out.push(SearchTemplate { kernel, bounds, fixed, origin: format!("{origin}, {functions} functions per side") });
+                let exploratory = origin.starts_with("random");
+                out.push(SearchTemplate { kernel, bounds, fixed, origin: format!("{origin}, {functions} functions per side"), exploratory });
             }
         }
         out

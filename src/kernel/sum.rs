@@ -4,13 +4,18 @@
 //! In square-root form a sum is the terms' factors side by side,
 //! `W = [W_1 W_2 ...]` (`W W^T = sum W_i W_i^T`), so the evidence stays exact
 //! and the factor derivatives are the terms' own, placed in their columns.
+//! Square upper-triangular factors (TC, DC, SS, identity) are placed first, so
+//! that the triangularisation skips their structural zeros and only the
+//! low-rank terms' columns are dense.
 //! The useful case for KILC: OBF from the model's zeros (what the model
 //! knows) plus TC (a smooth remainder for what it does not know).
 //!
 //! Hyperparameters are the terms' in term order, named `<family>.<name>`
 //! (`obf.lambda`, `tc.beta_c`), or `<family><i>.<name>` when a family appears
 //! twice. Searches: `sums = [["obf", "tc"]]` in the space file; by default
-//! OBF+TC whenever both are searched.
+//! OBF+TC whenever both are searched. A sum's templates are the product of
+//! its terms' templates, leaving out random explorations (OBF's random pole
+//! sets) where a term has other templates.
 use super::coords::Hyper;
 use super::family::{wrong_family, KernelFamily, SearchContext, SearchTemplate};
 use super::spec::family_by_name;
@@ -37,9 +42,20 @@ impl FirKernel for SumKernel {
         k
     }
     fn factor(&self) -> Result<KernelFactor> {
-        let factors = self.terms.iter().map(|t| t.factor().map(|f| f.w)).collect::<Result<Vec<_>>>()?;
-        Ok(KernelFactor { w: side_by_side(self.layout.n_taps(), &factors), upper_triangular: false })
+        let factors = self.terms.iter().map(|t| t.factor()).collect::<Result<Vec<_>>>()?;
+        let blocks: Vec<Mat<f64>> = block_order(&factors).into_iter().map(|i| factors[i].w.clone()).collect();
+        Ok(KernelFactor { w: side_by_side(self.layout.n_taps(), &blocks), upper_triangular: false })
     }
+}
+
+/// The order of the terms' blocks in `W`: square upper-triangular factors
+/// first (then `W` starts with upper-triangular columns, which the evidence's
+/// triangularisation skips), the others after, each group in term order.
+fn block_order(factors: &[KernelFactor]) -> Vec<usize> {
+    let square_upper = |f: &KernelFactor| f.upper_triangular && f.w.nrows() == f.w.ncols();
+    let mut order: Vec<usize> = (0..factors.len()).filter(|&i| square_upper(&factors[i])).collect();
+    order.extend((0..factors.len()).filter(|&i| !square_upper(&factors[i])));
+    order
 }
 
 /// `[W_1 W_2 ...]`.
@@ -151,17 +167,24 @@ impl KernelFamily for Sum {
         let terms = terms_of(spec)?;
         let parts = terms.iter().map(|t| t.family_impl().factor_derivatives(t, layout)).collect::<Result<Vec<_>>>()?;
         let n = layout.n_taps();
-        let blocks: Vec<Mat<f64>> = parts.iter().map(|(f, _)| f.w.clone()).collect();
+        let factors: Vec<KernelFactor> = parts.iter().map(|(f, _)| f.clone()).collect();
+        let order = block_order(&factors);
+        let blocks: Vec<Mat<f64>> = order.iter().map(|&i| factors[i].w.clone()).collect();
         let w = side_by_side(n, &blocks);
-        let mut derivs = Vec::new();
+        // Column offset of each term's block.
+        let mut offset = vec![0; parts.len()];
         let mut at = 0;
-        for (f, ds) in &parts {
+        for &i in &order {
+            offset[i] = at;
+            at += factors[i].w.ncols();
+        }
+        let mut derivs = Vec::new();
+        for (i, (_, ds)) in parts.iter().enumerate() {
             for d in ds {
                 let mut full = Mat::zeros(n, w.ncols());
-                full.as_mut().submatrix_mut(0, at, n, d.ncols()).copy_from(d.as_ref());
+                full.as_mut().submatrix_mut(0, offset[i], n, d.ncols()).copy_from(d.as_ref());
                 derivs.push(full);
             }
-            at += f.w.ncols();
         }
         Ok((KernelFactor { w, upper_triangular: false }, derivs))
     }
@@ -220,7 +243,10 @@ impl KernelFamily for Sum {
                 let Some(f) = family_by_name(name) else { continue };
                 let only = [name.clone()];
                 let sub = SearchContext { families: &only, ..ctx.clone() };
-                let options = f.search_templates(&sub);
+                let all = f.search_templates(&sub);
+                // Random explorations stay out of sums, unless a term has nothing else.
+                let chosen: Vec<SearchTemplate> = all.iter().filter(|t| !t.exploratory).cloned().collect();
+                let options = if chosen.is_empty() { all } else { chosen };
                 partial = partial
                     .into_iter()
                     .flat_map(|p| {
@@ -238,6 +264,7 @@ impl KernelFamily for Sum {
                     bounds: parts.iter().flat_map(|p| p.bounds.clone()).collect(),
                     fixed: parts.iter().flat_map(|p| p.fixed.clone()).collect(),
                     origin: parts.iter().zip(&combo).map(|(p, f)| format!("{f}: {}", p.origin)).collect::<Vec<_>>().join(" + "),
+                    exploratory: parts.iter().any(|p| p.exploratory),
                 });
             }
         }
