@@ -12,6 +12,7 @@
 //! * [`evidence`]: square-root sufficient statistics, log evidence, posterior
 //! * [`learning`]: learning matrices and convergence measures
 //! * [`config`], [`data`]: the configuration JSON and trial CSV formats
+//! * [`posterior_file`]: the self-contained posterior JSON that `apply` reads
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 
 pub mod backend;
@@ -27,6 +28,7 @@ pub mod kernel;
 pub mod learning;
 pub mod linalg;
 pub mod model;
+pub mod posterior_file;
 pub mod reference;
 pub mod report;
 pub mod rng;

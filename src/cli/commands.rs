@@ -8,7 +8,8 @@ use crate::experiment::{report, run_methods, Experiment};
 use crate::io::OutputSet;
 use crate::kernel::{FirLayout, KernelSpec};
 use crate::learning::SELF_MODEL_NOTE;
-use crate::model::{ClosedLoop, Model};
+use crate::model::{ClosedLoop, LoopModel};
+use crate::posterior_file::{DataIdentity, PosteriorFile};
 use crate::tune::space::SearchSpace;
 use anyhow::Result;
 use serde_json::json;
@@ -19,7 +20,10 @@ pub fn dispatch(cmd: Command) -> Result<()> {
     match cmd {
         Command::Devices { json } => devices(json),
         Command::Inspect { model, samples, json } => inspect(&model, samples, json),
-        Command::Learn { model, data, config, out, json, no_plots } => learn(&model, &data, &config, &out, json, !no_plots),
+        Command::Learn { model, data, config, out, posterior, json, no_plots } => {
+            learn(&model, &data, &config, &out, posterior.as_deref(), json, !no_plots)
+        }
+        Command::Apply { posterior, reference, out, json } => apply(&posterior, &reference, &out, json),
         Command::Evidence { model, data, config, json } => evidence(&model, &data, &config, json),
         Command::Tune { model, data, space, backend, seed, out, json, quiet, no_plots } => {
             tune(&model, &data, space.as_deref(), backend, seed, &out, json, quiet, !no_plots)
@@ -39,31 +43,48 @@ pub fn dispatch(cmd: Command) -> Result<()> {
     }
 }
 
-fn load_stable(path: &Path) -> Result<(Model, ClosedLoop)> {
-    let model = Model::load(path)?;
-    let cl = model.closed_loop();
+/// A model file of either kind and its closed loop, refused unless stable.
+fn load_stable(path: &Path) -> Result<(LoopModel, ClosedLoop)> {
+    let model = LoopModel::load(path)?;
+    let cl = model.closed_loop().map_err(|e| e.at(&path.display().to_string()))?;
     cl.ensure_stable(&path.display().to_string())?;
     Ok((model, cl))
 }
 
 fn inspect(path: &Path, samples: usize, as_json: bool) -> Result<()> {
-    let model = Model::load(path)?;
-    let cl = model.closed_loop();
+    let model = LoopModel::load(path)?;
+    let cl = model.closed_loop().map_err(|e| e.at(&path.display().to_string()))?;
     let poles: Vec<[f64; 2]> = cl.poles().iter().map(|p| [p.re, p.im]).collect();
     let stable = cl.is_stable();
+    let measured = cl.measured().map(|m| (m.sp.len(), m.s.as_ref().map(|s| s.len())));
     if as_json {
-        let v = json!({
+        let mut v = json!({
             "stable": stable,
             "closed_loop_poles": poles,
             "impulse_sp": cl.impulse_sp(samples),
-            "impulse_s": cl.impulse_s(samples),
+            "impulse_s": cl.try_impulse_s(samples),
         });
+        if let Some((n_sp, n_s)) = measured {
+            v["source"] = json!("measured impulse responses");
+            v["sp_samples"] = json!(n_sp);
+            v["s_samples"] = json!(n_s);
+            v["note"] = json!("a measured (finite) impulse response has no poles and is stable; samples beyond the file are zero");
+        } else {
+            v["source"] = json!("plant and controller");
+        }
         emit(&serde_json::to_string(&v)?)?;
+    } else if let Some((n_sp, n_s)) = measured {
+        let s_text = n_s.map_or("S not given".to_string(), |n| format!("S: {n} samples"));
+        emit(&format!(
+            "model {}: sample time {} s, closed loop given as measured impulse responses (SP: {n_sp} samples, {s_text}; zero beyond); no poles to report",
+            path.display(),
+            model.sample_time(),
+        ))?;
     } else {
         let mut text = format!(
             "model {}: sample time {} s, closed loop {}",
             path.display(),
-            model.sample_time,
+            model.sample_time(),
             if stable { "stable" } else { "UNSTABLE" }
         );
         for p in &poles {
@@ -104,28 +125,53 @@ fn load_trials(paths: &[PathBuf], cl: &ClosedLoop, cfg: &KilcConfig, config_path
     Ok(out)
 }
 
-fn statistics(model: &Model, cl: &ClosedLoop, cfg: &KilcConfig, trials: &[(Trial, TrialSignals)]) -> Result<Statistics> {
+fn statistics(model: &LoopModel, cl: &ClosedLoop, cfg: &KilcConfig, trials: &[(Trial, TrialSignals)]) -> Result<Statistics> {
     let signals: Vec<TrialSignals> = trials.iter().map(|(_, s)| s.clone()).collect();
-    Ok(Statistics::from_trials(cl, model.sample_time, &cfg.basis(), &signals)?)
+    Ok(Statistics::from_trials(cl, model.sample_time(), &cfg.basis(), &signals)?)
 }
 
-fn learn(model_path: &Path, data: &[PathBuf], config_path: &Path, out: &Path, as_json: bool, plots: bool) -> Result<()> {
+/// The identity of the data a posterior is learned from.
+fn data_identity(paths: &[PathBuf], trials: &[(Trial, TrialSignals)]) -> DataIdentity {
+    let lens: Vec<usize> = trials.iter().map(|(t, _)| t.len()).collect();
+    DataIdentity {
+        trials: lens.len(),
+        samples: lens.iter().sum(),
+        samples_per_trial: lens,
+        files: paths.iter().map(|p| p.display().to_string()).collect(),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn learn(
+    model_path: &Path,
+    data: &[PathBuf],
+    config_path: &Path,
+    out: &Path,
+    posterior_path: Option<&Path>,
+    as_json: bool,
+    plots: bool,
+) -> Result<()> {
     let (model, cl) = load_stable(model_path)?;
     let cfg = KilcConfig::load(config_path)?;
     let trials = load_trials(data, &cl, &cfg, config_path)?;
     let stats = statistics(&model, &cl, &cfg, &trials)?;
     let post = posterior(&stats, &cfg)?;
+    let ts = model.sample_time();
     let last_r = &trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?.1.r;
-    let (f, f_std) = post.feedforward(last_r, model.sample_time);
+    let (f, f_std) = post.feedforward(last_r, ts);
     let mut outputs = OutputSet::new();
     outputs.write(out, feedforward_csv(&f, &f_std).as_bytes())?;
+    if let Some(p) = posterior_path {
+        let file = PosteriorFile::from_posterior(&post, ts, data_identity(data, &trials));
+        outputs.write(p, file.to_json().as_bytes())?;
+    }
     if plots {
         let (trial, sig) = trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?;
-        let (pred, std) = post.predicted_error(&cl, &sig.r, &sig.y, model.sample_time);
+        let (pred, std) = post.predicted_error(&cl, &sig.r, &sig.y, ts);
         let dir = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let prefix = format!("{}_", out.file_stem().map_or("learn".into(), |s| s.to_string_lossy().to_string()));
         let mut index = figures::Index::default();
-        figures::learned(&mut index, &mut outputs, dir, &prefix, model.sample_time, &post, &trial.e, &pred, &std)?;
+        figures::learned(&mut index, &mut outputs, dir, &prefix, ts, &post, &trial.e, &pred, &std)?;
         index.number("log evidence", post.log_evidence.map_or("n/a (gamma = 0)".into(), |v| format!("{v:.6}")));
         index.number("parameters", post.theta.len().to_string());
         index.finish(&mut outputs, dir, &format!("{prefix}index.md"))?;
@@ -150,6 +196,56 @@ fn learn(model_path: &Path, data: &[PathBuf], config_path: &Path, out: &Path, as
         );
     }
     Ok(())
+}
+
+/// `apply`: the feedforward of a posterior file on a reference CSV.
+fn apply(posterior_path: &Path, reference: &Path, out: &Path, as_json: bool) -> Result<()> {
+    let post = PosteriorFile::load(posterior_path)?;
+    let r = read_reference(reference)?;
+    let (f, f_std) = post.feedforward(&r);
+    if let Some(i) = f.iter().chain(&f_std).position(|v| !v.is_finite()) {
+        return Err(crate::KilcError::numerical(
+            format!("feedforward of {} on {}", posterior_path.display(), reference.display()),
+            format!("sample {} is not finite", i % r.len().max(1)),
+        )
+        .into());
+    }
+    let mut csv = String::from("r,f,f_std\n");
+    for ((a, b), c) in r.iter().zip(&f).zip(&f_std) {
+        csv.push_str(&format!("{},{},{}\n", fmt(*a), fmt(*b), fmt(*c)));
+    }
+    let mut outputs = OutputSet::new();
+    outputs.write(out, csv.as_bytes())?;
+    outputs.commit()?;
+    let max_f = f.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let max_std = f_std.iter().fold(0.0f64, |a, v| a.max(*v));
+    if as_json {
+        emit(&serde_json::to_string(&json!({
+            "samples": r.len(),
+            "max_abs_f": max_f,
+            "max_f_std": max_std,
+            "n_theta": post.theta.len(),
+            "learned_from": {"trials": post.data.trials, "samples": post.data.samples},
+            "out": out.display().to_string(),
+        }))?)?;
+    } else {
+        eprintln!(
+            "feedforward on {} samples (max |f| {max_f:.6e}, max f_std {max_std:.6e}) from a posterior of {} parameters learned on {} trial(s); written to {}",
+            r.len(),
+            post.theta.len(),
+            post.data.trials,
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+/// The column `r` of a reference CSV (header row; other columns ignored).
+fn read_reference(path: &Path) -> Result<Vec<f64>> {
+    let origin = path.display().to_string();
+    let text = crate::io::read_text(path)?;
+    let table = crate::data::read_table_with(&text, &origin, &["r"])?;
+    Ok(table.column("r").ok_or_else(|| crate::KilcError::input(format!("{origin}:1"), "missing required column 'r'"))?)
 }
 
 fn evidence(model_path: &Path, data: &[PathBuf], config_path: &Path, as_json: bool) -> Result<()> {
@@ -283,15 +379,18 @@ fn tune(
         bar.set_position(done as u64);
         bar.set_message(stage.to_string());
     };
-    let result = crate::tune::tune(&stats, &space, &model.plant.zeros(), backend_impl.as_ref(), seed, &report)?;
+    let result = crate::tune::tune(&stats, &space, &model.plant_zeros(), backend_impl.as_ref(), seed, &report)?;
     bar.finish_and_clear();
     let best = &result.best;
     let post = posterior(&stats, best)?;
+    let ts = model.sample_time();
     let last_r = &trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?.1.r;
-    let (f, f_std) = post.feedforward(last_r, model.sample_time);
+    let (f, f_std) = post.feedforward(last_r, ts);
     let mut outputs = OutputSet::new();
     let best_json = best.to_json();
     outputs.write(&out.join("best.json"), best_json.as_bytes())?;
+    let post_file = PosteriorFile::from_posterior(&post, ts, data_identity(data, &trials));
+    outputs.write(&out.join("posterior.json"), post_file.to_json().as_bytes())?;
     outputs.write(&out.join("candidates.csv"), crate::tune::output::candidates_csv(&result).as_bytes())?;
     outputs.write(&out.join("feedforward.csv"), feedforward_csv(&f, &f_std).as_bytes())?;
     let region = json!({
@@ -306,8 +405,8 @@ fn tune(
         figures::tuning(&mut index, &mut outputs, out, &result)?;
         figures::impulse(&mut index, &mut outputs, out, "impulse_response.png", &post.theta, &post.theta_std, best)?;
         let (trial, sig) = trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?;
-        let (pred, std) = post.predicted_error(&cl, &sig.r, &sig.y, model.sample_time);
-        figures::prediction(&mut index, &mut outputs, out, "prediction_check.png", model.sample_time, &trial.e, &pred, &std)?;
+        let (pred, std) = post.predicted_error(&cl, &sig.r, &sig.y, ts);
+        figures::prediction(&mut index, &mut outputs, out, "prediction_check.png", ts, &trial.e, &pred, &std)?;
         index.finish(&mut outputs, out, "index.md")?;
     }
     outputs.commit()?;

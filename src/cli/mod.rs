@@ -31,7 +31,7 @@ pub enum Command {
     },
     /// Closed-loop poles, stability and impulse responses of a model.
     Inspect {
-        /// Model file (TOML).
+        /// Model file (TOML): P and C, or a measured closed loop.
         #[arg(long)]
         model: PathBuf,
         /// Number of impulse-response samples.
@@ -55,12 +55,31 @@ pub enum Command {
         /// Output CSV with columns f, f_std over the reference of the last data file.
         #[arg(long)]
         out: PathBuf,
+        /// Also write the posterior (configuration, theta, covariance factor) as JSON,
+        /// for `apply` on other references.
+        #[arg(long)]
+        posterior: Option<PathBuf>,
         /// Print theta, its standard deviation and the evidence as JSON.
         #[arg(long)]
         json: bool,
         /// Skip the PNG figures and index.md.
         #[arg(long)]
         no_plots: bool,
+    },
+    /// Feedforward of a learned posterior on any reference (no model, no new trials).
+    Apply {
+        /// Posterior JSON written by `learn --posterior` or `tune` (DIR/posterior.json).
+        #[arg(long)]
+        posterior: PathBuf,
+        /// Reference CSV with a header row and a column `r` (other columns are ignored).
+        #[arg(long)]
+        reference: PathBuf,
+        /// Output CSV with columns r, f, f_std.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print a summary (samples, max |f|, max f_std) as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Log marginal likelihood of recorded trials under a configuration.
     Evidence {
@@ -94,7 +113,7 @@ pub enum Command {
         /// Seed of the quasi-random design.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Output folder for best.json, candidates.csv, feedforward.csv.
+        /// Output folder for best.json, posterior.json, candidates.csv, feedforward.csv.
         #[arg(long)]
         out: PathBuf,
         /// Print best.json on stdout.

@@ -5,6 +5,7 @@
 //! `B = R_Phi D W / s`, then the stacked `[[B, r_y], [sqrt(gamma_s) I, 0]]` is
 //! triangularised ([`sqrt`]). DESIGN.md section 1 gives the formulas.
 
+pub mod measured;
 pub mod nspace;
 pub mod posterior;
 pub mod sqrt;

@@ -76,6 +76,9 @@ impl Statistics {
         if trials.is_empty() {
             return Err(KilcError::input("data", "no trials given"));
         }
+        if let Some(m) = cl.measured() {
+            return super::measured::from_trials(&m.sp, ts, basis, trials);
+        }
         let p = basis.n_theta();
         let p1 = p + 1;
         let n_ac = basis.fir.map_or(0, |l| l.n_ac);

@@ -14,12 +14,148 @@
 //! In the factored form `zeros` may be left out (no zeros). Unknown keys,
 //! mixed or missing forms are errors. Syntax errors are reported as
 //! `FILE:LINE: message`, semantic ones as `FILE: plant.den: message`.
+//!
+//! Instead of `[plant]` and `[controller]`, a model may give the closed loop as
+//! measured impulse responses ([`LoopModel`]):
+//!
+//! ```toml
+//! sample_time = 0.001
+//! [closed_loop]
+//! sp = "h_sp.csv"   # impulse response of S P, k = 0, 1, ... (CSV, column `h`)
+//! s = "h_s.csv"     # optional: impulse response of S
+//! ```
+//!
+//! Paths are relative to the model file; samples beyond a file's length are zero.
 use crate::error::{KilcError, Result};
 use crate::model::tf::check_conjugates;
 use crate::model::{ClosedLoop, TransferFunction};
 use faer::c64;
 use std::path::Path;
 use toml::{Table, Value};
+
+/// A model file of either kind: P and C, or a measured closed loop.
+#[derive(Debug, Clone)]
+pub enum LoopModel {
+    /// Transfer functions of plant and controller.
+    Transfer(Model),
+    /// `[closed_loop]`: measured impulse responses of `SP` (and optionally `S`).
+    Measured(MeasuredModel),
+}
+
+/// A closed loop given by measured impulse responses.
+#[derive(Debug, Clone)]
+pub struct MeasuredModel {
+    /// Sample time in seconds.
+    pub sample_time: f64,
+    /// The loop (convolution with the responses).
+    pub closed_loop: ClosedLoop,
+    /// Where the response of `SP` was read from.
+    pub sp_origin: String,
+    /// Where the response of `S` was read from, when given.
+    pub s_origin: Option<String>,
+}
+
+impl LoopModel {
+    /// Parse model TOML text; `resolve(name)` reads a file named in `[closed_loop]`
+    /// (relative to the model file) and returns its text and a name for messages.
+    pub fn from_toml_str(text: &str, origin: &str, resolve: impl Fn(&str) -> Result<(String, String)>) -> Result<LoopModel> {
+        let table = parse_table(text, origin)?;
+        if !table.contains_key("closed_loop") {
+            return parse_model(&table).map(LoopModel::Transfer).map_err(|e| e.at(origin));
+        }
+        let at = |e: KilcError| e.at(origin);
+        check_keys(&table, "", &["sample_time", "closed_loop", "plant", "controller"]).map_err(at)?;
+        if table.contains_key("plant") || table.contains_key("controller") {
+            return Err(at(KilcError::input("closed_loop", "give either [plant] and [controller] or [closed_loop], not both")));
+        }
+        let sample_time = parse_sample_time(&table).map_err(at)?;
+        let cl = table["closed_loop"].as_table().ok_or_else(|| at(KilcError::input("closed_loop", "expected a table")))?;
+        check_keys(cl, "closed_loop", &["sp", "s"]).map_err(at)?;
+        let file = |key: &str| -> Result<Option<(Vec<f64>, String)>> {
+            let Some(v) = cl.get(key) else { return Ok(None) };
+            let name = v.as_str().ok_or_else(|| {
+                at(KilcError::input(format!("closed_loop.{key}"), format!("expected a file name (string), found {}", v.type_str())))
+            })?;
+            let (text, o) = resolve(name).map_err(|e| e.at(&format!("{origin}: closed_loop.{key}")))?;
+            Ok(Some((read_response(&text, &o)?, o)))
+        };
+        let (sp, sp_origin) = file("sp")?.ok_or_else(|| at(KilcError::input("closed_loop.sp", "missing (the impulse response of S P)")))?;
+        let s = file("s")?;
+        let s_origin = s.as_ref().map(|(_, o)| o.clone());
+        let closed_loop = ClosedLoop::from_impulse_responses(sp, s.map(|(h, _)| h)).map_err(|e| match &e {
+            KilcError::Input { location, .. } if location == "s" => e.at(s_origin.as_deref().unwrap_or(origin)),
+            _ => e.at(&sp_origin),
+        })?;
+        Ok(LoopModel::Measured(MeasuredModel { sample_time, closed_loop, sp_origin, s_origin }))
+    }
+
+    /// Read and parse a model file of either kind.
+    pub fn load(path: &Path) -> Result<LoopModel> {
+        let origin = path.display().to_string();
+        let text = crate::io::read_text(path)?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        LoopModel::from_toml_str(&text, &origin, |name| {
+            let p = dir.join(name);
+            Ok((crate::io::read_text(&p)?, p.display().to_string()))
+        })
+    }
+
+    /// Sample time in seconds.
+    pub fn sample_time(&self) -> f64 {
+        match self {
+            LoopModel::Transfer(m) => m.sample_time,
+            LoopModel::Measured(m) => m.sample_time,
+        }
+    }
+
+    /// The closed loop (for P and C: not checked for stability).
+    pub fn closed_loop(&self) -> Result<ClosedLoop> {
+        match self {
+            LoopModel::Transfer(m) => m.try_closed_loop(),
+            LoopModel::Measured(m) => Ok(m.closed_loop.clone()),
+        }
+    }
+
+    /// The plant and controller, when the file gives them.
+    pub fn transfer(&self) -> Option<&Model> {
+        match self {
+            LoopModel::Transfer(m) => Some(m),
+            LoopModel::Measured(_) => None,
+        }
+    }
+
+    /// Zeros of the plant (seeds of OBF poles); none for a measured loop.
+    pub fn plant_zeros(&self) -> Vec<c64> {
+        self.transfer().map_or_else(Vec::new, |m| m.plant.zeros())
+    }
+}
+
+/// An impulse response CSV: a header row with a column `h`, one sample per row.
+pub fn read_response(text: &str, origin: &str) -> Result<Vec<f64>> {
+    let table = crate::data::read_table_with(text, origin, &["h"])?;
+    table.column("h").ok_or_else(|| KilcError::input(format!("{origin}:1"), "missing required column 'h'"))
+}
+
+fn parse_table(text: &str, origin: &str) -> Result<Table> {
+    text.parse().map_err(|e: toml::de::Error| {
+        let message = e.message().trim().replace('\n', " ");
+        match e.span() {
+            Some(span) => {
+                let line = 1 + text.as_bytes()[..span.start.min(text.len())].iter().filter(|&&b| b == b'\n').count();
+                KilcError::input(format!("{origin}:{line}"), message)
+            }
+            None => KilcError::input(origin, message),
+        }
+    })
+}
+
+fn parse_sample_time(table: &Table) -> Result<f64> {
+    let sample_time = number(required(table, "", "sample_time")?, "sample_time")?;
+    if sample_time <= 0.0 {
+        return Err(KilcError::input("sample_time", format!("must be positive, got {sample_time}")));
+    }
+    Ok(sample_time)
+}
 
 /// A plant and its feedback controller at a sample time.
 #[derive(Debug, Clone)]
@@ -34,17 +170,17 @@ pub struct Model {
 
 impl Model {
     /// Parse model TOML text; `origin` (a file name) prefixes error locations.
+    ///
+    /// A measured closed loop (`[closed_loop]`) is refused here: a [`Model`] is P
+    /// and C (simulation needs them); [`LoopModel`] reads either kind.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Model> {
-        let table: Table = text.parse().map_err(|e: toml::de::Error| {
-            let message = e.message().trim().replace('\n', " ");
-            match e.span() {
-                Some(span) => {
-                    let line = 1 + text.as_bytes()[..span.start.min(text.len())].iter().filter(|&&b| b == b'\n').count();
-                    KilcError::input(format!("{origin}:{line}"), message)
-                }
-                None => KilcError::input(origin, message),
-            }
-        })?;
+        let table = parse_table(text, origin)?;
+        if table.contains_key("closed_loop") {
+            return Err(KilcError::input(
+                format!("{origin}: closed_loop"),
+                "this model is a measured closed loop (impulse responses); this needs the plant and controller ([plant] and [controller]), e.g. to simulate trials",
+            ));
+        }
         parse_model(&table).map_err(|e| e.at(origin))
     }
 
@@ -81,11 +217,8 @@ impl Model {
 }
 
 fn parse_model(table: &Table) -> Result<Model> {
-    check_keys(table, "", &["sample_time", "plant", "controller"])?;
-    let sample_time = number(required(table, "", "sample_time")?, "sample_time")?;
-    if sample_time <= 0.0 {
-        return Err(KilcError::input("sample_time", format!("must be positive, got {sample_time}")));
-    }
+    check_keys(table, "", &["sample_time", "plant", "controller", "closed_loop"])?;
+    let sample_time = parse_sample_time(table)?;
     let plant = parse_tf(table, "plant")?;
     if plant.num().is_empty() {
         return Err(KilcError::input("plant", "is identically zero (zero gain or numerator): there is nothing to learn"));

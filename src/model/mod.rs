@@ -7,8 +7,8 @@ pub mod simulate;
 pub mod statespace;
 pub mod tf;
 
-pub use closed_loop::ClosedLoop;
-pub use file::Model;
+pub use closed_loop::{ClosedLoop, MeasuredResponse};
+pub use file::{LoopModel, MeasuredModel, Model};
 pub use simulate::{simulate_trial, try_simulate_trial, SimulatedTrial, TrialSettings};
 pub use statespace::StateSpace;
 pub use tf::TransferFunction;
