@@ -292,6 +292,7 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
         let label = format!("true plant gain x{}", mm.plant_gain);
         mismatch_runs.push((mm.clone(), run_methods(exp, &truth, &exp.methods, Some(&label))?));
     }
+    let transfer = crate::experiment::transfer::run(exp, &nominal)?;
     let mut outputs = OutputSet::new();
     let mut write_logs = |group: &str, runs: &[crate::experiment::MethodRun]| -> Result<()> {
         for run in runs {
@@ -316,7 +317,28 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
         outputs.write(&out.join("tuned").join("best.json"), res.best.to_json().as_bytes())?;
         outputs.write(&out.join("tuned").join("candidates.csv"), crate::tune::output::candidates_csv(res).as_bytes())?;
     }
-    let page = report::results_page(exp, &nominal, &mismatch_runs);
+    if let Some(tr) = &exp.transfer {
+        let mut csv = String::from("t,r\n");
+        for (i, r) in tr.reference.iter().enumerate() {
+            csv.push_str(&format!("{},{}\n", fmt(i as f64 * exp.model.sample_time), fmt(*r)));
+        }
+        outputs.write(&out.join("transfer").join("reference.csv"), csv.as_bytes())?;
+        for run in &transfer {
+            if let Some(file) = &run.posterior {
+                let dir = out.join("transfer").join(&run.name);
+                outputs.write(&dir.join("posterior.json"), file.to_json().as_bytes())?;
+                let (f, f_std) = file.feedforward(&tr.reference);
+                let mut ff = String::from("r,f,f_std\n");
+                for ((a, b), c) in tr.reference.iter().zip(&f).zip(&f_std) {
+                    ff.push_str(&format!("{},{},{}\n", fmt(*a), fmt(*b), fmt(*c)));
+                }
+                outputs.write(&dir.join("feedforward.csv"), ff.as_bytes())?;
+            }
+        }
+        outputs.write(&out.join("transfer").join("summary.json"), serde_json::to_string_pretty(&json!({"methods": transfer}))?.as_bytes())?;
+    }
+    let mut page = report::results_page(exp, &nominal, &mismatch_runs);
+    page.push_str(&report::transfer_section(exp, &transfer));
     outputs.write(&out.join("results.md"), page.as_bytes())?;
     if let Some(r) = results {
         outputs.write(r, page.as_bytes())?;
@@ -333,11 +355,20 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
         if let Some(res) = &tuned_result {
             figures::tuning(&mut index, &mut outputs, out, res)?;
         }
+        if let Some(tr) = &exp.transfer {
+            figures::transfer(&mut index, &mut outputs, out, exp.model.sample_time, &tr.reference, &transfer)?;
+        }
         index.finish(&mut outputs, out, "index.md")?;
     }
     outputs.commit()?;
     for run in &nominal {
         eprintln!("  {:<12} final RMSE {:.4} mm, max {:.4} mm", run.name, run.final_rmse * 1e3, run.final_max_abs_error * 1e3);
+    }
+    if !transfer.is_empty() {
+        eprintln!("new reference, no new trials:");
+        for run in &transfer {
+            eprintln!("  {:<14} RMSE {:.4} mm, max {:.4} mm", run.name, run.rmse * 1e3, run.max_abs_error * 1e3);
+        }
     }
     eprintln!("wrote {}/summary.json{}", out.display(), results.map_or(String::new(), |r| format!(" and {}", r.display())));
     Ok(())

@@ -226,3 +226,26 @@ pub fn learned(
     )?;
     Ok(())
 }
+
+/// The errors of the task-flexibility study on the new reference (`transfer.png`).
+pub fn transfer(
+    index: &mut Index,
+    outputs: &mut OutputSet,
+    dir: &Path,
+    ts: f64,
+    reference: &[f64],
+    runs: &[crate::experiment::transfer::TransferRun],
+) -> Result<()> {
+    let t: Vec<f64> = (0..reference.len()).map(|i| i as f64 * ts).collect();
+    let series: Vec<Series> = runs
+        .iter()
+        .map(|r| Series { name: format!("{} (RMSE {:.3} mm)", r.name, r.rmse * 1e3), error: r.error.clone(), feedforward: r.feedforward.clone() })
+        .collect();
+    index.figure(
+        outputs,
+        dir,
+        "transfer.png",
+        "new reference, no new trials: error and feedforward of each method with the feedforward learned on the original reference",
+        report::time_domain_png(DEFAULT_SIZE, &t, reference, &series),
+    )
+}

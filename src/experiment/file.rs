@@ -30,6 +30,34 @@ struct RawExperiment {
     mismatches: Vec<Mismatch>,
     #[serde(default)]
     tuned: Option<TunedMethod>,
+    #[serde(default)]
+    transfer: Option<RawTransfer>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTransfer {
+    segments: Vec<Segment>,
+    #[serde(default = "default_true")]
+    lifted: bool,
+    #[serde(default)]
+    lifted_weight: Option<f64>,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+/// The task-flexibility study: a second reference that learning never sees.
+#[derive(Debug, Clone)]
+pub struct Transfer {
+    /// The new reference (run once with the feedforward learned on the original).
+    pub reference: Vec<f64>,
+    /// Include lifted ILC (`Psi = I_N`), learned on the original reference, replayed.
+    pub lifted: bool,
+    /// Weight `rho` of lifted ILC's update `(J^T J + rho I)^-1 J^T`, relative to
+    /// `||J||_F^2 / N` (default 1e-6).
+    pub lifted_weight: f64,
 }
 
 /// A method whose configuration the tuner chooses on the first recorded trial.
@@ -109,6 +137,8 @@ pub struct Experiment {
     pub mismatches: Vec<Mismatch>,
     /// The tuned method, if any.
     pub tuned: Option<TunedMethod>,
+    /// The task-flexibility study (`[transfer]`), if any.
+    pub transfer: Option<Transfer>,
 }
 
 impl Experiment {
@@ -201,7 +231,33 @@ impl Experiment {
             let truth = model.with_plant_gain(m.plant_gain).try_closed_loop()?;
             truth.ensure_stable(&format!("{origin}: mismatch[{i}] (true plant gain x{})", m.plant_gain))?;
         }
+        let transfer = match &raw.transfer {
+            None => None,
+            Some(t) => {
+                let n: f64 = t
+                    .segments
+                    .iter()
+                    .map(|s| match s {
+                        Segment::Rest { duration } | Segment::Move { duration, .. } => duration / model.sample_time,
+                    })
+                    .filter(|q| *q > 0.0)
+                    .sum();
+                if n > MAX_REFERENCE_SAMPLES as f64 {
+                    return Err(at("transfer.segments", format!("{n:.3e} samples exceed the limit of {MAX_REFERENCE_SAMPLES}")));
+                }
+                let r = reference::build(&t.segments, model.sample_time).map_err(|e| e.at(&format!("{origin}: transfer.segments")))?;
+                if r.is_empty() {
+                    return Err(at("transfer.segments", "the reference has no samples".into()));
+                }
+                let w = t.lifted_weight.unwrap_or(1e-6);
+                if !(w.is_finite() && w > 0.0) {
+                    return Err(at("transfer.lifted_weight", format!("must be finite and > 0, got {w}")));
+                }
+                Some(Transfer { reference: r, lifted: t.lifted, lifted_weight: w })
+            }
+        };
         Ok(Experiment {
+            transfer,
             model,
             trials: raw.trials,
             seed: raw.seed,

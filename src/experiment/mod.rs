@@ -4,8 +4,9 @@
 pub mod file;
 pub mod report;
 pub mod runner;
+pub mod transfer;
 
-pub use file::{Experiment, Method, Mismatch, TunedMethod};
+pub use file::{Experiment, Method, Mismatch, Transfer, TunedMethod};
 pub use runner::{run_methods, tune_on_first_trial, MethodRun};
 
 /// The printer model shipped with the tool (`experiments/printer/model.toml`).

@@ -93,3 +93,38 @@ pub fn results_page(exp: &Experiment, nominal: &[MethodRun], mismatch: &[(Mismat
         writeln!(s, "\nAgainst the learning model itself the measures are zero by construction ({}).", crate::learning::SELF_MODEL_NOTE);
     s
 }
+
+/// The results-page section of the task-flexibility study (empty without one).
+pub fn transfer_section(exp: &Experiment, runs: &[super::transfer::TransferRun]) -> String {
+    let Some(tr) = &exp.transfer else { return String::new() };
+    let mut s = String::new();
+    let ts = exp.model.sample_time;
+    s.push_str("\n## New reference, no new trials\n\n");
+    let _ = writeln!(
+        s,
+        "Task flexibility: after learning on the reference above, each method runs a second reference that learning never saw \
+         (`[transfer]` in the experiment: N = {} samples, {:.3} s; see `transfer/reference.csv`) once, in closed loop with the same \
+         simulated effects and noise, without any new trial. ILCBF and KILC feed forward `f = Psi(r_new) theta` with theta from their \
+         last trial on the original reference (`kilc-tune apply` on `transfer/<method>/posterior.json`). Lifted ILC (`Psi = I_N`, \
+         norm-optimal update with weight {:.0e} ||J||_F^2 / N, {} trials on the original reference) learned a signal on the old time \
+         axis: it is replayed sample by sample from t = 0 (zero after its end), since a lifted feedforward has no meaning on another reference.\n",
+        tr.reference.len(),
+        tr.reference.len() as f64 * ts,
+        tr.lifted_weight,
+        exp.trials
+    );
+    s.push_str("| method | feedforward on the new reference | RMSE [mm] | max abs error [mm] | RMSE on the learning reference, last trial [mm] |\n| --- | --- | --- | --- | --- |\n");
+    for r in runs {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.4} | {:.4} | {} |",
+            r.name,
+            r.how,
+            r.rmse * 1e3,
+            r.max_abs_error * 1e3,
+            r.rmse_learned_reference.map_or("-".to_string(), |v| format!("{:.4}", v * 1e3))
+        );
+    }
+    s.push_str("\n![errors on the new reference](transfer.png)\n");
+    s
+}

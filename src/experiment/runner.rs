@@ -34,6 +34,9 @@ pub struct MethodRun {
     /// Posterior standard deviation of theta after the last trial.
     #[serde(skip)]
     pub theta_std: Vec<f64>,
+    /// The posterior learned from the last trial (the next trial's feedforward).
+    #[serde(skip)]
+    pub posterior: Option<crate::evidence::Posterior>,
 }
 
 fn rms(x: &[f64]) -> f64 {
@@ -59,6 +62,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
             let mut f = vec![0.0; r.len()];
             let mut theta = vec![0.0; basis.n_theta()];
             let mut theta_std = vec![0.0; basis.n_theta()];
+            let mut last_post = None;
             let (mut rmse, mut maxe, mut logs) = (Vec::new(), Vec::new(), Vec::new());
             for j in 0..exp.trials {
                 let sim = simulate_trial(truth, r, &f, &exp.settings, &mut rng);
@@ -78,9 +82,10 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
                 });
                 let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y }])?;
                 let post = posterior(&stats, &method.config)?;
-                theta = post.theta;
-                theta_std = post.theta_std;
+                theta = post.theta.clone();
+                theta_std = post.theta_std.clone();
                 f = basis.apply(r, ts, &theta);
+                last_post = Some(post);
             }
             let convergence = match truth_label {
                 Some(label) => {
@@ -102,6 +107,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
                 logs,
                 theta,
                 theta_std,
+                posterior: last_post,
             })
         })
         .collect()
