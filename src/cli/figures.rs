@@ -247,5 +247,18 @@ pub fn transfer(
         "transfer.png",
         "new reference, no new trials: error and feedforward of each method with the feedforward learned on the original reference",
         report::time_domain_png(DEFAULT_SIZE, &t, reference, &series),
+    )?;
+    // The same for the basis methods alone, on a scale where they can be told apart.
+    let basis: Vec<Series> =
+        runs.iter().zip(series).filter(|(r, _)| r.posterior.is_some()).map(|(_, s)| s).collect();
+    if basis.is_empty() {
+        return Ok(());
+    }
+    index.figure(
+        outputs,
+        dir,
+        "transfer_basis.png",
+        "new reference, no new trials: the basis methods (ILCBF, KILC) alone, on their own scale",
+        report::time_domain_png(DEFAULT_SIZE, &t, reference, &basis),
     )
 }
