@@ -125,6 +125,9 @@ pub fn transfer_section(exp: &Experiment, runs: &[super::transfer::TransferRun])
             r.rmse_learned_reference.map_or("-".to_string(), |v| format!("{:.4}", v * 1e3))
         );
     }
-    s.push_str("\n![errors on the new reference](transfer.png)\n\n![the basis methods alone](transfer_basis.png)\n");
+    s.push_str(
+        "\nFigures: `transfer.png` (all methods) and `transfer_basis.png` (ILCBF and KILC on their own scale) in the output folder; \
+         the demo's copies are in `docs/`.\n\n![errors on the new reference](../../docs/transfer.png)\n\n![the basis methods alone](../../docs/transfer_basis.png)\n",
+    );
     s
 }
