@@ -91,14 +91,15 @@ impl PosteriorFile {
         }
     }
 
-    /// The posterior it describes (for [`Posterior::feedforward`]).
+    /// The posterior it describes (for [`Posterior::feedforward`]); meaningful for
+    /// a file that passed [`PosteriorFile::validate`] (as [`PosteriorFile::load`] does).
     pub fn to_posterior(&self) -> Posterior {
         let m = self.cov_factor.first().map_or(0, |r| r.len());
         Posterior {
             theta: self.theta.clone(),
             theta_std: self.theta_std.clone(),
             log_evidence: self.log_evidence,
-            cov_factor: Mat::from_fn(self.cov_factor.len(), m, |i, j| self.cov_factor[i][j]),
+            cov_factor: Mat::from_fn(self.cov_factor.len(), m, |i, j| self.cov_factor[i].get(j).copied().unwrap_or(0.0)),
             config: self.config.clone(),
         }
     }
@@ -191,6 +192,11 @@ impl PosteriorFile {
 
     /// The feedforward `f = Psi(r) theta` on reference `r` and its posterior
     /// standard deviation (same basis and edge handling as `learn`).
+    ///
+    /// # Panics
+    /// If `theta` does not match the configuration's parameter count, which
+    /// [`PosteriorFile::validate`] refuses (files read by [`PosteriorFile::load`]
+    /// are validated).
     pub fn feedforward(&self, r: &[f64]) -> (Vec<f64>, Vec<f64>) {
         self.to_posterior().feedforward(r, self.sample_time)
     }
