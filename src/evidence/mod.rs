@@ -6,6 +6,7 @@
 //! triangularised ([`sqrt`]). DESIGN.md section 1 gives the formulas.
 
 pub mod bank;
+pub mod measured;
 pub mod nspace;
 pub mod posterior;
 pub mod sqrt;
