@@ -171,6 +171,19 @@ pub fn templates(space: &SearchSpace, zeros: &[c64], scale_ref: f64, alpha_ref: 
     out
 }
 
+/// The stage-1 seed of a template: the run's seed mixed with what the template
+/// is (kernel label, structure, origin), so that a template's design does not
+/// change when other families or sums join the search.
+fn design_seed(seed: u64, t: &Template) -> u64 {
+    // FNV-1a over the template's identity.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let id = format!("{}|{}|{}|{}", t.family, t.layout.n_ac, t.layout.n_c, t.origin);
+    for b in id.bytes() {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    seed ^ h
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return 1.0;
@@ -217,7 +230,7 @@ pub fn tune(
     // Stage 1.
     let mut batch = Vec::new();
     for (ti, t) in templates.iter().enumerate() {
-        for x in design::points(t, &fixed[ti], space.points, seed.wrapping_add(ti as u64)) {
+        for x in design::points(t, &fixed[ti], space.points, design_seed(seed, t)) {
             batch.push(Candidate { template: ti, x, stage: "grid" });
         }
     }
