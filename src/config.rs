@@ -43,6 +43,56 @@ pub struct KilcConfig {
     /// Written by `tune`: arithmetic precision of the backend.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub precision: Option<String>,
+    /// Written by `tune`: how sure the search is of its answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnostics: Option<Diagnostics>,
+}
+
+/// What `tune` knows about its answer (the `diagnostics` object of `best.json`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Diagnostics {
+    /// Hyperparameters whose optimum lies on (or within a small distance of) a
+    /// bound after pushing: name, the bound (natural value) and why it was not pushed.
+    pub edges: Vec<Edge>,
+    /// FIR orders at the end of the orders tried, with why they were not pushed.
+    pub structure_edges: Vec<String>,
+    /// Euclidean norm of the gradient of the log evidence in the search coordinates.
+    pub gradient_norm: f64,
+    /// Whether the negative Hessian of the log evidence at the optimum is positive definite.
+    pub hessian_positive_definite: Option<bool>,
+    /// The distinct local optima stage 2 reached, best first.
+    pub local_optima: Vec<LocalOptimum>,
+    /// The FIR structures `[n_ac, n_c]` evaluated.
+    pub structures: Vec<[usize; 2]>,
+    /// Ranges widened by pushing (`beta_c: [0.05, 0.9999] -> [0.05, 0.99999]`).
+    pub widened: Vec<String>,
+    /// One line per problem (empty when the answer is an interior, converged optimum).
+    pub warnings: Vec<String>,
+}
+
+/// A hyperparameter on an edge of its search range.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Edge {
+    /// The hyperparameter (`beta_c`, `tc.lambda_c`, `alpha`).
+    pub name: String,
+    /// The natural value of the bound it sits on (scales in the user's units).
+    pub bound: f64,
+    /// `user range`, `push limit` or `push budget`.
+    pub reason: String,
+}
+
+/// One local optimum of stage 2.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LocalOptimum {
+    /// Kernel label.
+    pub family: String,
+    /// FIR structure `[n_ac, n_c]`.
+    pub structure: [usize; 2],
+    /// Log evidence.
+    pub log_evidence: f64,
 }
 
 fn default_alpha() -> f64 {
@@ -64,6 +114,7 @@ impl KilcConfig {
             elapsed_s: None,
             backend: None,
             precision: None,
+            diagnostics: None,
         }
     }
 

@@ -156,7 +156,7 @@ fn workloads(args: &Args) -> anyhow::Result<Vec<Workload>> {
             let reference = candidates
                 .iter()
                 .take(args.check)
-                .map(|c| cpu::evaluate_one(&bank, c, false).ok().map(|e| (e.log_evidence, e.gamma)))
+                .map(|c| cpu::evaluate_one(&bank, c, Default::default()).ok().map(|e| (e.log_evidence, e.gamma)))
                 .collect();
             let origin = templates[0].origin.clone();
             out.push(Workload { n_theta, family: fam.clone(), origin, bank: bank.clone(), candidates, reference });
@@ -191,7 +191,7 @@ fn series(backend: &dyn EvidenceBackend, label: &str, is_cpu: bool, w: &Workload
         parity: String::new(),
     };
     // Warm-up: uploads the statistics to the device (and warms caches on the CPU).
-    let _ = backend.evaluate_configs(&w.bank, &w.candidates[..1], false);
+    let _ = backend.evaluate_configs(&w.bank, &w.candidates[..1], Default::default());
     let mut stop: Option<String> = None;
     let mut last_rate: Option<f64> = None;
     for &batch in &args.batches {
@@ -214,7 +214,7 @@ fn series(backend: &dyn EvidenceBackend, label: &str, is_cpu: bool, w: &Workload
         let mut calls = 0;
         let mut results;
         loop {
-            results = backend.evaluate_configs(&w.bank, cands, false);
+            results = backend.evaluate_configs(&w.bank, cands, Default::default());
             calls += 1;
             let el = t0.elapsed().as_secs_f64();
             if el >= args.min_time_s || el > args.budget_s {

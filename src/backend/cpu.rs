@@ -1,5 +1,5 @@
 //! The CPU evidence backend: square-root evaluation, rayon across items.
-use super::{Evaluation, EvidenceBackend, StatsBank};
+use super::{Evaluation, EvidenceBackend, Request, StatsBank};
 use crate::config::KilcConfig;
 use crate::error::Result;
 use crate::evidence::bank;
@@ -10,12 +10,8 @@ use rayon::prelude::*;
 pub struct CpuBackend;
 
 /// Evaluate one ratio-form configuration on the CPU (the reference computation).
-pub fn evaluate_one(bank: &StatsBank, cfg: &KilcConfig, gradient: bool) -> Result<Evaluation> {
-    if gradient {
-        bank::evaluate_with_gradient(bank, cfg)
-    } else {
-        bank::evaluate(bank, cfg)
-    }
+pub fn evaluate_one(bank: &StatsBank, cfg: &KilcConfig, request: Request) -> Result<Evaluation> {
+    bank::evaluate_request(bank, cfg, request)
 }
 
 impl EvidenceBackend for CpuBackend {
@@ -25,7 +21,7 @@ impl EvidenceBackend for CpuBackend {
     fn precision(&self) -> &'static str {
         "f64"
     }
-    fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], gradients: bool) -> Vec<Result<Evaluation>> {
-        items.par_iter().map(|c| evaluate_one(bank, c, gradients)).collect()
+    fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>> {
+        items.par_iter().map(|c| evaluate_one(bank, c, request)).collect()
     }
 }

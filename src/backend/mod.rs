@@ -10,7 +10,7 @@ pub mod gpu;
 
 use crate::config::KilcConfig;
 use crate::error::Result;
-pub use crate::evidence::bank::{Evaluation, StatsBank};
+pub use crate::evidence::bank::{Evaluation, Noise, Request, StatsBank};
 
 /// Evaluates batches of ratio-form configurations (profiled log evidence).
 pub trait EvidenceBackend: Send + Sync {
@@ -20,7 +20,8 @@ pub trait EvidenceBackend: Send + Sync {
     fn precision(&self) -> &'static str;
     /// Evaluate a batch of ratio-form configurations (`gamma = 1`, scales as
     /// ratios to the noise variance); one result per item, in order. With
-    /// `gradients`, each [`Evaluation::gradient`] is filled in the items'
-    /// coordinates ([`KilcConfig::hyperparameters`]).
-    fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], gradients: bool) -> Vec<Result<Evaluation>>;
+    /// `request.gradients`, each [`Evaluation::gradient`] is filled in the
+    /// items' coordinates ([`KilcConfig::hyperparameters`]); `request.noise`
+    /// says how `gamma` enters.
+    fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>>;
 }

@@ -410,10 +410,14 @@ fn tune(
         bar.set_position(done as u64);
         bar.set_message(stage.to_string());
     };
-    let result = crate::tune::tune(&stats, &space, &model.plant_zeros(), backend_impl.as_ref(), seed, &report)?;
+    let signals: Vec<TrialSignals> = trials.iter().map(|(_, s)| s.clone()).collect();
+    let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: model.sample_time(), trials: &signals };
+    let result = crate::tune::tune_with(&stats, Some(&source), &space, &model.plant_zeros(), backend_impl.as_ref(), seed, &report)?;
     bar.finish_and_clear();
     let best = &result.best;
-    let post = posterior(&stats, best)?;
+    // The best structure may have grown beyond the statistics the search started from.
+    let best_stats = if crate::evidence::matching(&stats, best).is_ok() { stats.clone() } else { statistics(&model, &cl, best, &trials)? };
+    let post = posterior(&best_stats, best)?;
     let ts = model.sample_time();
     let last_r = &trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?.1.r;
     let (f, f_std) = post.feedforward(last_r, ts);
@@ -424,10 +428,17 @@ fn tune(
     outputs.write(&out.join("posterior.json"), post_file.to_json().as_bytes())?;
     outputs.write(&out.join("candidates.csv"), crate::tune::output::candidates_csv(&result).as_bytes())?;
     outputs.write(&out.join("feedforward.csv"), feedforward_csv(&f, &f_std).as_bytes())?;
+    let note = match result.region_pd {
+        Some(true) => "intervals are not clamped to the search box; beyond_search_box marks those that leave it",
+        Some(false) => "the negative Hessian at the optimum is not positive definite: no Laplace region exists there",
+        None => "the Hessian could not be computed at the optimum",
+    };
     let region = json!({
         "level": 0.95,
-        "method": "Laplace approximation of the profiled log evidence in the search coordinates; scales in the user's units at gamma*",
+        "method": "Laplace approximation of the log evidence in the search coordinates; scales in the user's units at gamma*",
         "family": best.kernel.label(),
+        "hessian_positive_definite": result.region_pd,
+        "note": note,
         "intervals": result.region,
     });
     outputs.write(&out.join("region.json"), serde_json::to_string_pretty(&region)?.as_bytes())?;
@@ -446,6 +457,9 @@ fn tune(
     }
     if !quiet {
         eprintln!("{}; wrote {}", best_summary(best, &result), out.display());
+        for w in best.diagnostics.iter().flat_map(|d| &d.warnings) {
+            eprintln!("warning: {w}");
+        }
     }
     Ok(())
 }

@@ -110,6 +110,9 @@ pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &Tune
         report::family_ranking_png(DEFAULT_SIZE, &bars),
     )?;
     index.number("best family", format!("{} (n_ac {}, n_c {})", t.family, t.layout.n_ac, t.layout.n_c));
+    for w in res.best.diagnostics.iter().flat_map(|d| &d.warnings) {
+        index.number("warning", w.clone());
+    }
     index.number("log evidence", format!("{:.6}", res.best.log_evidence.unwrap_or(f64::NAN)));
     index.number("gamma", format!("{:.4e}", gamma));
     index.number("candidates evaluated", res.evaluations.to_string());

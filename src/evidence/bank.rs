@@ -12,11 +12,60 @@ use crate::kernel::grad::factor_derivatives;
 use crate::kernel::FirLayout;
 use std::collections::HashMap;
 
+/// How the noise variance `gamma` enters an evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Noise {
+    /// Maximised over `gamma` in closed form (`gamma* = Y^T Sigma_1^-1 Y / N`).
+    #[default]
+    Profiled,
+    /// A known noise variance (user units): the evidence at that `gamma`.
+    Fixed(f64),
+    /// The profiled `gamma*` clamped to `[min, max]` (user units); the evidence
+    /// is unimodal in `gamma`, so the clamp is the constrained optimum.
+    Bounded {
+        /// Lower bound.
+        min: f64,
+        /// Upper bound.
+        max: f64,
+    },
+}
+
+impl Noise {
+    /// `(log p, gamma)` from the ratio-form factor's residual `q` and `log det A`
+    /// (normalised units, `n` samples, data scale `y_scale`).
+    pub fn log_evidence(&self, q: f64, log_det: f64, n: usize, y_scale: f64) -> Result<(f64, f64)> {
+        let nf = n as f64;
+        let s2 = y_scale * y_scale;
+        let gamma_s = match *self {
+            Noise::Profiled => q / nf,
+            Noise::Fixed(g) => g / s2,
+            Noise::Bounded { min, max } => (q / nf).clamp(min / s2, max / s2),
+        };
+        if !(gamma_s > 0.0 && gamma_s.is_finite()) {
+            return Err(KilcError::numerical("evidence", format!("noise variance {gamma_s} (normalised) is not positive")));
+        }
+        let lp = -0.5 * (q / gamma_s + nf * gamma_s.ln() + log_det + nf * (2.0 * std::f64::consts::PI).ln()) - nf * y_scale.ln();
+        if !lp.is_finite() {
+            return Err(KilcError::numerical("evidence", "log evidence is not finite"));
+        }
+        Ok((lp, gamma_s * s2))
+    }
+}
+
 /// Statistics prepared for every FIR structure of a search.
 #[derive(Debug, Clone, Default)]
 pub struct StatsBank {
     /// Prepared statistics per FIR layout `(n_ac, n_c)`.
     pub by_layout: HashMap<(usize, usize), Prepared>,
+}
+
+/// What a backend is asked for, besides the configurations.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Request {
+    /// Fill [`Evaluation::gradient`].
+    pub gradients: bool,
+    /// How `gamma` enters (profiled by default).
+    pub noise: Noise,
 }
 
 impl StatsBank {
@@ -50,11 +99,30 @@ pub fn evaluate(bank: &StatsBank, cfg: &KilcConfig) -> Result<Evaluation> {
     evaluate_on(bank.for_config(cfg)?, cfg)
 }
 
-/// [`evaluate`] on one structure's statistics.
+/// The CPU reference for one configuration and request.
+pub fn evaluate_request(bank: &StatsBank, cfg: &KilcConfig, request: Request) -> Result<Evaluation> {
+    let prepared = bank.for_config(cfg)?;
+    if request.gradients {
+        evaluate_with_gradient_noise_on(prepared, cfg, request.noise)
+    } else {
+        evaluate_noise_on(prepared, cfg, request.noise)
+    }
+}
+
+/// [`evaluate`] on one structure's statistics (profiled noise).
 pub fn evaluate_on(prepared: &Prepared, cfg: &KilcConfig) -> Result<Evaluation> {
+    evaluate_noise_on(prepared, cfg, Noise::Profiled)
+}
+
+/// [`evaluate`] on one structure's statistics with a noise model.
+pub fn evaluate_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
     let prior = PriorFactor::from_config(cfg)?;
     let p = prepared.profiled(&prior.w, prior.upper_triangular)?;
-    Ok(Evaluation { log_evidence: p.log_evidence, gamma: p.gamma, gradient: None })
+    let (log_evidence, gamma) = match noise {
+        Noise::Profiled => (p.log_evidence, p.gamma),
+        other => other.log_evidence(p.factor.residual(), p.factor.log_det_a(), prepared.n_samples, prepared.y_scale)?,
+    };
+    Ok(Evaluation { log_evidence, gamma, gradient: None })
 }
 
 /// Profiled log evidence and its gradient in the configuration's coordinates.
@@ -66,8 +134,17 @@ pub fn evaluate_with_gradient(bank: &StatsBank, cfg: &KilcConfig) -> Result<Eval
     evaluate_with_gradient_on(bank.for_config(cfg)?, cfg)
 }
 
-/// [`evaluate_with_gradient`] on one structure's statistics.
+/// [`evaluate_with_gradient`] on one structure's statistics (profiled noise).
 pub fn evaluate_with_gradient_on(prepared: &Prepared, cfg: &KilcConfig) -> Result<Evaluation> {
+    evaluate_with_gradient_noise_on(prepared, cfg, Noise::Profiled)
+}
+
+/// [`evaluate_with_gradient`] on one structure's statistics with a noise model.
+///
+/// At a fixed (or clamped) `gamma` the residual term of the profiled
+/// sensitivity changes weight: `d log p = -1/2 (dq / gamma_s + d log det A)`
+/// instead of `-1/2 (N dq / q + d log det A)`, and `dq/dW = -2 M^T res w^T`.
+pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
     let n_nl = cfg.nonlinear.len();
     let (fir, derivs) = match cfg.fir() {
         Some(layout) => {
@@ -78,7 +155,20 @@ pub fn evaluate_with_gradient_on(prepared: &Prepared, cfg: &KilcConfig) -> Resul
     };
     let (nf, mf) = fir.as_ref().map_or((0, 0), |f| (f.w.nrows(), f.w.ncols()));
     let prior = PriorFactor::new(fir, cfg.alpha, n_nl);
-    let (prof, g_w) = prepared.profiled_with_sensitivity(&prior.w, prior.upper_triangular)?;
+    let (prof, mut g_w) = prepared.profiled_with_sensitivity(&prior.w, prior.upper_triangular)?;
+    let (log_evidence, gamma) = match noise {
+        Noise::Profiled => (prof.log_evidence, prof.gamma),
+        other => {
+            let q = prof.factor.residual();
+            let (lp, gamma) = other.log_evidence(q, prof.factor.log_det_a(), prepared.n_samples, prepared.y_scale)?;
+            let gamma_s = gamma / (prepared.y_scale * prepared.y_scale);
+            let c = 1.0 / gamma_s - prepared.n_samples as f64 / q;
+            if c != 0.0 {
+                add_residual_term(prepared, &prior.w, prior.upper_triangular, &prof.factor, c, &mut g_w);
+            }
+            (lp, gamma)
+        }
+    };
     let mut grad = Vec::with_capacity(derivs.len() + 1);
     for d in &derivs {
         let mut s = 0.0;
@@ -96,5 +186,22 @@ pub fn evaluate_with_gradient_on(prepared: &Prepared, cfg: &KilcConfig) -> Resul
     if grad.iter().any(|g| !g.is_finite()) {
         return Err(KilcError::numerical("gradient", "non-finite gradient"));
     }
-    Ok(Evaluation { log_evidence: prof.log_evidence, gamma: prof.gamma, gradient: Some(grad) })
+    Ok(Evaluation { log_evidence, gamma, gradient: Some(grad) })
+}
+
+/// `g_w += c M^T res w^T` with `res = y - B w` of the ratio-form factor.
+fn add_residual_term(prepared: &Prepared, w: &faer::Mat<f64>, upper: bool, sf: &super::sqrt::SqrtFactor, c: f64, g_w: &mut faer::Mat<f64>) {
+    let (k, p, m) = (prepared.k, prepared.p, w.ncols());
+    let s = prepared.y_scale;
+    let b = prepared.form_b(w, upper);
+    let sol = sf.solution();
+    // B in the profiled scaling is y_scale times form_b's.
+    let res: Vec<f64> = (0..k).map(|i| s * b[m * k + i] - (0..m).map(|j| s * b[j * k + i] * sol[j]).sum::<f64>()).collect();
+    for l in 0..p {
+        // (M^T res)_l with M = R_Phi diag(row_scale * y_scale).
+        let mt: f64 = (0..k.min(l + 1)).map(|i| prepared.r[l * k + i] * res[i]).sum::<f64>() * prepared.row_scale[l] * s;
+        for j in 0..m {
+            g_w[(l, j)] += c * mt * sol[j];
+        }
+    }
 }

@@ -9,6 +9,7 @@ pub mod bank;
 pub mod measured;
 pub mod nspace;
 pub mod posterior;
+pub mod source;
 pub mod sqrt;
 pub mod stats;
 

@@ -135,6 +135,8 @@ pub fn tune_on_first_trial(
         fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
         nonlinear: space.nonlinear.clone(),
     };
-    let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y: sim.e }])?;
-    crate::tune::tune(&stats, &space, &exp.model.plant.zeros(), backend, tuned.seed, progress)
+    let signals = [TrialSignals { r: r.clone(), y: sim.e }];
+    let stats = Statistics::from_trials(&cl, ts, &basis, &signals)?;
+    let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: &signals };
+    crate::tune::tune_with(&stats, Some(&source), &space, &exp.model.plant.zeros(), backend, tuned.seed, progress)
 }

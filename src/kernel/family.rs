@@ -53,6 +53,22 @@ impl SearchContext<'_> {
     }
 }
 
+/// Which range of the search space a hyperparameter's box comes from: the
+/// tuner widens a box at an edge only where the user did not write that range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RangeKind {
+    /// The shared scale range (`scale`).
+    Scale,
+    /// The shared decay-rate range (`beta`).
+    Rate,
+    /// The shared correlation range (`rho`).
+    Correlation,
+    /// The nonlinear prior scale (`alpha`).
+    Alpha,
+    /// A box of the family's own (OBF decay, pole moduli and angles).
+    Own,
+}
+
 /// A kernel template of the search: a specification with the discrete
 /// structure fixed, a box per hyperparameter and the stage-1 fixed coordinates.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,6 +79,8 @@ pub struct SearchTemplate {
     pub bounds: Vec<(f64, f64)>,
     /// Coordinates held fixed in the stage-1 design (`None`: spread over the box).
     pub fixed: Vec<Option<f64>>,
+    /// Where each box comes from.
+    pub kinds: Vec<RangeKind>,
     /// Where the template came from (`grid`, `model zeros, 4 functions per side`).
     pub origin: String,
     /// A random exploration (e.g. OBF poles drawn at random) rather than a
@@ -135,15 +153,15 @@ pub(crate) fn coord_box(h: &Hyper, lo: f64, hi: f64) -> (f64, f64) {
 
 /// The box of a hyperparameter by its kind: scales, rates and correlations
 /// take the search's shared ranges.
-pub(crate) fn shared_box(h: &Hyper, ctx: &SearchContext) -> (f64, f64) {
+pub(crate) fn shared_box(h: &Hyper, ctx: &SearchContext) -> ((f64, f64), RangeKind) {
     use super::coords::Transform;
-    let (lo, hi) = match h.transform {
-        Transform::Log => ctx.scale,
-        Transform::Logit => ctx.rate,
-        Transform::Atanh => ctx.correlation,
-        Transform::LogitAngle => (0.005, std::f64::consts::PI - 0.005),
+    let (lo, hi, kind) = match h.transform {
+        Transform::Log => (ctx.scale.0, ctx.scale.1, RangeKind::Scale),
+        Transform::Logit => (ctx.rate.0, ctx.rate.1, RangeKind::Rate),
+        Transform::Atanh => (ctx.correlation.0, ctx.correlation.1, RangeKind::Correlation),
+        Transform::LogitAngle => (0.005, std::f64::consts::PI - 0.005, RangeKind::Own),
     };
-    coord_box(h, lo, hi)
+    (coord_box(h, lo, hi), kind)
 }
 
 /// One template over the shared ranges (families without discrete choices),
@@ -153,8 +171,8 @@ pub(crate) fn grid_template(family: &dyn KernelFamily, start: KernelSpec, ctx: &
         return vec![];
     }
     let hypers = family.hyperparameters(&start);
-    let bounds = hypers.iter().map(|h| shared_box(h, ctx)).collect();
-    vec![SearchTemplate { fixed: vec![None; hypers.len()], kernel: start, bounds, origin: "grid".into(), exploratory: false }]
+    let (bounds, kinds) = hypers.iter().map(|h| shared_box(h, ctx)).unzip();
+    vec![SearchTemplate { fixed: vec![None; hypers.len()], kernel: start, bounds, kinds, origin: "grid".into(), exploratory: false }]
 }
 
 /// `(name, formatted value)` cells of the hyperparameters' natural values.

@@ -21,7 +21,7 @@ pub mod sum;
 pub mod tc;
 
 pub use coords::{Hyper, Transform};
-pub use family::{ClosedForm, KernelFamily, SearchContext, SearchTemplate};
+pub use family::{ClosedForm, KernelFamily, RangeKind, SearchContext, SearchTemplate};
 pub use spec::{family_by_name, family_names, KernelSpec, FAMILIES};
 
 use crate::error::{KilcError, Result};

@@ -29,7 +29,7 @@
 //! natural names are `pole_c{j}`, `pole_c{j}_mod` and `pole_c{j}_angle`.
 //! Factor derivatives: forward-mode dual numbers through the function recursion.
 use super::coords::{Hyper, Transform};
-use super::family::{coord_box, wrong_family, KernelFamily, SearchContext, SearchTemplate};
+use super::family::{coord_box, wrong_family, KernelFamily, RangeKind, SearchContext, SearchTemplate};
 use super::{check_scale, FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::{KilcError, Result};
 use faer::{c64, Mat};
@@ -883,8 +883,10 @@ impl KernelFamily for Obf {
                 }
                 let mut fixed = vec![None, None];
                 fixed.extend(xc.iter().chain(&xa).map(|&x| Some(x)));
+                let mut kinds = vec![RangeKind::Scale, RangeKind::Own];
+                kinds.resize(bounds.len(), RangeKind::Own);
                 let exploratory = origin.starts_with("random");
-                out.push(SearchTemplate { kernel, bounds, fixed, origin: format!("{origin}, {functions} functions per side"), exploratory });
+                out.push(SearchTemplate { kernel, bounds, fixed, kinds, origin: format!("{origin}, {functions} functions per side"), exploratory });
             }
         }
         out

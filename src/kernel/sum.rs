@@ -263,6 +263,7 @@ impl KernelFamily for Sum {
                     kernel: KernelSpec::Sum { terms: parts.iter().map(|p| p.kernel.clone()).collect() },
                     bounds: parts.iter().flat_map(|p| p.bounds.clone()).collect(),
                     fixed: parts.iter().flat_map(|p| p.fixed.clone()).collect(),
+                    kinds: parts.iter().flat_map(|p| p.kinds.clone()).collect(),
                     origin: parts.iter().zip(&combo).map(|(p, f)| format!("{f}: {}", p.origin)).collect::<Vec<_>>().join(" + "),
                     exploratory: parts.iter().any(|p| p.exploratory),
                 });

@@ -7,7 +7,7 @@
 //! analytically (`gamma* = Y^T Sigma_1^-1 Y / N`), which removes one dimension.
 use crate::basis::Nonlinear;
 use crate::config::KilcConfig;
-use crate::kernel::{FirLayout, KernelSpec};
+use crate::kernel::{FirLayout, KernelSpec, RangeKind};
 pub use crate::kernel::Transform;
 
 /// One continuous hyperparameter: name, transform and box in coordinates.
@@ -21,12 +21,14 @@ pub struct ParamDef {
     pub lo: f64,
     /// Upper end of the box, in coordinates.
     pub hi: f64,
+    /// The search-space range the box comes from.
+    pub kind: RangeKind,
 }
 
 impl ParamDef {
     /// A parameter whose box is given by natural values.
     pub fn new(name: &str, transform: Transform, lo: f64, hi: f64) -> Self {
-        ParamDef { name: name.into(), transform, lo: transform.coord(lo), hi: transform.coord(hi) }
+        ParamDef { name: name.into(), transform, lo: transform.coord(lo), hi: transform.coord(hi), kind: RangeKind::Own }
     }
 }
 

@@ -1,7 +1,7 @@
 //! A two-parameter slice of the evidence through the optimum, for the landscape figure.
 use super::candidate::{Candidate, Template, Transform};
 use super::CandidateEvaluation;
-use crate::backend::{EvidenceBackend, StatsBank};
+use crate::backend::{EvidenceBackend, Request, StatsBank};
 
 /// Log evidence on an `n x n` grid over parameters `ix`, `iy` of a template,
 /// the other coordinates held at `best.x`. Values `[iy][ix]`, NaN where failed.
@@ -42,6 +42,7 @@ pub fn slice(
     best: &Candidate,
     n: usize,
     gamma_unit: f64,
+    request: Request,
 ) -> Option<Slice> {
     let t = &templates[best.template];
     let (ix, iy) = axes(t)?;
@@ -59,10 +60,10 @@ pub fn slice(
             batch.push(Candidate { template: best.template, x: p, stage: "slice" });
         }
     }
-    let res = backend.evaluate(bank, templates, &batch);
+    let res = backend.evaluate_with(bank, templates, &batch, request);
     let values = (0..n).map(|j| (0..n).map(|i| res[j * n + i].as_ref().map_or(f64::NAN, |e| e.log_evidence)).collect()).collect();
     let nat = |i: usize, c: &[f64]| -> Vec<f64> {
-        let unit = if t.params[i].transform == Transform::Log { gamma_unit } else { 1.0 };
+        let unit = if t.params[i].transform.is_scale() { gamma_unit } else { 1.0 };
         c.iter().map(|&v| t.params[i].transform.value(v) * unit).collect()
     };
     Some(Slice {
@@ -78,6 +79,6 @@ pub fn slice(
 
 /// Natural value (user units for scales) of coordinate `i` of `x`.
 pub fn natural(t: &Template, x: &[f64], i: usize, gamma_unit: f64) -> f64 {
-    let unit = if t.params[i].transform == Transform::Log { gamma_unit } else { 1.0 };
+    let unit = if t.params[i].transform.is_scale() { gamma_unit } else { 1.0 };
     t.params[i].transform.value(x[i]) * unit
 }

@@ -5,21 +5,24 @@
 //! The search knows nothing about kernels beyond [`Template::ratio_config`]:
 //! the evidence is the problem, the design and argmin are solvers over it.
 
+pub mod basins;
 pub mod candidate;
 pub mod design;
 pub mod gradient;
 pub mod landscape;
 pub mod output;
+pub mod push;
 pub mod refine;
 pub mod region;
 pub mod space;
 
-use crate::backend::{Evaluation, EvidenceBackend, StatsBank};
+use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
 use crate::basis::Basis;
-use crate::config::KilcConfig;
+use crate::config::{Diagnostics, Edge, KilcConfig, LocalOptimum};
 use crate::error::{KilcError, Result};
+use crate::evidence::source::StatisticsSource;
 use crate::evidence::{Prepared, Statistics};
-use crate::kernel::{family_by_name, FirLayout, KernelFamily, SearchContext, FAMILIES};
+use crate::kernel::{family_by_name, FirLayout, KernelFamily, RangeKind, SearchContext, FAMILIES};
 use candidate::{scaled_config, Candidate, ParamDef, Template, Transform};
 use faer::c64;
 use rayon::prelude::*;
@@ -55,6 +58,8 @@ pub struct TuneResult {
     pub landscape: Option<landscape::Slice>,
     /// 95 % Laplace intervals of the best candidate's hyperparameters (empty when unavailable).
     pub region: Vec<region::Interval>,
+    /// Whether the negative Hessian at the optimum is positive definite (`None`: not computed).
+    pub region_pd: Option<bool>,
 }
 
 impl TuneResult {
@@ -73,15 +78,19 @@ pub use crate::kernel::obf::poles_from_zeros;
 /// Scoring candidates of templates through any backend (the tuner's view of
 /// [`EvidenceBackend::evaluate_configs`]).
 pub trait CandidateEvaluation {
-    /// Evaluate a batch of candidates; one result per candidate, in order.
-    fn evaluate(&self, bank: &StatsBank, templates: &[Template], batch: &[Candidate]) -> Vec<Result<Evaluation>>;
+    /// Evaluate a batch of candidates (profiled noise); one result per candidate, in order.
+    fn evaluate(&self, bank: &StatsBank, templates: &[Template], batch: &[Candidate]) -> Vec<Result<Evaluation>> {
+        self.evaluate_with(bank, templates, batch, Request::default())
+    }
+    /// Evaluate a batch of candidates for a request (noise model, gradients).
+    fn evaluate_with(&self, bank: &StatsBank, templates: &[Template], batch: &[Candidate], request: Request) -> Vec<Result<Evaluation>>;
 }
 
 impl<B: EvidenceBackend + ?Sized> CandidateEvaluation for B {
-    fn evaluate(&self, bank: &StatsBank, templates: &[Template], batch: &[Candidate]) -> Vec<Result<Evaluation>> {
+    fn evaluate_with(&self, bank: &StatsBank, templates: &[Template], batch: &[Candidate], request: Request) -> Vec<Result<Evaluation>> {
         let configs: Vec<Result<KilcConfig>> = batch.iter().map(|c| candidate_config(templates, c)).collect();
         let ok: Vec<KilcConfig> = configs.iter().filter_map(|c| c.as_ref().ok().cloned()).collect();
-        let mut scored = self.evaluate_configs(bank, &ok, false).into_iter();
+        let mut scored = self.evaluate_configs(bank, &ok, request).into_iter();
         configs.into_iter().map(|c| c.and_then(|_| scored.next().unwrap_or_else(|| Err(KilcError::numerical("backend", "result missing"))))).collect()
     }
 }
@@ -115,15 +124,15 @@ fn family_order(space: &SearchSpace) -> Vec<&'static dyn KernelFamily> {
 /// The search context of a space (scale ranges converted with `scale_ref`).
 pub fn search_context<'a>(space: &'a SearchSpace, zeros: &'a [c64], scale_ref: f64, seed: u64) -> SearchContext<'a> {
     let (slo, shi) = match space.units {
-        ScaleUnits::Normalised => (space.scale.min / (scale_ref * scale_ref), space.scale.max / (scale_ref * scale_ref)),
-        ScaleUnits::User => (space.scale.min, space.scale.max),
+        ScaleUnits::Normalised => (space.scale().min / (scale_ref * scale_ref), space.scale().max / (scale_ref * scale_ref)),
+        ScaleUnits::User => (space.scale().min, space.scale().max),
     };
     SearchContext {
         families: &space.families,
         sums: space.sums.as_deref(),
         scale: (slo, shi),
-        rate: (space.beta.min, space.beta.max),
-        correlation: (space.rho.min, space.rho.max),
+        rate: (space.beta().min, space.beta().max),
+        correlation: (space.rho().min, space.rho().max),
         obf: &space.obf,
         zeros,
         seed,
@@ -133,27 +142,27 @@ pub fn search_context<'a>(space: &'a SearchSpace, zeros: &'a [c64], scale_ref: f
 /// Templates of a search space; `scale_ref`, `alpha_ref` convert normalised ratios.
 pub fn templates(space: &SearchSpace, zeros: &[c64], scale_ref: f64, alpha_ref: f64, seed: u64) -> Vec<(Template, Vec<Option<f64>>)> {
     let (alo, ahi) = match space.units {
-        ScaleUnits::Normalised => (space.alpha.min / (alpha_ref * alpha_ref), space.alpha.max / (alpha_ref * alpha_ref)),
-        ScaleUnits::User => (space.alpha.min, space.alpha.max),
+        ScaleUnits::Normalised => (space.alpha().min / (alpha_ref * alpha_ref), space.alpha().max / (alpha_ref * alpha_ref)),
+        ScaleUnits::User => (space.alpha().min, space.alpha().max),
     };
     let ctx = search_context(space, zeros, scale_ref, seed);
     let families = family_order(space);
     let per_family: Vec<_> = families.iter().map(|f| f.search_templates(&ctx)).collect();
     let nl = space.nonlinear.clone();
     let mut out = Vec::new();
-    for &n_ac in &space.n_ac {
-        for &n_c in &space.n_c {
+    for &n_ac in &space.n_ac() {
+        for &n_c in &space.n_c() {
             let layout = FirLayout { n_ac, n_c };
             for st in per_family.iter().flatten() {
                 let hypers = st.kernel.family_impl().hyperparameters(&st.kernel);
                 let mut params: Vec<ParamDef> = hypers
                     .iter()
-                    .zip(&st.bounds)
-                    .map(|(h, &(lo, hi))| ParamDef { name: h.name.clone(), transform: h.transform, lo, hi })
+                    .zip(st.bounds.iter().zip(&st.kinds))
+                    .map(|(h, (&(lo, hi), &kind))| ParamDef { name: h.name.clone(), transform: h.transform, lo, hi, kind })
                     .collect();
                 let mut fixed = st.fixed.clone();
                 if !nl.is_empty() {
-                    params.push(ParamDef::new("alpha", Transform::Log, alo, ahi));
+                    params.push(ParamDef { kind: RangeKind::Alpha, ..ParamDef::new("alpha", Transform::Log, alo, ahi) });
                     fixed.push(None);
                 }
                 let t = Template {
@@ -192,9 +201,33 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Run the whole search on statistics of the largest structure.
+/// Run the whole search on statistics of the largest structure (FIR orders
+/// can shrink at an edge but not grow: see [`tune_with`]).
 pub fn tune(
     stats: &Statistics,
+    space: &SearchSpace,
+    zeros: &[c64],
+    backend: &dyn EvidenceBackend,
+    seed: u64,
+    progress: Progress,
+) -> Result<TuneResult> {
+    tune_with(stats, None, space, zeros, backend, seed, progress)
+}
+
+/// Stage-2 optima within this many nats of the best are polished by Newton steps.
+const POLISH_NATS: f64 = 20.0;
+
+/// Stage-1 points of a template: `points`, more where it has more free dimensions.
+fn points_for(space: &SearchSpace, fixed: &[Option<f64>]) -> usize {
+    let free = fixed.iter().filter(|f| f.is_none()).count();
+    space.points.max(space.points * free / 5)
+}
+
+/// Run the whole search; `source` rebuilds statistics when an FIR order grows
+/// beyond the largest structure of `stats`.
+pub fn tune_with(
+    stats: &Statistics,
+    source: Option<&dyn StatisticsSource>,
     space: &SearchSpace,
     zeros: &[c64],
     backend: &dyn EvidenceBackend,
@@ -208,6 +241,8 @@ pub fn tune(
         return Err(KilcError::input("space", "statistics do not match the search space's largest structure"));
     }
     space.check_length(stats.n_samples)?;
+    let noise = space.noise();
+    let request = Request { gradients: false, noise };
     let nf = full.n_fir();
     let scale_ref = median(stats.col_scale[..nf].to_vec());
     let alpha_ref = median(stats.col_scale[nf..].to_vec());
@@ -225,63 +260,181 @@ pub fn tune(
             stats.subset(&sub).map(|s| ((a, c), Prepared::new(&s)))
         })
         .collect::<Result<_>>()?;
-    let bank = StatsBank { by_layout };
     let (templates, fixed): (Vec<Template>, Vec<Vec<Option<f64>>>) = tmpl.into_iter().unzip();
     // Stage 1.
     let mut batch = Vec::new();
     for (ti, t) in templates.iter().enumerate() {
-        for x in design::points(t, &fixed[ti], space.points, design_seed(seed, t)) {
+        for x in design::points(t, &fixed[ti], points_for(space, &fixed[ti]), design_seed(seed, t)) {
             batch.push(Candidate { template: ti, x, stage: "grid" });
         }
     }
     let total = batch.len();
+    let bank = StatsBank { by_layout };
     let mut ranked = Vec::with_capacity(total);
     let chunk = 512;
     for (i, part) in batch.chunks(chunk).enumerate() {
-        let res = backend.evaluate(&bank, &templates, part);
+        let res = backend.evaluate_with(&bank, &templates, part, request);
         for (c, r) in part.iter().zip(res) {
             ranked.push(Ranked { candidate: c.clone(), outcome: r.map_err(|e| e.to_string()) });
         }
         progress((i * chunk + part.len()).min(total), total, "stage 1: batch search");
     }
-    let mut evaluations = total;
     sort_ranked(&mut ranked);
-    // Stage 2: refine the best distinct candidates (best of distinct templates).
-    let mut starts: Vec<Candidate> = Vec::new();
-    for r in &ranked {
-        if starts.len() >= space.refine {
-            break;
-        }
-        if r.outcome.is_ok() && !starts.iter().any(|s| s.template == r.candidate.template) {
-            starts.push(r.candidate.clone());
-        }
-    }
-    let refined: Vec<(Vec<Ranked>, usize)> = starts.par_iter().map(|s| refine::refine(&bank, &templates, s, space.iterations)).collect();
-    for (rs, n) in refined {
-        evaluations += n;
-        ranked.extend(rs);
-    }
+    let order_limit = source.map_or(stats.n_samples, |s| s.shortest_trial()) / 3;
+    let mut search = push::Search {
+        stats,
+        larger: None,
+        source,
+        space,
+        noise,
+        bank,
+        templates,
+        ranked,
+        evaluations: total,
+        order_limit,
+        structures: layouts.iter().copied().collect(),
+    };
+    // Stage 2: the best basin of the best templates, and their next basins.
+    let starts = basins::starts(&search.templates, &search.ranked, space.refine);
+    let refined: Vec<refine::Refinement> = starts
+        .par_iter()
+        .filter_map(|s| {
+            let prepared = search.bank.get(search.templates[s.template].layout)?;
+            refine::refine(prepared, &search.templates, s, space.iterations, noise, "refined")
+        })
+        .collect();
     progress(total, total, "stage 2: refinement");
+    for r in &refined {
+        search.evaluations += r.evaluations;
+        search.ranked.push(push::record(r));
+    }
+    let mut refined = refined;
+    refined.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
+    // Newton polish for the optima within POLISH_NATS of the best (at most three).
+    let top = refined.first().map_or(f64::NEG_INFINITY, |r| r.log_evidence);
+    let polished: Vec<refine::Refinement> = refined
+        .par_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let near = i < 3 && r.log_evidence > top - POLISH_NATS;
+            match search.bank.get(search.templates[r.candidate.template].layout) {
+                Some(p) if near => refine::polish(p, &search.templates, r, noise),
+                _ => r.clone(),
+            }
+        })
+        .collect();
+    for (a, b) in refined.iter().zip(&polished) {
+        search.evaluations += b.evaluations - a.evaluations;
+    }
+    let mut optima: Vec<&refine::Refinement> = polished.iter().collect();
+    optima.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
+    for r in optima.iter().take(3) {
+        search.ranked.push(push::record(r));
+    }
+    let Some(first) = optima.first().map(|r| (*r).clone()) else {
+        sort_ranked(&mut search.ranked);
+        let why = search.ranked.first().and_then(|r| r.outcome.as_ref().err().cloned()).unwrap_or_default();
+        return Err(KilcError::numerical("tuner", format!("every candidate failed (first reason: {why})")));
+    };
+    let mut local_optima: Vec<LocalOptimum> = Vec::new();
+    for r in &optima {
+        let t = &search.templates[r.candidate.template];
+        let lo = LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], log_evidence: r.log_evidence };
+        if !local_optima.iter().any(|o| o.family == lo.family && o.structure == lo.structure && (o.log_evidence - lo.log_evidence).abs() < 1e-3) {
+            local_optima.push(lo);
+        }
+    }
+    // Pushing at the edges.
+    progress(total, total, "pushing at edges");
+    let deadline = Instant::now() + std::time::Duration::from_secs_f64(space.expand_budget_s);
+    let (best, log) = push::push(&mut search, first, deadline);
+    // The answer is polished once more where pushing moved it.
+    let best = match search.bank.get(search.templates[best.candidate.template].layout) {
+        Some(p) if best.hessian_pd.is_none() => {
+            let b = refine::polish(p, &search.templates, &best, noise);
+            search.evaluations += b.evaluations - best.evaluations;
+            search.ranked.push(push::record(&b));
+            b
+        }
+        _ => best,
+    };
+    let push::Search { bank, templates, mut ranked, evaluations, structures, .. } = search;
     sort_ranked(&mut ranked);
-    let best_r = ranked.first().filter(|r| r.outcome.is_ok()).ok_or_else(|| {
-        let why = ranked.first().and_then(|r| r.outcome.as_ref().err().cloned()).unwrap_or_default();
-        KilcError::numerical("tuner", format!("every candidate failed (first reason: {why})"))
-    })?;
-    let t = &templates[best_r.candidate.template];
-    let eval = best_r.outcome.clone().map_err(|e| KilcError::numerical("tuner", e))?;
-    let mut best = scaled_config(&t.ratio_config(&best_r.candidate.x), eval.gamma);
-    let region = bank
-        .get(t.layout)
-        .and_then(|p| region::laplace_region(p, t, &best_r.candidate.x, eval.gamma, region::Z95).ok())
-        .unwrap_or_default();
-    let landscape = landscape::slice(&bank, &templates, backend, &best_r.candidate, 21, eval.gamma);
+    let t = &templates[best.candidate.template];
+    let ratio = t.ratio_config(&best.candidate.x);
+    let mut best_cfg = scaled_config(&ratio, best.gamma);
+    let (region, region_pd) = match bank.get(t.layout).map(|p| region::laplace_region_noise(p, t, &best.candidate.x, best.gamma, region::Z95, noise)) {
+        Some(Ok((iv, pd))) => (iv, Some(pd)),
+        _ => (vec![], None),
+    };
+    let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, request);
+    let diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures);
     let elapsed_s = start.elapsed().as_secs_f64();
-    best.log_evidence = Some(eval.log_evidence);
-    best.candidates_evaluated = Some(evaluations);
-    best.elapsed_s = Some(elapsed_s);
-    best.backend = Some(backend.name());
-    best.precision = Some(backend.precision().into());
-    Ok(TuneResult { templates, ranked, best, evaluations, elapsed_s, backend: backend.name(), region, landscape })
+    best_cfg.log_evidence = Some(best.log_evidence);
+    best_cfg.candidates_evaluated = Some(evaluations);
+    best_cfg.elapsed_s = Some(elapsed_s);
+    best_cfg.backend = Some(backend.name());
+    best_cfg.precision = Some(backend.precision().into());
+    best_cfg.diagnostics = Some(diagnostics);
+    Ok(TuneResult { templates, ranked, best: best_cfg, evaluations, elapsed_s, backend: backend.name(), region, region_pd, landscape })
+}
+
+/// The `diagnostics` of the answer.
+fn diagnose(
+    space: &SearchSpace,
+    t: &Template,
+    best: &refine::Refinement,
+    log: &push::PushLog,
+    region_pd: Option<bool>,
+    local_optima: Vec<LocalOptimum>,
+    structures: &std::collections::BTreeSet<(usize, usize)>,
+) -> Diagnostics {
+    let mut d = Diagnostics {
+        gradient_norm: best.free_gradient_norm,
+        hessian_positive_definite: region_pd.or(best.hessian_pd),
+        local_optima,
+        structures: structures.iter().map(|&(a, c)| [a, c]).collect(),
+        widened: log.widened.clone(),
+        ..Default::default()
+    };
+    for (i, side) in push::edges(t, &best.candidate.x) {
+        let p = &t.params[i];
+        let key = (p.name.clone(), side);
+        let stop = if !space.expand {
+            push::Stop::Off
+        } else if push::user_given(space, p.kind) {
+            push::Stop::UserRange
+        } else {
+            log.stopped.get(&key).copied().unwrap_or(if log.out_of_time { push::Stop::Budget } else { push::Stop::Limit })
+        };
+        let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
+        let unit = if p.transform.is_scale() { best.gamma } else { 1.0 };
+        let bound = p.transform.value(if side == push::Side::Low { lo } else { hi }) * unit;
+        d.warnings.push(format!("{} is on the {} bound {} of its range ({})", p.name, if side == push::Side::Low { "lower" } else { "upper" }, crate::data::fmt(bound), stop.word()));
+        d.edges.push(Edge { name: p.name.clone(), bound, reason: stop.word().to_string() });
+    }
+    let (ac, c) = (t.layout.n_ac, t.layout.n_c);
+    for (name, causal, grow) in [("n_c grow", true, true), ("n_ac grow", false, true)] {
+        let here = if causal { c } else { ac };
+        let largest = structures.iter().map(|&(a, cc)| if causal { cc } else { a }).max().unwrap_or(here);
+        if grow && here == largest {
+            let why = if !space.expand { "expand = false".to_string() } else { log.structure_stops.get(name).cloned().unwrap_or_else(|| "push budget".into()) };
+            // Growing that stopped for lack of gain is an answer, not an edge.
+            if !why.starts_with("gain") {
+                let line = format!("{} = {here} is the largest order tried ({why})", if causal { "n_c" } else { "n_ac" });
+                d.warnings.push(line.clone());
+                d.structure_edges.push(line);
+            }
+        }
+    }
+    let tol = 1e-4 * best.log_evidence.abs().max(1.0);
+    if best.free_gradient_norm > tol {
+        d.warnings.push(format!("stage 2 did not converge: gradient norm {:.3e} (tolerance {:.1e})", best.free_gradient_norm, tol));
+    }
+    if d.hessian_positive_definite == Some(false) {
+        d.warnings.push("the Hessian of the log evidence at the optimum is not negative definite: the optimum is a ridge or a saddle, and there is no Laplace region".into());
+    }
+    d
 }
 
 /// Best first; failures last (in their original order).

@@ -1,112 +1,260 @@
-//! Stage 2: argmin refinement of one candidate in its coordinate box.
+//! Stage 2: refinement of one candidate to a stationary point of the log evidence.
 //!
-//! The cost is the negative profiled log evidence; points outside the box are
-//! clamped into it and pay a quadratic penalty, so the solver stays within
-//! bounds. L-BFGS uses the analytic gradient ([`super::gradient`]); where the
-//! gradient cannot be had, Nelder-Mead runs instead.
+//! L-BFGS (argmin, More-Thuente line search) on the negative log evidence in
+//! the template's coordinates, inside its box (points outside are clamped and
+//! pay a quadratic penalty). Cost and gradient at a point share one
+//! factorisation (the cost computes both; the gradient call reads the cache).
+//! Every evaluation is recorded, so a failed line search keeps the best point
+//! it reached. Then projected Newton steps with the Hessian from central
+//! differences of the analytic gradient polish the optimum until the gradient
+//! over the free coordinates (those not held at a bound) is negligible.
 use super::candidate::{Candidate, Template};
-use super::gradient::log_evidence_and_gradient;
-use super::Ranked;
-use super::evaluate_one;
-use crate::backend::StatsBank;
-use crate::error::KilcError;
-use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient, State};
+use super::gradient::{hessian, log_evidence_and_gradient_noise};
+use crate::evidence::bank::Noise;
+use crate::evidence::Prepared;
+use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
-use argmin::solver::neldermead::NelderMead;
 use argmin::solver::quasinewton::LBFGS;
+use faer::Mat;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 const PENALTY: f64 = 1e3;
+/// Newton iterations of the polish.
+const NEWTON_STEPS: usize = 3;
+/// Gradient norm (free coordinates) below which the polish stops.
+const GRAD_TOL: f64 = 1e-7;
 
-/// The negative log evidence of one template as an argmin problem.
-pub struct EvidenceProblem<'a> {
-    bank: &'a StatsBank,
-    templates: &'a [Template],
-    template: usize,
-    /// Evaluations made.
-    pub count: AtomicUsize,
+/// The result of one refinement.
+#[derive(Debug, Clone)]
+pub struct Refinement {
+    /// The refined point (inside the box).
+    pub candidate: Candidate,
+    /// Log evidence there.
+    pub log_evidence: f64,
+    /// Noise variance there (user units).
+    pub gamma: f64,
+    /// Gradient of the log evidence there.
+    pub gradient: Vec<f64>,
+    /// Norm of the gradient over the free coordinates (not held at a bound).
+    pub free_gradient_norm: f64,
+    /// Whether the negative Hessian over the free coordinates was positive definite at the end.
+    pub hessian_pd: Option<bool>,
+    /// Evidence evaluations made.
+    pub evaluations: usize,
 }
 
-impl EvidenceProblem<'_> {
-    fn split(&self, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let xc = self.templates[self.template].clamp(x);
-        let outside = x.iter().zip(&xc).map(|(a, b)| a - b).collect();
-        (xc, outside)
+/// The negative log evidence of one template as an argmin problem.
+struct Problem<'a> {
+    prepared: &'a Prepared,
+    template: &'a Template,
+    noise: Noise,
+    /// Evaluations made (kept by the caller, so that an aborted run still counts).
+    count: &'a AtomicUsize,
+    /// The last point evaluated: (x, cost, gradient of the cost).
+    cache: Mutex<Option<(Vec<f64>, f64, Vec<f64>)>>,
+    /// The best point inside the box: (x, log evidence, gradient), kept by the caller.
+    best: &'a Mutex<Option<(Vec<f64>, f64, Vec<f64>)>>,
+}
+
+impl Problem<'_> {
+    fn eval(&self, x: &[f64]) -> (f64, Vec<f64>) {
+        if let Ok(guard) = self.cache.lock() {
+            if let Some((cx, c, g)) = guard.as_ref() {
+                if cx.as_slice() == x {
+                    return (*c, g.clone());
+                }
+            }
+        }
+        let xc = self.template.clamp(x);
+        let outside: Vec<f64> = x.iter().zip(&xc).map(|(a, b)| a - b).collect();
+        let penalty: f64 = outside.iter().map(|d| d * d).sum::<f64>() * PENALTY;
+        self.count.fetch_add(1, Ordering::Relaxed);
+        let (cost, grad) = match log_evidence_and_gradient_noise(self.prepared, self.template, &xc, self.noise) {
+            Ok((lp, g)) => {
+                if let Ok(mut best) = self.best.lock() {
+                    if best.as_ref().is_none_or(|b| lp > b.1) {
+                        *best = Some((xc.clone(), lp, g.clone()));
+                    }
+                }
+                (-lp + penalty, g.iter().zip(&outside).map(|(gi, d)| -gi + 2.0 * PENALTY * d).collect())
+            }
+            Err(_) => (f64::INFINITY, vec![0.0; x.len()]),
+        };
+        if let Ok(mut guard) = self.cache.lock() {
+            *guard = Some((x.to_vec(), cost, grad.clone()));
+        }
+        (cost, grad)
     }
 }
 
-impl CostFunction for EvidenceProblem<'_> {
+impl CostFunction for Problem<'_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, x: &Self::Param) -> Result<f64, ArgminError> {
-        let (xc, out) = self.split(x);
-        let penalty: f64 = out.iter().map(|d| d * d).sum::<f64>() * PENALTY;
-        self.count.fetch_add(1, Ordering::Relaxed);
-        let c = Candidate { template: self.template, x: xc, stage: "refined" };
-        Ok(match evaluate_one(self.bank, self.templates, &c) {
-            Ok(e) => -e.log_evidence + penalty,
-            Err(_) => f64::INFINITY,
-        })
+        Ok(self.eval(x).0)
     }
 }
 
-impl Gradient for EvidenceProblem<'_> {
+impl Gradient for Problem<'_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, x: &Self::Param) -> Result<Vec<f64>, ArgminError> {
-        let (xc, out) = self.split(x);
-        let t = &self.templates[self.template];
-        let prepared = self.bank.get(t.layout).ok_or_else(|| ArgminError::msg("no statistics for this layout"))?;
-        self.count.fetch_add(1, Ordering::Relaxed);
-        let (_, g) = log_evidence_and_gradient(prepared, t, &xc).map_err(|e| ArgminError::msg(e.to_string()))?;
-        Ok(g.iter().zip(&out).map(|(gi, d)| -gi + 2.0 * PENALTY * d).collect())
+        Ok(self.eval(x).1)
     }
 }
 
-fn problem<'a>(bank: &'a StatsBank, templates: &'a [Template], template: usize) -> EvidenceProblem<'a> {
-    EvidenceProblem { bank, templates, template, count: AtomicUsize::new(0) }
+/// Coordinates not held at a bound by the gradient (maximisation: at the upper
+/// bound with a positive gradient, or at the lower with a negative one, is held).
+pub fn free_coords(t: &Template, x: &[f64], g: &[f64]) -> Vec<usize> {
+    (0..x.len())
+        .filter(|&i| {
+            let (lo, hi) = (t.params[i].lo.min(t.params[i].hi), t.params[i].lo.max(t.params[i].hi));
+            let tol = 1e-9 * (hi - lo).abs().max(1.0);
+            !((x[i] >= hi - tol && g[i] > 0.0) || (x[i] <= lo + tol && g[i] < 0.0))
+        })
+        .collect()
 }
 
-fn lbfgs(bank: &StatsBank, templates: &[Template], start: &Candidate, iterations: u64) -> Option<(Vec<f64>, usize)> {
-    let t = &templates[start.template];
-    let prepared = bank.get(t.layout)?;
-    log_evidence_and_gradient(prepared, t, &start.x).ok()?;
-    let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7).with_tolerance_grad(1e-6).ok()?.with_tolerance_cost(1e-12).ok()?;
-    let res = Executor::new(problem(bank, templates, start.template), solver)
-        .configure(|s| s.param(start.x.clone()).max_iters(iterations))
-        .run()
-        .ok()?;
-    let n = res.problem.problem.as_ref().map_or(0, |p| p.count.load(Ordering::Relaxed));
-    res.state().get_best_param().cloned().map(|x| (x, n))
+fn norm(free: &[usize], g: &[f64]) -> f64 {
+    free.iter().map(|&i| g[i] * g[i]).sum::<f64>().sqrt()
 }
 
-fn nelder_mead(bank: &StatsBank, templates: &[Template], start: &Candidate, iterations: u64) -> Option<(Vec<f64>, usize)> {
-    let t = &templates[start.template];
-    let mut simplex = vec![start.x.clone()];
-    for (i, p) in t.params.iter().enumerate() {
-        let mut v = start.x.clone();
-        let step = 0.1 * (p.hi - p.lo).abs().max(1e-3);
-        v[i] = if v[i] + step <= p.hi.max(p.lo) { v[i] + step } else { v[i] - step };
-        simplex.push(v);
+/// Refine `start` in template `templates[start.template]` on `prepared` by
+/// L-BFGS (see [`polish`] for the Newton steps that finish an optimum).
+///
+/// `None` when no point of the refinement could be evaluated.
+pub fn refine(prepared: &Prepared, templates: &[Template], start: &Candidate, iterations: u64, noise: Noise, stage: &'static str) -> Option<Refinement> {
+    let t = templates.get(start.template)?;
+    let count = AtomicUsize::new(0);
+    let best = Mutex::new(None);
+    let problem = Problem { prepared, template: t, noise, count: &count, cache: Mutex::new(None), best: &best };
+    let x0 = t.clamp(&start.x);
+    problem.eval(&x0);
+    if best.lock().ok()?.is_none() {
+        return None;
     }
-    let solver = NelderMead::new(simplex).with_sd_tolerance(1e-7).ok()?;
-    let res = Executor::new(problem(bank, templates, start.template), solver).configure(|s| s.max_iters(iterations * 4)).run().ok()?;
-    let n = res.problem.problem.as_ref().map_or(0, |p| p.count.load(Ordering::Relaxed));
-    res.state().get_best_param().cloned().map(|x| (x, n))
+    if let Ok(solver) = LBFGS::new(MoreThuenteLineSearch::new(), 7).with_tolerance_grad(1e-8).and_then(|s| s.with_tolerance_cost(1e-14)) {
+        // A failed line search ends the run with an error; the evaluations it
+        // made are recorded in `best` either way.
+        let _ = Executor::new(problem, solver).configure(|s| s.param(x0.clone()).max_iters(iterations)).run();
+    }
+    let evaluations = count.load(Ordering::Relaxed);
+    let (x, lp, g) = best.lock().ok()?.clone()?;
+    Some(finish(prepared, t, start.template, x, lp, g, noise, evaluations, stage, None))
 }
 
-/// Refine `start` (L-BFGS, else Nelder-Mead); the refined candidate and the evaluations made.
-pub fn refine(bank: &StatsBank, templates: &[Template], start: &Candidate, iterations: u64) -> (Vec<Ranked>, usize) {
-    let t = &templates[start.template];
-    let Some((x, count)) = lbfgs(bank, templates, start, iterations).or_else(|| nelder_mead(bank, templates, start, iterations)) else {
-        return (vec![], 0);
-    };
-    let c = Candidate { template: start.template, x: t.clamp(&x), stage: "refined" };
-    let outcome = evaluate_one(bank, templates, &c).map_err(|e: KilcError| e.to_string());
-    // Keep the refinement only where it did not lose to its start (a failed line search).
-    let start_eval = evaluate_one(bank, templates, start).ok();
-    match (&outcome, start_eval) {
-        (Ok(e), Some(s)) if e.log_evidence < s.log_evidence => (vec![], count + 2),
-        _ => (vec![Ranked { candidate: c, outcome }], count + 2),
+/// Projected Newton steps from a refinement, with the Hessian from central
+/// differences of the analytic gradient and backtracking, until the gradient
+/// over the free coordinates is negligible.
+pub fn polish(prepared: &Prepared, templates: &[Template], r: &Refinement, noise: Noise) -> Refinement {
+    let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
+    newton(prepared, t, r.candidate.template, r.candidate.x.clone(), r.log_evidence, r.gradient.clone(), noise, r.evaluations, r.candidate.stage)
+}
+
+/// Projected Newton steps from `(x, lp, g)` with backtracking.
+#[allow(clippy::too_many_arguments)]
+fn newton(
+    prepared: &Prepared,
+    t: &Template,
+    template: usize,
+    mut x: Vec<f64>,
+    mut lp: f64,
+    mut g: Vec<f64>,
+    noise: Noise,
+    mut evaluations: usize,
+    stage: &'static str,
+) -> Refinement {
+    let mut hessian_pd = None;
+    for _ in 0..NEWTON_STEPS {
+        let free = free_coords(t, &x, &g);
+        if free.is_empty() {
+            break;
+        }
+        let small = norm(&free, &g) <= GRAD_TOL * lp.abs().max(1.0);
+        if small && hessian_pd == Some(true) {
+            break;
+        }
+        let Ok(h) = hessian(prepared, t, &x, &free, noise) else { break };
+        evaluations += 2 * free.len();
+        let n = free.len();
+        let neg = Mat::from_fn(n, n, |i, j| -h[(i, j)]);
+        let Ok(eig) = neg.self_adjoint_eigen(faer::Side::Lower) else { break };
+        let (u, sv) = (eig.U(), eig.S());
+        let svals: Vec<f64> = (0..n).map(|i| sv[i]).collect();
+        let smax = svals.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        hessian_pd = Some(svals.iter().all(|&v| v > 1e-10 * smax.max(1e-300)));
+        if small && hessian_pd == Some(true) {
+            break;
+        }
+        // Saddle-free Newton: the step with |eigenvalues| is an ascent direction
+        // everywhere; at a saddle with a vanishing gradient, the escape is along
+        // the eigenvector of the most negative curvature.
+        let floor = 1e-8 * smax.max(1e-300);
+        let ug: Vec<f64> = (0..n).map(|k| (0..n).map(|i| u[(i, k)] * g[free[i]]).sum()).collect();
+        let mut dirs: Vec<Vec<f64>> = Vec::new();
+        let newton: Vec<f64> = (0..n).map(|i| (0..n).map(|k| u[(i, k)] * ug[k] / svals[k].abs().max(floor)).sum()).collect();
+        dirs.push(newton);
+        if svals[0] < 0.0 {
+            let e: Vec<f64> = (0..n).map(|i| u[(i, 0)]).collect();
+            dirs.push(e.clone());
+            dirs.push(e.iter().map(|v| -v).collect());
+        }
+        let mut moved = false;
+        'dirs: for dir in dirs {
+            // Steps of at most 2 in any coordinate.
+            let big = dir.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let mut step = if big > 2.0 { 2.0 / big } else { 1.0 };
+            for _ in 0..8 {
+                let mut xn = x.clone();
+                for (a, &i) in free.iter().enumerate() {
+                    xn[i] += step * dir[a];
+                }
+                let xn = t.clamp(&xn);
+                evaluations += 1;
+                if let Ok((ln, gn)) = log_evidence_and_gradient_noise(prepared, t, &xn, noise) {
+                    if ln > lp + 1e-12 * lp.abs().max(1.0) {
+                        x = xn;
+                        lp = ln;
+                        g = gn;
+                        moved = true;
+                        break 'dirs;
+                    }
+                }
+                step *= 0.5;
+            }
+        }
+        if !moved {
+            break;
+        }
+        hessian_pd = None;
+    }
+    finish(prepared, t, template, x, lp, g, noise, evaluations, stage, hessian_pd)
+}
+
+/// The refinement at `(x, lp, g)`.
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    prepared: &Prepared,
+    t: &Template,
+    template: usize,
+    x: Vec<f64>,
+    lp: f64,
+    g: Vec<f64>,
+    noise: Noise,
+    evaluations: usize,
+    stage: &'static str,
+    hessian_pd: Option<bool>,
+) -> Refinement {
+    let free = free_coords(t, &x, &g);
+    let gamma = crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&x), noise).map(|e| e.gamma).unwrap_or(f64::NAN);
+    Refinement {
+        free_gradient_norm: norm(&free, &g),
+        candidate: Candidate { template, x, stage },
+        log_evidence: lp,
+        gamma,
+        gradient: g,
+        hessian_pd,
+        evaluations: evaluations + 1,
     }
 }

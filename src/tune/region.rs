@@ -1,13 +1,16 @@
 //! The region of plausible hyperparameters around the optimum (Laplace approximation).
 //!
-//! The negative Hessian of the profiled log evidence in the search coordinates,
-//! from central differences of the analytic gradient, is inverted to a
-//! covariance; each interval is `x_i +- z sqrt(C_ii)` (marginal, so correlated
-//! parameters widen each other's intervals), clamped to the box and mapped to
-//! natural values. Scales are reported in the user's units (times gamma*).
-use super::candidate::{Template, Transform};
-use super::gradient::log_evidence_and_gradient;
-use crate::error::{KilcError, Result};
+//! The negative Hessian of the log evidence in the search coordinates, from
+//! central differences of the analytic gradient, is inverted to a covariance;
+//! each interval is `x_i +- z sqrt(C_ii)` (marginal, so correlated parameters
+//! widen each other's intervals), mapped to natural values. Intervals are not
+//! clamped to the search box (an interval that leaves it says so). When the
+//! negative Hessian is not positive definite there is no Laplace region and
+//! none is reported. Scales are in the user's units (times gamma).
+use super::candidate::Template;
+use super::gradient::hessian;
+use crate::error::Result;
+use crate::evidence::bank::Noise;
 use crate::evidence::Prepared;
 use faer::linalg::solvers::DenseSolveCore;
 use faer::Mat;
@@ -24,47 +27,53 @@ pub struct Interval {
     pub best: f64,
     /// Upper end.
     pub hi: f64,
+    /// Whether the interval reaches beyond the search box.
+    pub beyond_search_box: bool,
 }
 
 /// Two-sided 95 % normal quantile.
 pub const Z95: f64 = 1.959963984540054;
 
-/// Laplace intervals at `x` (the optimum) with quantile `z`.
+/// Laplace intervals at `x` (the optimum) with quantile `z`, and whether the
+/// negative Hessian is positive definite (no intervals when it is not).
 pub fn laplace_region(prepared: &Prepared, t: &Template, x: &[f64], gamma: f64, z: f64) -> Result<Vec<Interval>> {
-    let d = x.len();
-    let h = 1e-4;
-    let mut hess = Mat::<f64>::zeros(d, d);
-    for i in 0..d {
-        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
-        xp[i] += h;
-        xm[i] -= h;
-        let (_, gp) = log_evidence_and_gradient(prepared, t, &xp)?;
-        let (_, gm) = log_evidence_and_gradient(prepared, t, &xm)?;
-        for j in 0..d {
-            hess[(j, i)] = -(gp[j] - gm[j]) / (2.0 * h);
-        }
+    Ok(laplace_region_noise(prepared, t, x, gamma, z, Noise::Profiled)?.0)
+}
+
+/// [`laplace_region`] with a noise model; also returns positive definiteness.
+///
+/// Hyperparameters on an edge of their box ([`super::push::edges`]) are held
+/// there: the region is that of the others, conditional on them, and they get
+/// no interval (`diagnostics` lists them).
+pub fn laplace_region_noise(prepared: &Prepared, t: &Template, x: &[f64], gamma: f64, z: f64, noise: Noise) -> Result<(Vec<Interval>, bool)> {
+    let on_edge: Vec<usize> = super::push::edges(t, x).into_iter().map(|(i, _)| i).collect();
+    let free: Vec<usize> = (0..x.len()).filter(|i| !on_edge.contains(i)).collect();
+    if free.is_empty() {
+        return Ok((vec![], true));
     }
-    let c = Mat::from_fn(d, d, |i, j| 0.5 * (hess[(i, j)] + hess[(j, i)]));
-    let var: Vec<f64> = match c.llt(faer::Side::Lower) {
-        Ok(llt) => {
-            let inv = llt.inverse();
-            (0..d).map(|i| inv[(i, i)]).collect()
-        }
-        Err(_) => (0..d).map(|i| if c[(i, i)] > 0.0 { 1.0 / c[(i, i)] } else { f64::INFINITY }).collect(),
-    };
-    if var.iter().any(|v| v.is_nan()) {
-        return Err(KilcError::numerical("region", "Hessian of the log evidence is not finite"));
-    }
-    Ok(t.params
+    let d = free.len();
+    let h = hessian(prepared, t, x, &free, noise)?;
+    let c = Mat::from_fn(d, d, |i, j| -h[(i, j)]);
+    let Ok(llt) = c.llt(faer::Side::Lower) else { return Ok((vec![], false)) };
+    let inv = llt.inverse();
+    let intervals = free
         .iter()
         .enumerate()
-        .map(|(i, p)| {
+        .map(|(a, &i)| {
+            let p = &t.params[i];
             let (lo_box, hi_box) = (p.lo.min(p.hi), p.lo.max(p.hi));
-            let half = z * var[i].max(0.0).sqrt();
-            let unit = if p.transform == Transform::Log { gamma } else { 1.0 };
-            let nat = |v: f64| p.transform.value(v.clamp(lo_box, hi_box)) * unit;
-            let (a, b) = (nat(x[i] - half), nat(x[i] + half));
-            Interval { name: p.name.clone(), lo: a.min(b), best: nat(x[i]), hi: a.max(b) }
+            let half = z * inv[(a, a)].max(0.0).sqrt();
+            let unit = if p.transform.is_scale() { gamma } else { 1.0 };
+            let nat = |v: f64| p.transform.value(v) * unit;
+            let (lo, hi) = (nat(x[i] - half), nat(x[i] + half));
+            Interval {
+                name: p.name.clone(),
+                lo: lo.min(hi),
+                best: nat(x[i]),
+                hi: lo.max(hi),
+                beyond_search_box: x[i] - half < lo_box || x[i] + half > hi_box,
+            }
         })
-        .collect())
+        .collect();
+    Ok((intervals, true))
 }

@@ -21,7 +21,8 @@ pub struct Range {
 }
 
 impl Range {
-    const fn new(min: f64, max: f64) -> Self {
+    /// A range `[min, max]`.
+    pub const fn new(min: f64, max: f64) -> Self {
         Range { min, max }
     }
     fn check(&self, field: &str, lo: f64, hi: f64, open: bool) -> Result<()> {
@@ -35,6 +36,16 @@ impl Range {
         }
         Ok(())
     }
+}
+
+/// The `gamma` key of a search space.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum GammaSpec {
+    /// A known noise variance.
+    Fixed(f64),
+    /// Bounds on the profiled noise variance.
+    Bounded(Range),
 }
 
 /// Units of the scale ranges.
@@ -55,12 +66,12 @@ pub struct SearchSpace {
     /// Kernel families to try.
     #[serde(default = "default_families")]
     pub families: Vec<String>,
-    /// Anti-causal FIR orders to try.
-    #[serde(default = "default_orders")]
-    pub n_ac: Vec<usize>,
-    /// Causal FIR orders to try.
-    #[serde(default = "default_orders")]
-    pub n_c: Vec<usize>,
+    /// Anti-causal FIR orders to try (absent: `[50, 100]`, grown or shrunk at an edge).
+    #[serde(default, rename = "n_ac")]
+    pub n_ac_given: Option<Vec<usize>>,
+    /// Causal FIR orders to try (absent: `[50, 100]`, grown or shrunk at an edge).
+    #[serde(default, rename = "n_c")]
+    pub n_c_given: Option<Vec<usize>>,
     /// Nonlinear columns (one set, in theta order).
     #[serde(default = "default_nonlinear")]
     pub nonlinear: Vec<Nonlinear>,
@@ -76,18 +87,30 @@ pub struct SearchSpace {
     /// Units of `scale` and `alpha`.
     #[serde(default)]
     pub units: ScaleUnits,
-    /// Range of `lambda / gamma`.
-    #[serde(default = "default_scale")]
-    pub scale: Range,
-    /// Range of `alpha / gamma`.
-    #[serde(default = "default_scale")]
-    pub alpha: Range,
+    /// Range of `lambda / gamma` (absent: the default, widened at an edge).
+    #[serde(default, rename = "scale")]
+    pub scale_given: Option<Range>,
+    /// Range of `alpha / gamma` (absent: the default, widened at an edge).
+    #[serde(default, rename = "alpha")]
+    pub alpha_given: Option<Range>,
     /// Range of the decay rates `beta` (both sides), inside (0, 1).
-    #[serde(default = "default_beta")]
-    pub beta: Range,
+    #[serde(default, rename = "beta")]
+    pub beta_given: Option<Range>,
     /// Range of the DC correlation `rho`, inside (-1, 1).
-    #[serde(default = "default_rho")]
-    pub rho: Range,
+    #[serde(default, rename = "rho")]
+    pub rho_given: Option<Range>,
+    /// The noise variance: absent (profiled, the default), a number (known
+    /// sensor noise: the evidence at that `gamma`), or `{ min, max }` (profiled
+    /// within the bounds).
+    #[serde(default)]
+    pub gamma: Option<GammaSpec>,
+    /// Push optima on an edge of a default range (and FIR orders at the end of
+    /// the default lists) outwards while the evidence improves (default true).
+    #[serde(default = "yes")]
+    pub expand: bool,
+    /// Time budget for pushing, in seconds (default 6).
+    #[serde(default = "default_budget")]
+    pub expand_budget_s: f64,
     /// Kernel sums to try, each a list of families (`[["obf", "tc"]]`); absent:
     /// OBF+TC whenever both are searched; `[]`: none.
     #[serde(default)]
@@ -100,8 +123,20 @@ pub struct SearchSpace {
 fn default_families() -> Vec<String> {
     FAMILIES.iter().filter(|f| f.searched_by_default()).map(|f| f.name().to_string()).collect()
 }
-fn default_orders() -> Vec<usize> {
-    vec![50, 100]
+/// Default FIR orders.
+pub const DEFAULT_ORDERS: [usize; 2] = [50, 100];
+/// Default range of the scales `lambda / gamma`, `alpha / gamma` (normalised units).
+pub const DEFAULT_SCALE: Range = Range::new(1e-6, 1e18);
+/// Default range of the decay rates.
+pub const DEFAULT_BETA: Range = Range::new(0.05, 1.0 - 1e-4);
+/// Default range of the correlations.
+pub const DEFAULT_RHO: Range = Range::new(-0.99, 0.99);
+
+fn yes() -> bool {
+    true
+}
+fn default_budget() -> f64 {
+    6.0
 }
 fn default_nonlinear() -> Vec<Nonlinear> {
     vec![Nonlinear::Coulomb]
@@ -115,16 +150,6 @@ fn default_refine() -> usize {
 fn default_iterations() -> u64 {
     40
 }
-fn default_scale() -> Range {
-    Range::new(1e-2, 1e14)
-}
-fn default_beta() -> Range {
-    Range::new(0.5, 0.999)
-}
-fn default_rho() -> Range {
-    Range::new(-0.95, 0.99)
-}
-
 impl Default for SearchSpace {
     fn default() -> Self {
         toml::from_str("").unwrap_or_else(|_| unreachable!("all fields have defaults"))
@@ -149,19 +174,29 @@ impl SearchSpace {
                 return Err(KilcError::input(format!("families[{i}]"), format!("unknown family '{f}' (known: {})", family_names().join(", "))));
             }
         }
-        if self.n_ac.is_empty() {
+        if self.n_ac().is_empty() {
             return Err(KilcError::input("n_ac", "empty list"));
         }
-        if self.n_c.is_empty() {
+        if self.n_c().is_empty() {
             return Err(KilcError::input("n_c", "empty list"));
         }
         if self.points == 0 {
             return Err(KilcError::input("points", "must be at least 1"));
         }
-        self.scale.check("scale", 0.0, f64::INFINITY, true)?;
-        self.alpha.check("alpha", 0.0, f64::INFINITY, true)?;
-        self.beta.check("beta", 0.0, 1.0, true)?;
-        self.rho.check("rho", -1.0, 1.0, true)?;
+        self.scale().check("scale", 0.0, f64::INFINITY, true)?;
+        self.alpha().check("alpha", 0.0, f64::INFINITY, true)?;
+        self.beta().check("beta", 0.0, 1.0, true)?;
+        self.rho().check("rho", -1.0, 1.0, true)?;
+        match self.gamma {
+            Some(GammaSpec::Fixed(g)) if !(g.is_finite() && g > 0.0) => {
+                return Err(KilcError::input("gamma", format!("a known noise variance must be positive and finite, got {g}")));
+            }
+            Some(GammaSpec::Bounded(r)) => r.check("gamma", 0.0, f64::INFINITY, true)?,
+            _ => {}
+        }
+        if !(self.expand_budget_s.is_finite() && self.expand_budget_s >= 0.0) {
+            return Err(KilcError::input("expand_budget_s", format!("must be >= 0 seconds, got {}", self.expand_budget_s)));
+        }
         let ctx = crate::tune::search_context(self, &[], 1.0, 0);
         for f in FAMILIES {
             f.check_space(&ctx)?;
@@ -180,11 +215,51 @@ impl SearchSpace {
 
     /// Largest anti-causal order.
     pub fn max_n_ac(&self) -> usize {
-        self.n_ac.iter().copied().max().unwrap_or(0)
+        self.n_ac().iter().copied().max().unwrap_or(0)
     }
 
     /// Largest causal order.
     pub fn max_n_c(&self) -> usize {
-        self.n_c.iter().copied().max().unwrap_or(0)
+        self.n_c().iter().copied().max().unwrap_or(0)
+    }
+
+    /// Anti-causal orders to try.
+    pub fn n_ac(&self) -> Vec<usize> {
+        self.n_ac_given.clone().unwrap_or_else(|| DEFAULT_ORDERS.to_vec())
+    }
+
+    /// Causal orders to try.
+    pub fn n_c(&self) -> Vec<usize> {
+        self.n_c_given.clone().unwrap_or_else(|| DEFAULT_ORDERS.to_vec())
+    }
+
+    /// Range of `lambda / gamma`.
+    pub fn scale(&self) -> Range {
+        self.scale_given.unwrap_or(DEFAULT_SCALE)
+    }
+
+    /// Range of `alpha / gamma`.
+    pub fn alpha(&self) -> Range {
+        self.alpha_given.unwrap_or(DEFAULT_SCALE)
+    }
+
+    /// Range of the decay rates.
+    pub fn beta(&self) -> Range {
+        self.beta_given.unwrap_or(DEFAULT_BETA)
+    }
+
+    /// Range of the correlations.
+    pub fn rho(&self) -> Range {
+        self.rho_given.unwrap_or(DEFAULT_RHO)
+    }
+
+    /// The noise model of the evaluations.
+    pub fn noise(&self) -> crate::evidence::bank::Noise {
+        use crate::evidence::bank::Noise;
+        match self.gamma {
+            None => Noise::Profiled,
+            Some(GammaSpec::Fixed(g)) => Noise::Fixed(g),
+            Some(GammaSpec::Bounded(r)) => Noise::Bounded { min: r.min, max: r.max },
+        }
     }
 }

@@ -2,7 +2,8 @@
 //! dispatch of a batch, and the profiled log evidence from the pivots.
 use super::pack::{GroupKey, Job, CLOSED_LEN};
 use super::{device_error, GpuBackend, MAX_GROUPS};
-use crate::error::{KilcError, Result};
+use crate::error::Result;
+use crate::evidence::bank::Noise;
 use crate::evidence::{Evaluation, Prepared, StatsBank};
 use std::collections::BTreeMap;
 use wgpu::util::DeviceExt;
@@ -209,18 +210,11 @@ impl GpuBackend {
     }
 }
 
-/// The profiled log evidence from the pivots and residual (as [`Prepared::profiled`]).
-pub(super) fn finish(prep: &Prepared, row: &[f64]) -> Result<Evaluation> {
+/// The log evidence from the pivots and residual (as [`Prepared::profiled`],
+/// with the noise model of the request).
+pub(super) fn finish(prep: &Prepared, row: &[f64], noise: Noise) -> Result<Evaluation> {
     let m = row.len() - 1;
-    let n = prep.n_samples as f64;
-    let gamma_s = row[m] / n;
-    if !(gamma_s > 0.0 && gamma_s.is_finite()) {
-        return Err(KilcError::numerical("evidence", format!("profiled noise variance {gamma_s} is not positive")));
-    }
     let log_det: f64 = row[..m].iter().map(|d| 2.0 * d.abs().ln()).sum();
-    let lp = -0.5 * (n + n * gamma_s.ln() + log_det + n * (2.0 * std::f64::consts::PI).ln()) - n * prep.y_scale.ln();
-    if !lp.is_finite() {
-        return Err(KilcError::numerical("evidence", "log evidence is not finite"));
-    }
-    Ok(Evaluation { log_evidence: lp, gamma: gamma_s * prep.y_scale * prep.y_scale, gradient: None })
+    let (log_evidence, gamma) = noise.log_evidence(row[m], log_det, prep.n_samples, prep.y_scale)?;
+    Ok(Evaluation { log_evidence, gamma, gradient: None })
 }

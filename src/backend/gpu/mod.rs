@@ -30,7 +30,7 @@ pub(crate) use buffers::Precision;
 use buffers::State;
 use evidence::Pipelines;
 
-use super::{Evaluation, EvidenceBackend, StatsBank};
+use super::{Evaluation, EvidenceBackend, Request, StatsBank};
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use pack::{GroupKey, Job};
@@ -248,10 +248,10 @@ impl EvidenceBackend for GpuBackend {
         }
     }
 
-    fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], gradients: bool) -> Vec<Result<Evaluation>> {
-        if gradients {
+    fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>> {
+        if request.gradients {
             // Gradients are the CPU's (the shader computes values only).
-            return super::cpu::CpuBackend.evaluate_configs(bank, items, true);
+            return super::cpu::CpuBackend.evaluate_configs(bank, items, request);
         }
         let mut results: Vec<Option<Result<Evaluation>>> = (0..items.len()).map(|_| None).collect();
         let mut groups: BTreeMap<GroupKey, Vec<Job>> = BTreeMap::new();
@@ -269,7 +269,7 @@ impl EvidenceBackend for GpuBackend {
                         let w = key.m + 1;
                         for (i, job) in jobs.iter().enumerate() {
                             results[job.index] = Some(match (prep, out.get(i * w..(i + 1) * w)) {
-                                (Some(prep), Some(row)) => evidence::finish(prep, row),
+                                (Some(prep), Some(row)) => evidence::finish(prep, row, request.noise),
                                 _ => Err(device_error("missing output row")),
                             });
                         }
@@ -287,7 +287,7 @@ impl EvidenceBackend for GpuBackend {
         }
         let mut results: Vec<Result<Evaluation>> =
             results.into_iter().map(|r| r.unwrap_or_else(|| Err(device_error("candidate not evaluated")))).collect();
-        precision::verify_f32(self, bank, items, &mut results);
+        precision::verify_f32(self, bank, items, request, &mut results);
         results
     }
 }

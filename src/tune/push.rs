@@ -1,0 +1,341 @@
+//! Pushing the search outwards where its optimum sits on an edge.
+//!
+//! After stage 2, a continuous hyperparameter within [`EDGE_TOL`] (in its
+//! coordinate) of a bound of a range the user did not write is given a wider
+//! box (scales by four decades, decay rates, correlations, moduli and angles a
+//! factor of ten closer to their limit), and the optimum is refined again in
+//! the wider box. An FIR order that is the largest (smallest) one tried grows
+//! (shrinks) by a factor of two, with statistics taken as a subset where the
+//! structure fits and rebuilt once from the data for a larger maximum. Each
+//! direction continues while the evidence improves by more than [`GAIN`] nats,
+//! within the limits [`LIMITS`] and `n_ac + n_c <= N / 3`, and a time budget.
+use super::candidate::{Candidate, Template};
+use super::refine::{refine, Refinement};
+use super::space::SearchSpace;
+use super::Ranked;
+use crate::backend::Evaluation;
+use crate::basis::Basis;
+use crate::error::Result;
+use crate::evidence::bank::Noise;
+use crate::evidence::source::StatisticsSource;
+use crate::evidence::{Prepared, StatsBank, Statistics};
+use crate::kernel::{FirLayout, RangeKind, Transform};
+use std::collections::{BTreeSet, HashMap};
+use std::f64::consts::PI;
+use std::time::Instant;
+
+/// Distance (in coordinates) from a bound that counts as on the edge.
+pub const EDGE_TOL: f64 = 0.05;
+/// Improvement (nats) that keeps a direction going.
+pub const GAIN: f64 = 1.0;
+/// Pushes per hyperparameter and side.
+const MAX_PUSHES: usize = 3;
+/// Closest approach to the open limits of rates, correlations and angles.
+pub const LIMITS: f64 = 1e-6;
+
+/// The state of a search that can grow: statistics, bank, templates, ranking.
+pub struct Search<'a> {
+    /// The statistics the search was given (its largest structure).
+    pub stats: &'a Statistics,
+    /// Statistics rebuilt from the data for a larger maximum structure.
+    pub larger: Option<Statistics>,
+    /// Where larger statistics come from (none: orders only shrink).
+    pub source: Option<&'a dyn StatisticsSource>,
+    /// The search space.
+    pub space: &'a SearchSpace,
+    /// How `gamma` enters.
+    pub noise: Noise,
+    /// Prepared statistics per structure.
+    pub bank: StatsBank,
+    /// Every template, including widened and moved ones.
+    pub templates: Vec<Template>,
+    /// Every evaluated candidate.
+    pub ranked: Vec<Ranked>,
+    /// Evidence evaluations made.
+    pub evaluations: usize,
+    /// Largest `n_ac + n_c` allowed.
+    pub order_limit: usize,
+    /// Structures evaluated.
+    pub structures: BTreeSet<(usize, usize)>,
+}
+
+impl Search<'_> {
+    /// Make sure the bank holds statistics for `layout`.
+    pub fn ensure_layout(&mut self, layout: FirLayout) -> Result<()> {
+        let key = (layout.n_ac, layout.n_c);
+        if self.bank.by_layout.contains_key(&key) {
+            return Ok(());
+        }
+        let sub = Basis { fir: Some(layout), nonlinear: self.space.nonlinear.clone() };
+        let fits = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= layout.n_ac && f.n_c >= layout.n_c);
+        let stats = if fits(self.stats) {
+            self.stats.subset(&sub)?
+        } else if let Some(big) = self.larger.as_ref().filter(|s| fits(s)) {
+            big.subset(&sub)?
+        } else if let Some(src) = self.source {
+            let cur = self.larger.as_ref().unwrap_or(self.stats).basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
+            let max = FirLayout { n_ac: cur.n_ac.max(layout.n_ac), n_c: cur.n_c.max(layout.n_c) };
+            let big = src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.clone() })?;
+            let s = big.subset(&sub)?;
+            self.larger = Some(big);
+            s
+        } else {
+            return Err(crate::error::KilcError::numerical("push", "no data to build larger statistics from"));
+        };
+        self.bank.by_layout.insert(key, Prepared::new(&stats));
+        Ok(())
+    }
+
+    /// Refine from `x` in template `ti`; records the result in the ranking.
+    pub fn refine_in(&mut self, ti: usize, x: &[f64], stage: &'static str) -> Option<Refinement> {
+        let t = &self.templates[ti];
+        let prepared = self.bank.get(t.layout)?;
+        self.structures.insert((t.layout.n_ac, t.layout.n_c));
+        let start = Candidate { template: ti, x: t.clamp(x), stage };
+        // Pushed structures are large: a shorter L-BFGS run, the answer is polished at the end.
+        let r = refine(prepared, &self.templates, &start, self.space.iterations.min(20), self.noise, stage)?;
+        self.evaluations += r.evaluations;
+        self.ranked.push(record(&r));
+        Some(r)
+    }
+}
+
+/// The ranking entry of a refinement.
+pub fn record(r: &Refinement) -> Ranked {
+    Ranked {
+        candidate: r.candidate.clone(),
+        outcome: Ok(Evaluation { log_evidence: r.log_evidence, gamma: r.gamma, gradient: Some(r.gradient.clone()) }),
+    }
+}
+
+/// Which end of a box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Side {
+    /// The lower bound.
+    Low,
+    /// The upper bound.
+    High,
+}
+
+/// Hyperparameters of `t` on an edge at `x`: (index, side).
+pub fn edges(t: &Template, x: &[f64]) -> Vec<(usize, Side)> {
+    let mut out = Vec::new();
+    for (i, p) in t.params.iter().enumerate() {
+        let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
+        if hi - lo <= 0.0 {
+            continue;
+        }
+        if x[i] - lo < EDGE_TOL {
+            out.push((i, Side::Low));
+        } else if hi - x[i] < EDGE_TOL {
+            out.push((i, Side::High));
+        }
+    }
+    out
+}
+
+/// Whether the user wrote the range a box comes from.
+pub fn user_given(space: &SearchSpace, kind: RangeKind) -> bool {
+    match kind {
+        RangeKind::Scale => space.scale_given.is_some(),
+        RangeKind::Alpha => space.alpha_given.is_some(),
+        RangeKind::Rate => space.beta_given.is_some(),
+        RangeKind::Correlation => space.rho_given.is_some(),
+        RangeKind::Own => false,
+    }
+}
+
+/// The widened bound (in coordinates) of one side, or `None` at the limit.
+fn widened(transform: Transform, bound: f64, side: Side) -> Option<f64> {
+    let v = transform.value(bound);
+    let toward = |v: f64, limit: f64| {
+        // A factor of ten closer to `limit`, not closer than LIMITS.
+        let gap = (limit - v).abs();
+        if gap <= LIMITS * 1.0001 {
+            return None;
+        }
+        Some(limit - (gap / 10.0).max(LIMITS) * (limit - v).signum())
+    };
+    let nv = match (transform, side) {
+        (Transform::Log, Side::Low) => return Some(bound - 4.0 * std::f64::consts::LN_10),
+        (Transform::Log, Side::High) => return Some(bound + 4.0 * std::f64::consts::LN_10),
+        (Transform::Logit, Side::Low) => toward(v, 0.0)?,
+        (Transform::Logit, Side::High) => toward(v, 1.0)?,
+        (Transform::Atanh, Side::Low) => toward(v, -1.0)?,
+        (Transform::Atanh, Side::High) => toward(v, 1.0)?,
+        (Transform::LogitAngle, Side::Low) => toward(v, 0.0)?,
+        (Transform::LogitAngle, Side::High) => toward(v, PI)?,
+    };
+    let c = transform.coord(nv);
+    c.is_finite().then_some(c)
+}
+
+/// Why a hyperparameter still on an edge was not pushed further.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// The user wrote the range.
+    UserRange,
+    /// The limit of the push is reached.
+    Limit,
+    /// Pushing gained less than [`GAIN`].
+    Flat,
+    /// The time budget ran out.
+    Budget,
+    /// `expand = false`.
+    Off,
+}
+
+impl Stop {
+    /// The word for `diagnostics`.
+    pub fn word(&self) -> &'static str {
+        match self {
+            Stop::UserRange => "user range",
+            Stop::Limit => "push limit",
+            Stop::Flat => "flat beyond the edge (gain < 1 nat)",
+            Stop::Budget => "push budget",
+            Stop::Off => "expand = false",
+        }
+    }
+}
+
+/// What pushing did.
+#[derive(Debug, Clone, Default)]
+pub struct PushLog {
+    /// `name: [lo, hi] -> [lo, hi]` per widening.
+    pub widened: Vec<String>,
+    /// Why each (name, side) stopped.
+    pub stopped: HashMap<(String, Side), Stop>,
+    /// Why each structure direction stopped (`n_c grow: ...`).
+    pub structure_stops: HashMap<&'static str, String>,
+    /// The budget ran out.
+    pub out_of_time: bool,
+}
+
+/// The FIR directions: (name, which order, grow).
+const DIRECTIONS: [(&str, bool, bool); 4] = [("n_c grow", true, true), ("n_ac grow", false, true), ("n_c shrink", true, false), ("n_ac shrink", false, false)];
+
+/// Push from `best` until nothing improves by [`GAIN`], or the budget ends.
+pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Refinement, PushLog) {
+    let mut log = PushLog::default();
+    let mut pushes: HashMap<(String, Side), usize> = HashMap::new();
+    let mut done_dirs: BTreeSet<&'static str> = BTreeSet::new();
+    if !search.space.expand {
+        return (best, log);
+    }
+    for _round in 0..24 {
+        if Instant::now() > deadline {
+            log.out_of_time = true;
+            break;
+        }
+        let mut progressed = false;
+        // 1. Continuous edges.
+        let t = search.templates[best.candidate.template].clone();
+        let mut wider = t.clone();
+        let mut what = Vec::new();
+        for (i, side) in edges(&t, &best.candidate.x) {
+            let p = &t.params[i];
+            let key = (p.name.clone(), side);
+            if user_given(search.space, p.kind) {
+                log.stopped.insert(key, Stop::UserRange);
+                continue;
+            }
+            if log.stopped.contains_key(&key) {
+                continue;
+            }
+            if pushes.get(&key).copied().unwrap_or(0) >= MAX_PUSHES {
+                log.stopped.insert(key, Stop::Limit);
+                continue;
+            }
+            let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
+            let bound = if side == Side::Low { lo } else { hi };
+            let Some(nb) = widened(p.transform, bound, side) else {
+                log.stopped.insert(key, Stop::Limit);
+                continue;
+            };
+            let q = &mut wider.params[i];
+            let (nlo, nhi) = if side == Side::Low { (nb, hi) } else { (lo, nb) };
+            q.lo = nlo;
+            q.hi = nhi;
+            *pushes.entry(key.clone()).or_default() += 1;
+            what.push((key, format!("{}: [{:.6e}, {:.6e}] -> [{:.6e}, {:.6e}]", p.name, p.transform.value(lo), p.transform.value(hi), p.transform.value(nlo), p.transform.value(nhi))));
+        }
+        if !what.is_empty() {
+            wider.origin = format!("{} (widened)", t.origin);
+            search.templates.push(wider);
+            let ti = search.templates.len() - 1;
+            let x = best.candidate.x.clone();
+            if let Some(r) = search.refine_in(ti, &x, "pushed") {
+                let gain = r.log_evidence - best.log_evidence;
+                log.widened.extend(what.iter().map(|(_, s)| s.clone()));
+                if gain > 0.0 {
+                    best = r;
+                }
+                if gain > GAIN {
+                    progressed = true;
+                } else {
+                    for (key, _) in what {
+                        log.stopped.insert(key, Stop::Flat);
+                    }
+                }
+            }
+        }
+        // 2. FIR orders.
+        for (name, causal, grow) in DIRECTIONS {
+            if done_dirs.contains(name) || Instant::now() > deadline {
+                continue;
+            }
+            let given = if causal { search.space.n_c_given.is_some() } else { search.space.n_ac_given.is_some() };
+            let cur = search.templates[best.candidate.template].layout;
+            let tried: Vec<usize> = search.structures.iter().map(|&(a, c)| if causal { c } else { a }).collect();
+            let here = if causal { cur.n_c } else { cur.n_ac };
+            let at_end = if grow { tried.iter().all(|&v| v <= here) } else { tried.iter().all(|&v| v >= here) };
+            if !at_end {
+                continue;
+            }
+            if given {
+                log.structure_stops.insert(name, "user list".into());
+                continue;
+            }
+            let other = if causal { cur.n_ac } else { cur.n_c };
+            let next = if grow { (here * 2).max(here + 1).min(search.order_limit.saturating_sub(other)) } else { here / 2 };
+            if (grow && next <= here) || (!grow && (next >= here || here < 2)) {
+                log.structure_stops.insert(name, if grow { "order limit (n_ac + n_c <= N / 3)".into() } else { "smallest order".into() });
+                done_dirs.insert(name);
+                continue;
+            }
+            let layout = if causal { FirLayout { n_ac: cur.n_ac, n_c: next } } else { FirLayout { n_ac: next, n_c: cur.n_c } };
+            if let Err(e) = search.ensure_layout(layout) {
+                log.structure_stops.insert(name, e.to_string());
+                done_dirs.insert(name);
+                continue;
+            }
+            let t = &search.templates[best.candidate.template];
+            let moved = Template { layout, origin: format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c), ..t.clone() };
+            search.templates.push(moved);
+            let ti = search.templates.len() - 1;
+            let x = best.candidate.x.clone();
+            match search.refine_in(ti, &x, "pushed") {
+                Some(r) => {
+                    let gain = r.log_evidence - best.log_evidence;
+                    if gain > 0.0 {
+                        best = r;
+                    }
+                    if gain > GAIN {
+                        progressed = true;
+                    } else {
+                        log.structure_stops.insert(name, format!("gain {gain:.3} nats < {GAIN} nat"));
+                        done_dirs.insert(name);
+                    }
+                }
+                None => {
+                    log.structure_stops.insert(name, "evaluation failed".into());
+                    done_dirs.insert(name);
+                }
+            }
+        }
+        if !progressed {
+            break;
+        }
+    }
+    (best, log)
+}
