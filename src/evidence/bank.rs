@@ -195,8 +195,8 @@ fn add_residual_term(prepared: &Prepared, w: &faer::Mat<f64>, upper: bool, sf: &
     let s = prepared.y_scale;
     let b = prepared.form_b(w, upper);
     let sol = sf.solution();
-    // B in the profiled scaling is y_scale times form_b's.
-    let res: Vec<f64> = (0..k).map(|i| s * b[m * k + i] - (0..m).map(|j| s * b[j * k + i] * sol[j]).sum::<f64>()).collect();
+    // B in the profiled scaling is y_scale times form_b's; the r_y column is the same in both.
+    let res: Vec<f64> = (0..k).map(|i| b[m * k + i] - (0..m).map(|j| s * b[j * k + i] * sol[j]).sum::<f64>()).collect();
     for l in 0..p {
         // (M^T res)_l with M = R_Phi diag(row_scale * y_scale).
         let mt: f64 = (0..k.min(l + 1)).map(|i| prepared.r[l * k + i] * res[i]).sum::<f64>() * prepared.row_scale[l] * s;

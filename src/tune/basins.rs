@@ -5,12 +5,17 @@
 //! coordinates, each scaled to its box) from every basin found so far. The
 //! best basin of each of the `refine` best templates is refined, and the next
 //! basins of those templates too, so that a second mode of the likelihood is
-//! climbed even when its stage-1 points score lower.
+//! climbed even when its stage-1 points score lower; and the best point of
+//! every other template within [`NEAR_NATS`] of the best.
 use super::candidate::{Candidate, Template};
 use super::Ranked;
 
 /// Scaled distance that separates two basins.
 pub const BASIN_DISTANCE: f64 = 0.25;
+/// Other templates whose stage-1 best is within this many nats of the best are refined too.
+pub const NEAR_NATS: f64 = 100.0;
+/// Most stage-2 starts.
+pub const MAX_STARTS: usize = 12;
 /// Basins kept per template.
 pub const BASINS_PER_TEMPLATE: usize = 3;
 
@@ -50,5 +55,21 @@ pub fn starts(templates: &[Template], ranked: &[Ranked], refine: usize) -> Vec<C
             found.push(r.candidate.clone());
         }
     }
-    basins.into_iter().take(refine.max(1)).flat_map(|(_, b)| b).collect()
+    let mut out: Vec<Candidate> = Vec::new();
+    let top = ranked.iter().find_map(|r| r.outcome.as_ref().ok().map(|e| e.log_evidence)).unwrap_or(f64::NEG_INFINITY);
+    let score = |c: &Candidate| {
+        ranked.iter().find(|r| r.candidate == *c).and_then(|r| r.outcome.as_ref().ok().map(|e| e.log_evidence)).unwrap_or(f64::NEG_INFINITY)
+    };
+    for (k, (_, b)) in basins.iter().enumerate() {
+        if k < refine.max(1) {
+            out.extend(b.iter().cloned());
+        } else if let Some(first) = b.first() {
+            // Any other template whose stage-1 best is near the top: the
+            // under-sampled high-dimensional ones often overtake after refinement.
+            if score(first) > top - NEAR_NATS && out.len() < MAX_STARTS {
+                out.push(first.clone());
+            }
+        }
+    }
+    out
 }

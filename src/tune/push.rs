@@ -10,7 +10,7 @@
 //! direction continues while the evidence improves by more than [`GAIN`] nats,
 //! within the limits [`LIMITS`] and `n_ac + n_c <= N / 3`, and a time budget.
 use super::candidate::{Candidate, Template};
-use super::refine::{refine, Refinement};
+use super::refine::{refine_runs, Refinement};
 use super::space::SearchSpace;
 use super::Ranked;
 use crate::backend::Evaluation;
@@ -22,6 +22,7 @@ use crate::evidence::{Prepared, StatsBank, Statistics};
 use crate::kernel::{FirLayout, RangeKind, Transform};
 use std::collections::{BTreeSet, HashMap};
 use std::f64::consts::PI;
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// Distance (in coordinates) from a bound that counts as on the edge.
@@ -30,6 +31,8 @@ pub const EDGE_TOL: f64 = 0.05;
 pub const GAIN: f64 = 1.0;
 /// Pushes per hyperparameter and side.
 const MAX_PUSHES: usize = 3;
+/// Design points evaluated in a structure the search moves to.
+pub const MOVE_POINTS: usize = 48;
 /// Closest approach to the open limits of rates, correlations and angles.
 pub const LIMITS: f64 = 1e-6;
 
@@ -86,14 +89,41 @@ impl Search<'_> {
         Ok(())
     }
 
+    /// The best of `x` and [`MOVE_POINTS`] design points of template `ti` (all recorded).
+    pub fn best_start(&mut self, ti: usize, x: &[f64]) -> Vec<f64> {
+        let t = &self.templates[ti];
+        let Some(prepared) = self.bank.get(t.layout) else { return x.to_vec() };
+        let mut points = vec![t.clamp(x)];
+        points.extend(super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, ti as u64));
+        let scored: Vec<(Vec<f64>, Result<crate::evidence::Evaluation>)> = points
+            .into_par_iter()
+            .map(|p| {
+                let e = crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&p), self.noise);
+                (p, e)
+            })
+            .collect();
+        self.evaluations += scored.len();
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        for (p, e) in scored {
+            if let Ok(e) = &e {
+                if best.as_ref().is_none_or(|b| e.log_evidence > b.1) {
+                    best = Some((p.clone(), e.log_evidence));
+                }
+            }
+            self.ranked.push(Ranked { candidate: Candidate { template: ti, x: p, stage: "pushed" }, outcome: e.map_err(|e| e.to_string()) });
+        }
+        best.map_or_else(|| x.to_vec(), |b| b.0)
+    }
+
     /// Refine from `x` in template `ti`; records the result in the ranking.
     pub fn refine_in(&mut self, ti: usize, x: &[f64], stage: &'static str) -> Option<Refinement> {
         let t = &self.templates[ti];
         let prepared = self.bank.get(t.layout)?;
         self.structures.insert((t.layout.n_ac, t.layout.n_c));
         let start = Candidate { template: ti, x: t.clamp(x), stage };
-        // Pushed structures are large: a shorter L-BFGS run, the answer is polished at the end.
-        let r = refine(prepared, &self.templates, &start, self.space.iterations.min(20), self.noise, stage)?;
+        // One L-BFGS run of at most 20 iterations: pushed structures are large,
+        // and the answer is polished by Newton steps at the end.
+        let r = refine_runs(prepared, &self.templates, &start, self.space.iterations.min(20), 1, self.noise, stage)?;
         self.evaluations += r.evaluations;
         self.ranked.push(record(&r));
         Some(r)
@@ -211,8 +241,15 @@ pub struct PushLog {
     pub out_of_time: bool,
 }
 
-/// The FIR directions: (name, which order, grow).
-const DIRECTIONS: [(&str, bool, bool); 4] = [("n_c grow", true, true), ("n_ac grow", false, true), ("n_c shrink", true, false), ("n_ac shrink", false, false)];
+/// The FIR directions: (name, moves n_ac, moves n_c, grow). Both orders grow
+/// together first (one structure instead of two), then each alone.
+const DIRECTIONS: [(&str, bool, bool, bool); 5] = [
+    ("n_ac and n_c grow", true, true, true),
+    ("n_c grow", false, true, true),
+    ("n_ac grow", true, false, true),
+    ("n_c shrink", false, true, false),
+    ("n_ac shrink", true, false, false),
+];
 
 /// Push from `best` until nothing improves by [`GAIN`], or the budget ends.
 pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Refinement, PushLog) {
@@ -280,30 +317,55 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
             }
         }
         // 2. FIR orders.
-        for (name, causal, grow) in DIRECTIONS {
+        for (name, move_ac, move_c, grow) in DIRECTIONS {
             if done_dirs.contains(name) || Instant::now() > deadline {
                 continue;
             }
-            let given = if causal { search.space.n_c_given.is_some() } else { search.space.n_ac_given.is_some() };
             let cur = search.templates[best.candidate.template].layout;
-            let tried: Vec<usize> = search.structures.iter().map(|&(a, c)| if causal { c } else { a }).collect();
-            let here = if causal { cur.n_c } else { cur.n_ac };
-            let at_end = if grow { tried.iter().all(|&v| v <= here) } else { tried.iter().all(|&v| v >= here) };
-            if !at_end {
+            let given_ac = search.space.n_ac_given.is_some();
+            let given_c = search.space.n_c_given.is_some();
+            let at_end = |causal: bool| {
+                let here = if causal { cur.n_c } else { cur.n_ac };
+                let tried = search.structures.iter().map(|&(a, c)| if causal { c } else { a });
+                if grow {
+                    tried.into_iter().all(|v| v <= here)
+                } else {
+                    tried.into_iter().all(|v| v >= here)
+                }
+            };
+            // A single order moves from the end of the orders tried; both together
+            // move whenever the structure they reach is new.
+            let joint = move_ac && move_c;
+            if !joint && ((move_ac && !at_end(false)) || (move_c && !at_end(true))) {
                 continue;
             }
-            if given {
+            if (move_ac && given_ac) || (move_c && given_c) {
                 log.structure_stops.insert(name, "user list".into());
                 continue;
             }
-            let other = if causal { cur.n_ac } else { cur.n_c };
-            let next = if grow { (here * 2).max(here + 1).min(search.order_limit.saturating_sub(other)) } else { here / 2 };
-            if (grow && next <= here) || (!grow && (next >= here || here < 2)) {
+            let step = |v: usize| if grow { (v * 2).max(v + 1) } else { v / 2 };
+            let mut layout = FirLayout { n_ac: if move_ac { step(cur.n_ac) } else { cur.n_ac }, n_c: if move_c { step(cur.n_c) } else { cur.n_c } };
+            if grow && layout.n_ac + layout.n_c > search.order_limit {
+                // Grow up to the limit, keeping the ratio of the moved orders.
+                let room = search.order_limit.saturating_sub(if move_ac { 0 } else { cur.n_ac } + if move_c { 0 } else { cur.n_c });
+                let moved = (if move_ac { cur.n_ac } else { 0 }) + (if move_c { cur.n_c } else { 0 });
+                let f = room as f64 / moved.max(1) as f64;
+                if move_ac {
+                    layout.n_ac = ((cur.n_ac as f64) * f).floor() as usize;
+                }
+                if move_c {
+                    layout.n_c = ((cur.n_c as f64) * f).floor() as usize;
+                }
+            }
+            let unchanged = layout.n_ac <= cur.n_ac && layout.n_c <= cur.n_c;
+            if (grow && unchanged) || (!grow && (layout == cur || (move_c && cur.n_c < 2) || (move_ac && cur.n_ac < 2))) {
                 log.structure_stops.insert(name, if grow { "order limit (n_ac + n_c <= N / 3)".into() } else { "smallest order".into() });
                 done_dirs.insert(name);
                 continue;
             }
-            let layout = if causal { FirLayout { n_ac: cur.n_ac, n_c: next } } else { FirLayout { n_ac: next, n_c: cur.n_c } };
+            if joint && search.structures.contains(&(layout.n_ac, layout.n_c)) && !at_end(false) {
+                continue;
+            }
             if let Err(e) = search.ensure_layout(layout) {
                 log.structure_stops.insert(name, e.to_string());
                 done_dirs.insert(name);
@@ -313,7 +375,10 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
             let moved = Template { layout, origin: format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c), ..t.clone() };
             search.templates.push(moved);
             let ti = search.templates.len() - 1;
-            let x = best.candidate.x.clone();
+            // The optimum of another structure can lie far away: a few design
+            // points in the new structure besides the old optimum, then
+            // refinement from the best of them.
+            let x = search.best_start(ti, &best.candidate.x);
             match search.refine_in(ti, &x, "pushed") {
                 Some(r) => {
                     let gain = r.log_evidence - best.log_evidence;
@@ -322,15 +387,58 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
                     }
                     if gain > GAIN {
                         progressed = true;
-                    } else {
-                        log.structure_stops.insert(name, format!("gain {gain:.3} nats < {GAIN} nat"));
-                        done_dirs.insert(name);
+                        // Growing both worked: go on from the new structure in the next round.
+                        break;
                     }
+                    log.structure_stops.insert(name, format!("gain {gain:.3} nats < {GAIN} nat"));
+                    done_dirs.insert(name);
                 }
                 None => {
                     log.structure_stops.insert(name, "evaluation failed".into());
                     done_dirs.insert(name);
                 }
+            }
+        }
+        // 3. At the order limit: trade taps between the sides (a third of one
+        // side's taps to the other), while that gains.
+        if !progressed && done_dirs.contains("n_ac and n_c grow") && Instant::now() < deadline {
+            let cur = search.templates[best.candidate.template].layout;
+            let given = search.space.n_ac_given.is_some() || search.space.n_c_given.is_some();
+            for (name, to_c) in [("trade n_ac to n_c", true), ("trade n_c to n_ac", false)] {
+                if given || done_dirs.contains(name) || Instant::now() > deadline {
+                    continue;
+                }
+                let layout = if to_c {
+                    let d = cur.n_ac / 3;
+                    FirLayout { n_ac: cur.n_ac - d, n_c: cur.n_c + d }
+                } else {
+                    let d = cur.n_c / 3;
+                    FirLayout { n_ac: cur.n_ac + d, n_c: cur.n_c - d }
+                };
+                if layout == cur || search.structures.contains(&(layout.n_ac, layout.n_c)) {
+                    done_dirs.insert(name);
+                    continue;
+                }
+                if search.ensure_layout(layout).is_err() {
+                    done_dirs.insert(name);
+                    continue;
+                }
+                let t = &search.templates[best.candidate.template];
+                let moved = Template { layout, origin: format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c), ..t.clone() };
+                search.templates.push(moved);
+                let ti = search.templates.len() - 1;
+                let x = search.best_start(ti, &best.candidate.x);
+                if let Some(r) = search.refine_in(ti, &x, "pushed") {
+                    let gain = r.log_evidence - best.log_evidence;
+                    if gain > 0.0 {
+                        best = r;
+                    }
+                    if gain > GAIN {
+                        progressed = true;
+                        break;
+                    }
+                }
+                done_dirs.insert(name);
             }
         }
         if !progressed {

@@ -21,7 +21,9 @@ use std::sync::Mutex;
 
 const PENALTY: f64 = 1e3;
 /// Newton iterations of the polish.
-const NEWTON_STEPS: usize = 3;
+const NEWTON_STEPS: usize = 8;
+/// L-BFGS runs at most (each from the best point of the last).
+const RESTARTS: usize = 4;
 /// Gradient norm (free coordinates) below which the polish stops.
 const GRAD_TOL: f64 = 1e-7;
 
@@ -125,19 +127,35 @@ fn norm(free: &[usize], g: &[f64]) -> f64 {
 ///
 /// `None` when no point of the refinement could be evaluated.
 pub fn refine(prepared: &Prepared, templates: &[Template], start: &Candidate, iterations: u64, noise: Noise, stage: &'static str) -> Option<Refinement> {
+    refine_runs(prepared, templates, start, iterations, RESTARTS, noise, stage)
+}
+
+/// [`refine`] with at most `runs` L-BFGS runs.
+#[allow(clippy::too_many_arguments)]
+pub fn refine_runs(prepared: &Prepared, templates: &[Template], start: &Candidate, iterations: u64, runs: usize, noise: Noise, stage: &'static str) -> Option<Refinement> {
     let t = templates.get(start.template)?;
     let count = AtomicUsize::new(0);
     let best = Mutex::new(None);
-    let problem = Problem { prepared, template: t, noise, count: &count, cache: Mutex::new(None), best: &best };
     let x0 = t.clamp(&start.x);
-    problem.eval(&x0);
+    Problem { prepared, template: t, noise, count: &count, cache: Mutex::new(None), best: &best }.eval(&x0);
     if best.lock().ok()?.is_none() {
         return None;
     }
-    if let Ok(solver) = LBFGS::new(MoreThuenteLineSearch::new(), 7).with_tolerance_grad(1e-8).and_then(|s| s.with_tolerance_cost(1e-14)) {
-        // A failed line search ends the run with an error; the evaluations it
-        // made are recorded in `best` either way.
-        let _ = Executor::new(problem, solver).configure(|s| s.param(x0.clone()).max_iters(iterations)).run();
+    // Restarted L-BFGS: a failed line search ends a run with an error, and the
+    // evaluations it made are recorded in `best` either way; the next run
+    // starts from there, while runs still gain.
+    let mut from = x0.clone();
+    let mut last = f64::NEG_INFINITY;
+    for _ in 0..runs.max(1) {
+        let Ok(solver) = LBFGS::new(MoreThuenteLineSearch::new(), 7).with_tolerance_grad(1e-8).and_then(|s| s.with_tolerance_cost(1e-14)) else { break };
+        let run = Problem { prepared, template: t, noise, count: &count, cache: Mutex::new(None), best: &best };
+        let _ = Executor::new(run, solver).configure(|s| s.param(from.clone()).max_iters(iterations)).run();
+        let Some((x, lp, _)) = best.lock().ok()?.clone() else { break };
+        if lp - last < 1e-6 * lp.abs().max(1.0) {
+            break;
+        }
+        last = lp;
+        from = x;
     }
     let evaluations = count.load(Ordering::Relaxed);
     let (x, lp, g) = best.lock().ok()?.clone()?;

@@ -108,7 +108,8 @@ pub struct SearchSpace {
     /// the default lists) outwards while the evidence improves (default true).
     #[serde(default = "yes")]
     pub expand: bool,
-    /// Time budget for pushing, in seconds (default 6).
+    /// Time budget for pushing, in seconds (default 60, a safety net: pushing normally ends
+    /// at the gain and order limits; a refinement started within it finishes).
     #[serde(default = "default_budget")]
     pub expand_budget_s: f64,
     /// Kernel sums to try, each a list of families (`[["obf", "tc"]]`); absent:
@@ -136,7 +137,7 @@ fn yes() -> bool {
     true
 }
 fn default_budget() -> f64 {
-    6.0
+    60.0
 }
 fn default_nonlinear() -> Vec<Nonlinear> {
     vec![Nonlinear::Coulomb]
