@@ -348,11 +348,15 @@ pub fn tune_with(
     progress(total, total, "pushing at edges");
     let deadline = Instant::now() + std::time::Duration::from_secs_f64(space.expand_budget_s);
     let (best, log) = push::push(&mut search, first, deadline);
-    // The answer is polished once more where pushing moved it.
+    // Where pushing moved the answer (its short refinements are not polished),
+    // full L-BFGS runs and Newton steps finish it.
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {
         Some(p) if best.hessian_pd.is_none() => {
-            let b = refine::polish(p, &search.templates, &best, noise);
-            search.evaluations += b.evaluations - best.evaluations;
+            let again = refine::refine(p, &search.templates, &best.candidate, space.iterations, noise, "refined")
+                .filter(|r| r.log_evidence >= best.log_evidence)
+                .unwrap_or_else(|| best.clone());
+            let b = refine::polish(p, &search.templates, &again, noise);
+            search.evaluations += b.evaluations;
             search.ranked.push(push::record(&b));
             b
         }
