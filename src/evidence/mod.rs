@@ -20,7 +20,10 @@ use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::kernel;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
-use faer::{Mat, Par};
+use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
+use faer::reborrow::ReborrowMut;
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use sqrt::SqrtFactor;
 
 /// The full prior factor `W = blockdiag(W_fir, sqrt(alpha) I_nl)` (p x m).
@@ -142,6 +145,74 @@ impl Prepared {
         b
     }
 
+    /// Write `[B, r_y]`, `B = R_Phi D W * mult / s`, into the upper block of
+    /// the square-root step's working matrix (`k x (m + 1)`), as
+    /// [`sqrt::triangularise_with`] asks: the first `upper` columns of `w`
+    /// are upper triangular and only their rows `0..=c` are written.
+    ///
+    /// With `k = p + 1` (every data set with more samples than parameters)
+    /// this is two structured matrix products (faer): triangular times
+    /// triangular for the prefix, triangular times dense for the rest, with
+    /// `R_Phi D mult` formed once per call in `aux`.
+    pub fn fill_b(&self, w: &Mat<f64>, upper: usize, mult: f64, mut top: MatMut<'_, f64>, aux: &mut Vec<f64>) {
+        let (k, p, m) = (self.k, self.p, w.ncols());
+        assert_eq!(w.nrows(), p, "factor rows must equal the number of regressor columns");
+        assert_eq!((top.nrows(), top.ncols()), (k, m + 1));
+        if k != p + 1 || p == 0 {
+            let b = self.form_b_scaled(w, upper, mult);
+            for c in 0..=m {
+                for i in 0..k {
+                    top[(i, c)] = b[c * k + i];
+                }
+            }
+            return;
+        }
+        // R_Phi D mult (upper triangular p x p; its lower part is never read).
+        if aux.len() < p * p {
+            aux.resize(p * p, 0.0);
+        }
+        for l in 0..p {
+            let sc = self.row_scale[l] * mult;
+            for (x, &r) in aux[l * p..l * p + l + 1].iter_mut().zip(&self.r[l * k..l * k + l + 1]) {
+                *x = r * sc;
+            }
+        }
+        let rd = MatRef::from_column_major_slice(&aux[..p * p], p, p);
+        let q = upper.min(p).min(m);
+        if q > 0 {
+            tri_matmul(
+                top.rb_mut().submatrix_mut(0, 0, q, q),
+                BlockStructure::TriangularUpper,
+                Accum::Replace,
+                rd.submatrix(0, 0, q, q),
+                BlockStructure::TriangularUpper,
+                w.as_ref().submatrix(0, 0, q, q),
+                BlockStructure::TriangularUpper,
+                1.0,
+                Par::Seq,
+            );
+        }
+        if m > q {
+            tri_matmul(
+                top.rb_mut().submatrix_mut(0, q, p, m - q),
+                BlockStructure::Rectangular,
+                Accum::Replace,
+                rd,
+                BlockStructure::TriangularUpper,
+                w.as_ref().submatrix(0, q, p, m - q),
+                BlockStructure::Rectangular,
+                1.0,
+                Par::Seq,
+            );
+            for c in q..m {
+                top[(p, c)] = 0.0;
+            }
+        }
+        for i in 0..k {
+            top[(i, m)] = self.r[p * k + i];
+        }
+    }
+
     /// Square-root factor of one candidate, checked for numerical failure.
     pub fn factor(&self, w: &Mat<f64>, upper: bool, gamma: f64) -> Result<Solved> {
         if !(gamma.is_finite() && gamma >= 0.0) {
@@ -151,7 +222,7 @@ impl Prepared {
         let gamma_s = gamma / (self.y_scale * self.y_scale);
         let q = upper_prefix(w, upper);
         let sf = if m < self.k || gamma_s > 0.0 {
-            sqrt::triangularise_prefix(&self.form_b_scaled(w, q, 1.0), self.k, m, q, gamma_s)
+            sqrt::triangularise_with(self.k, m, q, gamma_s, |top, aux| self.fill_b(w, q, 1.0, top, aux))
         } else {
             dense_factor(&self.form_b(w, upper), self.k, m, gamma_s)
         };
@@ -178,10 +249,15 @@ impl Prepared {
     pub fn profiled(&self, w: &Mat<f64>, upper: bool) -> Result<Profiled> {
         let m = w.ncols();
         let q = upper_prefix(w, upper);
-        let b = self.form_b_scaled(w, q, self.y_scale);
         // Any width: a kernel sum's factor (a full-rank triangular term, then
         // low-rank terms) may be wider than the statistics.
-        let sf = sqrt::triangularise_prefix(&b, self.k, m, q, 1.0);
+        let sf = sqrt::triangularise_with(self.k, m, q, 1.0, |top, aux| self.fill_b(w, q, self.y_scale, top, aux));
+        self.profiled_from(sf)
+    }
+
+    /// The profiled evidence from the square-root factor of the ratio-form
+    /// stacked matrix (unit noise).
+    fn profiled_from(&self, sf: SqrtFactor) -> Result<Profiled> {
         let n = self.n_samples as f64;
         let gamma_s = sf.residual() / n;
         if !(gamma_s > 0.0 && gamma_s.is_finite()) {
@@ -196,31 +272,72 @@ impl Prepared {
     }
 
     /// The profiled evidence and its gradient `d log p / d W` (p x m), the
-    /// sensitivity to every entry of the ratio-form factor `w`.
+    /// sensitivity to every entry of the ratio-form factor `w`, from one
+    /// factorisation (the value is the one [`Self::profiled`] returns).
     ///
     /// With `B = M W`, `M = R_Phi D`, `q = min ||y - B w||^2 + ||w||^2` and
     /// `A = B^T B + I = T^T T`: `d log p = <G_B, dB>` with
     /// `G_B = (N / q) res w^T - B A^-1` (envelope theorem for `q`, and
     /// `d log det A = 2 tr(A^-1 B^T dB)`), so `d log p / dW = M^T G_B`.
     pub fn profiled_with_sensitivity(&self, w: &Mat<f64>, upper: bool) -> Result<(Profiled, Mat<f64>)> {
-        let prof = self.profiled(w, upper)?;
         let (k, p, m) = (self.k, self.p, w.ncols());
-        let b = self.form_b_scaled(w, upper_prefix(w, upper), self.y_scale);
+        let q = upper_prefix(w, upper);
+        // B once (zeros below the diagonal of the prefix), copied into the step.
+        let mut by = Mat::<f64>::zeros(k, m + 1);
+        let mut aux = Vec::new();
+        self.fill_b(w, q, self.y_scale, by.as_mut(), &mut aux);
+        if q > 0 && k == p + 1 {
+            for c in 0..q.min(p) {
+                for i in c + 1..k {
+                    by[(i, c)] = 0.0;
+                }
+            }
+        }
+        let sf = sqrt::triangularise_with(k, m, q, 1.0, |mut top, _| top.copy_from(by.as_ref()));
+        let prof = self.profiled_from(sf)?;
         let sf = &prof.factor;
-        let sol = sf.solution();
-        let q = sf.residual();
-        let nq = self.n_samples as f64 / q;
+        let b = by.as_ref().subcols(0, m);
+        let y = by.as_ref().col(m);
+        let sol_v = sf.solution();
+        let sol = MatRef::from_column_major_slice(&sol_v, m, 1);
+        let nq = self.n_samples as f64 / sf.residual();
         let t = Mat::from_fn(m, m, |r, c| if r <= c { sf.get(r, c) } else { 0.0 });
+        // res = y - B w.
+        let mut res = Mat::from_fn(k, 1, |i, _| y[i]);
+        matmul(res.as_mut(), Accum::Add, b, sol, -1.0, Par::Seq);
         // Z = A^-1 B^T = T^-1 T^-T B^T (m x k), by two triangular solves.
-        let mut z = Mat::from_fn(m, k, |c, i| b[c * k + i]);
+        let mut z = b.transpose().to_owned();
         solve_lower_triangular_in_place(t.transpose(), z.as_mut(), Par::Seq);
         solve_upper_triangular_in_place(t.as_ref(), z.as_mut(), Par::Seq);
-        // G_B^T = (N/q) w res^T - Z, res = y - B w.
-        let res: Vec<f64> = (0..k).map(|i| b[m * k + i] - (0..m).map(|c| b[c * k + i] * sol[c]).sum::<f64>()).collect();
-        let g_bt = Mat::from_fn(m, k, |c, i| nq * sol[c] * res[i] - z[(c, i)]);
-        // G_W^T = G_B^T M with M = R_Phi diag(row_scale * y_scale) (k x p).
+        // G_B = (N/q) res w^T - Z^T (k x m).
+        let mut g_b = z.transpose().to_owned();
+        matmul(g_b.as_mut(), Accum::Replace, res.as_ref(), sol.transpose(), nq, Par::Seq);
+        {
+            let zt = z.transpose();
+            for c in 0..m {
+                for i in 0..k {
+                    g_b[(i, c)] -= zt[(i, c)];
+                }
+            }
+        }
+        // G_W = M^T G_B with M = R_Phi diag(row_scale * y_scale) (k x p, upper).
         let mmat = Mat::from_fn(k, p, |i, l| if i <= l { self.r[l * k + i] * self.row_scale[l] * self.y_scale } else { 0.0 });
-        let g_w = (&g_bt * &mmat).transpose().to_owned();
+        let mut g_w = Mat::<f64>::zeros(p, m);
+        if k == p + 1 {
+            tri_matmul(
+                g_w.as_mut(),
+                BlockStructure::Rectangular,
+                Accum::Replace,
+                mmat.as_ref().subrows(0, p).transpose(),
+                BlockStructure::TriangularLower,
+                g_b.as_ref().subrows(0, p),
+                BlockStructure::Rectangular,
+                1.0,
+                Par::Seq,
+            );
+        } else {
+            matmul(g_w.as_mut(), Accum::Replace, mmat.transpose(), g_b.as_ref(), 1.0, Par::Seq);
+        }
         Ok((prof, g_w))
     }
 
