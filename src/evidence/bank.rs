@@ -52,8 +52,11 @@ pub fn evaluate(bank: &StatsBank, cfg: &KilcConfig) -> Result<Evaluation> {
 
 /// [`evaluate`] on one structure's statistics.
 pub fn evaluate_on(prepared: &Prepared, cfg: &KilcConfig) -> Result<Evaluation> {
-    let prior = PriorFactor::from_config(cfg)?;
-    let p = prepared.profiled(&prior.w, prior.upper_triangular)?;
+    let fir = match cfg.fir() {
+        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
+        None => None,
+    };
+    let p = prepared.profiled_parts(fir.as_ref(), cfg.alpha, cfg.nonlinear.len())?;
     Ok(Evaluation { log_evidence: p.log_evidence, gamma: p.gamma, gradient: None })
 }
 

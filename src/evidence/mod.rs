@@ -19,9 +19,9 @@ pub use stats::{Statistics, TrialSignals};
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::kernel;
-use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::reborrow::ReborrowMut;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use sqrt::SqrtFactor;
@@ -38,18 +38,31 @@ pub struct PriorFactor {
 impl PriorFactor {
     /// Build from a FIR factor (if any) and the nonlinear block `alpha I_{n_nl}`.
     pub fn new(fir: Option<kernel::KernelFactor>, alpha: f64, n_nl: usize) -> Self {
-        let (pf, mf, upper) = fir.as_ref().map_or((0, 0, true), |f| (f.w.nrows(), f.w.ncols(), f.upper_triangular));
-        let sa = alpha.sqrt();
-        let w = Mat::from_fn(pf + n_nl, mf + n_nl, |i, j| {
-            if i < pf && j < mf {
-                fir.as_ref().map_or(0.0, |f| f.w[(i, j)])
-            } else if i >= pf && j >= mf && i - pf == j - mf {
-                sa
-            } else {
-                0.0
+        let upper = fir.as_ref().is_none_or(|f| f.upper_triangular && f.w.nrows() == f.w.ncols());
+        if n_nl == 0 {
+            if let Some(f) = fir {
+                return PriorFactor { w: f.w, upper_triangular: upper };
             }
-        });
-        PriorFactor { w, upper_triangular: upper && pf == mf }
+        }
+        let empty = Mat::<f64>::zeros(0, 0);
+        let wf = fir.as_ref().map_or(empty.as_ref(), |f| f.w.as_ref());
+        PriorFactor { w: Self::assemble(wf, alpha.sqrt(), n_nl), upper_triangular: upper }
+    }
+
+    /// `blockdiag(wf, sa I_{n_nl})`, copied column by column.
+    pub fn assemble(wf: MatRef<'_, f64>, sa: f64, n_nl: usize) -> Mat<f64> {
+        let (pf, mf) = (wf.nrows(), wf.ncols());
+        let mut w = Mat::<f64>::zeros(pf + n_nl, mf + n_nl);
+        for c in 0..mf {
+            let dst = w.col_as_slice_mut(c);
+            for (i, x) in dst[..pf].iter_mut().enumerate() {
+                *x = wf[(i, c)];
+            }
+        }
+        for j in 0..n_nl {
+            w[(pf + j, mf + j)] = sa;
+        }
+        w
     }
 
     /// The prior factor a configuration describes.
@@ -149,17 +162,38 @@ impl Prepared {
     /// the square-root step's working matrix (`k x (m + 1)`), as
     /// [`sqrt::triangularise_with`] asks: the first `upper` columns of `w`
     /// are upper triangular and only their rows `0..=c` are written.
+    pub fn fill_b(&self, w: &Mat<f64>, upper: usize, mult: f64, top: MatMut<'_, f64>, aux: &mut Vec<f64>) {
+        self.fill_b_parts(w.as_ref(), upper, 0.0, 0, mult, top, aux)
+    }
+
+    /// [`Self::fill_b`] for `W = blockdiag(wf, sqrt(alpha) I_{n_nl})` without
+    /// forming `W` (`sa = sqrt(alpha)`; `wf` has the first `p - n_nl` rows).
     ///
     /// With `k = p + 1` (every data set with more samples than parameters)
     /// this is two structured matrix products (faer): triangular times
     /// triangular for the prefix, triangular times dense for the rest, with
-    /// `R_Phi D mult` formed once per call in `aux`.
-    pub fn fill_b(&self, w: &Mat<f64>, upper: usize, mult: f64, mut top: MatMut<'_, f64>, aux: &mut Vec<f64>) {
-        let (k, p, m) = (self.k, self.p, w.ncols());
-        assert_eq!(w.nrows(), p, "factor rows must equal the number of regressor columns");
+    /// `R_Phi D mult` formed once per call in `aux`; the nonlinear columns
+    /// are scaled columns of `R_Phi D`. Returns nothing; the prefix length
+    /// of the whole `W` is [`prefix_parts`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn fill_b_parts(
+        &self,
+        wf: MatRef<'_, f64>,
+        upper_f: usize,
+        sa: f64,
+        n_nl: usize,
+        mult: f64,
+        mut top: MatMut<'_, f64>,
+        aux: &mut Vec<f64>,
+    ) {
+        let (k, p) = (self.k, self.p);
+        let (pf, mf) = (wf.nrows(), wf.ncols());
+        let m = mf + n_nl;
+        assert_eq!(pf + n_nl, p, "factor rows must equal the number of regressor columns");
         assert_eq!((top.nrows(), top.ncols()), (k, m + 1));
         if k != p + 1 || p == 0 {
-            let b = self.form_b_scaled(w, upper, mult);
+            let w = PriorFactor::assemble(wf, sa, n_nl);
+            let b = self.form_b_scaled(&w, upper_f, mult);
             for c in 0..=m {
                 for i in 0..k {
                     top[(i, c)] = b[c * k + i];
@@ -178,7 +212,7 @@ impl Prepared {
             }
         }
         let rd = MatRef::from_column_major_slice(&aux[..p * p], p, p);
-        let q = upper.min(p).min(m);
+        let q = upper_f.min(pf).min(mf);
         if q > 0 {
             tri_matmul(
                 top.rb_mut().submatrix_mut(0, 0, q, q),
@@ -186,31 +220,57 @@ impl Prepared {
                 Accum::Replace,
                 rd.submatrix(0, 0, q, q),
                 BlockStructure::TriangularUpper,
-                w.as_ref().submatrix(0, 0, q, q),
+                wf.submatrix(0, 0, q, q),
                 BlockStructure::TriangularUpper,
                 1.0,
                 Par::Seq,
             );
         }
-        if m > q {
+        if mf > q {
             tri_matmul(
-                top.rb_mut().submatrix_mut(0, q, p, m - q),
+                top.rb_mut().submatrix_mut(0, q, pf, mf - q),
                 BlockStructure::Rectangular,
                 Accum::Replace,
-                rd,
+                rd.submatrix(0, 0, pf, pf),
                 BlockStructure::TriangularUpper,
-                w.as_ref().submatrix(0, q, p, m - q),
+                wf.submatrix(0, q, pf, mf - q),
                 BlockStructure::Rectangular,
                 1.0,
                 Par::Seq,
             );
-            for c in q..m {
-                top[(p, c)] = 0.0;
+            for c in q..mf {
+                for i in pf..k {
+                    top[(i, c)] = 0.0;
+                }
+            }
+        }
+        for j in 0..n_nl {
+            let (c, l) = (mf + j, pf + j);
+            for i in 0..=l {
+                top[(i, c)] = rd[(i, l)] * sa;
+            }
+            for i in l + 1..k {
+                top[(i, c)] = 0.0;
             }
         }
         for i in 0..k {
             top[(i, m)] = self.r[p * k + i];
         }
+    }
+
+    /// Profiled evidence (as [`Self::profiled`]) of the prior factor
+    /// `blockdiag(fir.w, sqrt(alpha) I_{n_nl})`, without assembling it.
+    pub fn profiled_parts(&self, fir: Option<&kernel::KernelFactor>, alpha: f64, n_nl: usize) -> Result<Profiled> {
+        let empty = Mat::<f64>::zeros(0, 0);
+        let (wf, upper_f) = match fir {
+            Some(f) => (f.w.as_ref(), upper_prefix(&f.w, f.upper_triangular)),
+            None => (empty.as_ref(), 0),
+        };
+        let m = wf.ncols() + n_nl;
+        let q = prefix_parts(wf.nrows(), wf.ncols(), upper_f, n_nl);
+        let sa = alpha.sqrt();
+        let sf = sqrt::triangularise_with(self.k, m, q, 1.0, |top, aux| self.fill_b_parts(wf, upper_f, sa, n_nl, self.y_scale, top, aux));
+        self.profiled_from(sf)
     }
 
     /// Square-root factor of one candidate, checked for numerical failure.
@@ -347,6 +407,17 @@ impl Prepared {
             return Err(KilcError::input("gamma", "the evidence needs gamma > 0"));
         }
         self.factor(w, upper, gamma)?.log_evidence()
+    }
+}
+
+/// The triangular-prefix length of `blockdiag(wf, sqrt(alpha) I_{n_nl})`
+/// (`wf` is `pf x mf` with an upper prefix of `upper_f` columns): all
+/// columns when `wf` is square upper triangular, else `upper_f`.
+pub fn prefix_parts(pf: usize, mf: usize, upper_f: usize, n_nl: usize) -> usize {
+    if pf == mf && upper_f >= mf {
+        mf + n_nl
+    } else {
+        upper_f
     }
 }
 

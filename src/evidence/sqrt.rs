@@ -96,7 +96,6 @@ impl SqrtFactor {
     }
 }
 
-
 /// Triangularise `[[B, r_y], [sqrt(gamma) I_m, 0]]`.
 ///
 /// `b_and_y` is column-major with `k` rows and `m + 1` columns (`B` then

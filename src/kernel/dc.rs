@@ -69,14 +69,57 @@ pub(crate) fn ipow(x: f64, d: usize) -> f64 {
     x.powi(d.min(i32::MAX as usize) as i32)
 }
 
-/// Write the exact DC factor of one side into `w`.
+/// `x^(e/2)` for `e = 0..len`: integer powers by `powi` (exact to a few
+/// ulps), times `sqrt(x)` for odd `e`; no `powf`.
+pub(crate) fn half_powers(x: f64, len: usize) -> Vec<f64> {
+    let sx = x.sqrt();
+    (0..len)
+        .map(|e| {
+            let p = ipow(x, e / 2);
+            if e % 2 == 1 {
+                p * sx
+            } else {
+                p
+            }
+        })
+        .collect()
+}
+
+/// `x^d` for `d = 0..len` (`powi`, `0^0 = 1`).
+pub(crate) fn int_powers(x: f64, len: usize) -> Vec<f64> {
+    (0..len).map(|d| ipow(x, d)).collect()
+}
+
+/// Write the exact DC factor of one side into `w` (whose entries there are zero).
+///
+/// Column by column from tables of `beta^(i/2)` and `rho^d`: two
+/// multiplications per entry, no power function.
 pub(crate) fn write_dc_side(w: &mut Mat<f64>, layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho: f64) {
     let sl = lambda.sqrt();
     let s = (1.0 - rho * rho).sqrt();
-    for_each_side_entry(layout, causal, |r, c, i, d, end| {
-        let sj = if end { 1.0 } else { s };
-        w[(r, c)] = sl * beta.powf(i as f64 / 2.0) * ipow(rho, d) * sj;
-    });
+    let n_ac = layout.n_ac;
+    let n = if causal { layout.n_c + 1 } else { n_ac };
+    let bh = half_powers(beta, n);
+    let rp = int_powers(rho, n);
+    for j in 0..n {
+        let end = if causal { j == n - 1 } else { j == 0 };
+        let cj = sl * if end { 1.0 } else { s };
+        if causal {
+            // Rows i = 0..=j (global n_ac + i), d = j - i.
+            let col = &mut w.col_as_slice_mut(n_ac + j)[n_ac..n_ac + j + 1];
+            for (i, x) in col.iter_mut().enumerate() {
+                *x = cj * bh[i] * rp[j - i];
+            }
+        } else {
+            // Rows i = j..n_ac (global n_ac - 1 - i), d = i - j.
+            let gc = n_ac - 1 - j;
+            let col = &mut w.col_as_slice_mut(gc)[..gc + 1];
+            for (r, x) in col.iter_mut().enumerate() {
+                let i = n_ac - 1 - r;
+                *x = cj * bh[i] * rp[i - j];
+            }
+        }
+    }
 }
 
 impl FirKernel for DcKernel {

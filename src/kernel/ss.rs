@@ -2,7 +2,7 @@
 //! `i = tau + 1` (causal) or `i = -tau` (anti-causal):
 //! `lambda * (beta^(i + i' + max(i, i'))/2 - beta^(3 max(i, i'))/6)`.
 //!
-//! No closed-form factor: [`FirKernel::factor`] runs a reverse-order Cholesky
+//! No closed-form factor: [`FirKernel::factor`] runs a reverse-order Cholesky (faer's Cholesky of the reversed block)
 //! (from the last tap backwards), giving an upper-triangular `W` with
 //! `W W^T = K`, block-diagonal over the two sides.
 //!
@@ -16,6 +16,7 @@ use super::tc::per_side_hypers;
 use super::{check_open_unit, check_scale, per_side_matrix};
 use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::{KilcError, Result};
+use faer::linalg::cholesky::llt::factor as llt;
 use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
 use faer::{Mat, Par};
 
@@ -79,33 +80,6 @@ fn ss_entry(lambda: f64, beta: f64, i: i64, ip: i64) -> f64 {
     lambda * (beta.powf((i + ip + m) as f64) / 2.0 - beta.powf((3 * m) as f64) / 6.0)
 }
 
-/// Reverse-order Cholesky: upper-triangular `U` with `U U^T = K`.
-///
-/// `n_ac` is only used to name the tap of a failing pivot.
-pub(crate) fn reverse_cholesky(k: &Mat<f64>, n_ac: usize, what: &str) -> Result<Mat<f64>> {
-    let n = k.nrows();
-    let mut u = Mat::<f64>::zeros(n, n);
-    for c in (0..n).rev() {
-        let mut d = k[(c, c)];
-        for j in c + 1..n {
-            d -= u[(c, j)] * u[(c, j)];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return Err(KilcError::numerical(what, format!("non-positive pivot at tap tau = {} ({d:e})", c as i64 - n_ac as i64)));
-        }
-        let p = d.sqrt();
-        u[(c, c)] = p;
-        for r in 0..c {
-            let mut v = k[(r, c)];
-            for j in c + 1..n {
-                v -= u[(r, j)] * u[(c, j)];
-            }
-            u[(r, c)] = v / p;
-        }
-    }
-    Ok(u)
-}
-
 impl FirKernel for SsKernel {
     fn layout(&self) -> FirLayout {
         self.layout
@@ -117,7 +91,50 @@ impl FirKernel for SsKernel {
         })
     }
     fn factor(&self) -> Result<KernelFactor> {
-        let w = reverse_cholesky(&self.matrix(), self.layout.n_ac, "ss kernel factor")?;
+        // Per side: the block from a table of beta powers (no power function
+        // per entry), then a reverse-order Cholesky as faer's Cholesky of the
+        // reversed block: J K J = L L^T gives U = J L J, U U^T = K.
+        let (n_ac, n) = (self.layout.n_ac, self.layout.n_taps());
+        let mut w = Mat::<f64>::zeros(n, n);
+        for causal in [false, true] {
+            let (lambda, beta, len, off) =
+                if causal { (self.lambda_c, self.beta_c, self.layout.n_c + 1, n_ac) } else { (self.lambda_ac, self.beta_ac, n_ac, 0) };
+            if len == 0 {
+                continue;
+            }
+            let bp: Vec<f64> = (0..=3 * len).map(|e| super::dc::ipow(beta, e)).collect();
+            // Spline index of global tap off + a: causal i = a + 1, anti-causal i = n_ac - a.
+            let idx = |a: usize| if causal { a + 1 } else { n_ac - a };
+            // Reversed block: entry (x, y) is K[rev x, rev y], rev x = len - 1 - x.
+            let mut kr = Mat::<f64>::from_fn(len, len, |x, y| {
+                let (i, ip) = (idx(len - 1 - x), idx(len - 1 - y));
+                let mx = i.max(ip);
+                lambda * (bp[i + ip + mx] / 2.0 - bp[3 * mx] / 6.0)
+            });
+            let req = llt::cholesky_in_place_scratch::<f64>(len, Par::Seq, Default::default());
+            let mut buf = faer::dyn_stack::MemBuffer::new(req);
+            let res = llt::cholesky_in_place(
+                kr.as_mut(),
+                Default::default(),
+                Par::Seq,
+                faer::dyn_stack::MemStack::new(&mut buf),
+                Default::default(),
+            );
+            if let Err(llt::LltError::NonPositivePivot { index }) = res {
+                let tap = (off + len - 1 - index) as i64 - n_ac as i64;
+                return Err(KilcError::numerical("ss kernel factor", format!("non-positive pivot at tap tau = {tap}")));
+            }
+            // U[a, b] = L[rev a, rev b] for a <= b (L lower: rev a >= rev b).
+            for b in 0..len {
+                let col = &mut w.col_as_slice_mut(off + b)[off..off + b + 1];
+                for (a, x) in col.iter_mut().enumerate() {
+                    *x = kr[(len - 1 - a, len - 1 - b)];
+                }
+            }
+        }
+        if w.col_iter().any(|c| c.iter().any(|x| !x.is_finite())) {
+            return Err(KilcError::numerical("ss kernel factor", "non-finite factor"));
+        }
         Ok(KernelFactor { w, upper_triangular: true })
     }
 }

@@ -8,7 +8,7 @@
 //! (see [`super::dc`]), upper triangular in the global tap order.
 //! Coordinates: `log_lambda_c`, `logit_beta_c`, `log_lambda_ac`, `logit_beta_ac`.
 use super::coords::{Hyper, Transform};
-use super::dc::for_each_side_entry;
+use super::dc::{for_each_side_entry, half_powers};
 use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate};
 use super::{check_open_unit, check_scale, per_side_matrix, FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
@@ -35,14 +35,33 @@ impl TcKernel {
     }
 }
 
-/// Write the exact TC factor of one side into `w`.
+/// Write the exact TC factor of one side into `w` (whose entries there are zero).
+///
+/// `W[i, j] = sqrt(lambda) s_j beta^(e/2)`, `e = i + |i - j|`: on the causal
+/// side `e = j` (each column is constant), on the anti-causal side
+/// `e = 2 i - j`; from one table of `beta^(e/2)`, one multiplication per
+/// entry and no power function.
 pub(crate) fn write_tc_side(w: &mut Mat<f64>, layout: FirLayout, causal: bool, lambda: f64, beta: f64) {
     let sl = lambda.sqrt();
     let s = (1.0 - beta).sqrt();
-    for_each_side_entry(layout, causal, |r, c, i, d, end| {
-        let sj = if end { 1.0 } else { s };
-        w[(r, c)] = sl * beta.powf((i + d) as f64 / 2.0) * sj;
-    });
+    let n_ac = layout.n_ac;
+    let n = if causal { layout.n_c + 1 } else { n_ac };
+    let bh = half_powers(beta, 2 * n);
+    for j in 0..n {
+        let end = if causal { j == n - 1 } else { j == 0 };
+        let cj = sl * if end { 1.0 } else { s };
+        if causal {
+            let v = cj * bh[j];
+            w.col_as_slice_mut(n_ac + j)[n_ac..n_ac + j + 1].fill(v);
+        } else {
+            // Global column n_ac - 1 - j, rows r = 0..=n_ac-1-j with side index i = n_ac - 1 - r.
+            let gc = n_ac - 1 - j;
+            let col = &mut w.col_as_slice_mut(gc)[..gc + 1];
+            for (r, x) in col.iter_mut().enumerate() {
+                *x = cj * bh[2 * (n_ac - 1 - r) - j];
+            }
+        }
+    }
 }
 
 impl FirKernel for TcKernel {
