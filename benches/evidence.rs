@@ -15,8 +15,8 @@ use kilc::model::simulate_trial;
 use kilc::rng::Rng;
 use kilc::tune::candidate::{Candidate, Template};
 use kilc::tune::design;
-use kilc::tune::CandidateEvaluation;
 use kilc::tune::space::SearchSpace;
+use kilc::tune::CandidateEvaluation;
 use std::collections::HashMap;
 use std::hint::black_box;
 
@@ -69,8 +69,7 @@ fn bench_evidence(c: &mut Criterion) {
         g.bench_function(format!("{name} (factor + square-root evidence)"), |b| {
             b.iter(|| {
                 let f = kilc::kernel::build(black_box(&spec), layout).unwrap().factor().unwrap();
-                let prior = PriorFactor::new(Some(f), 1.0, 1);
-                black_box(prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence)
+                black_box(prepared.profiled_parts(Some(&f), 1.0, 1).unwrap().log_evidence)
             })
         });
     }

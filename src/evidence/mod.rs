@@ -87,7 +87,7 @@ pub struct Prepared {
     pub k: usize,
     /// Regressor columns p.
     pub p: usize,
-    /// `R` column-major, `k x (p+1)`.
+    /// `R` column-major, `k x (p+1)`, upper triangular with its zeros stored.
     pub r: Vec<f64>,
     /// Column scales over `y_scale`: row scaling of `W` into normalised units.
     pub row_scale: Vec<f64>,
@@ -172,8 +172,8 @@ impl Prepared {
     /// With `k = p + 1` (every data set with more samples than parameters)
     /// this is two structured matrix products (faer): triangular times
     /// triangular for the prefix, triangular times dense for the rest, with
-    /// `R_Phi D mult` formed once per call in `aux`; the nonlinear columns
-    /// are scaled columns of `R_Phi D`. Returns nothing; the prefix length
+    /// `D mult W_fir` formed once per call in `aux`; the nonlinear columns
+    /// are scaled columns of `R_Phi`. Returns nothing; the prefix length
     /// of the whole `W` is [`prefix_parts`].
     #[allow(clippy::too_many_arguments)]
     pub fn fill_b_parts(
@@ -201,43 +201,53 @@ impl Prepared {
             }
             return;
         }
-        // R_Phi D mult (upper triangular p x p; its lower part is never read).
-        if aux.len() < p * p {
-            aux.resize(p * p, 0.0);
+        // D mult W_fir (its prefix columns only on and above the diagonal,
+        // the lower part is never read); R_Phi itself is stored with zeros
+        // below the diagonal.
+        if aux.len() < pf * mf {
+            aux.resize(pf * mf, 0.0);
         }
-        for l in 0..p {
-            let sc = self.row_scale[l] * mult;
-            for (x, &r) in aux[l * p..l * p + l + 1].iter_mut().zip(&self.r[l * k..l * k + l + 1]) {
-                *x = r * sc;
+        let q = upper_f.min(pf).min(mf);
+        for c in 0..mf {
+            let rows = if c < q { c + 1 } else { pf };
+            let src = wf.col(c);
+            for (i, x) in aux[c * pf..c * pf + rows].iter_mut().enumerate() {
+                *x = src[i] * self.row_scale[i] * mult;
             }
         }
-        let rd = MatRef::from_column_major_slice(&aux[..p * p], p, p);
-        let q = upper_f.min(pf).min(mf);
+        let dw = MatRef::from_column_major_slice(&aux[..pf * mf], pf, mf);
+        let r = MatRef::from_column_major_slice_with_stride(&self.r[..], pf, pf, k);
         if q > 0 {
             tri_matmul(
                 top.rb_mut().submatrix_mut(0, 0, q, q),
                 BlockStructure::TriangularUpper,
                 Accum::Replace,
-                rd.submatrix(0, 0, q, q),
+                r.submatrix(0, 0, q, q),
                 BlockStructure::TriangularUpper,
-                wf.submatrix(0, 0, q, q),
+                dw.submatrix(0, 0, q, q),
                 BlockStructure::TriangularUpper,
                 1.0,
                 Par::Seq,
             );
         }
         if mf > q {
-            tri_matmul(
-                top.rb_mut().submatrix_mut(0, q, pf, mf - q),
-                BlockStructure::Rectangular,
-                Accum::Replace,
-                rd.submatrix(0, 0, pf, pf),
-                BlockStructure::TriangularUpper,
-                wf.submatrix(0, q, pf, mf - q),
-                BlockStructure::Rectangular,
-                1.0,
-                Par::Seq,
-            );
+            let dst = top.rb_mut().submatrix_mut(0, q, pf, mf - q);
+            if (mf - q) * 4 < pf {
+                // Few dense columns: one plain product over R's stored zeros.
+                matmul(dst, Accum::Replace, r, dw.submatrix(0, q, pf, mf - q), 1.0, Par::Seq);
+            } else {
+                tri_matmul(
+                    dst,
+                    BlockStructure::Rectangular,
+                    Accum::Replace,
+                    r,
+                    BlockStructure::TriangularUpper,
+                    dw.submatrix(0, q, pf, mf - q),
+                    BlockStructure::Rectangular,
+                    1.0,
+                    Par::Seq,
+                );
+            }
             for c in q..mf {
                 for i in pf..k {
                     top[(i, c)] = 0.0;
@@ -246,8 +256,9 @@ impl Prepared {
         }
         for j in 0..n_nl {
             let (c, l) = (mf + j, pf + j);
+            let sc = self.row_scale[l] * mult * sa;
             for i in 0..=l {
-                top[(i, c)] = rd[(i, l)] * sa;
+                top[(i, c)] = self.r[l * k + i] * sc;
             }
             for i in l + 1..k {
                 top[(i, c)] = 0.0;

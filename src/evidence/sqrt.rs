@@ -28,9 +28,22 @@ use faer::{Accum, MatMut, MatRef, Par};
 use std::cell::RefCell;
 
 /// Columns per panel of the blocked reduction of the triangular prefix.
-pub const PANEL: usize = 32;
+pub const PANEL: usize = 16;
 /// Panel width below which a panel is reduced one reflector at a time.
 pub const LEAF: usize = 8;
+
+/// Whether the AVX2/FMA clones may run (cached by the standard library).
+#[inline(always)]
+fn avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
 
 /// The triangular factor of the stacked matrix, in a compact form.
 #[derive(Debug, Clone)]
@@ -283,10 +296,11 @@ fn reduce(sc: &mut Scratch, k: usize, m: usize, upper_cols: usize, gamma: f64) -
         }
     }
     // T: pivot rows 0..m of every column; T[m, m] = norm of what is left of r_y.
-    let mut t = vec![0.0; cols * cols];
+    let mut t = Vec::with_capacity(cols * cols);
     for c in 0..cols {
         let n = m.min(c + 1);
-        t[c * cols..c * cols + n].copy_from_slice(&a[c * ld..c * ld + n]);
+        t.extend_from_slice(&a[c * ld..c * ld + n]);
+        t.resize((c + 1) * cols, 0.0);
     }
     let last = &a[m * ld..(m + 1) * ld];
     let rest: f64 = dot(&last[m..], &last[m..]);
@@ -300,38 +314,7 @@ fn reduce(sc: &mut Scratch, k: usize, m: usize, upper_cols: usize, gamma: f64) -
 #[inline(always)]
 fn factor_panel(sc: &mut Scratch, ld: usize, k: usize, j0: usize, j1: usize) {
     if j1 - j0 <= LEAF {
-        let a = &mut sc.a[..];
-        for j in j0..j1 {
-            let (left, right) = a.split_at_mut((j + 1) * ld);
-            let colj = &mut left[j * ld..];
-            let x0 = colj[j];
-            let tail = &mut colj[k..k + j + 1];
-            let sigma = dot(tail, tail);
-            if sigma == 0.0 {
-                sc.tau[j] = 0.0;
-                continue;
-            }
-            let norm = (x0 * x0 + sigma).sqrt();
-            let alpha = if x0 > 0.0 { -norm } else { norm };
-            let inv = 1.0 / (x0 - alpha);
-            for x in tail.iter_mut() {
-                *x *= inv;
-            }
-            let tau = (alpha - x0) / alpha;
-            sc.tau[j] = tau;
-            colj[j] = alpha;
-            let tail = &colj[k..k + j + 1];
-            for c in j + 1..j1 {
-                let col = &mut right[(c - j - 1) * ld..(c - j) * ld];
-                let f = tau * (col[j] + dot(tail, &col[k..k + j + 1]));
-                if f != 0.0 {
-                    col[j] -= f;
-                    for (q, p) in col[k..k + j + 1].iter_mut().zip(tail) {
-                        *q -= f * p;
-                    }
-                }
-            }
-        }
+        leaf(sc, ld, k, j0, j1);
         return;
     }
     let mid = j0 + ((j1 - j0) / 2).next_multiple_of(4).min(j1 - j0 - 1);
@@ -362,18 +345,97 @@ fn build_t(sc: &mut Scratch, ld: usize, k: usize, j0: usize, j1: usize) {
         1.0,
         Par::Seq,
     );
+    t_columns(sc, j0, nb);
+}
+
+/// Reduce columns `j0..j1` one reflector at a time (a leaf of [`factor_panel`]).
+fn leaf(sc: &mut Scratch, ld: usize, k: usize, j0: usize, j1: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        // SAFETY: the CPU supports the features the clone is compiled for.
+        return unsafe { leaf_avx2(sc, ld, k, j0, j1) };
+    }
+    leaf_impl(sc, ld, k, j0, j1)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn leaf_avx2(sc: &mut Scratch, ld: usize, k: usize, j0: usize, j1: usize) {
+    leaf_impl(sc, ld, k, j0, j1)
+}
+
+#[inline(always)]
+fn leaf_impl(sc: &mut Scratch, ld: usize, k: usize, j0: usize, j1: usize) {
+    let a = &mut sc.a[..];
+    for j in j0..j1 {
+        let (left, right) = a.split_at_mut((j + 1) * ld);
+        let colj = &mut left[j * ld..];
+        let x0 = colj[j];
+        let tail = &mut colj[k..k + j + 1];
+        let sigma = dot(tail, tail);
+        if sigma == 0.0 {
+            sc.tau[j] = 0.0;
+            continue;
+        }
+        let norm = (x0 * x0 + sigma).sqrt();
+        let alpha = if x0 > 0.0 { -norm } else { norm };
+        let inv = 1.0 / (x0 - alpha);
+        for x in tail.iter_mut() {
+            *x *= inv;
+        }
+        let tau = (alpha - x0) / alpha;
+        sc.tau[j] = tau;
+        colj[j] = alpha;
+        let tail = &colj[k..k + j + 1];
+        for c in j + 1..j1 {
+            let col = &mut right[(c - j - 1) * ld..(c - j) * ld];
+            let f = tau * (col[j] + dot(tail, &col[k..k + j + 1]));
+            if f != 0.0 {
+                col[j] -= f;
+                for (q, p) in col[k..k + j + 1].iter_mut().zip(tail) {
+                    *q -= f * p;
+                }
+            }
+        }
+    }
+}
+
+/// `T` from `S` and `tau` (the `larft` recursion), for [`build_t`].
+fn t_columns(sc: &mut Scratch, j0: usize, nb: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        // SAFETY: the CPU supports the features the clone is compiled for.
+        return unsafe { t_columns_avx2(sc, j0, nb) };
+    }
+    t_columns_impl(sc, j0, nb)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn t_columns_avx2(sc: &mut Scratch, j0: usize, nb: usize) {
+    t_columns_impl(sc, j0, nb)
+}
+
+#[inline(always)]
+fn t_columns_impl(sc: &mut Scratch, j0: usize, nb: usize) {
+    // Column j of T: -tau_j T[..j, ..j] S[..j, j], as axpys of T's columns.
     let s = &sc.s[..nb * nb];
     let t = &mut sc.t[..nb * nb];
     for j in 0..nb {
         let tau = sc.tau[j0 + j];
-        t[j * nb + j] = tau;
-        for a in 0..j {
-            let mut acc = 0.0;
-            for l in a..j {
-                acc += t[l * nb + a] * s[j * nb + l];
+        let (done, rest) = t.split_at_mut(j * nb);
+        let tj = &mut rest[..j];
+        tj.fill(0.0);
+        for l in 0..j {
+            let x = s[j * nb + l];
+            for (y, &tl) in tj[..=l].iter_mut().zip(&done[l * nb..l * nb + l + 1]) {
+                *y += tl * x;
             }
-            t[j * nb + a] = -tau * acc;
         }
+        for y in tj.iter_mut() {
+            *y *= -tau;
+        }
+        rest[j] = tau;
     }
 }
 
