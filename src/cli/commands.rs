@@ -490,7 +490,9 @@ fn choose_backend(choice: BackendChoice, quiet: bool) -> Result<Box<dyn Evidence
             Box::new(g)
         }
         BackendChoice::Auto => {
-            let hardware = list_adapters().into_iter().any(|a| a.device_type != "cpu");
+            // Without a GPU device node there is no hardware adapter to find:
+            // skip wgpu (and the software drivers' start-up and stderr noise).
+            let hardware = gpu_device_node_present() && list_adapters().into_iter().any(|a| a.device_type != "cpu");
             match (hardware, hardware.then(GpuBackend::new)) {
                 (true, Some(Ok(g))) => {
                     if !quiet {
@@ -507,6 +509,20 @@ fn choose_backend(choice: BackendChoice, quiet: bool) -> Result<Box<dyn Evidence
             }
         }
     })
+}
+
+/// Whether this machine may have a hardware GPU: on Linux, a DRM render
+/// node (`/dev/dri/renderD*`), an NVIDIA device (`/dev/nvidia0`), AMD's
+/// `/dev/kfd` or WSL's `/dev/dxg`; elsewhere always (adapters are enumerated).
+fn gpu_device_node_present() -> bool {
+    if !cfg!(target_os = "linux") {
+        return true;
+    }
+    let node = |p: &str| std::path::Path::new(p).exists();
+    let render = std::fs::read_dir("/dev/dri")
+        .map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with("renderD")))
+        .unwrap_or(false);
+    render || node("/dev/nvidia0") || node("/dev/kfd") || node("/dev/dxg")
 }
 
 fn devices(as_json: bool) -> Result<()> {

@@ -152,15 +152,17 @@ fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho
     let (mut dl, mut db, mut dr) = (Mat::zeros(n, n), Mat::zeros(n, n), Mat::zeros(n, n));
     let sl = lambda.sqrt();
     let s = (1.0 - rho * rho).sqrt();
+    let n = layout.n_taps() + 2;
+    let (bh, rp) = (half_powers(beta, n), int_powers(rho, n));
     for_each_side_entry(layout, causal, |r, c, i, d, end| {
-        let p = sl * beta.powf(i as f64 / 2.0);
+        let p = sl * bh[i];
         let sj = if end { 1.0 } else { s };
-        let w = p * ipow(rho, d) * sj;
+        let w = p * rp[d] * sj;
         dl[(r, c)] = w / 2.0;
         db[(r, c)] = w * (i as f64 / 2.0) * (1.0 - beta);
         // rho' = 1 - rho^2 in atanh coordinates; d s / datanh rho = -rho s.
-        let from_power = if d > 0 { d as f64 * ipow(rho, d - 1) * (1.0 - rho * rho) * sj } else { 0.0 };
-        let from_s = if end { 0.0 } else { ipow(rho, d + 1) * s };
+        let from_power = if d > 0 { d as f64 * rp[d - 1] * (1.0 - rho * rho) * sj } else { 0.0 };
+        let from_s = if end { 0.0 } else { rp[d + 1] * s };
         dr[(r, c)] = p * (from_power - from_s);
     });
     [dl, db, dr]

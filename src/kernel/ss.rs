@@ -63,9 +63,9 @@ impl SsKernel {
             if c == causal {
                 let (l, b, i, ip) = self.side(c, t, s);
                 let m = i.max(ip);
-                let p1 = (i + ip + m) as f64;
-                let p3 = (3 * m) as f64;
-                l * (1.0 - b) * (p1 * b.powf(p1) / 2.0 - p3 * b.powf(p3) / 6.0)
+                let p1 = (i + ip + m) as usize;
+                let p3 = (3 * m) as usize;
+                l * (1.0 - b) * (p1 as f64 * super::dc::ipow(b, p1) / 2.0 - p3 as f64 * super::dc::ipow(b, p3) / 6.0)
             } else {
                 0.0
             }

@@ -93,9 +93,10 @@ fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64) -> 
     let (mut dl, mut db) = (Mat::zeros(n, n), Mat::zeros(n, n));
     let sl = lambda.sqrt();
     let s = (1.0 - beta).sqrt();
+    let bh = half_powers(beta, 2 * layout.n_taps() + 2);
     for_each_side_entry(layout, causal, |r, c, i, d, end| {
         let e = (i + d) as f64;
-        let p = sl * beta.powf(e / 2.0);
+        let p = sl * bh[i + d];
         let sj = if end { 1.0 } else { s };
         dl[(r, c)] = p * sj / 2.0;
         // d/dlogit beta: beta' = beta (1 - beta); d s / dlogit beta = -beta s / 2.
