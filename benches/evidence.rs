@@ -112,6 +112,10 @@ fn bench_tune(c: &mut Criterion) {
     let space = SearchSpace::default();
     let mut g = c.benchmark_group("tune_printer_default");
     g.sample_size(10);
+    let tc_only = SearchSpace::from_toml_str("families = [\"tc\"]\nn_ac = [100]\nn_c = [100]\n", "bench").unwrap();
+    g.bench_function("tc-only tune of the printer structure (stage 1 + 2)", |b| {
+        b.iter(|| black_box(kilc::tune::tune(&p.stats, &tc_only, &p.zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap().best.log_evidence))
+    });
     g.bench_function("default tune, one trial (stage 1 + 2)", |b| {
         b.iter_batched(
             || (),

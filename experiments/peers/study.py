@@ -126,11 +126,11 @@ def main():
           "| start-up + CSV + statistics (kilc-tune evidence) [s] | kilc error | speed-up |",
           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
-        md.append(f"| {r['seed']} | {r['impulseest_s']:.2f} | {r['impulseest_err']:.5f} | {r['kilc_s']:.3f} | {r['kilc_cpu_s']:.3f} "
-                  f"| {r['kilc_evidence_s']:.3f} | {r['kilc_err']:.5f} | {r['impulseest_s'] / r['kilc_s']:.0f}x |")
+        md.append(f"| {r['seed']} | {r['impulseest_s']:.2f} | {r['impulseest_err']:.6f} | {r['kilc_s']:.3f} | {r['kilc_cpu_s']:.3f} "
+                  f"| {r['kilc_evidence_s']:.3f} | {r['kilc_err']:.6f} | {r['impulseest_s'] / r['kilc_s']:.0f}x |")
     mean = lambda k: sum(r[k] for r in rows) / len(rows)  # noqa: E731
-    md.append(f"| mean | {mean('impulseest_s'):.2f} | {mean('impulseest_err'):.5f} | {mean('kilc_s'):.3f} | {mean('kilc_cpu_s'):.3f} "
-              f"| {mean('kilc_evidence_s'):.3f} | {mean('kilc_err'):.5f} | {mean('impulseest_s') / mean('kilc_s'):.0f}x |")
+    md.append(f"| mean | {mean('impulseest_s'):.2f} | {mean('impulseest_err'):.6f} | {mean('kilc_s'):.3f} | {mean('kilc_cpu_s'):.3f} "
+              f"| {mean('kilc_evidence_s'):.3f} | {mean('kilc_err'):.6f} | {mean('impulseest_s') / mean('kilc_s'):.0f}x |")
     md += ["", f"kilc-tune's stderr with `--backend auto` and no `XDG_RUNTIME_DIR`: "
            + ("; ".join(f"`{s}`" for s in sorted(stderr_lines)) if stderr_lines else "nothing") + " (run with `--quiet`).", ""]
     with open(os.path.join(a.out, "results.md"), "w") as f:

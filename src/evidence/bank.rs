@@ -84,12 +84,7 @@ pub fn evaluate_with_gradient_on(prepared: &Prepared, cfg: &KilcConfig) -> Resul
     let (prof, g_w) = prepared.profiled_with_sensitivity(&prior.w, prior.upper_triangular)?;
     let mut grad = Vec::with_capacity(derivs.len() + 1);
     for d in &derivs {
-        let mut s = 0.0;
-        for c in 0..mf {
-            for l in 0..nf {
-                s += g_w[(l, c)] * d.dw[(l, c)];
-            }
-        }
+        let s: f64 = (0..mf).map(|c| super::sqrt::dot(&g_w.col_as_slice(c)[..nf], d.dw.col_as_slice(c))).sum();
         grad.push(s);
     }
     if n_nl > 0 {

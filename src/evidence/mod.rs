@@ -372,34 +372,36 @@ impl Prepared {
         let sol_v = sf.solution();
         let sol = MatRef::from_column_major_slice(&sol_v, m, 1);
         let nq = self.n_samples as f64 / sf.residual();
-        let t = Mat::from_fn(m, m, |r, c| if r <= c { sf.get(r, c) } else { 0.0 });
+        let t = MatRef::from_column_major_slice(&sf.t, m + 1, m + 1).submatrix(0, 0, m, m);
         // res = y - B w.
         let mut res = Mat::from_fn(k, 1, |i, _| y[i]);
         matmul(res.as_mut(), Accum::Add, b, sol, -1.0, Par::Seq);
         // Z = A^-1 B^T = T^-1 T^-T B^T (m x k), by two triangular solves.
         let mut z = b.transpose().to_owned();
         solve_lower_triangular_in_place(t.transpose(), z.as_mut(), Par::Seq);
-        solve_upper_triangular_in_place(t.as_ref(), z.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(t, z.as_mut(), Par::Seq);
         // G_B = (N/q) res w^T - Z^T (k x m).
         let mut g_b = z.transpose().to_owned();
         matmul(g_b.as_mut(), Accum::Replace, res.as_ref(), sol.transpose(), nq, Par::Seq);
         {
             let zt = z.transpose();
             for c in 0..m {
-                for i in 0..k {
-                    g_b[(i, c)] -= zt[(i, c)];
+                let col = g_b.col_as_slice_mut(c);
+                for (i, x) in col.iter_mut().enumerate() {
+                    *x -= zt[(i, c)];
                 }
             }
         }
-        // G_W = M^T G_B with M = R_Phi diag(row_scale * y_scale) (k x p, upper).
-        let mmat = Mat::from_fn(k, p, |i, l| if i <= l { self.r[l * k + i] * self.row_scale[l] * self.y_scale } else { 0.0 });
+        // G_W = M^T G_B with M = R_Phi diag(row_scale * y_scale) (k x p, upper):
+        // R_Phi^T G_B (R_Phi stored with its zeros), then the row scaling.
         let mut g_w = Mat::<f64>::zeros(p, m);
+        let r = MatRef::from_column_major_slice_with_stride(&self.r[..], k, p, k);
         if k == p + 1 {
             tri_matmul(
                 g_w.as_mut(),
                 BlockStructure::Rectangular,
                 Accum::Replace,
-                mmat.as_ref().subrows(0, p).transpose(),
+                r.subrows(0, p).transpose(),
                 BlockStructure::TriangularLower,
                 g_b.as_ref().subrows(0, p),
                 BlockStructure::Rectangular,
@@ -407,7 +409,12 @@ impl Prepared {
                 Par::Seq,
             );
         } else {
-            matmul(g_w.as_mut(), Accum::Replace, mmat.transpose(), g_b.as_ref(), 1.0, Par::Seq);
+            matmul(g_w.as_mut(), Accum::Replace, r.transpose(), g_b.as_ref(), 1.0, Par::Seq);
+        }
+        for c in 0..m {
+            for (x, &d) in g_w.col_as_slice_mut(c).iter_mut().zip(&self.row_scale) {
+                *x *= d * self.y_scale;
+            }
         }
         Ok((prof, g_w))
     }
