@@ -21,7 +21,6 @@ use crate::error::{KilcError, Result};
 use crate::kernel;
 use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
-use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::reborrow::ReborrowMut;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use sqrt::SqrtFactor;
@@ -376,22 +375,54 @@ impl Prepared {
         // res = y - B w.
         let mut res = Mat::from_fn(k, 1, |i, _| y[i]);
         matmul(res.as_mut(), Accum::Add, b, sol, -1.0, Par::Seq);
-        // Z = A^-1 B^T = T^-1 T^-T B^T (m x k), by two triangular solves.
-        let mut z = b.transpose().to_owned();
-        solve_lower_triangular_in_place(t.transpose(), z.as_mut(), Par::Seq);
-        solve_upper_triangular_in_place(t, z.as_mut(), Par::Seq);
-        // G_B = (N/q) res w^T - Z^T (k x m).
-        let mut g_b = z.transpose().to_owned();
-        matmul(g_b.as_mut(), Accum::Replace, res.as_ref(), sol.transpose(), nq, Par::Seq);
-        {
-            let zt = z.transpose();
-            for c in 0..m {
-                let col = g_b.col_as_slice_mut(c);
-                for (i, x) in col.iter_mut().enumerate() {
-                    *x -= zt[(i, c)];
-                }
-            }
+        // Z^T = B A^-1 = (B T^-1) T^-T (k x m), with T^-1 formed once
+        // (m^3/3) and two structured products: B T^-1 is upper triangular when
+        // B is (m^3/3), times the lower T^-T (2 m^3/3); two triangular solves
+        // with B^T as right-hand side would cost 2 m^2 k.
+        let mut tinv = Mat::<f64>::zeros(m, m);
+        faer::linalg::triangular_inverse::invert_upper_triangular(tinv.as_mut(), t, Par::Seq);
+        let b_upper = q >= m && k == p + 1 && m <= p;
+        let mut x = Mat::<f64>::zeros(k, m);
+        if b_upper {
+            tri_matmul(
+                x.as_mut().subrows_mut(0, m),
+                BlockStructure::TriangularUpper,
+                Accum::Replace,
+                b.subrows(0, m),
+                BlockStructure::TriangularUpper,
+                tinv.as_ref(),
+                BlockStructure::TriangularUpper,
+                1.0,
+                Par::Seq,
+            );
+        } else {
+            tri_matmul(
+                x.as_mut(),
+                BlockStructure::Rectangular,
+                Accum::Replace,
+                b,
+                BlockStructure::Rectangular,
+                tinv.as_ref(),
+                BlockStructure::TriangularUpper,
+                1.0,
+                Par::Seq,
+            );
         }
+        // G_B = (N/q) res w^T - Z^T (k x m).
+        let mut g_b = Mat::<f64>::zeros(k, m);
+        matmul(g_b.as_mut(), Accum::Replace, res.as_ref(), sol.transpose(), nq, Par::Seq);
+        let rows = if b_upper { m } else { k };
+        tri_matmul(
+            g_b.as_mut().subrows_mut(0, rows),
+            BlockStructure::Rectangular,
+            Accum::Add,
+            x.as_ref().subrows(0, rows),
+            if b_upper { BlockStructure::TriangularUpper } else { BlockStructure::Rectangular },
+            tinv.transpose(),
+            BlockStructure::TriangularLower,
+            -1.0,
+            Par::Seq,
+        );
         // G_W = M^T G_B with M = R_Phi diag(row_scale * y_scale) (k x p, upper):
         // R_Phi^T G_B (R_Phi stored with its zeros), then the row scaling.
         let mut g_w = Mat::<f64>::zeros(p, m);
