@@ -15,8 +15,8 @@ use kilc::model::simulate_trial;
 use kilc::rng::Rng;
 use kilc::tune::candidate::{Candidate, Template};
 use kilc::tune::design;
-use kilc::tune::CandidateEvaluation;
 use kilc::tune::space::SearchSpace;
+use kilc::tune::CandidateEvaluation;
 use std::collections::HashMap;
 use std::hint::black_box;
 
@@ -69,8 +69,7 @@ fn bench_evidence(c: &mut Criterion) {
         g.bench_function(format!("{name} (factor + square-root evidence)"), |b| {
             b.iter(|| {
                 let f = kilc::kernel::build(black_box(&spec), layout).unwrap().factor().unwrap();
-                let prior = PriorFactor::new(Some(f), 1.0, 1);
-                black_box(prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence)
+                black_box(prepared.profiled_parts(Some(&f), 1.0, 1).unwrap().log_evidence)
             })
         });
     }
@@ -113,6 +112,10 @@ fn bench_tune(c: &mut Criterion) {
     let space = SearchSpace::default();
     let mut g = c.benchmark_group("tune_printer_default");
     g.sample_size(10);
+    let tc_only = SearchSpace::from_toml_str("families = [\"tc\"]\nn_ac = [100]\nn_c = [100]\n", "bench").unwrap();
+    g.bench_function("tc-only tune of the printer structure (stage 1 + 2)", |b| {
+        b.iter(|| black_box(kilc::tune::tune(&p.stats, &tc_only, &p.zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap().best.log_evidence))
+    });
     g.bench_function("default tune, one trial (stage 1 + 2)", |b| {
         b.iter_batched(
             || (),

@@ -116,8 +116,11 @@ pub fn evaluate_on(prepared: &Prepared, cfg: &KilcConfig) -> Result<Evaluation> 
 
 /// [`evaluate`] on one structure's statistics with a noise model.
 pub fn evaluate_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
-    let prior = PriorFactor::from_config(cfg)?;
-    let p = prepared.profiled(&prior.w, prior.upper_triangular)?;
+    let fir = match cfg.fir() {
+        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
+        None => None,
+    };
+    let p = prepared.profiled_parts(fir.as_ref(), cfg.alpha, cfg.nonlinear.len())?;
     let (log_evidence, gamma) = match noise {
         Noise::Profiled => (p.log_evidence, p.gamma),
         other => other.log_evidence(p.factor.residual(), p.factor.log_det_a(), prepared.n_samples, prepared.y_scale)?,
@@ -171,12 +174,7 @@ pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, no
     };
     let mut grad = Vec::with_capacity(derivs.len() + 1);
     for d in &derivs {
-        let mut s = 0.0;
-        for c in 0..mf {
-            for l in 0..nf {
-                s += g_w[(l, c)] * d.dw[(l, c)];
-            }
-        }
+        let s: f64 = (0..mf).map(|c| super::sqrt::dot(&g_w.col_as_slice(c)[..nf], d.dw.col_as_slice(c))).sum();
         grad.push(s);
     }
     if n_nl > 0 {

@@ -20,8 +20,10 @@ pub use stats::{Statistics, TrialSignals};
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::kernel;
-use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
-use faer::{Mat, Par};
+use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
+use faer::reborrow::ReborrowMut;
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use sqrt::SqrtFactor;
 
 /// The full prior factor `W = blockdiag(W_fir, sqrt(alpha) I_nl)` (p x m).
@@ -36,18 +38,31 @@ pub struct PriorFactor {
 impl PriorFactor {
     /// Build from a FIR factor (if any) and the nonlinear block `alpha I_{n_nl}`.
     pub fn new(fir: Option<kernel::KernelFactor>, alpha: f64, n_nl: usize) -> Self {
-        let (pf, mf, upper) = fir.as_ref().map_or((0, 0, true), |f| (f.w.nrows(), f.w.ncols(), f.upper_triangular));
-        let sa = alpha.sqrt();
-        let w = Mat::from_fn(pf + n_nl, mf + n_nl, |i, j| {
-            if i < pf && j < mf {
-                fir.as_ref().map_or(0.0, |f| f.w[(i, j)])
-            } else if i >= pf && j >= mf && i - pf == j - mf {
-                sa
-            } else {
-                0.0
+        let upper = fir.as_ref().is_none_or(|f| f.upper_triangular && f.w.nrows() == f.w.ncols());
+        if n_nl == 0 {
+            if let Some(f) = fir {
+                return PriorFactor { w: f.w, upper_triangular: upper };
             }
-        });
-        PriorFactor { w, upper_triangular: upper && pf == mf }
+        }
+        let empty = Mat::<f64>::zeros(0, 0);
+        let wf = fir.as_ref().map_or(empty.as_ref(), |f| f.w.as_ref());
+        PriorFactor { w: Self::assemble(wf, alpha.sqrt(), n_nl), upper_triangular: upper }
+    }
+
+    /// `blockdiag(wf, sa I_{n_nl})`, copied column by column.
+    pub fn assemble(wf: MatRef<'_, f64>, sa: f64, n_nl: usize) -> Mat<f64> {
+        let (pf, mf) = (wf.nrows(), wf.ncols());
+        let mut w = Mat::<f64>::zeros(pf + n_nl, mf + n_nl);
+        for c in 0..mf {
+            let dst = w.col_as_slice_mut(c);
+            for (i, x) in dst[..pf].iter_mut().enumerate() {
+                *x = wf[(i, c)];
+            }
+        }
+        for j in 0..n_nl {
+            w[(pf + j, mf + j)] = sa;
+        }
+        w
     }
 
     /// The prior factor a configuration describes.
@@ -72,7 +87,7 @@ pub struct Prepared {
     pub k: usize,
     /// Regressor columns p.
     pub p: usize,
-    /// `R` column-major, `k x (p+1)`.
+    /// `R` column-major, `k x (p+1)`, upper triangular with its zeros stored.
     pub r: Vec<f64>,
     /// Column scales over `y_scale`: row scaling of `W` into normalised units.
     pub row_scale: Vec<f64>,
@@ -143,6 +158,132 @@ impl Prepared {
         b
     }
 
+    /// Write `[B, r_y]`, `B = R_Phi D W * mult / s`, into the upper block of
+    /// the square-root step's working matrix (`k x (m + 1)`), as
+    /// [`sqrt::triangularise_with`] asks: the first `upper` columns of `w`
+    /// are upper triangular and only their rows `0..=c` are written.
+    pub fn fill_b(&self, w: &Mat<f64>, upper: usize, mult: f64, top: MatMut<'_, f64>, aux: &mut Vec<f64>) {
+        self.fill_b_parts(w.as_ref(), upper, 0.0, 0, mult, top, aux)
+    }
+
+    /// [`Self::fill_b`] for `W = blockdiag(wf, sqrt(alpha) I_{n_nl})` without
+    /// forming `W` (`sa = sqrt(alpha)`; `wf` has the first `p - n_nl` rows).
+    ///
+    /// With `k = p + 1` (every data set with more samples than parameters)
+    /// this is two structured matrix products (faer): triangular times
+    /// triangular for the prefix, triangular times dense for the rest, with
+    /// `D mult W_fir` formed once per call in `aux`; the nonlinear columns
+    /// are scaled columns of `R_Phi`. Returns nothing; the prefix length
+    /// of the whole `W` is [`prefix_parts`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn fill_b_parts(
+        &self,
+        wf: MatRef<'_, f64>,
+        upper_f: usize,
+        sa: f64,
+        n_nl: usize,
+        mult: f64,
+        mut top: MatMut<'_, f64>,
+        aux: &mut Vec<f64>,
+    ) {
+        let (k, p) = (self.k, self.p);
+        let (pf, mf) = (wf.nrows(), wf.ncols());
+        let m = mf + n_nl;
+        assert_eq!(pf + n_nl, p, "factor rows must equal the number of regressor columns");
+        assert_eq!((top.nrows(), top.ncols()), (k, m + 1));
+        if k != p + 1 || p == 0 {
+            let w = PriorFactor::assemble(wf, sa, n_nl);
+            let b = self.form_b_scaled(&w, upper_f, mult);
+            for c in 0..=m {
+                for i in 0..k {
+                    top[(i, c)] = b[c * k + i];
+                }
+            }
+            return;
+        }
+        // D mult W_fir (its prefix columns only on and above the diagonal,
+        // the lower part is never read); R_Phi itself is stored with zeros
+        // below the diagonal.
+        if aux.len() < pf * mf {
+            aux.resize(pf * mf, 0.0);
+        }
+        let q = upper_f.min(pf).min(mf);
+        for c in 0..mf {
+            let rows = if c < q { c + 1 } else { pf };
+            let src = wf.col(c);
+            for (i, x) in aux[c * pf..c * pf + rows].iter_mut().enumerate() {
+                *x = src[i] * self.row_scale[i] * mult;
+            }
+        }
+        let dw = MatRef::from_column_major_slice(&aux[..pf * mf], pf, mf);
+        let r = MatRef::from_column_major_slice_with_stride(&self.r[..], pf, pf, k);
+        if q > 0 {
+            tri_matmul(
+                top.rb_mut().submatrix_mut(0, 0, q, q),
+                BlockStructure::TriangularUpper,
+                Accum::Replace,
+                r.submatrix(0, 0, q, q),
+                BlockStructure::TriangularUpper,
+                dw.submatrix(0, 0, q, q),
+                BlockStructure::TriangularUpper,
+                1.0,
+                Par::Seq,
+            );
+        }
+        if mf > q {
+            let dst = top.rb_mut().submatrix_mut(0, q, pf, mf - q);
+            if (mf - q) * 4 < pf {
+                // Few dense columns: one plain product over R's stored zeros.
+                matmul(dst, Accum::Replace, r, dw.submatrix(0, q, pf, mf - q), 1.0, Par::Seq);
+            } else {
+                tri_matmul(
+                    dst,
+                    BlockStructure::Rectangular,
+                    Accum::Replace,
+                    r,
+                    BlockStructure::TriangularUpper,
+                    dw.submatrix(0, q, pf, mf - q),
+                    BlockStructure::Rectangular,
+                    1.0,
+                    Par::Seq,
+                );
+            }
+            for c in q..mf {
+                for i in pf..k {
+                    top[(i, c)] = 0.0;
+                }
+            }
+        }
+        for j in 0..n_nl {
+            let (c, l) = (mf + j, pf + j);
+            let sc = self.row_scale[l] * mult * sa;
+            for i in 0..=l {
+                top[(i, c)] = self.r[l * k + i] * sc;
+            }
+            for i in l + 1..k {
+                top[(i, c)] = 0.0;
+            }
+        }
+        for i in 0..k {
+            top[(i, m)] = self.r[p * k + i];
+        }
+    }
+
+    /// Profiled evidence (as [`Self::profiled`]) of the prior factor
+    /// `blockdiag(fir.w, sqrt(alpha) I_{n_nl})`, without assembling it.
+    pub fn profiled_parts(&self, fir: Option<&kernel::KernelFactor>, alpha: f64, n_nl: usize) -> Result<Profiled> {
+        let empty = Mat::<f64>::zeros(0, 0);
+        let (wf, upper_f) = match fir {
+            Some(f) => (f.w.as_ref(), upper_prefix(&f.w, f.upper_triangular)),
+            None => (empty.as_ref(), 0),
+        };
+        let m = wf.ncols() + n_nl;
+        let q = prefix_parts(wf.nrows(), wf.ncols(), upper_f, n_nl);
+        let sa = alpha.sqrt();
+        let sf = sqrt::triangularise_with(self.k, m, q, 1.0, |top, aux| self.fill_b_parts(wf, upper_f, sa, n_nl, self.y_scale, top, aux));
+        self.profiled_from(sf)
+    }
+
     /// Square-root factor of one candidate, checked for numerical failure.
     pub fn factor(&self, w: &Mat<f64>, upper: bool, gamma: f64) -> Result<Solved> {
         if !(gamma.is_finite() && gamma >= 0.0) {
@@ -152,7 +293,7 @@ impl Prepared {
         let gamma_s = gamma / (self.y_scale * self.y_scale);
         let q = upper_prefix(w, upper);
         let sf = if m < self.k || gamma_s > 0.0 {
-            sqrt::triangularise_prefix(&self.form_b_scaled(w, q, 1.0), self.k, m, q, gamma_s)
+            sqrt::triangularise_with(self.k, m, q, gamma_s, |top, aux| self.fill_b(w, q, 1.0, top, aux))
         } else {
             dense_factor(&self.form_b(w, upper), self.k, m, gamma_s)
         };
@@ -179,10 +320,15 @@ impl Prepared {
     pub fn profiled(&self, w: &Mat<f64>, upper: bool) -> Result<Profiled> {
         let m = w.ncols();
         let q = upper_prefix(w, upper);
-        let b = self.form_b_scaled(w, q, self.y_scale);
         // Any width: a kernel sum's factor (a full-rank triangular term, then
         // low-rank terms) may be wider than the statistics.
-        let sf = sqrt::triangularise_prefix(&b, self.k, m, q, 1.0);
+        let sf = sqrt::triangularise_with(self.k, m, q, 1.0, |top, aux| self.fill_b(w, q, self.y_scale, top, aux));
+        self.profiled_from(sf)
+    }
+
+    /// The profiled evidence from the square-root factor of the ratio-form
+    /// stacked matrix (unit noise).
+    fn profiled_from(&self, sf: SqrtFactor) -> Result<Profiled> {
         let n = self.n_samples as f64;
         let gamma_s = sf.residual() / n;
         if !(gamma_s > 0.0 && gamma_s.is_finite()) {
@@ -197,31 +343,111 @@ impl Prepared {
     }
 
     /// The profiled evidence and its gradient `d log p / d W` (p x m), the
-    /// sensitivity to every entry of the ratio-form factor `w`.
+    /// sensitivity to every entry of the ratio-form factor `w`, from one
+    /// factorisation (the value is the one [`Self::profiled`] returns).
     ///
     /// With `B = M W`, `M = R_Phi D`, `q = min ||y - B w||^2 + ||w||^2` and
     /// `A = B^T B + I = T^T T`: `d log p = <G_B, dB>` with
     /// `G_B = (N / q) res w^T - B A^-1` (envelope theorem for `q`, and
     /// `d log det A = 2 tr(A^-1 B^T dB)`), so `d log p / dW = M^T G_B`.
     pub fn profiled_with_sensitivity(&self, w: &Mat<f64>, upper: bool) -> Result<(Profiled, Mat<f64>)> {
-        let prof = self.profiled(w, upper)?;
         let (k, p, m) = (self.k, self.p, w.ncols());
-        let b = self.form_b_scaled(w, upper_prefix(w, upper), self.y_scale);
+        let q = upper_prefix(w, upper);
+        // B once (zeros below the diagonal of the prefix), copied into the step.
+        let mut by = Mat::<f64>::zeros(k, m + 1);
+        let mut aux = Vec::new();
+        self.fill_b(w, q, self.y_scale, by.as_mut(), &mut aux);
+        if q > 0 && k == p + 1 {
+            for c in 0..q.min(p) {
+                for i in c + 1..k {
+                    by[(i, c)] = 0.0;
+                }
+            }
+        }
+        let sf = sqrt::triangularise_with(k, m, q, 1.0, |mut top, _| top.copy_from(by.as_ref()));
+        let prof = self.profiled_from(sf)?;
         let sf = &prof.factor;
-        let sol = sf.solution();
-        let q = sf.residual();
-        let nq = self.n_samples as f64 / q;
-        let t = Mat::from_fn(m, m, |r, c| if r <= c { sf.get(r, c) } else { 0.0 });
-        // Z = A^-1 B^T = T^-1 T^-T B^T (m x k), by two triangular solves.
-        let mut z = Mat::from_fn(m, k, |c, i| b[c * k + i]);
-        solve_lower_triangular_in_place(t.transpose(), z.as_mut(), Par::Seq);
-        solve_upper_triangular_in_place(t.as_ref(), z.as_mut(), Par::Seq);
-        // G_B^T = (N/q) w res^T - Z, res = y - B w.
-        let res: Vec<f64> = (0..k).map(|i| b[m * k + i] - (0..m).map(|c| b[c * k + i] * sol[c]).sum::<f64>()).collect();
-        let g_bt = Mat::from_fn(m, k, |c, i| nq * sol[c] * res[i] - z[(c, i)]);
-        // G_W^T = G_B^T M with M = R_Phi diag(row_scale * y_scale) (k x p).
-        let mmat = Mat::from_fn(k, p, |i, l| if i <= l { self.r[l * k + i] * self.row_scale[l] * self.y_scale } else { 0.0 });
-        let g_w = (&g_bt * &mmat).transpose().to_owned();
+        let b = by.as_ref().subcols(0, m);
+        let y = by.as_ref().col(m);
+        let sol_v = sf.solution();
+        let sol = MatRef::from_column_major_slice(&sol_v, m, 1);
+        let nq = self.n_samples as f64 / sf.residual();
+        let t = MatRef::from_column_major_slice(&sf.t, m + 1, m + 1).submatrix(0, 0, m, m);
+        // res = y - B w.
+        let mut res = Mat::from_fn(k, 1, |i, _| y[i]);
+        matmul(res.as_mut(), Accum::Add, b, sol, -1.0, Par::Seq);
+        // Z^T = B A^-1 = (B T^-1) T^-T (k x m), with T^-1 formed once
+        // (m^3/3) and two structured products: B T^-1 is upper triangular when
+        // B is (m^3/3), times the lower T^-T (2 m^3/3); two triangular solves
+        // with B^T as right-hand side would cost 2 m^2 k.
+        let mut tinv = Mat::<f64>::zeros(m, m);
+        faer::linalg::triangular_inverse::invert_upper_triangular(tinv.as_mut(), t, Par::Seq);
+        let b_upper = q >= m && k == p + 1 && m <= p;
+        let mut x = Mat::<f64>::zeros(k, m);
+        if b_upper {
+            tri_matmul(
+                x.as_mut().subrows_mut(0, m),
+                BlockStructure::TriangularUpper,
+                Accum::Replace,
+                b.subrows(0, m),
+                BlockStructure::TriangularUpper,
+                tinv.as_ref(),
+                BlockStructure::TriangularUpper,
+                1.0,
+                Par::Seq,
+            );
+        } else {
+            tri_matmul(
+                x.as_mut(),
+                BlockStructure::Rectangular,
+                Accum::Replace,
+                b,
+                BlockStructure::Rectangular,
+                tinv.as_ref(),
+                BlockStructure::TriangularUpper,
+                1.0,
+                Par::Seq,
+            );
+        }
+        // G_B = (N/q) res w^T - Z^T (k x m).
+        let mut g_b = Mat::<f64>::zeros(k, m);
+        matmul(g_b.as_mut(), Accum::Replace, res.as_ref(), sol.transpose(), nq, Par::Seq);
+        let rows = if b_upper { m } else { k };
+        tri_matmul(
+            g_b.as_mut().subrows_mut(0, rows),
+            BlockStructure::Rectangular,
+            Accum::Add,
+            x.as_ref().subrows(0, rows),
+            if b_upper { BlockStructure::TriangularUpper } else { BlockStructure::Rectangular },
+            tinv.transpose(),
+            BlockStructure::TriangularLower,
+            -1.0,
+            Par::Seq,
+        );
+        // G_W = M^T G_B with M = R_Phi diag(row_scale * y_scale) (k x p, upper):
+        // R_Phi^T G_B (R_Phi stored with its zeros), then the row scaling.
+        let mut g_w = Mat::<f64>::zeros(p, m);
+        let r = MatRef::from_column_major_slice_with_stride(&self.r[..], k, p, k);
+        if k == p + 1 {
+            tri_matmul(
+                g_w.as_mut(),
+                BlockStructure::Rectangular,
+                Accum::Replace,
+                r.subrows(0, p).transpose(),
+                BlockStructure::TriangularLower,
+                g_b.as_ref().subrows(0, p),
+                BlockStructure::Rectangular,
+                1.0,
+                Par::Seq,
+            );
+        } else {
+            matmul(g_w.as_mut(), Accum::Replace, r.transpose(), g_b.as_ref(), 1.0, Par::Seq);
+        }
+        for c in 0..m {
+            for (x, &d) in g_w.col_as_slice_mut(c).iter_mut().zip(&self.row_scale) {
+                *x *= d * self.y_scale;
+            }
+        }
         Ok((prof, g_w))
     }
 
@@ -231,6 +457,17 @@ impl Prepared {
             return Err(KilcError::input("gamma", "the evidence needs gamma > 0"));
         }
         self.factor(w, upper, gamma)?.log_evidence()
+    }
+}
+
+/// The triangular-prefix length of `blockdiag(wf, sqrt(alpha) I_{n_nl})`
+/// (`wf` is `pf x mf` with an upper prefix of `upper_f` columns): all
+/// columns when `wf` is square upper triangular, else `upper_f`.
+pub fn prefix_parts(pf: usize, mf: usize, upper_f: usize, n_nl: usize) -> usize {
+    if pf == mf && upper_f >= mf {
+        mf + n_nl
+    } else {
+        upper_f
     }
 }
 
