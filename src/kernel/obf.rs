@@ -703,7 +703,12 @@ fn whole_pairs(poles: &[[f64; 2]], functions: usize) -> usize {
 
 /// A side's seed poles in canonical order, with the seeds clamped inside the
 /// search boxes, and their stage-1 coordinates.
-fn seed_poles(poles: &[[f64; 2]]) -> (Vec<[f64; 2]>, Vec<f64>, Vec<(f64, f64, Transform)>) {
+/// Seeded poles: the poles, their stage-1 coordinates, and each coordinate's box and transform.
+type SeedPoles = (Vec<[f64; 2]>, Vec<f64>, Vec<(f64, f64, Transform)>);
+/// A pole set of a search: origin, causal poles, anti-causal poles.
+type PoleSet = (String, Vec<[f64; 2]>, Vec<[f64; 2]>);
+
+fn seed_poles(poles: &[[f64; 2]]) -> SeedPoles {
     let (mut out, mut coords, mut boxes) = (Vec::new(), Vec::new(), Vec::new());
     let mut i = 0;
     while i < poles.len() {
@@ -745,7 +750,7 @@ impl Obf {
     }
 
     /// The pole sets a search tries: (origin, causal, anti-causal).
-    fn pole_sets(ctx: &SearchContext) -> Vec<(String, Vec<[f64; 2]>, Vec<[f64; 2]>)> {
+    fn pole_sets(ctx: &SearchContext) -> Vec<PoleSet> {
         let o = ctx.obf;
         let mut sets = Vec::new();
         if o.model_zeros {

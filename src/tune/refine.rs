@@ -46,6 +46,9 @@ pub struct Refinement {
     pub evaluations: usize,
 }
 
+/// A point with its value and gradient: (x, value, gradient).
+type Point = (Vec<f64>, f64, Vec<f64>);
+
 /// The negative log evidence of one template as an argmin problem.
 struct Problem<'a> {
     prepared: &'a Prepared,
@@ -54,9 +57,9 @@ struct Problem<'a> {
     /// Evaluations made (kept by the caller, so that an aborted run still counts).
     count: &'a AtomicUsize,
     /// The last point evaluated: (x, cost, gradient of the cost).
-    cache: Mutex<Option<(Vec<f64>, f64, Vec<f64>)>>,
+    cache: Mutex<Option<Point>>,
     /// The best point inside the box: (x, log evidence, gradient), kept by the caller.
-    best: &'a Mutex<Option<(Vec<f64>, f64, Vec<f64>)>>,
+    best: &'a Mutex<Option<Point>>,
 }
 
 impl Problem<'_> {
