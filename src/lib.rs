@@ -12,6 +12,8 @@
 //! * [`evidence`]: square-root sufficient statistics, log evidence, posterior
 //! * [`learning`]: learning matrices and convergence measures
 //! * [`config`], [`data`]: the configuration JSON and trial CSV formats
+//! * [`robust`]: convergence of the update over a set of plants (`kilc-tune robust`)
+//! * [`stats_file`]: stored square-root statistics for accumulating trials across tunes
 //! * [`posterior_file`]: the self-contained posterior JSON that `apply` reads
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 
@@ -31,6 +33,8 @@ pub mod posterior_file;
 pub mod reference;
 pub mod report;
 pub mod rng;
+pub mod robust;
+pub mod stats_file;
 pub mod tune;
 
 pub use error::{KilcError, Result};

@@ -25,9 +25,11 @@ pub fn dispatch(cmd: Command) -> Result<()> {
         }
         Command::Apply { posterior, reference, out, json } => apply(&posterior, &reference, &out, json),
         Command::Evidence { model, data, config, json } => evidence(&model, &data, &config, json),
-        Command::Tune { model, data, space, backend, seed, out, json, quiet, no_plots } => {
-            tune(&model, &data, space.as_deref(), backend, seed, &out, json, quiet, !no_plots)
+        Command::Tune { model, data, space, backend, seed, out, start, accumulate, json, quiet, no_plots } => {
+            let warm = Warm { start: start.as_deref(), accumulate: accumulate.as_deref() };
+            tune(&model, &data, space.as_deref(), backend, seed, &out, &warm, json, quiet, !no_plots)
         }
+        Command::Robust { model, config, data, set, json, out } => robust(&model, &config, &data, &set, json, out.as_deref()),
         Command::Simulate { experiment, out, results, no_plots } => {
             let exp = Experiment::load(&experiment)?;
             simulate(&exp, &out, results.as_deref(), !no_plots)
@@ -272,26 +274,43 @@ fn evidence(model_path: &Path, data: &[PathBuf], config_path: &Path, as_json: bo
 fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -> Result<()> {
     OutputSet::prepare_dir(out)?;
     let mut exp = exp.clone();
-    let mut tuned_result = None;
-    if let Some(t) = exp.tuned.clone() {
-        eprintln!("tuning '{}' on the first recorded trial (marginal likelihood, CPU backend)", t.name);
-        let res = crate::experiment::tune_on_first_trial(&exp, &exp.model, &t, &CpuBackend, &|_, _, _| {})?;
+    let mut tuned_result: Option<crate::tune::TuneResult> = None;
+    let mut first_tunes: Vec<(crate::experiment::TunedMethod, crate::tune::TuneResult)> = Vec::new();
+    for t in exp.tuned.clone() {
+        // Tuned methods with the same search (space and seed) share the tune on trial 1.
+        let shared = first_tunes.iter().find(|(u, _)| u.space == t.space && u.seed == t.seed).map(|(_, r)| r.clone());
+        let res = match shared {
+            Some(r) => r,
+            None => {
+                eprintln!("tuning '{}' on the first recorded trial (marginal likelihood, CPU backend)", t.name);
+                let r = crate::experiment::tune_on_first_trial(&exp, &exp.model, &t, &CpuBackend, &|_, _, _| {})?;
+                eprintln!("  {}", best_summary(&r.best, &r));
+                r
+            }
+        };
         let mut cfg = res.best.clone();
-        eprintln!("  {}", best_summary(&cfg, &res));
         cfg.elapsed_s = None;
-        exp.methods.push(crate::experiment::Method { name: t.name.clone(), config: cfg });
-        tuned_result = Some(res);
+        let retune = (t.retune == crate::experiment::Retune::Every).then(|| t.clone());
+        exp.methods.push(crate::experiment::Method { name: t.name.clone(), config: cfg, retune });
+        if tuned_result.is_none() {
+            tuned_result = Some(res.clone());
+        }
+        first_tunes.push((t, res));
     }
     let exp = &exp;
     eprintln!("simulating {} trials of {} method(s), N = {} samples", exp.trials, exp.methods.len(), exp.reference.len());
     let nominal = run_methods(exp, &exp.model, &exp.methods, None)?;
     let mut mismatch_runs = Vec::new();
     for mm in &exp.mismatches {
-        eprintln!("mismatch run '{}': true plant gain x{}", mm.name, mm.plant_gain);
-        let truth = exp.model.with_plant_gain(mm.plant_gain);
-        let label = format!("true plant gain x{}", mm.plant_gain);
-        mismatch_runs.push((mm.clone(), run_methods(exp, &truth, &exp.methods, Some(&label))?));
+        eprintln!("mismatch run '{}': {}", mm.name, mm.label());
+        let truth = mm.truth(&exp.model);
+        mismatch_runs.push((mm.clone(), run_methods(exp, &truth, &exp.methods, Some(mm))?));
     }
+    let robust = match (&exp.robust, mismatch_runs.first()) {
+        (Some(set), Some((_, runs))) => crate::experiment::robust_reports(exp, runs, set)?,
+        (Some(set), None) => crate::experiment::robust_reports(exp, &nominal, set)?,
+        (None, _) => Vec::new(),
+    };
     let transfer = crate::experiment::transfer::run(exp, &nominal)?;
     let mut outputs = OutputSet::new();
     let mut write_logs = |group: &str, runs: &[crate::experiment::MethodRun]| -> Result<()> {
@@ -309,7 +328,8 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
     }
     let summary = json!({
         "methods": nominal,
-        "mismatch": mismatch_runs.iter().map(|(mm, runs)| json!({"name": mm.name, "plant_gain": mm.plant_gain, "methods": runs, "note": "convergence measures against the true (mismatched) plant"})).collect::<Vec<_>>(),
+        "mismatch": mismatch_runs.iter().map(|(mm, runs)| json!({"name": mm.name, "plant_gain": mm.plant_gain, "delay": mm.delay, "methods": runs, "note": "convergence measures against the true (mismatched) plant"})).collect::<Vec<_>>(),
+        "robust": robust.iter().map(|(name, rep)| json!({"method": name, "report": rep})).collect::<Vec<_>>(),
         "note": SELF_MODEL_NOTE,
     });
     outputs.write(&out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
@@ -337,7 +357,7 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
         }
         outputs.write(&out.join("transfer").join("summary.json"), serde_json::to_string_pretty(&json!({"methods": transfer}))?.as_bytes())?;
     }
-    let mut page = report::results_page(exp, &nominal, &mismatch_runs);
+    let mut page = report::results_page(exp, &nominal, &mismatch_runs, &robust);
     page.push_str(&report::transfer_section(exp, &transfer));
     outputs.write(&out.join("results.md"), page.as_bytes())?;
     if let Some(r) = results {
@@ -354,6 +374,27 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
         }
         if let Some(res) = &tuned_result {
             figures::tuning(&mut index, &mut outputs, out, res)?;
+        }
+        if !robust.is_empty() {
+            let series: Vec<crate::report::RobustSeries> = robust
+                .iter()
+                .flat_map(|(name, rep)| {
+                    let mut delays: Vec<usize> = rep.members.iter().map(|m| m.delay).collect();
+                    delays.sort();
+                    delays.dedup();
+                    delays.into_iter().map(move |d| {
+                        let pts = rep
+                            .members
+                            .iter()
+                            .filter(|m| m.delay == d)
+                            .filter_map(|m| Some((m.plant_gain.unwrap_or(1.0), m.spectral_radius?, m.sigma_max?)))
+                            .collect();
+                        (format!("{name}, delay {d}"), pts)
+                    })
+                })
+                .collect();
+            let png = crate::report::robust_png(crate::report::DEFAULT_SIZE, &series, "plant gain (x model)")?;
+            outputs.write(&out.join("robust.png"), &png)?;
         }
         if let Some(tr) = &exp.transfer {
             figures::transfer(&mut index, &mut outputs, out, exp.model.sample_time, &tr.reference, &transfer)?;
@@ -374,6 +415,32 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
     Ok(())
 }
 
+/// `tune`'s warm-start and accumulation inputs.
+struct Warm<'a> {
+    start: Option<&'a Path>,
+    accumulate: Option<&'a Path>,
+}
+
+/// A start configuration: a posterior file's configuration or a configuration JSON (best.json).
+fn load_start(path: &Path) -> Result<KilcConfig> {
+    let text = crate::io::read_text(path)?;
+    let origin = path.display().to_string();
+    let is_posterior = serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| v.get("format").and_then(|f| f.as_str()).map(|f| f == crate::posterior_file::FORMAT))
+        .unwrap_or(false);
+    let cfg = if is_posterior { PosteriorFile::from_json_str(&text, &origin)?.config } else { KilcConfig::from_json_str(&text, &origin)? };
+    if !(cfg.gamma > 0.0) {
+        return Err(crate::KilcError::input(format!("{origin}: gamma"), "a warm start needs gamma > 0 (the tuner works in ratios to gamma)").into());
+    }
+    Ok(cfg)
+}
+
+/// The first samples of the impulse response of `SP` (identifies the model in a statistics file).
+fn sp_head(cl: &ClosedLoop) -> Vec<f64> {
+    cl.apply_sp(&(0..crate::stats_file::SP_HEAD).map(|k| if k == 0 { 1.0 } else { 0.0 }).collect::<Vec<_>>())
+}
+
 #[allow(clippy::too_many_arguments)]
 fn tune(
     model_path: &Path,
@@ -382,6 +449,7 @@ fn tune(
     backend: BackendChoice,
     seed: u64,
     out: &Path,
+    warm: &Warm,
     as_json: bool,
     quiet: bool,
     plots: bool,
@@ -400,18 +468,53 @@ fn tune(
     );
     let where_ = space_path.map_or("search space (default)".to_string(), |p| p.display().to_string());
     let trials = load_trials(data, &cl, &full, Path::new(&where_))?;
+    let start = warm.start.map(load_start).transpose()?;
+    let stored = match warm.accumulate {
+        None => None,
+        Some(p) => {
+            let origin = p.display().to_string();
+            let file = crate::stats_file::StatisticsFile::load(p)?;
+            file.check_model(model.sample_time(), &sp_head(&cl)).map_err(|e| e.at(&origin))?;
+            if file.basis() != full.basis() {
+                return Err(crate::KilcError::input(
+                    format!("{origin}: n_ac"),
+                    format!(
+                        "the statistics are of n_ac = {}, n_c = {}, nonlinear {:?}; the search space's largest structure is n_ac = {}, n_c = {}, nonlinear {:?}",
+                        file.n_ac, file.n_c, file.nonlinear, space.max_n_ac(), space.max_n_c(), space.nonlinear
+                    ),
+                )
+                .into());
+            }
+            Some(file)
+        }
+    };
     OutputSet::prepare_dir(out)?;
     // Chosen (and announced) only once the inputs are known to be valid.
     let backend_impl = choose_backend(backend, quiet)?;
-    let stats = statistics(&model, &cl, &full, &trials)?;
+    let new_stats = statistics(&model, &cl, &full, &trials)?;
+    let stats = match &stored {
+        Some(file) => file.to_statistics().combine(&new_stats)?,
+        None => new_stats,
+    };
+    let mut identity = data_identity(data, &trials);
+    if let Some(file) = &stored {
+        identity.trials += file.samples_per_trial.len();
+        identity.samples += file.n_samples;
+        identity.samples_per_trial = file.samples_per_trial.iter().chain(&identity.samples_per_trial).copied().collect();
+        identity.files = file.files.iter().chain(&identity.files).cloned().collect();
+    }
     let bar = progress_bar(quiet);
     let report = |done: usize, total: usize, stage: &str| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
         bar.set_message(stage.to_string());
     };
-    let result = crate::tune::tune(&stats, &space, &model.plant_zeros(), backend_impl.as_ref(), seed, &report)?;
+    let opts = crate::tune::warm::TuneOptions { start: start.clone() };
+    let result = crate::tune::tune_with(&stats, &space, &model.plant_zeros(), backend_impl.as_ref(), seed, &report, &opts)?;
     bar.finish_and_clear();
+    if start.is_some() && !result.ranked.iter().any(|r| r.candidate.stage == "start") {
+        eprintln!("warning: the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold");
+    }
     let best = &result.best;
     let post = posterior(&stats, best)?;
     let ts = model.sample_time();
@@ -420,8 +523,10 @@ fn tune(
     let mut outputs = OutputSet::new();
     let best_json = best.to_json();
     outputs.write(&out.join("best.json"), best_json.as_bytes())?;
-    let post_file = PosteriorFile::from_posterior(&post, ts, data_identity(data, &trials));
+    let post_file = PosteriorFile::from_posterior(&post, ts, identity.clone());
     outputs.write(&out.join("posterior.json"), post_file.to_json().as_bytes())?;
+    let stats_file = crate::stats_file::StatisticsFile::from_statistics(&stats, ts, sp_head(&cl), identity.samples_per_trial.clone(), identity.files.clone());
+    outputs.write(&out.join("statistics.json"), stats_file.to_json().as_bytes())?;
     outputs.write(&out.join("candidates.csv"), crate::tune::output::candidates_csv(&result).as_bytes())?;
     outputs.write(&out.join("feedforward.csv"), feedforward_csv(&f, &f_std).as_bytes())?;
     let region = json!({
@@ -541,4 +646,81 @@ fn feedforward_csv(f: &[f64], f_std: &[f64]) -> String {
         csv.push_str(&format!("{},{}\n", fmt(*a), fmt(*b)));
     }
     csv
+}
+
+/// `robust`: the trial-to-trial map of the update over a set of plants.
+fn robust(model_path: &Path, config_path: &Path, data: &[PathBuf], set_path: &Path, as_json: bool, out: Option<&Path>) -> Result<()> {
+    let (model, cl) = load_stable(model_path)?;
+    let cfg = KilcConfig::load(config_path)?;
+    let set = crate::robust::PlantSet::load(set_path)?;
+    let trials = load_trials(data, &cl, &cfg, config_path)?;
+    let recorded: Vec<crate::robust::RecordedTrial> =
+        trials.iter().map(|(t, _)| crate::robust::RecordedTrial { r: t.r.clone(), e: t.e.clone(), f: t.f.clone() }).collect();
+    if let Some(dir) = out {
+        OutputSet::prepare_dir(dir)?;
+    }
+    let update = crate::robust::Update::new(&cl, model.sample_time(), &cfg, &recorded)?;
+    let rep = crate::robust::assess_set(&update, &set, &model, &model_path.display().to_string())?;
+    let text = serde_json::to_string(&rep)?;
+    if let Some(dir) = out {
+        let mut outputs = OutputSet::new();
+        outputs.write(&dir.join("robust.json"), serde_json::to_string_pretty(&rep)?.as_bytes())?;
+        let stable: Vec<&crate::robust::MemberReport> = rep.members.iter().filter(|m| m.spectral_radius.is_some() && m.sigma_max.is_some()).collect();
+        // x: the plant gain, one series per (delay, model), when that names every member once; else the member's place in the set.
+        let mut groups: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+        for m in &stable {
+            let key = format!("delay {}{}", m.delay, m.model.as_ref().map_or(String::new(), |o| format!(", {o}")));
+            let pt = (m.plant_gain.unwrap_or(1.0), m.spectral_radius.unwrap_or(0.0), m.sigma_max.unwrap_or(1.0));
+            match groups.iter_mut().find(|g| g.0 == key) {
+                Some(g) => g.1.push(pt),
+                None => groups.push((key, vec![pt])),
+            }
+        }
+        let unique = groups.iter().all(|g| {
+            let mut x: Vec<f64> = g.1.iter().map(|p| p.0).collect();
+            x.sort_by(f64::total_cmp);
+            x.windows(2).all(|w| w[0] != w[1])
+        });
+        let (series, x_desc) = if unique {
+            for g in &mut groups {
+                g.1.sort_by(|a, b| a.0.total_cmp(&b.0));
+            }
+            (groups, "plant gain (x model; 1 where a member has none)")
+        } else {
+            let pts = rep
+                .members
+                .iter()
+                .enumerate()
+                .filter_map(|(i, m)| Some(((i + 1) as f64, m.spectral_radius?, m.sigma_max?)))
+                .collect();
+            (vec![("members".to_string(), pts)], "member (order of the set file)")
+        };
+        if stable.is_empty() {
+            eprintln!("warning: no member has a stable closed loop; robust.png is not written");
+        } else {
+            outputs.write(&dir.join("robust.png"), &crate::report::robust_png(crate::report::DEFAULT_SIZE, &series, x_desc)?)?;
+        }
+        outputs.commit()?;
+    }
+    if as_json {
+        emit(&text)?;
+    } else {
+        let num = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
+        let mut lines = vec![format!("{:<28} {:>10} {:>12} {:>9} {:>9} {:>14}", "member", "spec.rad.", "sigma_max", "converges", "monotonic", "e10/e1 (pred.)")];
+        for m in &rep.members {
+            lines.push(format!(
+                "{:<28} {:>10} {:>12} {:>9} {:>9} {:>14}{}",
+                m.name,
+                num(m.spectral_radius),
+                num(m.sigma_max),
+                m.converges,
+                m.monotonic,
+                num(m.error_ratio_10),
+                if m.stable_loop { "" } else { "  (closed loop unstable)" }
+            ));
+        }
+        lines.push(format!("all converge: {}; all monotonic: {}", rep.all_converge, rep.all_monotonic));
+        emit(&lines.join("\n"))?;
+    }
+    Ok(())
 }

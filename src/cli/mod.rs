@@ -113,9 +113,17 @@ pub enum Command {
         /// Seed of the quasi-random design.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Output folder for best.json, posterior.json, candidates.csv, feedforward.csv.
+        /// Output folder for best.json, posterior.json, statistics.json, candidates.csv, feedforward.csv.
         #[arg(long)]
         out: PathBuf,
+        /// Warm start from a previous optimum: DIR/best.json (or a configuration JSON) or a
+        /// posterior.json. It becomes a stage-2 start and part of the stage-1 design is centred on it.
+        #[arg(long)]
+        start: Option<PathBuf>,
+        /// Statistics of earlier trials (a previous tune's DIR/statistics.json): the --data
+        /// files are the new trials, added to them by a square-root update.
+        #[arg(long)]
+        accumulate: Option<PathBuf>,
         /// Print best.json on stdout.
         #[arg(long)]
         json: bool,
@@ -125,6 +133,27 @@ pub enum Command {
         /// Skip the PNG figures and index.md.
         #[arg(long)]
         no_plots: bool,
+    },
+    /// Convergence of the learning update over a set of plants (a report: exits 0 either way).
+    Robust {
+        /// Model file (TOML) the update learns with.
+        #[arg(long)]
+        model: PathBuf,
+        /// Configuration JSON of the update.
+        #[arg(long)]
+        config: PathBuf,
+        /// Recorded trial CSV; repeat for a cycle of several references.
+        #[arg(long, required = true)]
+        data: Vec<PathBuf>,
+        /// Set of plants (TOML: [[member]] tables and an optional [grid]).
+        #[arg(long)]
+        set: PathBuf,
+        /// Print {"members": [...], "all_converge": bool, ...}.
+        #[arg(long)]
+        json: bool,
+        /// Also write robust.json and the figure robust.png here.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Closed-loop trials of an experiment file; writes trial logs and summary.json.
     Simulate {

@@ -29,9 +29,11 @@ struct RawExperiment {
     #[serde(default, rename = "mismatch")]
     mismatches: Vec<Mismatch>,
     #[serde(default)]
-    tuned: Option<TunedMethod>,
+    tuned: Option<toml::Value>,
     #[serde(default)]
     transfer: Option<RawTransfer>,
+    #[serde(default)]
+    robust: Option<toml::Table>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -60,7 +62,20 @@ pub struct Transfer {
     pub lifted_weight: f64,
 }
 
-/// A method whose configuration the tuner chooses on the first recorded trial.
+/// When a tuned method is tuned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Retune {
+    /// Once, on the first recorded trial (zero feedforward).
+    #[default]
+    First,
+    /// Before every update, on all trials recorded so far (accumulated statistics,
+    /// warm-started from the configuration of the previous update).
+    Every,
+}
+
+/// A method whose configuration the tuner chooses from the recorded trials
+/// (`[tuned]`, or several as `[[tuned]]`).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TunedMethod {
@@ -72,6 +87,9 @@ pub struct TunedMethod {
     /// Seed of the design.
     #[serde(default)]
     pub seed: u64,
+    /// `"first"` (default): tune once on the first trial; `"every"`: tune again before each update.
+    #[serde(default)]
+    pub retune: Retune,
 }
 
 #[derive(Debug, Deserialize)]
@@ -106,6 +124,9 @@ pub struct Method {
     pub name: String,
     /// The configuration (same schema as the configuration JSON).
     pub config: KilcConfig,
+    /// For a tuned method with `retune = "every"`: what to tune before each update.
+    #[serde(skip)]
+    pub retune: Option<TunedMethod>,
 }
 
 /// A model-mismatch run: the true plant differs from the learning model.
@@ -116,6 +137,29 @@ pub struct Mismatch {
     pub name: String,
     /// True plant gain relative to the model.
     pub plant_gain: f64,
+    /// Whole samples of delay added to the true plant (default 0).
+    #[serde(default)]
+    pub delay: usize,
+}
+
+impl Mismatch {
+    /// The true plant of the run as a member of a plant set (the code `robust` uses).
+    pub fn member(&self) -> crate::robust::Member {
+        crate::robust::Member::perturbed(&self.name, Some(self.plant_gain), self.delay)
+    }
+
+    /// The true plant of the run.
+    pub fn truth(&self, model: &Model) -> Model {
+        model.with_plant_gain(self.plant_gain).with_plant_delay(self.delay)
+    }
+
+    /// A description of the true plant (`true plant gain x1.2`, `..., 1 sample of delay`).
+    pub fn label(&self) -> String {
+        match self.delay {
+            0 => format!("true plant gain x{}", self.plant_gain),
+            d => format!("true plant gain x{}, {d} sample(s) of extra delay", self.plant_gain),
+        }
+    }
 }
 
 /// A validated experiment.
@@ -135,8 +179,10 @@ pub struct Experiment {
     pub methods: Vec<Method>,
     /// Mismatch runs.
     pub mismatches: Vec<Mismatch>,
-    /// The tuned method, if any.
-    pub tuned: Option<TunedMethod>,
+    /// The tuned methods (`[tuned]` or `[[tuned]]`), in file order.
+    pub tuned: Vec<TunedMethod>,
+    /// The robust report's plant set (`[robust]`, the keys of a set file's `[grid]`), if any.
+    pub robust: Option<crate::robust::PlantSet>,
     /// The task-flexibility study (`[transfer]`), if any.
     pub transfer: Option<Transfer>,
 }
@@ -219,17 +265,45 @@ impl Experiment {
             m.config.validate().map_err(|e| e.at(&format!("{origin}: method[{i}].config")))?;
             m.config.basis().check_length(reference.len(), &format!("{origin}: method[{i}].config"))?;
         }
-        if let Some(t) = &raw.tuned {
+        let tuned: Vec<(String, TunedMethod)> = match raw.tuned {
+            None => Vec::new(),
+            Some(toml::Value::Array(list)) => list
+                .into_iter()
+                .enumerate()
+                .map(|(i, v)| {
+                    let at = format!("tuned[{i}]");
+                    v.try_into::<TunedMethod>().map(|t| (at.clone(), t)).map_err(|e| {
+                        KilcError::input(format!("{origin}: {at}"), e.message().replace(['\n', '\r'], " ").trim().to_string())
+                    })
+                })
+                .collect::<Result<_>>()?,
+            Some(v) => vec![(
+                "tuned".to_string(),
+                v.try_into::<TunedMethod>().map_err(|e| {
+                    KilcError::input(format!("{origin}: tuned"), e.message().replace(['\n', '\r'], " ").trim().to_string())
+                })?,
+            )],
+        };
+        for (loc, t) in &tuned {
             let space = t.space.clone().unwrap_or_default();
-            space.validate().map_err(|e| e.at(&format!("{origin}: tuned.space")))?;
-            space.check_length(reference.len()).map_err(|e| e.at(&format!("{origin}: tuned.space")))?;
+            space.validate().map_err(|e| e.at(&format!("{origin}: {loc}.space")))?;
+            space.check_length(reference.len()).map_err(|e| e.at(&format!("{origin}: {loc}.space")))?;
+            let clash = raw.methods.iter().any(|m| m.name == t.name) || tuned.iter().filter(|(_, u)| u.name == t.name).count() > 1;
+            if clash {
+                return Err(at(&format!("{loc}.name"), format!("method name '{}' is used twice", t.name)));
+            }
         }
+        let robust = raw
+            .robust
+            .as_ref()
+            .map(|t| crate::robust::PlantSet::from_grid_table(t, origin, "robust", None::<fn(&str) -> Result<(crate::model::LoopModel, String)>>))
+            .transpose()?;
         for (i, m) in raw.mismatches.iter().enumerate() {
             if !(m.plant_gain.is_finite() && m.plant_gain > 0.0) {
                 return Err(at(&format!("mismatch[{i}].plant_gain"), format!("must be > 0, got {}", m.plant_gain)));
             }
-            let truth = model.with_plant_gain(m.plant_gain).try_closed_loop()?;
-            truth.ensure_stable(&format!("{origin}: mismatch[{i}] (true plant gain x{})", m.plant_gain))?;
+            let truth = m.truth(&model).try_closed_loop()?;
+            truth.ensure_stable(&format!("{origin}: mismatch[{i}] ({})", m.label()))?;
         }
         let transfer = match &raw.transfer {
             None => None,
@@ -265,7 +339,8 @@ impl Experiment {
             settings: TrialSettings { coulomb: s.coulomb, quantisation, noise_std: s.noise_std, saturation: s.saturation },
             methods: raw.methods,
             mismatches: raw.mismatches,
-            tuned: raw.tuned,
+            tuned: tuned.into_iter().map(|(_, t)| t).collect(),
+            robust,
         })
     }
 

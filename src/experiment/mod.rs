@@ -6,8 +6,8 @@ pub mod report;
 pub mod runner;
 pub mod transfer;
 
-pub use file::{Experiment, Method, Mismatch, Transfer, TunedMethod};
-pub use runner::{run_methods, tune_on_first_trial, MethodRun};
+pub use file::{Experiment, Method, Mismatch, Retune, Transfer, TunedMethod};
+pub use runner::{robust_reports, run_methods, tune_on_first_trial, MethodRun, RetuneStep};
 
 /// The printer model shipped with the tool (`experiments/printer/model.toml`).
 pub const PRINTER_MODEL: &str = include_str!("../../experiments/printer/model.toml");

@@ -33,7 +33,12 @@ fn per_trial_table(out: &mut String, runs: &[MethodRun]) {
 }
 
 /// Markdown page: settings, per-trial RMSE and max error, the paper's Table I.
-pub fn results_page(exp: &Experiment, nominal: &[MethodRun], mismatch: &[(Mismatch, Vec<MethodRun>)]) -> String {
+pub fn results_page(
+    exp: &Experiment,
+    nominal: &[MethodRun],
+    mismatch: &[(Mismatch, Vec<MethodRun>)],
+    robust: &[(String, crate::robust::RobustReport)],
+) -> String {
     let mut s = String::new();
     let ts = exp.model.sample_time;
     s.push_str("# Printer benchmark: ILCBF against KILC (closed-loop simulation)\n\n");
@@ -60,7 +65,34 @@ pub fn results_page(exp: &Experiment, nominal: &[MethodRun], mismatch: &[(Mismat
     let _ = writeln!(s, "* Measurement floor (quantisation and noise): about {:.4} mm RMSE.\n", floor * 1e3);
     s.push_str("## Methods\n\n");
     for m in &exp.methods {
-        let _ = writeln!(s, "* `{}`: `{}`", m.name, serde_json::to_string(&m.config).unwrap_or_default());
+        let how = match &m.retune {
+            Some(_) => " (tuned on trial 1, re-tuned before every later update on all trials so far; the configuration of trial 2)",
+            None if exp.tuned.iter().any(|t| t.name == m.name) => " (tuned once, on trial 1)",
+            None => "",
+        };
+        let _ = writeln!(s, "* `{}`{how}: `{}`", m.name, serde_json::to_string(&m.config).unwrap_or_default());
+    }
+    for run in nominal.iter().filter(|r| !r.retunes.is_empty()) {
+        let _ = writeln!(
+            s,
+            "\n`{}` re-tunes before every update after the first: on the accumulated statistics of all trials so far \
+             (square-root update of the stored factor), warm-started from the previous configuration (`tune --start`). \
+             It ends with `{}`.\n",
+            run.name,
+            serde_json::to_string(&run.final_config).unwrap_or_default()
+        );
+        s.push_str("| tuned on trials | wall time [s] | evaluations | log evidence | chose |\n| --- | --- | --- | --- | --- |\n");
+        for st in &run.retunes {
+            let _ = writeln!(s, "| 1..{} | {:.2} | {} | {:.2} | {} |", st.trials, st.elapsed_s, st.evaluations, st.log_evidence, st.chose);
+        }
+        let times: Vec<f64> = run.retunes.iter().map(|r| r.elapsed_s).collect();
+        let mean = times.iter().sum::<f64>() / times.len().max(1) as f64;
+        let _ = writeln!(
+            s,
+            "\nWall time per re-tune: mean {mean:.2} s (min {:.2}, max {:.2}), CPU backend, inside the demo (methods run in parallel).",
+            times.iter().cloned().fold(f64::INFINITY, f64::min),
+            times.iter().cloned().fold(0.0, f64::max)
+        );
     }
     s.push_str("\n## Final trial against the paper's Table I\n\n| method | RMSE [mm] | max abs error [mm] |\n| --- | --- | --- |\n");
     for r in nominal {
@@ -80,15 +112,37 @@ pub fn results_page(exp: &Experiment, nominal: &[MethodRun], mismatch: &[(Mismat
     s.push_str("## Per trial (nominal: true system = learning model)\n\n");
     per_trial_table(&mut s, nominal);
     for (mm, runs) in mismatch {
-        let _ = writeln!(s, "\n## Mismatch run `{}`: true plant gain x{}\n", mm.name, mm.plant_gain);
+        let _ = writeln!(s, "\n## Mismatch run `{}`: {}\n", mm.name, mm.label());
         per_trial_table(&mut s, runs);
-        s.push_str("\nConvergence measures of the learning update against the true plant (`Q - L J_true Psi`):\n\n| method | sigma_max | spectral radius |\n| --- | --- | --- |\n");
+        s.push_str(
+            "\nConvergence of the learning update against the true plant (`Q - L J_true Psi`, the code of `kilc-tune robust`, \
+             with each method's final configuration), and the error predicted from trial 1 of this run (linear, noise-free: \
+             `e_{j+1} = e_j - J_true (f_{j+1} - f_j)`) against the simulation:\n\n\
+             | method | sigma_max | spectral radius | converges | monotonic | predicted RMSE trial 10 [mm] | simulated RMSE trial 10 [mm] | predicted trial 10 / trial 1 | simulated trial 10 / trial 1 |\n\
+             | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        );
         for r in runs {
             if let Some(c) = &r.convergence {
-                let _ = writeln!(s, "| {} | {:.4} | {:.4} |", r.name, c.sigma_max, c.spectral_radius);
+                let num = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
+                let sim10 = r.rmse.get(crate::robust::PREDICTED_TRIALS - 1).copied();
+                let sim_ratio = sim10.zip(r.rmse.first()).map(|(a, b)| a / b);
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    r.name,
+                    num(c.sigma_max),
+                    num(c.spectral_radius),
+                    c.converges,
+                    c.monotonic,
+                    num(c.predicted_rmse.get(crate::robust::PREDICTED_TRIALS - 1).map(|v| v * 1e3)),
+                    num(sim10.map(|v| v * 1e3)),
+                    num(c.error_ratio_10),
+                    num(sim_ratio)
+                );
             }
         }
     }
+    robust_section(&mut s, robust);
     let _ =
         writeln!(s, "\nAgainst the learning model itself the measures are zero by construction ({}).", crate::learning::SELF_MODEL_NOTE);
     s
@@ -130,4 +184,66 @@ pub fn transfer_section(exp: &Experiment, runs: &[super::transfer::TransferRun])
          the demo's copies are in `docs/`.\n\n![errors on the new reference](../../docs/transfer.png)\n\n![the basis methods alone](../../docs/transfer_basis.png)\n",
     );
     s
+}
+
+fn robust_section(s: &mut String, robust: &[(String, crate::robust::RobustReport)]) {
+    let Some((_, first)) = robust.first() else { return };
+    s.push_str(
+        "\n## Robust convergence over a set of plants\n\n\
+         `kilc-tune robust` for each method's final configuration, with trial 1 of the first mismatch run as the recorded trial \
+         (the experiment's `[robust]` set: plant gain and extra plant delay, inside the loop). A member converges when the \
+         spectral radius of `Q - L J_member Psi` is below 1, monotonically (theta in the 2-norm) when its largest singular \
+         value is. The member of the mismatch run is in the set: its row is the prediction the mismatch run simulates.\n\n",
+    );
+    s.push_str("| method | all converge | all monotonic | largest spectral radius | member with it |\n| --- | --- | --- | --- | --- |\n");
+    for (name, rep) in robust {
+        let worst = rep.members.iter().filter(|m| m.spectral_radius.is_some()).max_by(|a, b| a.spectral_radius.partial_cmp(&b.spectral_radius).unwrap_or(std::cmp::Ordering::Equal));
+        let unstable: Vec<&str> = rep.members.iter().filter(|m| !m.stable_loop).map(|m| m.name.as_str()).collect();
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {} | {} | {}{} |",
+            rep.all_converge,
+            rep.all_monotonic,
+            rep.worst_spectral_radius.map_or("-".into(), |v| format!("{v:.4}")),
+            worst.map_or("-", |m| m.name.as_str()),
+            if unstable.is_empty() { String::new() } else { format!(" (unstable loop: {})", unstable.join("; ")) }
+        );
+    }
+    let mut gains: Vec<f64> = first.members.iter().filter_map(|m| m.plant_gain).collect();
+    gains.sort_by(f64::total_cmp);
+    gains.dedup();
+    let mut delays: Vec<usize> = first.members.iter().map(|m| m.delay).collect();
+    delays.sort();
+    delays.dedup();
+    s.push_str("\nSpectral radius per member (rows: plant gain; columns: method, extra delay in samples):\n\n| gain |");
+    for (name, _) in robust {
+        for d in &delays {
+            let _ = write!(s, " {name} d={d} |");
+        }
+    }
+    s.push_str("\n| ---");
+    for _ in robust {
+        for _ in &delays {
+            s.push_str(" | ---");
+        }
+    }
+    s.push_str(" |\n");
+    for g in &gains {
+        let _ = write!(s, "| {g:.2} |");
+        for (_, rep) in robust {
+            for d in &delays {
+                let cell = rep
+                    .members
+                    .iter()
+                    .find(|m| m.plant_gain == Some(*g) && m.delay == *d)
+                    .map_or("-".to_string(), |m| match m.spectral_radius {
+                        Some(v) => format!("{v:.3}"),
+                        None => "unstable".into(),
+                    });
+                let _ = write!(s, " {cell} |");
+            }
+        }
+        s.push('\n');
+    }
+    s.push_str("\n![spectral radius over the set](../../docs/robust.png)\n");
 }

@@ -1,20 +1,45 @@
 //! Runs trials of each method in closed-loop simulation, learning between trials.
-use super::{Experiment, Method};
+//!
+//! A method with `retune` set (a `[tuned]` method with `retune = "every"`) is
+//! tuned again before every update after the first: on all trials recorded so
+//! far, whose statistics (of the search space's largest structure) are
+//! accumulated by the square-root update [`Statistics::combine`] (each new
+//! trial's factor stacked under the stored one and re-triangularised; the
+//! signals of earlier trials are never filtered again), warm-started from the
+//! configuration of the previous update ([`crate::tune::warm`]). The update
+//! itself learns from the newest trial, as for every other method.
+use super::{Experiment, Method, Mismatch};
 use crate::data::Trial;
 use crate::error::Result;
-use crate::evidence::{posterior, PriorFactor, Statistics, TrialSignals};
-use crate::learning::{convergence, dense_regressor, learning_matrices, Convergence};
-use crate::model::{simulate_trial, Model};
+use crate::evidence::{posterior, Statistics, TrialSignals};
+use crate::model::{simulate_trial, LoopModel, Model};
+use crate::robust::{MemberReport, RecordedTrial, Update};
 use crate::rng::Rng;
 use rayon::prelude::*;
 use serde::Serialize;
+use std::time::Instant;
+
+/// One re-tune of a method with `retune = "every"`.
+#[derive(Debug, Clone, Serialize)]
+pub struct RetuneStep {
+    /// The tune used trials 1..=`trials` (it chose the configuration of the update after trial `trials`).
+    pub trials: usize,
+    /// Wall time of the tune [s].
+    pub elapsed_s: f64,
+    /// Evidence evaluations.
+    pub evaluations: usize,
+    /// Log evidence of the chosen configuration on those trials.
+    pub log_evidence: f64,
+    /// Kernel label and structure of the chosen configuration.
+    pub chose: String,
+}
 
 /// The outcome of one method over all trials.
 #[derive(Debug, Clone, Serialize)]
 pub struct MethodRun {
     /// Method name.
     pub name: String,
-    /// RMSE of the measured error per trial [m].
+    /// RMSE of the measured error per trial [m] (entry 0 is trial 1).
     pub rmse: Vec<f64>,
     /// Largest absolute measured error per trial [m].
     pub max_abs_error: Vec<f64>,
@@ -22,9 +47,16 @@ pub struct MethodRun {
     pub final_rmse: f64,
     /// Max abs error of the last trial.
     pub final_max_abs_error: f64,
-    /// Convergence measures against the true system, where it differs from the model.
+    /// Convergence of the update against the true system, where it differs from the
+    /// model (the code of `kilc-tune robust`, with the final configuration and the
+    /// run's first trial as the recorded one).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub convergence: Option<Convergence>,
+    pub convergence: Option<MemberReport>,
+    /// The configuration of the last update.
+    pub final_config: crate::config::KilcConfig,
+    /// The re-tunes (methods with `retune = "every"`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub retunes: Vec<RetuneStep>,
     /// The trial logs.
     #[serde(skip)]
     pub logs: Vec<Trial>,
@@ -46,9 +78,9 @@ fn rms(x: &[f64]) -> f64 {
 /// Simulate `exp.trials` trials of each method against `truth`, learning with `exp.model`.
 ///
 /// Each method sees the same noise sequence (the generator is re-seeded per method).
-/// `truth_label` names the true system in the convergence measures; `None` means the
+/// `mismatch` describes the true system for the convergence measures; `None` means the
 /// truth is the learning model, where the measures are identically zero and skipped.
-pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_label: Option<&str>) -> Result<Vec<MethodRun>> {
+pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch: Option<&Mismatch>) -> Result<Vec<MethodRun>> {
     let ts = exp.model.sample_time;
     let cl = exp.model.closed_loop();
     cl.ensure_stable("model")?;
@@ -57,12 +89,14 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
     methods
         .par_iter()
         .map(|method| {
-            let basis = method.config.basis();
+            let mut config = method.config.clone();
             let mut rng = Rng::new(exp.seed);
             let mut f = vec![0.0; r.len()];
-            let mut theta = vec![0.0; basis.n_theta()];
-            let mut theta_std = vec![0.0; basis.n_theta()];
+            let mut theta = vec![0.0; config.basis().n_theta()];
+            let mut theta_std = theta.clone();
             let mut last_post = None;
+            let mut acc: Option<Statistics> = None;
+            let mut retunes = Vec::new();
             let (mut rmse, mut maxe, mut logs) = (Vec::new(), Vec::new(), Vec::new());
             for j in 0..exp.trials {
                 let sim = simulate_trial(truth, r, &f, &exp.settings, &mut rng);
@@ -80,22 +114,56 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
                     u: Some(sim.u),
                     warnings: vec![],
                 });
-                let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y }])?;
-                let post = posterior(&stats, &method.config)?;
+                let sig = TrialSignals { r: r.clone(), y };
+                if let Some(t) = &method.retune {
+                    let space = t.space.clone().unwrap_or_default();
+                    let full = crate::basis::Basis {
+                        fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
+                        nonlinear: space.nonlinear.clone(),
+                    };
+                    let new = Statistics::from_trials(&cl, ts, &full, std::slice::from_ref(&sig))?;
+                    acc = Some(match acc.take() {
+                        None => new,
+                        Some(a) => a.combine(&new)?,
+                    });
+                    // The update after trial 1 uses the configuration tuned on trial 1 (method.config).
+                    if let (true, Some(stats)) = (j >= 1, &acc) {
+                        let t0 = Instant::now();
+                        let opts = crate::tune::warm::TuneOptions { start: Some(config.clone()) };
+                        let zeros = exp.model.plant.zeros();
+                        let res = crate::tune::tune_with(stats, &space, &zeros, &crate::backend::cpu::CpuBackend, t.seed, &|_, _, _| {}, &opts)?;
+                        config = res.best.clone();
+                        config.elapsed_s = None;
+                        retunes.push(RetuneStep {
+                            trials: j + 1,
+                            elapsed_s: t0.elapsed().as_secs_f64(),
+                            evaluations: res.evaluations,
+                            log_evidence: res.best.log_evidence.unwrap_or(f64::NAN),
+                            chose: format!(
+                                "{}, n_ac = {}, n_c = {}",
+                                config.kernel.label(),
+                                config.n_ac.unwrap_or(0),
+                                config.n_c.unwrap_or(0)
+                            ),
+                        });
+                    }
+                }
+                let stats = Statistics::from_trials(&cl, ts, &config.basis(), &[sig])?;
+                let post = posterior(&stats, &config)?;
                 theta = post.theta.clone();
                 theta_std = post.theta_std.clone();
-                f = basis.apply(r, ts, &theta);
+                f = config.basis().apply(r, ts, &theta);
                 last_post = Some(post);
             }
-            let convergence = match truth_label {
-                Some(label) => {
-                    let cols = basis.columns(r, ts);
-                    let phi = dense_regressor(&cl.apply_sp_columns(&cols));
-                    let phi_true = dense_regressor(&truth.closed_loop().apply_sp_columns(&cols));
-                    let lm = learning_matrices(&phi, &PriorFactor::from_config(&method.config)?, method.config.gamma)?;
-                    Some(convergence(&lm, &phi_true, label)?)
+            let convergence = match (mismatch, logs.first()) {
+                (Some(mm), Some(first)) => {
+                    let rec = RecordedTrial { r: first.r.clone(), e: first.e.clone(), f: first.f.clone() };
+                    let update = Update::new(&cl, ts, &config, &[rec])?;
+                    let member = mm.member();
+                    let mcl = member.closed_loop(&LoopModel::Transfer(exp.model.clone()), "model")?;
+                    Some(update.assess(&member, &mcl))
                 }
-                None => None,
+                _ => None,
             };
             Ok(MethodRun {
                 name: method.name.clone(),
@@ -104,11 +172,28 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], truth_la
                 rmse,
                 max_abs_error: maxe,
                 convergence,
+                final_config: config,
+                retunes,
                 logs,
                 theta,
                 theta_std,
                 posterior: last_post,
             })
+        })
+        .collect()
+}
+
+/// The robust report of each run's final configuration over `set` (members on the
+/// learning model), with `data`'s first trial as the recorded one.
+pub fn robust_reports(exp: &Experiment, runs: &[MethodRun], set: &crate::robust::PlantSet) -> Result<Vec<(String, crate::robust::RobustReport)>> {
+    let cl = exp.model.closed_loop();
+    let base = LoopModel::Transfer(exp.model.clone());
+    runs.iter()
+        .map(|run| {
+            let first = run.logs.first().ok_or_else(|| crate::KilcError::input("experiment", "a run without trials"))?;
+            let rec = RecordedTrial { r: first.r.clone(), e: first.e.clone(), f: first.f.clone() };
+            let update = Update::new(&cl, exp.model.sample_time, &run.final_config, &[rec])?;
+            Ok((run.name.clone(), crate::robust::assess_set(&update, set, &base, "model")?))
         })
         .collect()
 }

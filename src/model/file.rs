@@ -214,6 +214,11 @@ impl Model {
     pub fn with_plant_gain(&self, factor: f64) -> Model {
         Model { plant: self.plant.scaled(factor), ..self.clone() }
     }
+
+    /// The same model with `d` whole samples of delay added to the plant (`P z^-d`).
+    pub fn with_plant_delay(&self, d: usize) -> Model {
+        Model { plant: self.plant.delayed(d), ..self.clone() }
+    }
 }
 
 fn parse_model(table: &Table) -> Result<Model> {

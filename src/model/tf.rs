@@ -239,6 +239,23 @@ impl TransferFunction {
         TransferFunction { form }
     }
 
+    /// This transfer function times `z^-d`: a delay of `d` whole samples (d poles at z = 0).
+    pub fn delayed(&self, d: usize) -> Self {
+        let form = match &self.form {
+            Form::Poly { num, den } => {
+                let mut den = den.clone();
+                den.extend(std::iter::repeat_n(0.0, d));
+                Form::Poly { num: num.clone(), den }
+            }
+            Form::Zpk { zeros, poles, gain } => {
+                let mut poles = poles.clone();
+                poles.real.extend(std::iter::repeat_n(0.0, d));
+                Form::Zpk { zeros: zeros.clone(), poles, gain: *gain }
+            }
+        };
+        TransferFunction { form }
+    }
+
     /// A well-conditioned state-space realisation (cascade of sections where factored).
     pub fn state_space(&self) -> StateSpace {
         match &self.form {

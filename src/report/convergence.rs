@@ -10,7 +10,7 @@ const CV: &str = "convergence";
 /// Write the convergence figure to `path`.
 ///
 /// `runs` holds per method `(name, rmse, max_abs)`, both in metres with entry
-/// `k` for trial `k` (the first trial is 0); they are shown in mm on a log
+/// `k` for trial `k + 1` (trials are numbered from 1, as in `results.md`); they are shown in mm on a log
 /// axis, RMSE solid with circles and max |e| dashed with triangles, one colour
 /// per method. All values must be finite and positive (a log axis cannot show
 /// zero). `noise_floor_m` [m], if given, is drawn as a horizontal black dotted
@@ -32,7 +32,7 @@ pub fn convergence_png(size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], 
         check_finite(CV, &mn, maxe)?;
         for (label, s) in [(&rn, rmse), (&mn, maxe)] {
             if let Some((i, v)) = s.iter().enumerate().find(|(_, v)| **v <= 0.0) {
-                return Err(input_error(CV, format!("series '{label}' has a non-positive value {v} at trial {i} (log axis)")));
+                return Err(input_error(CV, format!("series '{label}' has a non-positive value {v} at trial {} (log axis)", i + 1)));
             }
         }
     }
@@ -57,9 +57,9 @@ pub fn convergence_png(size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], 
             .margin(fonts.px(15.0))
             .x_label_area_size(fonts.px(50.0))
             .y_label_area_size(fonts.px(90.0))
-            .build_cartesian_2d(-0.5..(trials as f64 - 0.5), yr)?;
+            .build_cartesian_2d(0.5..(trials as f64 + 0.5), yr)?;
         let x_fmt = |v: &f64| {
-            if (v - v.round()).abs() < 1e-9 && *v >= 0.0 {
+            if (v - v.round()).abs() < 1e-9 && *v >= 1.0 {
                 format!("{}", v.round() as i64)
             } else {
                 String::new()
@@ -68,7 +68,7 @@ pub fn convergence_png(size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], 
         c.configure_mesh()
             .x_desc("trial")
             .y_desc("error [mm] (log scale)")
-            .x_labels(trials.min(20) + 1)
+            .x_labels(trials.min(20))
             .x_label_formatter(&x_fmt)
             .y_label_formatter(&fmt_pow10)
             .label_style(fonts.tick())
@@ -78,12 +78,12 @@ pub fn convergence_png(size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], 
         for (i, (name, rmse, maxe)) in runs.iter().enumerate() {
             let col = colour(i);
             let solid = col.stroke_width(2);
-            let pts: Vec<(f64, f64)> = rmse.iter().enumerate().map(|(k, v)| (k as f64, log_mm(v))).collect();
+            let pts: Vec<(f64, f64)> = rmse.iter().enumerate().map(|(k, v)| (k as f64 + 1.0, log_mm(v))).collect();
             c.draw_series(LineSeries::new(pts.iter().copied(), solid))?.label(format!("{name}: RMSE")).legend(move |(x, y)| {
                 EmptyElement::at((x, y)) + PathElement::new(vec![(0, 0), (24, 0)], solid) + Circle::new((12, 0), marker, col.filled())
             });
             c.draw_series(pts.iter().map(|p| Circle::new(*p, marker, col.filled())))?;
-            let pts: Vec<(f64, f64)> = maxe.iter().enumerate().map(|(k, v)| (k as f64, log_mm(v))).collect();
+            let pts: Vec<(f64, f64)> = maxe.iter().enumerate().map(|(k, v)| (k as f64 + 1.0, log_mm(v))).collect();
             c.draw_series(DashedLineSeries::new(pts.iter().copied(), fonts.px(10.0), fonts.px(6.0), solid))?
                 .label(format!("{name}: max |e|"))
                 .legend(move |(x, y)| {
@@ -97,7 +97,7 @@ pub fn convergence_png(size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], 
         if let Some(nf) = noise_floor_m {
             let y = log_mm(&nf);
             let style = BLACK.stroke_width(2);
-            c.draw_series(DashedLineSeries::new([(-0.5, y), (trials as f64 - 0.5, y)], fonts.px(3.0), fonts.px(5.0), style))?
+            c.draw_series(DashedLineSeries::new([(0.5, y), (trials as f64 + 0.5, y)], fonts.px(3.0), fonts.px(5.0), style))?
                 .label(format!("noise floor ({} mm)", fmt_num(nf * 1e3)))
                 .legend(move |(x, y)| {
                     EmptyElement::at((x, y))

@@ -20,7 +20,7 @@
 //!
 //! Figures: [`time_domain`], [`convergence`], [`impulse_response`],
 //! [`evidence_landscape`], [`family_ranking`], [`prediction_check`],
-//! [`spectra`]; the page [`index_md`]; the spectrum [`amplitude_spectrum`].
+//! [`spectra`], [`robust`]; the page [`index_md`]; the spectrum [`amplitude_spectrum`].
 
 mod common;
 mod convergence;
@@ -28,6 +28,7 @@ mod impulse;
 mod index;
 mod landscape;
 mod ranking;
+mod robust;
 mod spectrum;
 mod time;
 
@@ -37,6 +38,7 @@ pub use impulse::{impulse_response, impulse_response_png};
 pub use index::index_md;
 pub use landscape::{evidence_landscape, evidence_landscape_png, Landscape};
 pub use ranking::{family_ranking, family_ranking_png};
+pub use robust::{robust, robust_png, RobustSeries};
 pub use spectrum::{amplitude_spectrum, spectra, spectra_png};
 pub use time::{prediction_check, prediction_check_png, time_domain, time_domain_png, Series};
 

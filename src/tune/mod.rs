@@ -13,6 +13,7 @@ pub mod output;
 pub mod refine;
 pub mod region;
 pub mod space;
+pub mod warm;
 
 use crate::backend::{Evaluation, EvidenceBackend, StatsBank};
 use crate::basis::Basis;
@@ -201,6 +202,19 @@ pub fn tune(
     seed: u64,
     progress: Progress,
 ) -> Result<TuneResult> {
+    tune_with(stats, space, zeros, backend, seed, progress, &warm::TuneOptions::default())
+}
+
+/// [`tune`] with options: a warm start from a previous optimum ([`warm`]).
+pub fn tune_with(
+    stats: &Statistics,
+    space: &SearchSpace,
+    zeros: &[c64],
+    backend: &dyn EvidenceBackend,
+    seed: u64,
+    progress: Progress,
+    opts: &warm::TuneOptions,
+) -> Result<TuneResult> {
     let start = Instant::now();
     space.validate()?;
     let full = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.clone() };
@@ -227,13 +241,15 @@ pub fn tune(
         .collect::<Result<_>>()?;
     let bank = StatsBank { by_layout };
     let (templates, fixed): (Vec<Template>, Vec<Vec<Option<f64>>>) = tmpl.into_iter().unzip();
-    // Stage 1.
+    // Stage 1 (a warm start shrinks the box designs and adds points around the start).
+    let warm = opts.start.as_ref().map(|s| warm::plan(&templates, &fixed, s, space.points, seed)).unwrap_or_default();
     let mut batch = Vec::new();
     for (ti, t) in templates.iter().enumerate() {
-        for x in design::points(t, &fixed[ti], space.points, design_seed(seed, t)) {
+        for x in design::points(t, &fixed[ti], if warm.matched > 0 { warm.box_points } else { space.points }, design_seed(seed, t)) {
             batch.push(Candidate { template: ti, x, stage: "grid" });
         }
     }
+    batch.extend(warm.starts.iter().chain(&warm.centred).cloned());
     let total = batch.len();
     let mut ranked = Vec::with_capacity(total);
     let chunk = 512;
@@ -247,9 +263,9 @@ pub fn tune(
     let mut evaluations = total;
     sort_ranked(&mut ranked);
     // Stage 2: refine the best distinct candidates (best of distinct templates).
-    let mut starts: Vec<Candidate> = Vec::new();
+    let mut starts: Vec<Candidate> = warm.starts.clone();
     for r in &ranked {
-        if starts.len() >= space.refine {
+        if starts.len() >= space.refine + warm.starts.len() {
             break;
         }
         if r.outcome.is_ok() && !starts.iter().any(|s| s.template == r.candidate.template) {
