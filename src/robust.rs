@@ -85,6 +85,15 @@ fn field(origin: &str, path: &str, msg: impl Into<String>) -> KilcError {
     KilcError::input(format!("{origin}: {path}"), msg)
 }
 
+/// An error of a member model file, located at the set file's field (an unreadable
+/// file becomes an input error there).
+fn located(e: KilcError, at: &str) -> KilcError {
+    match e {
+        KilcError::Io { .. } => KilcError::input(at, e.to_string()),
+        other => other.at(at),
+    }
+}
+
 fn as_f64(v: &Value) -> Option<f64> {
     match v {
         Value::Float(x) => Some(*x),
@@ -224,7 +233,7 @@ impl PlantSet {
         }
         let model_of = |v: &Value, path: &str| -> Result<(LoopModel, String)> {
             let name = v.as_str().ok_or_else(|| field(origin, path, format!("expected a file name (string), found {}", v.type_str())))?;
-            resolve(name).map_err(|e| e.at(&format!("{origin}: {path}")))
+            resolve(name).map_err(|e| located(e, &format!("{origin}: {path}")))
         };
         let mut members = Vec::new();
         match table.get("member") {
@@ -301,7 +310,7 @@ impl PlantSet {
             (Some(v), Some(res)) => {
                 let mp = format!("{path}.model");
                 let name = v.as_str().ok_or_else(|| field(origin, &mp, format!("expected a file name (string), found {}", v.type_str())))?;
-                Some(res(name).map_err(|e| e.at(&format!("{origin}: {mp}")))?)
+                Some(res(name).map_err(|e| located(e, &format!("{origin}: {mp}")))?)
             }
             _ => None,
         };

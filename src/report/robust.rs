@@ -8,6 +8,13 @@ use std::path::Path;
 
 const RB: &str = "robust";
 
+/// Smallest `sigma_max` drawn on the log axis.
+pub const SIGMA_FLOOR: f64 = 1e-6;
+
+fn lg(s: f64) -> f64 {
+    s.max(SIGMA_FLOOR).log10()
+}
+
 /// One curve of the robust figure: a label and points `(x, spectral radius, sigma_max)`.
 pub type RobustSeries = (String, Vec<(f64, f64, f64)>);
 
@@ -19,15 +26,16 @@ pub fn robust(path: &Path, size: (u32, u32), series: &[RobustSeries], x_desc: &s
 /// The robust figure as PNG bytes: the spectral radius over the set (top, linear,
 /// with the convergence limit 1 dashed) and `sigma_max` (bottom, log scale, with
 /// the monotonic limit 1 dashed), one colour per series, against `x` (`x_desc`,
-/// e.g. the plant gain or the member index). Values must be finite and positive.
+/// e.g. the plant gain or the member index). Values must be finite and >= 0;
+/// `sigma_max` below [`SIGMA_FLOOR`] (the learning model itself gives exactly 0) is drawn at the floor.
 pub fn robust_png(size: (u32, u32), series: &[RobustSeries], x_desc: &str) -> Result<Vec<u8>> {
     if series.iter().all(|s| s.1.is_empty()) {
         return Err(input_error(RB, "no members to plot"));
     }
     for (name, pts) in series {
         for (x, rho, sig) in pts {
-            if !(x.is_finite() && rho.is_finite() && sig.is_finite() && *sig > 0.0 && *rho >= 0.0) {
-                return Err(input_error(RB, format!("series '{name}' has a non-finite or non-positive point ({x}, {rho}, {sig})")));
+            if !(x.is_finite() && rho.is_finite() && sig.is_finite() && *sig >= 0.0 && *rho >= 0.0) {
+                return Err(input_error(RB, format!("series '{name}' has a non-finite or negative point ({x}, {rho}, {sig})")));
             }
         }
     }
@@ -39,7 +47,7 @@ pub fn robust_png(size: (u32, u32), series: &[RobustSeries], x_desc: &str) -> Re
     let rhos: Vec<f64> = all().map(|p| p.1).chain([0.0, 1.0]).collect();
     let (_, rhi) = min_max(rhos.iter()).unwrap_or((0.0, 1.0));
     let yr = 0.0..(rhi * 1.08);
-    let sl: Vec<f64> = all().map(|p| p.2.log10()).chain([0.0]).collect();
+    let sl: Vec<f64> = all().map(|p| lg(p.2)).chain([0.0]).collect();
     let (slo, shi) = min_max(sl.iter()).unwrap_or((-1.0, 1.0));
     let sr = if shi - slo < 1.0 { (slo - 0.5)..(shi + 0.5) } else { padded(slo, shi, 0.06) };
     render_png(RB, size, |root| {
@@ -85,8 +93,8 @@ pub fn robust_png(size: (u32, u32), series: &[RobustSeries], x_desc: &str) -> Re
         c.draw_series(DashedLineSeries::new([(xr.start, 0.0), (xr.end, 0.0)], fonts.px(8.0), fonts.px(6.0), limit))?;
         for (i, (_, pts)) in series.iter().enumerate() {
             let col = colour(i);
-            c.draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.2.log10())), col.stroke_width(2)))?;
-            c.draw_series(pts.iter().map(|p| Circle::new((p.0, p.2.log10()), marker, col.filled())))?;
+            c.draw_series(LineSeries::new(pts.iter().map(|p| (p.0, lg(p.2))), col.stroke_width(2)))?;
+            c.draw_series(pts.iter().map(|p| Circle::new((p.0, lg(p.2)), marker, col.filled())))?;
         }
         Ok(())
     })
