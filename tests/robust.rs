@@ -59,8 +59,10 @@ fn norm_diff(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Geometric mean of the trial-to-trial contraction of theta steps from update `k0` to `k1`.
+/// Each end is the sum of four consecutive step norms, which evens out the beat of
+/// complex eigenvalue pairs (the printer's map has some, with periods of about 4 trials).
 fn observed_rate(thetas: &[Vec<f64>], k0: usize, k1: usize) -> f64 {
-    let d = |k: usize| norm_diff(&thetas[k + 1], &thetas[k]);
+    let d = |k: usize| (k..k + 4).map(|i| norm_diff(&thetas[i + 1], &thetas[i])).sum::<f64>();
     (d(k1) / d(k0)).powf(1.0 / (k1 - k0) as f64)
 }
 
@@ -70,14 +72,15 @@ fn spectral_radius_matches_the_contraction_of_a_noise_free_mismatch_run() {
     let exp = Experiment::printer().unwrap();
     let cfg = exp.methods.iter().find(|m| m.name == "kilc-paper").unwrap().config.clone();
     let truth = exp.model.with_plant_gain(1.2);
-    let (thetas, _, first) = simulate(&exp.model, &truth, &cfg, &exp.reference, 26);
+    let (thetas, _, first) = simulate(&exp.model, &truth, &cfg, &exp.reference, 28);
     let update = Update::new(&exp.model.closed_loop(), exp.model.sample_time, &cfg, &[first]).unwrap();
     let member = Member::perturbed("gain 1.2", Some(1.2), 0);
     let mcl = member.closed_loop(&LoopModel::Transfer(exp.model.clone()), "model").unwrap();
     let rep = update.assess(&member, &mcl);
     let rho = rep.spectral_radius.unwrap();
-    let seen = observed_rate(&thetas, 10, 24);
+    let seen = observed_rate(&thetas, 6, 22);
     assert!(rho > 0.05 && rho < 1.0, "a contraction that trials can show: {rho}");
+    eprintln!("observed contraction {seen} vs spectral radius {rho}");
     assert!((seen - rho).abs() < 0.03 * rho, "observed contraction {seen} vs spectral radius {rho}");
     assert!(rep.converges);
 }
@@ -88,13 +91,14 @@ fn spectral_radius_matches_the_contraction_with_an_extra_delay() {
     let exp = Experiment::printer().unwrap();
     let cfg = exp.methods.iter().find(|m| m.name == "kilc-paper").unwrap().config.clone();
     let truth = exp.model.with_plant_gain(0.8).with_plant_delay(2);
-    let (thetas, _, first) = simulate(&exp.model, &truth, &cfg, &exp.reference, 26);
+    let (thetas, _, first) = simulate(&exp.model, &truth, &cfg, &exp.reference, 28);
     let update = Update::new(&exp.model.closed_loop(), exp.model.sample_time, &cfg, &[first]).unwrap();
     let set = PlantSet::parse("[[member]]\nname = \"m\"\nplant_gain = 0.8\ndelay = 2\n", "set.toml", |_| unreachable!()).unwrap();
     let rep = assess_set(&update, &set, &LoopModel::Transfer(exp.model.clone()), "model.toml").unwrap();
     let rho = rep.members[0].spectral_radius.unwrap();
-    let seen = observed_rate(&thetas, 10, 24);
+    let seen = observed_rate(&thetas, 6, 22);
     assert!(rho > 0.05 && rho < 1.0, "{rho}");
+    eprintln!("observed contraction {seen} vs spectral radius {rho}");
     assert!((seen - rho).abs() < 0.03 * rho, "observed contraction {seen} vs spectral radius {rho}");
 }
 
