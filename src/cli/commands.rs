@@ -376,21 +376,25 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
             figures::tuning(&mut index, &mut outputs, out, res)?;
         }
         if !robust.is_empty() {
+            // One curve per method: the worst member over the delays at each gain (12 curves would not read).
             let series: Vec<crate::report::RobustSeries> = robust
                 .iter()
-                .flat_map(|(name, rep)| {
-                    let mut delays: Vec<usize> = rep.members.iter().map(|m| m.delay).collect();
-                    delays.sort();
-                    delays.dedup();
-                    delays.into_iter().map(move |d| {
-                        let pts = rep
-                            .members
-                            .iter()
-                            .filter(|m| m.delay == d)
-                            .filter_map(|m| Some((m.plant_gain.unwrap_or(1.0), m.spectral_radius?, m.sigma_max?)))
-                            .collect();
-                        (format!("{name}, delay {d}"), pts)
-                    })
+                .map(|(name, rep)| {
+                    let mut gains: Vec<f64> = rep.members.iter().filter_map(|m| m.plant_gain).collect();
+                    gains.sort_by(f64::total_cmp);
+                    gains.dedup();
+                    let delays: std::collections::BTreeSet<usize> = rep.members.iter().map(|m| m.delay).collect();
+                    let pts = gains
+                        .iter()
+                        .filter_map(|g| {
+                            let at: Vec<_> = rep.members.iter().filter(|m| m.plant_gain == Some(*g)).collect();
+                            let rho = at.iter().map(|m| m.spectral_radius).try_fold(0.0f64, |a, v| v.map(|v| a.max(v)))?;
+                            let sig = at.iter().map(|m| m.sigma_max).try_fold(0.0f64, |a, v| v.map(|v| a.max(v)))?;
+                            Some((*g, rho, sig))
+                        })
+                        .collect();
+                    let d: Vec<String> = delays.iter().map(|d| d.to_string()).collect();
+                    (format!("{name} (worst of delays {})", d.join(", ")), pts)
                 })
                 .collect();
             let png = crate::report::robust_png(crate::report::DEFAULT_SIZE, &series, "plant gain (x model)")?;

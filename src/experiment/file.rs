@@ -29,7 +29,7 @@ struct RawExperiment {
     #[serde(default, rename = "mismatch")]
     mismatches: Vec<Mismatch>,
     #[serde(default)]
-    tuned: Option<toml::Value>,
+    tuned: Option<OneOrMany>,
     #[serde(default)]
     transfer: Option<RawTransfer>,
     #[serde(default)]
@@ -44,6 +44,30 @@ struct RawTransfer {
     lifted: bool,
     #[serde(default)]
     lifted_weight: Option<f64>,
+}
+
+/// `[tuned]` (one table) or `[[tuned]]` (several), read by the same deserializer so
+/// that errors keep their line.
+#[derive(Debug)]
+struct OneOrMany(Vec<TunedMethod>);
+
+impl<'de> Deserialize<'de> for OneOrMany {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = OneOrMany;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a [tuned] table or [[tuned]] tables")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, m: A) -> std::result::Result<OneOrMany, A::Error> {
+                TunedMethod::deserialize(serde::de::value::MapAccessDeserializer::new(m)).map(|t| OneOrMany(vec![t]))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, s: A) -> std::result::Result<OneOrMany, A::Error> {
+                Vec::<TunedMethod>::deserialize(serde::de::value::SeqAccessDeserializer::new(s)).map(OneOrMany)
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 fn default_true() -> bool {
@@ -267,22 +291,8 @@ impl Experiment {
         }
         let tuned: Vec<(String, TunedMethod)> = match raw.tuned {
             None => Vec::new(),
-            Some(toml::Value::Array(list)) => list
-                .into_iter()
-                .enumerate()
-                .map(|(i, v)| {
-                    let at = format!("tuned[{i}]");
-                    v.try_into::<TunedMethod>().map(|t| (at.clone(), t)).map_err(|e| {
-                        KilcError::input(format!("{origin}: {at}"), e.message().replace(['\n', '\r'], " ").trim().to_string())
-                    })
-                })
-                .collect::<Result<_>>()?,
-            Some(v) => vec![(
-                "tuned".to_string(),
-                v.try_into::<TunedMethod>().map_err(|e| {
-                    KilcError::input(format!("{origin}: tuned"), e.message().replace(['\n', '\r'], " ").trim().to_string())
-                })?,
-            )],
+            Some(OneOrMany(list)) if list.len() == 1 => list.into_iter().map(|t| ("tuned".to_string(), t)).collect(),
+            Some(OneOrMany(list)) => list.into_iter().enumerate().map(|(i, t)| (format!("tuned[{i}]"), t)).collect(),
         };
         for (loc, t) in &tuned {
             let space = t.space.clone().unwrap_or_default();

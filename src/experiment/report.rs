@@ -66,7 +66,7 @@ pub fn results_page(
     s.push_str("## Methods\n\n");
     for m in &exp.methods {
         let how = match &m.retune {
-            Some(_) => " (tuned on trial 1, re-tuned before every later update on all trials so far; the configuration of trial 2)",
+            Some(_) => " (tuned on trial 1, re-tuned before every later update on all trials so far; shown: the configuration of the update after trial 1)",
             None if exp.tuned.iter().any(|t| t.name == m.name) => " (tuned once, on trial 1)",
             None => "",
         };
@@ -118,20 +118,25 @@ pub fn results_page(
             "\nConvergence of the learning update against the true plant (`Q - L J_true Psi`, the code of `kilc-tune robust`, \
              with each method's final configuration), and the error predicted from trial 1 of this run (linear, noise-free: \
              `e_{j+1} = e_j - J_true (f_{j+1} - f_j)`) against the simulation:\n\n\
-             | method | sigma_max | spectral radius | converges | monotonic | predicted RMSE trial 10 [mm] | simulated RMSE trial 10 [mm] | predicted trial 10 / trial 1 | simulated trial 10 / trial 1 |\n\
-             | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+             | method | sigma_max | spectral radius | simulated contraction of theta steps (updates 2 to 6) | converges | monotonic | predicted RMSE trial 10 [mm] | simulated RMSE trial 10 [mm] | predicted trial 10 / trial 1 | simulated trial 10 / trial 1 |\n\
+             | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
         );
         for r in runs {
             if let Some(c) = &r.convergence {
                 let num = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
                 let sim10 = r.rmse.get(crate::robust::PREDICTED_TRIALS - 1).copied();
                 let sim_ratio = sim10.zip(r.rmse.first()).map(|(a, b)| a / b);
+                // Geometric mean of ||theta_{k+1} - theta_k|| / ||theta_k - theta_{k-1}|| from the step
+                // after trial 2 to the step after trial 6 (later steps reach the noise and friction floor).
+                let steps = &r.theta_steps;
+                let seen = (steps.len() > 4 && steps[0] > 0.0).then(|| (steps[4] / steps[0]).powf(0.25));
                 let _ = writeln!(
                     s,
-                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     r.name,
                     num(c.sigma_max),
                     num(c.spectral_radius),
+                    num(seen),
                     c.converges,
                     c.monotonic,
                     num(c.predicted_rmse.get(crate::robust::PREDICTED_TRIALS - 1).map(|v| v * 1e3)),
@@ -141,6 +146,15 @@ pub fn results_page(
                 );
             }
         }
+    }
+    if !mismatch.is_empty() {
+        s.push_str(
+            "\nThe spectral radius is the asymptotic rate; the theta steps of the simulation show it while they are above the \
+             noise floor. The predicted error carries the friction and noise of trial 1 along unchanged (a linear prediction), \
+             while the simulated friction follows the improving tracking: where friction is much of the remaining error the \
+             prediction overstates the later trials. Linear and noise-free, prediction and simulation agree to rounding \
+             (`tests/robust.rs`).\n",
+        );
     }
     robust_section(&mut s, robust);
     let _ =

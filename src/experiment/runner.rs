@@ -54,6 +54,9 @@ pub struct MethodRun {
     pub convergence: Option<MemberReport>,
     /// The configuration of the last update.
     pub final_config: crate::config::KilcConfig,
+    /// `||theta_{j+1} - theta_j||` per update after the first (entry 0: between the
+    /// updates after trials 1 and 2), for the observed trial-to-trial contraction.
+    pub theta_steps: Vec<f64>,
     /// The re-tunes (methods with `retune = "every"`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub retunes: Vec<RetuneStep>,
@@ -92,11 +95,13 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
             let mut config = method.config.clone();
             let mut rng = Rng::new(exp.seed);
             let mut f = vec![0.0; r.len()];
+            // theta_0 = 0: the first update's step is measured from zero.
             let mut theta = vec![0.0; config.basis().n_theta()];
             let mut theta_std = theta.clone();
             let mut last_post = None;
             let mut acc: Option<Statistics> = None;
             let mut retunes = Vec::new();
+            let mut theta_steps = Vec::new();
             let (mut rmse, mut maxe, mut logs) = (Vec::new(), Vec::new(), Vec::new());
             for j in 0..exp.trials {
                 let sim = simulate_trial(truth, r, &f, &exp.settings, &mut rng);
@@ -150,6 +155,9 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                 }
                 let stats = Statistics::from_trials(&cl, ts, &config.basis(), &[sig])?;
                 let post = posterior(&stats, &config)?;
+                if j > 0 && post.theta.len() == theta.len() {
+                    theta_steps.push(post.theta.iter().zip(&theta).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt());
+                }
                 theta = post.theta.clone();
                 theta_std = post.theta_std.clone();
                 f = config.basis().apply(r, ts, &theta);
@@ -173,6 +181,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                 max_abs_error: maxe,
                 convergence,
                 final_config: config,
+                theta_steps,
                 retunes,
                 logs,
                 theta,
