@@ -129,7 +129,8 @@ pub fn results_page(
                 // Geometric mean of ||theta_{k+1} - theta_k|| / ||theta_k - theta_{k-1}|| from the step
                 // after trial 2 to the step after trial 6 (later steps reach the noise and friction floor).
                 let steps = &r.theta_steps;
-                let seen = (steps.len() > 4 && steps[0] > 0.0).then(|| (steps[4] / steps[0]).powf(0.25));
+                // A re-tuned method changes its update between trials: its steps measure no single map.
+                let seen = (r.retunes.is_empty() && steps.len() > 4 && steps[0] > 0.0).then(|| (steps[4] / steps[0]).powf(0.25));
                 let _ = writeln!(
                     s,
                     "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -150,7 +151,7 @@ pub fn results_page(
     if !mismatch.is_empty() {
         s.push_str(
             "\nThe spectral radius is the asymptotic rate; the theta steps of the simulation show it while they are above the \
-             noise floor. The predicted error carries the friction and noise of trial 1 along unchanged (a linear prediction), \
+             noise floor (not for a re-tuned method, whose map changes between trials). The predicted error carries the friction and noise of trial 1 along unchanged (a linear prediction), \
              while the simulated friction follows the improving tracking: where friction is much of the remaining error the \
              prediction overstates the later trials. Linear and noise-free, prediction and simulation agree to rounding \
              (`tests/robust.rs`).\n",
