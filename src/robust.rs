@@ -276,7 +276,7 @@ impl PlantSet {
         let mut seen = std::collections::HashSet::new();
         for m in &members {
             if !seen.insert(m.name.clone()) {
-                return Err(KilcError::input(format!("{}", m.defined_at), format!("member name '{}' is used twice", m.name)));
+                return Err(KilcError::input(m.defined_at.clone(), format!("member name '{}' is used twice", m.name)));
             }
         }
         Ok(PlantSet { members })

@@ -19,11 +19,12 @@ fn png_size(path: &Path) -> (u32, u32) {
 
 fn experiment(dir: &Path) -> std::path::PathBuf {
     std::fs::write(dir.join("model.toml"), kilc::experiment::PRINTER_MODEL).unwrap();
-    let text = kilc::experiment::PRINTER_EXPERIMENT.replace("trials = 10", "trials = 3").replace(
-        "[tuned]\nname = \"kilc-tuned\"",
-        "[tuned]\nname = \"kilc-tuned\"\nspace = { families = [\"tc\"], n_ac = [20], n_c = [20], points = 16, refine = 1 }",
-    );
-    assert!(text.contains("points = 16"), "the embedded experiment changed shape; update this test");
+    let small = "space = { families = [\"tc\"], n_ac = [20], n_c = [20], points = 16, refine = 1 }";
+    let text = kilc::experiment::PRINTER_EXPERIMENT
+        .replace("trials = 10", "trials = 3")
+        .replace("[[tuned]]\nname = \"kilc-tuned\"", &format!("[[tuned]]\nname = \"kilc-tuned\"\n{small}"))
+        .replace("[[tuned]]\nname = \"kilc-retuned\"", &format!("[[tuned]]\nname = \"kilc-retuned\"\n{small}"));
+    assert_eq!(text.matches("points = 16").count(), 2, "the embedded experiment changed shape; update this test");
     let p = dir.join("experiment.toml");
     std::fs::write(&p, text).unwrap();
     p
@@ -37,11 +38,11 @@ fn simulate_writes_every_figure_and_an_index() {
     let o = bin().args(["simulate", "--experiment"]).arg(&exp).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let index = std::fs::read_to_string(out.join("index.md")).unwrap();
-    for f in ["time_domain.png", "convergence.png", "spectra.png", "impulse_response.png", "evidence_landscape.png", "family_ranking.png"] {
+    for f in ["time_domain.png", "convergence.png", "spectra.png", "impulse_response.png", "evidence_landscape.png", "family_ranking.png", "robust.png"] {
         assert_eq!(png_size(&out.join(f)), (1200, 800), "{f}");
         assert!(index.contains(f), "index.md does not list {f}");
     }
-    assert!(index.contains("kilc-tuned final RMSE"));
+    assert!(index.contains("kilc-tuned final RMSE") && index.contains("kilc-retuned final RMSE"));
     // --no-plots: no figure, same numbers.
     let out2 = dir.path().join("out2");
     let o = bin().args(["simulate", "--no-plots", "--experiment"]).arg(&exp).arg("--out").arg(&out2).output().unwrap();

@@ -397,8 +397,14 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
                     (format!("{name} (worst of delays {})", d.join(", ")), pts)
                 })
                 .collect();
-            let png = crate::report::robust_png(crate::report::DEFAULT_SIZE, &series, "plant gain (x model)")?;
-            outputs.write(&out.join("robust.png"), &png)?;
+            let png = crate::report::robust_png(crate::report::DEFAULT_SIZE, &series, "plant gain (x model)");
+            index.figure(
+                &mut outputs,
+                out,
+                "robust.png",
+                "robust convergence of each method's final configuration over the `[robust]` set (worst member over the delays at each gain)",
+                png,
+            )?;
         }
         if let Some(tr) = &exp.transfer {
             figures::transfer(&mut index, &mut outputs, out, exp.model.sample_time, &tr.reference, &transfer)?;

@@ -24,7 +24,8 @@ use std::time::Instant;
 pub struct RetuneStep {
     /// The tune used trials 1..=`trials` (it chose the configuration of the update after trial `trials`).
     pub trials: usize,
-    /// Wall time of the tune [s].
+    /// Wall time of the tune [s] (in `results.md`; not in `summary.json`, which is deterministic).
+    #[serde(skip)]
     pub elapsed_s: f64,
     /// Evidence evaluations.
     pub evaluations: usize,
