@@ -50,7 +50,7 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
     let s2 = Statistics::from_trials(&cl, ts, &full, &[t2.clone()]).unwrap();
     let acc = s1.combine(&s2).unwrap();
     let cold = tune(&acc, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap();
-    let warm = tune_with(&acc, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(first.best.clone()) }).unwrap();
+    let warm = tune_with(&acc, None, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(first.best.clone()) }).unwrap();
     let (lc, lw) = (cold.best.log_evidence.unwrap(), warm.best.log_evidence.unwrap());
     eprintln!(
         "two trials: cold {lc:.4} ({} evaluations, {:.2} s, {}), warm {lw:.4} ({} evaluations, {:.2} s, {})",
@@ -70,7 +70,7 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
     // cold one by more than 0.01 nats, and it is the optimum of the cold tune's own basin to
     // 0.02 nats (twice the tolerance, for the stopping accuracy measured here).
     assert!(lw >= lc - 0.01, "warm optimum {lw} below cold {lc} (difference {:.4} nats)", lw - lc);
-    let again = tune_with(&acc, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(cold.best.clone()) }).unwrap();
+    let again = tune_with(&acc, None, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(cold.best.clone()) }).unwrap();
     let la = again.best.log_evidence.unwrap();
     eprintln!("restarted from the cold optimum: {la:.4}");
     assert!((la - lw).abs() <= 0.02, "restarted from the cold optimum {la} vs warm {lw}");

@@ -103,6 +103,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
             let mut acc: Option<Statistics> = None;
             let mut retunes = Vec::new();
             let mut theta_steps = Vec::new();
+            let mut recorded: Vec<TrialSignals> = Vec::new();
             let (mut rmse, mut maxe, mut logs) = (Vec::new(), Vec::new(), Vec::new());
             for j in 0..exp.trials {
                 let sim = simulate_trial(truth, r, &f, &exp.settings, &mut rng);
@@ -128,6 +129,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                         nonlinear: space.nonlinear.clone(),
                     };
                     let new = Statistics::from_trials(&cl, ts, &full, std::slice::from_ref(&sig))?;
+                    recorded.push(sig.clone());
                     acc = Some(match acc.take() {
                         None => new,
                         Some(a) => a.combine(&new)?,
@@ -137,7 +139,9 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                         let t0 = Instant::now();
                         let opts = crate::tune::warm::TuneOptions { start: Some(config.clone()) };
                         let zeros = exp.model.plant.zeros();
-                        let res = crate::tune::tune_with(stats, &space, &zeros, &crate::backend::cpu::CpuBackend, t.seed, &|_, _, _| {}, &opts)?;
+                        // The signals so far serve only where the tuner grows an FIR order past the space's largest structure.
+                        let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: &recorded };
+                        let res = crate::tune::tune_with(stats, Some(&source), &space, &zeros, &crate::backend::cpu::CpuBackend, t.seed, &|_, _, _| {}, &opts)?;
                         config = res.best.clone();
                         config.elapsed_s = None;
                         retunes.push(RetuneStep {
@@ -230,6 +234,8 @@ pub fn tune_on_first_trial(
         fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
         nonlinear: space.nonlinear.clone(),
     };
-    let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y: sim.e }])?;
-    crate::tune::tune(&stats, &space, &exp.model.plant.zeros(), backend, tuned.seed, progress)
+    let signals = [TrialSignals { r: r.clone(), y: sim.e }];
+    let stats = Statistics::from_trials(&cl, ts, &basis, &signals)?;
+    let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: &signals };
+    crate::tune::tune_with(&stats, Some(&source), &space, &exp.model.plant.zeros(), backend, tuned.seed, progress, &Default::default())
 }

@@ -21,7 +21,7 @@ use super::candidate::{Candidate, Template};
 use super::design;
 use crate::config::KilcConfig;
 
-/// Share of the box design kept when a start matches (`points / BOX_SHARE`).
+/// Share of the box design kept when a start matches (a template's cold points / `BOX_SHARE`).
 pub const BOX_SHARE: usize = 4;
 /// Centred stage-1 points per matching template: `points / CENTRE_SHARE`.
 pub const CENTRE_SHARE: usize = 4;
@@ -42,8 +42,6 @@ pub struct WarmPlan {
     pub starts: Vec<Candidate>,
     /// Stage-1 points centred on the start.
     pub centred: Vec<Candidate>,
-    /// Points of each template's box design.
-    pub box_points: usize,
     /// Number of matching templates.
     pub matched: usize,
 }
@@ -93,7 +91,7 @@ pub fn matching_point(t: &Template, fixed: &[Option<f64>], start: &KilcConfig) -
 
 /// The warm plan of `start` over `templates` for a space of `points` stage-1 points per template.
 pub fn plan(templates: &[Template], fixed: &[Vec<Option<f64>>], start: &KilcConfig, points: usize, seed: u64) -> WarmPlan {
-    let mut out = WarmPlan { box_points: points, ..WarmPlan::default() };
+    let mut out = WarmPlan::default();
     for (ti, t) in templates.iter().enumerate() {
         let Some(x) = matching_point(t, &fixed[ti], start) else { continue };
         out.matched += 1;
@@ -110,9 +108,6 @@ pub fn plan(templates: &[Template], fixed: &[Vec<Option<f64>>], start: &KilcConf
             out.centred.push(Candidate { template: ti, x: y, stage: "warm" });
         }
         out.starts.push(Candidate { template: ti, x, stage: "start" });
-    }
-    if out.matched > 0 {
-        out.box_points = (points / BOX_SHARE).max(1);
     }
     out
 }
