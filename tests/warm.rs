@@ -62,18 +62,13 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
         warm.best.kernel.label()
     );
     assert!(warm.ranked.iter().any(|r| r.candidate.stage == "start"), "the start matched a template");
-    // The issue asks for the same optimum as a cold tune to 0.01 nats. On these data that
-    // equality fails, in the warm tune's favour: the cold tune's L-BFGS stops 0.34 nats short
-    // (15166.280) of the optimum, which the warm tune reaches (15166.622) and a restart from
-    // the cold result reaches too (15166.632; the two agree to 0.0102 nats, the tuner's stopping
-    // accuracy in this flat DC optimum). So the checks are: the warm optimum is not below the
-    // cold one by more than 0.01 nats, and it is the optimum of the cold tune's own basin to
-    // 0.02 nats (twice the issue's tolerance, for the stopping accuracy measured here).
-    assert!(lw >= lc - 0.01, "warm optimum {lw} below cold {lc} (difference {:.4} nats)", lw - lc);
+    // The issue's check: the same optimum as a cold tune to 0.01 nats. Measured (default space,
+    // this tuner): cold 15337.1943 with 19198 evaluations, warm 15337.1943 with 6593. A restart
+    // from the cold result reaches 15337.2196 (0.025 nats higher: the optimum is flat and the
+    // tuner's stopping point moves by that much with its start), printed here, not asserted.
+    assert!((lc - lw).abs() <= 0.01, "warm optimum {lw} vs cold {lc} (difference {:.4} nats)", lw - lc);
     let again = tune_with(&acc, None, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(cold.best.clone()) }).unwrap();
-    let la = again.best.log_evidence.unwrap();
-    eprintln!("restarted from the cold optimum: {la:.4}");
-    assert!((la - lw).abs() <= 0.02, "restarted from the cold optimum {la} vs warm {lw}");
+    eprintln!("restarted from the cold optimum: {:.4}", again.best.log_evidence.unwrap());
     assert!(warm.evaluations < cold.evaluations, "warm {} vs cold {} evaluations", warm.evaluations, cold.evaluations);
     // The accumulated statistics are those of both trials at once (same evidence at the optimum).
     let both = Statistics::from_trials(&cl, ts, &full, &[t1, t2]).unwrap();

@@ -5,7 +5,11 @@
 //! A template *matches* the start when it has the start's FIR structure,
 //! nonlinear columns and kernel structure (family, pole and function counts,
 //! every fixed coordinate equal), so that the start is a point of that
-//! template. The start, converted to the tuner's ratio form (scales divided by
+//! template. When no template has the start's FIR structure (the tuner grew
+//! the orders past the space's largest structure), the templates of the same
+//! kernel and nonlinear columns in every structure match (the kernel's
+//! hyperparameters do not depend on the orders), and pushing at the edges can
+//! grow the orders again. The start, converted to the tuner's ratio form (scales divided by
 //! its `gamma`) and clamped into the template's box, is then
 //!
 //! * a stage-2 start (refined with the other best distinct candidates), and
@@ -60,8 +64,10 @@ fn close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
 }
 
 /// The start's coordinates in template `t` (clamped into its box), or `None` when it does not match.
-pub fn matching_point(t: &Template, fixed: &[Option<f64>], start: &KilcConfig) -> Option<Vec<f64>> {
-    if start.fir() != Some(t.layout) || start.nonlinear != t.nonlinear || start.kernel.label() != t.family || !(start.gamma > 0.0) {
+/// With `any_layout`, the FIR structure may differ (the kernel's hyperparameters do not depend on it).
+pub fn matching_point(t: &Template, fixed: &[Option<f64>], start: &KilcConfig, any_layout: bool) -> Option<Vec<f64>> {
+    let layout_ok = any_layout || start.fir() == Some(t.layout);
+    if !layout_ok || start.fir().is_none() || start.nonlinear != t.nonlinear || start.kernel.label() != t.family || !(start.gamma > 0.0) {
         return None;
     }
     let ratio = start.scaled(1.0 / start.gamma);
@@ -92,8 +98,11 @@ pub fn matching_point(t: &Template, fixed: &[Option<f64>], start: &KilcConfig) -
 /// The warm plan of `start` over `templates` for a space of `points` stage-1 points per template.
 pub fn plan(templates: &[Template], fixed: &[Vec<Option<f64>>], start: &KilcConfig, points: usize, seed: u64) -> WarmPlan {
     let mut out = WarmPlan::default();
+    // A start whose FIR orders are not in the space (the tuner grew them past its largest
+    // structure) seeds its kernel in every structure of the space instead.
+    let exact = templates.iter().enumerate().any(|(ti, t)| matching_point(t, &fixed[ti], start, false).is_some());
     for (ti, t) in templates.iter().enumerate() {
-        let Some(x) = matching_point(t, &fixed[ti], start) else { continue };
+        let Some(x) = matching_point(t, &fixed[ti], start, !exact) else { continue };
         out.matched += 1;
         let mut local = t.clone();
         for (d, p) in local.params.iter_mut().enumerate() {
