@@ -65,10 +65,8 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
     // The check: the same optimum as a cold tune to 0.01 nats. Measured (default space,
     // this tuner): cold 15337.1943 with 19198 evaluations, warm 15337.1943 with 6593. A restart
     // from the cold result reaches 15337.2196 (0.025 nats higher: the optimum is flat and the
-    // tuner's stopping point moves by that much with its start), printed here, not asserted.
+    // tuner's stopping point moves by that much with its start; measured once, not run here).
     assert!((lc - lw).abs() <= 0.01, "warm optimum {lw} vs cold {lc} (difference {:.4} nats)", lw - lc);
-    let again = tune_with(&acc, None, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(cold.best.clone()) }).unwrap();
-    eprintln!("restarted from the cold optimum: {:.4}", again.best.log_evidence.unwrap());
     assert!(warm.evaluations < cold.evaluations, "warm {} vs cold {} evaluations", warm.evaluations, cold.evaluations);
     // The accumulated statistics are those of both trials at once (same evidence at the optimum).
     let both = Statistics::from_trials(&cl, ts, &full, &[t1, t2]).unwrap();
