@@ -15,6 +15,7 @@ pub mod push;
 pub mod refine;
 pub mod region;
 pub mod space;
+pub mod warm;
 
 use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
 use crate::basis::Basis;
@@ -211,7 +212,7 @@ pub fn tune(
     seed: u64,
     progress: Progress,
 ) -> Result<TuneResult> {
-    tune_with(stats, None, space, zeros, backend, seed, progress)
+    tune_with(stats, None, space, zeros, backend, seed, progress, &warm::TuneOptions::default())
 }
 
 /// Stage-2 optima within this many nats of the best are polished by Newton steps.
@@ -224,7 +225,9 @@ fn points_for(space: &SearchSpace, fixed: &[Option<f64>]) -> usize {
 }
 
 /// Run the whole search; `source` rebuilds statistics when an FIR order grows
-/// beyond the largest structure of `stats`.
+/// beyond the largest structure of `stats`; `opts` may warm-start it from a
+/// previous optimum ([`warm`]).
+#[allow(clippy::too_many_arguments)]
 pub fn tune_with(
     stats: &Statistics,
     source: Option<&dyn StatisticsSource>,
@@ -233,6 +236,7 @@ pub fn tune_with(
     backend: &dyn EvidenceBackend,
     seed: u64,
     progress: Progress,
+    opts: &warm::TuneOptions,
 ) -> Result<TuneResult> {
     let start = Instant::now();
     space.validate()?;
@@ -261,13 +265,17 @@ pub fn tune_with(
         })
         .collect::<Result<_>>()?;
     let (templates, fixed): (Vec<Template>, Vec<Vec<Option<f64>>>) = tmpl.into_iter().unzip();
-    // Stage 1.
+    // Stage 1 (a warm start shrinks the box designs and adds points around the start).
+    let warm = opts.start.as_ref().map(|s| warm::plan(&templates, &fixed, s, space.points, seed)).unwrap_or_default();
     let mut batch = Vec::new();
     for (ti, t) in templates.iter().enumerate() {
-        for x in design::points(t, &fixed[ti], points_for(space, &fixed[ti]), design_seed(seed, t)) {
+        let n = points_for(space, &fixed[ti]);
+        let n = if warm.matched > 0 { (n / warm::BOX_SHARE).max(1) } else { n };
+        for x in design::points(t, &fixed[ti], n, design_seed(seed, t)) {
             batch.push(Candidate { template: ti, x, stage: "grid" });
         }
     }
+    batch.extend(warm.starts.iter().chain(&warm.centred).cloned());
     let total = batch.len();
     let bank = StatsBank { by_layout };
     let mut ranked = Vec::with_capacity(total);
@@ -295,7 +303,9 @@ pub fn tune_with(
         structures: layouts.iter().copied().collect(),
     };
     // Stage 2: the best basin of the best templates, and their next basins.
-    let starts = basins::starts(&search.templates, &search.ranked, space.refine);
+    // A warm start's points come first.
+    let mut starts = warm.starts.clone();
+    starts.extend(basins::starts(&search.templates, &search.ranked, space.refine));
     let refined: Vec<refine::Refinement> = starts
         .par_iter()
         .filter_map(|s| {
