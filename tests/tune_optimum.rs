@@ -119,7 +119,7 @@ fn an_impulse_response_longer_than_the_default_structures_grows_the_fir() {
     let p = Problem::new(&truth, true_layout, 1800, alpha, gamma, 8);
     let s = space("families = [\"tc\"]\nsums = []\nn_ac = [2]\npoints = 96\nrefine = 2\nexpand_budget_s = 60\n");
     let stats = p.statistics(&p.basis(FirLayout { n_ac: 2, n_c: 100 })).unwrap();
-    let res = tune_with(&stats, Some(&p), &s, &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
+    let res = tune_with(&stats, Some(&p), &s, &[], &CpuBackend, 1, &|_, _, _| {}, &Default::default()).unwrap();
     let n_c = res.best.n_c.unwrap();
     assert!(n_c >= 200, "the FIR did not grow enough: n_c = {n_c}");
     let full = p.statistics(&p.basis(true_layout)).unwrap();
@@ -208,7 +208,7 @@ fn two_seeds_agree_on_the_printer_data() {
     let zeros = exp.model.plant.zeros();
     let lp: Vec<f64> = [1u64, 2]
         .iter()
-        .map(|&seed| tune_with(&stats, Some(&source), &s, &zeros, &CpuBackend, seed, &|_, _, _| {}).unwrap().best.log_evidence.unwrap())
+        .map(|&seed| tune_with(&stats, Some(&source), &s, &zeros, &CpuBackend, seed, &|_, _, _| {}, &Default::default()).unwrap().best.log_evidence.unwrap())
         .collect();
     // The target is 0.01 nats; the structure search (geometric growth,
     // then trades along n_ac + n_c = N/3) reaches neighbouring structures and
