@@ -419,7 +419,7 @@ fn diagnose(
         } else if push::user_given(space, p.kind) {
             push::Stop::UserRange
         } else {
-            log.stopped.get(&key).copied().unwrap_or(if log.out_of_time { push::Stop::Budget } else { push::Stop::Limit })
+            log.stopped.get(&key).copied().unwrap_or(if log.out_of_time { push::Stop::Budget } else { push::Stop::Late })
         };
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
         let unit = if p.transform.is_scale() { best.gamma } else { 1.0 };

@@ -213,6 +213,9 @@ pub enum Stop {
     Budget,
     /// `expand = false`.
     Off,
+    /// The answer moved here in the last round (a structure move that gained
+    /// less than [`GAIN`]), after the edges had been examined.
+    Late,
 }
 
 impl Stop {
@@ -224,6 +227,7 @@ impl Stop {
             Stop::Flat => "flat beyond the edge (gain < 1 nat)",
             Stop::Budget => "push budget",
             Stop::Off => "expand = false",
+            Stop::Late => "reached in the last push round, not pushed",
         }
     }
 }
