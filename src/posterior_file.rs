@@ -135,7 +135,10 @@ impl PosteriorFile {
             return Err(KilcError::input("format", format!("expected \"{FORMAT}\", found \"{}\"", crate::data::one_line(&self.format))));
         }
         if self.version != VERSION {
-            return Err(KilcError::input("version", format!("version {} is not supported (this kilc reads version {VERSION})", self.version)));
+            return Err(KilcError::input(
+                "version",
+                format!("version {} is not supported (this kilc reads version {VERSION})", self.version),
+            ));
         }
         self.config.validate().map_err(|e| e.at("config"))?;
         if !(self.sample_time.is_finite() && self.sample_time > 0.0) {
@@ -153,14 +156,23 @@ impl PosteriorFile {
         }
         finite("theta", &self.theta)?;
         if self.theta_std.len() != p {
-            return Err(KilcError::input("theta_std", format!("has {} entries, the configuration has {p} parameters", self.theta_std.len())));
+            return Err(KilcError::input(
+                "theta_std",
+                format!("has {} entries, the configuration has {p} parameters", self.theta_std.len()),
+            ));
         }
         finite("theta_std", &self.theta_std)?;
         if !self.parameters.is_empty() && self.parameters.len() != p {
-            return Err(KilcError::input("parameters", format!("has {} names, the configuration has {p} parameters", self.parameters.len())));
+            return Err(KilcError::input(
+                "parameters",
+                format!("has {} names, the configuration has {p} parameters", self.parameters.len()),
+            ));
         }
         if self.cov_factor.len() != p {
-            return Err(KilcError::input("cov_factor", format!("has {} rows, the configuration has {p} parameters", self.cov_factor.len())));
+            return Err(KilcError::input(
+                "cov_factor",
+                format!("has {} rows, the configuration has {p} parameters", self.cov_factor.len()),
+            ));
         }
         let m = self.cov_factor.first().map_or(0, |r| r.len());
         if m == 0 {

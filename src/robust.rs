@@ -155,7 +155,9 @@ fn grid_gains(v: &Value, origin: &str, path: &str) -> Result<Vec<f64>> {
             let count = match t.get("count") {
                 None => return Err(field(origin, &format!("{path}.count"), "missing (how many gains from min to max)")),
                 Some(Value::Integer(c)) if *c >= 1 && (*c as usize) <= MAX_MEMBERS => *c as usize,
-                Some(Value::Integer(c)) => return Err(field(origin, &format!("{path}.count"), format!("must be in 1..={MAX_MEMBERS}, got {c}"))),
+                Some(Value::Integer(c)) => {
+                    return Err(field(origin, &format!("{path}.count"), format!("must be in 1..={MAX_MEMBERS}, got {c}")))
+                }
                 Some(o) => return Err(field(origin, &format!("{path}.count"), format!("expected a whole number, found {}", o.type_str()))),
             };
             if count == 1 && lo != hi {
@@ -246,7 +248,9 @@ impl PlantSet {
                     let name = match t.get("name") {
                         Some(Value::String(s)) if !s.trim().is_empty() => s.clone(),
                         Some(Value::String(_)) => return Err(field(origin, &format!("{path}.name"), "is empty")),
-                        Some(o) => return Err(field(origin, &format!("{path}.name"), format!("expected a string, found {}", o.type_str()))),
+                        Some(o) => {
+                            return Err(field(origin, &format!("{path}.name"), format!("expected a string, found {}", o.type_str())))
+                        }
                         None => return Err(field(origin, &format!("{path}.name"), "missing")),
                     };
                     let plant_gain = t.get("plant_gain").map(|g| gain_value(g, origin, &format!("{path}.plant_gain"))).transpose()?;
@@ -309,7 +313,8 @@ impl PlantSet {
         let model = match (t.get("model"), &resolve) {
             (Some(v), Some(res)) => {
                 let mp = format!("{path}.model");
-                let name = v.as_str().ok_or_else(|| field(origin, &mp, format!("expected a file name (string), found {}", v.type_str())))?;
+                let name =
+                    v.as_str().ok_or_else(|| field(origin, &mp, format!("expected a file name (string), found {}", v.type_str())))?;
                 Some(res(name).map_err(|e| located(e, &format!("{origin}: {mp}")))?)
             }
             _ => None,
@@ -531,10 +536,14 @@ impl Update {
         let all = |e: &[Vec<f64>]| rms(&e.concat());
         let mut out = vec![all(&e)];
         for _ in 1..trials {
-            let y: Vec<f64> = e.iter().zip(&f).flat_map(|(ek, fk)| {
-                let jf = self.cl.apply_sp(fk);
-                ek.iter().zip(jf).map(|(a, b)| a + b).collect::<Vec<_>>()
-            }).collect();
+            let y: Vec<f64> = e
+                .iter()
+                .zip(&f)
+                .flat_map(|(ek, fk)| {
+                    let jf = self.cl.apply_sp(fk);
+                    ek.iter().zip(jf).map(|(a, b)| a + b).collect::<Vec<_>>()
+                })
+                .collect();
             let ym = Mat::from_fn(y.len(), 1, |i, _| y[i]);
             let theta_m = &self.lm.l * &ym;
             let theta: Vec<f64> = (0..theta_m.nrows()).map(|i| theta_m[(i, 0)]).collect();

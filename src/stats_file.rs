@@ -80,7 +80,13 @@ fn yes() -> bool {
 
 impl StatisticsFile {
     /// The file for statistics built with a loop whose `SP` starts with `sp_head`.
-    pub fn from_statistics(stats: &Statistics, sample_time: f64, sp_head: Vec<f64>, samples_per_trial: Vec<usize>, files: Vec<String>) -> Self {
+    pub fn from_statistics(
+        stats: &Statistics,
+        sample_time: f64,
+        sp_head: Vec<f64>,
+        samples_per_trial: Vec<usize>,
+        files: Vec<String>,
+    ) -> Self {
         let p1 = stats.r.ncols();
         let factor = (0..stats.r.nrows()).map(|i| (i..p1).map(|j| stats.r[(i, j)]).collect()).collect();
         StatisticsFile {
@@ -161,7 +167,10 @@ impl StatisticsFile {
     /// Refuse statistics of another model: `sp_head` must match `SP`'s first samples.
     pub fn check_model(&self, sample_time: f64, sp_head: &[f64]) -> Result<()> {
         if (self.sample_time - sample_time).abs() > 1e-12 * sample_time {
-            return Err(KilcError::input("sample_time", format!("the statistics have {} s, the model {} s", self.sample_time, sample_time)));
+            return Err(KilcError::input(
+                "sample_time",
+                format!("the statistics have {} s, the model {} s", self.sample_time, sample_time),
+            ));
         }
         let scale = sp_head.iter().chain(&self.sp_head).fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
         let n = self.sp_head.len().min(sp_head.len());

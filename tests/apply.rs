@@ -107,8 +107,24 @@ fn apply_on_the_recorded_reference_reproduces_learn() {
     for (name, cfg) in [("tc", TC_CONFIG), ("paper", PAPER_CONFIG), ("ilcbf", ILCBF_CONFIG)] {
         let c = dir.path().join(format!("{name}.json"));
         std::fs::write(&c, cfg).unwrap();
-        let (f, p, a) = (dir.path().join(format!("{name}_F.csv")), dir.path().join(format!("{name}_P.json")), dir.path().join(format!("{name}_A.csv")));
-        ok(&run(&["learn", "--model", &s(&model), "--data", &s(&d1), "--data", &s(&d2), "--config", &s(&c), "--out", &s(&f), "--posterior", &s(&p), "--no-plots"]));
+        let (f, p, a) =
+            (dir.path().join(format!("{name}_F.csv")), dir.path().join(format!("{name}_P.json")), dir.path().join(format!("{name}_A.csv")));
+        ok(&run(&[
+            "learn",
+            "--model",
+            &s(&model),
+            "--data",
+            &s(&d1),
+            "--data",
+            &s(&d2),
+            "--config",
+            &s(&c),
+            "--out",
+            &s(&f),
+            "--posterior",
+            &s(&p),
+            "--no-plots",
+        ]));
         let r = run(&["apply", "--posterior", &s(&p), "--reference", &s(&d2), "--out", &s(&a), "--json"]);
         ok(&r);
         let learned = csv_cols(&f);
@@ -142,7 +158,21 @@ fn tune_writes_a_posterior_that_apply_reproduces() {
     let space = dir.path().join("space.toml");
     std::fs::write(&space, "families = [\"tc\"]\nn_ac = [10]\nn_c = [10]\npoints = 16\nrefine = 1\niterations = 10\n").unwrap();
     let out = dir.path().join("tuned");
-    ok(&run(&["tune", "--model", &s(&model), "--data", &s(&d1), "--space", &s(&space), "--out", &s(&out), "--backend", "cpu", "--quiet", "--no-plots"]));
+    ok(&run(&[
+        "tune",
+        "--model",
+        &s(&model),
+        "--data",
+        &s(&d1),
+        "--space",
+        &s(&space),
+        "--out",
+        &s(&out),
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-plots",
+    ]));
     let a = dir.path().join("A.csv");
     ok(&run(&["apply", "--posterior", &s(&out.join("posterior.json")), "--reference", &s(&d1), "--out", &s(&a)]));
     let (tuned, applied) = (csv_cols(&out.join("feedforward.csv")), csv_cols(&a));
@@ -246,7 +276,20 @@ fn f_std_agrees_with_an_n_space_posterior_covariance() {
     let config = dir.path().join("cfg.json");
     std::fs::write(&config, cfg).unwrap();
     let (fout, post) = (dir.path().join("F.csv"), dir.path().join("P.json"));
-    ok(&run(&["learn", "--model", &s(&model), "--data", &s(&data), "--config", &s(&config), "--out", &s(&fout), "--posterior", &s(&post), "--no-plots"]));
+    ok(&run(&[
+        "learn",
+        "--model",
+        &s(&model),
+        "--data",
+        &s(&data),
+        "--config",
+        &s(&config),
+        "--out",
+        &s(&fout),
+        "--posterior",
+        &s(&post),
+        "--no-plots",
+    ]));
 
     // N-space posterior: Y = e + J f, Phi = J Psi, Sigma = Phi K Phi^T + gamma I.
     let j = dense_j(N);
@@ -315,7 +358,20 @@ fn bad_posterior_and_reference_files_are_refused() {
     let config = dir.path().join("cfg.json");
     std::fs::write(&config, r#"{"n_ac": 2, "n_c": 2, "nonlinear": ["coulomb"], "kernel": {"family": "tc", "lambda_c": 1, "beta_c": 0.5, "lambda_ac": 1, "beta_ac": 0.5}, "alpha": 1, "gamma": 1e-3}"#).unwrap();
     let good = dir.path().join("P.json");
-    ok(&run(&["learn", "--model", &s(&model), "--data", &s(&data), "--config", &s(&config), "--out", &s(&dir.path().join("F.csv")), "--posterior", &s(&good), "--no-plots"]));
+    ok(&run(&[
+        "learn",
+        "--model",
+        &s(&model),
+        "--data",
+        &s(&data),
+        "--config",
+        &s(&config),
+        "--out",
+        &s(&dir.path().join("F.csv")),
+        "--posterior",
+        &s(&good),
+        "--no-plots",
+    ]));
     let text = std::fs::read_to_string(&good).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let reference = dir.path().join("ref.csv");
@@ -333,10 +389,34 @@ fn bad_posterior_and_reference_files_are_refused() {
         ("wrong format", edit(&|w| w["format"] = "something else".into()), "format"),
         ("future version", edit(&|w| w["version"] = 7.into()), "version"),
         ("unknown field", edit(&|w| w["extra"] = 1.into()), "unknown field"),
-        ("missing theta", edit(&|w| { w.as_object_mut().unwrap().remove("theta"); }), "theta"),
-        ("theta too short", edit(&|w| { w["theta"].as_array_mut().unwrap().pop(); }), "theta"),
-        ("ragged factor", edit(&|w| { w["cov_factor"][2].as_array_mut().unwrap().pop(); }), "cov_factor[2]"),
-        ("factor rows", edit(&|w| { w["cov_factor"].as_array_mut().unwrap().pop(); }), "cov_factor"),
+        (
+            "missing theta",
+            edit(&|w| {
+                w.as_object_mut().unwrap().remove("theta");
+            }),
+            "theta",
+        ),
+        (
+            "theta too short",
+            edit(&|w| {
+                w["theta"].as_array_mut().unwrap().pop();
+            }),
+            "theta",
+        ),
+        (
+            "ragged factor",
+            edit(&|w| {
+                w["cov_factor"][2].as_array_mut().unwrap().pop();
+            }),
+            "cov_factor[2]",
+        ),
+        (
+            "factor rows",
+            edit(&|w| {
+                w["cov_factor"].as_array_mut().unwrap().pop();
+            }),
+            "cov_factor",
+        ),
         ("overflowing number", text.replacen("\"sample_time\": 0.001", "\"sample_time\": 1e999", 1), "P.json:"),
         ("negative sample time", edit(&|w| w["sample_time"] = (-1.0).into()), "sample_time"),
         ("bad configuration", edit(&|w| w["config"]["gamma"] = (-1.0).into()), "config: gamma"),
@@ -347,11 +427,17 @@ fn bad_posterior_and_reference_files_are_refused() {
         let p = dir.path().join("bad").join("P.json");
         std::fs::create_dir_all(p.parent().unwrap()).unwrap();
         std::fs::write(&p, body).unwrap();
-        let args: Vec<String> = ["apply", "--posterior", &s(&p), "--reference", &s(&reference), "--out", &s(&out)].iter().map(|x| x.to_string()).collect();
+        let args: Vec<String> =
+            ["apply", "--posterior", &s(&p), "--reference", &s(&reference), "--out", &s(&out)].iter().map(|x| x.to_string()).collect();
         refused(&args, what, &out, expect);
     }
     let missing = dir.path().join("nope.json");
-    refused(&["apply", "--posterior", &s(&missing), "--reference", &s(&reference), "--out", &s(&out)].map(String::from), "missing posterior", &out, "nope.json");
+    refused(
+        &["apply", "--posterior", &s(&missing), "--reference", &s(&reference), "--out", &s(&out)].map(String::from),
+        "missing posterior",
+        &out,
+        "nope.json",
+    );
 
     let refs: Vec<(&str, &str, &str)> = vec![
         ("no column r", "x,y\n1,2\n", "missing required column 'r'"),
@@ -363,7 +449,11 @@ fn bad_posterior_and_reference_files_are_refused() {
     ];
     for (what, body, expect) in refs {
         std::fs::write(&reference, body).unwrap();
-        refused(&["apply", "--posterior", &s(&good), "--reference", &s(&reference), "--out", &s(&out)].map(String::from), what, &out, expect);
+        refused(
+            &["apply", "--posterior", &s(&good), "--reference", &s(&reference), "--out", &s(&out)].map(String::from),
+            what,
+            &out,
+            expect,
+        );
     }
 }
-

@@ -38,7 +38,15 @@ fn simulate_writes_every_figure_and_an_index() {
     let o = bin().args(["simulate", "--experiment"]).arg(&exp).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let index = std::fs::read_to_string(out.join("index.md")).unwrap();
-    for f in ["time_domain.png", "convergence.png", "spectra.png", "impulse_response.png", "evidence_landscape.png", "family_ranking.png", "robust.png"] {
+    for f in [
+        "time_domain.png",
+        "convergence.png",
+        "spectra.png",
+        "impulse_response.png",
+        "evidence_landscape.png",
+        "family_ranking.png",
+        "robust.png",
+    ] {
         assert_eq!(png_size(&out.join(f)), (1200, 800), "{f}");
         assert!(index.contains(f), "index.md does not list {f}");
     }

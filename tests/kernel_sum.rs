@@ -79,7 +79,15 @@ fn oracle(basis: &Basis, cols: &[Vec<f64>], y: &[f64], alpha: f64, gamma: f64, s
     let kf = (build(&obf_term(), layout).unwrap().matrix() + build(&tc_term(), layout).unwrap().matrix()) * faer::Scale(scale);
     let p = cols.len();
     let nf = layout.n_taps();
-    let k = Mat::from_fn(p, p, |i, j| if i < nf && j < nf { kf[(i, j)] } else if i == j { alpha } else { 0.0 });
+    let k = Mat::from_fn(p, p, |i, j| {
+        if i < nf && j < nf {
+            kf[(i, j)]
+        } else if i == j {
+            alpha
+        } else {
+            0.0
+        }
+    });
     let phi = Mat::from_fn(y.len(), p, |i, j| cols[j][i]);
     nspace::evidence_and_mean(&phi, &k, gamma, y).unwrap()
 }
@@ -176,7 +184,9 @@ fn bad_sums_are_refused_naming_the_field() {
     let e = KilcConfig::from_json_str(&text.replace("0.9", "-0.9"), "sum.json").unwrap_err().to_string();
     assert!(e.starts_with("sum.json: kernel.terms[0].beta_c"), "{e}");
     // Search spaces: sums of known families with at least two terms.
-    for (space, field) in [("sums = [[\"obf\"]]", "sums[0]"), ("sums = [[\"obf\", \"nope\"]]", "sums[0][1]"), ("families = [\"sum\"]", "families[0]")] {
+    for (space, field) in
+        [("sums = [[\"obf\"]]", "sums[0]"), ("sums = [[\"obf\", \"nope\"]]", "sums[0][1]"), ("families = [\"sum\"]", "families[0]")]
+    {
         let e = SearchSpace::from_toml_str(space, "space.toml").unwrap_err().to_string();
         assert!(e.contains(field), "{space}: {e}");
     }

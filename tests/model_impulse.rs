@@ -97,9 +97,18 @@ fn fixture() -> Fx {
 }
 
 const CONFIGS: [(&str, &str); 3] = [
-    ("tc", r#"{"n_ac": 30, "n_c": 60, "nonlinear": ["coulomb"], "kernel": {"family": "tc", "lambda_c": 1e11, "beta_c": 0.95, "lambda_ac": 1e10, "beta_ac": 0.7}, "alpha": 0.5, "gamma": 3e-7}"#),
-    ("dc", r#"{"n_ac": 100, "n_c": 100, "nonlinear": ["coulomb"], "kernel": {"family": "dc", "lambda_c": 7.5e9, "beta_c": 0.999, "rho_c": -0.92, "lambda_ac": 8.6e7, "beta_ac": 0.9, "rho_ac": -0.95}, "alpha": 0.48, "gamma": 1.3e-7}"#),
-    ("paper", r#"{"n_ac": 100, "n_c": 100, "nonlinear": ["coulomb"], "alpha": 1.0, "gamma": 1e-15, "kernel": {"family": "obf", "causal_poles": [[0.141, 0.0], [-0.0905, 0.0]], "anticausal_poles": [[-0.033557046979865772, 0.0], [-0.68493150684931503, 0.0]], "lambda": 1.0}}"#),
+    (
+        "tc",
+        r#"{"n_ac": 30, "n_c": 60, "nonlinear": ["coulomb"], "kernel": {"family": "tc", "lambda_c": 1e11, "beta_c": 0.95, "lambda_ac": 1e10, "beta_ac": 0.7}, "alpha": 0.5, "gamma": 3e-7}"#,
+    ),
+    (
+        "dc",
+        r#"{"n_ac": 100, "n_c": 100, "nonlinear": ["coulomb"], "kernel": {"family": "dc", "lambda_c": 7.5e9, "beta_c": 0.999, "rho_c": -0.92, "lambda_ac": 8.6e7, "beta_ac": 0.9, "rho_ac": -0.95}, "alpha": 0.48, "gamma": 1.3e-7}"#,
+    ),
+    (
+        "paper",
+        r#"{"n_ac": 100, "n_c": 100, "nonlinear": ["coulomb"], "alpha": 1.0, "gamma": 1e-15, "kernel": {"family": "obf", "causal_poles": [[0.141, 0.0], [-0.0905, 0.0]], "anticausal_poles": [[-0.033557046979865772, 0.0], [-0.68493150684931503, 0.0]], "lambda": 1.0}}"#,
+    ),
 ];
 
 #[test]
@@ -134,7 +143,13 @@ fn impulse_response_model_gives_the_same_evidence_and_posterior() {
             text.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
         };
         let (fa, fb) = (fcol("tf"), fcol("m"));
-        eprintln!("{name}: theta {:e}, theta_std {:e}, f {:e}, evidence {:e}", rel_vec(&tb, &ta), rel_vec(&sb, &sa), rel_vec(&fb, &fa), rel(b, a));
+        eprintln!(
+            "{name}: theta {:e}, theta_std {:e}, f {:e}, evidence {:e}",
+            rel_vec(&tb, &ta),
+            rel_vec(&sb, &sa),
+            rel_vec(&fb, &fa),
+            rel(b, a)
+        );
         // The posterior mean as used (the feedforward f = Psi theta) to 1e-9. theta
         // itself, on this regressor (cond ~1e16), moves by 1e-9 to 3e-8 under rounding-level
         // changes of Phi (convolution against state-space filtering): 1e-7 there.

@@ -4,8 +4,8 @@ use kilc::config::KilcConfig;
 use kilc::evidence::{posterior, Statistics, TrialSignals};
 use kilc::experiment::Experiment;
 use kilc::model::{try_simulate_trial, LoopModel, Model, TrialSettings};
-use kilc::robust::{assess_set, Member, PlantSet, RecordedTrial, Update};
 use kilc::rng::Rng;
+use kilc::robust::{assess_set, Member, PlantSet, RecordedTrial, Update};
 use std::path::Path;
 use std::process::Command;
 

@@ -159,7 +159,10 @@ fn known_and_bounded_noise_match_the_evidence_of_the_same_configuration() {
     // Profiled, for the unconstrained gamma*.
     let free = tune(&stats, &space(base), &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
     let g_star = free.best.gamma;
-    for (extra, expect) in [(format!("gamma = {}", g_star * 3.0), g_star * 3.0), (format!("gamma = {{ min = {}, max = {} }}", g_star * 2.0, g_star * 5.0), g_star * 2.0)] {
+    for (extra, expect) in [
+        (format!("gamma = {}", g_star * 3.0), g_star * 3.0),
+        (format!("gamma = {{ min = {}, max = {} }}", g_star * 2.0, g_star * 5.0), g_star * 2.0),
+    ] {
         let res = tune(&stats, &space(&format!("{base}{extra}\n")), &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
         let b = &res.best;
         assert!((b.gamma - expect).abs() <= 1e-9 * expect, "{extra}: gamma {} vs {expect}", b.gamma);
@@ -175,7 +178,13 @@ fn gradient_at_a_fixed_noise_matches_central_differences() {
     let truth = KernelSpec::Tc { lambda_c: 2.0, beta_c: 0.8, lambda_ac: 0.5, beta_ac: 0.5 };
     let p = Problem::new(&truth, layout, 200, 1.0, 1e-2, 12);
     let prepared = Prepared::new(&p.statistics(&p.basis(layout)).unwrap());
-    let cfg = KilcConfig::new(Some(layout), p.nonlinear.clone(), KernelSpec::Dc { lambda_c: 50.0, beta_c: 0.7, rho_c: 0.3, lambda_ac: 9.0, beta_ac: 0.6, rho_ac: -0.2 }, 20.0, 1.0);
+    let cfg = KilcConfig::new(
+        Some(layout),
+        p.nonlinear.clone(),
+        KernelSpec::Dc { lambda_c: 50.0, beta_c: 0.7, rho_c: 0.3, lambda_ac: 9.0, beta_ac: 0.6, rho_ac: -0.2 },
+        20.0,
+        1.0,
+    );
     let hypers = cfg.hyperparameters();
     let x0: Vec<f64> = hypers.iter().map(|h| h.coord()).collect();
     let at = |x: &[f64]| cfg.with_values(&hypers.iter().zip(x).map(|(h, &v)| h.transform.value(v)).collect::<Vec<_>>());
@@ -208,7 +217,13 @@ fn two_seeds_agree_on_the_printer_data() {
     let zeros = exp.model.plant.zeros();
     let lp: Vec<f64> = [1u64, 2]
         .iter()
-        .map(|&seed| tune_with(&stats, Some(&source), &s, &zeros, &CpuBackend, seed, &|_, _, _| {}, &Default::default()).unwrap().best.log_evidence.unwrap())
+        .map(|&seed| {
+            tune_with(&stats, Some(&source), &s, &zeros, &CpuBackend, seed, &|_, _, _| {}, &Default::default())
+                .unwrap()
+                .best
+                .log_evidence
+                .unwrap()
+        })
         .collect();
     // The target is 0.01 nats; the structure search (geometric growth,
     // then trades along n_ac + n_c = N/3) reaches neighbouring structures and

@@ -28,7 +28,16 @@ fn two_trials(exp: &Experiment, cfg: &kilc::config::KilcConfig) -> (TrialSignals
     let s2 = simulate_trial(&exp.model, r, &f, &exp.settings, &mut rng);
     let jf = cl.apply_sp(&f);
     let t2 = TrialSignals { r: r.clone(), y: s2.e.iter().zip(&jf).map(|(a, b)| a + b).collect() };
-    let log = |e: Vec<f64>, f: Vec<f64>| kilc::data::Trial { origin: String::new(), r: r.clone(), e, f, t: None, y: None, u: None, warnings: vec![] };
+    let log = |e: Vec<f64>, f: Vec<f64>| kilc::data::Trial {
+        origin: String::new(),
+        r: r.clone(),
+        e,
+        f,
+        t: None,
+        y: None,
+        u: None,
+        warnings: vec![],
+    };
     (t1, t2, [log(s1.e, vec![0.0; r.len()]), log(s2.e, f)])
 }
 
@@ -50,7 +59,8 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
     let s2 = Statistics::from_trials(&cl, ts, &full, &[t2.clone()]).unwrap();
     let acc = s1.combine(&s2).unwrap();
     let cold = tune(&acc, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap();
-    let warm = tune_with(&acc, None, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(first.best.clone()) }).unwrap();
+    let warm =
+        tune_with(&acc, None, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(first.best.clone()) }).unwrap();
     let (lc, lw) = (cold.best.log_evidence.unwrap(), warm.best.log_evidence.unwrap());
     eprintln!(
         "two trials: cold {lc:.4} ({} evaluations, {:.2} s, {}), warm {lw:.4} ({} evaluations, {:.2} s, {})",
@@ -116,10 +126,11 @@ fn run(args: &[String]) -> (Option<i32>, String, String) {
 }
 
 fn tune_args(model: &str, space: &str, data: &[&str], out: &Path, extra: &[&str]) -> Vec<String> {
-    let mut a: Vec<String> = ["tune", "--model", model, "--space", space, "--out", &out.display().to_string(), "--quiet", "--no-plots", "--json"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let mut a: Vec<String> =
+        ["tune", "--model", model, "--space", space, "--out", &out.display().to_string(), "--quiet", "--no-plots", "--json"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
     for d in data {
         a.push("--data".into());
         a.push(d.to_string());
@@ -186,7 +197,8 @@ fn cli_accumulate_equals_stacking_and_bad_statistics_are_refused() {
     let other_model = PRINTER_MODEL.replace("109", "110");
     let other = write(d, "other.toml", &other_model);
     let wide = write(d, "wide.toml", &SMALL_SPACE.replace("n_c = [10, 20]", "n_c = [10, 30]"));
-    let zero_gamma = write(d, "ls.json", r#"{"nonlinear": ["coulomb"], "kernel": {"family": "identity", "lambda": 1}, "alpha": 1, "gamma": 0}"#);
+    let zero_gamma =
+        write(d, "ls.json", r#"{"nonlinear": ["coulomb"], "kernel": {"family": "identity", "lambda": 1}, "alpha": 1, "gamma": 0}"#);
     let cases: Vec<(&str, Vec<String>, &str)> = vec![
         ("short row", tune_args(&model, &space, &[&t2], &d.join("X1"), &["--accumulate", &short_row]), "factor[3]"),
         ("other model", tune_args(&other, &space, &[&t2], &d.join("X2"), &["--accumulate", &stats]), "sp_head"),
@@ -200,7 +212,13 @@ fn cli_accumulate_equals_stacking_and_bad_statistics_are_refused() {
         let (code, stdout, err) = run(&args);
         let lines: Vec<&str> = err.lines().collect();
         let clean = !Path::new(&out_dir).join("best.json").exists();
-        if !(code == Some(2) && lines.len() == 1 && lines[0].starts_with("error: ") && lines[0].contains(expect) && stdout.is_empty() && clean) {
+        if !(code == Some(2)
+            && lines.len() == 1
+            && lines[0].starts_with("error: ")
+            && lines[0].contains(expect)
+            && stdout.is_empty()
+            && clean)
+        {
             failures.push(format!("{what}: exit {code:?}, stderr {err:?}"));
         }
     }

@@ -355,7 +355,8 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
                 outputs.write(&dir.join("feedforward.csv"), ff.as_bytes())?;
             }
         }
-        outputs.write(&out.join("transfer").join("summary.json"), serde_json::to_string_pretty(&json!({"methods": transfer}))?.as_bytes())?;
+        outputs
+            .write(&out.join("transfer").join("summary.json"), serde_json::to_string_pretty(&json!({"methods": transfer}))?.as_bytes())?;
     }
     let mut page = report::results_page(exp, &nominal, &mismatch_runs, &robust);
     page.push_str(&report::transfer_section(exp, &transfer));
@@ -441,7 +442,11 @@ fn load_start(path: &Path) -> Result<KilcConfig> {
         .unwrap_or(false);
     let cfg = if is_posterior { PosteriorFile::from_json_str(&text, &origin)?.config } else { KilcConfig::from_json_str(&text, &origin)? };
     if !(cfg.gamma > 0.0) {
-        return Err(crate::KilcError::input(format!("{origin}: gamma"), "a warm start needs gamma > 0 (the tuner works in ratios to gamma)").into());
+        return Err(crate::KilcError::input(
+            format!("{origin}: gamma"),
+            "a warm start needs gamma > 0 (the tuner works in ratios to gamma)",
+        )
+        .into());
     }
     Ok(cfg)
 }
@@ -541,7 +546,13 @@ fn tune(
     outputs.write(&out.join("best.json"), best_json.as_bytes())?;
     let post_file = PosteriorFile::from_posterior(&post, ts, identity.clone());
     outputs.write(&out.join("posterior.json"), post_file.to_json().as_bytes())?;
-    let stats_file = crate::stats_file::StatisticsFile::from_statistics(&stats, ts, sp_head(&cl), identity.samples_per_trial.clone(), identity.files.clone());
+    let stats_file = crate::stats_file::StatisticsFile::from_statistics(
+        &stats,
+        ts,
+        sp_head(&cl),
+        identity.samples_per_trial.clone(),
+        identity.files.clone(),
+    );
     outputs.write(&out.join("statistics.json"), stats_file.to_json().as_bytes())?;
     outputs.write(&out.join("candidates.csv"), crate::tune::output::candidates_csv(&result).as_bytes())?;
     outputs.write(&out.join("feedforward.csv"), feedforward_csv(&f, &f_std).as_bytes())?;
@@ -650,9 +661,8 @@ fn gpu_device_node_present() -> bool {
         return true;
     }
     let node = |p: &str| std::path::Path::new(p).exists();
-    let render = std::fs::read_dir("/dev/dri")
-        .map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with("renderD")))
-        .unwrap_or(false);
+    let render =
+        std::fs::read_dir("/dev/dri").map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with("renderD"))).unwrap_or(false);
     render || node("/dev/nvidia0") || node("/dev/kfd") || node("/dev/dxg")
 }
 
@@ -707,7 +717,8 @@ fn robust(model_path: &Path, config_path: &Path, data: &[PathBuf], set_path: &Pa
     if let Some(dir) = out {
         let mut outputs = OutputSet::new();
         outputs.write(&dir.join("robust.json"), serde_json::to_string_pretty(&rep)?.as_bytes())?;
-        let stable: Vec<&crate::robust::MemberReport> = rep.members.iter().filter(|m| m.spectral_radius.is_some() && m.sigma_max.is_some()).collect();
+        let stable: Vec<&crate::robust::MemberReport> =
+            rep.members.iter().filter(|m| m.spectral_radius.is_some() && m.sigma_max.is_some()).collect();
         // x: the plant gain, one series per (delay, model), when that names every member once; else the member's place in the set.
         let mut groups: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
         for m in &stable {
@@ -729,12 +740,8 @@ fn robust(model_path: &Path, config_path: &Path, data: &[PathBuf], set_path: &Pa
             }
             (groups, "plant gain (x model; 1 where a member has none)")
         } else {
-            let pts = rep
-                .members
-                .iter()
-                .enumerate()
-                .filter_map(|(i, m)| Some(((i + 1) as f64, m.spectral_radius?, m.sigma_max?)))
-                .collect();
+            let pts =
+                rep.members.iter().enumerate().filter_map(|(i, m)| Some(((i + 1) as f64, m.spectral_radius?, m.sigma_max?))).collect();
             (vec![("members".to_string(), pts)], "member (order of the set file)")
         };
         if stable.is_empty() {
@@ -748,7 +755,10 @@ fn robust(model_path: &Path, config_path: &Path, data: &[PathBuf], set_path: &Pa
         emit(&text)?;
     } else {
         let num = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
-        let mut lines = vec![format!("{:<28} {:>10} {:>12} {:>9} {:>9} {:>14}", "member", "spec.rad.", "sigma_max", "converges", "monotonic", "e10/e1 (pred.)")];
+        let mut lines = vec![format!(
+            "{:<28} {:>10} {:>12} {:>9} {:>9} {:>14}",
+            "member", "spec.rad.", "sigma_max", "converges", "monotonic", "e10/e1 (pred.)"
+        )];
         for m in &rep.members {
             lines.push(format!(
                 "{:<28} {:>10} {:>12} {:>9} {:>9} {:>14}{}",

@@ -241,7 +241,11 @@ pub fn transfer(
     let t: Vec<f64> = (0..reference.len()).map(|i| i as f64 * ts).collect();
     let series: Vec<Series> = runs
         .iter()
-        .map(|r| Series { name: format!("{} (RMSE {:.3} mm)", r.name, r.rmse * 1e3), error: r.error.clone(), feedforward: r.feedforward.clone() })
+        .map(|r| Series {
+            name: format!("{} (RMSE {:.3} mm)", r.name, r.rmse * 1e3),
+            error: r.error.clone(),
+            feedforward: r.feedforward.clone(),
+        })
         .collect();
     index.figure(
         outputs,
@@ -251,8 +255,7 @@ pub fn transfer(
         report::time_domain_png(DEFAULT_SIZE, &t, reference, &series),
     )?;
     // The same for the basis methods alone, on a scale where they can be told apart.
-    let basis: Vec<Series> =
-        runs.iter().zip(series).filter(|(r, _)| r.posterior.is_some()).map(|(_, s)| s).collect();
+    let basis: Vec<Series> = runs.iter().zip(series).filter(|(r, _)| r.posterior.is_some()).map(|(_, s)| s).collect();
     if basis.is_empty() {
         return Ok(());
     }

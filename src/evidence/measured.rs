@@ -39,7 +39,8 @@ pub fn regressor_columns(h_sp: &[f64], ts: f64, basis: &Basis, r: &[f64]) -> Vec
     let mut cols: Vec<Vec<f64>> = Vec::with_capacity(basis.n_theta());
     if let Some(l) = basis.fir {
         let g0 = convolve(h_sp, r);
-        let anti: Vec<Vec<f64>> = (1..=l.n_ac as i64).rev().collect::<Vec<_>>().par_iter().map(|&a| convolve(h_sp, &shifted(r, -a, n))).collect();
+        let anti: Vec<Vec<f64>> =
+            (1..=l.n_ac as i64).rev().collect::<Vec<_>>().par_iter().map(|&a| convolve(h_sp, &shifted(r, -a, n))).collect();
         cols.extend(anti);
         for tau in 0..=l.n_c as i64 {
             cols.push(shifted(&g0, tau, n));

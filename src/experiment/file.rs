@@ -306,7 +306,9 @@ impl Experiment {
         let robust = raw
             .robust
             .as_ref()
-            .map(|t| crate::robust::PlantSet::from_grid_table(t, origin, "robust", None::<fn(&str) -> Result<(crate::model::LoopModel, String)>>))
+            .map(|t| {
+                crate::robust::PlantSet::from_grid_table(t, origin, "robust", None::<fn(&str) -> Result<(crate::model::LoopModel, String)>>)
+            })
             .transpose()?;
         for (i, m) in raw.mismatches.iter().enumerate() {
             if !(m.plant_gain.is_finite() && m.plant_gain > 0.0) {

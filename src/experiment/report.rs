@@ -212,7 +212,11 @@ fn robust_section(s: &mut String, robust: &[(String, crate::robust::RobustReport
     );
     s.push_str("| method | all converge | all monotonic | largest spectral radius | member with it |\n| --- | --- | --- | --- | --- |\n");
     for (name, rep) in robust {
-        let worst = rep.members.iter().filter(|m| m.spectral_radius.is_some()).max_by(|a, b| a.spectral_radius.partial_cmp(&b.spectral_radius).unwrap_or(std::cmp::Ordering::Equal));
+        let worst = rep
+            .members
+            .iter()
+            .filter(|m| m.spectral_radius.is_some())
+            .max_by(|a, b| a.spectral_radius.partial_cmp(&b.spectral_radius).unwrap_or(std::cmp::Ordering::Equal));
         let unstable: Vec<&str> = rep.members.iter().filter(|m| !m.stable_loop).map(|m| m.name.as_str()).collect();
         let _ = writeln!(
             s,
@@ -247,14 +251,12 @@ fn robust_section(s: &mut String, robust: &[(String, crate::robust::RobustReport
         let _ = write!(s, "| {g:.2} |");
         for (_, rep) in robust {
             for d in &delays {
-                let cell = rep
-                    .members
-                    .iter()
-                    .find(|m| m.plant_gain == Some(*g) && m.delay == *d)
-                    .map_or("-".to_string(), |m| match m.spectral_radius {
+                let cell = rep.members.iter().find(|m| m.plant_gain == Some(*g) && m.delay == *d).map_or("-".to_string(), |m| {
+                    match m.spectral_radius {
                         Some(v) => format!("{v:.3}"),
                         None => "unstable".into(),
-                    });
+                    }
+                });
                 let _ = write!(s, " {cell} |");
             }
         }

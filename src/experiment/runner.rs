@@ -13,8 +13,8 @@ use crate::data::Trial;
 use crate::error::Result;
 use crate::evidence::{posterior, Statistics, TrialSignals};
 use crate::model::{simulate_trial, LoopModel, Model};
-use crate::robust::{MemberReport, RecordedTrial, Update};
 use crate::rng::Rng;
+use crate::robust::{MemberReport, RecordedTrial, Update};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -141,7 +141,16 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                         let zeros = exp.model.plant.zeros();
                         // The signals so far serve only where the tuner grows an FIR order past the space's largest structure.
                         let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: &recorded };
-                        let res = crate::tune::tune_with(stats, Some(&source), &space, &zeros, &crate::backend::cpu::CpuBackend, t.seed, &|_, _, _| {}, &opts)?;
+                        let res = crate::tune::tune_with(
+                            stats,
+                            Some(&source),
+                            &space,
+                            &zeros,
+                            &crate::backend::cpu::CpuBackend,
+                            t.seed,
+                            &|_, _, _| {},
+                            &opts,
+                        )?;
                         config = res.best.clone();
                         config.elapsed_s = None;
                         retunes.push(RetuneStep {
@@ -199,7 +208,11 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
 
 /// The robust report of each run's final configuration over `set` (members on the
 /// learning model), with `data`'s first trial as the recorded one.
-pub fn robust_reports(exp: &Experiment, runs: &[MethodRun], set: &crate::robust::PlantSet) -> Result<Vec<(String, crate::robust::RobustReport)>> {
+pub fn robust_reports(
+    exp: &Experiment,
+    runs: &[MethodRun],
+    set: &crate::robust::PlantSet,
+) -> Result<Vec<(String, crate::robust::RobustReport)>> {
     let cl = exp.model.closed_loop();
     let base = LoopModel::Transfer(exp.model.clone());
     runs.iter()

@@ -114,7 +114,12 @@ pub fn run(exp: &Experiment, nominal: &[MethodRun]) -> Result<Vec<TransferRun>> 
             .as_ref()
             .ok_or_else(|| KilcError::numerical(format!("transfer study, method {}", run.name), "no posterior was learned"))?;
         let n = exp.reference.len();
-        let data = DataIdentity { trials: 1, samples: n, samples_per_trial: vec![n], files: vec![format!("{} trial {}", run.name, run.logs.len())] };
+        let data = DataIdentity {
+            trials: 1,
+            samples: n,
+            samples_per_trial: vec![n],
+            files: vec![format!("{} trial {}", run.name, run.logs.len())],
+        };
         let file = PosteriorFile::from_posterior(post, ts, data);
         let (f, _) = file.feedforward(r_new);
         let e = once(&f);

@@ -579,7 +579,12 @@ fn pole_hypers(side: &str, groups: &[PoleGroup], out: &mut Vec<Hyper>) {
             out.push(h("mod", "logit_mod", Transform::Logit, re.hypot(im)));
             out.push(h("angle", "logit_angle", Transform::LogitAngle, im.atan2(re)));
         } else {
-            out.push(Hyper { name: format!("pole_{side}{j}"), coordinate: format!("obf_{side}{j}_atanh"), transform: Transform::Atanh, value: re });
+            out.push(Hyper {
+                name: format!("pole_{side}{j}"),
+                coordinate: format!("obf_{side}{j}_atanh"),
+                transform: Transform::Atanh,
+                value: re,
+            });
         }
     }
 }
@@ -891,7 +896,14 @@ impl KernelFamily for Obf {
                 let mut kinds = vec![RangeKind::Scale, RangeKind::Own];
                 kinds.resize(bounds.len(), RangeKind::Own);
                 let exploratory = origin.starts_with("random");
-                out.push(SearchTemplate { kernel, bounds, fixed, kinds, origin: format!("{origin}, {functions} functions per side"), exploratory });
+                out.push(SearchTemplate {
+                    kernel,
+                    bounds,
+                    fixed,
+                    kinds,
+                    origin: format!("{origin}, {functions} functions per side"),
+                    exploratory,
+                });
             }
         }
         out

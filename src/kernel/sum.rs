@@ -220,7 +220,10 @@ impl KernelFamily for Sum {
     }
     fn check_space(&self, ctx: &SearchContext) -> Result<()> {
         if let Some(i) = ctx.families.iter().position(|f| f == self.name()) {
-            return Err(KilcError::input(format!("families[{i}]"), "sums are searched through `sums = [[\"obf\", \"tc\"]]`, not as a family"));
+            return Err(KilcError::input(
+                format!("families[{i}]"),
+                "sums are searched through `sums = [[\"obf\", \"tc\"]]`, not as a family",
+            ));
         }
         for (i, s) in ctx.sums.unwrap_or(&[]).iter().enumerate() {
             if s.len() < 2 {

@@ -58,12 +58,7 @@ pub fn robust_png(size: (u32, u32), series: &[RobustSeries], x_desc: &str) -> Re
             .x_label_area_size(fonts.px(40.0))
             .y_label_area_size(fonts.px(80.0))
             .build_cartesian_2d(xr.clone(), yr)?;
-        c.configure_mesh()
-            .x_desc(x_desc)
-            .y_desc("spectral radius")
-            .label_style(fonts.tick())
-            .axis_desc_style(fonts.label())
-            .draw()?;
+        c.configure_mesh().x_desc(x_desc).y_desc("spectral radius").label_style(fonts.tick()).axis_desc_style(fonts.label()).draw()?;
         let limit = BLACK.stroke_width(2);
         c.draw_series(DashedLineSeries::new([(xr.start, 1.0), (xr.end, 1.0)], fonts.px(8.0), fonts.px(6.0), limit))?
             .label("1 (converges below)")

@@ -7,8 +7,8 @@
 //! analytically (`gamma* = Y^T Sigma_1^-1 Y / N`), which removes one dimension.
 use crate::basis::Nonlinear;
 use crate::config::KilcConfig;
-use crate::kernel::{FirLayout, KernelSpec, RangeKind};
 pub use crate::kernel::Transform;
+use crate::kernel::{FirLayout, KernelSpec, RangeKind};
 
 /// One continuous hyperparameter: name, transform and box in coordinates.
 #[derive(Debug, Clone, PartialEq)]

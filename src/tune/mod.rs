@@ -92,15 +92,18 @@ impl<B: EvidenceBackend + ?Sized> CandidateEvaluation for B {
         let configs: Vec<Result<KilcConfig>> = batch.iter().map(|c| candidate_config(templates, c)).collect();
         let ok: Vec<KilcConfig> = configs.iter().filter_map(|c| c.as_ref().ok().cloned()).collect();
         let mut scored = self.evaluate_configs(bank, &ok, request).into_iter();
-        configs.into_iter().map(|c| c.and_then(|_| scored.next().unwrap_or_else(|| Err(KilcError::numerical("backend", "result missing"))))).collect()
+        configs
+            .into_iter()
+            .map(|c| c.and_then(|_| scored.next().unwrap_or_else(|| Err(KilcError::numerical("backend", "result missing")))))
+            .collect()
     }
 }
 
 /// The ratio-form configuration of a candidate.
 fn candidate_config(templates: &[Template], c: &Candidate) -> Result<KilcConfig> {
-    let t = templates.get(c.template).ok_or_else(|| {
-        KilcError::numerical("tuner", format!("candidate refers to template {} of {}", c.template, templates.len()))
-    })?;
+    let t = templates
+        .get(c.template)
+        .ok_or_else(|| KilcError::numerical("tuner", format!("candidate refers to template {} of {}", c.template, templates.len())))?;
     Ok(t.ratio_config(&c.x))
 }
 
@@ -350,7 +353,10 @@ pub fn tune_with(
     for r in &optima {
         let t = &search.templates[r.candidate.template];
         let lo = LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], log_evidence: r.log_evidence };
-        if !local_optima.iter().any(|o| o.family == lo.family && o.structure == lo.structure && (o.log_evidence - lo.log_evidence).abs() < 1e-3) {
+        if !local_optima
+            .iter()
+            .any(|o| o.family == lo.family && o.structure == lo.structure && (o.log_evidence - lo.log_evidence).abs() < 1e-3)
+        {
             local_optima.push(lo);
         }
     }
@@ -377,10 +383,11 @@ pub fn tune_with(
     let t = &templates[best.candidate.template];
     let ratio = t.ratio_config(&best.candidate.x);
     let mut best_cfg = scaled_config(&ratio, best.gamma);
-    let (region, region_pd) = match bank.get(t.layout).map(|p| region::laplace_region_noise(p, t, &best.candidate.x, best.gamma, region::Z95, noise)) {
-        Some(Ok((iv, pd))) => (iv, Some(pd)),
-        _ => (vec![], None),
-    };
+    let (region, region_pd) =
+        match bank.get(t.layout).map(|p| region::laplace_region_noise(p, t, &best.candidate.x, best.gamma, region::Z95, noise)) {
+            Some(Ok((iv, pd))) => (iv, Some(pd)),
+            _ => (vec![], None),
+        };
     let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, request);
     let diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures);
     let elapsed_s = start.elapsed().as_secs_f64();
@@ -424,7 +431,13 @@ fn diagnose(
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
         let unit = if p.transform.is_scale() { best.gamma } else { 1.0 };
         let bound = p.transform.value(if side == push::Side::Low { lo } else { hi }) * unit;
-        d.warnings.push(format!("{} is on the {} bound {} of its range ({})", p.name, if side == push::Side::Low { "lower" } else { "upper" }, crate::data::fmt(bound), stop.word()));
+        d.warnings.push(format!(
+            "{} is on the {} bound {} of its range ({})",
+            p.name,
+            if side == push::Side::Low { "lower" } else { "upper" },
+            crate::data::fmt(bound),
+            stop.word()
+        ));
         d.edges.push(Edge { name: p.name.clone(), bound, reason: stop.word().to_string() });
     }
     let (ac, c) = (t.layout.n_ac, t.layout.n_c);
@@ -432,7 +445,11 @@ fn diagnose(
         let here = if causal { c } else { ac };
         let largest = structures.iter().map(|&(a, cc)| if causal { cc } else { a }).max().unwrap_or(here);
         if grow && here == largest {
-            let why = if !space.expand { "expand = false".to_string() } else { log.structure_stops.get(name).cloned().unwrap_or_else(|| "push budget".into()) };
+            let why = if !space.expand {
+                "expand = false".to_string()
+            } else {
+                log.structure_stops.get(name).cloned().unwrap_or_else(|| "push budget".into())
+            };
             // Growing that stopped for lack of gain is an answer, not an edge.
             if !why.starts_with("gain") {
                 let line = format!("{} = {here} is the largest order tried ({why})", if causal { "n_c" } else { "n_ac" });

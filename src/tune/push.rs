@@ -18,11 +18,11 @@ use crate::basis::Basis;
 use crate::error::Result;
 use crate::evidence::bank::Noise;
 use crate::evidence::source::StatisticsSource;
-use crate::evidence::{Prepared, StatsBank, Statistics};
+use crate::evidence::{Prepared, Statistics, StatsBank};
 use crate::kernel::{FirLayout, RangeKind, Transform};
+use rayon::prelude::*;
 use std::collections::{BTreeSet, HashMap};
 use std::f64::consts::PI;
-use rayon::prelude::*;
 use std::time::Instant;
 
 /// Distance (in coordinates) from a bound that counts as on the edge.
@@ -110,7 +110,8 @@ impl Search<'_> {
                     best = Some((p.clone(), e.log_evidence));
                 }
             }
-            self.ranked.push(Ranked { candidate: Candidate { template: ti, x: p, stage: "pushed" }, outcome: e.map_err(|e| e.to_string()) });
+            self.ranked
+                .push(Ranked { candidate: Candidate { template: ti, x: p, stage: "pushed" }, outcome: e.map_err(|e| e.to_string()) });
         }
         best.map_or_else(|| x.to_vec(), |b| b.0)
     }
@@ -298,7 +299,17 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
             q.lo = nlo;
             q.hi = nhi;
             *pushes.entry(key.clone()).or_default() += 1;
-            what.push((key, format!("{}: [{:.6e}, {:.6e}] -> [{:.6e}, {:.6e}]", p.name, p.transform.value(lo), p.transform.value(hi), p.transform.value(nlo), p.transform.value(nhi))));
+            what.push((
+                key,
+                format!(
+                    "{}: [{:.6e}, {:.6e}] -> [{:.6e}, {:.6e}]",
+                    p.name,
+                    p.transform.value(lo),
+                    p.transform.value(hi),
+                    p.transform.value(nlo),
+                    p.transform.value(nhi)
+                ),
+            ));
         }
         if !what.is_empty() {
             wider.origin = format!("{} (widened)", t.origin);
@@ -348,7 +359,8 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
                 continue;
             }
             let step = |v: usize| if grow { (v * 2).max(v + 1) } else { v / 2 };
-            let mut layout = FirLayout { n_ac: if move_ac { step(cur.n_ac) } else { cur.n_ac }, n_c: if move_c { step(cur.n_c) } else { cur.n_c } };
+            let mut layout =
+                FirLayout { n_ac: if move_ac { step(cur.n_ac) } else { cur.n_ac }, n_c: if move_c { step(cur.n_c) } else { cur.n_c } };
             if grow && layout.n_ac + layout.n_c > search.order_limit {
                 // Grow up to the limit, keeping the ratio of the moved orders.
                 let room = search.order_limit.saturating_sub(if move_ac { 0 } else { cur.n_ac } + if move_c { 0 } else { cur.n_c });

@@ -129,13 +129,28 @@ fn norm(free: &[usize], g: &[f64]) -> f64 {
 /// L-BFGS (see [`polish`] for the Newton steps that finish an optimum).
 ///
 /// `None` when no point of the refinement could be evaluated.
-pub fn refine(prepared: &Prepared, templates: &[Template], start: &Candidate, iterations: u64, noise: Noise, stage: &'static str) -> Option<Refinement> {
+pub fn refine(
+    prepared: &Prepared,
+    templates: &[Template],
+    start: &Candidate,
+    iterations: u64,
+    noise: Noise,
+    stage: &'static str,
+) -> Option<Refinement> {
     refine_runs(prepared, templates, start, iterations, RESTARTS, noise, stage)
 }
 
 /// [`refine`] with at most `runs` L-BFGS runs.
 #[allow(clippy::too_many_arguments)]
-pub fn refine_runs(prepared: &Prepared, templates: &[Template], start: &Candidate, iterations: u64, runs: usize, noise: Noise, stage: &'static str) -> Option<Refinement> {
+pub fn refine_runs(
+    prepared: &Prepared,
+    templates: &[Template],
+    start: &Candidate,
+    iterations: u64,
+    runs: usize,
+    noise: Noise,
+    stage: &'static str,
+) -> Option<Refinement> {
     let t = templates.get(start.template)?;
     let count = AtomicUsize::new(0);
     let best = Mutex::new(None);
@@ -150,7 +165,10 @@ pub fn refine_runs(prepared: &Prepared, templates: &[Template], start: &Candidat
     let mut from = x0.clone();
     let mut last = f64::NEG_INFINITY;
     for _ in 0..runs.max(1) {
-        let Ok(solver) = LBFGS::new(MoreThuenteLineSearch::new(), 7).with_tolerance_grad(1e-8).and_then(|s| s.with_tolerance_cost(1e-14)) else { break };
+        let Ok(solver) = LBFGS::new(MoreThuenteLineSearch::new(), 7).with_tolerance_grad(1e-8).and_then(|s| s.with_tolerance_cost(1e-14))
+        else {
+            break;
+        };
         let run = Problem { prepared, template: t, noise, count: &count, cache: Mutex::new(None), best: &best };
         let _ = Executor::new(run, solver).configure(|s| s.param(from.clone()).max_iters(iterations)).run();
         let Some((x, lp, _)) = best.lock().ok()?.clone() else { break };
@@ -170,7 +188,17 @@ pub fn refine_runs(prepared: &Prepared, templates: &[Template], start: &Candidat
 /// over the free coordinates is negligible.
 pub fn polish(prepared: &Prepared, templates: &[Template], r: &Refinement, noise: Noise) -> Refinement {
     let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
-    newton(prepared, t, r.candidate.template, r.candidate.x.clone(), r.log_evidence, r.gradient.clone(), noise, r.evaluations, r.candidate.stage)
+    newton(
+        prepared,
+        t,
+        r.candidate.template,
+        r.candidate.x.clone(),
+        r.log_evidence,
+        r.gradient.clone(),
+        noise,
+        r.evaluations,
+        r.candidate.stage,
+    )
 }
 
 /// Projected Newton steps from `(x, lp, g)` with backtracking.

@@ -45,7 +45,14 @@ pub fn laplace_region(prepared: &Prepared, t: &Template, x: &[f64], gamma: f64, 
 /// Hyperparameters on an edge of their box ([`super::push::edges`]) are held
 /// there: the region is that of the others, conditional on them, and they get
 /// no interval (`diagnostics` lists them).
-pub fn laplace_region_noise(prepared: &Prepared, t: &Template, x: &[f64], gamma: f64, z: f64, noise: Noise) -> Result<(Vec<Interval>, bool)> {
+pub fn laplace_region_noise(
+    prepared: &Prepared,
+    t: &Template,
+    x: &[f64],
+    gamma: f64,
+    z: f64,
+    noise: Noise,
+) -> Result<(Vec<Interval>, bool)> {
     let on_edge: Vec<usize> = super::push::edges(t, x).into_iter().map(|(i, _)| i).collect();
     let free: Vec<usize> = (0..x.len()).filter(|i| !on_edge.contains(i)).collect();
     if free.is_empty() {

@@ -172,7 +172,10 @@ impl SearchSpace {
         }
         for (i, f) in self.families.iter().enumerate() {
             if family_by_name(f).is_none() {
-                return Err(KilcError::input(format!("families[{i}]"), format!("unknown family '{f}' (known: {})", family_names().join(", "))));
+                return Err(KilcError::input(
+                    format!("families[{i}]"),
+                    format!("unknown family '{f}' (known: {})", family_names().join(", ")),
+                ));
             }
         }
         if self.n_ac().is_empty() {

@@ -104,5 +104,4 @@ impl GpuBackend {
         state.stats.insert(key, buf.clone());
         buf
     }
-
 }
