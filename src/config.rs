@@ -120,16 +120,7 @@ impl KilcConfig {
 
     /// Parse JSON text; `origin` names the file in errors.
     pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
-        let cfg: KilcConfig = serde_json::from_str(text).map_err(|e| {
-            let msg = e.to_string();
-            // serde_json appends " at line L column C"; move it to the front.
-            let clean = match msg.rfind(" at line ") {
-                Some(i) => msg[..i].to_string(),
-                None => msg,
-            };
-            // A quoted string with a newline escape is echoed: keep the message on one line.
-            KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), crate::data::one_line(&clean))
-        })?;
+        let cfg: KilcConfig = crate::io::parse_json(text, origin)?;
         cfg.validate().map_err(|e| e.at(origin))?;
         Ok(cfg)
     }

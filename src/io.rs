@@ -81,3 +81,17 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> R
         KilcError::input(format!("{origin}:{line}"), msg.trim().to_string())
     })
 }
+
+/// Parse JSON into `T`; errors become `FILE:LINE:COLUMN: message` (one line).
+pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T> {
+    serde_json::from_str(text).map_err(|e| {
+        let msg = e.to_string();
+        // serde_json appends " at line L column C"; move it to the front.
+        let clean = match msg.rfind(" at line ") {
+            Some(i) => msg[..i].to_string(),
+            None => msg,
+        };
+        // A quoted string with a newline escape is echoed: keep the message on one line.
+        KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), crate::data::one_line(&clean))
+    })
+}

@@ -111,14 +111,7 @@ impl PosteriorFile {
 
     /// Parse and validate JSON text; `origin` names the file in errors.
     pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
-        let file: PosteriorFile = serde_json::from_str(text).map_err(|e| {
-            let msg = e.to_string();
-            let clean = match msg.rfind(" at line ") {
-                Some(i) => msg[..i].to_string(),
-                None => msg,
-            };
-            KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), crate::data::one_line(&clean))
-        })?;
+        let file: PosteriorFile = crate::io::parse_json(text, origin)?;
         file.validate().map_err(|e| e.at(origin))?;
         Ok(file)
     }

@@ -116,6 +116,18 @@ impl Search<'_> {
         best.map_or_else(|| x.to_vec(), |b| b.0)
     }
 
+    /// The answer's template moved to `layout` (statistics ready), refined from
+    /// the best of its old optimum and a few design points there: the optimum
+    /// of another structure can lie far away.
+    pub fn move_to(&mut self, best: &Refinement, layout: FirLayout) -> Option<Refinement> {
+        let t = &self.templates[best.candidate.template];
+        let moved = Template { layout, origin: format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c), ..t.clone() };
+        self.templates.push(moved);
+        let ti = self.templates.len() - 1;
+        let x = self.best_start(ti, &best.candidate.x);
+        self.refine_in(ti, &x, "pushed")
+    }
+
     /// Refine from `x` in template `ti`; records the result in the ranking.
     pub fn refine_in(&mut self, ti: usize, x: &[f64], stage: &'static str) -> Option<Refinement> {
         let t = &self.templates[ti];
@@ -387,15 +399,7 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
                 done_dirs.insert(name);
                 continue;
             }
-            let t = &search.templates[best.candidate.template];
-            let moved = Template { layout, origin: format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c), ..t.clone() };
-            search.templates.push(moved);
-            let ti = search.templates.len() - 1;
-            // The optimum of another structure can lie far away: a few design
-            // points in the new structure besides the old optimum, then
-            // refinement from the best of them.
-            let x = search.best_start(ti, &best.candidate.x);
-            match search.refine_in(ti, &x, "pushed") {
+            match search.move_to(&best, layout) {
                 Some(r) => {
                     let gain = r.log_evidence - best.log_evidence;
                     if gain > 0.0 {
@@ -439,12 +443,7 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
                     done_dirs.insert(name);
                     continue;
                 }
-                let t = &search.templates[best.candidate.template];
-                let moved = Template { layout, origin: format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c), ..t.clone() };
-                search.templates.push(moved);
-                let ti = search.templates.len() - 1;
-                let x = search.best_start(ti, &best.candidate.x);
-                if let Some(r) = search.refine_in(ti, &x, "pushed") {
+                if let Some(r) = search.move_to(&best, layout) {
                     let gain = r.log_evidence - best.log_evidence;
                     if gain > 0.0 {
                         best = r;
