@@ -130,8 +130,10 @@ fn an_impulse_response_longer_than_the_default_structures_grows_the_fir() {
     // n_ac = [2] is the user's list (reported as such); n_c is not on an edge.
     assert!(!d.structure_edges.iter().any(|e| e.starts_with("n_c")), "{:?}", d.structure_edges);
     assert!(d.structures.iter().any(|s| s[1] > 100), "{:?}", d.structures);
-    // The answer is a stationary point.
-    assert!(d.gradient_norm < 1e-3, "gradient norm {}", d.gradient_norm);
+    // The answer is a stationary point: the criterion, a gradient norm
+    // below 1e-4 relative to the log evidence (the Newton polish stops once a
+    // step predicts less than 1e-5 nats; the rest is the gradient's rounding).
+    assert!(d.gradient_norm < 1e-4 * best.abs(), "gradient norm {} at log evidence {best}", d.gradient_norm);
 }
 
 #[test]

@@ -25,24 +25,35 @@ pub fn log_evidence_and_gradient_noise(prepared: &Prepared, t: &Template, x: &[f
     Ok((e.log_evidence, g))
 }
 
-/// Step of the central differences of the gradient, in coordinates.
-pub const HESSIAN_STEP: f64 = 1e-3;
+/// Step of the central differences of the gradient, in coordinates. The
+/// analytic gradient carries rounding noise of about 1e-2 at the printer's
+/// conditioning (Phi's condition number near 1e16); a step of 3e-2 keeps that
+/// noise in the Hessian near 0.2, below its smallest curvatures there, while
+/// a step of 1e-3 made the Hessian's eigenvalues change sign from one call to
+/// the next.
+pub const HESSIAN_STEP: f64 = 3e-2;
 
 /// The Hessian of the log evidence at `x` (symmetrised), from central
 /// differences of the analytic gradient over the coordinates in `free`.
 pub fn hessian(prepared: &Prepared, t: &Template, x: &[f64], free: &[usize], noise: Noise) -> Result<Mat<f64>> {
+    use rayon::prelude::*;
     let d = free.len();
-    let mut h = Mat::<f64>::zeros(d, d);
-    for (a, &i) in free.iter().enumerate() {
-        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
-        xp[i] += HESSIAN_STEP;
-        xm[i] -= HESSIAN_STEP;
-        let (_, gp) = log_evidence_and_gradient_noise(prepared, t, &xp, noise)?;
-        let (_, gm) = log_evidence_and_gradient_noise(prepared, t, &xm, noise)?;
-        for (b, &j) in free.iter().enumerate() {
-            h[(b, a)] = (gp[j] - gm[j]) / (2.0 * HESSIAN_STEP);
-        }
-    }
+    // The 2 d gradients are independent: evaluate them in parallel.
+    let columns: Vec<Vec<f64>> = free
+        .par_iter()
+        .map(|&i| {
+            let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
+            xp[i] += HESSIAN_STEP;
+            xm[i] -= HESSIAN_STEP;
+            let (rp, rm) = rayon::join(
+                || log_evidence_and_gradient_noise(prepared, t, &xp, noise),
+                || log_evidence_and_gradient_noise(prepared, t, &xm, noise),
+            );
+            let ((_, gp), (_, gm)) = (rp?, rm?);
+            Ok(free.iter().map(|&j| (gp[j] - gm[j]) / (2.0 * HESSIAN_STEP)).collect())
+        })
+        .collect::<Result<_>>()?;
+    let h = Mat::<f64>::from_fn(d, d, |b, a| columns[a][b]);
     let hs = Mat::from_fn(d, d, |i, j| 0.5 * (h[(i, j)] + h[(j, i)]));
     if (0..d).any(|i| (0..d).any(|j| !hs[(i, j)].is_finite())) {
         return Err(KilcError::numerical("Hessian", "not finite"));

@@ -10,6 +10,7 @@ pub mod candidate;
 pub mod design;
 pub mod gradient;
 pub mod landscape;
+pub mod orders;
 pub mod output;
 pub mod push;
 pub mod refine;
@@ -290,6 +291,9 @@ pub fn tune_with(
         }
         progress((i * chunk + part.len()).min(total), total, "stage 1: batch search");
     }
+    trace(start, "stage 1");
+    {
+    }
     sort_ranked(&mut ranked);
     let order_limit = source.map_or(stats.n_samples, |s| s.shortest_trial()) / 3;
     let mut search = push::Search {
@@ -304,6 +308,7 @@ pub fn tune_with(
         evaluations: total,
         order_limit,
         structures: layouts.iter().copied().collect(),
+        wide: HashMap::new(),
     };
     // Stage 2: the best basin of the best templates, and their next basins.
     // A warm start's points come first.
@@ -317,6 +322,7 @@ pub fn tune_with(
         })
         .collect();
     progress(total, total, "stage 2: refinement");
+    trace(start, "stage 2");
     for r in &refined {
         search.evaluations += r.evaluations;
         search.ranked.push(push::record(r));
@@ -363,21 +369,35 @@ pub fn tune_with(
     // Pushing at the edges.
     progress(total, total, "pushing at edges");
     let deadline = Instant::now() + std::time::Duration::from_secs_f64(space.expand_budget_s);
-    let (best, log) = push::push(&mut search, first, deadline);
+    trace(start, "Newton polish");
+    let (best, mut log) = push::push(&mut search, first, deadline);
+    trace(start, "pushing");
+    progress(total, total, "settling the FIR orders");
+    let (mut best, moves) = orders::settle(&mut search, best, deadline);
+    log.order_moves = moves;
+    // Edges the answer reached while its orders settled, then the basins.
+    for _ in 0..3 {
+        if Instant::now() > deadline || !space.expand || !push::widen_edges(&mut search, &mut best, &mut log) {
+            break;
+        }
+        let (b, moves) = orders::settle(&mut search, best, deadline);
+        best = b;
+        log.order_moves.extend(moves);
+    }
+    let best = if space.expand { orders::basin_check(&mut search, best) } else { best };
+    trace(start, "FIR orders");
     // Where pushing moved the answer (its short refinements are not polished),
-    // full L-BFGS runs and Newton steps finish it.
+    // Newton steps finish it.
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {
         Some(p) if best.hessian_pd.is_none() => {
-            let again = refine::refine(p, &search.templates, &best.candidate, space.iterations, noise, "refined")
-                .filter(|r| r.log_evidence >= best.log_evidence)
-                .unwrap_or_else(|| best.clone());
-            let b = refine::polish(p, &search.templates, &again, noise);
+            let b = refine::polish(p, &search.templates, &best, noise);
             search.evaluations += b.evaluations;
             search.ranked.push(push::record(&b));
             b
         }
         _ => best,
     };
+    trace(start, "final polish");
     let push::Search { bank, templates, mut ranked, evaluations, structures, .. } = search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
@@ -388,7 +408,9 @@ pub fn tune_with(
             Some(Ok((iv, pd))) => (iv, Some(pd)),
             _ => (vec![], None),
         };
+    trace(start, "Laplace region");
     let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, request);
+    trace(start, "landscape");
     let diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures);
     let elapsed_s = start.elapsed().as_secs_f64();
     best_cfg.log_evidence = Some(best.log_evidence);
@@ -398,6 +420,13 @@ pub fn tune_with(
     best_cfg.precision = Some(backend.precision().into());
     best_cfg.diagnostics = Some(diagnostics);
     Ok(TuneResult { templates, ranked, best: best_cfg, evaluations, elapsed_s, backend: backend.name(), region, region_pd, landscape })
+}
+
+/// With `KILC_TIMING` set, one line on stderr: the seconds since `start` at the end of a phase.
+fn trace(start: Instant, phase: &str) {
+    if std::env::var_os("KILC_TIMING").is_some() {
+        eprintln!("timing: {phase} done at {:.2} s", start.elapsed().as_secs_f64());
+    }
 }
 
 /// The `diagnostics` of the answer.

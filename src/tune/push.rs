@@ -60,6 +60,9 @@ pub struct Search<'a> {
     pub order_limit: usize,
     /// Structures evaluated.
     pub structures: BTreeSet<(usize, usize)>,
+    /// The widest box (in coordinates) each parameter name was given by pushing;
+    /// templates made for new structures take these boxes.
+    pub wide: HashMap<String, (f64, f64)>,
 }
 
 impl Search<'_> {
@@ -116,14 +119,38 @@ impl Search<'_> {
         best.map_or_else(|| x.to_vec(), |b| b.0)
     }
 
+    /// A template like `ti` at structure `layout`: an existing one with the same
+    /// kernel and boxes, or a new one.
+    pub fn template_at(&mut self, ti: usize, layout: FirLayout) -> usize {
+        let t = &self.templates[ti];
+        let origin = if t.layout == layout { t.origin.clone() } else { format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c) };
+        let moved = self.widest(Template { layout, origin, ..t.clone() });
+        if moved == *t {
+            return ti;
+        }
+        if let Some(i) = self.templates.iter().position(|u| u.layout == layout && u.kernel == moved.kernel && u.params == moved.params) {
+            return i;
+        }
+        self.templates.push(moved);
+        self.templates.len() - 1
+    }
+
+    /// `t` with every box at least as wide as pushing made it anywhere.
+    pub fn widest(&self, mut t: Template) -> Template {
+        for p in &mut t.params {
+            if let Some(&(lo, hi)) = self.wide.get(&p.name) {
+                p.lo = p.lo.min(p.hi).min(lo);
+                p.hi = p.hi.max(p.lo).max(hi);
+            }
+        }
+        t
+    }
+
     /// The answer's template moved to `layout` (statistics ready), refined from
     /// the best of its old optimum and a few design points there: the optimum
     /// of another structure can lie far away.
     pub fn move_to(&mut self, best: &Refinement, layout: FirLayout) -> Option<Refinement> {
-        let t = &self.templates[best.candidate.template];
-        let moved = Template { layout, origin: format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c), ..t.clone() };
-        self.templates.push(moved);
-        let ti = self.templates.len() - 1;
+        let ti = self.template_at(best.candidate.template, layout);
         let x = self.best_start(ti, &best.candidate.x);
         self.refine_in(ti, &x, "pushed")
     }
@@ -256,6 +283,10 @@ pub struct PushLog {
     pub structure_stops: HashMap<&'static str, String>,
     /// The budget ran out.
     pub out_of_time: bool,
+    /// Moves of the order line search ([`super::orders::settle`]).
+    pub order_moves: Vec<String>,
+    /// Pushes made per (hyperparameter, side).
+    pub pushes: Pushes,
 }
 
 /// The FIR directions: (name, moves n_ac, moves n_c, grow). Both orders grow
@@ -268,10 +299,84 @@ const DIRECTIONS: [(&str, bool, bool, bool); 5] = [
     ("n_ac shrink", true, false, false),
 ];
 
+/// Pushes made per (hyperparameter, side).
+pub type Pushes = HashMap<(String, Side), usize>;
+
+/// Widen the boxes of the answer's hyperparameters that sit on an edge (not
+/// on a user range, not stopped before) and refine in the wider boxes; true
+/// when that gained more than [`GAIN`].
+pub fn widen_edges(search: &mut Search, best: &mut Refinement, log: &mut PushLog) -> bool {
+    let pushes = &mut log.pushes;
+    let t = search.templates[best.candidate.template].clone();
+    let mut wider = t.clone();
+    let mut what = Vec::new();
+    for (i, side) in edges(&t, &best.candidate.x) {
+        let p = &t.params[i];
+        let key = (p.name.clone(), side);
+        if user_given(search.space, p.kind) {
+            log.stopped.insert(key, Stop::UserRange);
+            continue;
+        }
+        if log.stopped.contains_key(&key) {
+            continue;
+        }
+        if pushes.get(&key).copied().unwrap_or(0) >= MAX_PUSHES {
+            log.stopped.insert(key, Stop::Limit);
+            continue;
+        }
+        let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
+        let bound = if side == Side::Low { lo } else { hi };
+        let Some(nb) = widened(p.transform, bound, side) else {
+            log.stopped.insert(key, Stop::Limit);
+            continue;
+        };
+        let q = &mut wider.params[i];
+        let (nlo, nhi) = if side == Side::Low { (nb, hi) } else { (lo, nb) };
+        q.lo = nlo;
+        q.hi = nhi;
+        *pushes.entry(key.clone()).or_default() += 1;
+        what.push((
+            key,
+            format!(
+                "{}: [{:.6e}, {:.6e}] -> [{:.6e}, {:.6e}]",
+                p.name,
+                p.transform.value(lo),
+                p.transform.value(hi),
+                p.transform.value(nlo),
+                p.transform.value(nhi)
+            ),
+        ));
+    }
+    if !what.is_empty() {
+        wider.origin = format!("{} (widened)", t.origin);
+        for q in &wider.params {
+            let e = search.wide.entry(q.name.clone()).or_insert((q.lo.min(q.hi), q.lo.max(q.hi)));
+            *e = (e.0.min(q.lo.min(q.hi)), e.1.max(q.lo.max(q.hi)));
+        }
+        search.templates.push(wider);
+        let ti = search.templates.len() - 1;
+        let x = best.candidate.x.clone();
+        if let Some(r) = search.refine_in(ti, &x, "pushed") {
+            let gain = r.log_evidence - best.log_evidence;
+            log.widened.extend(what.iter().map(|(_, s)| s.clone()));
+            if gain > 0.0 {
+                *best = r;
+            }
+            if gain > GAIN {
+                return true;
+            } else {
+                for (key, _) in what {
+                    log.stopped.insert(key, Stop::Flat);
+                }
+            }
+        }
+    }
+    false
+}
+
 /// Push from `best` until nothing improves by [`GAIN`], or the budget ends.
 pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Refinement, PushLog) {
     let mut log = PushLog::default();
-    let mut pushes: HashMap<(String, Side), usize> = HashMap::new();
     let mut done_dirs: BTreeSet<&'static str> = BTreeSet::new();
     if !search.space.expand {
         return (best, log);
@@ -281,68 +386,8 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
             log.out_of_time = true;
             break;
         }
-        let mut progressed = false;
         // 1. Continuous edges.
-        let t = search.templates[best.candidate.template].clone();
-        let mut wider = t.clone();
-        let mut what = Vec::new();
-        for (i, side) in edges(&t, &best.candidate.x) {
-            let p = &t.params[i];
-            let key = (p.name.clone(), side);
-            if user_given(search.space, p.kind) {
-                log.stopped.insert(key, Stop::UserRange);
-                continue;
-            }
-            if log.stopped.contains_key(&key) {
-                continue;
-            }
-            if pushes.get(&key).copied().unwrap_or(0) >= MAX_PUSHES {
-                log.stopped.insert(key, Stop::Limit);
-                continue;
-            }
-            let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
-            let bound = if side == Side::Low { lo } else { hi };
-            let Some(nb) = widened(p.transform, bound, side) else {
-                log.stopped.insert(key, Stop::Limit);
-                continue;
-            };
-            let q = &mut wider.params[i];
-            let (nlo, nhi) = if side == Side::Low { (nb, hi) } else { (lo, nb) };
-            q.lo = nlo;
-            q.hi = nhi;
-            *pushes.entry(key.clone()).or_default() += 1;
-            what.push((
-                key,
-                format!(
-                    "{}: [{:.6e}, {:.6e}] -> [{:.6e}, {:.6e}]",
-                    p.name,
-                    p.transform.value(lo),
-                    p.transform.value(hi),
-                    p.transform.value(nlo),
-                    p.transform.value(nhi)
-                ),
-            ));
-        }
-        if !what.is_empty() {
-            wider.origin = format!("{} (widened)", t.origin);
-            search.templates.push(wider);
-            let ti = search.templates.len() - 1;
-            let x = best.candidate.x.clone();
-            if let Some(r) = search.refine_in(ti, &x, "pushed") {
-                let gain = r.log_evidence - best.log_evidence;
-                log.widened.extend(what.iter().map(|(_, s)| s.clone()));
-                if gain > 0.0 {
-                    best = r;
-                }
-                if gain > GAIN {
-                    progressed = true;
-                } else {
-                    for (key, _) in what {
-                        log.stopped.insert(key, Stop::Flat);
-                    }
-                }
-            }
-        }
+        let mut progressed = widen_edges(search, &mut best, &mut log);
         // 2. FIR orders.
         for (name, move_ac, move_c, grow) in DIRECTIONS {
             if done_dirs.contains(name) || Instant::now() > deadline {
@@ -417,43 +462,6 @@ pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Re
                     log.structure_stops.insert(name, "evaluation failed".into());
                     done_dirs.insert(name);
                 }
-            }
-        }
-        // 3. At the order limit: trade taps between the sides (a third of one
-        // side's taps to the other), while that gains.
-        if !progressed && done_dirs.contains("n_ac and n_c grow") && Instant::now() < deadline {
-            let cur = search.templates[best.candidate.template].layout;
-            let given = search.space.n_ac_given.is_some() || search.space.n_c_given.is_some();
-            for (name, to_c) in [("trade n_ac to n_c", true), ("trade n_c to n_ac", false)] {
-                if given || done_dirs.contains(name) || Instant::now() > deadline {
-                    continue;
-                }
-                let layout = if to_c {
-                    let d = cur.n_ac / 3;
-                    FirLayout { n_ac: cur.n_ac - d, n_c: cur.n_c + d }
-                } else {
-                    let d = cur.n_c / 3;
-                    FirLayout { n_ac: cur.n_ac + d, n_c: cur.n_c - d }
-                };
-                if layout == cur || search.structures.contains(&(layout.n_ac, layout.n_c)) {
-                    done_dirs.insert(name);
-                    continue;
-                }
-                if search.ensure_layout(layout).is_err() {
-                    done_dirs.insert(name);
-                    continue;
-                }
-                if let Some(r) = search.move_to(&best, layout) {
-                    let gain = r.log_evidence - best.log_evidence;
-                    if gain > 0.0 {
-                        best = r;
-                    }
-                    if gain > GAIN {
-                        progressed = true;
-                        break;
-                    }
-                }
-                done_dirs.insert(name);
             }
         }
         if !progressed {

@@ -24,6 +24,8 @@ const PENALTY: f64 = 1e3;
 const NEWTON_STEPS: usize = 8;
 /// L-BFGS runs at most (each from the best point of the last).
 const RESTARTS: usize = 4;
+/// Gain (nats) of a predicted Newton step below which the polish stops at a maximum.
+const PREDICTED_GAIN: f64 = 1e-5;
 /// Gradient norm (free coordinates) below which the polish stops.
 const GRAD_TOL: f64 = 1e-7;
 
@@ -56,6 +58,8 @@ struct Problem<'a> {
     noise: Noise,
     /// Evaluations made (kept by the caller, so that an aborted run still counts).
     count: &'a AtomicUsize,
+    /// Evaluations allowed: past them, the run stops (keeping its best point).
+    cap: usize,
     /// The last point evaluated: (x, cost, gradient of the cost).
     cache: Mutex<Option<Point>>,
     /// The best point inside the box: (x, log evidence, gradient), kept by the caller.
@@ -93,11 +97,21 @@ impl Problem<'_> {
     }
 }
 
+impl Problem<'_> {
+    /// [`Self::eval`], or an error (ending the run) once the evaluations are spent.
+    fn capped(&self, x: &[f64]) -> Result<(f64, Vec<f64>), ArgminError> {
+        if self.count.load(Ordering::Relaxed) >= self.cap {
+            return Err(ArgminError::msg("evaluation budget spent"));
+        }
+        Ok(self.eval(x))
+    }
+}
+
 impl CostFunction for Problem<'_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, x: &Self::Param) -> Result<f64, ArgminError> {
-        Ok(self.eval(x).0)
+        Ok(self.capped(x)?.0)
     }
 }
 
@@ -105,7 +119,7 @@ impl Gradient for Problem<'_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, x: &Self::Param) -> Result<Vec<f64>, ArgminError> {
-        Ok(self.eval(x).1)
+        Ok(self.capped(x)?.1)
     }
 }
 
@@ -155,7 +169,10 @@ pub fn refine_runs(
     let count = AtomicUsize::new(0);
     let best = Mutex::new(None);
     let x0 = t.clamp(&start.x);
-    Problem { prepared, template: t, noise, count: &count, cache: Mutex::new(None), best: &best }.eval(&x0);
+    // A line search can spend many evaluations on one iteration: the runs
+    // together get at most three per iteration (and a few to start).
+    let cap = (iterations as usize).saturating_mul(3 * runs.max(1)).saturating_add(5);
+    Problem { prepared, template: t, noise, count: &count, cap, cache: Mutex::new(None), best: &best }.eval(&x0);
     if best.lock().ok()?.is_none() {
         return None;
     }
@@ -169,7 +186,7 @@ pub fn refine_runs(
         else {
             break;
         };
-        let run = Problem { prepared, template: t, noise, count: &count, cache: Mutex::new(None), best: &best };
+        let run = Problem { prepared, template: t, noise, count: &count, cap, cache: Mutex::new(None), best: &best };
         let _ = Executor::new(run, solver).configure(|s| s.param(from.clone()).max_iters(iterations)).run();
         let Some((x, lp, _)) = best.lock().ok()?.clone() else { break };
         if lp - last < 1e-6 * lp.abs().max(1.0) {
@@ -199,6 +216,70 @@ pub fn polish(prepared: &Prepared, templates: &[Template], r: &Refinement, noise
         r.evaluations,
         r.candidate.stage,
     )
+}
+
+/// The saddle-free Newton metric `|H|^-1` of a Hessian `h` (eigenvalues
+/// floored at a small fraction of the largest): positive definite whatever
+/// the curvature.
+pub fn abs_inverse(h: &Mat<f64>) -> Option<Mat<f64>> {
+    let n = h.nrows();
+    let eig = h.self_adjoint_eigen(faer::Side::Lower).ok()?;
+    let (u, sv) = (eig.U(), eig.S());
+    let smax = (0..n).fold(0.0f64, |m, i| m.max(sv[i].abs()));
+    let floor = 1e-8 * smax.max(1e-300);
+    Some(Mat::from_fn(n, n, |i, j| (0..n).map(|k| u[(i, k)] * u[(j, k)] / sv[k].abs().max(floor)).sum()))
+}
+
+/// Chord steps from `start`: Newton steps with a fixed metric (`|H|^-1` over
+/// the coordinates `free`, from a nearby structure's Hessian), one gradient
+/// each, with backtracking, until the gain a step predicts is below
+/// [`PREDICTED_GAIN`] or `max_steps`. A warm start on a neighbouring
+/// structure converges in a few. `None` when `start` cannot be evaluated.
+#[allow(clippy::too_many_arguments)]
+pub fn chord(
+    prepared: &Prepared,
+    templates: &[Template],
+    start: &Candidate,
+    metric: &Mat<f64>,
+    free: &[usize],
+    max_steps: usize,
+    noise: Noise,
+    stage: &'static str,
+) -> Option<Refinement> {
+    let t = templates.get(start.template)?;
+    let mut x = t.clamp(&start.x);
+    let (mut lp, mut g) = log_evidence_and_gradient_noise(prepared, t, &x, noise).ok()?;
+    let mut evaluations = 1;
+    for _ in 0..max_steps {
+        let d: Vec<f64> = (0..free.len()).map(|a| (0..free.len()).map(|b| metric[(a, b)] * g[free[b]]).sum()).collect();
+        let gain: f64 = 0.5 * d.iter().zip(free).map(|(di, &i)| di * g[i]).sum::<f64>();
+        if !(gain >= PREDICTED_GAIN) {
+            break;
+        }
+        let big = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut step = if big > 2.0 { 2.0 / big } else { 1.0 };
+        let mut moved = false;
+        for _ in 0..6 {
+            let mut xn = x.clone();
+            for (a, &i) in free.iter().enumerate() {
+                xn[i] += step * d[a];
+            }
+            let xn = t.clamp(&xn);
+            evaluations += 1;
+            if let Ok((ln, gn)) = log_evidence_and_gradient_noise(prepared, t, &xn, noise) {
+                if ln > lp {
+                    (x, lp, g) = (xn, ln, gn);
+                    moved = true;
+                    break;
+                }
+            }
+            step *= 0.5;
+        }
+        if !moved {
+            break;
+        }
+    }
+    Some(finish(prepared, t, start.template, x, lp, g, noise, evaluations, stage, None))
 }
 
 /// Projected Newton steps from `(x, lp, g)` with backtracking.
@@ -233,14 +314,17 @@ fn newton(
         let svals: Vec<f64> = (0..n).map(|i| sv[i]).collect();
         let smax = svals.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         hessian_pd = Some(svals.iter().all(|&v| v > 1e-10 * smax.max(1e-300)));
-        if small && hessian_pd == Some(true) {
+        let ug: Vec<f64> = (0..n).map(|k| (0..n).map(|i| u[(i, k)] * g[free[i]]).sum()).collect();
+        // The gain a Newton step predicts: at an optimum below PREDICTED_GAIN
+        // nats, the gradient left is rounding noise.
+        let predicted: f64 = 0.5 * (0..n).map(|k| ug[k] * ug[k] / svals[k].abs().max(1e-300)).sum::<f64>();
+        if hessian_pd == Some(true) && (small || predicted < PREDICTED_GAIN) {
             break;
         }
         // Saddle-free Newton: the step with |eigenvalues| is an ascent direction
         // everywhere; at a saddle with a vanishing gradient, the escape is along
         // the eigenvector of the most negative curvature.
         let floor = 1e-8 * smax.max(1e-300);
-        let ug: Vec<f64> = (0..n).map(|k| (0..n).map(|i| u[(i, k)] * g[free[i]]).sum()).collect();
         let mut dirs: Vec<Vec<f64>> = Vec::new();
         let newton: Vec<f64> = (0..n).map(|i| (0..n).map(|k| u[(i, k)] * ug[k] / svals[k].abs().max(floor)).sum()).collect();
         dirs.push(newton);

@@ -1,0 +1,416 @@
+//! The FIR orders of the answer: an integer line search of the refined log
+//! evidence along `n_ac`, along `n_c`, and along `n_ac + n_c = limit` when the
+//! answer sits on the order limit, until no neighbouring structure is better.
+//!
+//! Pushing ([`super::push`]) moves the orders geometrically; the answer it
+//! reaches depends on the path (a factor of two, a third traded). The evidence
+//! refined at each structure is a smooth function of the orders near the
+//! optimum, so a bracketing search on the integers (neighbours, then doubling
+//! steps, then halving the bracket) ends on the same structure from any
+//! nearby start. Each structure is refined from the optimum of the nearest
+//! structure already refined (and from the line's start) by chord steps:
+//! Newton steps whose metric is the Hessian at the line's start, one gradient
+//! each. The two interior points of each bracket halving are refined in
+//! parallel. At the end, the answer's structure is refined again from the
+//! best distinct optima found anywhere ([`basin_check`]).
+use super::push::{record, Search};
+use super::gradient::hessian;
+use super::refine::{abs_inverse, chord, free_coords, refine_runs, Refinement};
+use faer::Mat;
+use crate::kernel::FirLayout;
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// L-BFGS iterations of the refinements that start and end the settling.
+pub const LINE_ITERATIONS: u64 = 20;
+/// Chord steps at most per structure of a line search.
+pub const CHORD_STEPS: usize = 10;
+
+/// The chord metric of a line search: `|H|^-1` over the free coordinates at its start.
+struct Chords {
+    metric: Mat<f64>,
+    free: Vec<usize>,
+}
+/// Distinct optima refined again at the answer's structure ([`basin_check`]).
+const BASIN_STARTS: usize = 3;
+/// An improvement (nats) that moves the search.
+const TOL: f64 = 1e-4;
+
+/// A line through the structures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Line {
+    /// `n_ac` varies, `n_c` is held.
+    Anticausal,
+    /// `n_c` varies, `n_ac` is held.
+    Causal,
+    /// `n_ac` varies along `n_ac + n_c = limit`.
+    Trade,
+}
+
+impl Line {
+    /// The structure at position `k` of the line through `here`.
+    fn layout(self, here: FirLayout, k: usize, limit: usize) -> FirLayout {
+        match self {
+            Line::Anticausal => FirLayout { n_ac: k, n_c: here.n_c },
+            Line::Causal => FirLayout { n_ac: here.n_ac, n_c: k },
+            Line::Trade => FirLayout { n_ac: k, n_c: limit.saturating_sub(k) },
+        }
+    }
+
+    /// The position of `l` on the line.
+    fn position(self, l: FirLayout) -> usize {
+        match self {
+            Line::Anticausal | Line::Trade => l.n_ac,
+            Line::Causal => l.n_c,
+        }
+    }
+
+    /// Positions allowed on the line through `here` (each order at least 1).
+    fn range(self, here: FirLayout, limit: usize) -> (usize, usize) {
+        match self {
+            Line::Anticausal => (1, limit.saturating_sub(here.n_c)),
+            Line::Causal => (1, limit.saturating_sub(here.n_ac)),
+            Line::Trade => (1, limit.saturating_sub(1)),
+        }
+    }
+
+    /// The word for logs.
+    pub fn word(self) -> &'static str {
+        match self {
+            Line::Anticausal => "n_ac",
+            Line::Causal => "n_c",
+            Line::Trade => "n_ac along n_ac + n_c = limit",
+        }
+    }
+}
+
+/// The lines open at `here`: orders the user did not list, and the trade
+/// line when both are free and the answer is on the order limit.
+fn lines(search: &Search, here: FirLayout) -> Vec<Line> {
+    let free_ac = search.space.n_ac_given.is_none();
+    let free_c = search.space.n_c_given.is_none();
+    let mut out = Vec::new();
+    if free_ac && free_c && here.n_ac + here.n_c == search.order_limit {
+        out.push(Line::Trade);
+    }
+    if free_ac {
+        out.push(Line::Anticausal);
+    }
+    if free_c {
+        out.push(Line::Causal);
+    }
+    out
+}
+
+/// Settle the orders of `best`: line searches until every open line is at a
+/// local maximum of the refined evidence at the same structure, or the
+/// deadline. Returns the answer and one line per move made.
+pub fn settle(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Refinement, Vec<String>) {
+    let mut log = Vec::new();
+    if !search.space.expand {
+        return (best, log);
+    }
+    // The answer refined the way its neighbours will be, in the widest boxes.
+    let here = search.templates[best.candidate.template].layout;
+    let ti = search.template_at(best.candidate.template, here);
+    if let Some(r) = search.bank.get(here).and_then(|p| {
+        let start = super::candidate::Candidate { template: ti, x: search.templates[ti].clamp(&best.candidate.x), stage: "pushed" };
+        refine_runs(p, &search.templates, &start, search.space.iterations.min(LINE_ITERATIONS), 1, search.noise, "pushed")
+    }) {
+        search.evaluations += r.evaluations;
+        if r.log_evidence >= best.log_evidence {
+            best = r;
+        }
+    }
+    let mut confirmed: Vec<Line> = Vec::new();
+    for _ in 0..12 {
+        let here = search.templates[best.candidate.template].layout;
+        let Some(line) = lines(search, here).into_iter().find(|l| !confirmed.contains(l)) else { break };
+        if Instant::now() > deadline {
+            log.push("order line search stopped by the push budget".into());
+            break;
+        }
+        let found = line_search(search, &best, line, deadline);
+        // The trade line, and any line whose chord search moved, are checked
+        // by L-BFGS; a single order that the chords keep is taken as kept.
+        let kept = search.templates[found.candidate.template].layout == here;
+        let found = if line == Line::Trade || !kept { confirm(search, found, line, deadline) } else { found };
+        let moved = search.templates[found.candidate.template].layout;
+        if moved != here && found.log_evidence > best.log_evidence + TOL {
+            log.push(format!(
+                "{}: ({}, {}) -> ({}, {}), {:+.3} nats",
+                line.word(),
+                here.n_ac,
+                here.n_c,
+                moved.n_ac,
+                moved.n_c,
+                found.log_evidence - best.log_evidence
+            ));
+            best = found;
+            confirmed = vec![line];
+        } else {
+            if found.log_evidence > best.log_evidence {
+                best = found;
+            }
+            confirmed.push(line);
+        }
+    }
+    (best, log)
+}
+
+/// The best structure on `line` through `best`'s structure (a local maximum
+/// of the refined evidence on the integers, or `best` itself).
+fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Instant) -> Refinement {
+    let limit = search.order_limit;
+    let here = search.templates[best.candidate.template].layout;
+    let (lo, hi) = line.range(here, limit);
+    let k0 = line.position(here);
+    // The metric of the chord steps: the Hessian at `best`, reused along the line.
+    let t = &search.templates[best.candidate.template];
+    let Some(prepared) = search.bank.get(t.layout) else { return best.clone() };
+    let free = free_coords(t, &best.candidate.x, &best.gradient);
+    let Some(metric) = hessian(prepared, t, &best.candidate.x, &free, search.noise).ok().and_then(|h| abs_inverse(&h)) else {
+        return best.clone();
+    };
+    search.evaluations += 2 * free.len();
+    let chords = Chords { metric, free };
+    let mut f: BTreeMap<usize, Refinement> = BTreeMap::new();
+    f.insert(k0, best.clone());
+    let value = |f: &BTreeMap<usize, Refinement>, k: usize| f.get(&k).map_or(f64::NEG_INFINITY, |r| r.log_evidence);
+    // Neighbours first.
+    let mut ks: Vec<usize> = [k0.checked_sub(1), Some(k0 + 1)].into_iter().flatten().filter(|&k| k >= lo && k <= hi).collect();
+    evaluate(search, best, &chords, line, here, &ks, &mut f);
+    let (mut a, mut b, mut c) = (k0.saturating_sub(1), k0, k0 + 1);
+    let up = value(&f, c) > value(&f, b) + TOL;
+    let down = value(&f, a) > value(&f, b) + TOL && value(&f, a) >= value(&f, c);
+    if !(up || down) {
+        return f.remove(&k0).unwrap_or_else(|| best.clone());
+    }
+    // Doubling steps in the better direction, until the evidence falls or the range ends.
+    let mut step = 2usize;
+    if down {
+        (b, c) = (k0.saturating_sub(1), k0);
+        loop {
+            if b <= lo || Instant::now() > deadline {
+                a = b;
+                break;
+            }
+            let k = b.saturating_sub(step).max(lo);
+            evaluate(search, best, &chords, line, here, &[k], &mut f);
+            if value(&f, k) > value(&f, b) + TOL {
+                (c, b) = (b, k);
+                step *= 2;
+            } else {
+                a = k;
+                break;
+            }
+        }
+    } else {
+        (a, b) = (k0, k0 + 1);
+        loop {
+            if b >= hi || Instant::now() > deadline {
+                c = b;
+                break;
+            }
+            let k = (b + step).min(hi);
+            evaluate(search, best, &chords, line, here, &[k], &mut f);
+            if value(&f, k) > value(&f, b) + TOL {
+                (a, b) = (b, k);
+                step *= 2;
+            } else {
+                c = k;
+                break;
+            }
+        }
+    }
+    // Halve the bracket (a, b, c) with f(b) the largest, both sides at once.
+    while (b - a > 1 || c - b > 1) && Instant::now() <= deadline {
+        ks.clear();
+        if b - a > 1 {
+            ks.push(a + (b - a) / 2);
+        }
+        if c - b > 1 {
+            ks.push(b + (c - b).div_ceil(2));
+        }
+        evaluate(search, best, &chords, line, here, &ks, &mut f);
+        let mut points: Vec<usize> = vec![a, b, c];
+        points.extend(&ks);
+        points.sort_unstable();
+        points.dedup();
+        let ib = (0..points.len()).max_by(|&i, &j| value(&f, points[i]).total_cmp(&value(&f, points[j])).then(j.cmp(&i))).unwrap_or(0);
+        let nb = points[ib];
+        let na = if ib > 0 { points[ib - 1] } else { nb };
+        let nc = points.get(ib + 1).copied().unwrap_or(nb);
+        if (na, nb, nc) == (a, b, c) {
+            break;
+        }
+        (a, b, c) = (na, nb, nc);
+    }
+    f.remove(&b).unwrap_or_else(|| best.clone())
+}
+
+/// The line search's answer checked with L-BFGS refinements (chord steps
+/// converge only linearly): the answer and its two neighbours on the line are
+/// refined from the answer's point, and the search walks to a better
+/// neighbour until none is better.
+fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Instant) -> Refinement {
+    let limit = search.order_limit;
+    let mut visited: Vec<usize> = Vec::new();
+    let mut first = true;
+    for _ in 0..16 {
+        let here = search.templates[best.candidate.template].layout;
+        let (lo, hi) = line.range(here, limit);
+        let k0 = line.position(here);
+        visited.push(k0);
+        let mut ks: Vec<usize> = [k0.checked_sub(1), Some(k0 + 1)].into_iter().flatten().filter(|&k| k >= lo && k <= hi && !visited.contains(&k)).collect();
+        if first {
+            ks.push(k0);
+            first = false;
+        }
+        if ks.is_empty() || Instant::now() > deadline {
+            break;
+        }
+        let mut jobs = Vec::new();
+        for &k in &ks {
+            let layout = line.layout(here, k, limit);
+            if search.ensure_layout(layout).is_ok() {
+                jobs.push(search.template_at(best.candidate.template, layout));
+            }
+        }
+        let (bank, templates, noise) = (&search.bank, &search.templates, search.noise);
+        let iterations = search.space.iterations.min(LINE_ITERATIONS);
+        let x = best.candidate.x.clone();
+        let done: Vec<Refinement> = jobs
+            .par_iter()
+            .filter_map(|&ti| {
+                let start = super::candidate::Candidate { template: ti, x: templates[ti].clamp(&x), stage: "pushed" };
+                bank.get(templates[ti].layout).and_then(|p| refine_runs(p, templates, &start, iterations, 1, noise, "pushed"))
+            })
+            .collect();
+        let before = best.log_evidence;
+        let mut moved = false;
+        for r in done {
+            let t = &search.templates[r.candidate.template];
+            search.structures.insert((t.layout.n_ac, t.layout.n_c));
+            search.evaluations += r.evaluations;
+            search.ranked.push(record(&r));
+            if r.log_evidence > best.log_evidence + TOL {
+                moved |= t.layout != here;
+                best = r;
+            }
+        }
+        if !moved && best.log_evidence <= before + TOL {
+            break;
+        }
+        if !moved {
+            // The answer itself improved: its neighbours are checked again from there.
+            visited.clear();
+            visited.push(k0);
+        }
+    }
+    best
+}
+
+/// Refine the structures at positions `ks` of `line` (in parallel), each from
+/// the optimum of the nearest position refined so far; results go into `f`
+/// and the search's ranking.
+fn evaluate(search: &mut Search, best: &Refinement, chords: &Chords, line: Line, here: FirLayout, ks: &[usize], f: &mut BTreeMap<usize, Refinement>) {
+    let limit = search.order_limit;
+    let mut jobs = Vec::new();
+    let fresh: Vec<usize> = ks.iter().copied().filter(|k| !f.contains_key(k)).collect();
+    for &k in &fresh {
+        if f.contains_key(&k) {
+            continue;
+        }
+        let layout = line.layout(here, k, limit);
+        if search.ensure_layout(layout).is_err() {
+            continue;
+        }
+        let ti = search.template_at(best.candidate.template, layout);
+        // From the nearest structure's optimum and from the line's start: the
+        // optimum can change basin between structures.
+        let near = f.keys().copied().min_by_key(|&j| (j.abs_diff(k), j)).and_then(|j| f.get(&j));
+        let x = near.map_or_else(|| best.candidate.x.clone(), |r| r.candidate.x.clone());
+        if distinct(&x, &best.candidate.x) {
+            jobs.push((k, ti, best.candidate.x.clone()));
+        }
+        jobs.push((k, ti, x));
+    }
+    let (bank, templates, noise) = (&search.bank, &search.templates, search.noise);
+    let done: Vec<(usize, Option<Refinement>)> = jobs
+        .par_iter()
+        .map(|(k, ti, x)| {
+            let t = &templates[*ti];
+            let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: "pushed" };
+            let r = bank.get(t.layout).and_then(|p| chord(p, templates, &start, &chords.metric, &chords.free, CHORD_STEPS, noise, "pushed"));
+            (*k, r)
+        })
+        .collect();
+    for (k, r) in done {
+        if let Some(r) = r {
+            let t = &search.templates[r.candidate.template];
+            search.structures.insert((t.layout.n_ac, t.layout.n_c));
+            search.evaluations += r.evaluations;
+            search.ranked.push(record(&r));
+            if f.get(&k).is_none_or(|o| r.log_evidence > o.log_evidence) {
+                f.insert(k, r);
+            }
+        }
+    }
+}
+
+/// Whether two points lie in different places (max-norm distance in coordinates above 0.25).
+fn distinct(a: &[f64], b: &[f64]) -> bool {
+    a.iter().zip(b).any(|(x, y)| (x - y).abs() > 0.25)
+}
+
+/// The answer refined at its structure from the best distinct optima of its
+/// kernel found anywhere in the search (other structures, other starts): the
+/// best of the basins, whatever path led here.
+pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
+    let t = search.templates[best.candidate.template].clone();
+    let names: Vec<&str> = t.params.iter().map(|p| p.name.as_str()).collect();
+    let mut seen: Vec<Vec<f64>> = vec![best.candidate.x.clone()];
+    let mut starts = Vec::new();
+    let mut pool: Vec<&super::Ranked> = search
+        .ranked
+        .iter()
+        .filter(|r| r.candidate.stage != "grid" && r.outcome.is_ok())
+        .filter(|r| {
+            let u = &search.templates[r.candidate.template];
+            u.kernel.label() == t.kernel.label() && u.params.iter().map(|p| p.name.as_str()).eq(names.iter().copied())
+        })
+        .collect();
+    pool.sort_by(|a, b| {
+        let v = |r: &super::Ranked| r.outcome.as_ref().map_or(f64::NEG_INFINITY, |e| e.log_evidence);
+        v(b).total_cmp(&v(a))
+    });
+    for r in pool {
+        if starts.len() >= BASIN_STARTS {
+            break;
+        }
+        if seen.iter().all(|s| distinct(s, &r.candidate.x)) {
+            seen.push(r.candidate.x.clone());
+            starts.push(t.clamp(&r.candidate.x));
+        }
+    }
+    let (bank, templates, noise, ti) = (&search.bank, &search.templates, search.noise, best.candidate.template);
+    let iterations = search.space.iterations.min(LINE_ITERATIONS);
+    let found: Vec<Refinement> = starts
+        .par_iter()
+        .filter_map(|x| {
+            let start = super::candidate::Candidate { template: ti, x: x.clone(), stage: "pushed" };
+            bank.get(templates[ti].layout).and_then(|p| refine_runs(p, templates, &start, iterations, 1, noise, "pushed"))
+        })
+        .collect();
+    let mut best = best;
+    for r in found {
+        search.evaluations += r.evaluations;
+        search.ranked.push(record(&r));
+        if r.log_evidence > best.log_evidence + TOL {
+            best = r;
+        }
+    }
+    best
+}
