@@ -2,14 +2,19 @@
 //! `i = tau + 1` (causal) or `i = -tau` (anti-causal):
 //! `lambda * (beta^(i + i' + max(i, i'))/2 - beta^(3 max(i, i'))/6)`.
 //!
-//! No closed-form factor: [`FirKernel::factor`] runs a reverse-order Cholesky (faer's Cholesky of the reversed block)
-//! (from the last tap backwards), giving an upper-triangular `W` with
-//! `W W^T = K`, block-diagonal over the two sides.
+//! [`FirKernel::factor`] runs a reverse-order Cholesky (faer's Cholesky of
+//! the reversed block, from the last tap backwards), giving an
+//! upper-triangular `W` with `W W^T = K`, block-diagonal over the two sides;
+//! its derivative is that of the Cholesky factor, `dU = U Phi(U^-1 dK U^-T)`
+//! with `Phi` taking the upper triangle and half the diagonal.
 //!
-//! Coordinates as `tc`; the factor derivative is that of the reverse-order
-//! Cholesky factor, `dU = U Phi(U^-1 dK U^-T)` with `Phi` taking the upper
-//! triangle and half the diagonal (exact, but as ill-conditioned as the SS
-//! matrix itself on long windows).
+//! On long windows with slow decay (n = 1000, beta = 1 - 1e-5) the SS matrix
+//! is singular to working precision and a pivot fails. The exact factor then
+//! comes from the kernel's meaning ([`wiener_factor`]): the second-order
+//! stable spline is the covariance of an integrated Wiener process
+//! `X(s) = int_0^s (s - u) dW(u)` at the knots `s = beta^i`, so each interval
+//! between consecutive knots contributes a rank-2 term in closed form, with
+//! closed-form derivatives: `W` is `n x 2n`, no pivot, no cancellation.
 use super::coords::Hyper;
 use super::family::{grid_template, value_cells, wrong_family, KernelFamily, SearchContext, SearchTemplate};
 use super::tc::per_side_hypers;
@@ -120,9 +125,9 @@ impl FirKernel for SsKernel {
                 faer::dyn_stack::MemStack::new(&mut buf),
                 Default::default(),
             );
-            if let Err(llt::LltError::NonPositivePivot { index }) = res {
-                let tap = (off + len - 1 - index) as i64 - n_ac as i64;
-                return Err(KilcError::numerical("ss kernel factor", format!("non-positive pivot at tap tau = {tap}")));
+            if let Err(llt::LltError::NonPositivePivot { .. }) = res {
+                // Singular to working precision: the exact integrated-Wiener factor.
+                return wiener_factor(self.layout, self.lambda_c, self.beta_c, self.lambda_ac, self.beta_ac).map(|(f, _)| f);
             }
             // U[a, b] = L[rev a, rev b] for a <= b (L lower: rev a >= rev b).
             for b in 0..len {
@@ -133,10 +138,76 @@ impl FirKernel for SsKernel {
             }
         }
         if w.col_iter().any(|c| c.iter().any(|x| !x.is_finite())) {
-            return Err(KilcError::numerical("ss kernel factor", "non-finite factor"));
+            return wiener_factor(self.layout, self.lambda_c, self.beta_c, self.lambda_ac, self.beta_ac).map(|(f, _)| f);
         }
         Ok(KernelFactor { w, upper_triangular: true })
     }
+}
+
+/// The exact `n x 2n` factor of the SS kernel from the integrated Wiener
+/// process, and its derivatives along `log lambda_c`, `logit beta_c`,
+/// `log lambda_ac`, `logit beta_ac`.
+///
+/// Per side, with knots `x_i = beta^i` (`i = 1 .. m`): the interval
+/// `I_k = [beta^(k+1), beta^k]` (`k < m`; `I_m = [0, beta^m]`) of length `L_k`
+/// and midpoint `c_k` adds `lambda int_{I_k} (x_i - u)(x_j - u) du` to every
+/// pair of knots at or above it (`i, j <= k`), which is the rank-2 form
+/// `lambda L_k [(x_i - c_k)(x_j - c_k) + L_k^2 / 12]`: columns
+/// `sqrt(lambda L_k) (x_i - c_k)` and `-sqrt(lambda L_k) L_k / sqrt(12)`.
+/// Summed over `k >= max(i, j)` they give
+/// `lambda (x_i x_j min(x_i, x_j) / 2 - min(x_i, x_j)^3 / 6)`, the SS entry.
+pub fn wiener_factor(layout: FirLayout, lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+    let (n_ac, n) = (layout.n_ac, layout.n_taps());
+    let mut w = Mat::<f64>::zeros(n, 2 * n);
+    let mut d: Vec<Mat<f64>> = (0..4).map(|_| Mat::<f64>::zeros(n, 2 * n)).collect();
+    let inv12 = 1.0 / 12f64.sqrt();
+    for causal in [true, false] {
+        let (lambda, beta, len, off, dl, db) =
+            if causal { (lambda_c, beta_c, layout.n_c + 1, n_ac, 0, 1) } else { (lambda_ac, beta_ac, n_ac, 0, 2, 3) };
+        if len == 0 {
+            continue;
+        }
+        // Spline index of side tap a: causal i = a + 1, anti-causal i = n_ac - a.
+        let idx = |a: usize| if causal { a + 1 } else { n_ac - a };
+        let m = len;
+        let sl = lambda.sqrt();
+        let q = 1.0 - beta;
+        let pw: Vec<f64> = (0..=m + 1).map(|e| super::dc::ipow(beta, e)).collect();
+        // Column pair of interval k (1-based) on this side: 2 (off + k - 1) and + 1.
+        for k in 1..=m {
+            let (len_k, mid, dlen_rel, dmid) = if k < m {
+                // L = beta^k (1 - beta), c = beta^k (1 + beta) / 2; logit-beta derivatives
+                // d beta = beta (1 - beta): dL / L = k (1 - beta) - beta, dc = beta^k (k (1 - beta) (1 + beta) + beta (1 - beta)) / 2.
+                (pw[k] * q, pw[k] * (1.0 + beta) / 2.0, k as f64 * q - beta, pw[k] * q * (k as f64 * (1.0 + beta) + beta) / 2.0)
+            } else {
+                // L = beta^m, c = beta^m / 2: dL / L = m (1 - beta), dc = m (1 - beta) beta^m / 2.
+                (pw[m], pw[m] / 2.0, m as f64 * q, m as f64 * q * pw[m] / 2.0)
+            };
+            let sq = len_k.sqrt();
+            let c1 = 2 * (off + k - 1);
+            let v2 = -sl * sq * len_k * inv12;
+            for a in 0..len {
+                let i = idx(a);
+                if i > k {
+                    continue;
+                }
+                let x = pw[i];
+                let dx = i as f64 * q * x;
+                let v1 = sl * sq * (x - mid);
+                let row = off + a;
+                w[(row, c1)] = v1;
+                w[(row, c1 + 1)] = v2;
+                d[dl][(row, c1)] = v1 / 2.0;
+                d[dl][(row, c1 + 1)] = v2 / 2.0;
+                d[db][(row, c1)] = sl * sq * (0.5 * dlen_rel * (x - mid) + dx - dmid);
+                d[db][(row, c1 + 1)] = v2 * 1.5 * dlen_rel;
+            }
+        }
+    }
+    if w.col_iter().any(|c| c.iter().any(|x| !x.is_finite())) {
+        return Err(KilcError::numerical("ss kernel factor", "non-finite integrated-Wiener factor"));
+    }
+    Ok((KernelFactor { w, upper_triangular: false }, d))
 }
 
 /// Derivative of the upper factor `U` (`U U^T = K`) along `dK`.
@@ -182,6 +253,9 @@ impl KernelFamily for Ss {
         let KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
         let ss = SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?;
         let factor = ss.factor()?;
+        if !factor.upper_triangular {
+            return wiener_factor(layout, lambda_c, beta_c, lambda_ac, beta_ac);
+        }
         let mut out = Vec::with_capacity(4);
         for causal in [true, false] {
             let (dl, db) = ss.matrix_derivatives(causal);

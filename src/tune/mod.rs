@@ -398,7 +398,7 @@ pub fn tune_with(
         _ => best,
     };
     trace(start, "final polish");
-    let push::Search { bank, templates, mut ranked, evaluations, structures, .. } = search;
+    let push::Search { bank, templates, mut ranked, evaluations, structures, order_limit, .. } = search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
     let ratio = t.ratio_config(&best.candidate.x);
@@ -411,7 +411,8 @@ pub fn tune_with(
     trace(start, "Laplace region");
     let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, request);
     trace(start, "landscape");
-    let diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures);
+    let limits = bank.get(t.layout).map(|p| limit_gaps(p, t, &best, noise)).unwrap_or_default();
+    let diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures, &limits, order_limit);
     let elapsed_s = start.elapsed().as_secs_f64();
     best_cfg.log_evidence = Some(best.log_evidence);
     best_cfg.candidates_evaluated = Some(evaluations);
@@ -420,6 +421,35 @@ pub fn tune_with(
     best_cfg.precision = Some(backend.precision().into());
     best_cfg.diagnostics = Some(diagnostics);
     Ok(TuneResult { templates, ranked, best: best_cfg, evaluations, elapsed_s, backend: backend.name(), region, region_pd, landscape })
+}
+
+/// A change of the log evidence (nats) up to an open limit below which the evidence is flat there.
+const LIMIT_FLAT: f64 = 0.01;
+/// Distance (natural units) from an open limit at which [`limit_gaps`] evaluates.
+const LIMIT_PROBE: f64 = 1e-9;
+
+/// For each decay rate, correlation or pole on the edge of its box next to
+/// its open limit (1 for rates, -1 or 1 for correlations): how much the log
+/// evidence changes from the answer to within [`LIMIT_PROBE`] of the limit,
+/// the other hyperparameters held. A change of a few thousandths says the
+/// evidence is flat up to the limit: the answer is the limit itself.
+fn limit_gaps(prepared: &Prepared, t: &Template, best: &refine::Refinement, noise: crate::evidence::bank::Noise) -> HashMap<String, f64> {
+    let mut out = HashMap::new();
+    for (i, side) in push::edges(t, &best.candidate.x) {
+        let p = &t.params[i];
+        let limit = match (p.transform, side) {
+            (Transform::Logit, push::Side::High) | (Transform::Atanh, push::Side::High) => 1.0 - LIMIT_PROBE,
+            (Transform::Atanh, push::Side::Low) => -1.0 + LIMIT_PROBE,
+            (Transform::Logit, push::Side::Low) => LIMIT_PROBE,
+            _ => continue,
+        };
+        let mut x = best.candidate.x.clone();
+        x[i] = p.transform.coord(limit);
+        if let Ok(e) = crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&x), noise) {
+            out.insert(p.name.clone(), e.log_evidence - best.log_evidence);
+        }
+    }
+    out
 }
 
 /// With `KILC_TIMING` set, one line on stderr: the seconds since `start` at the end of a phase.
@@ -438,6 +468,8 @@ fn diagnose(
     region_pd: Option<bool>,
     local_optima: Vec<LocalOptimum>,
     structures: &std::collections::BTreeSet<(usize, usize)>,
+    limits: &HashMap<String, f64>,
+    order_limit: usize,
 ) -> Diagnostics {
     let mut d = Diagnostics {
         gradient_norm: best.free_gradient_norm,
@@ -460,14 +492,22 @@ fn diagnose(
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
         let unit = if p.transform.is_scale() { best.gamma } else { 1.0 };
         let bound = p.transform.value(if side == push::Side::Low { lo } else { hi }) * unit;
+        let limit = if side == push::Side::Low { if p.transform == Transform::Logit { 0.0 } else { -1.0 } } else { 1.0 };
+        let reason = match limits.get(&p.name) {
+            Some(&gap) if gap.abs() < LIMIT_FLAT => format!(
+                "{}; flat up to the limit {limit}: the evidence there differs by {gap:+.1e} nats, so the optimum is the limit itself",
+                stop.word()
+            ),
+            Some(&gap) => format!("{}; the evidence at the limit {limit} differs by {gap:+.3} nats", stop.word()),
+            None => stop.word().to_string(),
+        };
         d.warnings.push(format!(
-            "{} is on the {} bound {} of its range ({})",
+            "{} is on the {} bound {} of its range ({reason})",
             p.name,
             if side == push::Side::Low { "lower" } else { "upper" },
             crate::data::fmt(bound),
-            stop.word()
         ));
-        d.edges.push(Edge { name: p.name.clone(), bound, reason: stop.word().to_string() });
+        d.edges.push(Edge { name: p.name.clone(), bound, reason });
     }
     let (ac, c) = (t.layout.n_ac, t.layout.n_c);
     for (name, causal, grow) in [("n_c grow", true, true), ("n_ac grow", false, true)] {
@@ -486,6 +526,14 @@ fn diagnose(
                 d.structure_edges.push(line);
             }
         }
+    }
+    if space.expand && ac + c >= order_limit && space.n_ac_given.is_none() && space.n_c_given.is_none() {
+        let line = format!(
+            "n_ac + n_c = {} is the order limit (a third of the shortest trial's samples): larger structures are not tried, to keep the problem well posed",
+            ac + c
+        );
+        d.warnings.push(line.clone());
+        d.structure_edges.push(line);
     }
     let tol = 1e-4 * best.log_evidence.abs().max(1.0);
     if best.free_gradient_norm > tol {
