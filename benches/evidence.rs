@@ -22,6 +22,9 @@ use std::hint::black_box;
 
 struct Printer {
     stats: Statistics,
+    trial: TrialSignals,
+    closed_loop: kilc::model::ClosedLoop,
+    sample_time: f64,
     phi: faer::Mat<f64>,
     y: Vec<f64>,
     zeros: Vec<faer::c64>,
@@ -37,7 +40,8 @@ fn printer() -> Printer {
     let ts = exp.model.sample_time;
     let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y: sim.e.clone() }]).expect("statistics");
     let phi = dense_regressor(&cl.apply_sp_columns(&basis.columns(&r, ts)));
-    Printer { stats, phi, y: sim.e, zeros: exp.model.plant.zeros() }
+    let trial = TrialSignals { r, y: sim.e.clone() };
+    Printer { stats, trial, closed_loop: cl, sample_time: ts, phi, y: sim.e, zeros: exp.model.plant.zeros() }
 }
 
 fn configs() -> Vec<(&'static str, KernelSpec)> {
@@ -122,6 +126,21 @@ fn bench_tune(c: &mut Criterion) {
             |_| black_box(kilc::tune::tune(&p.stats, &space, &p.zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap().best.log_evidence),
             BatchSize::PerIteration,
         )
+    });
+    // What `kilc-tune tune` runs: stage 1 and 2, pushing at the edges and the
+    // FIR order line search (statistics rebuilt from the trial for larger
+    // structures), the Newton polish, the Laplace region and the landscape.
+    let trials = [p.trial.clone()];
+    let source = kilc::evidence::source::Trials { closed_loop: &p.closed_loop, sample_time: p.sample_time, trials: &trials };
+    g.bench_function("default tune with pushing, one trial (kilc-tune tune)", |b| {
+        b.iter(|| {
+            black_box(
+                kilc::tune::tune_with(&p.stats, Some(&source), &space, &p.zeros, &CpuBackend, 0, &|_, _, _| {}, &Default::default())
+                    .unwrap()
+                    .best
+                    .log_evidence,
+            )
+        })
     });
     g.finish();
 }
