@@ -103,11 +103,8 @@ fn retune_every_ends_at_least_as_well_as_tuning_once_on_the_printer_demo() {
     eprintln!("tuned once: {:?}\nre-tuned: {:?}\nre-tunes: {:?}", a.rmse, b.rmse, b.retunes);
     assert_eq!(b.retunes.len(), exp.trials - 1, "one re-tune before every update after the first");
     assert_eq!(a.rmse[..2], b.rmse[..2], "trials 1 and 2 use the same configuration");
-    // The issue asks for `b <= a`. With the tuner that pushes at edges, tuning
-    // once already reaches DC 134/266 (0.032 mm), and re-tuning on all trials
-    // ends at 0.037 mm: the issue stays open on this point, and this bound
-    // (within a quarter of tuning once, far below ILCBF's 1.2 mm) is what holds.
-    assert!(b.final_rmse <= 1.25 * a.final_rmse, "re-tuned {} mm vs tuned once {} mm", b.final_rmse * 1e3, a.final_rmse * 1e3);
+    // The issue's criterion: re-tuning on all trials ends at least as well as tuning once.
+    assert!(b.final_rmse <= a.final_rmse, "re-tuned {} mm vs tuned once {} mm", b.final_rmse * 1e3, a.final_rmse * 1e3);
 }
 
 // ------------------------------------------------------------------ command line
