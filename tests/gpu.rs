@@ -1,7 +1,9 @@
 //! The wgpu evidence backend against the CPU reference.
 //!
-//! Needs a wgpu adapter (lavapipe on machines without a GPU). Without one the
-//! tests print `SKIPPED: no GPU adapter` and pass, unless `KILC_REQUIRE_GPU=1`.
+//! Needs a wgpu adapter with `SHADER_F64` (lavapipe on machines without a
+//! GPU). Without one the tests print `SKIPPED: ...` with the reason and pass,
+//! unless `KILC_REQUIRE_GPU=1`, where a missing adapter or a missing f64
+//! feature fails them.
 
 use kilc::backend::cpu::CpuBackend;
 use kilc::backend::gpu::{list_adapters, GpuBackend, GpuOptions};
@@ -17,11 +19,7 @@ use std::collections::HashMap;
 
 #[path = "common/gpu.rs"]
 mod gpu_common;
-use gpu_common::backend;
-
-fn f64_backend() -> Option<GpuBackend> {
-    backend(GpuOptions { adapter: std::env::var("KILC_ADAPTER").ok(), ..Default::default() })
-}
+use gpu_common::{backend, f64_backend, f64_backend_with};
 
 struct Lcg(u64);
 impl Lcg {
@@ -122,10 +120,6 @@ fn adapters_are_listed_and_selected() {
 #[test]
 fn small_random_statistics_all_families() {
     let Some(gpu) = f64_backend() else { return };
-    if gpu.precision() != "f64" {
-        eprintln!("SKIPPED: adapter {} has no SHADER_F64", gpu.name());
-        return;
-    }
     let s = space("families = ['tc', 'dc', 'ss', 'obf', 'identity']\nn_ac = [3, 5]\nn_c = [6]\npoints = 12\nunits = 'user'\n[obf]\nfunctions = [1, 3]\n");
     let (templates, batch) = candidates(&s, 1.0, 1.0);
     let mut by_layout = HashMap::new();
@@ -138,10 +132,7 @@ fn small_random_statistics_all_families() {
 
 #[test]
 fn many_chunks_per_batch() {
-    let Some(gpu) = backend(GpuOptions { max_buffer_bytes: Some(64 << 10), ..Default::default() }) else { return };
-    if gpu.precision() != "f64" {
-        return;
-    }
+    let Some(gpu) = f64_backend_with(GpuOptions { max_buffer_bytes: Some(64 << 10), ..Default::default() }) else { return };
     let s =
         space("families = ['tc', 'obf']\nn_ac = [4]\nn_c = [8]\npoints = 40\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
     let (templates, batch) = candidates(&s, 1.0, 1.0);
@@ -157,9 +148,6 @@ fn kernel_sums_pack_dense_factors() {
     // Sums have no closed form: the host packs [W_1 W_2]; OBF+TC is wider than the
     // statistics and is compressed to p columns with the same K, OBF+OBF is not.
     let Some(gpu) = f64_backend() else { return };
-    if gpu.precision() != "f64" {
-        return;
-    }
     let s = space(
         "families = ['tc', 'obf']\nsums = [['obf', 'tc'], ['obf', 'obf']]\nn_ac = [3]\nn_c = [6]\npoints = 10\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 1\n",
     );
@@ -175,9 +163,6 @@ fn kernel_sums_pack_dense_factors() {
 #[test]
 fn printer_size_random_statistics() {
     let Some(gpu) = f64_backend() else { return };
-    if gpu.precision() != "f64" {
-        return;
-    }
     let s = space(
         "families = ['tc', 'dc', 'obf']\nn_ac = [100]\nn_c = [100]\npoints = 6\nunits = 'user'\n[obf]\nfunctions = [4]\nrandom_sets = 0\n",
     );
@@ -191,9 +176,6 @@ fn printer_size_random_statistics() {
 #[test]
 fn printer_statistics_from_simulation() {
     let Some(gpu) = f64_backend() else { return };
-    if gpu.precision() != "f64" {
-        return;
-    }
     let exp = kilc::experiment::Experiment::printer().expect("embedded printer experiment");
     let r = exp.reference.clone();
     let mut rng = kilc::rng::Rng::new(exp.seed);

@@ -5,7 +5,7 @@
 //! pass, unless `KILC_REQUIRE_GPU=1`.
 
 use kilc::backend::gpu::lifted::{filter_columns, MAX_STATE};
-use kilc::backend::gpu::{GpuBackend, GpuOptions};
+use kilc::backend::gpu::GpuOptions;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::error::Result;
 use kilc::experiment::{Experiment, PRINTER_MODEL};
@@ -14,18 +14,7 @@ use kilc::model::{Model, StateSpace};
 
 #[path = "common/gpu.rs"]
 mod gpu_common;
-use gpu_common::backend;
-
-fn f64_backend() -> Option<GpuBackend> {
-    let gpu = backend(GpuOptions { adapter: std::env::var("KILC_ADAPTER").ok(), ..Default::default() })?;
-    if !gpu.adapter().f64 {
-        let required = std::env::var("KILC_REQUIRE_GPU").map(|v| v == "1").unwrap_or(false);
-        assert!(!required, "KILC_REQUIRE_GPU=1 but adapter {} lacks SHADER_F64", gpu.adapter().name);
-        eprintln!("SKIPPED: adapter {} lacks SHADER_F64", gpu.adapter().name);
-        return None;
-    }
-    Some(gpu)
-}
+use gpu_common::{backend, f64_backend};
 
 /// Largest deviation relative to the largest |y| of the reference.
 fn assert_close(got: &[Vec<f64>], want: &[Vec<f64>], tol: f64) {

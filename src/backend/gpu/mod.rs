@@ -23,6 +23,7 @@ mod evidence;
 pub mod lifted;
 mod pack;
 mod precision;
+pub mod statistics;
 
 pub use adapters::{adapter_filter_from_env, list_adapters, AdapterInfo, AdapterList};
 use adapters::{describe, enumerate, instance, type_rank};
@@ -30,12 +31,15 @@ pub(crate) use buffers::Precision;
 use buffers::State;
 use evidence::Pipelines;
 
-use super::{Evaluation, EvidenceBackend, Request, StatsBank};
+use super::{BuiltStatistics, Evaluation, EvidenceBackend, Request, StatsBank};
+use crate::basis::Basis;
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
+use crate::evidence::TrialSignals;
+use crate::model::ClosedLoop;
 use pack::{GroupKey, Job};
 use std::collections::BTreeMap;
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 
 /// WGSL source of the evidence shader (f64; the f32 variant is derived from it).
 pub const EVIDENCE_WGSL: &str = include_str!("../../../shaders/evidence.wgsl");
@@ -59,11 +63,14 @@ pub struct GpuOptions {
     /// Cap on any one device buffer in bytes (None: the adapter's limits, at most 256 MiB);
     /// a small cap forces many chunks per batch.
     pub max_buffer_bytes: Option<u64>,
+    /// Rows per block of the device statistics (None: [`statistics::DEFAULT_BLOCK_ROWS`],
+    /// fewer where the buffer limits require); a small value forces many blocks.
+    pub stats_block_rows: Option<usize>,
 }
 
 impl Default for GpuOptions {
     fn default() -> Self {
-        GpuOptions { adapter: None, force_f32: false, verify_top: 8, max_buffer_bytes: None }
+        GpuOptions { adapter: None, force_f32: false, verify_top: 8, max_buffer_bytes: None, stats_block_rows: None }
     }
 }
 
@@ -87,7 +94,10 @@ pub struct GpuBackend {
     pipelines: Pipelines,
     max_binding: u64,
     step_align: u64,
+    stats_block_rows: Option<usize>,
     state: Mutex<State>,
+    /// Pipelines of `statistics.wgsl`, built on first use (f64 only), then kept.
+    stats_pipelines: OnceLock<statistics::StatsPipelines>,
 }
 
 impl std::fmt::Debug for GpuBackend {
@@ -226,7 +236,9 @@ impl GpuBackend {
             pipelines,
             max_binding,
             step_align: (limits.min_uniform_buffer_offset_alignment as u64).max(16),
+            stats_block_rows: opts.stats_block_rows.filter(|&r| r > 0),
             state: Mutex::new(State::default()),
+            stats_pipelines: OnceLock::new(),
         })
     }
 
@@ -246,6 +258,19 @@ impl EvidenceBackend for GpuBackend {
             Precision::F64 => "f64",
             Precision::F32 => "f32",
         }
+    }
+
+    /// On the device where it can ([`GpuBackend::device_statistics`]); on the
+    /// CPU, saying why in [`BuiltStatistics::device`], where it cannot (f32
+    /// adapter, measured closed loop, too many states).
+    fn statistics(&self, cl: &ClosedLoop, ts: f64, basis: &Basis, trials: &[TrialSignals]) -> Result<BuiltStatistics> {
+        Ok(match self.device_statistics(cl, ts, basis, trials)? {
+            statistics::Outcome::Built(statistics) => BuiltStatistics { statistics, device: self.name() },
+            statistics::Outcome::Unsupported(why) => BuiltStatistics {
+                statistics: crate::evidence::Statistics::from_trials(cl, ts, basis, trials)?,
+                device: format!("cpu ({why})"),
+            },
+        })
     }
 
     fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>> {
