@@ -6,7 +6,7 @@
 //! feature fails them.
 
 use kilc::backend::cpu::CpuBackend;
-use kilc::backend::gpu::{list_adapters, GpuBackend, GpuOptions};
+use kilc::backend::gpu::{list_adapters, precision, GpuBackend, GpuOptions};
 use kilc::backend::{Evaluation, EvidenceBackend, StatsBank};
 use kilc::basis::Basis;
 use kilc::error::Result;
@@ -197,21 +197,73 @@ fn printer_statistics_from_simulation() {
 
 #[test]
 fn f32_path_verifies_the_winner_on_the_cpu() {
+    // Well-conditioned statistics satisfy the f32 rule: f32 screening values
+    // within the rule's bound, the winner re-evaluated in f64.
     let Some(gpu) = backend(GpuOptions { force_f32: true, verify_top: 4, ..Default::default() }) else { return };
     assert_eq!(gpu.precision(), "f32");
     let s =
         space("families = ['tc', 'obf']\nn_ac = [3]\nn_c = [6]\npoints = 16\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
     let (templates, batch) = candidates(&s, 1.0, 1.0);
     let layout = FirLayout { n_ac: 3, n_c: 6 };
-    let bank = StatsBank { by_layout: HashMap::from([((3, 6), random_prepared(layout, 3))]) };
+    let prep = random_prepared(layout, 3);
+    let bound = precision::f32_error_bound(&prep);
+    assert!(bound <= precision::F32_BOUND, "random statistics fail the f32 rule: bound {bound:e}");
+    let bank = StatsBank { by_layout: HashMap::from([((3, 6), prep)]) };
     let cpu = CpuBackend.evaluate(&bank, &templates, &batch);
     let dev = gpu.evaluate(&bank, &templates, &batch);
     let (bc, bd) = (best(&cpu).expect("a winner"), best(&dev).expect("a winner"));
     assert_eq!(bc, bd, "winner differs");
     assert_eq!(cpu[bc].as_ref().ok(), dev[bd].as_ref().ok(), "the winner is re-evaluated in f64");
+    let mut screened = 0;
     for (c, d) in cpu.iter().zip(&dev) {
         if let (Ok(c), Ok(d)) = (c, d) {
-            assert!((c.log_evidence - d.log_evidence).abs() <= 1e-2 * c.log_evidence.abs().max(1.0));
+            if d.precision == "f32" {
+                screened += 1;
+                // Pivots to F32_BOUND relative: log det A and N log q move by at most (m + N) F32_BOUND.
+                let n = bank.by_layout[&(3, 6)].n_samples as f64;
+                let allowed = (11.0 + n) * precision::F32_BOUND;
+                assert!((c.log_evidence - d.log_evidence).abs() <= allowed, "f32 {} vs f64 {}", d.log_evidence, c.log_evidence);
+            } else {
+                assert_eq!(c, d, "an f64 row is the CPU's value");
+            }
         }
     }
+    assert!(screened > 0, "no candidate was screened in f32");
+}
+
+#[test]
+fn f32_is_refused_on_printer_conditioned_statistics() {
+    // The printer's regressor (condition number near 1e16) fails the f32 rule:
+    // an f32 backend evaluates every candidate in f64 on the CPU and says so.
+    let Some(gpu) = backend(GpuOptions { force_f32: true, verify_top: 0, ..Default::default() }) else { return };
+    let exp = kilc::experiment::Experiment::printer().expect("embedded printer experiment");
+    let r = exp.reference.clone();
+    let mut rng = kilc::rng::Rng::new(exp.seed);
+    let sim = kilc::model::simulate_trial(&exp.model, &r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let s = space("families = ['tc', 'obf']\nn_ac = [20]\nn_c = [20]\npoints = 8\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
+    let basis = Basis { fir: Some(FirLayout { n_ac: 20, n_c: 20 }), nonlinear: s.nonlinear.clone() };
+    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[TrialSignals { r, y: sim.e }])
+        .expect("statistics");
+    let prep = Prepared::new(&stats);
+    let bound = precision::f32_error_bound(&prep);
+    assert!(bound > precision::F32_BOUND, "printer statistics pass the f32 rule? bound {bound:e}");
+    eprintln!("printer statistics: cond(R_Phi) {:e}, f32 bound {bound:e}", precision::condition_number(&prep));
+    let nf = basis.n_fir();
+    let (templates, batch) = candidates(&s, stats.col_scale[..nf].iter().sum::<f64>() / nf as f64, stats.col_scale[nf]);
+    let bank = StatsBank { by_layout: HashMap::from([((20, 20), prep)]) };
+    let cpu = CpuBackend.evaluate(&bank, &templates, &batch);
+    let dev = gpu.evaluate(&bank, &templates, &batch);
+    let mut ok = 0;
+    for (c, d) in cpu.iter().zip(&dev) {
+        match (c, d) {
+            (Ok(c), Ok(d)) => {
+                assert_eq!(d.precision, "f64");
+                assert_eq!(c, d);
+                ok += 1;
+            }
+            (Err(_), Err(_)) => {}
+            (c, d) => panic!("cpu {c:?} but gpu {d:?}"),
+        }
+    }
+    assert!(ok > 0);
 }

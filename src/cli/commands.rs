@@ -506,7 +506,13 @@ fn tune(
     OutputSet::prepare_dir(out)?;
     // Chosen (and announced) only once the inputs are known to be valid.
     let backend_impl = choose_backend(backend, quiet)?;
-    let new_stats = statistics(&model, &cl, &full, &trials)?;
+    // With `--backend gpu` the device builds the statistics (the CPU where it cannot, saying why).
+    let signals: Vec<TrialSignals> = trials.iter().map(|(_, s)| s.clone()).collect();
+    let built = backend_impl.statistics(&cl, model.sample_time(), &full.basis(), &signals)?;
+    if !quiet && built.device != "cpu" {
+        eprintln!("statistics on {}", built.device);
+    }
+    let new_stats = built.statistics;
     let stats = match &stored {
         Some(file) => file.to_statistics().combine(&new_stats)?,
         None => new_stats,
@@ -524,8 +530,12 @@ fn tune(
         bar.set_position(done as u64);
         bar.set_message(stage.to_string());
     };
-    let signals: Vec<TrialSignals> = trials.iter().map(|(_, s)| s.clone()).collect();
-    let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: model.sample_time(), trials: &signals };
+    let source = crate::backend::BackendTrials {
+        backend: backend_impl.as_ref(),
+        closed_loop: &cl,
+        sample_time: model.sample_time(),
+        trials: &signals,
+    };
     // Stored statistics have no signals to rebuild from: with --accumulate the FIR orders cannot grow past them.
     let source: Option<&dyn crate::evidence::source::StatisticsSource> = if stored.is_some() { None } else { Some(&source) };
     let opts = crate::tune::warm::TuneOptions { start: start.clone() };
@@ -536,7 +546,11 @@ fn tune(
     }
     let best = &result.best;
     // The best structure may have grown beyond the statistics the search started from.
-    let best_stats = if crate::evidence::matching(&stats, best).is_ok() { stats.clone() } else { statistics(&model, &cl, best, &trials)? };
+    let best_stats = if crate::evidence::matching(&stats, best).is_ok() {
+        stats.clone()
+    } else {
+        backend_impl.statistics(&cl, model.sample_time(), &best.basis(), &signals)?.statistics
+    };
     let post = posterior(&best_stats, best)?;
     let ts = model.sample_time();
     let last_r = &trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?.1.r;

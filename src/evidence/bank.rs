@@ -92,6 +92,9 @@ pub struct Evaluation {
     /// Gradient of the log evidence in the configuration's coordinates
     /// ([`KilcConfig::hyperparameters`]), where asked for.
     pub gradient: Option<Vec<f64>>,
+    /// Arithmetic this value was computed in (`f64`, or `f32` for a GPU
+    /// screening value; see [`crate::backend::gpu`]'s precision rule).
+    pub precision: &'static str,
 }
 
 /// Profiled log evidence of a ratio-form configuration (the CPU reference).
@@ -125,7 +128,7 @@ pub fn evaluate_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) ->
         Noise::Profiled => (p.log_evidence, p.gamma),
         other => other.log_evidence(p.factor.residual(), p.factor.log_det_a(), prepared.n_samples, prepared.y_scale)?,
     };
-    Ok(Evaluation { log_evidence, gamma, gradient: None })
+    Ok(Evaluation { log_evidence, gamma, gradient: None, precision: "f64" })
 }
 
 /// Profiled log evidence and its gradient in the configuration's coordinates.
@@ -184,7 +187,7 @@ pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, no
     if grad.iter().any(|g| !g.is_finite()) {
         return Err(KilcError::numerical("gradient", "non-finite gradient"));
     }
-    Ok(Evaluation { log_evidence, gamma, gradient: Some(grad) })
+    Ok(Evaluation { log_evidence, gamma, gradient: Some(grad), precision: "f64" })
 }
 
 /// `g_w += c M^T res w^T` with `res = y - B w` of the ratio-form factor.

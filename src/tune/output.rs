@@ -6,7 +6,7 @@ use crate::kernel::FAMILIES;
 /// Columns before the kernel's.
 const LEAD: [&str; 7] = ["rank", "stage", "family", "n_ac", "n_c", "nonlinear", "origin"];
 /// Columns after the kernel's.
-const TAIL: [&str; 3] = ["alpha", "gamma", "log_evidence"];
+const TAIL: [&str; 4] = ["alpha", "gamma", "log_evidence", "precision"];
 
 /// The kernel columns of every registered family, merged so that each
 /// family's own order is kept (a new column goes right after its predecessor
@@ -57,6 +57,7 @@ pub fn candidates_csv(res: &TuneResult) -> String {
             Ok(e) => {
                 set("gamma", fmt(e.gamma));
                 set("log_evidence", fmt(e.log_evidence));
+                set("precision", e.precision.to_string());
                 "ok".to_string()
             }
             Err(why) => format!("failed: {}", why.replace([',', '\n'], ";")),

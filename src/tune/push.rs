@@ -147,7 +147,7 @@ impl Search<'_> {
 pub fn record(r: &Refinement) -> Ranked {
     Ranked {
         candidate: r.candidate.clone(),
-        outcome: Ok(Evaluation { log_evidence: r.log_evidence, gamma: r.gamma, gradient: Some(r.gradient.clone()) }),
+        outcome: Ok(Evaluation { log_evidence: r.log_evidence, gamma: r.gamma, gradient: Some(r.gradient.clone()), precision: "f64" }),
     }
 }
 

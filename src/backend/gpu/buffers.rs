@@ -40,6 +40,18 @@ impl Precision {
 pub(super) struct State {
     pub(super) stats: HashMap<(usize, usize, u64), wgpu::Buffer>,
     pub(super) scratch: Option<wgpu::Buffer>,
+    /// Whether the f32 rule holds, per layout and statistics (see `precision`).
+    pub(super) f32_ok: HashMap<(usize, usize, u64), bool>,
+}
+
+/// A fingerprint of prepared statistics (their size, scales and factor).
+pub(super) fn fingerprint(prep: &Prepared) -> u64 {
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (prep.k, prep.p, prep.n_samples, prep.y_scale.to_bits()).hash(&mut h);
+    for x in prep.r.iter().chain(&prep.row_scale) {
+        x.to_bits().hash(&mut h);
+    }
+    h.finish()
 }
 
 impl GpuBackend {
@@ -81,12 +93,7 @@ impl GpuBackend {
 
     /// The statistics buffer of a layout (uploaded on first use).
     pub(super) fn stats_buffer(&self, state: &mut State, layout: (usize, usize), prep: &Prepared) -> wgpu::Buffer {
-        let mut h = std::collections::hash_map::DefaultHasher::new();
-        (prep.k, prep.p, prep.n_samples, prep.y_scale.to_bits()).hash(&mut h);
-        for x in prep.r.iter().chain(&prep.row_scale) {
-            x.to_bits().hash(&mut h);
-        }
-        let key = (layout.0, layout.1, h.finish());
+        let key = (layout.0, layout.1, fingerprint(prep));
         if let Some(b) = state.stats.get(&key) {
             return b.clone();
         }

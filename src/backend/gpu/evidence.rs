@@ -212,9 +212,9 @@ impl GpuBackend {
 
 /// The log evidence from the pivots and residual (as [`Prepared::profiled`],
 /// with the noise model of the request).
-pub(super) fn finish(prep: &Prepared, row: &[f64], noise: Noise) -> Result<Evaluation> {
+pub(super) fn finish(prep: &Prepared, row: &[f64], noise: Noise, precision: &'static str) -> Result<Evaluation> {
     let m = row.len() - 1;
     let log_det: f64 = row[..m].iter().map(|d| 2.0 * d.abs().ln()).sum();
     let (log_evidence, gamma) = noise.log_evidence(row[m], log_det, prep.n_samples, prep.y_scale)?;
-    Ok(Evaluation { log_evidence, gamma, gradient: None })
+    Ok(Evaluation { log_evidence, gamma, gradient: None, precision })
 }

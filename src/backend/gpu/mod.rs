@@ -14,15 +14,27 @@
 //! back once.
 //!
 //! Adapters without `SHADER_F64` run the same shader in f32 on the
-//! normalised statistics; the best candidates of each batch are then
-//! re-evaluated on the CPU in f64 (see [`GpuOptions::verify_top`]).
+//! normalised statistics, but only for structures whose statistics satisfy
+//! the f32 rule of [`precision`] (a bound from the condition number of the
+//! equilibrated factor); every other candidate is evaluated on the CPU in
+//! f64, and the best f32 candidates of each batch are re-evaluated on the
+//! CPU in f64 (see [`GpuOptions::verify_top`]). Each result says its
+//! arithmetic ([`Evaluation::precision`]).
+//!
+//! The square-root statistics themselves are built on the device too
+//! ([`statistics`], f64 only), through [`EvidenceBackend::statistics`].
+//!
+//! Stage 2, landscape and region: [`EvidenceBackend::evaluate_configs`] with
+//! `request.gradients = false` runs any batch on the device (fixed, bounded
+//! or profiled noise); with `request.gradients = true` the values and
+//! gradients are computed on the CPU in f64 (rayon across the items).
 
 pub mod adapters;
 mod buffers;
 mod evidence;
 pub mod lifted;
 mod pack;
-mod precision;
+pub mod precision;
 pub mod statistics;
 
 pub use adapters::{adapter_filter_from_env, list_adapters, AdapterInfo, AdapterList};
@@ -280,7 +292,34 @@ impl EvidenceBackend for GpuBackend {
         }
         let mut results: Vec<Option<Result<Evaluation>>> = (0..items.len()).map(|_| None).collect();
         let mut groups: BTreeMap<GroupKey, Vec<Job>> = BTreeMap::new();
+        // The f32 rule: structures whose statistics f32 cannot hold go to the CPU in f64.
+        let mut on_cpu = Vec::new();
+        if self.precision == Precision::F32 {
+            let mut cache = match self.state.lock() {
+                Ok(s) => s,
+                Err(_) => {
+                    return items.iter().map(|_| Err(device_error("backend state poisoned by an earlier panic"))).collect();
+                }
+            };
+            for (index, cfg) in items.iter().enumerate() {
+                let Ok(prep) = bank.for_config(cfg) else { continue };
+                let layout = cfg.fir().unwrap_or(crate::kernel::FirLayout { n_ac: 0, n_c: 0 });
+                let key = (layout.n_ac, layout.n_c, buffers::fingerprint(prep));
+                if !*cache.f32_ok.entry(key).or_insert_with(|| precision::f32_holds(prep)) {
+                    on_cpu.push(index);
+                }
+            }
+        }
+        if !on_cpu.is_empty() {
+            let cfgs: Vec<KilcConfig> = on_cpu.iter().map(|&i| items[i].clone()).collect();
+            for (&i, r) in on_cpu.iter().zip(super::cpu::CpuBackend.evaluate_configs(bank, &cfgs, request)) {
+                results[i] = Some(r);
+            }
+        }
         for (index, cfg) in items.iter().enumerate() {
+            if results[index].is_some() {
+                continue;
+            }
             match self.pack(bank, cfg) {
                 Ok((key, data)) => groups.entry(key).or_default().push(Job { index, data }),
                 Err(e) => results[index] = Some(Err(e)),
@@ -294,7 +333,7 @@ impl EvidenceBackend for GpuBackend {
                         let w = key.m + 1;
                         for (i, job) in jobs.iter().enumerate() {
                             results[job.index] = Some(match (prep, out.get(i * w..(i + 1) * w)) {
-                                (Some(prep), Some(row)) => evidence::finish(prep, row, request.noise),
+                                (Some(prep), Some(row)) => evidence::finish(prep, row, request.noise, self.precision()),
                                 _ => Err(device_error("missing output row")),
                             });
                         }
