@@ -1,19 +1,25 @@
 #!/usr/bin/env bash
-# Evidence throughput against batch size on this machine: CPU backend and
-# every wgpu adapter with SHADER_F64. Meant for a machine with a real GPU and
-# a Vulkan driver (on NVIDIA the proprietary driver provides SHADER_F64).
+# The prepared device run: build, run the GPU parity suite, then measure
+#  * evidence evaluations/s against batch size (1 to 100,000) for TC at
+#    n_theta = 202 and 402 and OBF with 8 functions per side, on every wgpu
+#    adapter with SHADER_F64 and on the CPU backend, in the same run;
+#  * the time of the square-root statistics for 10 trials x 100,000 samples
+#    at n_theta = 402 on each backend (with the Gram error against the CPU).
 #
 #   experiments/gpu/run.sh [OUT_DIR] [extra options of the example ...]
 #
-# OUT_DIR defaults to experiments/gpu/out; it receives throughput.csv,
-# throughput.md and throughput.png. Extra options go to the program, e.g.
+# OUT_DIR (default experiments/gpu/out) receives parity.log, devices.txt,
+# throughput.csv, throughput.md (evaluations/s and the statistics table),
+# throughput.png and statistics.csv. Extra options go to the program, e.g.
 #   experiments/gpu/run.sh out --budget-s 20 --max-point-s 120
-#   experiments/gpu/run.sh out --adapter nvidia --no-cpu
-# (`cargo run --release --example gpu_throughput -- --help` lists them).
+#   experiments/gpu/run.sh out --adapter nvidia --stats-samples 20000
+# (`target/release/examples/gpu_throughput --help` lists them).
+# Set SKIP_PARITY=1 to leave out the parity suite.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out="${1:-experiments/gpu/out}"
 [ $# -gt 0 ] && shift
+mkdir -p "$out"
 # wgpu's Vulkan loader complains without a runtime directory (headless machines, containers).
 if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "${XDG_RUNTIME_DIR}" ]; then
   XDG_RUNTIME_DIR="$(mktemp -d)"
@@ -21,7 +27,16 @@ if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "${XDG_RUNTIME_DIR}" ]; then
 fi
 # Use all cores for the CPU backend unless the caller chose otherwise.
 export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-$(nproc)}"
-echo "adapters:"
-cargo run --release --quiet --bin kilc-tune -- devices || true
-cargo build --release --example gpu_throughput
-target/release/examples/gpu_throughput --out "$out" "$@"
+echo "== build"
+cargo build --release --bin kilc-tune --example gpu_throughput
+echo "== adapters"
+target/release/kilc-tune devices | tee "$out/devices.txt" || true
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>/dev/null | tee -a "$out/devices.txt" || true
+if [ "${SKIP_PARITY:-0}" != 1 ]; then
+  echo "== parity suite (GPU against the CPU reference)"
+  # KILC_REQUIRE_GPU=1: a missing adapter or missing SHADER_F64 fails instead of skipping.
+  KILC_REQUIRE_GPU=1 cargo test --release --test gpu --test gpu_statistics --test gpu_lifted --test gpu_cli 2>&1 | tee "$out/parity.log"
+fi
+echo "== throughput and statistics timing"
+target/release/examples/gpu_throughput --out "$out" --budget-s 20 --max-point-s 120 "$@"
+echo "== wrote $out"

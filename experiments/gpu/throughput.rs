@@ -77,6 +77,18 @@ struct Args {
     /// Relative tolerance of the GPU/CPU comparison.
     #[arg(long, default_value_t = 1e-9)]
     tolerance: f64,
+    /// OBF functions per side.
+    #[arg(long, default_value_t = 8)]
+    obf_functions: usize,
+    /// Trials of the statistics timing (0: no statistics timing).
+    #[arg(long, default_value_t = 10)]
+    stats_trials: usize,
+    /// Samples per trial of the statistics timing.
+    #[arg(long, default_value_t = 100_000)]
+    stats_samples: usize,
+    /// n_theta of the statistics timing (n_ac = n_c = (n_theta - 2) / 2, plus `coulomb`).
+    #[arg(long, default_value_t = 402)]
+    stats_n_theta: usize,
 }
 
 /// One family at one n_theta: statistics, templates and the largest batch.
@@ -142,7 +154,10 @@ fn workloads(args: &Args) -> anyhow::Result<Vec<Workload>> {
         let stats = Statistics::from_trials(&cl, ts, &basis, &[TrialSignals { r: r.clone(), y: sim.e.clone() }])?;
         let bank = StatsBank { by_layout: HashMap::from([((side, side), Prepared::new(&stats))]) };
         for fam in &args.families {
-            let text = format!("families = [\"{fam}\"]\nn_ac = [{side}]\nn_c = [{side}]\n[obf]\nrandom_sets = 0\nfunctions = [4]\n");
+            let text = format!(
+                "families = [\"{fam}\"]\nn_ac = [{side}]\nn_c = [{side}]\n[obf]\nrandom_sets = 0\nfunctions = [{}]\n",
+                args.obf_functions
+            );
             let space = SearchSpace::from_toml_str(&text, "gpu_throughput")?;
             let (templates, fixed): (Vec<Template>, Vec<_>) = kilc::tune::templates(&space, &zeros, 1e-3, 1.0, 0).into_iter().unzip();
             anyhow::ensure!(!templates.is_empty(), "family {fam}: no templates");
@@ -385,7 +400,7 @@ fn markdown(m: &Machine, args: &Args, points: &[Point], origins: &[(usize, Strin
     for (_, backend, family, n_theta) in series_keys(points) {
         let row: Vec<&Point> = points.iter().filter(|p| p.backend == backend && p.family == family && p.n_theta == n_theta).collect();
         let prec = row.first().map(|p| p.precision.clone()).unwrap_or_default();
-        let fam = if family == "obf" { "obf (4 per side)".to_string() } else { family.clone() };
+        let fam = if family == "obf" { format!("obf ({} per side)", args.obf_functions) } else { family.clone() };
         let _ = write!(s, "| {backend} | {prec} | {fam} | {n_theta} |");
         for b in &args.batches {
             let cell = match row.iter().find(|p| p.batch == *b) {
@@ -496,7 +511,7 @@ fn plot(path: &Path, m: &Machine, args: &Args, points: &[Point]) -> anyhow::Resu
             if pts.is_empty() {
                 continue;
             }
-            let fam = if family == "obf" { "obf (4/side)" } else { "tc" };
+            let fam = if family == "obf" { format!("obf ({}/side)", args.obf_functions) } else { "tc".to_string() };
             let name = format!("{label} · {fam} · n_θ = {n_theta}");
             let style = colour.stroke_width(3);
             let big = *n_theta > 300;
@@ -605,5 +620,108 @@ fn main() -> anyhow::Result<()> {
     eprintln!("wrote {}, {}, {}", csv_path.display(), md_path.display(), png_path.display());
     let mismatches = points.iter().filter(|p| p.parity.starts_with("MISMATCH")).count();
     anyhow::ensure!(mismatches == 0, "{mismatches} points where the GPU differs from the CPU");
+    if args.stats_trials > 0 {
+        let rows = stats_timing(&backends, &args)?;
+        let path = args.out.join("statistics.csv");
+        let mut csv = String::from("backend,trials,samples_per_trial,n_theta,device,seconds,gram_rel_error_vs_cpu\n");
+        let mut md = format!(
+            "\n## Statistics of [Phi Y]\n\n{} trials x {} samples, n_theta = {} (`EvidenceBackend::statistics`, one call after a warm-up on a short trial).\n\n| backend | built on | seconds | Gram error vs CPU (relative to column norms) |\n| --- | --- | ---: | ---: |\n",
+            args.stats_trials, args.stats_samples, args.stats_n_theta
+        );
+        for (label, device, secs, err) in &rows {
+            let _ = writeln!(
+                csv,
+                "{label},{},{},{},{},{secs:.4},{}",
+                args.stats_trials,
+                args.stats_samples,
+                args.stats_n_theta,
+                device.replace(',', ";"),
+                err.map_or("reference".into(), |e| format!("{e:.1e}"))
+            );
+            let _ = writeln!(md, "| {label} | {device} | {secs:.3} | {} |", err.map_or("reference".into(), |e| format!("{e:.1e}")));
+        }
+        std::fs::write(&path, csv)?;
+        let mut all = std::fs::read_to_string(&md_path)?;
+        all.push_str(&md);
+        std::fs::write(&md_path, all)?;
+        print!("{md}");
+        let bad = rows.iter().filter(|r| r.3.is_some_and(|e| !(e <= 1e-10))).count();
+        anyhow::ensure!(bad == 0, "{bad} backends whose statistics differ from the CPU's");
+    }
     Ok(())
+}
+
+/// Synthetic trials of the statistics timing: the printer reference tiled to
+/// the length, `Y = J r` plus seeded noise.
+fn stats_trials(args: &Args) -> anyhow::Result<(kilc::model::ClosedLoop, f64, Basis, Vec<TrialSignals>)> {
+    let exp = Experiment::printer()?;
+    let cl = exp.model.closed_loop();
+    let ts = exp.model.sample_time;
+    anyhow::ensure!(args.stats_n_theta >= 4 && args.stats_n_theta % 2 == 0, "--stats-n-theta must be even and >= 4");
+    let side = (args.stats_n_theta - 2) / 2;
+    let basis = Basis { fir: Some(FirLayout { n_ac: side, n_c: side }), nonlinear: vec![Nonlinear::Coulomb] };
+    let mut rng = Rng::new(7);
+    let mut trials = Vec::new();
+    for k in 0..args.stats_trials {
+        let gain = 1.0 - 0.03 * k as f64;
+        let r: Vec<f64> = (0..args.stats_samples).map(|t| gain * exp.reference[t % exp.reference.len()]).collect();
+        let jr = cl.apply_sp(&r);
+        let y: Vec<f64> = jr.iter().map(|v| v + 1e-6 * rng.normal()).collect();
+        trials.push(TrialSignals { r, y });
+    }
+    Ok((cl, ts, basis, trials))
+}
+
+/// Largest Gram-entry difference relative to the column norms.
+fn gram_error(a: &Statistics, b: &Statistics) -> f64 {
+    let (k, p1) = (b.r.nrows().min(a.r.nrows()), b.r.ncols());
+    let g = |s: &Statistics, i: usize, j: usize| (0..s.r.nrows()).map(|l| s.r[(l, i)] * s.r[(l, j)]).sum::<f64>();
+    let _ = k;
+    let mut worst = 0.0f64;
+    for i in 0..p1 {
+        for j in i..p1 {
+            let scale = (g(b, i, i) * g(b, j, j)).sqrt().max(f64::MIN_POSITIVE);
+            worst = worst.max((g(a, i, j) - g(b, i, j)).abs() / scale);
+        }
+    }
+    worst
+}
+
+/// Time `statistics` on every backend (the CPU first, as the reference).
+fn stats_timing(
+    backends: &[(Box<dyn EvidenceBackend>, String, bool)],
+    args: &Args,
+) -> anyhow::Result<Vec<(String, String, f64, Option<f64>)>> {
+    eprintln!("statistics: {} trials x {} samples, n_theta {} ...", args.stats_trials, args.stats_samples, args.stats_n_theta);
+    let (cl, ts, basis, trials) = stats_trials(args)?;
+    let warm: Vec<TrialSignals> = trials
+        .iter()
+        .take(1)
+        .map(|t| TrialSignals { r: t.r[..basis.n_theta() * 3].to_vec(), y: t.y[..basis.n_theta() * 3].to_vec() })
+        .collect();
+    let mut reference: Option<Statistics> = None;
+    let mut rows = Vec::new();
+    let mut order: Vec<usize> = (0..backends.len()).collect();
+    order.sort_by_key(|&i| !backends[i].2);
+    for i in order {
+        let (backend, label, is_cpu) = &backends[i];
+        backend.statistics(&cl, ts, &basis, &warm)?;
+        let t0 = Instant::now();
+        let built = backend.statistics(&cl, ts, &basis, &trials)?;
+        let secs = t0.elapsed().as_secs_f64();
+        eprintln!("  {label}: {secs:.3} s on {}", built.device);
+        let err = if *is_cpu && reference.is_none() {
+            None
+        } else {
+            match &reference {
+                Some(r) => Some(gram_error(&built.statistics, r)),
+                None => Some(gram_error(&built.statistics, &Statistics::from_trials(&cl, ts, &basis, &trials)?)),
+            }
+        };
+        if *is_cpu && reference.is_none() {
+            reference = Some(built.statistics);
+        }
+        rows.push((label.clone(), built.device, secs, err));
+    }
+    Ok(rows)
 }
