@@ -18,13 +18,20 @@
 // last, the residual T[m, m]^2; the host takes the logarithms (Vulkan has no
 // f64 `log`).
 //
-// W comes from one of two places (`mode`):
-//   0: the host packs D W (p x m, column-major) per candidate into `cand`;
+// W comes from one of three places (`mode`):
+//   0: the host packs D W (p x m, column-major) per candidate into `cand`
+//      (SS, kernel sums);
 //   1: TC/DC closed form built here from 12 numbers per candidate:
 //      per side (causal, anti-causal) sqrt(lambda), a, b, s, then sqrt(alpha):
 //      W[r, c] = sqrt(lambda) a^i b^d s_j (s_j = 1 at the recursion end),
 //      TC: a = b = sqrt(beta), s = sqrt(1 - beta); DC: a = sqrt(beta),
-//      b = rho, s = sqrt(1 - rho^2) (see src/kernel/tc.rs and dc.rs).
+//      b = rho, s = sqrt(1 - rho^2) (see src/kernel/tc.rs and dc.rs);
+//      identity is a = 1, b = 0, s = 1;
+//   3: OBF built here from its poles (form_w_obf), OBF_LEN numbers per
+//      candidate: sqrt(alpha), lambda, decay, functions_c, functions_ac,
+//      groups_c, groups_ac, then MAX_GROUPS groups (re, im, pair) per side:
+//      the recursion of `kernel::obf::side_columns`, one invocation per
+//      candidate and side.
 //
 // The host replaces the alias below to build the f32 variant.
 alias real = f64;
@@ -49,7 +56,8 @@ struct Params {
 @group(0) @binding(1) var<storage, read> stats: array<real>;
 // Per candidate: D W (mode 0, p * m) or 12 closed-form numbers (mode 1).
 @group(0) @binding(2) var<storage, read> cand: array<real>;
-// Per candidate: M ((k + m) * (m + 1)), then (mode 1) D W (p x m).
+// Per candidate: M ((k + m) * (m + 1)), then (modes 1, 3) D W (p x m), then
+// (mode 3) the all-pass recursion state of each side (p each).
 @group(0) @binding(3) var<storage, read_write> scratch: array<real>;
 // Per candidate: m pivots then the residual.
 @group(0) @binding(4) var<storage, read_write> outv: array<real>;
@@ -127,6 +135,144 @@ fn w_closed(g: u32, r: u32, c: u32) -> real {
     return cand[o + 4u] * ipow(cand[o + 5u], i) * ipow(cand[o + 6u], d) * s;
 }
 
+const OBF_LEN: u32 = 55u;
+const MAX_GROUPS: u32 = 8u;
+
+// One side of an OBF factor (side 0 causal, 1 anti-causal) of candidate g into
+// D W: every function column of that side (zeros outside the side's rows),
+// and for side 0 the sqrt(alpha) columns of the nonlinear block.
+@compute @workgroup_size(64)
+fn form_w_obf(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.x / 2u;
+    let side = gid.x % 2u;
+    if g >= P.n_cand {
+        return;
+    }
+    let sh = shape(g);
+    let p = sh.p;
+    let o = g * OBF_LEN;
+    let rs0 = sh.k * (p + 1u);
+    let ys = stats[rs0 + p];
+    let count_c = u32(cand[o + 3u]);
+    let count = u32(cand[o + 3u + side]);
+    let ng = u32(cand[o + 5u + side]);
+    let col0 = select(0u, count_c, side == 1u);
+    let gb = o + 7u + side * MAX_GROUPS * 3u;
+    let n = select(P.n_c, P.n_ac + 1u, side == 1u);
+    let nt = P.n_ac + P.n_c + 1u;
+    let mf = count_c + u32(cand[o + 4u]);
+    for (var c = col0; c < col0 + count; c = c + 1u) {
+        for (var l = 0u; l < p; l = l + 1u) {
+            scratch[sh.wbase + c * p + l] = real(0.0);
+        }
+    }
+    if side == 0u {
+        for (var c = mf; c < sh.m; c = c + 1u) {
+            for (var l = 0u; l < p; l = l + 1u) {
+                scratch[sh.wbase + c * p + l] = real(0.0);
+            }
+            let l = nt + (c - mf);
+            scratch[sh.wbase + c * p + l] = cand[o] * stats[rs0 + l] * ys;
+        }
+    }
+    if ng == 0u || count == 0u {
+        return;
+    }
+    // a: the all-pass product of the previous groups applied to an impulse, t = 0..n-1.
+    let ab = sh.wbase + p * sh.m + side * p;
+    scratch[ab] = real(1.0);
+    for (var t = 1u; t < n; t = t + 1u) {
+        scratch[ab + t] = real(0.0);
+    }
+    var weight = cand[o + 1u];
+    let decay = cand[o + 2u];
+    var f = 0u;
+    var gi = 0u;
+    loop {
+        if f >= count {
+            break;
+        }
+        let q = gb + (gi % ng) * 3u;
+        gi = gi + 1u;
+        let re = cand[q];
+        let im = cand[q + 1u];
+        let sw = sqrt(weight);
+        if cand[q + 2u] == real(0.0) {
+            let c = sqrt(real(1.0) - re * re);
+            var y = real(0.0);
+            for (var t = 0u; t < n; t = t + 1u) {
+                y = re * y + c * scratch[ab + t];
+                let row = select(P.n_ac + 1u + t, P.n_ac - t, side == 1u);
+                scratch[sh.wbase + (col0 + f) * p + row] = y * sw * stats[rs0 + row] * ys;
+            }
+            // b[t] = x b[t-1] + a[t-1] - x a[t], in place.
+            var pa = real(0.0);
+            var pb = real(0.0);
+            for (var t = 0u; t < n; t = t + 1u) {
+                let at = scratch[ab + t];
+                let bt = re * pb + pa - re * at;
+                scratch[ab + t] = bt;
+                pa = at;
+                pb = bt;
+            }
+            weight = weight * decay;
+            f = f + 1u;
+        } else {
+            let m2 = re * re + im * im;
+            let c = sqrt(real(1.0) - m2);
+            // The exact Gram matrix of (Re phi, Im phi) and its Cholesky factor (as side_columns).
+            let x2r = re * re - im * im;
+            let x2i = im * re + re * im;
+            let dr = real(1.0) - x2r;
+            let di = -x2i;
+            let two_im = im * real(2.0);
+            let hr0 = two_im * im;
+            let hi0 = -(two_im * re);
+            let dd = dr * dr + di * di;
+            let nr = hr0 * dr - hi0 * (-di);
+            let ni = hr0 * (-di) + hi0 * dr;
+            let hr = nr / dd;
+            let hi = ni / dd;
+            let g11 = real(1.0) - hr * real(0.5);
+            let g12 = -(hi * real(0.5));
+            let l11 = sqrt(g11);
+            let l21 = g12 / l11;
+            let l22 = im / (sqrt(dd) * l11);
+            var yr = real(0.0);
+            var yi = real(0.0);
+            for (var t = 0u; t < n; t = t + 1u) {
+                let nyr = re * yr - im * yi + c * scratch[ab + t];
+                let nyi = re * yi + im * yr;
+                yr = nyr;
+                yi = nyi;
+                let p1 = yr / l11;
+                let p2 = (yi - l21 * p1) / l22;
+                let row = select(P.n_ac + 1u + t, P.n_ac - t, side == 1u);
+                let sc = sw * stats[rs0 + row] * ys;
+                scratch[sh.wbase + (col0 + f) * p + row] = p1 * sc;
+                scratch[sh.wbase + (col0 + f + 1u) * p + row] = p2 * sc;
+            }
+            // Second-order real all-pass, in place.
+            let r2 = re * real(2.0);
+            var a1 = real(0.0);
+            var a2 = real(0.0);
+            var b1 = real(0.0);
+            var b2 = real(0.0);
+            for (var t = 0u; t < n; t = t + 1u) {
+                let at = scratch[ab + t];
+                let bt = r2 * b1 - m2 * b2 + m2 * at - r2 * a1 + a2;
+                scratch[ab + t] = bt;
+                a2 = a1;
+                a1 = at;
+                b2 = b1;
+                b1 = bt;
+            }
+            weight = weight * decay * decay;
+            f = f + 2u;
+        }
+    }
+}
+
 // Shapes shared by the entry points.
 struct Shape {
     k: u32,
@@ -186,7 +332,7 @@ fn form_m(@builtin(global_invocation_id) gid: vec3<u32>) {
         v = select(real(0.0), real(1.0), i - sh.k == c);
     } else {
         let lmax = select(sh.p, min(c + 1u, sh.p), sh.upper);
-        if P.mode == 1u {
+        if P.mode != 0u {
             let wsrc = sh.wbase + c * sh.p;
             for (var l = i; l < lmax; l = l + 1u) {
                 v = v + stats[l * sh.k + i] * scratch[wsrc + l];

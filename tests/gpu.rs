@@ -267,3 +267,89 @@ fn f32_is_refused_on_printer_conditioned_statistics() {
     }
     assert!(ok > 0);
 }
+
+#[test]
+fn compact_candidates_match_the_cpu() {
+    // OBF from poles on the device (real poles, conjugate pairs, functions
+    // cycling through the list, decaying weights), identity without a matrix;
+    // SS stays dense.
+    let Some(gpu) = f64_backend() else { return };
+    let layout = FirLayout { n_ac: 6, n_c: 9 };
+    let bank = StatsBank { by_layout: HashMap::from([((6, 9), random_prepared(layout, 77))]) };
+    let cfg = |kernel: serde_json::Value| -> kilc::config::KilcConfig {
+        serde_json::from_value(serde_json::json!({
+            "n_ac": 6, "n_c": 9, "nonlinear": ["coulomb"], "alpha": 3.0, "gamma": 1.0, "kernel": kernel
+        }))
+        .expect("configuration")
+    };
+    let items = vec![
+        cfg(
+            serde_json::json!({"family": "obf", "causal_poles": [[0.141, 0.0], [-0.0905, 0.0]], "anticausal_poles": [[-0.0336, 0.0], [-0.685, 0.0]], "lambda": 2.0}),
+        ),
+        cfg(
+            serde_json::json!({"family": "obf", "causal_poles": [[0.5, 0.3], [0.5, -0.3], [0.2, 0.0]], "anticausal_poles": [[-0.4, 0.2], [-0.4, -0.2]],
+            "lambda": 5.0, "decay": 0.7, "functions_c": 8, "functions_ac": 4}),
+        ),
+        cfg(
+            serde_json::json!({"family": "obf", "causal_poles": [[0.8, 0.0]], "anticausal_poles": [], "lambda": 0.5, "functions_c": 5, "decay": 0.5}),
+        ),
+        cfg(serde_json::json!({"family": "identity", "lambda": 4.0})),
+        cfg(serde_json::json!({"family": "tc", "lambda_c": 3.0, "beta_c": 0.8, "lambda_ac": 2.0, "beta_ac": 0.6})),
+        cfg(serde_json::json!({"family": "ss", "lambda_c": 3.0, "beta_c": 0.8, "lambda_ac": 2.0, "beta_ac": 0.6})),
+    ];
+    let want = ["obf poles", "obf poles", "obf poles", "closed form", "closed form", "dense"];
+    for (c, w) in items.iter().zip(want) {
+        assert_eq!(gpu.packing(&bank, c).expect("packs"), w, "{:?}", c.kernel);
+    }
+    for noise in [kilc::backend::Noise::Profiled, kilc::backend::Noise::Fixed(0.3)] {
+        let request = kilc::backend::Request { gradients: false, noise };
+        let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
+        let dev = gpu.evaluate_configs(&bank, &items, request);
+        for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
+            let (c, d) = (c.as_ref().expect("cpu"), d.as_ref().expect("gpu"));
+            let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs().max(1.0);
+            assert!(rel <= 1e-10, "item {i} ({}): cpu {} gpu {} rel {rel:e}", want[i], c.log_evidence, d.log_evidence);
+            assert!((c.gamma - d.gamma).abs() <= 1e-8 * c.gamma, "item {i}: gamma");
+        }
+    }
+}
+
+#[test]
+fn stage_two_batches_with_gradients_match_the_cpu() {
+    // What the tuner sends in stage 2: many configurations at once, values
+    // with and without gradients, profiled and fixed noise.
+    let Some(gpu) = f64_backend() else { return };
+    let s = space(
+        "families = ['tc', 'dc', 'obf']\nn_ac = [4]\nn_c = [7]\npoints = 10\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n",
+    );
+    let (templates, batch) = candidates(&s, 1.0, 1.0);
+    let layout = FirLayout { n_ac: 4, n_c: 7 };
+    let bank = StatsBank { by_layout: HashMap::from([((4, 7), random_prepared(layout, 31))]) };
+    let items: Vec<kilc::config::KilcConfig> = batch.iter().map(|c| templates[c.template].ratio_config(&c.x)).collect();
+    for gradients in [false, true] {
+        for noise in
+            [kilc::backend::Noise::Profiled, kilc::backend::Noise::Fixed(0.5), kilc::backend::Noise::Bounded { min: 0.1, max: 0.2 }]
+        {
+            let request = kilc::backend::Request { gradients, noise };
+            let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
+            let dev = gpu.evaluate_configs(&bank, &items, request);
+            for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
+                match (c, d) {
+                    (Ok(c), Ok(d)) => {
+                        let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs().max(1.0);
+                        assert!(rel <= 1e-9, "item {i}: cpu {} gpu {}", c.log_evidence, d.log_evidence);
+                        assert_eq!(c.gradient.is_some(), gradients);
+                        assert_eq!(d.gradient.is_some(), gradients);
+                        if let (Some(gc), Some(gd)) = (&c.gradient, &d.gradient) {
+                            for (a, b) in gc.iter().zip(gd) {
+                                assert!((a - b).abs() <= 1e-9 * a.abs().max(1.0), "item {i}: gradient {a} vs {b}");
+                            }
+                        }
+                    }
+                    (Err(_), Err(_)) => {}
+                    (c, d) => panic!("item {i}: cpu {c:?} gpu {d:?}"),
+                }
+            }
+        }
+    }
+}

@@ -1,6 +1,6 @@
 //! The evidence pipeline: entry points of `evidence.wgsl`, planning and
 //! dispatch of a batch, and the profiled log evidence from the pivots.
-use super::pack::{GroupKey, Job, CLOSED_LEN};
+use super::pack::{mode_len, GroupKey, Job};
 use super::{device_error, GpuBackend, MAX_GROUPS};
 use crate::error::Result;
 use crate::evidence::bank::Noise;
@@ -27,6 +27,7 @@ pub(super) struct Params {
 /// The entry points of `evidence.wgsl`.
 pub(super) struct Pipelines {
     pub(super) form_w: wgpu::ComputePipeline,
+    pub(super) form_w_obf: wgpu::ComputePipeline,
     pub(super) form_m: wgpu::ComputePipeline,
     pub(super) step: wgpu::ComputePipeline,
     pub(super) residual: wgpu::ComputePipeline,
@@ -55,8 +56,13 @@ impl GpuBackend {
             let prep =
                 bank.get(crate::kernel::FirLayout { n_ac: key.n_ac, n_c: key.n_c }).ok_or_else(|| device_error("statistics vanished"))?;
             let (k, p, m) = (prep.k as u64, prep.p as u64, key.m as u64);
-            let stride = (k + m) * (m + 1) + if key.mode == 1 { p * m } else { 0 };
-            let per_cand = if key.mode == 1 { CLOSED_LEN as u64 } else { p * m };
+            let stride = (k + m) * (m + 1)
+                + match key.mode {
+                    1 => p * m,
+                    3 => p * m + 2 * p,
+                    _ => 0,
+                };
+            let per_cand = mode_len(key.mode).map_or(p * m, |l| l as u64);
             let biggest = (stride * eb).max(per_cand * eb).max((m + 1) * eb);
             if biggest > self.max_binding || stride > u32::MAX as u64 {
                 return Err(device_error(format!(
@@ -179,6 +185,11 @@ impl GpuBackend {
                     pass.set_pipeline(&self.pipelines.form_w);
                     pass.set_bind_group(0, &c.bind, &offsets[..1]);
                     pass.dispatch_workgroups(c.w_groups, n, 1);
+                }
+                if c.mode == 3 {
+                    pass.set_pipeline(&self.pipelines.form_w_obf);
+                    pass.set_bind_group(0, &c.bind, &offsets[..1]);
+                    pass.dispatch_workgroups((2 * n).div_ceil(64), 1, 1);
                 }
                 pass.set_pipeline(&self.pipelines.form_m);
                 pass.set_bind_group(0, &c.bind, &offsets[..1]);

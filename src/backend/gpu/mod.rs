@@ -234,7 +234,13 @@ impl GpuBackend {
                 cache: None,
             })
         };
-        let pipelines = Pipelines { form_w: make("form_w"), form_m: make("form_m"), step: make("step"), residual: make("residual") };
+        let pipelines = Pipelines {
+            form_w: make("form_w"),
+            form_w_obf: make("form_w_obf"),
+            form_m: make("form_m"),
+            step: make("step"),
+            residual: make("residual"),
+        };
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(device_error(format!("evidence shader rejected on {}: {e}", info.name)));
         }
@@ -257,6 +263,17 @@ impl GpuBackend {
     /// The adapter this backend runs on.
     pub fn adapter(&self) -> &AdapterInfo {
         &self.info
+    }
+
+    /// How a configuration's factor reaches the shader: `closed form` (TC,
+    /// DC, identity: twelve numbers), `obf poles` (OBF: poles, weights and
+    /// counts, 55 numbers) or `dense` (a host-packed `p x m` factor: SS, sums).
+    pub fn packing(&self, bank: &StatsBank, cfg: &KilcConfig) -> Result<&'static str> {
+        Ok(match self.pack(bank, cfg)?.0.mode {
+            1 => "closed form",
+            3 => "obf poles",
+            _ => "dense",
+        })
     }
 }
 

@@ -1,20 +1,25 @@
 //! Packing: one candidate configuration into its dispatch group and per-candidate data.
 //!
-//! Families with a closed-form factor ([`crate::kernel::ClosedForm`]) send
-//! twelve numbers; every other factor is packed dense as `D W`. A factor
+//! Families with a closed-form factor ([`crate::kernel::ClosedForm`]: TC,
+//! DC, and identity as `a = 1, b = 0, s = 1`) send twelve numbers and the
+//! shader builds `D W`; every other factor (OBF, SS, sums) is packed dense
+//! as `D W`. A factor
 //! wider than the statistics (a kernel sum with a full-rank term) is first
 //! compressed to `p` columns with the same `W W^T` (QR of `W^T`).
 use super::GpuBackend;
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::evidence::{PriorFactor, StatsBank};
+use crate::kernel::obf::group_poles;
+use crate::kernel::{ClosedForm, KernelSpec};
 
 /// Candidates sharing one dispatch shape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub(super) struct GroupKey {
     pub(super) n_ac: usize,
     pub(super) n_c: usize,
-    /// 0: host-packed `D W`; 1: TC/DC closed form in the shader.
+    /// 0: host-packed `D W`; 1: TC/DC/identity closed form in the shader;
+    /// 3: OBF from its poles in the shader.
     pub(super) mode: u32,
     pub(super) m: usize,
     pub(super) upper: bool,
@@ -28,13 +33,37 @@ pub(super) struct Job {
 /// Numbers per candidate in closed-form mode.
 pub(super) const CLOSED_LEN: usize = 12;
 
+/// Numbers per candidate in OBF mode (`OBF_LEN` in `evidence.wgsl`).
+pub(super) const OBF_LEN: usize = 55;
+
+/// Pole groups per side the OBF mode holds (`MAX_GROUPS` in `evidence.wgsl`);
+/// more go dense.
+pub(super) const OBF_MAX_GROUPS: usize = 8;
+
+/// Per-candidate numbers of each mode.
+pub(super) fn mode_len(mode: u32) -> Option<usize> {
+    match mode {
+        1 => Some(CLOSED_LEN),
+        3 => Some(OBF_LEN),
+        _ => None,
+    }
+}
+
 impl GpuBackend {
     /// Pack one ratio-form configuration: its group and its per-candidate data.
     pub(super) fn pack(&self, bank: &StatsBank, cfg: &KilcConfig) -> Result<(GroupKey, Vec<f64>)> {
         let prepared = bank.for_config(cfg)?;
         let (k, p) = (prepared.k, prepared.p);
         let too_wide = |m: usize| KilcError::numerical("evidence", format!("{m} factor columns need more than {k} rows of statistics"));
-        if let (Some(layout), Some(closed)) = (cfg.fir(), cfg.kernel.family_impl().closed_form(&cfg.kernel)) {
+        // Identity needs no matrix: sqrt(lambda) I is the closed form with a = 1, b = 0, s = 1.
+        let closed = match cfg.kernel {
+            KernelSpec::Identity { lambda } => {
+                let side = [lambda.sqrt(), 1.0, 0.0, 1.0];
+                Some(ClosedForm { causal: side, anticausal: side })
+            }
+            _ => cfg.kernel.family_impl().closed_form(&cfg.kernel),
+        };
+        if let (Some(layout), Some(closed)) = (cfg.fir(), closed) {
             crate::kernel::build(&cfg.kernel, layout)?;
             if layout.n_taps() + cfg.nonlinear.len() != p {
                 return Err(KilcError::numerical(
@@ -51,6 +80,9 @@ impl GpuBackend {
             data[8] = cfg.alpha.sqrt();
             let key = GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 1, m: p, upper: true };
             return Ok((key, data));
+        }
+        if let Some(packed) = pack_obf(cfg, p, k)? {
+            return Ok(packed);
         }
         let prior = PriorFactor::from_config(cfg)?;
         let (pw, m0) = (prior.w.nrows(), prior.w.ncols());
@@ -72,6 +104,50 @@ impl GpuBackend {
         let layout = cfg.fir().unwrap_or(crate::kernel::FirLayout { n_ac: 0, n_c: 0 });
         Ok((GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 0, m, upper }, data))
     }
+}
+
+/// OBF mode: the kernel's poles, weights and counts (validated as the CPU
+/// validates them), or `None` where the dense path is needed (not OBF, more
+/// than [`OBF_MAX_GROUPS`] pole groups on a side, a factor as wide as the statistics).
+fn pack_obf(cfg: &KilcConfig, p: usize, k: usize) -> Result<Option<(GroupKey, Vec<f64>)>> {
+    let (Some(layout), KernelSpec::Obf { causal_poles, anticausal_poles, lambda, functions_c, functions_ac, decay }) =
+        (cfg.fir(), &cfg.kernel)
+    else {
+        return Ok(None);
+    };
+    crate::kernel::build(&cfg.kernel, layout)?;
+    let gc = group_poles("kernel.causal_poles", causal_poles)?;
+    let ga = group_poles("kernel.anticausal_poles", anticausal_poles)?;
+    if gc.len() > OBF_MAX_GROUPS || ga.len() > OBF_MAX_GROUPS {
+        return Ok(None);
+    }
+    let count_c = if gc.is_empty() { 0 } else { functions_c.unwrap_or(causal_poles.len()) };
+    let count_a = if ga.is_empty() { 0 } else { functions_ac.unwrap_or(anticausal_poles.len()) };
+    let n_nl = cfg.nonlinear.len();
+    if layout.n_taps() + n_nl != p {
+        return Err(KilcError::numerical("tuner", format!("template has {} columns, statistics {p}", layout.n_taps() + n_nl)));
+    }
+    let m = count_c + count_a + n_nl;
+    if m >= k || m == 0 {
+        return Ok(None);
+    }
+    let mut data = vec![0.0; OBF_LEN];
+    data[0] = cfg.alpha.sqrt();
+    data[1] = *lambda;
+    data[2] = decay.unwrap_or(1.0);
+    data[3] = count_c as f64;
+    data[4] = count_a as f64;
+    data[5] = gc.len() as f64;
+    data[6] = ga.len() as f64;
+    for (side, groups) in [&gc, &ga].into_iter().enumerate() {
+        for (i, g) in groups.iter().enumerate() {
+            let at = 7 + side * OBF_MAX_GROUPS * 3 + 3 * i;
+            data[at] = g.pole[0];
+            data[at + 1] = g.pole[1];
+            data[at + 2] = if g.conj_index.is_some() { 1.0 } else { 0.0 };
+        }
+    }
+    Ok(Some((GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 3, m, upper: false }, data)))
 }
 
 /// `W' = R^T` from the QR of `W^T` (`p x p`, lower triangular), with `W' W'^T = W W^T`.
