@@ -1,13 +1,37 @@
 // Batched square-root evidence (Chen and Ljung).
 //
 // Entry points, dispatched in this order per chunk of candidates:
-//   form_w   (mode 1 only) D W from the closed form, grid (entries, candidates);
+//   form_w   (mode 1) D W from the closed form, grid (entries, candidates);
+//   form_w_obf (mode 3) D W from the OBF poles, one invocation per candidate and side;
 //   form_m   M below, grid (entries, candidates);
-//   step     one Householder step S.j, one workgroup per candidate, m dispatches
-//            (separate dispatches keep each shader short: a single dispatch
-//            looping over all steps with barriers gave wrong results on
-//            lavapipe at m ~ 200);
+//   step     one Householder step S.j, one workgroup per candidate, m dispatches;
 //   residual the residual, one workgroup per candidate.
+//
+// Why one dispatch per step (the single-dispatch loop that gave wrong
+// results on lavapipe for m >= 90). A loop over all steps inside one
+// dispatch needs, at the end of every step, (a) `storageBarrier`: the
+// columns live in a storage buffer, and `workgroupBarrier` orders only
+// workgroup memory, so without it an invocation may read a column entry
+// another invocation of the workgroup has not yet written back; and (b) every
+// barrier in uniform control flow: WGSL makes a barrier undefined when the
+// loop's trip count, or a branch or early `return` before it, depends on
+// per-invocation values (`local_invocation_id`, a column index derived from
+// it, a data-dependent test), and naga does not reject every such case.
+// Tried again here (December 2026, wgpu 30, lavapipe/LLVM 15): a `factor`
+// entry looping over j with `householder(g, lid, j)` (all bounds uniform)
+// and `storageBarrier(); workgroupBarrier();` after each step was correct
+// for TC at m = 202 but still returned non-finite pivots for a dense
+// full-rank factor (a compressed OBF + TC sum, m = 202, every column k rows
+// long), also with the barrier pair before each step as well, while the
+// per-step design was right on every case. The same driver gave wrong
+// columns when one invocation of `statistics.wgsl` filtered more than about
+// 550 rows in one dispatch; both point at lavapipe's handling of long
+// workgroups rather than at WGSL's rules, and were not traced further. The
+// per-step design was also as fast or faster on lavapipe (TC at n_theta =
+// 202: 35 to 39 evaluations/s against 33 to 34; OBF 8 + 8: 540 to 550
+// against 510 to 520), so it is the one kept. (A per-step hazard of the
+// same kind is avoided in `statistics.wgsl`: an entry a whole workgroup
+// reads must be read before the barrier that precedes its update.)
 //
 // For candidate g of a dispatch:
 //   B = R_Phi (D W)            (k x m, R_Phi upper triangular, column-major)

@@ -31,26 +31,13 @@
 //                    read by every workgroup of the dispatch);
 //   qr_finish        the diagonal entries into place.
 //
-// Why one dispatch per Householder step, not one dispatch looping over all
-// steps (the design that gave wrong results on lavapipe for m >= 90 in
-// `evidence.wgsl`): a loop over j inside one dispatch needs
-//   (a) every invocation of the workgroup to reach each `workgroupBarrier`
-//       together: WGSL requires barriers in uniform control flow, and a loop
-//       whose trip count, or a branch or early `return` before the barrier,
-//       depends on per-invocation values (`local_invocation_id`, a column
-//       index derived from it, a data-dependent `sigma == 0` test) makes the
-//       behaviour undefined (naga does not reject every such case);
-//   (b) `storageBarrier` next to it, because `workgroupBarrier` orders only
-//       workgroup memory: the columns being reduced live in a storage buffer,
-//       and an invocation reading a column entry that another invocation has
-//       just updated may see the old value.
-// lavapipe runs the invocations of a workgroup as SIMD batches; once a
-// column holds more entries than the invocations cover in one pass, entries
-// are read by one invocation after another wrote them, which is where an
-// ordering missing from (b) shows. One dispatch per step gets both orderings
-// from the API (each dispatch is its own usage scope) and lets every column
-// of a step run in its own workgroup, in parallel; `evidence.wgsl` keeps
-// that design (see docs in src/backend/gpu/evidence.rs).
+// One dispatch per Householder step, as in `evidence.wgsl` (see the note
+// there on the single-dispatch loop): each dispatch is its own usage scope,
+// so the storage writes of step j are visible to step j + 1, and every
+// column of a step runs in its own workgroup, in parallel. Within a step,
+// `a_jc` is read by the whole workgroup before the barrier and written by
+// invocation 0 after it (reading it after the barrier instead gave wrong
+// factors on lavapipe: later SIMD batches saw the updated value).
 //
 // f64 only: the printer's regressor has a condition number near 1e16.
 

@@ -4,9 +4,10 @@
 //! Per candidate the GPU forms `B = R_Phi D W` and triangularises
 //! `[[B, r_y], [I_m, 0]]` exactly as [`crate::evidence::Prepared::profiled`]
 //! does on the CPU; the host turns the pivots and the residual into the
-//! profiled log evidence. `W` is built in the shader for TC and DC kernels
-//! (closed form, 12 numbers per candidate) and packed by the host for every
-//! other family (OBF, SS, identity).
+//! profiled log evidence. `W` is built in the shader for TC, DC and identity
+//! (closed form, 12 numbers per candidate) and for OBF (from its poles,
+//! weights and counts, 55 numbers), and packed dense by the host only for SS
+//! and kernel sums ([`GpuBackend::packing`] says which).
 //!
 //! Statistics are uploaded once per layout and cached (keyed by layout and a
 //! fingerprint of the data). A batch is one submission: candidates are
