@@ -132,7 +132,11 @@ fn small_random_statistics_all_families() {
 
 #[test]
 fn many_chunks_per_batch() {
-    let Some(gpu) = f64_backend_with(GpuOptions { max_buffer_bytes: Some(64 << 10), ..Default::default() }) else { return };
+    // Small buffers (many chunks per submission) and small slices (many
+    // submissions in flight, packed while the previous runs).
+    let Some(gpu) = f64_backend_with(GpuOptions { max_buffer_bytes: Some(64 << 10), slice_items: Some(9), ..Default::default() }) else {
+        return;
+    };
     let s =
         space("families = ['tc', 'obf']\nn_ac = [4]\nn_c = [8]\npoints = 40\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
     let (templates, batch) = candidates(&s, 1.0, 1.0);

@@ -36,6 +36,13 @@ impl Precision {
     }
 }
 
+/// A submitted batch whose read-back has been requested but not yet waited for.
+pub(crate) struct InFlight {
+    index: wgpu::SubmissionIndex,
+    staging: wgpu::Buffer,
+    rx: std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
+}
+
 #[derive(Default)]
 pub(super) struct State {
     pub(super) stats: HashMap<(usize, usize, u64), wgpu::Buffer>,
@@ -67,6 +74,22 @@ impl GpuBackend {
         what: &str,
         decode: impl FnOnce(&[u8]) -> T,
     ) -> Result<T> {
+        let flight = self.submit_for_read(enc, staging.clone(), scope_v, scope_m, what)?;
+        self.finish_read(flight, decode)
+    }
+
+    /// Submit `enc` and request the mapping of `staging` without waiting: the
+    /// device runs while the host goes on (see [`Self::finish_read`]). The error
+    /// scopes are checked here (validation and allocation errors are known at
+    /// submission).
+    pub(crate) fn submit_for_read(
+        &self,
+        enc: wgpu::CommandEncoder,
+        staging: wgpu::Buffer,
+        scope_v: wgpu::ErrorScopeGuard,
+        scope_m: wgpu::ErrorScopeGuard,
+        what: &str,
+    ) -> Result<InFlight> {
         let index = self.queue.submit([enc.finish()]);
         let (tx, rx) = std::sync::mpsc::channel();
         staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
@@ -77,17 +100,24 @@ impl GpuBackend {
         if let Some(e) = invalid.or(oom) {
             return Err(KilcError::numerical(what, format!("{}: {e}", self.info.name)));
         }
+        Ok(InFlight { index, staging, rx })
+    }
+
+    /// Wait for a submission of [`Self::submit_for_read`] and decode its read-back.
+    pub(crate) fn finish_read<T>(&self, flight: InFlight, decode: impl FnOnce(&[u8]) -> T) -> Result<T> {
         self.device
-            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: None })
+            .poll(wgpu::PollType::Wait { submission_index: Some(flight.index), timeout: None })
             .map_err(|e| device_error(format!("waiting for {}: {e}", self.info.name)))?;
-        rx.recv()
+        flight
+            .rx
+            .recv()
             .map_err(|_| device_error("read-back callback dropped"))?
             .map_err(|e| device_error(format!("read-back from {} failed: {e}", self.info.name)))?;
         let value = {
-            let view = staging.get_mapped_range(..).map_err(|e| device_error(format!("read-back mapping: {e}")))?;
+            let view = flight.staging.get_mapped_range(..).map_err(|e| device_error(format!("read-back mapping: {e}")))?;
             decode(&view)
         };
-        staging.unmap();
+        flight.staging.unmap();
         Ok(value)
     }
 

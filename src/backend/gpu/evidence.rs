@@ -1,5 +1,6 @@
 //! The evidence pipeline: entry points of `evidence.wgsl`, planning and
 //! dispatch of a batch, and the profiled log evidence from the pivots.
+use super::buffers::InFlight;
 use super::pack::{mode_len, GroupKey, Job};
 use super::{device_error, GpuBackend, MAX_GROUPS};
 use crate::error::Result;
@@ -34,8 +35,14 @@ pub(super) struct Pipelines {
 }
 
 impl GpuBackend {
-    /// Run all groups in one submission; returns each group's output rows.
+    /// Run all groups in one submission and wait; returns each group's output rows.
+    #[allow(dead_code)] // the synchronous form of `submit` + `Pending::wait`
     pub(super) fn run(&self, bank: &StatsBank, groups: &BTreeMap<GroupKey, Vec<Job>>) -> Result<Vec<Vec<f64>>> {
+        self.submit(bank, groups)?.wait(self)
+    }
+
+    /// Record and submit all groups in one submission without waiting for the device.
+    pub(super) fn submit(&self, bank: &StatsBank, groups: &BTreeMap<GroupKey, Vec<Job>>) -> Result<Pending> {
         let mut state = self.state.lock().map_err(|_| device_error("backend state poisoned by an earlier panic"))?;
         let eb = self.precision.bytes();
         struct Chunk {
@@ -209,12 +216,30 @@ impl GpuBackend {
             enc.copy_buffer_to_buffer(&c.out, 0, &staging, offset, c.out_bytes);
             offset += c.out_bytes;
         }
-        let values = self.submit_and_read(enc, &staging, scope_v, scope_m, "gpu backend", |bytes| self.precision.decode(bytes))?;
-        let mut outs: Vec<Vec<f64>> = vec![Vec::new(); groups.len()];
+        drop(state);
+        let flight = self.submit_for_read(enc, staging, scope_v, scope_m, "gpu backend")?;
+        let parts = chunks.iter().map(|c| (c.group, (c.out_bytes / eb) as usize)).collect();
+        Ok(Pending { flight, parts, n_groups: groups.len() })
+    }
+}
+
+/// A submitted batch: the device runs it while the host packs the next.
+pub(super) struct Pending {
+    flight: InFlight,
+    /// (group, values) of each chunk, in read-back order.
+    parts: Vec<(usize, usize)>,
+    n_groups: usize,
+}
+
+impl Pending {
+    /// Wait for the device and split the read-back into each group's output rows.
+    pub(super) fn wait(self, gpu: &GpuBackend) -> Result<Vec<Vec<f64>>> {
+        let values = gpu.finish_read(self.flight, |bytes| gpu.precision.decode(bytes))?;
+        let mut outs: Vec<Vec<f64>> = vec![Vec::new(); self.n_groups];
         let mut at = 0usize;
-        for c in &chunks {
-            let len = (c.out_bytes / eb) as usize;
-            outs[c.group].extend_from_slice(&values[at..at + len]);
+        for (group, len) in self.parts {
+            let part = values.get(at..at + len).ok_or_else(|| device_error("short read-back"))?;
+            outs[group].extend_from_slice(part);
             at += len;
         }
         Ok(outs)

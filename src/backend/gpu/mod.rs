@@ -61,6 +61,8 @@ pub const EVIDENCE_WGSL: &str = include_str!("../../../shaders/evidence.wgsl");
 const MAX_GROUPS: usize = 65535;
 /// Upper bound on any one buffer this backend allocates (bytes).
 const MAX_BUFFER_BYTES: u64 = 256 << 20;
+/// Items per slice of a batch: slices are packed while the previous one runs.
+const PIPELINE_ITEMS: usize = 4096;
 /// Statistics kept on the device before the cache is flushed.
 const MAX_CACHED_STATS: usize = 64;
 
@@ -79,11 +81,14 @@ pub struct GpuOptions {
     /// Rows per block of the device statistics (None: [`statistics::DEFAULT_BLOCK_ROWS`],
     /// fewer where the buffer limits require); a small value forces many blocks.
     pub stats_block_rows: Option<usize>,
+    /// Items per slice of a batch (None: 4,096); the host packs a slice while
+    /// the device runs the previous one. A small value forces many slices.
+    pub slice_items: Option<usize>,
 }
 
 impl Default for GpuOptions {
     fn default() -> Self {
-        GpuOptions { adapter: None, force_f32: false, verify_top: 8, max_buffer_bytes: None, stats_block_rows: None }
+        GpuOptions { adapter: None, force_f32: false, verify_top: 8, max_buffer_bytes: None, stats_block_rows: None, slice_items: None }
     }
 }
 
@@ -108,6 +113,7 @@ pub struct GpuBackend {
     max_binding: u64,
     step_align: u64,
     stats_block_rows: Option<usize>,
+    slice_items: usize,
     state: Mutex<State>,
     /// Pipelines of `statistics.wgsl`, built on first use (f64 only), then kept.
     stats_pipelines: OnceLock<statistics::StatsPipelines>,
@@ -256,6 +262,7 @@ impl GpuBackend {
             max_binding,
             step_align: (limits.min_uniform_buffer_offset_alignment as u64).max(16),
             stats_block_rows: opts.stats_block_rows.filter(|&r| r > 0),
+            slice_items: opts.slice_items.filter(|&n| n > 0).unwrap_or(PIPELINE_ITEMS),
             state: Mutex::new(State::default()),
             stats_pipelines: OnceLock::new(),
         })
@@ -309,7 +316,6 @@ impl EvidenceBackend for GpuBackend {
             return super::cpu::CpuBackend.evaluate_configs(bank, items, request);
         }
         let mut results: Vec<Option<Result<Evaluation>>> = (0..items.len()).map(|_| None).collect();
-        let mut groups: BTreeMap<GroupKey, Vec<Job>> = BTreeMap::new();
         // The f32 rule: structures whose statistics f32 cannot hold go to the CPU in f64.
         let mut on_cpu = Vec::new();
         if self.precision == Precision::F32 {
@@ -334,17 +340,27 @@ impl EvidenceBackend for GpuBackend {
                 results[i] = Some(r);
             }
         }
-        for (index, cfg) in items.iter().enumerate() {
-            if results[index].is_some() {
+        // Slices of the batch go to the device one after another without
+        // waiting: the host packs slice i + 1 while the device runs slice i, and
+        // the read-backs are collected at the end.
+        let todo: Vec<usize> = (0..items.len()).filter(|&i| results[i].is_none()).collect();
+        let mut pending = Vec::new();
+        for slice in todo.chunks(self.slice_items) {
+            let mut groups: BTreeMap<GroupKey, Vec<Job>> = BTreeMap::new();
+            for &index in slice {
+                match self.pack(bank, &items[index]) {
+                    Ok((key, data)) => groups.entry(key).or_default().push(Job { index, data }),
+                    Err(e) => results[index] = Some(Err(e)),
+                }
+            }
+            if groups.is_empty() {
                 continue;
             }
-            match self.pack(bank, cfg) {
-                Ok((key, data)) => groups.entry(key).or_default().push(Job { index, data }),
-                Err(e) => results[index] = Some(Err(e)),
-            }
+            let submitted = self.submit(bank, &groups);
+            pending.push((groups, submitted));
         }
-        if !groups.is_empty() {
-            match self.run(bank, &groups) {
+        for (groups, submitted) in pending {
+            match submitted.and_then(|p| p.wait(self)) {
                 Ok(outs) => {
                     for ((key, jobs), out) in groups.iter().zip(&outs) {
                         let prep = bank.get(crate::kernel::FirLayout { n_ac: key.n_ac, n_c: key.n_c });
