@@ -51,7 +51,7 @@ fn tune_on_gpu_returns_the_cpu_configuration() {
     let run = |backend: &str| {
         let out = dir.path().join(backend);
         let o = bin()
-            .args(["tune", "--quiet", "--no-plots", "--backend", backend, "--model"])
+            .args(["tune", "--no-plots", "--backend", backend, "--model"])
             .arg(&model)
             .arg("--data")
             .arg(&data)
@@ -62,6 +62,13 @@ fn tune_on_gpu_returns_the_cpu_configuration() {
             .output()
             .unwrap();
         assert!(o.status.success(), "tune --backend {backend}: {}", String::from_utf8_lossy(&o.stderr));
+        // With --backend gpu the statistics are built on the device, and it says so.
+        let err = String::from_utf8_lossy(&o.stderr);
+        if backend == "gpu" {
+            assert!(err.lines().any(|l| l.starts_with("statistics on ") && !l.contains("cpu (")), "{err}");
+        } else {
+            assert!(!err.contains("statistics on "), "{err}");
+        }
         let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
         // Every ranked row says its arithmetic (f64 here: lavapipe offers SHADER_F64).
         let csv = std::fs::read_to_string(out.join("candidates.csv")).unwrap();
