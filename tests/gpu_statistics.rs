@@ -116,6 +116,10 @@ fn block_size_does_not_change_the_factor() -> Result<()> {
     let Some(large) = f64_backend() else { return Ok(()) };
     let (cl, ts, trials) = printer_trials();
     let basis = Basis { fir: Some(FirLayout { n_ac: 8, n_c: 8 }), nonlinear: vec![Nonlinear::Coulomb] };
+    // A buffer cap of 64 KiB: the block size follows from the limit (about 400 rows here).
+    let Some(capped) = f64_backend_with(GpuOptions { max_buffer_bytes: Some(64 << 10), ..Default::default() }) else { return Ok(()) };
+    let c = expect_built(capped.device_statistics(&cl, ts, &basis, &trials)?);
+    assert_same_statistics(&c, &Statistics::from_trials(&cl, ts, &basis, &trials)?, 1e-12);
     let a = expect_built(small.device_statistics(&cl, ts, &basis, &trials[..1])?);
     let b = expect_built(large.device_statistics(&cl, ts, &basis, &trials[..1])?);
     let cpu = Statistics::from_trials(&cl, ts, &basis, &trials[..1])?;

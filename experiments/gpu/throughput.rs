@@ -162,7 +162,7 @@ fn workloads(args: &Args) -> anyhow::Result<Vec<Workload>> {
             let (templates, fixed): (Vec<Template>, Vec<_>) = kilc::tune::templates(&space, &zeros, 1e-3, 1.0, 0).into_iter().unzip();
             anyhow::ensure!(!templates.is_empty(), "family {fam}: no templates");
             // One template (the first), so every candidate has the same structure.
-            let templates = vec![templates[0].clone()];
+            let templates = [templates[0].clone()];
             let candidates: Vec<Candidate> = design::points(&templates[0], &fixed[0], n_max, 1)
                 .into_iter()
                 .map(|x| Candidate { template: 0, x, stage: "grid" })
@@ -308,7 +308,7 @@ fn fmt_rate(x: f64) -> String {
 fn grouped(int: &str) -> String {
     let mut out = String::new();
     for (i, ch) in int.chars().enumerate() {
-        if i > 0 && (int.len() - i) % 3 == 0 {
+        if i > 0 && (int.len() - i).is_multiple_of(3) {
             out.push(',');
         }
         out.push(ch);
@@ -645,7 +645,7 @@ fn main() -> anyhow::Result<()> {
         all.push_str(&md);
         std::fs::write(&md_path, all)?;
         print!("{md}");
-        let bad = rows.iter().filter(|r| r.3.is_some_and(|e| !(e <= 1e-10))).count();
+        let bad = rows.iter().filter(|r| r.3.is_some_and(|e| e.is_nan() || e > 1e-10)).count();
         anyhow::ensure!(bad == 0, "{bad} backends whose statistics differ from the CPU's");
     }
     Ok(())
@@ -657,7 +657,7 @@ fn stats_trials(args: &Args) -> anyhow::Result<(kilc::model::ClosedLoop, f64, Ba
     let exp = Experiment::printer()?;
     let cl = exp.model.closed_loop();
     let ts = exp.model.sample_time;
-    anyhow::ensure!(args.stats_n_theta >= 4 && args.stats_n_theta % 2 == 0, "--stats-n-theta must be even and >= 4");
+    anyhow::ensure!(args.stats_n_theta >= 4 && args.stats_n_theta.is_multiple_of(2), "--stats-n-theta must be even and >= 4");
     let side = (args.stats_n_theta - 2) / 2;
     let basis = Basis { fir: Some(FirLayout { n_ac: side, n_c: side }), nonlinear: vec![Nonlinear::Coulomb] };
     let mut rng = Rng::new(7);
@@ -687,11 +687,12 @@ fn gram_error(a: &Statistics, b: &Statistics) -> f64 {
     worst
 }
 
+/// One statistics timing: backend label, where the statistics were built,
+/// seconds, Gram error against the CPU (None for the CPU reference).
+type StatsRow = (String, String, f64, Option<f64>);
+
 /// Time `statistics` on every backend (the CPU first, as the reference).
-fn stats_timing(
-    backends: &[(Box<dyn EvidenceBackend>, String, bool)],
-    args: &Args,
-) -> anyhow::Result<Vec<(String, String, f64, Option<f64>)>> {
+fn stats_timing(backends: &[(Box<dyn EvidenceBackend>, String, bool)], args: &Args) -> anyhow::Result<Vec<StatsRow>> {
     eprintln!("statistics: {} trials x {} samples, n_theta {} ...", args.stats_trials, args.stats_samples, args.stats_n_theta);
     let (cl, ts, basis, trials) = stats_trials(args)?;
     let warm: Vec<TrialSignals> = trials
