@@ -6,6 +6,15 @@
 //! recursion from zero state over all samples in f64; the columns go up in
 //! one buffer, one dispatch filters them all, and the outputs come back in
 //! one read-back. Needs an adapter with `SHADER_F64`.
+//!
+//! The tuner's statistics do not come through here: [`super::statistics`]
+//! builds the lifted products block by block on the device and folds them
+//! into the square-root factor without reading them back. This function is
+//! for callers that need the filtered columns themselves. It compiles its
+//! pipeline per call: a pipeline kept across calls gave wrong columns on
+//! lavapipe for a 32-state model after calls with 0 and 1 states (the same
+//! driver's fault with long-running invocations is noted in
+//! `shaders/statistics.wgsl`), and per call it is right on every case tested.
 
 use super::{GpuBackend, Precision};
 use crate::error::{KilcError, Result};
