@@ -212,6 +212,11 @@ fn f32_path_verifies_the_winner_on_the_cpu() {
     let prep = random_prepared(layout, 3);
     let bound = precision::f32_error_bound(&prep);
     assert!(bound <= precision::F32_BOUND, "random statistics fail the f32 rule: bound {bound:e}");
+    assert!(precision::f32_holds(&prep));
+    // Numbers beyond f32's safe range fail the rule whatever the conditioning.
+    let mut tiny = prep.clone();
+    tiny.row_scale[0] = 1e-35;
+    assert!(!precision::f32_range_holds(&tiny) && !precision::f32_holds(&tiny));
     let bank = StatsBank { by_layout: HashMap::from([((3, 6), prep)]) };
     let cpu = CpuBackend.evaluate(&bank, &templates, &batch);
     let dev = gpu.evaluate(&bank, &templates, &batch);

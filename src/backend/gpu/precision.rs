@@ -5,6 +5,8 @@
 //!
 //! `(p + 1) * u32 * cond(R_Phi) <= F32_BOUND`,
 //!
+//! and whose stored numbers lie within [`F32_RANGE`] (so the cast to f32
+//! neither overflows nor flushes them to zero),
 //! with `u32 = 2^-24` the unit roundoff of f32 and `cond(R_Phi)` the 2-norm
 //! condition number of the normalised factor (columns of `Phi` equilibrated
 //! to unit rms, which is how the statistics are stored). Householder
@@ -59,9 +61,23 @@ pub fn f32_error_bound(prep: &Prepared) -> f64 {
     (prep.p as f64 + 1.0) * UNIT_ROUNDOFF_F32 * condition_number(prep)
 }
 
-/// Whether f32 may evaluate candidates on `prep` ([`f32_error_bound`] within [`F32_BOUND`]).
+/// Magnitudes the statistics may span in f32 (well inside its range, so that
+/// products with kernel factors neither overflow nor flush to zero).
+pub const F32_RANGE: (f64, f64) = (1e-30, 1e30);
+
+/// Whether every stored number of `prep` (factor, row scales, data scale) is
+/// zero or within [`F32_RANGE`] in magnitude.
+pub fn f32_range_holds(prep: &Prepared) -> bool {
+    prep.r.iter().chain(&prep.row_scale).chain(std::iter::once(&prep.y_scale)).all(|&x| {
+        let a = x.abs();
+        a == 0.0 || (a >= F32_RANGE.0 && a <= F32_RANGE.1)
+    })
+}
+
+/// Whether f32 may evaluate candidates on `prep`: the numbers fit
+/// ([`f32_range_holds`]) and [`f32_error_bound`] is within [`F32_BOUND`].
 pub fn f32_holds(prep: &Prepared) -> bool {
-    f32_error_bound(prep) <= F32_BOUND
+    f32_range_holds(prep) && f32_error_bound(prep) <= F32_BOUND
 }
 
 /// Replace the `verify_top` best f32 results by their f64 CPU values.
