@@ -1,10 +1,12 @@
 //! The wgpu evidence backend against the CPU reference.
 //!
-//! Needs a wgpu adapter (lavapipe on machines without a GPU). Without one the
-//! tests print `SKIPPED: no GPU adapter` and pass, unless `KILC_REQUIRE_GPU=1`.
+//! Needs a wgpu adapter with `SHADER_F64` (lavapipe on machines without a
+//! GPU). Without one the tests print `SKIPPED: ...` with the reason and pass,
+//! unless `KILC_REQUIRE_GPU=1`, where a missing adapter or a missing f64
+//! feature fails them.
 
 use kilc::backend::cpu::CpuBackend;
-use kilc::backend::gpu::{list_adapters, GpuBackend, GpuOptions};
+use kilc::backend::gpu::{list_adapters, precision, GpuBackend, GpuOptions};
 use kilc::backend::{Evaluation, EvidenceBackend, StatsBank};
 use kilc::basis::Basis;
 use kilc::error::Result;
@@ -17,11 +19,7 @@ use std::collections::HashMap;
 
 #[path = "common/gpu.rs"]
 mod gpu_common;
-use gpu_common::backend;
-
-fn f64_backend() -> Option<GpuBackend> {
-    backend(GpuOptions { adapter: std::env::var("KILC_ADAPTER").ok(), ..Default::default() })
-}
+use gpu_common::{backend, f64_backend, f64_backend_with};
 
 struct Lcg(u64);
 impl Lcg {
@@ -122,10 +120,6 @@ fn adapters_are_listed_and_selected() {
 #[test]
 fn small_random_statistics_all_families() {
     let Some(gpu) = f64_backend() else { return };
-    if gpu.precision() != "f64" {
-        eprintln!("SKIPPED: adapter {} has no SHADER_F64", gpu.name());
-        return;
-    }
     let s = space("families = ['tc', 'dc', 'ss', 'obf', 'identity']\nn_ac = [3, 5]\nn_c = [6]\npoints = 12\nunits = 'user'\n[obf]\nfunctions = [1, 3]\n");
     let (templates, batch) = candidates(&s, 1.0, 1.0);
     let mut by_layout = HashMap::new();
@@ -138,10 +132,11 @@ fn small_random_statistics_all_families() {
 
 #[test]
 fn many_chunks_per_batch() {
-    let Some(gpu) = backend(GpuOptions { max_buffer_bytes: Some(64 << 10), ..Default::default() }) else { return };
-    if gpu.precision() != "f64" {
+    // Small buffers (many chunks per submission) and small slices (many
+    // submissions in flight, packed while the previous runs).
+    let Some(gpu) = f64_backend_with(GpuOptions { max_buffer_bytes: Some(64 << 10), slice_items: Some(9), ..Default::default() }) else {
         return;
-    }
+    };
     let s =
         space("families = ['tc', 'obf']\nn_ac = [4]\nn_c = [8]\npoints = 40\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
     let (templates, batch) = candidates(&s, 1.0, 1.0);
@@ -157,9 +152,6 @@ fn kernel_sums_pack_dense_factors() {
     // Sums have no closed form: the host packs [W_1 W_2]; OBF+TC is wider than the
     // statistics and is compressed to p columns with the same K, OBF+OBF is not.
     let Some(gpu) = f64_backend() else { return };
-    if gpu.precision() != "f64" {
-        return;
-    }
     let s = space(
         "families = ['tc', 'obf']\nsums = [['obf', 'tc'], ['obf', 'obf']]\nn_ac = [3]\nn_c = [6]\npoints = 10\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 1\n",
     );
@@ -175,9 +167,6 @@ fn kernel_sums_pack_dense_factors() {
 #[test]
 fn printer_size_random_statistics() {
     let Some(gpu) = f64_backend() else { return };
-    if gpu.precision() != "f64" {
-        return;
-    }
     let s = space(
         "families = ['tc', 'dc', 'obf']\nn_ac = [100]\nn_c = [100]\npoints = 6\nunits = 'user'\n[obf]\nfunctions = [4]\nrandom_sets = 0\n",
     );
@@ -191,9 +180,6 @@ fn printer_size_random_statistics() {
 #[test]
 fn printer_statistics_from_simulation() {
     let Some(gpu) = f64_backend() else { return };
-    if gpu.precision() != "f64" {
-        return;
-    }
     let exp = kilc::experiment::Experiment::printer().expect("embedded printer experiment");
     let r = exp.reference.clone();
     let mut rng = kilc::rng::Rng::new(exp.seed);
@@ -215,21 +201,164 @@ fn printer_statistics_from_simulation() {
 
 #[test]
 fn f32_path_verifies_the_winner_on_the_cpu() {
+    // Well-conditioned statistics satisfy the f32 rule: f32 screening values
+    // within the rule's bound, the winner re-evaluated in f64.
     let Some(gpu) = backend(GpuOptions { force_f32: true, verify_top: 4, ..Default::default() }) else { return };
     assert_eq!(gpu.precision(), "f32");
     let s =
         space("families = ['tc', 'obf']\nn_ac = [3]\nn_c = [6]\npoints = 16\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
     let (templates, batch) = candidates(&s, 1.0, 1.0);
     let layout = FirLayout { n_ac: 3, n_c: 6 };
-    let bank = StatsBank { by_layout: HashMap::from([((3, 6), random_prepared(layout, 3))]) };
+    let prep = random_prepared(layout, 3);
+    let bound = precision::f32_error_bound(&prep);
+    assert!(bound <= precision::F32_BOUND, "random statistics fail the f32 rule: bound {bound:e}");
+    assert!(precision::f32_holds(&prep));
+    // Numbers beyond f32's safe range fail the rule whatever the conditioning.
+    let mut tiny = prep.clone();
+    tiny.row_scale[0] = 1e-35;
+    assert!(!precision::f32_range_holds(&tiny) && !precision::f32_holds(&tiny));
+    let bank = StatsBank { by_layout: HashMap::from([((3, 6), prep)]) };
     let cpu = CpuBackend.evaluate(&bank, &templates, &batch);
     let dev = gpu.evaluate(&bank, &templates, &batch);
     let (bc, bd) = (best(&cpu).expect("a winner"), best(&dev).expect("a winner"));
     assert_eq!(bc, bd, "winner differs");
     assert_eq!(cpu[bc].as_ref().ok(), dev[bd].as_ref().ok(), "the winner is re-evaluated in f64");
+    let mut screened = 0;
     for (c, d) in cpu.iter().zip(&dev) {
         if let (Ok(c), Ok(d)) = (c, d) {
-            assert!((c.log_evidence - d.log_evidence).abs() <= 1e-2 * c.log_evidence.abs().max(1.0));
+            if d.precision == "f32" {
+                screened += 1;
+                // Pivots to F32_BOUND relative: log det A and N log q move by at most (m + N) F32_BOUND.
+                let n = bank.by_layout[&(3, 6)].n_samples as f64;
+                let allowed = (11.0 + n) * precision::F32_BOUND;
+                assert!((c.log_evidence - d.log_evidence).abs() <= allowed, "f32 {} vs f64 {}", d.log_evidence, c.log_evidence);
+            } else {
+                assert_eq!(c, d, "an f64 row is the CPU's value");
+            }
+        }
+    }
+    assert!(screened > 0, "no candidate was screened in f32");
+}
+
+#[test]
+fn f32_is_refused_on_printer_conditioned_statistics() {
+    // The printer's regressor (condition number near 1e16) fails the f32 rule:
+    // an f32 backend evaluates every candidate in f64 on the CPU and says so.
+    let Some(gpu) = backend(GpuOptions { force_f32: true, verify_top: 0, ..Default::default() }) else { return };
+    let exp = kilc::experiment::Experiment::printer().expect("embedded printer experiment");
+    let r = exp.reference.clone();
+    let mut rng = kilc::rng::Rng::new(exp.seed);
+    let sim = kilc::model::simulate_trial(&exp.model, &r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let s = space("families = ['tc', 'obf']\nn_ac = [20]\nn_c = [20]\npoints = 8\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
+    let basis = Basis { fir: Some(FirLayout { n_ac: 20, n_c: 20 }), nonlinear: s.nonlinear.clone() };
+    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[TrialSignals { r, y: sim.e }])
+        .expect("statistics");
+    let prep = Prepared::new(&stats);
+    let bound = precision::f32_error_bound(&prep);
+    assert!(bound > precision::F32_BOUND, "printer statistics pass the f32 rule? bound {bound:e}");
+    eprintln!("printer statistics: cond(R_Phi) {:e}, f32 bound {bound:e}", precision::condition_number(&prep));
+    let nf = basis.n_fir();
+    let (templates, batch) = candidates(&s, stats.col_scale[..nf].iter().sum::<f64>() / nf as f64, stats.col_scale[nf]);
+    let bank = StatsBank { by_layout: HashMap::from([((20, 20), prep)]) };
+    let cpu = CpuBackend.evaluate(&bank, &templates, &batch);
+    let dev = gpu.evaluate(&bank, &templates, &batch);
+    let mut ok = 0;
+    for (c, d) in cpu.iter().zip(&dev) {
+        match (c, d) {
+            (Ok(c), Ok(d)) => {
+                assert_eq!(d.precision, "f64");
+                assert_eq!(c, d);
+                ok += 1;
+            }
+            (Err(_), Err(_)) => {}
+            (c, d) => panic!("cpu {c:?} but gpu {d:?}"),
+        }
+    }
+    assert!(ok > 0);
+}
+
+#[test]
+fn compact_candidates_match_the_cpu() {
+    // OBF from poles on the device (real poles, conjugate pairs, functions
+    // cycling through the list, decaying weights), identity without a matrix;
+    // SS stays dense.
+    let Some(gpu) = f64_backend() else { return };
+    let layout = FirLayout { n_ac: 6, n_c: 9 };
+    let bank = StatsBank { by_layout: HashMap::from([((6, 9), random_prepared(layout, 77))]) };
+    let cfg = |kernel: serde_json::Value| -> kilc::config::KilcConfig {
+        serde_json::from_value(serde_json::json!({
+            "n_ac": 6, "n_c": 9, "nonlinear": ["coulomb"], "alpha": 3.0, "gamma": 1.0, "kernel": kernel
+        }))
+        .expect("configuration")
+    };
+    let items = vec![
+        cfg(
+            serde_json::json!({"family": "obf", "causal_poles": [[0.141, 0.0], [-0.0905, 0.0]], "anticausal_poles": [[-0.0336, 0.0], [-0.685, 0.0]], "lambda": 2.0}),
+        ),
+        cfg(
+            serde_json::json!({"family": "obf", "causal_poles": [[0.5, 0.3], [0.5, -0.3], [0.2, 0.0]], "anticausal_poles": [[-0.4, 0.2], [-0.4, -0.2]],
+            "lambda": 5.0, "decay": 0.7, "functions_c": 8, "functions_ac": 4}),
+        ),
+        cfg(
+            serde_json::json!({"family": "obf", "causal_poles": [[0.8, 0.0]], "anticausal_poles": [], "lambda": 0.5, "functions_c": 5, "decay": 0.5}),
+        ),
+        cfg(serde_json::json!({"family": "identity", "lambda": 4.0})),
+        cfg(serde_json::json!({"family": "tc", "lambda_c": 3.0, "beta_c": 0.8, "lambda_ac": 2.0, "beta_ac": 0.6})),
+        cfg(serde_json::json!({"family": "ss", "lambda_c": 3.0, "beta_c": 0.8, "lambda_ac": 2.0, "beta_ac": 0.6})),
+    ];
+    let want = ["obf poles", "obf poles", "obf poles", "closed form", "closed form", "dense"];
+    for (c, w) in items.iter().zip(want) {
+        assert_eq!(gpu.packing(&bank, c).expect("packs"), w, "{:?}", c.kernel);
+    }
+    for noise in [kilc::backend::Noise::Profiled, kilc::backend::Noise::Fixed(0.3)] {
+        let request = kilc::backend::Request { gradients: false, noise };
+        let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
+        let dev = gpu.evaluate_configs(&bank, &items, request);
+        for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
+            let (c, d) = (c.as_ref().expect("cpu"), d.as_ref().expect("gpu"));
+            let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs().max(1.0);
+            assert!(rel <= 1e-10, "item {i} ({}): cpu {} gpu {} rel {rel:e}", want[i], c.log_evidence, d.log_evidence);
+            assert!((c.gamma - d.gamma).abs() <= 1e-8 * c.gamma, "item {i}: gamma");
+        }
+    }
+}
+
+#[test]
+fn stage_two_batches_with_gradients_match_the_cpu() {
+    // What the tuner sends in stage 2: many configurations at once, values
+    // with and without gradients, profiled and fixed noise.
+    let Some(gpu) = f64_backend() else { return };
+    let s = space(
+        "families = ['tc', 'dc', 'obf']\nn_ac = [4]\nn_c = [7]\npoints = 10\nunits = 'user'\n[obf]\nfunctions = [2]\nrandom_sets = 0\n",
+    );
+    let (templates, batch) = candidates(&s, 1.0, 1.0);
+    let layout = FirLayout { n_ac: 4, n_c: 7 };
+    let bank = StatsBank { by_layout: HashMap::from([((4, 7), random_prepared(layout, 31))]) };
+    let items: Vec<kilc::config::KilcConfig> = batch.iter().map(|c| templates[c.template].ratio_config(&c.x)).collect();
+    for gradients in [false, true] {
+        for noise in
+            [kilc::backend::Noise::Profiled, kilc::backend::Noise::Fixed(0.5), kilc::backend::Noise::Bounded { min: 0.1, max: 0.2 }]
+        {
+            let request = kilc::backend::Request { gradients, noise };
+            let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
+            let dev = gpu.evaluate_configs(&bank, &items, request);
+            for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
+                match (c, d) {
+                    (Ok(c), Ok(d)) => {
+                        let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs().max(1.0);
+                        assert!(rel <= 1e-9, "item {i}: cpu {} gpu {}", c.log_evidence, d.log_evidence);
+                        assert_eq!(c.gradient.is_some(), gradients);
+                        assert_eq!(d.gradient.is_some(), gradients);
+                        if let (Some(gc), Some(gd)) = (&c.gradient, &d.gradient) {
+                            for (a, b) in gc.iter().zip(gd) {
+                                assert!((a - b).abs() <= 1e-9 * a.abs().max(1.0), "item {i}: gradient {a} vs {b}");
+                            }
+                        }
+                    }
+                    (Err(_), Err(_)) => {}
+                    (c, d) => panic!("item {i}: cpu {c:?} gpu {d:?}"),
+                }
+            }
         }
     }
 }

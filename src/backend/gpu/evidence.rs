@@ -1,6 +1,7 @@
 //! The evidence pipeline: entry points of `evidence.wgsl`, planning and
 //! dispatch of a batch, and the profiled log evidence from the pivots.
-use super::pack::{GroupKey, Job, CLOSED_LEN};
+use super::buffers::InFlight;
+use super::pack::{mode_len, GroupKey, Job};
 use super::{device_error, GpuBackend, MAX_GROUPS};
 use crate::error::Result;
 use crate::evidence::bank::Noise;
@@ -27,14 +28,21 @@ pub(super) struct Params {
 /// The entry points of `evidence.wgsl`.
 pub(super) struct Pipelines {
     pub(super) form_w: wgpu::ComputePipeline,
+    pub(super) form_w_obf: wgpu::ComputePipeline,
     pub(super) form_m: wgpu::ComputePipeline,
     pub(super) step: wgpu::ComputePipeline,
     pub(super) residual: wgpu::ComputePipeline,
 }
 
 impl GpuBackend {
-    /// Run all groups in one submission; returns each group's output rows.
+    /// Run all groups in one submission and wait; returns each group's output rows.
+    #[allow(dead_code)] // the synchronous form of `submit` + `Pending::wait`
     pub(super) fn run(&self, bank: &StatsBank, groups: &BTreeMap<GroupKey, Vec<Job>>) -> Result<Vec<Vec<f64>>> {
+        self.submit(bank, groups)?.wait(self)
+    }
+
+    /// Record and submit all groups in one submission without waiting for the device.
+    pub(super) fn submit(&self, bank: &StatsBank, groups: &BTreeMap<GroupKey, Vec<Job>>) -> Result<Pending> {
         let mut state = self.state.lock().map_err(|_| device_error("backend state poisoned by an earlier panic"))?;
         let eb = self.precision.bytes();
         struct Chunk {
@@ -55,8 +63,13 @@ impl GpuBackend {
             let prep =
                 bank.get(crate::kernel::FirLayout { n_ac: key.n_ac, n_c: key.n_c }).ok_or_else(|| device_error("statistics vanished"))?;
             let (k, p, m) = (prep.k as u64, prep.p as u64, key.m as u64);
-            let stride = (k + m) * (m + 1) + if key.mode == 1 { p * m } else { 0 };
-            let per_cand = if key.mode == 1 { CLOSED_LEN as u64 } else { p * m };
+            let stride = (k + m) * (m + 1)
+                + match key.mode {
+                    1 => p * m,
+                    3 => p * m + 2 * p,
+                    _ => 0,
+                };
+            let per_cand = mode_len(key.mode).map_or(p * m, |l| l as u64);
             let biggest = (stride * eb).max(per_cand * eb).max((m + 1) * eb);
             if biggest > self.max_binding || stride > u32::MAX as u64 {
                 return Err(device_error(format!(
@@ -180,6 +193,11 @@ impl GpuBackend {
                     pass.set_bind_group(0, &c.bind, &offsets[..1]);
                     pass.dispatch_workgroups(c.w_groups, n, 1);
                 }
+                if c.mode == 3 {
+                    pass.set_pipeline(&self.pipelines.form_w_obf);
+                    pass.set_bind_group(0, &c.bind, &offsets[..1]);
+                    pass.dispatch_workgroups((2 * n).div_ceil(64), 1, 1);
+                }
                 pass.set_pipeline(&self.pipelines.form_m);
                 pass.set_bind_group(0, &c.bind, &offsets[..1]);
                 pass.dispatch_workgroups(c.m_groups, n, 1);
@@ -198,12 +216,30 @@ impl GpuBackend {
             enc.copy_buffer_to_buffer(&c.out, 0, &staging, offset, c.out_bytes);
             offset += c.out_bytes;
         }
-        let values = self.submit_and_read(enc, &staging, scope_v, scope_m, "gpu backend", |bytes| self.precision.decode(bytes))?;
-        let mut outs: Vec<Vec<f64>> = vec![Vec::new(); groups.len()];
+        drop(state);
+        let flight = self.submit_for_read(enc, staging, scope_v, scope_m, "gpu backend")?;
+        let parts = chunks.iter().map(|c| (c.group, (c.out_bytes / eb) as usize)).collect();
+        Ok(Pending { flight, parts, n_groups: groups.len() })
+    }
+}
+
+/// A submitted batch: the device runs it while the host packs the next.
+pub(super) struct Pending {
+    flight: InFlight,
+    /// (group, values) of each chunk, in read-back order.
+    parts: Vec<(usize, usize)>,
+    n_groups: usize,
+}
+
+impl Pending {
+    /// Wait for the device and split the read-back into each group's output rows.
+    pub(super) fn wait(self, gpu: &GpuBackend) -> Result<Vec<Vec<f64>>> {
+        let values = gpu.finish_read(self.flight, |bytes| gpu.precision.decode(bytes))?;
+        let mut outs: Vec<Vec<f64>> = vec![Vec::new(); self.n_groups];
         let mut at = 0usize;
-        for c in &chunks {
-            let len = (c.out_bytes / eb) as usize;
-            outs[c.group].extend_from_slice(&values[at..at + len]);
+        for (group, len) in self.parts {
+            let part = values.get(at..at + len).ok_or_else(|| device_error("short read-back"))?;
+            outs[group].extend_from_slice(part);
             at += len;
         }
         Ok(outs)
@@ -212,9 +248,9 @@ impl GpuBackend {
 
 /// The log evidence from the pivots and residual (as [`Prepared::profiled`],
 /// with the noise model of the request).
-pub(super) fn finish(prep: &Prepared, row: &[f64], noise: Noise) -> Result<Evaluation> {
+pub(super) fn finish(prep: &Prepared, row: &[f64], noise: Noise, precision: &'static str) -> Result<Evaluation> {
     let m = row.len() - 1;
     let log_det: f64 = row[..m].iter().map(|d| 2.0 * d.abs().ln()).sum();
     let (log_evidence, gamma) = noise.log_evidence(row[m], log_det, prep.n_samples, prep.y_scale)?;
-    Ok(Evaluation { log_evidence, gamma, gradient: None })
+    Ok(Evaluation { log_evidence, gamma, gradient: None, precision })
 }

@@ -4,9 +4,10 @@
 //! Per candidate the GPU forms `B = R_Phi D W` and triangularises
 //! `[[B, r_y], [I_m, 0]]` exactly as [`crate::evidence::Prepared::profiled`]
 //! does on the CPU; the host turns the pivots and the residual into the
-//! profiled log evidence. `W` is built in the shader for TC and DC kernels
-//! (closed form, 12 numbers per candidate) and packed by the host for every
-//! other family (OBF, SS, identity).
+//! profiled log evidence. `W` is built in the shader for TC, DC and identity
+//! (closed form, 12 numbers per candidate) and for OBF (from its poles,
+//! weights and counts, 55 numbers), and packed dense by the host only for SS
+//! and kernel sums ([`GpuBackend::packing`] says which).
 //!
 //! Statistics are uploaded once per layout and cached (keyed by layout and a
 //! fingerprint of the data). A batch is one submission: candidates are
@@ -14,15 +15,28 @@
 //! back once.
 //!
 //! Adapters without `SHADER_F64` run the same shader in f32 on the
-//! normalised statistics; the best candidates of each batch are then
-//! re-evaluated on the CPU in f64 (see [`GpuOptions::verify_top`]).
+//! normalised statistics, but only for structures whose statistics satisfy
+//! the f32 rule of [`precision`] (a bound from the condition number of the
+//! equilibrated factor); every other candidate is evaluated on the CPU in
+//! f64, and the best f32 candidates of each batch are re-evaluated on the
+//! CPU in f64 (see [`GpuOptions::verify_top`]). Each result says its
+//! arithmetic ([`Evaluation::precision`]).
+//!
+//! The square-root statistics themselves are built on the device too
+//! ([`statistics`], f64 only), through [`EvidenceBackend::statistics`].
+//!
+//! Stage 2, landscape and region: [`EvidenceBackend::evaluate_configs`] with
+//! `request.gradients = false` runs any batch on the device (fixed, bounded
+//! or profiled noise); with `request.gradients = true` the values and
+//! gradients are computed on the CPU in f64 (rayon across the items).
 
 pub mod adapters;
 mod buffers;
 mod evidence;
 pub mod lifted;
 mod pack;
-mod precision;
+pub mod precision;
+pub mod statistics;
 
 pub use adapters::{adapter_filter_from_env, list_adapters, AdapterInfo, AdapterList};
 use adapters::{describe, enumerate, instance, type_rank};
@@ -30,12 +44,15 @@ pub(crate) use buffers::Precision;
 use buffers::State;
 use evidence::Pipelines;
 
-use super::{Evaluation, EvidenceBackend, Request, StatsBank};
+use super::{BuiltStatistics, Evaluation, EvidenceBackend, Request, StatsBank};
+use crate::basis::Basis;
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
+use crate::evidence::TrialSignals;
+use crate::model::ClosedLoop;
 use pack::{GroupKey, Job};
 use std::collections::BTreeMap;
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 
 /// WGSL source of the evidence shader (f64; the f32 variant is derived from it).
 pub const EVIDENCE_WGSL: &str = include_str!("../../../shaders/evidence.wgsl");
@@ -44,6 +61,8 @@ pub const EVIDENCE_WGSL: &str = include_str!("../../../shaders/evidence.wgsl");
 const MAX_GROUPS: usize = 65535;
 /// Upper bound on any one buffer this backend allocates (bytes).
 const MAX_BUFFER_BYTES: u64 = 256 << 20;
+/// Items per slice of a batch: slices are packed while the previous one runs.
+const PIPELINE_ITEMS: usize = 4096;
 /// Statistics kept on the device before the cache is flushed.
 const MAX_CACHED_STATS: usize = 64;
 
@@ -59,11 +78,17 @@ pub struct GpuOptions {
     /// Cap on any one device buffer in bytes (None: the adapter's limits, at most 256 MiB);
     /// a small cap forces many chunks per batch.
     pub max_buffer_bytes: Option<u64>,
+    /// Rows per block of the device statistics (None: [`statistics::DEFAULT_BLOCK_ROWS`],
+    /// fewer where the buffer limits require); a small value forces many blocks.
+    pub stats_block_rows: Option<usize>,
+    /// Items per slice of a batch (None: 4,096); the host packs a slice while
+    /// the device runs the previous one. A small value forces many slices.
+    pub slice_items: Option<usize>,
 }
 
 impl Default for GpuOptions {
     fn default() -> Self {
-        GpuOptions { adapter: None, force_f32: false, verify_top: 8, max_buffer_bytes: None }
+        GpuOptions { adapter: None, force_f32: false, verify_top: 8, max_buffer_bytes: None, stats_block_rows: None, slice_items: None }
     }
 }
 
@@ -87,7 +112,11 @@ pub struct GpuBackend {
     pipelines: Pipelines,
     max_binding: u64,
     step_align: u64,
+    stats_block_rows: Option<usize>,
+    slice_items: usize,
     state: Mutex<State>,
+    /// Pipelines of `statistics.wgsl`, built on first use (f64 only), then kept.
+    stats_pipelines: OnceLock<statistics::StatsPipelines>,
 }
 
 impl std::fmt::Debug for GpuBackend {
@@ -212,7 +241,13 @@ impl GpuBackend {
                 cache: None,
             })
         };
-        let pipelines = Pipelines { form_w: make("form_w"), form_m: make("form_m"), step: make("step"), residual: make("residual") };
+        let pipelines = Pipelines {
+            form_w: make("form_w"),
+            form_w_obf: make("form_w_obf"),
+            form_m: make("form_m"),
+            step: make("step"),
+            residual: make("residual"),
+        };
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(device_error(format!("evidence shader rejected on {}: {e}", info.name)));
         }
@@ -226,13 +261,27 @@ impl GpuBackend {
             pipelines,
             max_binding,
             step_align: (limits.min_uniform_buffer_offset_alignment as u64).max(16),
+            stats_block_rows: opts.stats_block_rows.filter(|&r| r > 0),
+            slice_items: opts.slice_items.filter(|&n| n > 0).unwrap_or(PIPELINE_ITEMS),
             state: Mutex::new(State::default()),
+            stats_pipelines: OnceLock::new(),
         })
     }
 
     /// The adapter this backend runs on.
     pub fn adapter(&self) -> &AdapterInfo {
         &self.info
+    }
+
+    /// How a configuration's factor reaches the shader: `closed form` (TC,
+    /// DC, identity: twelve numbers), `obf poles` (OBF: poles, weights and
+    /// counts, 55 numbers) or `dense` (a host-packed `p x m` factor: SS, sums).
+    pub fn packing(&self, bank: &StatsBank, cfg: &KilcConfig) -> Result<&'static str> {
+        Ok(match self.pack(bank, cfg)?.0.mode {
+            1 => "closed form",
+            3 => "obf poles",
+            _ => "dense",
+        })
     }
 }
 
@@ -248,28 +297,77 @@ impl EvidenceBackend for GpuBackend {
         }
     }
 
+    /// On the device where it can ([`GpuBackend::device_statistics`]); on the
+    /// CPU, saying why in [`BuiltStatistics::device`], where it cannot (f32
+    /// adapter, measured closed loop, too many states).
+    fn statistics(&self, cl: &ClosedLoop, ts: f64, basis: &Basis, trials: &[TrialSignals]) -> Result<BuiltStatistics> {
+        Ok(match self.device_statistics(cl, ts, basis, trials)? {
+            statistics::Outcome::Built(statistics) => BuiltStatistics { statistics, device: self.name() },
+            statistics::Outcome::Unsupported(why) => BuiltStatistics {
+                statistics: crate::evidence::Statistics::from_trials(cl, ts, basis, trials)?,
+                device: format!("cpu ({why})"),
+            },
+        })
+    }
+
     fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>> {
         if request.gradients {
             // Gradients are the CPU's (the shader computes values only).
             return super::cpu::CpuBackend.evaluate_configs(bank, items, request);
         }
         let mut results: Vec<Option<Result<Evaluation>>> = (0..items.len()).map(|_| None).collect();
-        let mut groups: BTreeMap<GroupKey, Vec<Job>> = BTreeMap::new();
-        for (index, cfg) in items.iter().enumerate() {
-            match self.pack(bank, cfg) {
-                Ok((key, data)) => groups.entry(key).or_default().push(Job { index, data }),
-                Err(e) => results[index] = Some(Err(e)),
+        // The f32 rule: structures whose statistics f32 cannot hold go to the CPU in f64.
+        let mut on_cpu = Vec::new();
+        if self.precision == Precision::F32 {
+            let mut cache = match self.state.lock() {
+                Ok(s) => s,
+                Err(_) => {
+                    return items.iter().map(|_| Err(device_error("backend state poisoned by an earlier panic"))).collect();
+                }
+            };
+            for (index, cfg) in items.iter().enumerate() {
+                let Ok(prep) = bank.for_config(cfg) else { continue };
+                let layout = cfg.fir().unwrap_or(crate::kernel::FirLayout { n_ac: 0, n_c: 0 });
+                let key = (layout.n_ac, layout.n_c, buffers::fingerprint(prep));
+                if !*cache.f32_ok.entry(key).or_insert_with(|| precision::f32_holds(prep)) {
+                    on_cpu.push(index);
+                }
             }
         }
-        if !groups.is_empty() {
-            match self.run(bank, &groups) {
+        if !on_cpu.is_empty() {
+            let cfgs: Vec<KilcConfig> = on_cpu.iter().map(|&i| items[i].clone()).collect();
+            for (&i, r) in on_cpu.iter().zip(super::cpu::CpuBackend.evaluate_configs(bank, &cfgs, request)) {
+                results[i] = Some(r);
+            }
+        }
+        // Slices of the batch go to the device one after another without
+        // waiting: the host packs slice i + 1 while the device runs slice i, and
+        // the read-backs are collected at the end.
+        let todo: Vec<usize> = (0..items.len()).filter(|&i| results[i].is_none()).collect();
+        let mut pending = Vec::new();
+        for slice in todo.chunks(self.slice_items) {
+            let mut groups: BTreeMap<GroupKey, Vec<Job>> = BTreeMap::new();
+            for &index in slice {
+                match self.pack(bank, &items[index]) {
+                    Ok((key, data)) => groups.entry(key).or_default().push(Job { index, data }),
+                    Err(e) => results[index] = Some(Err(e)),
+                }
+            }
+            if groups.is_empty() {
+                continue;
+            }
+            let submitted = self.submit(bank, &groups);
+            pending.push((groups, submitted));
+        }
+        for (groups, submitted) in pending {
+            match submitted.and_then(|p| p.wait(self)) {
                 Ok(outs) => {
                     for ((key, jobs), out) in groups.iter().zip(&outs) {
                         let prep = bank.get(crate::kernel::FirLayout { n_ac: key.n_ac, n_c: key.n_c });
                         let w = key.m + 1;
                         for (i, job) in jobs.iter().enumerate() {
                             results[job.index] = Some(match (prep, out.get(i * w..(i + 1) * w)) {
-                                (Some(prep), Some(row)) => evidence::finish(prep, row, request.noise),
+                                (Some(prep), Some(row)) => evidence::finish(prep, row, request.noise, self.precision()),
                                 _ => Err(device_error("missing output row")),
                             });
                         }
