@@ -72,10 +72,8 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
         warm.best.kernel.label()
     );
     assert!(warm.ranked.iter().any(|r| r.candidate.stage == "start"), "the start matched a template");
-    // The check: the same optimum as a cold tune to 0.01 nats. Measured (default space,
-    // this tuner): cold 15337.1943 with 19198 evaluations, warm 15337.1943 with 6593. A restart
-    // from the cold result reaches 15337.2196 (0.025 nats higher: the optimum is flat and the
-    // tuner's stopping point moves by that much with its start; measured once, not run here).
+    // The check: the same optimum as a cold tune to 0.01 nats (measured with this
+    // tuner: 15517.3834 both, cold 20937 evaluations, warm 8698).
     assert!((lc - lw).abs() <= 0.01, "warm optimum {lw} vs cold {lc} (difference {:.4} nats)", lw - lc);
     assert!(warm.evaluations < cold.evaluations, "warm {} vs cold {} evaluations", warm.evaluations, cold.evaluations);
     // The accumulated statistics are those of both trials at once (same evidence at the optimum).
