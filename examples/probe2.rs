@@ -22,18 +22,53 @@ fn main() {
     let stats = Statistics::from_trials(&cl, exp.model.sample_time, &big, &signals).unwrap();
     let hy = ratio.hyperparameters();
     let x0: Vec<f64> = hy.iter().map(|h| h.transform.coord(h.value)).collect();
-    let params: Vec<ParamDef> = hy.iter().map(|h| ParamDef { name: h.name.clone(), transform: h.transform, lo: h.transform.coord(h.transform.value(-1e9).max(1e-300)).max(-60.0), hi: 60.0f64.min(h.transform.coord(1.0 - 1e-7)).max(if h.transform.is_scale() {60.0} else {-1e9}), kind: RangeKind::Own }).collect();
-    let params: Vec<ParamDef> = params.into_iter().zip(&hy).map(|(mut p, h)| { if h.transform.is_scale() { p.lo = -60.0; p.hi = 60.0; } else { p.lo = h.transform.coord(h.transform.value(-30.0)); p.hi = h.transform.coord(h.transform.value(30.0)).min(16.0); } p }).collect();
-    let out: Vec<String> = (a0..=a1).into_par_iter().map(|nac| {
-        let layout = FirLayout { n_ac: nac, n_c: total - nac };
-        let sub = stats.subset(&Basis { fir: Some(layout), nonlinear: nl.clone() }).unwrap();
-        let p = Prepared::new(&sub);
-        let t = Template { family: "dc".into(), kernel: ratio.kernel.clone(), layout, nonlinear: nl.clone(), params: params.clone(), origin: "probe".into() };
-        let c = Candidate { template: 0, x: x0.clone(), stage: "p" };
-        let t0 = std::time::Instant::now();
-        let rf = kilc::tune::refine::refine_runs(&p, std::slice::from_ref(&t), &c, iters, 1, Noise::Profiled, "p").unwrap();
-        let vals: Vec<String> = t.params.iter().zip(&rf.candidate.x).map(|(p, &x)| format!("{}={:.6}", p.name, p.transform.value(x))).collect();
-        format!("{nac} {:.4} evals {} {:.2}s {}", rf.log_evidence, rf.evaluations, t0.elapsed().as_secs_f64(), vals.join(" "))
-    }).collect();
-    for l in out { println!("{l}"); }
+    let params: Vec<ParamDef> = hy
+        .iter()
+        .map(|h| ParamDef {
+            name: h.name.clone(),
+            transform: h.transform,
+            lo: h.transform.coord(h.transform.value(-1e9).max(1e-300)).max(-60.0),
+            hi: 60.0f64.min(h.transform.coord(1.0 - 1e-7)).max(if h.transform.is_scale() { 60.0 } else { -1e9 }),
+            kind: RangeKind::Own,
+        })
+        .collect();
+    let params: Vec<ParamDef> = params
+        .into_iter()
+        .zip(&hy)
+        .map(|(mut p, h)| {
+            if h.transform.is_scale() {
+                p.lo = -60.0;
+                p.hi = 60.0;
+            } else {
+                p.lo = h.transform.coord(h.transform.value(-30.0));
+                p.hi = h.transform.coord(h.transform.value(30.0)).min(16.0);
+            }
+            p
+        })
+        .collect();
+    let out: Vec<String> = (a0..=a1)
+        .into_par_iter()
+        .map(|nac| {
+            let layout = FirLayout { n_ac: nac, n_c: total - nac };
+            let sub = stats.subset(&Basis { fir: Some(layout), nonlinear: nl.clone() }).unwrap();
+            let p = Prepared::new(&sub);
+            let t = Template {
+                family: "dc".into(),
+                kernel: ratio.kernel.clone(),
+                layout,
+                nonlinear: nl.clone(),
+                params: params.clone(),
+                origin: "probe".into(),
+            };
+            let c = Candidate { template: 0, x: x0.clone(), stage: "p" };
+            let t0 = std::time::Instant::now();
+            let rf = kilc::tune::refine::refine_runs(&p, std::slice::from_ref(&t), &c, iters, 1, Noise::Profiled, "p").unwrap();
+            let vals: Vec<String> =
+                t.params.iter().zip(&rf.candidate.x).map(|(p, &x)| format!("{}={:.6}", p.name, p.transform.value(x))).collect();
+            format!("{nac} {:.4} evals {} {:.2}s {}", rf.log_evidence, rf.evaluations, t0.elapsed().as_secs_f64(), vals.join(" "))
+        })
+        .collect();
+    for l in out {
+        println!("{l}");
+    }
 }

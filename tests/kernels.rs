@@ -190,11 +190,15 @@ fn tiny_beta_no_nan() {
 }
 
 #[test]
-fn ss_non_positive_definite_is_reported() {
-    // beta tiny: entries underflow, the matrix is singular.
+fn ss_with_underflowing_entries_still_factors_exactly() {
+    // beta tiny: the causal entries underflow and the matrix is singular, so
+    // the Cholesky's pivot fails; the SS kernel is positive semi-definite by
+    // construction and the integrated-Wiener factor is exact here too.
     let k = build(&ss(1.0, 1e-200, 1.0, 0.5), FirLayout { n_ac: 2, n_c: 5 }).unwrap();
-    let err = k.factor().unwrap_err().to_string();
-    assert!(err.contains("ss kernel factor") && err.contains("tau ="), "{err}");
+    let f = k.factor().expect("the SS factor of a singular matrix");
+    assert!(!f.upper_triangular, "the Cholesky cannot have succeeded on a singular matrix");
+    assert!(f.w.col_iter().all(|c| c.iter().all(|x| x.is_finite())));
+    assert!(rel_diff(&wwt(&f.w), &k.matrix()) < 1e-12);
 }
 
 // ---------- OBF ----------

@@ -292,8 +292,7 @@ pub fn tune_with(
         progress((i * chunk + part.len()).min(total), total, "stage 1: batch search");
     }
     trace(start, "stage 1");
-    {
-    }
+    {}
     sort_ranked(&mut ranked);
     let order_limit = source.map_or(stats.n_samples, |s| s.shortest_trial()) / 3;
     let mut search = push::Search {
@@ -425,6 +424,8 @@ pub fn tune_with(
 
 /// A change of the log evidence (nats) up to an open limit below which the evidence is flat there.
 const LIMIT_FLAT: f64 = 0.01;
+/// Distance (natural units) of a box's bound from an open limit within which [`limit_gaps`] looks at the limit.
+const LIMIT_NEAR: f64 = 1e-3;
 /// Distance (natural units) from an open limit at which [`limit_gaps`] evaluates.
 const LIMIT_PROBE: f64 = 1e-9;
 
@@ -443,6 +444,12 @@ fn limit_gaps(prepared: &Prepared, t: &Template, best: &refine::Refinement, nois
             (Transform::Logit, push::Side::Low) => LIMIT_PROBE,
             _ => continue,
         };
+        // Only a bound next to the limit (a pushed box, not a user's range inside it).
+        let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
+        let bound = p.transform.value(if side == push::Side::Low { lo } else { hi });
+        if (bound - limit).abs() > LIMIT_NEAR {
+            continue;
+        }
         let mut x = best.candidate.x.clone();
         x[i] = p.transform.coord(limit);
         if let Ok(e) = crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&x), noise) {
@@ -492,7 +499,15 @@ fn diagnose(
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
         let unit = if p.transform.is_scale() { best.gamma } else { 1.0 };
         let bound = p.transform.value(if side == push::Side::Low { lo } else { hi }) * unit;
-        let limit = if side == push::Side::Low { if p.transform == Transform::Logit { 0.0 } else { -1.0 } } else { 1.0 };
+        let limit = if side == push::Side::Low {
+            if p.transform == Transform::Logit {
+                0.0
+            } else {
+                -1.0
+            }
+        } else {
+            1.0
+        };
         let reason = match limits.get(&p.name) {
             Some(&gap) if gap.abs() < LIMIT_FLAT => format!(
                 "{}; flat up to the limit {limit}: the evidence there differs by {gap:+.1e} nats, so the optimum is the limit itself",

@@ -13,11 +13,11 @@
 //! each. The two interior points of each bracket halving are refined in
 //! parallel. At the end, the answer's structure is refined again from the
 //! best distinct optima found anywhere ([`basin_check`]).
-use super::push::{record, Search};
 use super::gradient::hessian;
+use super::push::{record, Search};
 use super::refine::{abs_inverse, chord, free_coords, refine_runs, Refinement};
-use faer::Mat;
 use crate::kernel::FirLayout;
+use faer::Mat;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -263,7 +263,8 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
         let (lo, hi) = line.range(here, limit);
         let k0 = line.position(here);
         visited.push(k0);
-        let mut ks: Vec<usize> = [k0.checked_sub(1), Some(k0 + 1)].into_iter().flatten().filter(|&k| k >= lo && k <= hi && !visited.contains(&k)).collect();
+        let mut ks: Vec<usize> =
+            [k0.checked_sub(1), Some(k0 + 1)].into_iter().flatten().filter(|&k| k >= lo && k <= hi && !visited.contains(&k)).collect();
         if first {
             ks.push(k0);
             first = false;
@@ -315,7 +316,15 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
 /// Refine the structures at positions `ks` of `line` (in parallel), each from
 /// the optimum of the nearest position refined so far; results go into `f`
 /// and the search's ranking.
-fn evaluate(search: &mut Search, best: &Refinement, chords: &Chords, line: Line, here: FirLayout, ks: &[usize], f: &mut BTreeMap<usize, Refinement>) {
+fn evaluate(
+    search: &mut Search,
+    best: &Refinement,
+    chords: &Chords,
+    line: Line,
+    here: FirLayout,
+    ks: &[usize],
+    f: &mut BTreeMap<usize, Refinement>,
+) {
     let limit = search.order_limit;
     let mut jobs = Vec::new();
     let fresh: Vec<usize> = ks.iter().copied().filter(|k| !f.contains_key(k)).collect();
@@ -343,7 +352,8 @@ fn evaluate(search: &mut Search, best: &Refinement, chords: &Chords, line: Line,
         .map(|(k, ti, x)| {
             let t = &templates[*ti];
             let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: "pushed" };
-            let r = bank.get(t.layout).and_then(|p| chord(p, templates, &start, &chords.metric, &chords.free, CHORD_STEPS, noise, "pushed"));
+            let r =
+                bank.get(t.layout).and_then(|p| chord(p, templates, &start, &chords.metric, &chords.free, CHORD_STEPS, noise, "pushed"));
             (*k, r)
         })
         .collect();
