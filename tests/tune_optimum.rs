@@ -227,10 +227,8 @@ fn two_seeds_agree_on_the_printer_data() {
                 .unwrap()
         })
         .collect();
-    // The target is 0.01 nats; the structure search (geometric growth,
-    // then trades along n_ac + n_c = N/3) reaches neighbouring structures and
-    // local optima a few nats apart today, which this bound holds to.
-    assert!((lp[0] - lp[1]).abs() < 5.0, "seeds disagree: {lp:?}");
+    // The target: the same best log evidence within 0.01 nats.
+    assert!((lp[0] - lp[1]).abs() < 0.01, "seeds disagree: {lp:?}");
     // Both are far beyond the default structures' best (7711 nats).
     assert!(lp.iter().all(|&v| v > 8600.0), "{lp:?}");
 }
