@@ -131,11 +131,28 @@ pub fn settle(search: &mut Search, mut best: Refinement, deadline: Instant) -> (
             log.push("order line search stopped by the push budget".into());
             break;
         }
+        let (t0, e0) = (Instant::now(), search.evaluations);
         let found = line_search(search, &best, line, deadline);
+        let (t1, e1) = (Instant::now(), search.evaluations);
         // The trade line, and any line whose chord search moved, are checked
         // by L-BFGS; a single order that the chords keep is taken as kept.
         let kept = search.templates[found.candidate.template].layout == here;
         let found = if line == Line::Trade || !kept { confirm(search, found, line, deadline) } else { found };
+        if std::env::var_os("KILC_TIMING").is_some() {
+            // Where the order search spends its time (one line per line searched).
+            let l = search.templates[found.candidate.template].layout;
+            eprintln!(
+                "  {:?}: search {:.2}s {} evals, confirm {:.2}s {} evals -> ({}, {}) {:.4}",
+                line,
+                (t1 - t0).as_secs_f64(),
+                e1 - e0,
+                t1.elapsed().as_secs_f64(),
+                search.evaluations - e1,
+                l.n_ac,
+                l.n_c,
+                found.log_evidence
+            );
+        }
         let moved = search.templates[found.candidate.template].layout;
         if moved != here && found.log_evidence > best.log_evidence + TOL {
             log.push(format!(
