@@ -232,3 +232,68 @@ fn two_seeds_agree_on_the_printer_data() {
     // Both are far beyond the default structures' best (7711 nats).
     assert!(lp.iter().all(|&v| v > 8600.0), "{lp:?}");
 }
+
+/// A one-function OBF kernel (rank 1 per side) with causal pole `xi`.
+fn obf1(xi: f64, lambda: f64) -> KernelSpec {
+    KernelSpec::Obf {
+        causal_poles: vec![[xi, 0.0]],
+        anticausal_poles: vec![[0.2, 0.0]],
+        lambda,
+        functions_c: Some(1),
+        functions_ac: Some(1),
+        decay: None,
+    }
+}
+
+#[test]
+fn a_likelihood_with_two_basins_gives_the_better_one() {
+    // The causal response holds two modes, 0.6^k and (-0.7)^k: a one-function
+    // OBF kernel (one real pole) explains one of them, so its likelihood over
+    // the pole has two basins, one near each mode.
+    let layout = FirLayout { n_ac: 2, n_c: 40 };
+    let truth = KernelSpec::Sum { terms: vec![obf1(0.6, 1.0), obf1(-0.7, 0.6)] };
+    let (alpha, gamma) = (1.0, 1e-3);
+    let p = Problem::new(&truth, layout, 600, alpha, gamma, 9);
+    let stats = p.statistics(&p.basis(layout)).unwrap();
+    let s = space(
+        "families = [\"obf\"]\nsums = []\nn_ac = [2]\nn_c = [40]\n[obf]\nmodel_zeros = false\nrandom_sets = 4\nrandom_poles = 1\nfunctions = [1]\n",
+    );
+    let res = tune(&stats, &s, &[], &CpuBackend, 2, &|_, _, _| {}).unwrap();
+    let best = res.best.log_evidence.unwrap();
+    let KernelSpec::Obf { ref anticausal_poles, .. } = res.best.kernel else { panic!("best is {:?}", res.best.kernel) };
+    let (g, a, pac) = (res.best.gamma, res.best.alpha, anticausal_poles.clone());
+    // Brute force over (causal pole, lambda), the anti-causal pole and alpha at
+    // the answer's values and gamma profiled: the profile over the pole.
+    let prepared = Prepared::new(&stats);
+    let profile: Vec<(f64, f64)> = (0..199)
+        .map(|i| {
+            let xi = -0.99 + 1.98 * i as f64 / 198.0;
+            let top = (0..241)
+                .map(|j| {
+                    let lambda = 10f64.powf(-6.0 + 12.0 * j as f64 / 240.0);
+                    let k = KernelSpec::Obf {
+                        causal_poles: vec![[xi, 0.0]],
+                        anticausal_poles: pac.clone(),
+                        lambda: lambda / g,
+                        functions_c: Some(1),
+                        functions_ac: Some(1),
+                        decay: None,
+                    };
+                    let cfg = KilcConfig::new(Some(layout), p.nonlinear.clone(), k, a / g, 1.0);
+                    evaluate_noise_on(&prepared, &cfg, Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.log_evidence)
+                })
+                .fold(f64::NEG_INFINITY, f64::max);
+            (xi, top)
+        })
+        .collect();
+    // Two separated local maxima of the profile, far apart in nats: the test is about two basins.
+    let peaks: Vec<(f64, f64)> = (1..profile.len() - 1)
+        .filter(|&i| profile[i].1 > profile[i - 1].1 && profile[i].1 > profile[i + 1].1)
+        .map(|i| profile[i])
+        .collect();
+    eprintln!("peaks {peaks:?}; tuned {best}: {:?}", res.best.kernel);
+    assert!(peaks.iter().any(|p| p.0 > 0.3) && peaks.iter().any(|p| p.0 < -0.3), "not two basins: {peaks:?}");
+    let grid_best = profile.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+    assert!(best >= grid_best - 1e-6, "tuned {best} < brute force {grid_best}; peaks {peaks:?}");
+    assert!(edges(&res).is_empty(), "edges: {:?}", edges(&res));
+}
