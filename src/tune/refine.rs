@@ -26,6 +26,10 @@ const NEWTON_STEPS: usize = 8;
 const RESTARTS: usize = 4;
 /// Gain (nats) of a predicted Newton step below which the polish stops at a maximum.
 const PREDICTED_GAIN: f64 = 1e-5;
+/// Gain (nats) of a predicted chord step below which chord steps stop: the
+/// structures they compare differ by more, and the gradient's rounding noise
+/// alone predicts about 1e-4 at the printer's conditioning.
+const CHORD_GAIN: f64 = 1e-3;
 /// Gradient norm (free coordinates) below which the polish stops.
 const GRAD_TOL: f64 = 1e-7;
 
@@ -233,7 +237,7 @@ pub fn abs_inverse(h: &Mat<f64>) -> Option<Mat<f64>> {
 /// Chord steps from `start`: Newton steps with a fixed metric (`|H|^-1` over
 /// the coordinates `free`, from a nearby structure's Hessian), one gradient
 /// each, with backtracking, until the gain a step predicts is below
-/// [`PREDICTED_GAIN`] or `max_steps`. A warm start on a neighbouring
+/// [`CHORD_GAIN`] or `max_steps`. A warm start on a neighbouring
 /// structure converges in a few. `None` when `start` cannot be evaluated.
 #[allow(clippy::too_many_arguments)]
 pub fn chord(
@@ -253,13 +257,13 @@ pub fn chord(
     for _ in 0..max_steps {
         let d: Vec<f64> = (0..free.len()).map(|a| (0..free.len()).map(|b| metric[(a, b)] * g[free[b]]).sum()).collect();
         let gain: f64 = 0.5 * d.iter().zip(free).map(|(di, &i)| di * g[i]).sum::<f64>();
-        if !(gain >= PREDICTED_GAIN) {
+        if !(gain >= CHORD_GAIN) {
             break;
         }
         let big = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let mut step = if big > 2.0 { 2.0 / big } else { 1.0 };
         let mut moved = false;
-        for _ in 0..6 {
+        for _ in 0..3 {
             let mut xn = x.clone();
             for (a, &i) in free.iter().enumerate() {
                 xn[i] += step * d[a];
