@@ -50,12 +50,14 @@ pub struct Statistics {
     pub y_scale: f64,
 }
 
-fn rms(x: &[f64]) -> f64 {
+/// Root mean square of `x` (0 for an empty slice).
+pub(crate) fn rms(x: &[f64]) -> f64 {
     let n = x.len().max(1) as f64;
     (x.iter().map(|v| v * v).sum::<f64>() / n).sqrt()
 }
 
-fn scale_or_one(v: f64) -> f64 {
+/// `v` where it is a usable scale (positive, finite), else 1.
+pub(crate) fn scale_or_one(v: f64) -> f64 {
     if v > 0.0 && v.is_finite() {
         v
     } else {
@@ -225,7 +227,7 @@ impl Statistics {
 }
 
 /// The rms scale of stacked data from the rms scales `a`, `b` of `na`, `nb` samples.
-fn mix_scale(na: usize, a: f64, nb: usize, b: f64) -> f64 {
+pub(crate) fn mix_scale(na: usize, a: f64, nb: usize, b: f64) -> f64 {
     let (na, nb) = (na as f64, nb as f64);
     scale_or_one(((na * a * a + nb * b * b) / (na + nb)).sqrt())
 }

@@ -32,6 +32,7 @@ use super::lifted::MAX_STATE;
 use super::{device_error, GpuBackend, Precision, MAX_GROUPS};
 use crate::basis::Basis;
 use crate::error::{KilcError, Result};
+use crate::evidence::stats::{mix_scale, rms, scale_or_one};
 use crate::evidence::{Statistics, TrialSignals};
 use crate::model::ClosedLoop;
 use faer::Mat;
@@ -171,25 +172,6 @@ impl StatsPipelines {
         }
         Ok(pipelines)
     }
-}
-
-fn rms(x: &[f64]) -> f64 {
-    let n = x.len().max(1) as f64;
-    (x.iter().map(|v| v * v).sum::<f64>() / n).sqrt()
-}
-
-fn scale_or_one(v: f64) -> f64 {
-    if v > 0.0 && v.is_finite() {
-        v
-    } else {
-        1.0
-    }
-}
-
-/// The rms scale of stacked data from the rms scales `a`, `b` of `na`, `nb` samples.
-fn mix_scale(na: usize, a: f64, nb: usize, b: f64) -> f64 {
-    let (na, nb) = (na as f64, nb as f64);
-    scale_or_one(((na * a * a + nb * b * b) / (na + nb)).sqrt())
 }
 
 /// One trial's host-side signals: `r`, `J r`, the filtered nonlinear columns, `Y`.
