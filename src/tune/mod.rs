@@ -467,6 +467,7 @@ fn trace(start: Instant, phase: &str) {
 }
 
 /// The `diagnostics` of the answer.
+#[allow(clippy::too_many_arguments)]
 fn diagnose(
     space: &SearchSpace,
     t: &Template,

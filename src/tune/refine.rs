@@ -257,7 +257,8 @@ pub fn chord(
     for _ in 0..max_steps {
         let d: Vec<f64> = (0..free.len()).map(|a| (0..free.len()).map(|b| metric[(a, b)] * g[free[b]]).sum()).collect();
         let gain: f64 = 0.5 * d.iter().zip(free).map(|(di, &i)| di * g[i]).sum::<f64>();
-        if !(gain >= CHORD_GAIN) {
+        // Stops below the threshold, and on a NaN gain.
+        if gain.is_nan() || gain < CHORD_GAIN {
             break;
         }
         let big = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
