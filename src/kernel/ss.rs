@@ -96,6 +96,18 @@ impl FirKernel for SsKernel {
         })
     }
     fn factor(&self) -> Result<KernelFactor> {
+        match self.cholesky() {
+            Some(f) => Ok(f),
+            // Singular to working precision: the exact integrated-Wiener factor.
+            None => wiener(self.layout, self.lambda_c, self.beta_c, self.lambda_ac, self.beta_ac, false).map(|(f, _)| f),
+        }
+    }
+}
+
+impl SsKernel {
+    /// The reverse-order Cholesky factor (upper triangular), `None` where a
+    /// pivot fails or the factor is not finite.
+    fn cholesky(&self) -> Option<KernelFactor> {
         // Per side: the block from a table of beta powers (no power function
         // per entry), then a reverse-order Cholesky as faer's Cholesky of the
         // reversed block: J K J = L L^T gives U = J L J, U U^T = K.
@@ -126,8 +138,7 @@ impl FirKernel for SsKernel {
                 Default::default(),
             );
             if let Err(llt::LltError::NonPositivePivot { .. }) = res {
-                // Singular to working precision: the exact integrated-Wiener factor.
-                return wiener_factor(self.layout, self.lambda_c, self.beta_c, self.lambda_ac, self.beta_ac).map(|(f, _)| f);
+                return None;
             }
             // U[a, b] = L[rev a, rev b] for a <= b (L lower: rev a >= rev b).
             for b in 0..len {
@@ -138,9 +149,9 @@ impl FirKernel for SsKernel {
             }
         }
         if w.col_iter().any(|c| c.iter().any(|x| !x.is_finite())) {
-            return wiener_factor(self.layout, self.lambda_c, self.beta_c, self.lambda_ac, self.beta_ac).map(|(f, _)| f);
+            return None;
         }
-        Ok(KernelFactor { w, upper_triangular: true })
+        Some(KernelFactor { w, upper_triangular: true })
     }
 }
 
@@ -157,9 +168,22 @@ impl FirKernel for SsKernel {
 /// Summed over `k >= max(i, j)` they give
 /// `lambda (x_i x_j min(x_i, x_j) / 2 - min(x_i, x_j)^3 / 6)`, the SS entry.
 pub fn wiener_factor(layout: FirLayout, lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+    wiener(layout, lambda_c, beta_c, lambda_ac, beta_ac, true)
+}
+
+/// [`wiener_factor`], the derivatives only `with_derivatives` (empty
+/// otherwise: four more `n x 2n` matrices that a value does not need).
+fn wiener(
+    layout: FirLayout,
+    lambda_c: f64,
+    beta_c: f64,
+    lambda_ac: f64,
+    beta_ac: f64,
+    with_derivatives: bool,
+) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
     let (n_ac, n) = (layout.n_ac, layout.n_taps());
     let mut w = Mat::<f64>::zeros(n, 2 * n);
-    let mut d: Vec<Mat<f64>> = (0..4).map(|_| Mat::<f64>::zeros(n, 2 * n)).collect();
+    let mut d: Vec<Mat<f64>> = if with_derivatives { (0..4).map(|_| Mat::<f64>::zeros(n, 2 * n)).collect() } else { Vec::new() };
     let inv12 = 1.0 / 12f64.sqrt();
     for causal in [true, false] {
         let (lambda, beta, len, off, dl, db) =
@@ -197,6 +221,9 @@ pub fn wiener_factor(layout: FirLayout, lambda_c: f64, beta_c: f64, lambda_ac: f
                 let row = off + a;
                 w[(row, c1)] = v1;
                 w[(row, c1 + 1)] = v2;
+                if !with_derivatives {
+                    continue;
+                }
                 d[dl][(row, c1)] = v1 / 2.0;
                 d[dl][(row, c1 + 1)] = v2 / 2.0;
                 d[db][(row, c1)] = sl * sq * (0.5 * dlen_rel * (x - mid) + dx - dmid);
@@ -252,10 +279,7 @@ impl KernelFamily for Ss {
     fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
         let KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
         let ss = SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?;
-        let factor = ss.factor()?;
-        if !factor.upper_triangular {
-            return wiener_factor(layout, lambda_c, beta_c, lambda_ac, beta_ac);
-        }
+        let Some(factor) = ss.cholesky() else { return wiener_factor(layout, lambda_c, beta_c, lambda_ac, beta_ac) };
         let mut out = Vec::with_capacity(4);
         for causal in [true, false] {
             let (dl, db) = ss.matrix_derivatives(causal);

@@ -434,16 +434,24 @@ const LIMIT_PROBE: f64 = 1e-9;
 /// evidence changes from the answer to within [`LIMIT_PROBE`] of the limit,
 /// the other hyperparameters held. A change of a few thousandths says the
 /// evidence is flat up to the limit: the answer is the limit itself.
-fn limit_gaps(prepared: &Prepared, t: &Template, best: &refine::Refinement, noise: crate::evidence::bank::Noise) -> HashMap<String, f64> {
+/// The map holds, per parameter name, the limit and the change.
+fn limit_gaps(
+    prepared: &Prepared,
+    t: &Template,
+    best: &refine::Refinement,
+    noise: crate::evidence::bank::Noise,
+) -> HashMap<String, (f64, f64)> {
     let mut out = HashMap::new();
     for (i, side) in push::edges(t, &best.candidate.x) {
         let p = &t.params[i];
-        let limit = match (p.transform, side) {
-            (Transform::Logit, push::Side::High) | (Transform::Atanh, push::Side::High) => 1.0 - LIMIT_PROBE,
-            (Transform::Atanh, push::Side::Low) => -1.0 + LIMIT_PROBE,
-            (Transform::Logit, push::Side::Low) => LIMIT_PROBE,
+        let open = match (p.transform, side) {
+            (Transform::Logit, push::Side::High) | (Transform::Atanh, push::Side::High) => 1.0,
+            (Transform::Atanh, push::Side::Low) => -1.0,
+            (Transform::Logit, push::Side::Low) => 0.0,
             _ => continue,
         };
+        // The probe, LIMIT_PROBE inside the limit.
+        let limit = if side == push::Side::High { open - LIMIT_PROBE } else { open + LIMIT_PROBE };
         // Only a bound next to the limit (a pushed box, not a user's range inside it).
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
         let bound = p.transform.value(if side == push::Side::Low { lo } else { hi });
@@ -453,7 +461,7 @@ fn limit_gaps(prepared: &Prepared, t: &Template, best: &refine::Refinement, nois
         let mut x = best.candidate.x.clone();
         x[i] = p.transform.coord(limit);
         if let Ok(e) = crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&x), noise) {
-            out.insert(p.name.clone(), e.log_evidence - best.log_evidence);
+            out.insert(p.name.clone(), (open, e.log_evidence - best.log_evidence));
         }
     }
     out
@@ -476,7 +484,7 @@ fn diagnose(
     region_pd: Option<bool>,
     local_optima: Vec<LocalOptimum>,
     structures: &std::collections::BTreeSet<(usize, usize)>,
-    limits: &HashMap<String, f64>,
+    limits: &HashMap<String, (f64, f64)>,
     order_limit: usize,
 ) -> Diagnostics {
     let mut d = Diagnostics {
@@ -500,21 +508,12 @@ fn diagnose(
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
         let unit = if p.transform.is_scale() { best.gamma } else { 1.0 };
         let bound = p.transform.value(if side == push::Side::Low { lo } else { hi }) * unit;
-        let limit = if side == push::Side::Low {
-            if p.transform == Transform::Logit {
-                0.0
-            } else {
-                -1.0
-            }
-        } else {
-            1.0
-        };
         let reason = match limits.get(&p.name) {
-            Some(&gap) if gap.abs() < LIMIT_FLAT => format!(
+            Some(&(limit, gap)) if gap.abs() < LIMIT_FLAT => format!(
                 "{}; flat up to the limit {limit}: the evidence there differs by {gap:+.1e} nats, so the optimum is the limit itself",
                 stop.word()
             ),
-            Some(&gap) => format!("{}; the evidence at the limit {limit} differs by {gap:+.3} nats", stop.word()),
+            Some(&(limit, gap)) => format!("{}; the evidence at the limit {limit} differs by {gap:+.3} nats", stop.word()),
             None => stop.word().to_string(),
         };
         d.warnings.push(format!(

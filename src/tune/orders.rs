@@ -14,7 +14,7 @@
 //! parallel. At the end, the answer's structure is refined again from the
 //! best distinct optima found anywhere ([`basin_check`]).
 use super::gradient::hessian;
-use super::push::{record, Search};
+use super::push::Search;
 use super::refine::{abs_inverse, chord, free_coords, refine_runs, Refinement};
 use crate::kernel::FirLayout;
 use faer::Mat;
@@ -27,15 +27,16 @@ pub const LINE_ITERATIONS: u64 = 20;
 /// Chord steps at most per structure of a line search.
 pub const CHORD_STEPS: usize = 10;
 
+/// Distinct optima refined again at the answer's structure ([`basin_check`]).
+const BASIN_STARTS: usize = 3;
+/// An improvement (nats) that moves the search.
+const TOL: f64 = 1e-4;
+
 /// The chord metric of a line search: `|H|^-1` over the free coordinates at its start.
 struct Chords {
     metric: Mat<f64>,
     free: Vec<usize>,
 }
-/// Distinct optima refined again at the answer's structure ([`basin_check`]).
-const BASIN_STARTS: usize = 3;
-/// An improvement (nats) that moves the search.
-const TOL: f64 = 1e-4;
 
 /// A line through the structures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -114,10 +115,7 @@ pub fn settle(search: &mut Search, mut best: Refinement, deadline: Instant) -> (
     // The answer refined the way its neighbours will be, in the widest boxes.
     let here = search.templates[best.candidate.template].layout;
     let ti = search.template_at(best.candidate.template, here);
-    if let Some(r) = search.bank.get(here).and_then(|p| {
-        let start = super::candidate::Candidate { template: ti, x: search.templates[ti].clamp(&best.candidate.x), stage: "pushed" };
-        refine_runs(p, &search.templates, &start, search.space.iterations.min(LINE_ITERATIONS), 1, search.noise, "pushed")
-    }) {
+    if let Some(r) = lbfgs_at(search, ti, &best.candidate.x) {
         search.evaluations += r.evaluations;
         if r.log_evidence >= best.log_evidence {
             best = r;
@@ -296,25 +294,14 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
                 jobs.push(search.template_at(best.candidate.template, layout));
             }
         }
-        let (bank, templates, noise) = (&search.bank, &search.templates, search.noise);
-        let iterations = search.space.iterations.min(LINE_ITERATIONS);
         let x = best.candidate.x.clone();
-        let done: Vec<Refinement> = jobs
-            .par_iter()
-            .filter_map(|&ti| {
-                let start = super::candidate::Candidate { template: ti, x: templates[ti].clamp(&x), stage: "pushed" };
-                bank.get(templates[ti].layout).and_then(|p| refine_runs(p, templates, &start, iterations, 1, noise, "pushed"))
-            })
-            .collect();
+        let done: Vec<Refinement> = jobs.par_iter().filter_map(|&ti| lbfgs_at(search, ti, &x)).collect();
         let before = best.log_evidence;
         let mut moved = false;
         for r in done {
-            let t = &search.templates[r.candidate.template];
-            search.structures.insert((t.layout.n_ac, t.layout.n_c));
-            search.evaluations += r.evaluations;
-            search.ranked.push(record(&r));
+            search.keep(&r);
             if r.log_evidence > best.log_evidence + TOL {
-                moved |= t.layout != here;
+                moved |= search.templates[r.candidate.template].layout != here;
                 best = r;
             }
         }
@@ -330,9 +317,9 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
     best
 }
 
-/// Refine the structures at positions `ks` of `line` (in parallel), each from
-/// the optimum of the nearest position refined so far; results go into `f`
-/// and the search's ranking.
+/// Refine the structures at positions `ks` of `line` (in parallel) by chord
+/// steps, each from the optimum of the nearest position refined so far and
+/// from the line's start; the better goes into `f`, both into the search's ranking.
 fn evaluate(
     search: &mut Search,
     best: &Refinement,
@@ -344,11 +331,7 @@ fn evaluate(
 ) {
     let limit = search.order_limit;
     let mut jobs = Vec::new();
-    let fresh: Vec<usize> = ks.iter().copied().filter(|k| !f.contains_key(k)).collect();
-    for &k in &fresh {
-        if f.contains_key(&k) {
-            continue;
-        }
+    for &k in ks.iter().filter(|k| !f.contains_key(k)) {
         let layout = line.layout(here, k, limit);
         if search.ensure_layout(layout).is_err() {
             continue;
@@ -376,15 +359,20 @@ fn evaluate(
         .collect();
     for (k, r) in done {
         if let Some(r) = r {
-            let t = &search.templates[r.candidate.template];
-            search.structures.insert((t.layout.n_ac, t.layout.n_c));
-            search.evaluations += r.evaluations;
-            search.ranked.push(record(&r));
+            search.keep(&r);
             if f.get(&k).is_none_or(|o| r.log_evidence > o.log_evidence) {
                 f.insert(k, r);
             }
         }
     }
+}
+
+/// One L-BFGS run of [`LINE_ITERATIONS`] iterations in template `ti` from `x` (clamped into its box).
+fn lbfgs_at(search: &Search, ti: usize, x: &[f64]) -> Option<Refinement> {
+    let t = &search.templates[ti];
+    let start = super::candidate::Candidate { template: ti, x: t.clamp(x), stage: "pushed" };
+    let iterations = search.space.iterations.min(LINE_ITERATIONS);
+    search.bank.get(t.layout).and_then(|p| refine_runs(p, &search.templates, &start, iterations, 1, search.noise, "pushed"))
 }
 
 /// Whether two points lie in different places (max-norm distance in coordinates above 0.25).
@@ -422,19 +410,11 @@ pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
             starts.push(t.clamp(&r.candidate.x));
         }
     }
-    let (bank, templates, noise, ti) = (&search.bank, &search.templates, search.noise, best.candidate.template);
-    let iterations = search.space.iterations.min(LINE_ITERATIONS);
-    let found: Vec<Refinement> = starts
-        .par_iter()
-        .filter_map(|x| {
-            let start = super::candidate::Candidate { template: ti, x: x.clone(), stage: "pushed" };
-            bank.get(templates[ti].layout).and_then(|p| refine_runs(p, templates, &start, iterations, 1, noise, "pushed"))
-        })
-        .collect();
+    let ti = best.candidate.template;
+    let found: Vec<Refinement> = starts.par_iter().filter_map(|x| lbfgs_at(search, ti, x)).collect();
     let mut best = best;
     for r in found {
-        search.evaluations += r.evaluations;
-        search.ranked.push(record(&r));
+        search.keep(&r);
         if r.log_evidence > best.log_evidence + TOL {
             best = r;
         }

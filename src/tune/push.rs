@@ -164,9 +164,16 @@ impl Search<'_> {
         // One L-BFGS run of at most 20 iterations: pushed structures are large,
         // and the answer is polished by Newton steps at the end.
         let r = refine_runs(prepared, &self.templates, &start, self.space.iterations.min(20), 1, self.noise, stage)?;
-        self.evaluations += r.evaluations;
-        self.ranked.push(record(&r));
+        self.keep(&r);
         Some(r)
+    }
+
+    /// Count a refinement: its structure, its evaluations, its ranking entry.
+    pub fn keep(&mut self, r: &Refinement) {
+        let l = self.templates[r.candidate.template].layout;
+        self.structures.insert((l.n_ac, l.n_c));
+        self.evaluations += r.evaluations;
+        self.ranked.push(record(r));
     }
 }
 
