@@ -111,6 +111,44 @@ fn bench_batch(c: &mut Criterion) {
     g.finish();
 }
 
+/// The profiled evidence with its analytic gradient (what every refinement
+/// step costs) and the value alone, at the structure the default tune of one
+/// printer trial ends on (dc, n_ac = 124, n_c = 276, one `coulomb` column:
+/// n_theta = 402).
+fn bench_gradient(c: &mut Criterion) {
+    let exp = Experiment::printer().expect("embedded printer experiment");
+    let r = exp.reference.clone();
+    let mut rng = Rng::new(exp.seed);
+    let sim = simulate_trial(&exp.model, &r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let cl = exp.model.closed_loop();
+    let layout = FirLayout { n_ac: 124, n_c: 276 };
+    let basis = Basis { fir: Some(layout), nonlinear: vec![Nonlinear::Coulomb] };
+    let stats = Statistics::from_trials(&cl, exp.model.sample_time, &basis, &[TrialSignals { r, y: sim.e }]).expect("statistics");
+    let prepared = Prepared::new(&stats);
+    let cfg = kilc::config::KilcConfig {
+        n_ac: Some(layout.n_ac),
+        n_c: Some(layout.n_c),
+        nonlinear: vec![Nonlinear::Coulomb],
+        kernel: KernelSpec::Dc { lambda_c: 4.3e7, beta_c: 0.976, rho_c: -0.98, lambda_ac: 9.7e8, beta_ac: 0.99999, rho_ac: -0.76 },
+        alpha: 0.1,
+        gamma: 2.5e-8,
+        log_evidence: None,
+        candidates_evaluated: None,
+        elapsed_s: None,
+        backend: None,
+        precision: None,
+        diagnostics: None,
+    };
+    let mut g = c.benchmark_group("gradient_printer_answer");
+    g.bench_function("dc 124/276 + coulomb (n_theta 402): profiled evidence and gradient", |b| {
+        b.iter(|| black_box(kilc::evidence::bank::evaluate_with_gradient_on(&prepared, &cfg).unwrap().log_evidence))
+    });
+    g.bench_function("dc 124/276 + coulomb (n_theta 402): profiled evidence only", |b| {
+        b.iter(|| black_box(kilc::evidence::bank::evaluate_on(&prepared, &cfg).unwrap().log_evidence))
+    });
+    g.finish();
+}
+
 fn bench_tune(c: &mut Criterion) {
     let p = printer();
     let space = SearchSpace::default();
@@ -145,5 +183,5 @@ fn bench_tune(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_evidence, bench_batch, bench_tune);
+criterion_group!(benches, bench_evidence, bench_batch, bench_gradient, bench_tune);
 criterion_main!(benches);

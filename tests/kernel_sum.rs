@@ -8,7 +8,7 @@ use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::bank::{evaluate_on, evaluate_with_gradient_on};
 use kilc::evidence::{log_evidence, nspace, posterior, Prepared, PriorFactor, Statistics};
-use kilc::kernel::grad::{factor_derivatives, from_unconstrained, to_unconstrained};
+use kilc::kernel::grad::{contract_derivatives, factor_derivatives, from_unconstrained, to_unconstrained};
 use kilc::kernel::{build, FirLayout, KernelSpec};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::tune;
@@ -164,6 +164,15 @@ fn sum_factor_derivatives_match_central_differences() {
         let fd = (w_at(&vp) - w_at(&vm)) * faer::Scale(1.0 / (2.0 * h));
         let err = max_abs(&(&fd - &d.dw)) / (max_abs(&d.dw) + 1e-8 * max_abs(&f.w));
         assert!(err < 1e-6, "d/d{}: rel err {err}", d.name);
+    }
+    // The gradient's path contracts each term's derivatives with its own
+    // column block: against the entry-wise sum over the matrices above.
+    let g = Mat::from_fn(f.w.nrows(), f.w.ncols(), |i, j| ((i * 7 + j * 13) % 11) as f64 - 5.0);
+    let got = contract_derivatives(&spec, layout, g.as_ref()).unwrap();
+    assert_eq!(got.len(), ders.len());
+    for (c, d) in got.iter().zip(&ders) {
+        let want: f64 = (0..g.ncols()).map(|j| (0..g.nrows()).map(|i| g[(i, j)] * d.dw[(i, j)]).sum::<f64>()).sum();
+        assert!((c - want).abs() <= 1e-12 * want.abs().max(1.0), "<G, d/d{}>: {c} vs {want}", d.name);
     }
 }
 

@@ -481,7 +481,7 @@ fn validation_errors_name_the_field() {
 
 // ---------- derivatives (phase 2) ----------
 
-use kilc::kernel::grad::{factor_derivatives, from_unconstrained, to_unconstrained};
+use kilc::kernel::grad::{contract_derivatives, factor_derivatives, from_unconstrained, to_unconstrained};
 
 fn factor_at(template: &KernelSpec, values: &[f64], layout: FirLayout) -> Mat<f64> {
     let spec = from_unconstrained(template, values).unwrap();
@@ -511,6 +511,25 @@ fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
         let err = max_abs(&(&fd - &d.dw)) / scale;
         assert!(err < 1e-6, "{spec:?}: d/d{}: rel err {err}", d.name);
         assert!(max_abs(&d.dw) > 0.0, "{}: zero derivative", d.name);
+    }
+    check_contractions(spec, layout, &w, &ders);
+}
+
+/// `contract_derivatives` (the gradient's path, which for closed-form
+/// families never forms dW) against the entry-wise sum `sum G o dW` of the
+/// derivative matrices checked above, for a dense pseudo-random `G`.
+fn check_contractions(spec: &KernelSpec, layout: FirLayout, w: &Mat<f64>, ders: &[kilc::kernel::grad::FactorDerivative]) {
+    let mut state = 0x9e3779b97f4a7c15u64;
+    let g = Mat::from_fn(w.nrows(), w.ncols(), |_, _| {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    });
+    let got = contract_derivatives(spec, layout, g.as_ref()).unwrap();
+    assert_eq!(got.len(), ders.len());
+    for (c, d) in got.iter().zip(ders) {
+        let want: f64 = (0..w.ncols()).map(|j| (0..w.nrows()).map(|i| g[(i, j)] * d.dw[(i, j)]).sum::<f64>()).sum();
+        let scale: f64 = (0..w.ncols()).map(|j| (0..w.nrows()).map(|i| (g[(i, j)] * d.dw[(i, j)]).abs()).sum::<f64>()).sum();
+        assert!((c - want).abs() <= 1e-13 * scale, "{spec:?}: <G, d/d{}>: {c} vs {want}", d.name);
     }
 }
 

@@ -77,6 +77,49 @@ fn gradient_matches_finite_differences_for_every_family() {
 }
 
 #[test]
+fn gradient_matches_finite_differences_at_a_blocked_size() {
+    // n_theta = 152: the triangular products of the square-upper path (only
+    // the upper triangle of d log p / dW is formed) recurse into blocks here.
+    let layout = FirLayout { n_ac: 50, n_c: 100 };
+    let stats = random_stats(layout, 600, 11);
+    let prepared = Prepared::new(&stats);
+    let space = SearchSpace::from_toml_str(
+        &format!("families = [\"tc\", \"dc\"]\nn_ac = [{}]\nn_c = [{}]\nunits = \"user\"\n", layout.n_ac, layout.n_c),
+        "test space",
+    )
+    .unwrap();
+    let tmpl = templates(&space, &[], 1.0, 1.0, 1);
+    assert_eq!(tmpl.len(), 2);
+    for (t, fixed) in &tmpl {
+        let x = design::points(t, fixed, 3, 5)[1].clone();
+        let (lp, g) = gradient::log_evidence_and_gradient(&prepared, t, &x).unwrap();
+        let f = |x: &[f64]| {
+            let prior = PriorFactor::from_config(&t.ratio_config(x)).unwrap();
+            prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence
+        };
+        assert!((lp - f(&x)).abs() < 1e-10 * lp.abs().max(1.0));
+        for i in 0..x.len() {
+            let h = 1e-4;
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[i] += h;
+            xm[i] -= h;
+            // Fourth-order central difference.
+            let (mut xp2, mut xm2) = (x.clone(), x.clone());
+            xp2[i] += 2.0 * h;
+            xm2[i] -= 2.0 * h;
+            let fd = (8.0 * (f(&xp) - f(&xm)) - (f(&xp2) - f(&xm2))) / (12.0 * h);
+            assert!(
+                (g[i] - fd).abs() <= 1e-5 * fd.abs().max(1.0),
+                "{} ({}): analytic {} vs finite difference {fd}",
+                t.family,
+                t.params[i].name,
+                g[i]
+            );
+        }
+    }
+}
+
+#[test]
 fn profiled_evidence_equals_explicit_evidence_at_its_gamma() {
     // The profiled optimum, written back in the user's units, must give the same
     // evidence through the plain (non-profiled) path, and any other gamma less.

@@ -8,7 +8,7 @@
 use super::{Prepared, PriorFactor};
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
-use crate::kernel::grad::factor_derivatives;
+use crate::kernel::grad::contract_derivatives;
 use crate::kernel::FirLayout;
 use std::collections::HashMap;
 
@@ -152,12 +152,9 @@ pub fn evaluate_with_gradient_on(prepared: &Prepared, cfg: &KilcConfig) -> Resul
 /// instead of `-1/2 (N dq / q + d log det A)`, and `dq/dW = -2 M^T res w^T`.
 pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
     let n_nl = cfg.nonlinear.len();
-    let (fir, derivs) = match cfg.fir() {
-        Some(layout) => {
-            let (f, d) = factor_derivatives(&cfg.kernel, layout)?;
-            (Some(f), d)
-        }
-        None => (None, vec![]),
+    let fir = match cfg.fir() {
+        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
+        None => None,
     };
     let (nf, mf) = fir.as_ref().map_or((0, 0), |f| (f.w.nrows(), f.w.ncols()));
     let prior = PriorFactor::new(fir, cfg.alpha, n_nl);
@@ -175,11 +172,10 @@ pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, no
             (lp, gamma)
         }
     };
-    let mut grad = Vec::with_capacity(derivs.len() + 1);
-    for d in &derivs {
-        let s: f64 = (0..mf).map(|c| super::sqrt::dot(&g_w.col_as_slice(c)[..nf], d.dw.col_as_slice(c))).sum();
-        grad.push(s);
-    }
+    let mut grad = match cfg.fir() {
+        Some(layout) => contract_derivatives(&cfg.kernel, layout, g_w.as_ref().submatrix(0, 0, nf, mf))?,
+        None => vec![],
+    };
     if n_nl > 0 {
         let d = cfg.alpha.sqrt() / 2.0;
         grad.push((0..n_nl).map(|j| g_w[(nf + j, mf + j)] * d).sum());

@@ -22,7 +22,7 @@ use crate::error::{KilcError, Result};
 use crate::kernel;
 use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
-use faer::reborrow::ReborrowMut;
+use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use sqrt::SqrtFactor;
 
@@ -351,24 +351,35 @@ impl Prepared {
     /// `G_B = (N / q) res w^T - B A^-1` (envelope theorem for `q`, and
     /// `d log det A = 2 tr(A^-1 B^T dB)`), so `d log p / dW = M^T G_B`.
     pub fn profiled_with_sensitivity(&self, w: &Mat<f64>, upper: bool) -> Result<(Profiled, Mat<f64>)> {
+        SENSITIVITY.with(|cell| self.sensitivity_in(&mut cell.borrow_mut(), w, upper))
+    }
+
+    /// [`Self::profiled_with_sensitivity`] with its `k x m` working matrices
+    /// reused from `sc` (every entry that is read is written first).
+    ///
+    /// When `W` and `B` are square upper triangular (TC, DC, SS and the
+    /// nonlinear block, the default families), the derivatives of `W` are
+    /// upper triangular too, so only the upper triangle of `d log p / dW` is
+    /// formed (the strict lower triangle is returned as zero): `G_W[i, j]`,
+    /// `i <= j`, needs `G_B[l, j]` for `l <= i` only, and the upper triangle of
+    /// `X T^-T` (X = B T^-1 upper) costs a third of the whole product.
+    fn sensitivity_in(&self, sc: &mut SensitivityScratch, w: &Mat<f64>, upper: bool) -> Result<(Profiled, Mat<f64>)> {
         let (k, p, m) = (self.k, self.p, w.ncols());
         let q = upper_prefix(w, upper);
         // B once (zeros below the diagonal of the prefix), copied into the step.
-        let mut by = Mat::<f64>::zeros(k, m + 1);
-        let mut aux = Vec::new();
-        self.fill_b(w, q, self.y_scale, by.as_mut(), &mut aux);
-        if q > 0 && k == p + 1 {
-            for c in 0..q.min(p) {
-                for i in c + 1..k {
-                    by[(i, c)] = 0.0;
-                }
+        let mut by = sized(&mut sc.by, k, m + 1);
+        self.fill_b(w, q, self.y_scale, by.rb_mut(), &mut sc.aux);
+        for c in 0..q.min(k) {
+            for i in c + 1..k {
+                by[(i, c)] = 0.0;
             }
         }
-        let sf = sqrt::triangularise_with(k, m, q, 1.0, |mut top, _| top.copy_from(by.as_ref()));
+        let by = by.rb();
+        let sf = sqrt::triangularise_with(k, m, q, 1.0, |mut top, _| top.copy_from(by));
         let prof = self.profiled_from(sf)?;
         let sf = &prof.factor;
-        let b = by.as_ref().subcols(0, m);
-        let y = by.as_ref().col(m);
+        let b = by.subcols(0, m);
+        let y = by.col(m);
         let sol_v = sf.solution();
         let sol = MatRef::from_column_major_slice(&sol_v, m, 1);
         let nq = self.n_samples as f64 / sf.residual();
@@ -377,71 +388,124 @@ impl Prepared {
         let mut res = Mat::from_fn(k, 1, |i, _| y[i]);
         matmul(res.as_mut(), Accum::Add, b, sol, -1.0, Par::Seq);
         // Z^T = B A^-1 = (B T^-1) T^-T (k x m), with T^-1 formed once
-        // (m^3/3) and two structured products: B T^-1 is upper triangular when
-        // B is (m^3/3), times the lower T^-T (2 m^3/3); two triangular solves
-        // with B^T as right-hand side would cost 2 m^2 k.
-        let mut tinv = Mat::<f64>::zeros(m, m);
-        faer::linalg::triangular_inverse::invert_upper_triangular(tinv.as_mut(), t, Par::Seq);
-        let b_upper = q >= m && k == p + 1 && m <= p;
-        let mut x = Mat::<f64>::zeros(k, m);
-        if b_upper {
+        // (m^3/3) and structured products; two triangular solves with B^T as
+        // right-hand side would cost 2 m^2 k.
+        let mut tinv = sized(&mut sc.tinv, m, m);
+        faer::linalg::triangular_inverse::invert_upper_triangular(tinv.rb_mut(), t, Par::Seq);
+        let tinv = tinv.rb();
+        let square_upper = q >= m && k == p + 1 && m == p;
+        let r = MatRef::from_column_major_slice_with_stride(&self.r[..], k, p, k);
+        let mut g_w = Mat::<f64>::zeros(p, m);
+        if square_upper {
+            let mut x = sized(&mut sc.x, m, m);
+            // X = B T^-1 (upper times upper).
             tri_matmul(
-                x.as_mut().subrows_mut(0, m),
+                x.rb_mut(),
                 BlockStructure::TriangularUpper,
                 Accum::Replace,
                 b.subrows(0, m),
                 BlockStructure::TriangularUpper,
-                tinv.as_ref(),
+                tinv,
                 BlockStructure::TriangularUpper,
                 1.0,
                 Par::Seq,
             );
-        } else {
+            // Upper triangle of G_B = (N/q) res w^T - X T^-T.
+            let mut g_b = sized(&mut sc.g_b, m, m);
             tri_matmul(
-                x.as_mut(),
-                BlockStructure::Rectangular,
-                Accum::Replace,
-                b,
-                BlockStructure::Rectangular,
-                tinv.as_ref(),
+                g_b.rb_mut(),
                 BlockStructure::TriangularUpper,
-                1.0,
+                Accum::Replace,
+                res.as_ref().subrows(0, m),
+                BlockStructure::Rectangular,
+                sol.transpose(),
+                BlockStructure::Rectangular,
+                nq,
                 Par::Seq,
             );
-        }
-        // G_B = (N/q) res w^T - Z^T (k x m).
-        let mut g_b = Mat::<f64>::zeros(k, m);
-        matmul(g_b.as_mut(), Accum::Replace, res.as_ref(), sol.transpose(), nq, Par::Seq);
-        let rows = if b_upper { m } else { k };
-        tri_matmul(
-            g_b.as_mut().subrows_mut(0, rows),
-            BlockStructure::Rectangular,
-            Accum::Add,
-            x.as_ref().subrows(0, rows),
-            if b_upper { BlockStructure::TriangularUpper } else { BlockStructure::Rectangular },
-            tinv.transpose(),
-            BlockStructure::TriangularLower,
-            -1.0,
-            Par::Seq,
-        );
-        // G_W = M^T G_B with M = R_Phi diag(row_scale * y_scale) (k x p, upper):
-        // R_Phi^T G_B (R_Phi stored with its zeros), then the row scaling.
-        let mut g_w = Mat::<f64>::zeros(p, m);
-        let r = MatRef::from_column_major_slice_with_stride(&self.r[..], k, p, k);
-        if k == p + 1 {
+            tri_matmul(
+                g_b.rb_mut(),
+                BlockStructure::TriangularUpper,
+                Accum::Add,
+                x.rb(),
+                BlockStructure::TriangularUpper,
+                tinv.transpose(),
+                BlockStructure::TriangularLower,
+                -1.0,
+                Par::Seq,
+            );
+            // Upper triangle of G_W = R_Phi^T G_B (lower times upper).
             tri_matmul(
                 g_w.as_mut(),
-                BlockStructure::Rectangular,
+                BlockStructure::TriangularUpper,
                 Accum::Replace,
                 r.subrows(0, p).transpose(),
                 BlockStructure::TriangularLower,
-                g_b.as_ref().subrows(0, p),
-                BlockStructure::Rectangular,
+                g_b.rb(),
+                BlockStructure::TriangularUpper,
                 1.0,
                 Par::Seq,
             );
         } else {
-            matmul(g_w.as_mut(), Accum::Replace, r.transpose(), g_b.as_ref(), 1.0, Par::Seq);
+            let b_upper = q >= m && k == p + 1 && m <= p;
+            let mut x = sized(&mut sc.x, k, m);
+            if b_upper {
+                tri_matmul(
+                    x.rb_mut().subrows_mut(0, m),
+                    BlockStructure::TriangularUpper,
+                    Accum::Replace,
+                    b.subrows(0, m),
+                    BlockStructure::TriangularUpper,
+                    tinv,
+                    BlockStructure::TriangularUpper,
+                    1.0,
+                    Par::Seq,
+                );
+            } else {
+                tri_matmul(
+                    x.rb_mut(),
+                    BlockStructure::Rectangular,
+                    Accum::Replace,
+                    b,
+                    BlockStructure::Rectangular,
+                    tinv,
+                    BlockStructure::TriangularUpper,
+                    1.0,
+                    Par::Seq,
+                );
+            }
+            // G_B = (N/q) res w^T - Z^T (k x m).
+            let mut g_b = sized(&mut sc.g_b, k, m);
+            matmul(g_b.rb_mut(), Accum::Replace, res.as_ref(), sol.transpose(), nq, Par::Seq);
+            let rows = if b_upper { m } else { k };
+            tri_matmul(
+                g_b.rb_mut().subrows_mut(0, rows),
+                BlockStructure::Rectangular,
+                Accum::Add,
+                x.rb().subrows(0, rows),
+                if b_upper { BlockStructure::TriangularUpper } else { BlockStructure::Rectangular },
+                tinv.transpose(),
+                BlockStructure::TriangularLower,
+                -1.0,
+                Par::Seq,
+            );
+            // G_W = M^T G_B with M = R_Phi diag(row_scale * y_scale) (k x p, upper):
+            // R_Phi^T G_B (R_Phi stored with its zeros), then the row scaling.
+            if k == p + 1 {
+                tri_matmul(
+                    g_w.as_mut(),
+                    BlockStructure::Rectangular,
+                    Accum::Replace,
+                    r.subrows(0, p).transpose(),
+                    BlockStructure::TriangularLower,
+                    g_b.rb().subrows(0, p),
+                    BlockStructure::Rectangular,
+                    1.0,
+                    Par::Seq,
+                );
+            } else {
+                matmul(g_w.as_mut(), Accum::Replace, r.transpose(), g_b.rb(), 1.0, Par::Seq);
+            }
         }
         for c in 0..m {
             for (x, &d) in g_w.col_as_slice_mut(c).iter_mut().zip(&self.row_scale) {
@@ -458,6 +522,40 @@ impl Prepared {
         }
         self.factor(w, upper, gamma)?.log_evidence()
     }
+}
+
+/// Working matrices of [`Prepared::profiled_with_sensitivity`], reused per
+/// thread (a gradient at n_theta = 402 would otherwise zero-fill 6 MB).
+struct SensitivityScratch {
+    /// `[B, r_y]`.
+    by: Mat<f64>,
+    /// `T^-1` (upper triangle).
+    tinv: Mat<f64>,
+    /// `B T^-1`.
+    x: Mat<f64>,
+    /// `d log p / dB`.
+    g_b: Mat<f64>,
+    /// Scratch of `fill_b`.
+    aux: Vec<f64>,
+}
+
+impl Default for SensitivityScratch {
+    fn default() -> Self {
+        Self { by: Mat::new(), tinv: Mat::new(), x: Mat::new(), g_b: Mat::new(), aux: Vec::new() }
+    }
+}
+
+thread_local! {
+    static SENSITIVITY: std::cell::RefCell<SensitivityScratch> = std::cell::RefCell::new(SensitivityScratch::default());
+}
+
+/// `mat` as an `r x c` matrix: its storage is kept when the shape is the
+/// same, so entries are stale and must be written before they are read.
+fn sized(mat: &mut Mat<f64>, r: usize, c: usize) -> MatMut<'_, f64> {
+    if mat.nrows() != r || mat.ncols() != c {
+        *mat = Mat::zeros(r, c);
+    }
+    mat.as_mut()
 }
 
 /// The triangular-prefix length of `blockdiag(wf, sqrt(alpha) I_{n_nl})`

@@ -14,7 +14,7 @@ use super::family::{grid_template, value_cells, wrong_family, ClosedForm, Kernel
 use super::{check_correlation, check_open_unit, check_scale, per_side_matrix};
 use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 /// The DC kernel with independent causal and anti-causal blocks.
 #[derive(Debug, Clone)]
@@ -145,11 +145,10 @@ impl FirKernel for DcKernel {
     }
 }
 
-/// `dW / d(log lambda, logit beta, atanh rho)` of one side:
+/// The entries of `dW / d(log lambda, logit beta, atanh rho)` on one side,
+/// visited as `f(row, col, [dl, db, dr])`:
 /// `W = sqrt(lambda) beta^(i/2) rho^d s`, `s = sqrt(1 - rho^2)` (1 at the end).
-fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho: f64) -> [Mat<f64>; 3] {
-    let n = layout.n_taps();
-    let (mut dl, mut db, mut dr) = (Mat::zeros(n, n), Mat::zeros(n, n), Mat::zeros(n, n));
+fn for_each_side_derivative(layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho: f64, mut f: impl FnMut(usize, usize, [f64; 3])) {
     let sl = lambda.sqrt();
     let s = (1.0 - rho * rho).sqrt();
     let n = layout.n_taps() + 2;
@@ -158,14 +157,38 @@ fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho
         let p = sl * bh[i];
         let sj = if end { 1.0 } else { s };
         let w = p * rp[d] * sj;
-        dl[(r, c)] = w / 2.0;
-        db[(r, c)] = w * (i as f64 / 2.0) * (1.0 - beta);
         // rho' = 1 - rho^2 in atanh coordinates; d s / datanh rho = -rho s.
         let from_power = if d > 0 { d as f64 * rp[d - 1] * (1.0 - rho * rho) * sj } else { 0.0 };
         let from_s = if end { 0.0 } else { rp[d + 1] * s };
-        dr[(r, c)] = p * (from_power - from_s);
+        f(r, c, [w / 2.0, w * (i as f64 / 2.0) * (1.0 - beta), p * (from_power - from_s)]);
     });
-    [dl, db, dr]
+}
+
+/// `dW / d(log lambda, logit beta, atanh rho)` of one side as matrices.
+fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho: f64) -> [Mat<f64>; 3] {
+    let n = layout.n_taps();
+    let mut out = [Mat::zeros(n, n), Mat::zeros(n, n), Mat::zeros(n, n)];
+    for_each_side_derivative(layout, causal, lambda, beta, rho, |r, c, d| {
+        for (m, v) in out.iter_mut().zip(d) {
+            m[(r, c)] = v;
+        }
+    });
+    out
+}
+
+/// `<G, dW / dx>` for the three coordinates of one side, from the entries.
+pub(crate) fn contract_side<const K: usize>(
+    g: MatRef<'_, f64>,
+    visit: impl FnOnce(&mut dyn FnMut(usize, usize, [f64; K])),
+) -> [f64; K] {
+    let mut acc = [0.0; K];
+    visit(&mut |r, c, d| {
+        let x = g[(r, c)];
+        for (a, v) in acc.iter_mut().zip(d) {
+            *a += x * v;
+        }
+    });
+    acc
 }
 
 /// The family `dc`.
@@ -206,6 +229,17 @@ impl KernelFamily for Dc {
             out.extend(side_derivatives(layout, causal, l, b, r));
         }
         Ok((factor, out))
+    }
+    fn contract_derivatives(&self, spec: &KernelSpec, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
+        self.kernel(spec, layout)?;
+        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else {
+            return Err(wrong_family(self.name(), spec));
+        };
+        let mut out = Vec::with_capacity(6);
+        for (causal, l, b, r) in [(true, lambda_c, beta_c, rho_c), (false, lambda_ac, beta_ac, rho_ac)] {
+            out.extend(contract_side(g, |f| for_each_side_derivative(layout, causal, l, b, r, f)));
+        }
+        Ok(out)
     }
     fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
         let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else { return None };

@@ -12,7 +12,7 @@ use super::obf::ObfSearch;
 use super::spec::KernelSpec;
 use super::{FirKernel, FirLayout, KernelFactor};
 use crate::error::Result;
-use faer::{c64, Mat};
+use faer::{c64, Mat, MatRef};
 
 /// A closed-form DC-type factor per side, `W[i, j] = a b^i c^|i-j| s_j`
 /// (`s_j = s` except 1 at the end of the recursion): four numbers per side,
@@ -108,6 +108,16 @@ pub trait KernelFamily: Sync + Send {
     /// [`Self::hyperparameters`], exact.
     fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)>;
 
+    /// The contractions `<G, dW / dx_i>` (sum over entries) of a sensitivity
+    /// `g` (the shape of `W`) with every derivative of [`Self::factor_derivatives`],
+    /// in coordinate order: the gradient of any function of `W` from its
+    /// gradient `g`. The default forms the derivatives; families with a
+    /// closed-form factor visit its entries instead (no `n x n` matrices).
+    fn contract_derivatives(&self, spec: &KernelSpec, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
+        let (_, dws) = self.factor_derivatives(spec, layout)?;
+        Ok(dws.iter().map(|d| frobenius(g, d.as_ref())).collect())
+    }
+
     /// A closed-form factor description for the GPU, where the family has one.
     fn closed_form(&self, _spec: &KernelSpec) -> Option<ClosedForm> {
         None
@@ -144,6 +154,20 @@ pub trait KernelFamily: Sync + Send {
 
     /// The family's templates for a search (empty when the search does not ask for it).
     fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate>;
+}
+
+/// `sum_ij a_ij b_ij` over the common rows and columns of `a` and `b`.
+pub(crate) fn frobenius(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
+    let (rows, cols) = (a.nrows().min(b.nrows()), a.ncols().min(b.ncols()));
+    (0..cols)
+        .map(|c| {
+            let (x, y) = (a.col(c).subrows(0, rows), b.col(c).subrows(0, rows));
+            match (x.try_as_col_major(), y.try_as_col_major()) {
+                (Some(x), Some(y)) => crate::evidence::sqrt::dot(x.as_slice(), y.as_slice()),
+                _ => (0..rows).map(|r| x[r] * y[r]).sum::<f64>(),
+            }
+        })
+        .sum()
 }
 
 /// The box of a hyperparameter from natural bounds, in its coordinate.

@@ -8,7 +8,7 @@
 use super::family::KernelFamily;
 use super::{build, FirLayout, KernelFactor, KernelSpec};
 use crate::error::{KilcError, Result};
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 /// The derivative of the factor `W` with respect to one unconstrained coordinate.
 #[derive(Debug, Clone)]
@@ -68,4 +68,20 @@ pub fn factor_derivatives(spec: &KernelSpec, layout: FirLayout) -> Result<(Kerne
     }
     let derivs = hypers.into_iter().zip(dws).map(|(h, dw)| FactorDerivative { name: h.coordinate, dw }).collect();
     Ok((factor, derivs))
+}
+
+/// `<G, dW / dx_i>` for every unconstrained coordinate (names and order of
+/// [`to_unconstrained`]): the gradient in coordinates of a function of `W`
+/// whose gradient with respect to `W` is `g` (the shape of `W`).
+pub fn contract_derivatives(spec: &KernelSpec, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
+    let family: &dyn KernelFamily = spec.family_impl();
+    let out = family.contract_derivatives(spec, layout, g)?;
+    let n = family.hyperparameters(spec).len();
+    if out.len() != n {
+        return Err(KilcError::numerical(
+            "kernel derivatives",
+            format!("{} family gave {} contractions for {} coordinates", spec.family(), out.len(), n),
+        ));
+    }
+    Ok(out)
 }

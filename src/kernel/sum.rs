@@ -21,7 +21,7 @@ use super::family::{wrong_family, KernelFamily, SearchContext, SearchTemplate};
 use super::spec::family_by_name;
 use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::{KilcError, Result};
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 /// The sum kernel of validated terms.
 pub struct SumKernel {
@@ -187,6 +187,23 @@ impl KernelFamily for Sum {
             }
         }
         Ok((KernelFactor { w, upper_triangular: false }, derivs))
+    }
+    fn contract_derivatives(&self, spec: &KernelSpec, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
+        self.kernel(spec, layout)?;
+        let terms = terms_of(spec)?;
+        let factors = terms.iter().map(|t| t.family_impl().kernel(t, layout)?.factor()).collect::<Result<Vec<_>>>()?;
+        // Each term's derivatives live in its own column block of W.
+        let mut offset = vec![0; terms.len()];
+        let mut at = 0;
+        for i in block_order(&factors) {
+            offset[i] = at;
+            at += factors[i].w.ncols();
+        }
+        let mut out = Vec::new();
+        for ((t, f), &c0) in terms.iter().zip(&factors).zip(&offset) {
+            out.extend(t.family_impl().contract_derivatives(t, layout, g.submatrix(0, c0, g.nrows(), f.w.ncols()))?);
+        }
+        Ok(out)
     }
     fn searched_by_default(&self) -> bool {
         false

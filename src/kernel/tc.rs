@@ -8,11 +8,11 @@
 //! (see [`super::dc`]), upper triangular in the global tap order.
 //! Coordinates: `log_lambda_c`, `logit_beta_c`, `log_lambda_ac`, `logit_beta_ac`.
 use super::coords::{Hyper, Transform};
-use super::dc::{for_each_side_entry, half_powers};
+use super::dc::{contract_side, for_each_side_entry, half_powers};
 use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate};
 use super::{check_open_unit, check_scale, per_side_matrix, FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 /// The TC kernel with independent causal and anti-causal blocks.
 #[derive(Debug, Clone)]
@@ -86,11 +86,10 @@ impl FirKernel for TcKernel {
     }
 }
 
-/// `dW / dlog lambda` and `dW / dlogit beta` of one side:
+/// The entries of `dW / dlog lambda` and `dW / dlogit beta` on one side,
+/// visited as `f(row, col, [dl, db])`:
 /// `W = sqrt(lambda) beta^(e/2) s`, `e = i + d`, `s = sqrt(1 - beta)` (1 at the end).
-fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64) -> (Mat<f64>, Mat<f64>) {
-    let n = layout.n_taps();
-    let (mut dl, mut db) = (Mat::zeros(n, n), Mat::zeros(n, n));
+fn for_each_side_derivative(layout: FirLayout, causal: bool, lambda: f64, beta: f64, mut f: impl FnMut(usize, usize, [f64; 2])) {
     let sl = lambda.sqrt();
     let s = (1.0 - beta).sqrt();
     let bh = half_powers(beta, 2 * layout.n_taps() + 2);
@@ -98,9 +97,18 @@ fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64) -> 
         let e = (i + d) as f64;
         let p = sl * bh[i + d];
         let sj = if end { 1.0 } else { s };
-        dl[(r, c)] = p * sj / 2.0;
         // d/dlogit beta: beta' = beta (1 - beta); d s / dlogit beta = -beta s / 2.
-        db[(r, c)] = p * (e / 2.0 * (1.0 - beta) * sj - if end { 0.0 } else { beta * s / 2.0 });
+        f(r, c, [p * sj / 2.0, p * (e / 2.0 * (1.0 - beta) * sj - if end { 0.0 } else { beta * s / 2.0 })]);
+    });
+}
+
+/// `dW / dlog lambda` and `dW / dlogit beta` of one side as matrices.
+fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64) -> (Mat<f64>, Mat<f64>) {
+    let n = layout.n_taps();
+    let (mut dl, mut db) = (Mat::zeros(n, n), Mat::zeros(n, n));
+    for_each_side_derivative(layout, causal, lambda, beta, |r, c, [l, b]| {
+        dl[(r, c)] = l;
+        db[(r, c)] = b;
     });
     (dl, db)
 }
@@ -146,6 +154,15 @@ impl KernelFamily for Tc {
             out.push(db);
         }
         Ok((factor, out))
+    }
+    fn contract_derivatives(&self, spec: &KernelSpec, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
+        self.kernel(spec, layout)?;
+        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
+        let mut out = Vec::with_capacity(4);
+        for (causal, lambda, beta) in [(true, lambda_c, beta_c), (false, lambda_ac, beta_ac)] {
+            out.extend(contract_side(g, |f| for_each_side_derivative(layout, causal, lambda, beta, f)));
+        }
+        Ok(out)
     }
     fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
         let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return None };
