@@ -374,6 +374,7 @@ pub fn tune_with(
     progress(total, total, "settling the FIR orders");
     let (mut best, moves) = orders::settle(&mut search, best, deadline);
     log.order_moves = moves;
+    trace(start, "order line searches");
     // Edges the answer reached while its orders settled, then the basins.
     for _ in 0..3 {
         if Instant::now() > deadline || !space.expand || !push::widen_edges(&mut search, &mut best, &mut log) {
@@ -383,8 +384,9 @@ pub fn tune_with(
         best = b;
         log.order_moves.extend(moves);
     }
+    trace(start, "edges after settling");
     let best = if space.expand { orders::basin_check(&mut search, best) } else { best };
-    trace(start, "FIR orders");
+    trace(start, "FIR orders (basin check)");
     // Where pushing moved the answer (its short refinements are not polished),
     // Newton steps finish it.
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {

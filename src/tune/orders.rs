@@ -268,18 +268,25 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
 /// The line search's answer checked with L-BFGS refinements (chord steps
 /// converge only linearly): the answer and its two neighbours on the line are
 /// refined from the answer's point, and the search walks to a better
-/// neighbour until none is better.
+/// neighbour until none is better. Once the walk has a direction, each round
+/// refines the next two positions that way at once (one per core), so a walk
+/// over several structures takes half the rounds.
 fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Instant) -> Refinement {
     let limit = search.order_limit;
     let mut visited: Vec<usize> = Vec::new();
     let mut first = true;
+    let mut direction: Option<bool> = None;
     for _ in 0..16 {
         let here = search.templates[best.candidate.template].layout;
         let (lo, hi) = line.range(here, limit);
         let k0 = line.position(here);
         visited.push(k0);
-        let mut ks: Vec<usize> =
-            [k0.checked_sub(1), Some(k0 + 1)].into_iter().flatten().filter(|&k| k >= lo && k <= hi && !visited.contains(&k)).collect();
+        let ahead = |n: usize, up: bool| if up { k0.checked_add(n) } else { k0.checked_sub(n) };
+        let next = match direction {
+            None => [k0.checked_sub(1), Some(k0 + 1)],
+            Some(up) => [ahead(1, up), ahead(2, up)],
+        };
+        let mut ks: Vec<usize> = next.into_iter().flatten().filter(|&k| k >= lo && k <= hi && !visited.contains(&k)).collect();
         if first {
             ks.push(k0);
             first = false;
@@ -296,7 +303,16 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
         }
         let x = best.candidate.x.clone();
         let done: Vec<Refinement> = jobs.par_iter().filter_map(|&ti| lbfgs_at(search, ti, &x)).collect();
+        if std::env::var_os("KILC_TIMING").is_some() {
+            for r in &done {
+                let l = search.templates[r.candidate.template].layout;
+                eprintln!("    confirm ({}, {}) {:.4} evals {} from {:.4}", l.n_ac, l.n_c, r.log_evidence, r.evaluations, best.log_evidence);
+            }
+        }
         let before = best.log_evidence;
+        for r in &done {
+            visited.push(line.position(search.templates[r.candidate.template].layout));
+        }
         let mut moved = false;
         for r in done {
             search.keep(&r);
@@ -308,10 +324,13 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
         if !moved && best.log_evidence <= before + TOL {
             break;
         }
-        if !moved {
+        if moved {
+            direction = Some(line.position(search.templates[best.candidate.template].layout) > k0);
+        } else {
             // The answer itself improved: its neighbours are checked again from there.
             visited.clear();
             visited.push(k0);
+            direction = None;
         }
     }
     best
