@@ -17,12 +17,17 @@ pub fn log_evidence_and_gradient(prepared: &Prepared, t: &Template, x: &[f64]) -
 
 /// Log evidence (with a noise model) and its gradient with respect to `x`.
 pub fn log_evidence_and_gradient_noise(prepared: &Prepared, t: &Template, x: &[f64], noise: Noise) -> Result<(f64, Vec<f64>)> {
+    evaluate_point(prepared, t, x, noise).map(|(lp, _, g)| (lp, g))
+}
+
+/// Log evidence, noise variance (user units) and gradient with respect to `x`, from one factorisation.
+pub fn evaluate_point(prepared: &Prepared, t: &Template, x: &[f64], noise: Noise) -> Result<(f64, f64, Vec<f64>)> {
     let e = evaluate_with_gradient_noise_on(prepared, &t.ratio_config(x), noise)?;
     let g = e.gradient.ok_or_else(|| KilcError::numerical("gradient", "no gradient returned"))?;
     if g.len() != t.params.len() {
         return Err(KilcError::numerical("gradient", format!("{} derivatives for {} parameters", g.len(), t.params.len())));
     }
-    Ok((e.log_evidence, g))
+    Ok((e.log_evidence, e.gamma, g))
 }
 
 /// Step of the central differences of the gradient, in coordinates. The

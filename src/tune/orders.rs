@@ -8,14 +8,14 @@
 //! optimum, so a bracketing search on the integers (neighbours, then doubling
 //! steps, then halving the bracket) ends on the same structure from any
 //! nearby start. Each structure is refined from the optimum of the nearest
-//! structure already refined (and from the line's start) by chord steps:
-//! Newton steps whose metric is the Hessian at the line's start, one gradient
-//! each. The two interior points of each bracket halving are refined in
+//! structure already refined (and from the line's start) by quasi-Newton
+//! steps whose metric starts as the Hessian at the line's start and is
+//! corrected by BFGS updates, one gradient each. The two interior points of each bracket halving are refined in
 //! parallel. At the end, the answer's structure is refined again from the
 //! best distinct optima found anywhere ([`basin_check`]).
 use super::gradient::hessian;
 use super::push::Search;
-use super::refine::{abs_inverse, chord, free_coords, refine_runs, Refinement};
+use super::refine::{abs_inverse, quasi_newton, free_coords, refine_runs, Refinement};
 use crate::kernel::FirLayout;
 use faer::Mat;
 use rayon::prelude::*;
@@ -25,15 +25,15 @@ use std::time::Instant;
 /// L-BFGS iterations of the refinements that start and end the settling.
 pub const LINE_ITERATIONS: u64 = 20;
 /// Chord steps at most per structure of a line search.
-pub const CHORD_STEPS: usize = 10;
+pub const STEPS_PER_STRUCTURE: usize = 10;
 
 /// Distinct optima refined again at the answer's structure ([`basin_check`]).
 const BASIN_STARTS: usize = 3;
 /// An improvement (nats) that moves the search.
 const TOL: f64 = 1e-4;
 
-/// The chord metric of a line search: `|H|^-1` over the free coordinates at its start.
-struct Chords {
+/// The starting metric of a line search's refinements: `|H|^-1` over the free coordinates at its start.
+struct LineMetric {
     metric: Mat<f64>,
     free: Vec<usize>,
 }
@@ -132,8 +132,8 @@ pub fn settle(search: &mut Search, mut best: Refinement, deadline: Instant) -> (
         let (t0, e0) = (Instant::now(), search.evaluations);
         let found = line_search(search, &best, line, deadline);
         let (t1, e1) = (Instant::now(), search.evaluations);
-        // The trade line, and any line whose chord search moved, are checked
-        // by L-BFGS; a single order that the chords keep is taken as kept.
+        // The trade line, and any line whose search moved, are checked by
+        // L-BFGS; a single order that the search keeps is taken as kept.
         let kept = search.templates[found.candidate.template].layout == here;
         let found = if line == Line::Trade || !kept { confirm(search, found, line, deadline) } else { found };
         if std::env::var_os("KILC_TIMING").is_some() {
@@ -181,7 +181,7 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
     let here = search.templates[best.candidate.template].layout;
     let (lo, hi) = line.range(here, limit);
     let k0 = line.position(here);
-    // The metric of the chord steps: the Hessian at `best`, reused along the line.
+    // The starting metric of the refinements: the Hessian at `best`, reused along the line.
     let t = &search.templates[best.candidate.template];
     let Some(prepared) = search.bank.get(t.layout) else { return best.clone() };
     let free = free_coords(t, &best.candidate.x, &best.gradient);
@@ -189,13 +189,13 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
         return best.clone();
     };
     search.evaluations += 2 * free.len();
-    let chords = Chords { metric, free };
+    let metric = LineMetric { metric, free };
     let mut f: BTreeMap<usize, Refinement> = BTreeMap::new();
     f.insert(k0, best.clone());
     let value = |f: &BTreeMap<usize, Refinement>, k: usize| f.get(&k).map_or(f64::NEG_INFINITY, |r| r.log_evidence);
     // Neighbours first.
     let mut ks: Vec<usize> = [k0.checked_sub(1), Some(k0 + 1)].into_iter().flatten().filter(|&k| k >= lo && k <= hi).collect();
-    evaluate(search, best, &chords, line, here, &ks, &mut f);
+    evaluate(search, best, &metric, line, here, &ks, &mut f);
     let (mut a, mut b, mut c) = (k0.saturating_sub(1), k0, k0 + 1);
     let up = value(&f, c) > value(&f, b) + TOL;
     let down = value(&f, a) > value(&f, b) + TOL && value(&f, a) >= value(&f, c);
@@ -212,7 +212,7 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
                 break;
             }
             let k = b.saturating_sub(step).max(lo);
-            evaluate(search, best, &chords, line, here, &[k], &mut f);
+            evaluate(search, best, &metric, line, here, &[k], &mut f);
             if value(&f, k) > value(&f, b) + TOL {
                 (c, b) = (b, k);
                 step *= 2;
@@ -229,7 +229,7 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
                 break;
             }
             let k = (b + step).min(hi);
-            evaluate(search, best, &chords, line, here, &[k], &mut f);
+            evaluate(search, best, &metric, line, here, &[k], &mut f);
             if value(&f, k) > value(&f, b) + TOL {
                 (a, b) = (b, k);
                 step *= 2;
@@ -248,7 +248,7 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
         if c - b > 1 {
             ks.push(b + (c - b).div_ceil(2));
         }
-        evaluate(search, best, &chords, line, here, &ks, &mut f);
+        evaluate(search, best, &metric, line, here, &ks, &mut f);
         let mut points: Vec<usize> = vec![a, b, c];
         points.extend(&ks);
         points.sort_unstable();
@@ -265,8 +265,8 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
     f.remove(&b).unwrap_or_else(|| best.clone())
 }
 
-/// The line search's answer checked with L-BFGS refinements (chord steps
-/// converge only linearly): the answer and its two neighbours on the line are
+/// The line search's answer checked with L-BFGS refinements (the line
+/// search's few quasi-Newton steps per structure stop at 1e-3 nats predicted): the answer and its two neighbours on the line are
 /// refined from the answer's point, and the search walks to a better
 /// neighbour until none is better. Once the walk has a direction, each round
 /// refines the next two positions that way at once (one per core), so a walk
@@ -336,13 +336,13 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
     best
 }
 
-/// Refine the structures at positions `ks` of `line` (in parallel) by chord
-/// steps, each from the optimum of the nearest position refined so far and
+/// Refine the structures at positions `ks` of `line` (in parallel) by
+/// quasi-Newton steps, each from the optimum of the nearest position refined so far and
 /// from the line's start; the better goes into `f`, both into the search's ranking.
 fn evaluate(
     search: &mut Search,
     best: &Refinement,
-    chords: &Chords,
+    metric: &LineMetric,
     line: Line,
     here: FirLayout,
     ks: &[usize],
@@ -372,7 +372,7 @@ fn evaluate(
             let t = &templates[*ti];
             let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: "pushed" };
             let r =
-                bank.get(t.layout).and_then(|p| chord(p, templates, &start, &chords.metric, &chords.free, CHORD_STEPS, noise, "pushed"));
+                bank.get(t.layout).and_then(|p| quasi_newton(p, templates, &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, noise, "pushed"));
             (*k, r)
         })
         .collect();

@@ -9,7 +9,7 @@
 //! differences of the analytic gradient polish the optimum until the gradient
 //! over the free coordinates (those not held at a bound) is negligible.
 use super::candidate::{Candidate, Template};
-use super::gradient::{hessian, log_evidence_and_gradient_noise};
+use super::gradient::{evaluate_point, hessian};
 use crate::evidence::bank::Noise;
 use crate::evidence::Prepared;
 use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient};
@@ -26,10 +26,10 @@ const NEWTON_STEPS: usize = 8;
 const RESTARTS: usize = 4;
 /// Gain (nats) of a predicted Newton step below which the polish stops at a maximum.
 const PREDICTED_GAIN: f64 = 1e-5;
-/// Gain (nats) of a predicted chord step below which chord steps stop: the
+/// Gain (nats) of a predicted quasi-Newton step below which [`quasi_newton`] stops: the
 /// structures they compare differ by more, and the gradient's rounding noise
 /// alone predicts about 1e-4 at the printer's conditioning.
-const CHORD_GAIN: f64 = 1e-3;
+const STEP_GAIN: f64 = 1e-3;
 /// Gradient norm (free coordinates) below which the polish stops.
 const GRAD_TOL: f64 = 1e-7;
 
@@ -54,6 +54,8 @@ pub struct Refinement {
 
 /// A point with its value and gradient: (x, value, gradient).
 type Point = (Vec<f64>, f64, Vec<f64>);
+/// The best point of a run: (x, log evidence, gradient, noise variance in user units).
+type Best = (Vec<f64>, f64, Vec<f64>, f64);
 
 /// The negative log evidence of one template as an argmin problem.
 struct Problem<'a> {
@@ -66,8 +68,8 @@ struct Problem<'a> {
     cap: usize,
     /// The last point evaluated: (x, cost, gradient of the cost).
     cache: Mutex<Option<Point>>,
-    /// The best point inside the box: (x, log evidence, gradient), kept by the caller.
-    best: &'a Mutex<Option<Point>>,
+    /// The best point inside the box, kept by the caller.
+    best: &'a Mutex<Option<Best>>,
 }
 
 impl Problem<'_> {
@@ -83,11 +85,11 @@ impl Problem<'_> {
         let outside: Vec<f64> = x.iter().zip(&xc).map(|(a, b)| a - b).collect();
         let penalty: f64 = outside.iter().map(|d| d * d).sum::<f64>() * PENALTY;
         self.count.fetch_add(1, Ordering::Relaxed);
-        let (cost, grad) = match log_evidence_and_gradient_noise(self.prepared, self.template, &xc, self.noise) {
-            Ok((lp, g)) => {
+        let (cost, grad) = match evaluate_point(self.prepared, self.template, &xc, self.noise) {
+            Ok((lp, gamma, g)) => {
                 if let Ok(mut best) = self.best.lock() {
                     if best.as_ref().is_none_or(|b| lp > b.1) {
-                        *best = Some((xc.clone(), lp, g.clone()));
+                        *best = Some((xc.clone(), lp, g.clone(), gamma));
                     }
                 }
                 (-lp + penalty, g.iter().zip(&outside).map(|(gi, d)| -gi + 2.0 * PENALTY * d).collect())
@@ -192,7 +194,7 @@ pub fn refine_runs(
         };
         let run = Problem { prepared, template: t, noise, count: &count, cap, cache: Mutex::new(None), best: &best };
         let _ = Executor::new(run, solver).configure(|s| s.param(from.clone()).max_iters(iterations)).run();
-        let Some((x, lp, _)) = best.lock().ok()?.clone() else { break };
+        let Some((x, lp, _, _)) = best.lock().ok()?.clone() else { break };
         if lp - last < 1e-6 * lp.abs().max(1.0) {
             break;
         }
@@ -200,8 +202,8 @@ pub fn refine_runs(
         from = x;
     }
     let evaluations = count.load(Ordering::Relaxed);
-    let (x, lp, g) = best.lock().ok()?.clone()?;
-    Some(finish(prepared, t, start.template, x, lp, g, noise, evaluations, stage, None))
+    let (x, lp, g, gamma) = best.lock().ok()?.clone()?;
+    Some(finish(t, start.template, (x, lp, g), gamma, evaluations, stage, None))
 }
 
 /// Projected Newton steps from a refinement, with the Hessian from central
@@ -234,13 +236,16 @@ pub fn abs_inverse(h: &Mat<f64>) -> Option<Mat<f64>> {
     Some(Mat::from_fn(n, n, |i, j| (0..n).map(|k| u[(i, k)] * u[(j, k)] / sv[k].abs().max(floor)).sum()))
 }
 
-/// Chord steps from `start`: Newton steps with a fixed metric (`|H|^-1` over
-/// the coordinates `free`, from a nearby structure's Hessian), one gradient
-/// each, with backtracking, until the gain a step predicts is below
-/// [`CHORD_GAIN`] or `max_steps`. A warm start on a neighbouring
-/// structure converges in a few. `None` when `start` cannot be evaluated.
+/// Quasi-Newton steps from `start` whose metric starts as `metric` (`|H|^-1`
+/// over the coordinates `free`, from a nearby structure's Hessian) and is
+/// corrected by a BFGS update after every step, one gradient each, with
+/// backtracking, until the gain a step predicts is below [`STEP_GAIN`] or
+/// `max_steps`. With the metric held fixed (chord steps, before) a start a few
+/// structures away converged only linearly and stopped up to 18 nats short on
+/// the printer; the update learns the curvature of the structure at hand.
+/// `None` when `start` cannot be evaluated.
 #[allow(clippy::too_many_arguments)]
-pub fn chord(
+pub fn quasi_newton(
     prepared: &Prepared,
     templates: &[Template],
     start: &Candidate,
@@ -251,14 +256,16 @@ pub fn chord(
     stage: &'static str,
 ) -> Option<Refinement> {
     let t = templates.get(start.template)?;
+    let n = free.len();
+    let mut h = metric.clone();
     let mut x = t.clamp(&start.x);
-    let (mut lp, mut g) = log_evidence_and_gradient_noise(prepared, t, &x, noise).ok()?;
+    let (mut lp, mut gamma, mut g) = evaluate_point(prepared, t, &x, noise).ok()?;
     let mut evaluations = 1;
     for _ in 0..max_steps {
-        let d: Vec<f64> = (0..free.len()).map(|a| (0..free.len()).map(|b| metric[(a, b)] * g[free[b]]).sum()).collect();
+        let d: Vec<f64> = (0..n).map(|a| (0..n).map(|b| h[(a, b)] * g[free[b]]).sum()).collect();
         let gain: f64 = 0.5 * d.iter().zip(free).map(|(di, &i)| di * g[i]).sum::<f64>();
         // Stops below the threshold, and on a NaN gain.
-        if gain.is_nan() || gain < CHORD_GAIN {
+        if gain.is_nan() || gain < STEP_GAIN {
             break;
         }
         let big = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -271,9 +278,14 @@ pub fn chord(
             }
             let xn = t.clamp(&xn);
             evaluations += 1;
-            if let Ok((ln, gn)) = log_evidence_and_gradient_noise(prepared, t, &xn, noise) {
+            if let Ok((ln, gam, gn)) = evaluate_point(prepared, t, &xn, noise) {
                 if ln > lp {
-                    (x, lp, g) = (xn, ln, gn);
+                    // BFGS update of the inverse metric of -log p: s the step,
+                    // y the change of the gradient of -log p (both over `free`).
+                    let sv: Vec<f64> = free.iter().map(|&i| xn[i] - x[i]).collect();
+                    let yv: Vec<f64> = free.iter().map(|&i| g[i] - gn[i]).collect();
+                    bfgs_inverse_update(&mut h, &sv, &yv);
+                    (x, lp, gamma, g) = (xn, ln, gam, gn);
                     moved = true;
                     break;
                 }
@@ -284,7 +296,29 @@ pub fn chord(
             break;
         }
     }
-    Some(finish(prepared, t, start.template, x, lp, g, noise, evaluations, stage, None))
+    Some(finish(t, start.template, (x, lp, g), gamma, evaluations, stage, None))
+}
+
+/// `H <- (I - rho s y^T) H (I - rho y s^T) + rho s s^T`, `rho = 1 / (y^T s)`:
+/// the BFGS update of an inverse Hessian, skipped unless the curvature
+/// `y^T s` is positive (then `H` stays positive definite).
+fn bfgs_inverse_update(h: &mut Mat<f64>, s: &[f64], y: &[f64]) {
+    let n = s.len();
+    let ys: f64 = s.iter().zip(y).map(|(a, b)| a * b).sum();
+    let ss: f64 = s.iter().map(|a| a * a).sum::<f64>();
+    let yy: f64 = y.iter().map(|a| a * a).sum::<f64>();
+    if !(ys > 1e-12 * (ss * yy).sqrt()) || !ys.is_finite() {
+        return;
+    }
+    let rho = 1.0 / ys;
+    let hy: Vec<f64> = (0..n).map(|i| (0..n).map(|j| h[(i, j)] * y[j]).sum()).collect();
+    let yhy: f64 = y.iter().zip(&hy).map(|(a, b)| a * b).sum();
+    // (I - rho s y^T) H (I - rho y s^T) = H - rho (s hy^T + hy s^T) + rho^2 (y^T H y) s s^T.
+    for i in 0..n {
+        for j in 0..n {
+            h[(i, j)] += -rho * (s[i] * hy[j] + hy[i] * s[j]) + (rho * rho * yhy + rho) * s[i] * s[j];
+        }
+    }
 }
 
 /// Projected Newton steps from `(x, lp, g)` with backtracking.
@@ -301,6 +335,7 @@ fn newton(
     stage: &'static str,
 ) -> Refinement {
     let mut hessian_pd = None;
+    let mut gamma: Option<f64> = None;
     for _ in 0..NEWTON_STEPS {
         let free = free_coords(t, &x, &g);
         if free.is_empty() {
@@ -350,11 +385,12 @@ fn newton(
                 }
                 let xn = t.clamp(&xn);
                 evaluations += 1;
-                if let Ok((ln, gn)) = log_evidence_and_gradient_noise(prepared, t, &xn, noise) {
+                if let Ok((ln, gam, gn)) = evaluate_point(prepared, t, &xn, noise) {
                     if ln > lp + 1e-12 * lp.abs().max(1.0) {
                         x = xn;
                         lp = ln;
                         g = gn;
+                        gamma = Some(gam);
                         moved = true;
                         break 'dirs;
                     }
@@ -367,25 +403,24 @@ fn newton(
         }
         hessian_pd = None;
     }
-    finish(prepared, t, template, x, lp, g, noise, evaluations, stage, hessian_pd)
+    // The start's noise variance where no step was taken.
+    let gamma = gamma.unwrap_or_else(|| {
+        crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&x), noise).map(|e| e.gamma).unwrap_or(f64::NAN)
+    });
+    finish(t, template, (x, lp, g), gamma, evaluations, stage, hessian_pd)
 }
 
-/// The refinement at `(x, lp, g)`.
-#[allow(clippy::too_many_arguments)]
+/// The refinement at `(x, lp, g)` with noise variance `gamma` (user units).
 fn finish(
-    prepared: &Prepared,
     t: &Template,
     template: usize,
-    x: Vec<f64>,
-    lp: f64,
-    g: Vec<f64>,
-    noise: Noise,
+    (x, lp, g): Point,
+    gamma: f64,
     evaluations: usize,
     stage: &'static str,
     hessian_pd: Option<bool>,
 ) -> Refinement {
     let free = free_coords(t, &x, &g);
-    let gamma = crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&x), noise).map(|e| e.gamma).unwrap_or(f64::NAN);
     Refinement {
         free_gradient_norm: norm(&free, &g),
         candidate: Candidate { template, x, stage },
@@ -393,6 +428,31 @@ fn finish(
         gamma,
         gradient: g,
         hessian_pd,
-        evaluations: evaluations + 1,
+        evaluations,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The update satisfies the secant condition `H y = s`, keeps `H`
+    /// symmetric and positive definite, and leaves `H` alone without positive curvature.
+    #[test]
+    fn bfgs_update_meets_the_secant_condition() {
+        let mut h = Mat::from_fn(3, 3, |i, j| if i == j { 1.0 + i as f64 } else { 0.1 });
+        let (s, y) = ([0.3, -0.2, 0.5], [1.0, 0.4, 0.7]);
+        bfgs_inverse_update(&mut h, &s, &y);
+        for i in 0..3 {
+            let hy: f64 = (0..3).map(|j| h[(i, j)] * y[j]).sum();
+            assert!((hy - s[i]).abs() < 1e-14, "row {i}: {hy} vs {}", s[i]);
+            for j in 0..3 {
+                assert!((h[(i, j)] - h[(j, i)]).abs() < 1e-15);
+            }
+        }
+        assert!(h.self_adjoint_eigen(faer::Side::Lower).unwrap().S().column_vector().iter().all(|&v| v > 0.0));
+        let before = h.clone();
+        bfgs_inverse_update(&mut h, &s, &[-1.0, 0.0, 0.0]);
+        assert_eq!(h, before, "negative curvature: no update");
     }
 }
