@@ -74,7 +74,7 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
     );
     assert!(warm.ranked.iter().any(|r| r.candidate.stage == "start"), "the start matched a template");
     // The check: the same optimum as a cold tune to 0.01 nats (measured with this
-    // tuner: 15515.3934 both, cold 21135 evaluations, warm 9419).
+    // tuner: 15518.1854 both, cold 21356 evaluations, warm 8802).
     assert!((lc - lw).abs() <= 0.01, "warm optimum {lw} vs cold {lc} (difference {:.4} nats)", lw - lc);
     assert!(warm.evaluations < cold.evaluations, "warm {} vs cold {} evaluations", warm.evaluations, cold.evaluations);
     // The accumulated statistics are those of both trials at once (same evidence at the optimum).
