@@ -187,6 +187,37 @@ fn tuner_beats_the_true_hyperparameters_on_data_from_a_tc_prior() {
         _ => unreachable!(),
     };
     assert!((bc - 0.9).abs() < 0.06, "best beta_c {bc} far from the true 0.9");
+    // The landscape is a window around the optimum (1 - beta on log axes),
+    // not the whole box: it spans the reported beta_c interval, lies inside
+    // the box, and its largest cell is next to the refined optimum.
+    let sl = res.landscape.as_ref().expect("landscape");
+    assert_eq!((sl.x_name.as_str(), sl.y_name.as_str()), ("beta_c", "beta_ac"));
+    assert!(sl.log_x && sl.log_y);
+    assert!(sl.xs.windows(2).all(|w| w[0] < w[1]) && sl.ys.windows(2).all(|w| w[0] < w[1]), "axes increase");
+    let iv = res.region.iter().find(|iv| iv.name == "beta_c").unwrap();
+    let (x0, x1) = (sl.xs[0], sl.xs[sl.xs.len() - 1]);
+    assert!(x0 <= 1.0 - iv.hi && 1.0 - iv.lo <= x1, "window [{x0}, {x1}] of 1 - beta_c misses the interval [{}, {}]", iv.lo, iv.hi);
+    let t = &res.templates[res.ranked[0].candidate.template];
+    let pc = t.params.iter().find(|p| p.name == "beta_c").unwrap();
+    let rate = |c: f64| 1.0 / (1.0 + c.exp()); // 1 - beta at coordinate c
+    let space_box = (rate(pc.lo.max(pc.hi)), rate(pc.lo.min(pc.hi)));
+    assert!(x0 >= space_box.0 * (1.0 - 1e-9) && x1 <= space_box.1 * (1.0 + 1e-9), "window [{x0}, {x1}] outside the box");
+    assert!(x1 / x0 < space_box.1 / space_box.0 / 10.0, "window [{x0}, {x1}] is (nearly) the whole box");
+    let (mut bi, mut bj, mut bv) = (0, 0, f64::NEG_INFINITY);
+    for (j, row) in sl.values.iter().enumerate() {
+        for (i, &v) in row.iter().enumerate() {
+            if v > bv {
+                (bi, bj, bv) = (i, j, v);
+            }
+        }
+    }
+    let nearest = |axis: &[f64], v: f64| (0..axis.len()).min_by(|&a, &b| (axis[a] - v).abs().total_cmp(&(axis[b] - v).abs())).unwrap();
+    let (bc_ac, oi) = match res.best.kernel {
+        KernelSpec::Tc { beta_ac, beta_c, .. } => (nearest(&sl.ys, 1.0 - beta_ac), nearest(&sl.xs, 1.0 - beta_c)),
+        _ => unreachable!(),
+    };
+    assert!(bi.abs_diff(oi) <= 1 && bj.abs_diff(bc_ac) <= 1, "largest cell ({bi}, {bj}) vs optimum cell ({oi}, {bc_ac})");
+    assert!(bv <= best + 1e-6 * best.abs(), "a slice cell {bv} above the refined optimum {best}");
 }
 
 #[test]

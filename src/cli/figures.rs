@@ -7,7 +7,8 @@ use crate::evidence::Posterior;
 use crate::experiment::MethodRun;
 use crate::io::OutputSet;
 use crate::report::{self, Landscape, Series, DEFAULT_SIZE};
-use crate::tune::landscape::natural;
+use crate::tune::landscape::{axis_label, axis_value};
+use crate::kernel::coords::Transform;
 use crate::tune::TuneResult;
 use anyhow::Result;
 use std::path::Path;
@@ -56,6 +57,11 @@ pub fn impulse(
     index.figure(outputs, dir, file, "posterior mean of the FIR taps with a +-2 std band; nonlinear coefficients in the table", png)
 }
 
+/// Whether `v` lies within the range of the increasing axis values `axis`.
+fn within(axis: &[f64], v: f64) -> bool {
+    matches!((axis.first(), axis.last()), (Some(&a), Some(&b)) if v >= a.min(b) && v <= a.max(b))
+}
+
 /// Landscape and ranking figures of a tuning run.
 pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &TuneResult) -> Result<()> {
     let Some(best) = res.ranked.first() else { return Ok(()) };
@@ -68,12 +74,14 @@ pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &Tune
             .ranked
             .iter()
             .filter(|r| r.candidate.template == best.candidate.template && r.candidate.stage == "grid")
-            .map(|r| (natural(t, &r.candidate.x, ix, gamma), natural(t, &r.candidate.x, iy, gamma)))
+            .map(|r| (axis_value(t, &r.candidate.x, ix, gamma), axis_value(t, &r.candidate.x, iy, gamma)))
+            .filter(|&(x, y)| within(&sl.xs, x) && within(&sl.ys, y))
             .collect();
-        let opt = (natural(t, &best.candidate.x, ix, gamma), natural(t, &best.candidate.x, iy, gamma));
-        let xl = format!("{}{}", sl.x_name, if sl.log_x { " (user units)" } else { "" });
-        let yl = format!("{}{}", sl.y_name, if sl.log_y { " (user units)" } else { "" });
-        let paper = t.kernel.family_impl().reference_point(&sl.x_name, &sl.y_name);
+        let opt = (axis_value(t, &best.candidate.x, ix, gamma), axis_value(t, &best.candidate.x, iy, gamma));
+        let (xl, yl) = (axis_label(t, ix), axis_label(t, iy));
+        // A family's reference point is in natural values: moved onto the axes.
+        let onto = |i: usize, v: f64| if t.params[i].transform == Transform::Logit { 1.0 - v } else { v };
+        let paper = t.kernel.family_impl().reference_point(&sl.x_name, &sl.y_name).map(|(x, y, l)| (onto(ix, x), onto(iy, y), l));
         let l = Landscape {
             x_name: &xl,
             y_name: &yl,
@@ -87,7 +95,7 @@ pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &Tune
             reference_point: paper,
         };
         let line = format!(
-            "log evidence of the winning family ({}) over {} and {} through the optimum; circles: batch points, cross: refined optimum",
+            "log evidence of the winning family ({}) over {} and {} through the optimum, in a window of about 8 Laplace standard deviations around it (clipped to the search box); circles: batch points inside it, cross: refined optimum",
             t.family, sl.x_name, sl.y_name
         );
         index.figure(outputs, dir, "evidence_landscape.png", &line, report::evidence_landscape_png(DEFAULT_SIZE, &l))?;

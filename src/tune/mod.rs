@@ -410,7 +410,14 @@ pub fn tune_with(
             _ => (vec![], None),
         };
     trace(start, "Laplace region");
-    let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, request);
+    // The landscape's window from the region: sigma in coordinates from the 95 % interval.
+    let sigma = |name: &str| -> Option<f64> {
+        let (iv, p) = (region.iter().find(|iv| iv.name == name)?, t.params.iter().find(|p| p.name == name)?);
+        let unit = if p.transform.is_scale() { best.gamma } else { 1.0 };
+        let (a, b) = (p.transform.coord(iv.lo / unit), p.transform.coord(iv.hi / unit));
+        Some((b - a).abs() / (2.0 * region::Z95))
+    };
+    let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, &sigma, request);
     trace(start, "landscape");
     let limits = bank.get(t.layout).map(|p| limit_gaps(p, t, &best, noise)).unwrap_or_default();
     let diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures, &limits, order_limit);
