@@ -70,8 +70,10 @@ struct Params {
     n_c: u32,
     n_cand: u32,
     stride: u32,
-    pad0: u32,
-    pad1: u32,
+    // Numbers per output row: m + 1, or m + 10 with the gradient's contractions.
+    out_stride: u32,
+    // Samples N of the statistics (the gradient's N / q).
+    n_samples: u32,
     pad2: u32,
 }
 
@@ -314,7 +316,7 @@ fn shape(g: u32) -> Shape {
     let rows = P.k + P.m;
     let cols = P.m + 1u;
     let base = g * P.stride;
-    return Shape(P.k, P.p, P.m, cols, rows, base, base + rows * cols, g * cols, P.upper == 1u);
+    return Shape(P.k, P.p, P.m, cols, rows, base, base + rows * cols, g * P.out_stride, P.upper == 1u);
 }
 
 // Mode 1: D W (p x m) into the candidate's scratch. Grid: x over entries, y = candidate.
@@ -472,5 +474,278 @@ fn residual(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id)
     let rest = wg_sum(lid, part);
     if lid == 0u {
         outv[sh.ob + sh.m] = rest;
+    }
+}
+
+// ---------------------------------------------------------------- gradient
+//
+// The gradient of the profiled log evidence for closed-form factors (mode 1,
+// square upper triangular: k = p + 1, m = p), after `residual`, as
+// `Prepared::profiled_with_sensitivity` computes it on the CPU:
+//   T^-1 (g_inv), B = R_Phi D W and w = T^-1 T[.., m] (g_b),
+//   X = B T^-1 and res = r_y - B w (g_x),
+//   the upper triangle of G_B = (N / q) res w^T - X T^-T (g_gb),
+//   the upper triangle of G_W = D R_Phi^T G_B (g_gw),
+// then (g_contract) the contractions of G_W with the derivatives of W in
+// its nine closed-form numbers: per side d/d sqrt(lambda), d/da, d/db, d/ds,
+// and the sum of G_W over the nonlinear diagonal (d/d sqrt(alpha)). The
+// host maps them to the coordinates with the family's Jacobian. Each entry
+// point is one dispatch: every invocation writes entries no other
+// invocation of the dispatch reads, so no barrier is needed but the
+// reductions' (in uniform control flow). The region of candidate g sits after
+// D W in its scratch: T^-1 (m x m), B (k x m), X (m x m), G_B (m x m),
+// G_W (p x m), w (m), res (k). Output row: m pivots, residual, nine contractions.
+
+struct Grad {
+    tinv: u32,
+    b: u32,
+    x: u32,
+    gb: u32,
+    gw: u32,
+    sol: u32,
+    res: u32,
+}
+
+fn grad_at(sh: Shape) -> Grad {
+    let m = sh.m;
+    let k = sh.k;
+    let t0 = sh.wbase + sh.p * m;
+    let b0 = t0 + m * m;
+    let x0 = b0 + k * m;
+    let gb0 = x0 + m * m;
+    let gw0 = gb0 + m * m;
+    let s0 = gw0 + sh.p * m;
+    return Grad(t0, b0, x0, gb0, gw0, s0, s0 + m);
+}
+
+// T[r, c] of the triangularised candidate (the pivots are in the output row).
+fn t_at(sh: Shape, r: u32, c: u32) -> real {
+    if r == c {
+        return outv[sh.ob + r];
+    }
+    return scratch[sh.base + c * sh.rows + r];
+}
+
+// T^-1, one column per invocation (back substitution). One workgroup per candidate.
+@compute @workgroup_size(64)
+fn g_inv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
+    let g = wid.x;
+    if g >= P.n_cand {
+        return;
+    }
+    let sh = shape(g);
+    let gr = grad_at(sh);
+    let m = sh.m;
+    for (var c = lid3.x; c < m; c = c + WG) {
+        let col = gr.tinv + c * m;
+        for (var r = c + 1u; r < m; r = r + 1u) {
+            scratch[col + r] = real(0.0);
+        }
+        var rr = c + 1u;
+        loop {
+            if rr == 0u {
+                break;
+            }
+            rr = rr - 1u;
+            var s = select(real(0.0), real(1.0), rr == c);
+            for (var j = rr + 1u; j <= c; j = j + 1u) {
+                s = s - t_at(sh, rr, j) * scratch[col + j];
+            }
+            scratch[col + rr] = s / t_at(sh, rr, rr);
+        }
+    }
+}
+
+// B = R_Phi D W (upper) and w = T^-1 T[.., m]. Grid: x over k * m + m entries, y = candidate.
+@compute @workgroup_size(64)
+fn g_b(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.y;
+    let sh = shape(g);
+    let e = gid.x;
+    let km = sh.k * sh.m;
+    if g >= P.n_cand || e >= km + sh.m {
+        return;
+    }
+    let gr = grad_at(sh);
+    if e < km {
+        let c = e / sh.k;
+        let i = e % sh.k;
+        var v = real(0.0);
+        let lmax = min(c + 1u, sh.p);
+        for (var l = i; l < lmax; l = l + 1u) {
+            v = v + stats[l * sh.k + i] * scratch[sh.wbase + c * sh.p + l];
+        }
+        scratch[gr.b + e] = v;
+    } else {
+        let i = e - km;
+        var v = real(0.0);
+        for (var c = i; c < sh.m; c = c + 1u) {
+            v = v + scratch[gr.tinv + c * sh.m + i] * t_at(sh, c, sh.m);
+        }
+        scratch[gr.sol + i] = v;
+    }
+}
+
+// X = B T^-1 (upper) and res = r_y - B w. Grid: x over m * m + k entries, y = candidate.
+@compute @workgroup_size(64)
+fn g_x(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.y;
+    let sh = shape(g);
+    let e = gid.x;
+    let mm = sh.m * sh.m;
+    if g >= P.n_cand || e >= mm + sh.k {
+        return;
+    }
+    let gr = grad_at(sh);
+    if e < mm {
+        let c = e / sh.m;
+        let i = e % sh.m;
+        var v = real(0.0);
+        for (var l = i; l <= c; l = l + 1u) {
+            v = v + scratch[gr.b + l * sh.k + i] * scratch[gr.tinv + c * sh.m + l];
+        }
+        scratch[gr.x + e] = select(real(0.0), v, i <= c);
+    } else {
+        let i = e - mm;
+        var v = stats[sh.p * sh.k + i];
+        for (var c = 0u; c < sh.m; c = c + 1u) {
+            v = v - scratch[gr.b + c * sh.k + i] * scratch[gr.sol + c];
+        }
+        scratch[gr.res + i] = v;
+    }
+}
+
+// Upper triangle of G_B = (N / q) res w^T - X T^-T. Grid: x over m * m entries, y = candidate.
+@compute @workgroup_size(64)
+fn g_gb(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.y;
+    let sh = shape(g);
+    let e = gid.x;
+    if g >= P.n_cand || e >= sh.m * sh.m {
+        return;
+    }
+    let gr = grad_at(sh);
+    let j = e / sh.m;
+    let i = e % sh.m;
+    if i > j {
+        scratch[gr.gb + e] = real(0.0);
+        return;
+    }
+    let nq = real(P.n_samples) / outv[sh.ob + sh.m];
+    var v = nq * scratch[gr.res + i] * scratch[gr.sol + j];
+    for (var l = j; l < sh.m; l = l + 1u) {
+        v = v - scratch[gr.x + l * sh.m + i] * scratch[gr.tinv + l * sh.m + j];
+    }
+    scratch[gr.gb + e] = v;
+}
+
+// Upper triangle of G_W = D R_Phi^T G_B. Grid: x over p * m entries, y = candidate.
+@compute @workgroup_size(64)
+fn g_gw(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.y;
+    let sh = shape(g);
+    let e = gid.x;
+    if g >= P.n_cand || e >= sh.p * sh.m {
+        return;
+    }
+    let gr = grad_at(sh);
+    let j = e / sh.p;
+    let i = e % sh.p;
+    if i > j {
+        scratch[gr.gw + e] = real(0.0);
+        return;
+    }
+    var v = real(0.0);
+    for (var l = 0u; l <= i; l = l + 1u) {
+        v = v + stats[i * sh.k + l] * scratch[gr.gb + j * sh.m + l];
+    }
+    let rs0 = sh.k * (sh.p + 1u);
+    scratch[gr.gw + e] = v * stats[rs0 + i] * stats[rs0 + sh.p];
+}
+
+// The derivatives of W[r, c] (upper, inside the FIR block) in the four numbers
+// of its side: d/d sqrt(lambda), d/da, d/db, d/ds (W = sqrt(lambda) a^i b^d s_j).
+fn w_partials(g: u32, r: u32, c: u32) -> vec4<real> {
+    let o = g * 12u;
+    var q = 0u;
+    var i = 0u;
+    var end = false;
+    if r >= P.n_ac {
+        i = r - P.n_ac;
+        end = c - P.n_ac == P.n_c;
+    } else {
+        q = 4u;
+        i = P.n_ac - 1u - r;
+        end = c == P.n_ac - 1u;
+    }
+    let d = c - r;
+    let sl = cand[o + q];
+    let a = cand[o + q + 1u];
+    let b = cand[o + q + 2u];
+    let sj = select(cand[o + q + 3u], real(1.0), end);
+    let ai = ipow(a, i);
+    let bd = ipow(b, d);
+    let da = select(real(0.0), real(i) * ipow(a, max(i, 1u) - 1u), i > 0u);
+    let db = select(real(0.0), real(d) * ipow(b, max(d, 1u) - 1u), d > 0u);
+    let ds = select(sl * ai * bd, real(0.0), end);
+    return vec4<real>(ai * bd * sj, sl * da * bd * sj, sl * ai * db * sj, ds);
+}
+
+// The nine contractions of G_W. One workgroup per candidate.
+@compute @workgroup_size(64)
+fn g_contract(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
+    let g = min(wid.x, P.n_cand - 1u);
+    let live = wid.x < P.n_cand;
+    let sh = shape(g);
+    let gr = grad_at(sh);
+    let lid = lid3.x;
+    let nt = P.n_ac + P.n_c + 1u;
+    var causal = vec4<real>(real(0.0), real(0.0), real(0.0), real(0.0));
+    var anti = vec4<real>(real(0.0), real(0.0), real(0.0), real(0.0));
+    var alpha = real(0.0);
+    for (var e = lid; e < sh.p * sh.m; e = e + WG) {
+        let c = e / sh.p;
+        let r = e % sh.p;
+        if r > c {
+            continue;
+        }
+        let v = scratch[gr.gw + e];
+        if c >= nt {
+            if r == c {
+                alpha = alpha + v;
+            }
+            continue;
+        }
+        let side_c = r >= P.n_ac;
+        if side_c != (c >= P.n_ac) {
+            continue;
+        }
+        let w = w_partials(g, r, c) * v;
+        if side_c {
+            causal = causal + w;
+        } else {
+            anti = anti + w;
+        }
+    }
+    let s0 = wg_sum(lid, causal.x);
+    let s1 = wg_sum(lid, causal.y);
+    let s2 = wg_sum(lid, causal.z);
+    let s3 = wg_sum(lid, causal.w);
+    let s4 = wg_sum(lid, anti.x);
+    let s5 = wg_sum(lid, anti.y);
+    let s6 = wg_sum(lid, anti.z);
+    let s7 = wg_sum(lid, anti.w);
+    let s8 = wg_sum(lid, alpha);
+    if lid == 0u && live {
+        let o = sh.ob + sh.m + 1u;
+        outv[o] = s0;
+        outv[o + 1u] = s1;
+        outv[o + 2u] = s2;
+        outv[o + 3u] = s3;
+        outv[o + 4u] = s4;
+        outv[o + 5u] = s5;
+        outv[o + 6u] = s6;
+        outv[o + 7u] = s7;
+        outv[o + 8u] = s8;
     }
 }

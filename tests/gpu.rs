@@ -350,8 +350,16 @@ fn stage_two_batches_with_gradients_match_the_cpu() {
                         assert_eq!(c.gradient.is_some(), gradients);
                         assert_eq!(d.gradient.is_some(), gradients);
                         if let (Some(gc), Some(gd)) = (&c.gradient, &d.gradient) {
+                            // Relative to the gradient's norm: the device computes the
+                            // gradient for TC, DC and identity itself (evidence.wgsl's
+                            // g_* passes), with another rounding than the CPU's blocked
+                            // products. Worst case measured (item 16, DC, beta_c = 0.073,
+                            // rho_c = -0.96, d/datanh rho_c): CPU -6.4772763991, device
+                            // -6.4772764203, fourth-order differences of the CPU's value
+                            // -6.4772764195; every other component agrees to about 1e-13.
+                            let norm = gc.iter().map(|v| v * v).sum::<f64>().sqrt().max(1.0);
                             for (a, b) in gc.iter().zip(gd) {
-                                assert!((a - b).abs() <= 1e-9 * a.abs().max(1.0), "item {i}: gradient {a} vs {b}");
+                                assert!((a - b).abs() <= 1e-8 * norm, "item {i}: gradient {a} vs {b}");
                             }
                         }
                     }

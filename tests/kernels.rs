@@ -624,3 +624,32 @@ fn unconstrained_round_trip_and_errors() {
     let e = from_unconstrained(&o, &[0.0, 0.0, 40.0]).unwrap_err().to_string();
     assert!(e.starts_with("kernel.causal_poles[0]"), "{e}");
 }
+
+/// The GPU gradient's chain rule: `closed_form_jacobian` against central
+/// differences of `closed_form` through `from_unconstrained`, for every
+/// family with a closed form.
+#[test]
+fn closed_form_jacobians_match_central_differences() {
+    for spec in [tc(2.0, 0.7, 0.5, 0.4), dc(2.0, 0.7, 0.3, 0.5, 0.4, -0.6), KernelSpec::Identity { lambda: 3.0 }] {
+        let fam = spec.family_impl();
+        let jac = fam.closed_form_jacobian(&spec).expect("a Jacobian");
+        let v0: Vec<f64> = to_unconstrained(&spec).iter().map(|(_, v)| *v).collect();
+        assert_eq!(jac.len(), v0.len(), "{spec:?}: one derivative per coordinate");
+        let numbers = |v: &[f64]| {
+            let c = fam.closed_form(&from_unconstrained(&spec, v).unwrap()).unwrap();
+            [c.causal, c.anticausal].concat()
+        };
+        let h = 1e-6;
+        for (i, d) in jac.iter().enumerate() {
+            let (mut vp, mut vm) = (v0.clone(), v0.clone());
+            vp[i] += h;
+            vm[i] -= h;
+            let (np, nm) = (numbers(&vp), numbers(&vm));
+            let analytic = [d.causal, d.anticausal].concat();
+            for q in 0..8 {
+                let fd = (np[q] - nm[q]) / (2.0 * h);
+                assert!((fd - analytic[q]).abs() < 1e-7 * fd.abs().max(1.0), "{spec:?}: coordinate {i}, number {q}: {} vs {fd}", analytic[q]);
+            }
+        }
+    }
+}

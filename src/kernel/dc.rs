@@ -246,6 +246,21 @@ impl KernelFamily for Dc {
         let side = |l: f64, b: f64, r: f64| [l.sqrt(), b.sqrt(), r, (1.0 - r * r).sqrt()];
         Some(ClosedForm { causal: side(lambda_c, beta_c, rho_c), anticausal: side(lambda_ac, beta_ac, rho_ac) })
     }
+    fn closed_form_jacobian(&self, spec: &KernelSpec) -> Option<Vec<ClosedForm>> {
+        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else { return None };
+        // [sqrt(lambda), sqrt(beta), rho, sqrt(1 - rho^2)] in (log lambda, logit beta, atanh rho).
+        let side = |l: f64, b: f64, r: f64| {
+            [
+                [l.sqrt() / 2.0, 0.0, 0.0, 0.0],
+                [0.0, b.sqrt() * (1.0 - b) / 2.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0 - r * r, -r * (1.0 - r * r).sqrt()],
+            ]
+        };
+        let zero = [0.0; 4];
+        let mut out: Vec<ClosedForm> = side(lambda_c, beta_c, rho_c).into_iter().map(|d| ClosedForm { causal: d, anticausal: zero }).collect();
+        out.extend(side(lambda_ac, beta_ac, rho_ac).into_iter().map(|d| ClosedForm { causal: zero, anticausal: d }));
+        Some(out)
+    }
     fn columns(&self) -> &'static [&'static str] {
         &["lambda_c", "beta_c", "rho_c", "lambda_ac", "beta_ac", "rho_ac"]
     }

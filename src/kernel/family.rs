@@ -123,6 +123,14 @@ pub trait KernelFamily: Sync + Send {
         None
     }
 
+    /// The derivatives of [`Self::closed_form`]'s numbers with respect to each
+    /// coordinate of [`Self::hyperparameters`] (one [`ClosedForm`] per
+    /// coordinate): the chain rule that turns the GPU's contractions of
+    /// `d log p / dW` in those numbers into the gradient.
+    fn closed_form_jacobian(&self, _spec: &KernelSpec) -> Option<Vec<ClosedForm>> {
+        None
+    }
+
     /// A short label of the specification for tables (`tc`; `obf+tc` for a sum).
     fn label(&self, _spec: &KernelSpec) -> String {
         self.name().to_string()

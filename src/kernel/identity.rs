@@ -1,7 +1,7 @@
 //! Kernel family `identity`: the ridge prior `lambda * I`.
 //! Coordinate: `log_lambda`.
 use super::coords::{Hyper, Transform};
-use super::family::{grid_template, value_cells, wrong_family, KernelFamily, SearchContext, SearchTemplate};
+use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate};
 use super::{check_scale, FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
 use faer::Mat;
@@ -61,6 +61,17 @@ impl KernelFamily for Identity {
         // W = sqrt(lambda) I: dW / dlog lambda = W / 2.
         let d = Mat::from_fn(n, n, |r, c| factor.w[(r, c)] / 2.0);
         Ok((factor, vec![d]))
+    }
+    fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
+        // sqrt(lambda) I: a = 1, b = 0 (no off-diagonal entry), s = 1.
+        let KernelSpec::Identity { lambda } = *spec else { return None };
+        let side = [lambda.sqrt(), 1.0, 0.0, 1.0];
+        Some(ClosedForm { causal: side, anticausal: side })
+    }
+    fn closed_form_jacobian(&self, spec: &KernelSpec) -> Option<Vec<ClosedForm>> {
+        let KernelSpec::Identity { lambda } = *spec else { return None };
+        let side = [lambda.sqrt() / 2.0, 0.0, 0.0, 0.0];
+        Some(vec![ClosedForm { causal: side, anticausal: side }])
     }
     fn columns(&self) -> &'static [&'static str] {
         &["lambda"]

@@ -169,6 +169,18 @@ impl KernelFamily for Tc {
         let side = |l: f64, b: f64| [l.sqrt(), b.sqrt(), b.sqrt(), (1.0 - b).sqrt()];
         Some(ClosedForm { causal: side(lambda_c, beta_c), anticausal: side(lambda_ac, beta_ac) })
     }
+    fn closed_form_jacobian(&self, spec: &KernelSpec) -> Option<Vec<ClosedForm>> {
+        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return None };
+        // [sqrt(lambda), sqrt(beta), sqrt(beta), sqrt(1 - beta)] in (log lambda, logit beta).
+        let side = |l: f64, b: f64| {
+            let h = b.sqrt() * (1.0 - b) / 2.0;
+            [[l.sqrt() / 2.0, 0.0, 0.0, 0.0], [0.0, h, h, -b * (1.0 - b).sqrt() / 2.0]]
+        };
+        let zero = [0.0; 4];
+        let mut out: Vec<ClosedForm> = side(lambda_c, beta_c).into_iter().map(|d| ClosedForm { causal: d, anticausal: zero }).collect();
+        out.extend(side(lambda_ac, beta_ac).into_iter().map(|d| ClosedForm { causal: zero, anticausal: d }));
+        Some(out)
+    }
     fn columns(&self) -> &'static [&'static str] {
         &["lambda_c", "beta_c", "lambda_ac", "beta_ac"]
     }

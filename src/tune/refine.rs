@@ -307,7 +307,8 @@ fn bfgs_inverse_update(h: &mut Mat<f64>, s: &[f64], y: &[f64]) {
     let ys: f64 = s.iter().zip(y).map(|(a, b)| a * b).sum();
     let ss: f64 = s.iter().map(|a| a * a).sum::<f64>();
     let yy: f64 = y.iter().map(|a| a * a).sum::<f64>();
-    if !(ys > 1e-12 * (ss * yy).sqrt()) || !ys.is_finite() {
+    let curved = ys.is_finite() && ys > 1e-12 * (ss * yy).sqrt();
+    if !curved {
         return;
     }
     let rho = 1.0 / ys;

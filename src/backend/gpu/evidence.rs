@@ -22,7 +22,9 @@ pub(super) struct Params {
     n_c: u32,
     n_cand: u32,
     stride: u32,
-    pad: [u32; 3],
+    out_stride: u32,
+    n_samples: u32,
+    pad: u32,
 }
 
 /// The entry points of `evidence.wgsl`.
@@ -32,6 +34,21 @@ pub(super) struct Pipelines {
     pub(super) form_m: wgpu::ComputePipeline,
     pub(super) step: wgpu::ComputePipeline,
     pub(super) residual: wgpu::ComputePipeline,
+    /// The gradient's passes (closed-form groups with `GroupKey::grad`), in order.
+    pub(super) gradient: [wgpu::ComputePipeline; 6],
+}
+
+/// Contractions per output row after the pivots and the residual (gradient groups).
+pub(super) const CONTRACTIONS: usize = 9;
+
+/// Scratch numbers of the gradient's region per candidate (`grad_at` in the shader).
+fn gradient_scratch(k: u64, p: u64, m: u64) -> u64 {
+    m * m + k * m + m * m + m * m + p * m + m + k
+}
+
+/// Numbers per output row of a group.
+pub(super) fn out_stride(key: &GroupKey) -> usize {
+    key.m + 1 + if key.grad { CONTRACTIONS } else { 0 }
 }
 
 impl GpuBackend {
@@ -55,6 +72,8 @@ impl GpuBackend {
             m: usize,
             w_groups: u32,
             m_groups: u32,
+            /// Grids of the gradient passes, for gradient groups.
+            grad: Option<[u32; 4]>,
         }
         // Plan chunks and the scratch size.
         let mut plans = Vec::new();
@@ -68,7 +87,8 @@ impl GpuBackend {
                     1 => p * m,
                     3 => p * m + 2 * p,
                     _ => 0,
-                };
+                }
+                + if key.grad { gradient_scratch(k, p, m) } else { 0 };
             let per_cand = mode_len(key.mode).map_or(p * m, |l| l as u64);
             let biggest = (stride * eb).max(per_cand * eb).max((m + 1) * eb);
             if biggest > self.max_binding || stride > u32::MAX as u64 {
@@ -77,7 +97,7 @@ impl GpuBackend {
                     self.max_binding
                 )));
             }
-            let m_groups = ((k + m) * (m + 1)).div_ceil(64);
+            let m_groups = ((k + m) * (m + 1)).max(k * m + m).div_ceil(64);
             if m_groups > MAX_GROUPS as u64 {
                 return Err(device_error(format!("{m} factor columns exceed the dispatch size of one candidate")));
             }
@@ -126,7 +146,9 @@ impl GpuBackend {
                     n_c: key.n_c as u32,
                     n_cand: part.len() as u32,
                     stride: *stride as u32,
-                    pad: [0; 3],
+                    out_stride: out_stride(key) as u32,
+                    n_samples: prep.n_samples as u32,
+                    pad: 0,
                 };
                 let ubuf = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("kilc params"),
@@ -142,7 +164,7 @@ impl GpuBackend {
                     contents: &self.precision.encode(&packed),
                     usage: wgpu::BufferUsages::STORAGE,
                 });
-                let out_bytes = part.len() as u64 * (key.m as u64 + 1) * eb;
+                let out_bytes = part.len() as u64 * out_stride(key) as u64 * eb;
                 let out = self.device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("kilc output"),
                     size: out_bytes,
@@ -171,7 +193,21 @@ impl GpuBackend {
                 let (p, m) = (prep.p as u64, key.m as u64);
                 let w_groups = (p * m).div_ceil(64) as u32;
                 let m_groups = ((prep.k as u64 + m) * (m + 1)).div_ceil(64) as u32;
-                chunks.push(Chunk { group: gi, bind, out, out_bytes, n: part.len(), mode: key.mode, m: key.m, w_groups, m_groups });
+                // Grids of the gradient's entry-wise passes (g_b, g_x, g_gb, g_gw).
+                let k = prep.k as u64;
+                let g_groups = [(k * m + m), (m * m + k), m * m, p * m].map(|e| e.div_ceil(64) as u32);
+                chunks.push(Chunk {
+                    group: gi,
+                    bind,
+                    out,
+                    out_bytes,
+                    n: part.len(),
+                    mode: key.mode,
+                    m: key.m,
+                    w_groups,
+                    m_groups,
+                    grad: key.grad.then_some(g_groups),
+                });
             }
         }
         let total: u64 = chunks.iter().map(|c| c.out_bytes).sum();
@@ -209,6 +245,18 @@ impl GpuBackend {
                 pass.set_pipeline(&self.pipelines.residual);
                 pass.set_bind_group(0, &c.bind, &offsets[..1]);
                 pass.dispatch_workgroups(n, 1, 1);
+                if let Some(grids) = c.grad {
+                    // g_inv, g_b, g_x, g_gb, g_gw, g_contract: one dispatch each.
+                    let [inv, b, x, gb, gw, contract] = &self.pipelines.gradient;
+                    for (pipe, grid) in [(inv, None), (b, Some(grids[0])), (x, Some(grids[1])), (gb, Some(grids[2])), (gw, Some(grids[3])), (contract, None)] {
+                        pass.set_pipeline(pipe);
+                        pass.set_bind_group(0, &c.bind, &offsets[..1]);
+                        match grid {
+                            Some(g) => pass.dispatch_workgroups(g, n, 1),
+                            None => pass.dispatch_workgroups(n, 1, 1),
+                        }
+                    }
+                }
             }
         }
         let mut offset = 0;
@@ -244,6 +292,26 @@ impl Pending {
         }
         Ok(outs)
     }
+}
+
+/// The log evidence and its gradient from a gradient group's output row: the
+/// values as [`finish`], the gradient from the nine contractions by the
+/// family's [`crate::kernel::KernelFamily::closed_form_jacobian`] (profiled
+/// noise only; `m` factor columns).
+pub(super) fn finish_gradient(prep: &Prepared, cfg: &crate::config::KilcConfig, row: &[f64], m: usize, precision: &'static str) -> Result<Evaluation> {
+    let mut e = finish(prep, &row[..m + 1], Noise::Profiled, precision)?;
+    let c = row.get(m + 1..m + 1 + CONTRACTIONS).ok_or_else(|| device_error("short gradient row"))?;
+    let jac = cfg.kernel.family_impl().closed_form_jacobian(&cfg.kernel).ok_or_else(|| device_error("no closed-form Jacobian"))?;
+    let mut g: Vec<f64> =
+        jac.iter().map(|d| d.causal.iter().chain(&d.anticausal).zip(&c[..8]).map(|(a, b)| a * b).sum::<f64>()).collect();
+    if !cfg.nonlinear.is_empty() {
+        g.push(c[8] * cfg.alpha.sqrt() / 2.0);
+    }
+    if g.iter().any(|v| !v.is_finite()) {
+        return Err(crate::error::KilcError::numerical("gradient", "non-finite gradient from the device"));
+    }
+    e.gradient = Some(g);
+    Ok(e)
 }
 
 /// The log evidence from the pivots and residual (as [`Prepared::profiled`],

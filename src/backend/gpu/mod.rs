@@ -247,6 +247,7 @@ impl GpuBackend {
             form_m: make("form_m"),
             step: make("step"),
             residual: make("residual"),
+            gradient: [make("g_inv"), make("g_b"), make("g_x"), make("g_gb"), make("g_gw"), make("g_contract")],
         };
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(device_error(format!("evidence shader rejected on {}: {e}", info.name)));
@@ -311,11 +312,25 @@ impl EvidenceBackend for GpuBackend {
     }
 
     fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>> {
-        if request.gradients {
-            // Gradients are the CPU's (the shader computes values only).
-            return super::cpu::CpuBackend.evaluate_configs(bank, items, request);
-        }
         let mut results: Vec<Option<Result<Evaluation>>> = (0..items.len()).map(|_| None).collect();
+        if request.gradients {
+            // The device computes the gradient for closed-form factors (TC, DC,
+            // identity) in f64 with profiled noise; every other item's
+            // gradient is the CPU's.
+            let device = self.precision == Precision::F64 && request.noise == crate::evidence::bank::Noise::Profiled;
+            let on_device: Vec<usize> = (0..items.len())
+                .filter(|&i| device && items[i].kernel.family_impl().closed_form_jacobian(&items[i].kernel).is_some())
+                .collect();
+            let rest: Vec<usize> = (0..items.len()).filter(|i| !on_device.contains(i)).collect();
+            if !rest.is_empty() {
+                let cfgs: Vec<KilcConfig> = rest.iter().map(|&i| items[i].clone()).collect();
+                for (&i, r) in rest.iter().zip(super::cpu::CpuBackend.evaluate_configs(bank, &cfgs, request)) {
+                    results[i] = Some(r);
+                }
+            }
+            self.run_on_device(bank, items, &on_device, request, true, &mut results);
+            return results.into_iter().map(|r| r.unwrap_or_else(|| Err(device_error("candidate not evaluated")))).collect();
+        }
         // The f32 rule: structures whose statistics f32 cannot hold go to the CPU in f64.
         let mut on_cpu = Vec::new();
         if self.precision == Precision::F32 {
@@ -340,16 +355,42 @@ impl EvidenceBackend for GpuBackend {
                 results[i] = Some(r);
             }
         }
+        let todo: Vec<usize> = (0..items.len()).filter(|&i| results[i].is_none()).collect();
+        self.run_on_device(bank, items, &todo, request, false, &mut results);
+        let mut results: Vec<Result<Evaluation>> =
+            results.into_iter().map(|r| r.unwrap_or_else(|| Err(device_error("candidate not evaluated")))).collect();
+        precision::verify_f32(self, bank, items, request, &mut results);
+        results
+    }
+}
+
+impl GpuBackend {
+    /// Evaluate `items[todo]` on the device (with the gradient where `grad`;
+    /// those items must have closed-form factors, and a group that is not
+    /// square upper triangular goes to the CPU), into `results`.
+    fn run_on_device(
+        &self,
+        bank: &StatsBank,
+        items: &[KilcConfig],
+        todo: &[usize],
+        request: Request,
+        grad: bool,
+        results: &mut [Option<Result<Evaluation>>],
+    ) {
         // Slices of the batch go to the device one after another without
         // waiting: the host packs slice i + 1 while the device runs slice i, and
         // the read-backs are collected at the end.
-        let todo: Vec<usize> = (0..items.len()).filter(|&i| results[i].is_none()).collect();
         let mut pending = Vec::new();
+        let mut on_cpu = Vec::new();
         for slice in todo.chunks(self.slice_items) {
             let mut groups: BTreeMap<GroupKey, Vec<Job>> = BTreeMap::new();
             for &index in slice {
                 match self.pack(bank, &items[index]) {
-                    Ok((key, data)) => groups.entry(key).or_default().push(Job { index, data }),
+                    Ok((key, _)) if grad && !(key.mode == 1 && key.upper) => on_cpu.push(index),
+                    Ok((mut key, data)) => {
+                        key.grad = grad;
+                        groups.entry(key).or_default().push(Job { index, data })
+                    }
                     Err(e) => results[index] = Some(Err(e)),
                 }
             }
@@ -359,14 +400,21 @@ impl EvidenceBackend for GpuBackend {
             let submitted = self.submit(bank, &groups);
             pending.push((groups, submitted));
         }
+        if !on_cpu.is_empty() {
+            let cfgs: Vec<KilcConfig> = on_cpu.iter().map(|&i| items[i].clone()).collect();
+            for (&i, r) in on_cpu.iter().zip(super::cpu::CpuBackend.evaluate_configs(bank, &cfgs, request)) {
+                results[i] = Some(r);
+            }
+        }
         for (groups, submitted) in pending {
             match submitted.and_then(|p| p.wait(self)) {
                 Ok(outs) => {
                     for ((key, jobs), out) in groups.iter().zip(&outs) {
                         let prep = bank.get(crate::kernel::FirLayout { n_ac: key.n_ac, n_c: key.n_c });
-                        let w = key.m + 1;
+                        let w = evidence::out_stride(key);
                         for (i, job) in jobs.iter().enumerate() {
                             results[job.index] = Some(match (prep, out.get(i * w..(i + 1) * w)) {
+                                (Some(prep), Some(row)) if key.grad => evidence::finish_gradient(prep, &items[job.index], row, key.m, self.precision()),
                                 (Some(prep), Some(row)) => evidence::finish(prep, row, request.noise, self.precision()),
                                 _ => Err(device_error("missing output row")),
                             });
@@ -383,9 +431,5 @@ impl EvidenceBackend for GpuBackend {
                 }
             }
         }
-        let mut results: Vec<Result<Evaluation>> =
-            results.into_iter().map(|r| r.unwrap_or_else(|| Err(device_error("candidate not evaluated")))).collect();
-        precision::verify_f32(self, bank, items, request, &mut results);
-        results
     }
 }

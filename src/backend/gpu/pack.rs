@@ -11,7 +11,7 @@ use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::evidence::{PriorFactor, StatsBank};
 use crate::kernel::obf::group_poles;
-use crate::kernel::{ClosedForm, KernelSpec};
+use crate::kernel::KernelSpec;
 
 /// Candidates sharing one dispatch shape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -23,6 +23,8 @@ pub(super) struct GroupKey {
     pub(super) mode: u32,
     pub(super) m: usize,
     pub(super) upper: bool,
+    /// The gradient too (closed-form, square upper-triangular groups only).
+    pub(super) grad: bool,
 }
 
 pub(super) struct Job {
@@ -55,14 +57,8 @@ impl GpuBackend {
         let prepared = bank.for_config(cfg)?;
         let (k, p) = (prepared.k, prepared.p);
         let too_wide = |m: usize| KilcError::numerical("evidence", format!("{m} factor columns need more than {k} rows of statistics"));
-        // Identity needs no matrix: sqrt(lambda) I is the closed form with a = 1, b = 0, s = 1.
-        let closed = match cfg.kernel {
-            KernelSpec::Identity { lambda } => {
-                let side = [lambda.sqrt(), 1.0, 0.0, 1.0];
-                Some(ClosedForm { causal: side, anticausal: side })
-            }
-            _ => cfg.kernel.family_impl().closed_form(&cfg.kernel),
-        };
+        // Identity needs no matrix: its closed form is sqrt(lambda) I (a = 1, b = 0, s = 1).
+        let closed = cfg.kernel.family_impl().closed_form(&cfg.kernel);
         if let (Some(layout), Some(closed)) = (cfg.fir(), closed) {
             crate::kernel::build(&cfg.kernel, layout)?;
             if layout.n_taps() + cfg.nonlinear.len() != p {
@@ -78,7 +74,7 @@ impl GpuBackend {
             data[..4].copy_from_slice(&closed.causal);
             data[4..8].copy_from_slice(&closed.anticausal);
             data[8] = cfg.alpha.sqrt();
-            let key = GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 1, m: p, upper: true };
+            let key = GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 1, m: p, upper: true, grad: false };
             return Ok((key, data));
         }
         if let Some(packed) = pack_obf(cfg, p, k)? {
@@ -102,7 +98,7 @@ impl GpuBackend {
             }
         }
         let layout = cfg.fir().unwrap_or(crate::kernel::FirLayout { n_ac: 0, n_c: 0 });
-        Ok((GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 0, m, upper }, data))
+        Ok((GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 0, m, upper, grad: false }, data))
     }
 }
 
@@ -147,7 +143,7 @@ fn pack_obf(cfg: &KilcConfig, p: usize, k: usize) -> Result<Option<(GroupKey, Ve
             data[at + 2] = if g.conj_index.is_some() { 1.0 } else { 0.0 };
         }
     }
-    Ok(Some((GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 3, m, upper: false }, data)))
+    Ok(Some((GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 3, m, upper: false, grad: false }, data)))
 }
 
 /// `W' = R^T` from the QR of `W^T` (`p x p`, lower triangular), with `W' W'^T = W W^T`.
