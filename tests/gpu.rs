@@ -370,3 +370,35 @@ fn stage_two_batches_with_gradients_match_the_cpu() {
         }
     }
 }
+
+#[test]
+fn device_gradients_at_a_size_past_one_workgroup() {
+    // m = 92 > 64 invocations: every pass of the device gradient loops over
+    // columns and entries; TC, DC and identity, profiled noise.
+    let Some(gpu) = f64_backend() else { return };
+    let layout = FirLayout { n_ac: 30, n_c: 60 };
+    // Scales within four decades: the default box reaches prior scales of 1e13
+    // on these unit-size statistics, where the gradient itself is
+    // ill-conditioned (there the CPU, the device and fourth-order differences
+    // differ in the fifth digit).
+    let s = space("families = ['tc', 'dc', 'identity']\nn_ac = [30]\nn_c = [60]\npoints = 6\nunits = 'user'\nscale = { min = 1e-2, max = 1e2 }\nalpha = { min = 1e-2, max = 1e2 }\n");
+    let (templates, batch) = candidates(&s, 1.0, 1.0);
+    let bank = StatsBank { by_layout: HashMap::from([((30, 60), random_prepared(layout, 5))]) };
+    let items: Vec<kilc::config::KilcConfig> = batch.iter().map(|c| templates[c.template].ratio_config(&c.x)).collect();
+    let request = kilc::backend::Request { gradients: true, noise: kilc::backend::Noise::Profiled };
+    let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
+    let dev = gpu.evaluate_configs(&bank, &items, request);
+    let mut families = std::collections::BTreeSet::new();
+    for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
+        let (c, d) = (c.as_ref().expect("cpu"), d.as_ref().expect("gpu"));
+        assert!((c.log_evidence - d.log_evidence).abs() <= 1e-10 * c.log_evidence.abs().max(1.0), "item {i}: value");
+        let (gc, gd) = (c.gradient.as_ref().unwrap(), d.gradient.as_ref().unwrap());
+        assert_eq!(gc.len(), gd.len());
+        let norm = gc.iter().map(|v| v * v).sum::<f64>().sqrt().max(1.0);
+        for (a, b) in gc.iter().zip(gd) {
+            assert!((a - b).abs() <= 1e-8 * norm, "item {i} ({:?}): gradient {a} vs {b}", items[i].kernel);
+        }
+        families.insert(items[i].kernel.family());
+    }
+    assert_eq!(families.len(), 3, "tc, dc and identity were all checked");
+}
