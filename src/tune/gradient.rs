@@ -4,7 +4,9 @@
 //! The template's coordinates are its configuration's
 //! ([`crate::config::KilcConfig::hyperparameters`]), so the gradient is the
 //! evidence module's ([`crate::evidence::bank::evaluate_with_gradient_noise_on`]) as it is.
-use super::candidate::Template;
+use super::candidate::{Candidate, Template};
+use super::CandidateEvaluation;
+use crate::backend::{EvidenceBackend, Request, StatsBank};
 use crate::error::{KilcError, Result};
 use crate::evidence::bank::{evaluate_with_gradient_noise_on, Noise};
 use crate::evidence::Prepared;
@@ -39,26 +41,58 @@ pub fn evaluate_point(prepared: &Prepared, t: &Template, x: &[f64], noise: Noise
 pub const HESSIAN_STEP: f64 = 3e-2;
 
 /// The Hessian of the log evidence at `x` (symmetrised), from central
-/// differences of the analytic gradient over the coordinates in `free`.
+/// differences of the analytic gradient over the coordinates in `free`, on the CPU.
 pub fn hessian(prepared: &Prepared, t: &Template, x: &[f64], free: &[usize], noise: Noise) -> Result<Mat<f64>> {
     use rayon::prelude::*;
-    let d = free.len();
     // The 2 d gradients are independent: evaluate them in parallel.
-    let columns: Vec<Vec<f64>> = free
-        .par_iter()
-        .map(|&i| {
-            let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
-            xp[i] += HESSIAN_STEP;
-            xm[i] -= HESSIAN_STEP;
-            let (rp, rm) = rayon::join(
-                || log_evidence_and_gradient_noise(prepared, t, &xp, noise),
-                || log_evidence_and_gradient_noise(prepared, t, &xm, noise),
-            );
-            let ((_, gp), (_, gm)) = (rp?, rm?);
-            Ok(free.iter().map(|&j| (gp[j] - gm[j]) / (2.0 * HESSIAN_STEP)).collect())
-        })
-        .collect::<Result<_>>()?;
-    let h = Mat::<f64>::from_fn(d, d, |b, a| columns[a][b]);
+    let points = difference_points(x, free);
+    let grads: Vec<Vec<f64>> = points.par_iter().map(|p| log_evidence_and_gradient_noise(prepared, t, p, noise).map(|(_, g)| g)).collect::<Result<_>>()?;
+    assemble(free, &grads)
+}
+
+/// [`hessian`] with the 2 d gradients evaluated by `backend` as one batch
+/// (on a GPU backend, the device computes the gradients of closed-form families).
+pub fn hessian_on(
+    backend: &dyn EvidenceBackend,
+    bank: &StatsBank,
+    templates: &[Template],
+    template: usize,
+    x: &[f64],
+    free: &[usize],
+    noise: Noise,
+) -> Result<Mat<f64>> {
+    let batch: Vec<Candidate> = difference_points(x, free).into_iter().map(|x| Candidate { template, x, stage: "hessian" }).collect();
+    let grads = backend
+        .evaluate_with(bank, templates, &batch, Request { gradients: true, noise })
+        .into_iter()
+        .map(|r| r.and_then(|e| e.gradient.ok_or_else(|| KilcError::numerical("gradient", "no gradient returned"))))
+        .collect::<Result<Vec<_>>>()?;
+    assemble(free, &grads)
+}
+
+/// A Hessian at `x` over the coordinates `free` (the CPU's [`hessian`] or a backend's [`hessian_on`]).
+pub type HessianFn<'a> = &'a (dyn Fn(&[f64], &[usize]) -> Result<Mat<f64>> + Sync);
+
+/// `x + h e_i` and `x - h e_i` for each `i` in `free`, in that order.
+fn difference_points(x: &[f64], free: &[usize]) -> Vec<Vec<f64>> {
+    let mut out = Vec::with_capacity(2 * free.len());
+    for &i in free {
+        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
+        xp[i] += HESSIAN_STEP;
+        xm[i] -= HESSIAN_STEP;
+        out.push(xp);
+        out.push(xm);
+    }
+    out
+}
+
+/// The symmetrised central differences of the gradients at [`difference_points`].
+fn assemble(free: &[usize], grads: &[Vec<f64>]) -> Result<Mat<f64>> {
+    let d = free.len();
+    if grads.len() != 2 * d || grads.iter().any(|g| free.iter().any(|&j| j >= g.len())) {
+        return Err(KilcError::numerical("Hessian", "gradients missing"));
+    }
+    let h = Mat::<f64>::from_fn(d, d, |b, a| (grads[2 * a][free[b]] - grads[2 * a + 1][free[b]]) / (2.0 * HESSIAN_STEP));
     let hs = Mat::from_fn(d, d, |i, j| 0.5 * (h[(i, j)] + h[(j, i)]));
     if (0..d).any(|i| (0..d).any(|j| !hs[(i, j)].is_finite())) {
         return Err(KilcError::numerical("Hessian", "not finite"));

@@ -391,7 +391,10 @@ pub fn tune_with(
     // Newton steps finish it.
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {
         Some(p) if best.hessian_pd.is_none() => {
-            let b = refine::polish(p, &search.templates, &best, noise);
+            // The final polish's Hessians through the backend (one batch of 2 d gradients each).
+            let (bank, templates, ti) = (&search.bank, &search.templates, best.candidate.template);
+            let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, noise);
+            let b = refine::polish_with(p, &search.templates, &best, noise, &hess);
             search.evaluations += b.evaluations;
             search.ranked.push(push::record(&b));
             b
@@ -405,7 +408,11 @@ pub fn tune_with(
     let ratio = t.ratio_config(&best.candidate.x);
     let mut best_cfg = scaled_config(&ratio, best.gamma);
     let (region, region_pd) =
-        match bank.get(t.layout).map(|p| region::laplace_region_noise(p, t, &best.candidate.x, best.gamma, region::Z95, noise)) {
+        // The region's Hessian through the backend.
+        match bank.get(t.layout).map(|_| {
+            let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, &bank, &templates, best.candidate.template, x, free, noise);
+            region::laplace_region_with(t, &best.candidate.x, best.gamma, region::Z95, &hess)
+        }) {
             Some(Ok((iv, pd))) => (iv, Some(pd)),
             _ => (vec![], None),
         };

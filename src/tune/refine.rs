@@ -9,7 +9,7 @@
 //! differences of the analytic gradient polish the optimum until the gradient
 //! over the free coordinates (those not held at a bound) is negligible.
 use super::candidate::{Candidate, Template};
-use super::gradient::{evaluate_point, hessian};
+use super::gradient::{evaluate_point, hessian, HessianFn};
 use crate::evidence::bank::Noise;
 use crate::evidence::Prepared;
 use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient};
@@ -211,6 +211,12 @@ pub fn refine_runs(
 /// over the free coordinates is negligible.
 pub fn polish(prepared: &Prepared, templates: &[Template], r: &Refinement, noise: Noise) -> Refinement {
     let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
+    polish_with(prepared, templates, r, noise, &|x: &[f64], free: &[usize]| hessian(prepared, t, x, free, noise))
+}
+
+/// [`polish`] with the Hessians from `hessian_at` (the CPU's or a backend's).
+pub fn polish_with(prepared: &Prepared, templates: &[Template], r: &Refinement, noise: Noise, hessian_at: HessianFn<'_>) -> Refinement {
+    let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
     newton(
         prepared,
         t,
@@ -221,6 +227,7 @@ pub fn polish(prepared: &Prepared, templates: &[Template], r: &Refinement, noise
         noise,
         r.evaluations,
         r.candidate.stage,
+        hessian_at,
     )
 }
 
@@ -334,6 +341,7 @@ fn newton(
     noise: Noise,
     mut evaluations: usize,
     stage: &'static str,
+    hessian_at: HessianFn<'_>,
 ) -> Refinement {
     let mut hessian_pd = None;
     let mut gamma: Option<f64> = None;
@@ -346,7 +354,7 @@ fn newton(
         if small && hessian_pd == Some(true) {
             break;
         }
-        let Ok(h) = hessian(prepared, t, &x, &free, noise) else { break };
+        let Ok(h) = hessian_at(&x, &free) else { break };
         evaluations += 2 * free.len();
         let n = free.len();
         let neg = Mat::from_fn(n, n, |i, j| -h[(i, j)]);

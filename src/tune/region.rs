@@ -8,7 +8,7 @@
 //! negative Hessian is not positive definite there is no Laplace region and
 //! none is reported. Scales are in the user's units (times gamma).
 use super::candidate::Template;
-use super::gradient::hessian;
+use super::gradient::{hessian, HessianFn};
 use crate::error::Result;
 use crate::evidence::bank::Noise;
 use crate::evidence::Prepared;
@@ -40,11 +40,7 @@ pub fn laplace_region(prepared: &Prepared, t: &Template, x: &[f64], gamma: f64, 
     Ok(laplace_region_noise(prepared, t, x, gamma, z, Noise::Profiled)?.0)
 }
 
-/// [`laplace_region`] with a noise model; also returns positive definiteness.
-///
-/// Hyperparameters on an edge of their box ([`super::push::edges`]) are held
-/// there: the region is that of the others, conditional on them, and they get
-/// no interval (`diagnostics` lists them).
+/// [`laplace_region_with`] with the CPU's Hessian.
 pub fn laplace_region_noise(
     prepared: &Prepared,
     t: &Template,
@@ -53,13 +49,23 @@ pub fn laplace_region_noise(
     z: f64,
     noise: Noise,
 ) -> Result<(Vec<Interval>, bool)> {
+    laplace_region_with(t, x, gamma, z, &|x: &[f64], free: &[usize]| hessian(prepared, t, x, free, noise))
+}
+
+/// [`laplace_region`] with a Hessian from `hessian_at` (the CPU's or a
+/// backend's, [`super::gradient::hessian_on`]); also returns positive definiteness.
+///
+/// Hyperparameters on an edge of their box ([`super::push::edges`]) are held
+/// there: the region is that of the others, conditional on them, and they get
+/// no interval (`diagnostics` lists them).
+pub fn laplace_region_with(t: &Template, x: &[f64], gamma: f64, z: f64, hessian_at: HessianFn<'_>) -> Result<(Vec<Interval>, bool)> {
     let on_edge: Vec<usize> = super::push::edges(t, x).into_iter().map(|(i, _)| i).collect();
     let free: Vec<usize> = (0..x.len()).filter(|i| !on_edge.contains(i)).collect();
     if free.is_empty() {
         return Ok((vec![], true));
     }
     let d = free.len();
-    let h = hessian(prepared, t, x, &free, noise)?;
+    let h = hessian_at(x, &free)?;
     let c = Mat::from_fn(d, d, |i, j| -h[(i, j)]);
     let Ok(llt) = c.llt(faer::Side::Lower) else { return Ok((vec![], false)) };
     let inv = llt.inverse();
