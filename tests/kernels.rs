@@ -648,7 +648,11 @@ fn closed_form_jacobians_match_central_differences() {
             let analytic = [d.causal, d.anticausal].concat();
             for q in 0..8 {
                 let fd = (np[q] - nm[q]) / (2.0 * h);
-                assert!((fd - analytic[q]).abs() < 1e-7 * fd.abs().max(1.0), "{spec:?}: coordinate {i}, number {q}: {} vs {fd}", analytic[q]);
+                assert!(
+                    (fd - analytic[q]).abs() < 1e-7 * fd.abs().max(1.0),
+                    "{spec:?}: coordinate {i}, number {q}: {} vs {fd}",
+                    analytic[q]
+                );
             }
         }
     }

@@ -240,3 +240,48 @@ fn bad_search_spaces_are_rejected_naming_the_field() {
     assert!(s.check_length(200).unwrap_err().to_string().contains("n_ac"));
     assert!(s.check_length(201).is_ok());
 }
+
+/// The CPU backend with stage 2 in lockstep batches (as the GPU backend runs it).
+struct Lockstep;
+impl kilc::backend::EvidenceBackend for Lockstep {
+    fn name(&self) -> String {
+        "cpu in lockstep".into()
+    }
+    fn precision(&self) -> &'static str {
+        "f64"
+    }
+    fn evaluate_configs(
+        &self,
+        bank: &StatsBank,
+        items: &[kilc::config::KilcConfig],
+        request: kilc::backend::Request,
+    ) -> Vec<kilc::error::Result<kilc::backend::Evaluation>> {
+        kilc::backend::EvidenceBackend::evaluate_configs(&CpuBackend, bank, items, request)
+    }
+    fn lockstep(&self) -> bool {
+        true
+    }
+}
+
+#[test]
+fn stage_two_in_lockstep_batches_follows_the_same_paths() {
+    // Every start's L-BFGS asks the backend for its points in rounds; each run's
+    // sequence of points is the one it follows alone, so the tune is the same to
+    // the last bit: the same optimum, the same evaluations, the same ranking.
+    let layout = FirLayout { n_ac: 3, n_c: 8 };
+    let stats = random_stats(layout, 120, 9);
+    let space = SearchSpace::from_toml_str(
+        "families = [\"tc\", \"dc\"]\nn_ac = [3]\nn_c = [8]\npoints = 32\nrefine = 3\nunits = \"user\"\nscale = { min = 1e-2, max = 1e2 }\nalpha = { min = 1e-2, max = 1e2 }\n",
+        "space",
+    )
+    .unwrap();
+    let a = tune(&stats, &space, &[], &CpuBackend, 3, &|_, _, _| {}).unwrap();
+    let b = tune(&stats, &space, &[], &Lockstep, 3, &|_, _, _| {}).unwrap();
+    assert!(a.ranked.iter().filter(|r| r.candidate.stage == "refined").count() >= 3, "stage 2 ran");
+    assert_eq!(a.best.log_evidence, b.best.log_evidence);
+    assert_eq!(a.evaluations, b.evaluations);
+    assert_eq!(a.ranked.len(), b.ranked.len());
+    for (x, y) in a.ranked.iter().zip(&b.ranked) {
+        assert_eq!(x.candidate, y.candidate);
+    }
+}

@@ -57,6 +57,13 @@ pub trait EvidenceBackend: Send + Sync {
     fn statistics(&self, cl: &ClosedLoop, ts: f64, basis: &Basis, trials: &[TrialSignals]) -> Result<BuiltStatistics> {
         Ok(BuiltStatistics { statistics: Statistics::from_trials(cl, ts, basis, trials)?, device: "cpu".into() })
     }
+    /// Whether stage 2's refinements gather their evaluations into one batch
+    /// per round ([`crate::tune::batch::Batcher`]; a device pays per
+    /// submission) instead of running independently in parallel (CPU threads,
+    /// where waiting for the slowest run costs more than a batch saves).
+    fn lockstep(&self) -> bool {
+        false
+    }
 }
 
 /// Recorded trials whose statistics a backend builds (a [`StatisticsSource`]

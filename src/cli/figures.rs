@@ -6,9 +6,9 @@
 use crate::evidence::Posterior;
 use crate::experiment::MethodRun;
 use crate::io::OutputSet;
+use crate::kernel::coords::Transform;
 use crate::report::{self, Landscape, Series, DEFAULT_SIZE};
 use crate::tune::landscape::{axis_label, axis_value};
-use crate::kernel::coords::Transform;
 use crate::tune::TuneResult;
 use anyhow::Result;
 use std::path::Path;

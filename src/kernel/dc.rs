@@ -177,10 +177,7 @@ fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64, rho
 }
 
 /// `<G, dW / dx>` for the three coordinates of one side, from the entries.
-pub(crate) fn contract_side<const K: usize>(
-    g: MatRef<'_, f64>,
-    visit: impl FnOnce(&mut dyn FnMut(usize, usize, [f64; K])),
-) -> [f64; K] {
+pub(crate) fn contract_side<const K: usize>(g: MatRef<'_, f64>, visit: impl FnOnce(&mut dyn FnMut(usize, usize, [f64; K]))) -> [f64; K] {
     let mut acc = [0.0; K];
     visit(&mut |r, c, d| {
         let x = g[(r, c)];
@@ -257,7 +254,8 @@ impl KernelFamily for Dc {
             ]
         };
         let zero = [0.0; 4];
-        let mut out: Vec<ClosedForm> = side(lambda_c, beta_c, rho_c).into_iter().map(|d| ClosedForm { causal: d, anticausal: zero }).collect();
+        let mut out: Vec<ClosedForm> =
+            side(lambda_c, beta_c, rho_c).into_iter().map(|d| ClosedForm { causal: d, anticausal: zero }).collect();
         out.extend(side(lambda_ac, beta_ac, rho_ac).into_iter().map(|d| ClosedForm { causal: zero, anticausal: d }));
         Some(out)
     }

@@ -46,7 +46,8 @@ pub fn hessian(prepared: &Prepared, t: &Template, x: &[f64], free: &[usize], noi
     use rayon::prelude::*;
     // The 2 d gradients are independent: evaluate them in parallel.
     let points = difference_points(x, free);
-    let grads: Vec<Vec<f64>> = points.par_iter().map(|p| log_evidence_and_gradient_noise(prepared, t, p, noise).map(|(_, g)| g)).collect::<Result<_>>()?;
+    let grads: Vec<Vec<f64>> =
+        points.par_iter().map(|p| log_evidence_and_gradient_noise(prepared, t, p, noise).map(|(_, g)| g)).collect::<Result<_>>()?;
     assemble(free, &grads)
 }
 

@@ -15,7 +15,7 @@
 //! best distinct optima found anywhere ([`basin_check`]).
 use super::gradient::hessian;
 use super::push::Search;
-use super::refine::{abs_inverse, quasi_newton, free_coords, refine_runs, Refinement};
+use super::refine::{abs_inverse, free_coords, quasi_newton, refine_runs, Refinement};
 use crate::kernel::FirLayout;
 use faer::Mat;
 use rayon::prelude::*;
@@ -306,7 +306,10 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
         if std::env::var_os("KILC_TIMING").is_some() {
             for r in &done {
                 let l = search.templates[r.candidate.template].layout;
-                eprintln!("    confirm ({}, {}) {:.4} evals {} from {:.4}", l.n_ac, l.n_c, r.log_evidence, r.evaluations, best.log_evidence);
+                eprintln!(
+                    "    confirm ({}, {}) {:.4} evals {} from {:.4}",
+                    l.n_ac, l.n_c, r.log_evidence, r.evaluations, best.log_evidence
+                );
             }
         }
         let before = best.log_evidence;
@@ -371,8 +374,9 @@ fn evaluate(
         .map(|(k, ti, x)| {
             let t = &templates[*ti];
             let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: "pushed" };
-            let r =
-                bank.get(t.layout).and_then(|p| quasi_newton(p, templates, &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, noise, "pushed"));
+            let r = bank
+                .get(t.layout)
+                .and_then(|p| quasi_newton(p, templates, &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, noise, "pushed"));
             (*k, r)
         })
         .collect();

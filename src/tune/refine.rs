@@ -23,7 +23,7 @@ const PENALTY: f64 = 1e3;
 /// Newton iterations of the polish.
 const NEWTON_STEPS: usize = 8;
 /// L-BFGS runs at most (each from the best point of the last).
-const RESTARTS: usize = 4;
+pub const RESTARTS: usize = 4;
 /// Gain (nats) of a predicted Newton step below which the polish stops at a maximum.
 const PREDICTED_GAIN: f64 = 1e-5;
 /// Gain (nats) of a predicted quasi-Newton step below which [`quasi_newton`] stops: the
@@ -57,11 +57,15 @@ type Point = (Vec<f64>, f64, Vec<f64>);
 /// The best point of a run: (x, log evidence, gradient, noise variance in user units).
 type Best = (Vec<f64>, f64, Vec<f64>, f64);
 
+/// Log evidence, noise variance (user units) and gradient at a point of a
+/// template's coordinates: the CPU's [`evaluate_point`] or a backend's batch
+/// ([`super::batch::Batcher`]).
+pub type PointFn<'a> = &'a (dyn Fn(&[f64]) -> crate::error::Result<(f64, f64, Vec<f64>)> + Sync);
+
 /// The negative log evidence of one template as an argmin problem.
 struct Problem<'a> {
-    prepared: &'a Prepared,
+    point: PointFn<'a>,
     template: &'a Template,
-    noise: Noise,
     /// Evaluations made (kept by the caller, so that an aborted run still counts).
     count: &'a AtomicUsize,
     /// Evaluations allowed: past them, the run stops (keeping its best point).
@@ -85,7 +89,7 @@ impl Problem<'_> {
         let outside: Vec<f64> = x.iter().zip(&xc).map(|(a, b)| a - b).collect();
         let penalty: f64 = outside.iter().map(|d| d * d).sum::<f64>() * PENALTY;
         self.count.fetch_add(1, Ordering::Relaxed);
-        let (cost, grad) = match evaluate_point(self.prepared, self.template, &xc, self.noise) {
+        let (cost, grad) = match (self.point)(&xc) {
             Ok((lp, gamma, g)) => {
                 if let Ok(mut best) = self.best.lock() {
                     if best.as_ref().is_none_or(|b| lp > b.1) {
@@ -172,13 +176,27 @@ pub fn refine_runs(
     stage: &'static str,
 ) -> Option<Refinement> {
     let t = templates.get(start.template)?;
+    refine_runs_with(&|x: &[f64]| evaluate_point(prepared, t, x, noise), templates, start, iterations, runs, stage)
+}
+
+/// [`refine_runs`] with the evaluations from `point` (the CPU's, or one
+/// member of a backend batch across several runs).
+pub fn refine_runs_with(
+    point: PointFn<'_>,
+    templates: &[Template],
+    start: &Candidate,
+    iterations: u64,
+    runs: usize,
+    stage: &'static str,
+) -> Option<Refinement> {
+    let t = templates.get(start.template)?;
     let count = AtomicUsize::new(0);
     let best = Mutex::new(None);
     let x0 = t.clamp(&start.x);
     // A line search can spend many evaluations on one iteration: the runs
     // together get at most three per iteration (and a few to start).
     let cap = (iterations as usize).saturating_mul(3 * runs.max(1)).saturating_add(5);
-    Problem { prepared, template: t, noise, count: &count, cap, cache: Mutex::new(None), best: &best }.eval(&x0);
+    Problem { point, template: t, count: &count, cap, cache: Mutex::new(None), best: &best }.eval(&x0);
     if best.lock().ok()?.is_none() {
         return None;
     }
@@ -192,7 +210,7 @@ pub fn refine_runs(
         else {
             break;
         };
-        let run = Problem { prepared, template: t, noise, count: &count, cap, cache: Mutex::new(None), best: &best };
+        let run = Problem { point, template: t, count: &count, cap, cache: Mutex::new(None), best: &best };
         let _ = Executor::new(run, solver).configure(|s| s.param(from.clone()).max_iters(iterations)).run();
         let Some((x, lp, _, _)) = best.lock().ok()?.clone() else { break };
         if lp - last < 1e-6 * lp.abs().max(1.0) {

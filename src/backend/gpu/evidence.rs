@@ -248,7 +248,14 @@ impl GpuBackend {
                 if let Some(grids) = c.grad {
                     // g_inv, g_b, g_x, g_gb, g_gw, g_contract: one dispatch each.
                     let [inv, b, x, gb, gw, contract] = &self.pipelines.gradient;
-                    for (pipe, grid) in [(inv, None), (b, Some(grids[0])), (x, Some(grids[1])), (gb, Some(grids[2])), (gw, Some(grids[3])), (contract, None)] {
+                    for (pipe, grid) in [
+                        (inv, None),
+                        (b, Some(grids[0])),
+                        (x, Some(grids[1])),
+                        (gb, Some(grids[2])),
+                        (gw, Some(grids[3])),
+                        (contract, None),
+                    ] {
                         pass.set_pipeline(pipe);
                         pass.set_bind_group(0, &c.bind, &offsets[..1]);
                         match grid {
@@ -298,12 +305,17 @@ impl Pending {
 /// values as [`finish`], the gradient from the nine contractions by the
 /// family's [`crate::kernel::KernelFamily::closed_form_jacobian`] (profiled
 /// noise only; `m` factor columns).
-pub(super) fn finish_gradient(prep: &Prepared, cfg: &crate::config::KilcConfig, row: &[f64], m: usize, precision: &'static str) -> Result<Evaluation> {
+pub(super) fn finish_gradient(
+    prep: &Prepared,
+    cfg: &crate::config::KilcConfig,
+    row: &[f64],
+    m: usize,
+    precision: &'static str,
+) -> Result<Evaluation> {
     let mut e = finish(prep, &row[..m + 1], Noise::Profiled, precision)?;
     let c = row.get(m + 1..m + 1 + CONTRACTIONS).ok_or_else(|| device_error("short gradient row"))?;
     let jac = cfg.kernel.family_impl().closed_form_jacobian(&cfg.kernel).ok_or_else(|| device_error("no closed-form Jacobian"))?;
-    let mut g: Vec<f64> =
-        jac.iter().map(|d| d.causal.iter().chain(&d.anticausal).zip(&c[..8]).map(|(a, b)| a * b).sum::<f64>()).collect();
+    let mut g: Vec<f64> = jac.iter().map(|d| d.causal.iter().chain(&d.anticausal).zip(&c[..8]).map(|(a, b)| a * b).sum::<f64>()).collect();
     if !cfg.nonlinear.is_empty() {
         g.push(c[8] * cfg.alpha.sqrt() / 2.0);
     }

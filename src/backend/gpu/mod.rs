@@ -311,6 +311,10 @@ impl EvidenceBackend for GpuBackend {
         })
     }
 
+    fn lockstep(&self) -> bool {
+        true
+    }
+
     fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>> {
         let mut results: Vec<Option<Result<Evaluation>>> = (0..items.len()).map(|_| None).collect();
         if request.gradients {
@@ -414,7 +418,9 @@ impl GpuBackend {
                         let w = evidence::out_stride(key);
                         for (i, job) in jobs.iter().enumerate() {
                             results[job.index] = Some(match (prep, out.get(i * w..(i + 1) * w)) {
-                                (Some(prep), Some(row)) if key.grad => evidence::finish_gradient(prep, &items[job.index], row, key.m, self.precision()),
+                                (Some(prep), Some(row)) if key.grad => {
+                                    evidence::finish_gradient(prep, &items[job.index], row, key.m, self.precision())
+                                }
                                 (Some(prep), Some(row)) => evidence::finish(prep, row, request.noise, self.precision()),
                                 _ => Err(device_error("missing output row")),
                             });
