@@ -10,7 +10,9 @@
 //! not depend on the batching.
 use super::candidate::{Candidate, Template};
 use super::CandidateEvaluation;
+use super::refine::PointFn;
 use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
+use crate::evidence::bank::Noise;
 use crate::error::{KilcError, Result};
 use std::collections::HashMap;
 use std::sync::{Condvar, Mutex};
@@ -113,4 +115,50 @@ impl<'a> Batcher<'a> {
         st.rounds += 1;
         self.done.notify_all();
     }
+}
+
+/// Run independent refinements `jobs`, each given the evaluation function it
+/// must use: with a lockstep backend, one thread per job and one backend batch
+/// per round ([`Batcher`]); otherwise in parallel on the CPU threads with the
+/// CPU's evaluation ([`super::gradient::evaluate_point`]). `template_of` says
+/// each job's template; results in job order (`None` where a job gave none).
+pub fn refine_all<J: Sync, T: Send>(
+    backend: &dyn EvidenceBackend,
+    bank: &StatsBank,
+    templates: &[Template],
+    noise: Noise,
+    jobs: &[J],
+    template_of: impl Fn(&J) -> usize + Sync,
+    run: impl Fn(&J, PointFn<'_>) -> Option<T> + Sync,
+) -> Vec<Option<T>> {
+    use rayon::prelude::*;
+    if !backend.lockstep() {
+        return jobs
+            .par_iter()
+            .map(|j| {
+                let t = templates.get(template_of(j))?;
+                let prepared = bank.get(t.layout)?;
+                run(j, &|x: &[f64]| super::gradient::evaluate_point(prepared, t, x, noise))
+            })
+            .collect();
+    }
+    let batcher = Batcher::new(backend, bank, templates, Request { gradients: true, noise }, jobs.len());
+    let out = std::thread::scope(|sc| {
+        let handles: Vec<_> = jobs
+            .iter()
+            .map(|j| {
+                let (batcher, template_of, run) = (&batcher, &template_of, &run);
+                sc.spawn(move || {
+                    let _member = batcher.member();
+                    let ti = template_of(j);
+                    run(j, &|x: &[f64]| batcher.point(ti, x))
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().ok().flatten()).collect()
+    });
+    if std::env::var_os("KILC_TIMING").is_some() {
+        eprintln!("    {} refinements in {} backend batches", jobs.len(), batcher.rounds());
+    }
+    out
 }

@@ -309,22 +309,25 @@ pub fn tune_with(
         order_limit,
         structures: layouts.iter().copied().collect(),
         wide: HashMap::new(),
+        backend,
     };
     // Stage 2: the best basin of the best templates, and their next basins.
     // A warm start's points come first.
     let mut starts = warm.starts.clone();
     starts.extend(basins::starts(&search.templates, &search.ranked, space.refine));
-    let refined = if backend.lockstep() {
-        refine_in_lockstep(backend, &search, &starts, noise)
-    } else {
-        starts
-            .par_iter()
-            .filter_map(|s| {
-                let prepared = search.bank.get(search.templates[s.template].layout)?;
-                refine::refine(prepared, &search.templates, s, space.iterations, noise, "refined")
-            })
-            .collect()
-    };
+    // In parallel on the CPU, or in lockstep batches through a device backend (batch.rs).
+    let refined: Vec<refine::Refinement> = batch::refine_all(
+        backend,
+        &search.bank,
+        &search.templates,
+        noise,
+        &starts,
+        |s| s.template,
+        |s, point| refine::refine_runs_with(point, &search.templates, s, space.iterations, refine::RESTARTS, "refined"),
+    )
+    .into_iter()
+    .flatten()
+    .collect();
     progress(total, total, "stage 2: refinement");
     trace(start, "stage 2");
     for r in &refined {
@@ -486,35 +489,6 @@ fn limit_gaps(
         }
     }
     out
-}
-
-/// Stage 2 for a lockstep backend: every start's L-BFGS in its own thread,
-/// their evaluations through the backend as one batch per round (`batch.rs`).
-fn refine_in_lockstep(
-    backend: &dyn EvidenceBackend,
-    search: &push::Search,
-    starts: &[Candidate],
-    noise: crate::evidence::bank::Noise,
-) -> Vec<refine::Refinement> {
-    let batcher = batch::Batcher::new(backend, &search.bank, &search.templates, Request { gradients: true, noise }, starts.len());
-    let refined: Vec<refine::Refinement> = std::thread::scope(|sc| {
-        let runs: Vec<_> = starts
-            .iter()
-            .map(|s| {
-                let (batcher, templates, iterations) = (&batcher, &search.templates, search.space.iterations);
-                sc.spawn(move || {
-                    let _member = batcher.member();
-                    let point = |x: &[f64]| batcher.point(s.template, x);
-                    refine::refine_runs_with(&point, templates, s, iterations, refine::RESTARTS, "refined")
-                })
-            })
-            .collect();
-        runs.into_iter().filter_map(|h| h.join().ok().flatten()).collect()
-    });
-    if std::env::var_os("KILC_TIMING").is_some() {
-        eprintln!("  stage 2: {} starts in {} backend batches", starts.len(), batcher.rounds());
-    }
-    refined
 }
 
 /// With `KILC_TIMING` set, one line on stderr: the seconds since `start` at the end of a phase.

@@ -13,12 +13,11 @@
 //! corrected by BFGS updates, one gradient each. The two interior points of each bracket halving are refined in
 //! parallel. At the end, the answer's structure is refined again from the
 //! best distinct optima found anywhere ([`basin_check`]).
-use super::gradient::hessian;
+use super::gradient::hessian_on;
 use super::push::Search;
-use super::refine::{abs_inverse, free_coords, quasi_newton, refine_runs, Refinement};
+use super::refine::{abs_inverse, free_coords, quasi_newton, refine_runs_with, Refinement};
 use crate::kernel::FirLayout;
 use faer::Mat;
-use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -115,7 +114,7 @@ pub fn settle(search: &mut Search, mut best: Refinement, deadline: Instant) -> (
     // The answer refined the way its neighbours will be, in the widest boxes.
     let here = search.templates[best.candidate.template].layout;
     let ti = search.template_at(best.candidate.template, here);
-    if let Some(r) = lbfgs_at(search, ti, &best.candidate.x) {
+    if let Some(r) = lbfgs_at(search, &[(ti, best.candidate.x.clone())]).pop() {
         search.evaluations += r.evaluations;
         if r.log_evidence >= best.log_evidence {
             best = r;
@@ -183,9 +182,12 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
     let k0 = line.position(here);
     // The starting metric of the refinements: the Hessian at `best`, reused along the line.
     let t = &search.templates[best.candidate.template];
-    let Some(prepared) = search.bank.get(t.layout) else { return best.clone() };
+    if search.bank.get(t.layout).is_none() {
+        return best.clone();
+    }
     let free = free_coords(t, &best.candidate.x, &best.gradient);
-    let Some(metric) = hessian(prepared, t, &best.candidate.x, &free, search.noise).ok().and_then(|h| abs_inverse(&h)) else {
+    let h = hessian_on(search.backend, &search.bank, &search.templates, best.candidate.template, &best.candidate.x, &free, search.noise);
+    let Some(metric) = h.ok().and_then(|h| abs_inverse(&h)) else {
         return best.clone();
     };
     search.evaluations += 2 * free.len();
@@ -302,7 +304,8 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
             }
         }
         let x = best.candidate.x.clone();
-        let done: Vec<Refinement> = jobs.par_iter().filter_map(|&ti| lbfgs_at(search, ti, &x)).collect();
+        let jobs: Vec<(usize, Vec<f64>)> = jobs.iter().map(|&ti| (ti, x.clone())).collect();
+        let done = lbfgs_at(search, &jobs);
         if std::env::var_os("KILC_TIMING").is_some() {
             for r in &done {
                 let l = search.templates[r.candidate.template].layout;
@@ -368,18 +371,23 @@ fn evaluate(
         }
         jobs.push((k, ti, x));
     }
-    let (bank, templates, noise) = (&search.bank, &search.templates, search.noise);
-    let done: Vec<(usize, Option<Refinement>)> = jobs
-        .par_iter()
-        .map(|(k, ti, x)| {
-            let t = &templates[*ti];
+    let done: Vec<(usize, Option<Refinement>)> = super::batch::refine_all(
+        search.backend,
+        &search.bank,
+        &search.templates,
+        search.noise,
+        &jobs,
+        |j| j.1,
+        |(_, ti, x), point| {
+            let t = &search.templates[*ti];
             let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: "pushed" };
-            let r = bank
-                .get(t.layout)
-                .and_then(|p| quasi_newton(p, templates, &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, noise, "pushed"));
-            (*k, r)
-        })
-        .collect();
+            quasi_newton(point, &search.templates, &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, "pushed")
+        },
+    )
+    .into_iter()
+    .zip(&jobs)
+    .map(|(r, j)| (j.0, r))
+    .collect();
     for (k, r) in done {
         if let Some(r) = r {
             search.keep(&r);
@@ -390,12 +398,18 @@ fn evaluate(
     }
 }
 
-/// One L-BFGS run of [`LINE_ITERATIONS`] iterations in template `ti` from `x` (clamped into its box).
-fn lbfgs_at(search: &Search, ti: usize, x: &[f64]) -> Option<Refinement> {
-    let t = &search.templates[ti];
-    let start = super::candidate::Candidate { template: ti, x: t.clamp(x), stage: "pushed" };
+/// One L-BFGS run of [`LINE_ITERATIONS`] iterations per job `(template, x)`
+/// (`x` clamped into the template's box), all at once through the search's
+/// backend ([`super::batch::refine_all`]); the runs that gave a result.
+fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
     let iterations = search.space.iterations.min(LINE_ITERATIONS);
-    search.bank.get(t.layout).and_then(|p| refine_runs(p, &search.templates, &start, iterations, 1, search.noise, "pushed"))
+    super::batch::refine_all(search.backend, &search.bank, &search.templates, search.noise, jobs, |j| j.0, |(ti, x), point| {
+        let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: "pushed" };
+        refine_runs_with(point, &search.templates, &start, iterations, 1, "pushed")
+    })
+    .into_iter()
+    .flatten()
+    .collect()
 }
 
 /// Whether two points lie in different places (max-norm distance in coordinates above 0.25).
@@ -434,7 +448,8 @@ pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
         }
     }
     let ti = best.candidate.template;
-    let found: Vec<Refinement> = starts.par_iter().filter_map(|x| lbfgs_at(search, ti, x)).collect();
+    let jobs: Vec<(usize, Vec<f64>)> = starts.into_iter().map(|x| (ti, x)).collect();
+    let found = lbfgs_at(search, &jobs);
     let mut best = best;
     for r in found {
         search.keep(&r);

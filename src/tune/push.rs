@@ -10,7 +10,7 @@
 //! direction continues while the evidence improves by more than [`GAIN`] nats,
 //! within the limits [`LIMITS`] and `n_ac + n_c <= N / 3`, and a time budget.
 use super::candidate::{Candidate, Template};
-use super::refine::{refine_runs, Refinement};
+use super::refine::{refine_runs_with, Refinement};
 use super::space::SearchSpace;
 use super::Ranked;
 use crate::backend::Evaluation;
@@ -20,7 +20,6 @@ use crate::evidence::bank::Noise;
 use crate::evidence::source::StatisticsSource;
 use crate::evidence::{Prepared, Statistics, StatsBank};
 use crate::kernel::{FirLayout, RangeKind, Transform};
-use rayon::prelude::*;
 use std::collections::{BTreeSet, HashMap};
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -63,6 +62,8 @@ pub struct Search<'a> {
     /// The widest box (in coordinates) each parameter name was given by pushing;
     /// templates made for new structures take these boxes.
     pub wide: HashMap<String, (f64, f64)>,
+    /// The evidence backend: every batch of values, gradients and refinements goes through it.
+    pub backend: &'a dyn crate::backend::EvidenceBackend,
 }
 
 impl Search<'_> {
@@ -95,16 +96,16 @@ impl Search<'_> {
     /// The best of `x` and [`MOVE_POINTS`] design points of template `ti` (all recorded).
     pub fn best_start(&mut self, ti: usize, x: &[f64]) -> Vec<f64> {
         let t = &self.templates[ti];
-        let Some(prepared) = self.bank.get(t.layout) else { return x.to_vec() };
+        if self.bank.get(t.layout).is_none() {
+            return x.to_vec();
+        }
         let mut points = vec![t.clamp(x)];
         points.extend(super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, ti as u64));
-        let scored: Vec<(Vec<f64>, Result<crate::evidence::Evaluation>)> = points
-            .into_par_iter()
-            .map(|p| {
-                let e = crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&p), self.noise);
-                (p, e)
-            })
-            .collect();
+        // One batch of values through the backend.
+        let batch: Vec<Candidate> = points.iter().map(|p| Candidate { template: ti, x: p.clone(), stage: "pushed" }).collect();
+        let request = crate::backend::Request { gradients: false, noise: self.noise };
+        let results = super::CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
+        let scored: Vec<(Vec<f64>, Result<crate::evidence::Evaluation>)> = points.into_iter().zip(results).collect();
         self.evaluations += scored.len();
         let mut best: Option<(Vec<f64>, f64)> = None;
         for (p, e) in scored {
@@ -158,12 +159,17 @@ impl Search<'_> {
     /// Refine from `x` in template `ti`; records the result in the ranking.
     pub fn refine_in(&mut self, ti: usize, x: &[f64], stage: &'static str) -> Option<Refinement> {
         let t = &self.templates[ti];
-        let prepared = self.bank.get(t.layout)?;
+        self.bank.get(t.layout)?;
         self.structures.insert((t.layout.n_ac, t.layout.n_c));
         let start = Candidate { template: ti, x: t.clamp(x), stage };
         // One L-BFGS run of at most 20 iterations: pushed structures are large,
         // and the answer is polished by Newton steps at the end.
-        let r = refine_runs(prepared, &self.templates, &start, self.space.iterations.min(20), 1, self.noise, stage)?;
+        let iterations = self.space.iterations.min(20);
+        let r = super::batch::refine_all(self.backend, &self.bank, &self.templates, self.noise, &[start], |s| s.template, |s, point| {
+            refine_runs_with(point, &self.templates, s, iterations, 1, stage)
+        })
+        .pop()
+        .flatten()?;
         self.keep(&r);
         Some(r)
     }

@@ -269,22 +269,20 @@ pub fn abs_inverse(h: &Mat<f64>) -> Option<Mat<f64>> {
 /// structures away converged only linearly and stopped up to 18 nats short on
 /// the printer; the update learns the curvature of the structure at hand.
 /// `None` when `start` cannot be evaluated.
-#[allow(clippy::too_many_arguments)]
 pub fn quasi_newton(
-    prepared: &Prepared,
+    point: PointFn<'_>,
     templates: &[Template],
     start: &Candidate,
     metric: &Mat<f64>,
     free: &[usize],
     max_steps: usize,
-    noise: Noise,
     stage: &'static str,
 ) -> Option<Refinement> {
     let t = templates.get(start.template)?;
     let n = free.len();
     let mut h = metric.clone();
     let mut x = t.clamp(&start.x);
-    let (mut lp, mut gamma, mut g) = evaluate_point(prepared, t, &x, noise).ok()?;
+    let (mut lp, mut gamma, mut g) = point(&x).ok()?;
     let mut evaluations = 1;
     for _ in 0..max_steps {
         let d: Vec<f64> = (0..n).map(|a| (0..n).map(|b| h[(a, b)] * g[free[b]]).sum()).collect();
@@ -303,7 +301,7 @@ pub fn quasi_newton(
             }
             let xn = t.clamp(&xn);
             evaluations += 1;
-            if let Ok((ln, gam, gn)) = evaluate_point(prepared, t, &xn, noise) {
+            if let Ok((ln, gam, gn)) = point(&xn) {
                 if ln > lp {
                     // BFGS update of the inverse metric of -log p: s the step,
                     // y the change of the gradient of -log p (both over `free`).
