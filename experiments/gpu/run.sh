@@ -4,7 +4,8 @@
 #    n_theta = 202 and 402 and OBF with 8 functions per side, on every wgpu
 #    adapter with SHADER_F64 and on the CPU backend, in the same run;
 #  * the time of the square-root statistics for 10 trials x 100,000 samples
-#    at n_theta = 402 on each backend (with the Gram error against the CPU).
+#    at n_theta = 402 on each backend (with the Gram error against the CPU);
+#  * evaluations/s with gradients for TC (OUT_DIR/gradients/).
 #
 #   experiments/gpu/run.sh [OUT_DIR] [extra options of the example ...]
 #
@@ -39,4 +40,6 @@ if [ "${SKIP_PARITY:-0}" != 1 ]; then
 fi
 echo "== throughput and statistics timing"
 target/release/examples/gpu_throughput --out "$out" --budget-s 20 --max-point-s 120 "$@"
+echo "== throughput with gradients (TC; stage 2, the order search and the Hessians ask for these)"
+target/release/examples/gpu_throughput --out "$out/gradients" --gradients --families tc --stats-trials 0 --budget-s 20 --max-point-s 120 "$@"
 echo "== wrote $out"

@@ -89,6 +89,11 @@ struct Args {
     /// n_theta of the statistics timing (n_ac = n_c = (n_theta - 2) / 2, plus `coulomb`).
     #[arg(long, default_value_t = 402)]
     stats_n_theta: usize,
+    /// Time evaluations with their gradients (what stage 2, pushing, the
+    /// order search and the Hessians ask for; on the GPU the device computes
+    /// the gradients of TC, DC and identity).
+    #[arg(long)]
+    gradients: bool,
 }
 
 /// One family at one n_theta: statistics, templates and the largest batch.
@@ -206,7 +211,7 @@ fn series(backend: &dyn EvidenceBackend, label: &str, is_cpu: bool, w: &Workload
         parity: String::new(),
     };
     // Warm-up: uploads the statistics to the device (and warms caches on the CPU).
-    let _ = backend.evaluate_configs(&w.bank, &w.candidates[..1], Default::default());
+    let _ = backend.evaluate_configs(&w.bank, &w.candidates[..1], request(args));
     let mut stop: Option<String> = None;
     let mut last_rate: Option<f64> = None;
     for &batch in &args.batches {
@@ -229,7 +234,7 @@ fn series(backend: &dyn EvidenceBackend, label: &str, is_cpu: bool, w: &Workload
         let mut calls = 0;
         let mut results;
         loop {
-            results = backend.evaluate_configs(&w.bank, cands, Default::default());
+            results = backend.evaluate_configs(&w.bank, cands, request(args));
             calls += 1;
             let el = t0.elapsed().as_secs_f64();
             if el >= args.min_time_s || el > args.budget_s {
@@ -557,6 +562,11 @@ fn short_label(a: &AdapterInfo) -> String {
     let base = a.name.split(" (").next().unwrap_or(&a.name).trim();
     let base: String = base.chars().take(32).collect();
     format!("{base} ({})", a.backend)
+}
+
+/// The request of every timed call: values, or values and gradients (`--gradients`).
+fn request(args: &Args) -> kilc::backend::Request {
+    kilc::backend::Request { gradients: args.gradients, ..Default::default() }
 }
 
 fn main() -> anyhow::Result<()> {
