@@ -386,10 +386,13 @@ fn markdown(m: &Machine, args: &Args, points: &[Point], origins: &[(usize, Strin
     let _ = writeln!(s, "Machine: {}.\n", machine_line(m));
     let _ = writeln!(
         s,
-        "Printer statistics (N = 1200), one `coulomb` column; evaluations/s of `EvidenceBackend::evaluate` on one batch \
+        "Printer statistics (N = 1200), one `coulomb` column; evaluations/s of `EvidenceBackend::evaluate` on one batch{} \
          (small batches repeated for at least {} s; GPU after one warm-up call). `—`: not measured (over budget: a call took \
          more than {} s, or the point was projected to take more than {} s).\n",
-        args.min_time_s, args.budget_s, args.max_point_s
+        if args.gradients { ", each value with its gradient" } else { "" },
+        args.min_time_s,
+        args.budget_s,
+        args.max_point_s
     );
     let _ = writeln!(s, "Templates: {}.\n", origins.iter().map(|(n, f, o)| format!("{f} n_theta {n}: {o}")).collect::<Vec<_>>().join("; "));
     let _ = write!(s, "| backend | precision | family | n_theta |");
