@@ -5,7 +5,9 @@
 #    adapter with SHADER_F64 and on the CPU backend, in the same run;
 #  * the time of the square-root statistics for 10 trials x 100,000 samples
 #    at n_theta = 402 on each backend (with the Gram error against the CPU);
-#  * evaluations/s with gradients for TC (OUT_DIR/gradients/).
+#  * evaluations/s with gradients for TC (OUT_DIR/gradients/);
+#  * the default tune of the printer's first trial with --backend gpu and
+#    --backend cpu, and their log evidences (OUT_DIR/tune_agreement.txt).
 #
 #   experiments/gpu/run.sh [OUT_DIR] [extra options of the example ...]
 #
@@ -42,4 +44,16 @@ echo "== throughput and statistics timing"
 target/release/examples/gpu_throughput --out "$out" --budget-s 20 --max-point-s 120 "$@"
 echo "== throughput with gradients (TC; stage 2, the order search and the Hessians ask for these)"
 target/release/examples/gpu_throughput --out "$out/gradients" --gradients --families tc --stats-trials 0 --budget-s 20 --max-point-s 120 "$@"
+echo "== tune on the printer's first trial, default space: --backend gpu against --backend cpu"
+# The issue's end-to-end check (the same optimum to 1e-9); lavapipe is far too slow for it.
+target/release/kilc-tune demo --no-plots --out "$out/demo" > "$out/demo.log" 2>&1
+trial="$out/demo/nominal/kilc-tuned/trial_01.csv"
+for b in cpu gpu; do
+  target/release/kilc-tune tune --no-plots --backend "$b" --model experiments/printer/model.toml \
+    --data "$trial" --out "$out/tune-$b" 2>&1 | tee "$out/tune-$b.log"
+done
+le() { grep -o '"log_evidence": *[-0-9.e+]*' "$1/best.json" | head -1 | sed 's/.*: *//'; }
+awk -v a="$(le "$out/tune-cpu")" -v b="$(le "$out/tune-gpu")" 'BEGIN {
+  d = a - b; if (d < 0) d = -d; r = d / (a < 0 ? -a : a);
+  printf "log evidence: cpu %.9f, gpu %.9f, relative difference %.2e (target 1e-9)\n", a, b, r }' | tee "$out/tune_agreement.txt"
 echo "== wrote $out"
