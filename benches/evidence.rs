@@ -125,20 +125,8 @@ fn bench_gradient(c: &mut Criterion) {
     let basis = Basis { fir: Some(layout), nonlinear: vec![Nonlinear::Coulomb] };
     let stats = Statistics::from_trials(&cl, exp.model.sample_time, &basis, &[TrialSignals { r, y: sim.e }]).expect("statistics");
     let prepared = Prepared::new(&stats);
-    let cfg = kilc::config::KilcConfig {
-        n_ac: Some(layout.n_ac),
-        n_c: Some(layout.n_c),
-        nonlinear: vec![Nonlinear::Coulomb],
-        kernel: KernelSpec::Dc { lambda_c: 4.3e7, beta_c: 0.976, rho_c: -0.98, lambda_ac: 9.7e8, beta_ac: 0.99999, rho_ac: -0.76 },
-        alpha: 0.1,
-        gamma: 2.5e-8,
-        log_evidence: None,
-        candidates_evaluated: None,
-        elapsed_s: None,
-        backend: None,
-        precision: None,
-        diagnostics: None,
-    };
+    let kernel = KernelSpec::Dc { lambda_c: 4.3e7, beta_c: 0.976, rho_c: -0.98, lambda_ac: 9.7e8, beta_ac: 0.99999, rho_ac: -0.76 };
+    let cfg = kilc::config::KilcConfig::new(Some(layout), vec![Nonlinear::Coulomb], kernel, 0.1, 2.5e-8);
     let mut g = c.benchmark_group("gradient_printer_answer");
     g.bench_function("dc 124/276 + coulomb (n_theta 402): profiled evidence and gradient", |b| {
         b.iter(|| black_box(kilc::evidence::bank::evaluate_with_gradient_on(&prepared, &cfg).unwrap().log_evidence))

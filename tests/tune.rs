@@ -40,6 +40,34 @@ fn small_space(layout: FirLayout) -> SearchSpace {
     SearchSpace::from_toml_str(&text, "test space").unwrap()
 }
 
+/// The analytic gradient at `x` against central differences of the
+/// profiled evidence (`fourth`: fourth order with step `h`, else second order),
+/// to `tol` relative; the value against `profiled` to 1e-10.
+fn check_gradient_at(prepared: &Prepared, t: &kilc::tune::candidate::Template, x: &[f64], h: f64, fourth: bool, tol: f64) {
+    let (lp, g) = gradient::log_evidence_and_gradient(prepared, t, x).unwrap();
+    let f = |d: usize, s: f64| {
+        let mut xx = x.to_vec();
+        xx[d] += s;
+        let prior = PriorFactor::from_config(&t.ratio_config(&xx)).unwrap();
+        prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence
+    };
+    assert!((lp - f(0, 0.0)).abs() < 1e-10 * lp.abs().max(1.0));
+    for i in 0..x.len() {
+        let fd = if fourth {
+            (8.0 * (f(i, h) - f(i, -h)) - (f(i, 2.0 * h) - f(i, -2.0 * h))) / (12.0 * h)
+        } else {
+            (f(i, h) - f(i, -h)) / (2.0 * h)
+        };
+        assert!(
+            (g[i] - fd).abs() <= tol * fd.abs().max(1.0),
+            "{} ({}): analytic {} vs finite difference {fd}",
+            t.family,
+            t.params[i].name,
+            g[i]
+        );
+    }
+}
+
 #[test]
 fn gradient_matches_finite_differences_for_every_family() {
     let layout = FirLayout { n_ac: 3, n_c: 5 };
@@ -50,26 +78,7 @@ fn gradient_matches_finite_differences_for_every_family() {
     let mut families = std::collections::HashSet::new();
     for (t, fixed) in &tmpl {
         let x = design::points(t, fixed, 3, 9)[2].clone();
-        let (lp, g) = gradient::log_evidence_and_gradient(&prepared, t, &x).unwrap();
-        let f = |x: &[f64]| {
-            let prior = PriorFactor::from_config(&t.ratio_config(x)).unwrap();
-            prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence
-        };
-        assert!((lp - f(&x)).abs() < 1e-10 * lp.abs().max(1.0));
-        for i in 0..x.len() {
-            let h = 1e-5;
-            let (mut xp, mut xm) = (x.clone(), x.clone());
-            xp[i] += h;
-            xm[i] -= h;
-            let fd = (f(&xp) - f(&xm)) / (2.0 * h);
-            assert!(
-                (g[i] - fd).abs() <= 2e-5 * fd.abs().max(1.0),
-                "{} ({}): analytic {} vs finite difference {fd}",
-                t.family,
-                t.params[i].name,
-                g[i]
-            );
-        }
+        check_gradient_at(&prepared, t, &x, 1e-5, false, 2e-5);
         families.insert(t.family.clone());
     }
     // The five families and, by default, the OBF+TC sum.
@@ -92,30 +101,7 @@ fn gradient_matches_finite_differences_at_a_blocked_size() {
     assert_eq!(tmpl.len(), 2);
     for (t, fixed) in &tmpl {
         let x = design::points(t, fixed, 3, 5)[1].clone();
-        let (lp, g) = gradient::log_evidence_and_gradient(&prepared, t, &x).unwrap();
-        let f = |x: &[f64]| {
-            let prior = PriorFactor::from_config(&t.ratio_config(x)).unwrap();
-            prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence
-        };
-        assert!((lp - f(&x)).abs() < 1e-10 * lp.abs().max(1.0));
-        for i in 0..x.len() {
-            let h = 1e-4;
-            let (mut xp, mut xm) = (x.clone(), x.clone());
-            xp[i] += h;
-            xm[i] -= h;
-            // Fourth-order central difference.
-            let (mut xp2, mut xm2) = (x.clone(), x.clone());
-            xp2[i] += 2.0 * h;
-            xm2[i] -= 2.0 * h;
-            let fd = (8.0 * (f(&xp) - f(&xm)) - (f(&xp2) - f(&xm2))) / (12.0 * h);
-            assert!(
-                (g[i] - fd).abs() <= 1e-5 * fd.abs().max(1.0),
-                "{} ({}): analytic {} vs finite difference {fd}",
-                t.family,
-                t.params[i].name,
-                g[i]
-            );
-        }
+        check_gradient_at(&prepared, t, &x, 1e-4, true, 1e-5);
     }
 }
 

@@ -394,22 +394,29 @@ impl Prepared {
         faer::linalg::triangular_inverse::invert_upper_triangular(tinv.rb_mut(), t, Par::Seq);
         let tinv = tinv.rb();
         let square_upper = q >= m && k == p + 1 && m == p;
+        let b_upper = q >= m && k == p + 1 && m <= p;
         let r = MatRef::from_column_major_slice_with_stride(&self.r[..], k, p, k);
         let mut g_w = Mat::<f64>::zeros(p, m);
+        // X = B T^-1: upper times upper where B is upper triangular.
+        let mut x = sized(&mut sc.x, k, m);
+        let (x_dst, x_rows, b_structure) = if b_upper {
+            (x.rb_mut().subrows_mut(0, m), m, BlockStructure::TriangularUpper)
+        } else {
+            (x.rb_mut(), k, BlockStructure::Rectangular)
+        };
+        tri_matmul(
+            x_dst,
+            b_structure,
+            Accum::Replace,
+            b.subrows(0, x_rows),
+            b_structure,
+            tinv,
+            BlockStructure::TriangularUpper,
+            1.0,
+            Par::Seq,
+        );
+        let x = x.rb();
         if square_upper {
-            let mut x = sized(&mut sc.x, m, m);
-            // X = B T^-1 (upper times upper).
-            tri_matmul(
-                x.rb_mut(),
-                BlockStructure::TriangularUpper,
-                Accum::Replace,
-                b.subrows(0, m),
-                BlockStructure::TriangularUpper,
-                tinv,
-                BlockStructure::TriangularUpper,
-                1.0,
-                Par::Seq,
-            );
             // Upper triangle of G_B = (N/q) res w^T - X T^-T.
             let mut g_b = sized(&mut sc.g_b, m, m);
             tri_matmul(
@@ -427,7 +434,7 @@ impl Prepared {
                 g_b.rb_mut(),
                 BlockStructure::TriangularUpper,
                 Accum::Add,
-                x.rb(),
+                x.subrows(0, m),
                 BlockStructure::TriangularUpper,
                 tinv.transpose(),
                 BlockStructure::TriangularLower,
@@ -447,43 +454,15 @@ impl Prepared {
                 Par::Seq,
             );
         } else {
-            let b_upper = q >= m && k == p + 1 && m <= p;
-            let mut x = sized(&mut sc.x, k, m);
-            if b_upper {
-                tri_matmul(
-                    x.rb_mut().subrows_mut(0, m),
-                    BlockStructure::TriangularUpper,
-                    Accum::Replace,
-                    b.subrows(0, m),
-                    BlockStructure::TriangularUpper,
-                    tinv,
-                    BlockStructure::TriangularUpper,
-                    1.0,
-                    Par::Seq,
-                );
-            } else {
-                tri_matmul(
-                    x.rb_mut(),
-                    BlockStructure::Rectangular,
-                    Accum::Replace,
-                    b,
-                    BlockStructure::Rectangular,
-                    tinv,
-                    BlockStructure::TriangularUpper,
-                    1.0,
-                    Par::Seq,
-                );
-            }
             // G_B = (N/q) res w^T - Z^T (k x m).
             let mut g_b = sized(&mut sc.g_b, k, m);
             matmul(g_b.rb_mut(), Accum::Replace, res.as_ref(), sol.transpose(), nq, Par::Seq);
-            let rows = if b_upper { m } else { k };
             tri_matmul(
-                g_b.rb_mut().subrows_mut(0, rows),
+                g_b.rb_mut().subrows_mut(0, x_rows),
                 BlockStructure::Rectangular,
                 Accum::Add,
-                x.rb().subrows(0, rows),
-                if b_upper { BlockStructure::TriangularUpper } else { BlockStructure::Rectangular },
+                x.subrows(0, x_rows),
+                b_structure,
                 tinv.transpose(),
                 BlockStructure::TriangularLower,
                 -1.0,

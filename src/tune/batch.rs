@@ -9,11 +9,11 @@
 //! runs' sequences of points are those they follow alone, so the answers do
 //! not depend on the batching.
 use super::candidate::{Candidate, Template};
-use super::CandidateEvaluation;
 use super::refine::PointFn;
+use super::CandidateEvaluation;
 use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
-use crate::evidence::bank::Noise;
 use crate::error::{KilcError, Result};
+use crate::evidence::bank::Noise;
 use std::collections::HashMap;
 use std::sync::{Condvar, Mutex};
 

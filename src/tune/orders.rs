@@ -403,10 +403,18 @@ fn evaluate(
 /// backend ([`super::batch::refine_all`]); the runs that gave a result.
 fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
     let iterations = search.space.iterations.min(LINE_ITERATIONS);
-    super::batch::refine_all(search.backend, &search.bank, &search.templates, search.noise, jobs, |j| j.0, |(ti, x), point| {
-        let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: "pushed" };
-        refine_runs_with(point, &search.templates, &start, iterations, 1, "pushed")
-    })
+    super::batch::refine_all(
+        search.backend,
+        &search.bank,
+        &search.templates,
+        search.noise,
+        jobs,
+        |j| j.0,
+        |(ti, x), point| {
+            let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: "pushed" };
+            refine_runs_with(point, &search.templates, &start, iterations, 1, "pushed")
+        },
+    )
     .into_iter()
     .flatten()
     .collect()

@@ -165,9 +165,15 @@ impl Search<'_> {
         // One L-BFGS run of at most 20 iterations: pushed structures are large,
         // and the answer is polished by Newton steps at the end.
         let iterations = self.space.iterations.min(20);
-        let r = super::batch::refine_all(self.backend, &self.bank, &self.templates, self.noise, &[start], |s| s.template, |s, point| {
-            refine_runs_with(point, &self.templates, s, iterations, 1, stage)
-        })
+        let r = super::batch::refine_all(
+            self.backend,
+            &self.bank,
+            &self.templates,
+            self.noise,
+            &[start],
+            |s| s.template,
+            |s, point| refine_runs_with(point, &self.templates, s, iterations, 1, stage),
+        )
         .pop()
         .flatten()?;
         self.keep(&r);
