@@ -93,6 +93,38 @@ impl Search<'_> {
         Ok(())
     }
 
+    /// `x` (clamped) and the best of [`MOVE_POINTS`] design points of
+    /// template `ti` where it lies elsewhere (all recorded): the starts of a move.
+    pub fn move_starts(&mut self, ti: usize, x: &[f64]) -> Vec<Vec<f64>> {
+        let x0 = self.templates[ti].clamp(x);
+        let t = &self.templates[ti];
+        if self.bank.get(t.layout).is_none() {
+            return vec![x0];
+        }
+        let points = super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, ti as u64);
+        let batch: Vec<Candidate> = points.iter().map(|p| Candidate { template: ti, x: p.clone(), stage: "pushed" }).collect();
+        let request = crate::backend::Request { gradients: false, noise: self.noise };
+        let results = super::CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
+        self.evaluations += results.len();
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        for (p, e) in points.into_iter().zip(results) {
+            if let Ok(e) = &e {
+                if best.as_ref().is_none_or(|b| e.log_evidence > b.1) {
+                    best = Some((p.clone(), e.log_evidence));
+                }
+            }
+            self.ranked
+                .push(Ranked { candidate: Candidate { template: ti, x: p, stage: "pushed" }, outcome: e.map_err(|e| e.to_string()) });
+        }
+        let mut out = vec![x0];
+        if let Some((p, _)) = best {
+            if p.iter().zip(&out[0]).any(|(a, b)| (a - b).abs() > 0.25) {
+                out.push(p);
+            }
+        }
+        out
+    }
+
     /// The best of `x` and [`MOVE_POINTS`] design points of template `ti` (all recorded).
     pub fn best_start(&mut self, ti: usize, x: &[f64]) -> Vec<f64> {
         let t = &self.templates[ti];
@@ -152,8 +184,37 @@ impl Search<'_> {
     /// of another structure can lie far away.
     pub fn move_to(&mut self, best: &Refinement, layout: FirLayout) -> Option<Refinement> {
         let ti = self.template_at(best.candidate.template, layout);
-        let x = self.best_start(ti, &best.candidate.x);
-        self.refine_in(ti, &x, "pushed")
+        // From the old optimum and from the best design point, at once (the
+        // two may lie in different basins of the new structure).
+        let starts = self.move_starts(ti, &best.candidate.x);
+        self.refine_many_in(ti, &starts, "pushed")
+    }
+
+    /// [`Self::refine_in`] from each of `xs` at once (through the backend); all
+    /// recorded, the best returned.
+    pub fn refine_many_in(&mut self, ti: usize, xs: &[Vec<f64>], stage: &'static str) -> Option<Refinement> {
+        let t = &self.templates[ti];
+        self.bank.get(t.layout)?;
+        self.structures.insert((t.layout.n_ac, t.layout.n_c));
+        let starts: Vec<Candidate> = xs.iter().map(|x| Candidate { template: ti, x: t.clamp(x), stage }).collect();
+        let iterations = self.space.iterations.min(20);
+        let found = super::batch::refine_all(
+            self.backend,
+            &self.bank,
+            &self.templates,
+            self.noise,
+            &starts,
+            |s| s.template,
+            |s, point| refine_runs_with(point, &self.templates, s, iterations, 1, stage),
+        );
+        let mut best: Option<Refinement> = None;
+        for r in found.into_iter().flatten() {
+            self.keep(&r);
+            if best.as_ref().is_none_or(|b| r.log_evidence > b.log_evidence) {
+                best = Some(r);
+            }
+        }
+        best
     }
 
     /// Refine from `x` in template `ti`; records the result in the ranking.
