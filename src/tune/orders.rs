@@ -204,43 +204,28 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
     if !(up || down) {
         return f.remove(&k0).unwrap_or_else(|| best.clone());
     }
-    // Doubling steps in the better direction, until the evidence falls or the range ends.
+    // Doubling steps in the better direction, until the evidence falls or the
+    // range ends: `behind` and `ahead` become the bracket's ends.
     let mut step = 2usize;
-    if down {
-        (b, c) = (k0.saturating_sub(1), k0);
-        loop {
-            if b <= lo || Instant::now() > deadline {
-                a = b;
-                break;
-            }
-            let k = b.saturating_sub(step).max(lo);
-            evaluate(search, best, &metric, line, here, &[k], &mut f);
-            if value(&f, k) > value(&f, b) + TOL {
-                (c, b) = (b, k);
-                step *= 2;
-            } else {
-                a = k;
-                break;
-            }
+    let toward = |k: usize, s: usize| if down { k.saturating_sub(s).max(lo) } else { (k + s).min(hi) };
+    let (mut behind, ahead);
+    (behind, b) = if down { (k0, k0.saturating_sub(1)) } else { (k0, k0 + 1) };
+    loop {
+        if (down && b <= lo) || (!down && b >= hi) || Instant::now() > deadline {
+            ahead = b;
+            break;
         }
-    } else {
-        (a, b) = (k0, k0 + 1);
-        loop {
-            if b >= hi || Instant::now() > deadline {
-                c = b;
-                break;
-            }
-            let k = (b + step).min(hi);
-            evaluate(search, best, &metric, line, here, &[k], &mut f);
-            if value(&f, k) > value(&f, b) + TOL {
-                (a, b) = (b, k);
-                step *= 2;
-            } else {
-                c = k;
-                break;
-            }
+        let k = toward(b, step);
+        evaluate(search, best, &metric, line, here, &[k], &mut f);
+        if value(&f, k) > value(&f, b) + TOL {
+            (behind, b) = (b, k);
+            step *= 2;
+        } else {
+            ahead = k;
+            break;
         }
     }
+    (a, c) = if down { (ahead, behind) } else { (behind, ahead) };
     // Halve the bracket (a, b, c) with f(b) the largest, both sides at once.
     while (b - a > 1 || c - b > 1) && Instant::now() <= deadline {
         ks.clear();
@@ -268,8 +253,9 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
 }
 
 /// The line search's answer checked with L-BFGS refinements (the line
-/// search's few quasi-Newton steps per structure stop at 1e-3 nats predicted): the answer and its two neighbours on the line are
-/// refined from the answer's point, and the search walks to a better
+/// search's few quasi-Newton steps per structure stop at 1e-3 nats
+/// predicted): the answer and its two neighbours on the line are refined
+/// from the answer's point, and the search walks to a better
 /// neighbour until none is better. Once the walk has a direction, each round
 /// refines the next two positions that way at once (one per core), so a walk
 /// over several structures takes half the rounds.
@@ -421,7 +407,7 @@ fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
 }
 
 /// Whether two points lie in different places (max-norm distance in coordinates above 0.25).
-fn distinct(a: &[f64], b: &[f64]) -> bool {
+pub(crate) fn distinct(a: &[f64], b: &[f64]) -> bool {
     a.iter().zip(b).any(|(x, y)| (x - y).abs() > 0.25)
 }
 

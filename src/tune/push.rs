@@ -118,38 +118,11 @@ impl Search<'_> {
         }
         let mut out = vec![x0];
         if let Some((p, _)) = best {
-            if p.iter().zip(&out[0]).any(|(a, b)| (a - b).abs() > 0.25) {
+            if super::orders::distinct(&p, &out[0]) {
                 out.push(p);
             }
         }
         out
-    }
-
-    /// The best of `x` and [`MOVE_POINTS`] design points of template `ti` (all recorded).
-    pub fn best_start(&mut self, ti: usize, x: &[f64]) -> Vec<f64> {
-        let t = &self.templates[ti];
-        if self.bank.get(t.layout).is_none() {
-            return x.to_vec();
-        }
-        let mut points = vec![t.clamp(x)];
-        points.extend(super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, ti as u64));
-        // One batch of values through the backend.
-        let batch: Vec<Candidate> = points.iter().map(|p| Candidate { template: ti, x: p.clone(), stage: "pushed" }).collect();
-        let request = crate::backend::Request { gradients: false, noise: self.noise };
-        let results = super::CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
-        let scored: Vec<(Vec<f64>, Result<crate::evidence::Evaluation>)> = points.into_iter().zip(results).collect();
-        self.evaluations += scored.len();
-        let mut best: Option<(Vec<f64>, f64)> = None;
-        for (p, e) in scored {
-            if let Ok(e) = &e {
-                if best.as_ref().is_none_or(|b| e.log_evidence > b.1) {
-                    best = Some((p.clone(), e.log_evidence));
-                }
-            }
-            self.ranked
-                .push(Ranked { candidate: Candidate { template: ti, x: p, stage: "pushed" }, outcome: e.map_err(|e| e.to_string()) });
-        }
-        best.map_or_else(|| x.to_vec(), |b| b.0)
     }
 
     /// A template like `ti` at structure `layout`: an existing one with the same
@@ -190,13 +163,15 @@ impl Search<'_> {
         self.refine_many_in(ti, &starts, "pushed")
     }
 
-    /// [`Self::refine_in`] from each of `xs` at once (through the backend); all
-    /// recorded, the best returned.
+    /// Refine from each of `xs` in template `ti` at once (through the
+    /// backend); all recorded in the ranking, the best returned.
     pub fn refine_many_in(&mut self, ti: usize, xs: &[Vec<f64>], stage: &'static str) -> Option<Refinement> {
         let t = &self.templates[ti];
         self.bank.get(t.layout)?;
         self.structures.insert((t.layout.n_ac, t.layout.n_c));
         let starts: Vec<Candidate> = xs.iter().map(|x| Candidate { template: ti, x: t.clamp(x), stage }).collect();
+        // One L-BFGS run of at most 20 iterations per start: pushed structures
+        // are large, and the answer is polished by Newton steps at the end.
         let iterations = self.space.iterations.min(20);
         let found = super::batch::refine_all(
             self.backend,
@@ -219,26 +194,7 @@ impl Search<'_> {
 
     /// Refine from `x` in template `ti`; records the result in the ranking.
     pub fn refine_in(&mut self, ti: usize, x: &[f64], stage: &'static str) -> Option<Refinement> {
-        let t = &self.templates[ti];
-        self.bank.get(t.layout)?;
-        self.structures.insert((t.layout.n_ac, t.layout.n_c));
-        let start = Candidate { template: ti, x: t.clamp(x), stage };
-        // One L-BFGS run of at most 20 iterations: pushed structures are large,
-        // and the answer is polished by Newton steps at the end.
-        let iterations = self.space.iterations.min(20);
-        let r = super::batch::refine_all(
-            self.backend,
-            &self.bank,
-            &self.templates,
-            self.noise,
-            &[start],
-            |s| s.template,
-            |s, point| refine_runs_with(point, &self.templates, s, iterations, 1, stage),
-        )
-        .pop()
-        .flatten()?;
-        self.keep(&r);
-        Some(r)
+        self.refine_many_in(ti, &[x.to_vec()], stage)
     }
 
     /// Count a refinement: its structure, its evaluations, its ranking entry.
