@@ -291,35 +291,49 @@ pub fn quasi_newton(
         if gain.is_nan() || gain < STEP_GAIN {
             break;
         }
-        let big = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let mut step = if big > 2.0 { 2.0 / big } else { 1.0 };
-        let mut moved = false;
-        for _ in 0..3 {
-            let mut xn = x.clone();
-            for (a, &i) in free.iter().enumerate() {
-                xn[i] += step * d[a];
-            }
-            let xn = t.clamp(&xn);
-            evaluations += 1;
-            if let Ok((ln, gam, gn)) = point(&xn) {
-                if ln > lp {
-                    // BFGS update of the inverse metric of -log p: s the step,
-                    // y the change of the gradient of -log p (both over `free`).
-                    let sv: Vec<f64> = free.iter().map(|&i| xn[i] - x[i]).collect();
-                    let yv: Vec<f64> = free.iter().map(|&i| g[i] - gn[i]).collect();
-                    bfgs_inverse_update(&mut h, &sv, &yv);
-                    (x, lp, gamma, g) = (xn, ln, gam, gn);
-                    moved = true;
-                    break;
-                }
-            }
-            step *= 0.5;
-        }
-        if !moved {
-            break;
-        }
+        let (found, evals) = backtrack(point, t, &x, free, &d, lp, 3);
+        evaluations += evals;
+        let Some((xn, ln, gam, gn)) = found else { break };
+        // BFGS update of the inverse metric of -log p: s the step, y the
+        // change of the gradient of -log p (both over `free`).
+        let sv: Vec<f64> = free.iter().map(|&i| xn[i] - x[i]).collect();
+        let yv: Vec<f64> = free.iter().map(|&i| g[i] - gn[i]).collect();
+        bfgs_inverse_update(&mut h, &sv, &yv);
+        (x, lp, gamma, g) = (xn, ln, gam, gn);
     }
     Some(finish(t, start.template, (x, lp, g), gamma, evaluations, stage, None))
+}
+
+/// Backtracking along `dir` (over the coordinates `free`) from `x`: a first
+/// step of at most 2 in any coordinate, halved up to `tries` times, until the
+/// log evidence (from `point`, clamped into the box) exceeds `above`. The
+/// accepted point `(x, log p, gamma, gradient)`, if any, and the evaluations made.
+#[allow(clippy::type_complexity)]
+fn backtrack(
+    point: PointFn<'_>,
+    t: &Template,
+    x: &[f64],
+    free: &[usize],
+    dir: &[f64],
+    above: f64,
+    tries: usize,
+) -> (Option<(Vec<f64>, f64, f64, Vec<f64>)>, usize) {
+    let big = dir.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let mut step = if big > 2.0 { 2.0 / big } else { 1.0 };
+    for k in 0..tries {
+        let mut xn = x.to_vec();
+        for (a, &i) in free.iter().enumerate() {
+            xn[i] += step * dir[a];
+        }
+        let xn = t.clamp(&xn);
+        if let Ok((ln, gam, gn)) = point(&xn) {
+            if ln > above {
+                return (Some((xn, ln, gam, gn)), k + 1);
+            }
+        }
+        step *= 0.5;
+    }
+    (None, tries)
 }
 
 /// `H <- (I - rho s y^T) H (I - rho y s^T) + rho s s^T`, `rho = 1 / (y^T s)`:
@@ -398,29 +412,15 @@ fn newton(
             dirs.push(e.clone());
             dirs.push(e.iter().map(|v| -v).collect());
         }
+        let point = |x: &[f64]| evaluate_point(prepared, t, x, noise);
         let mut moved = false;
-        'dirs: for dir in dirs {
-            // Steps of at most 2 in any coordinate.
-            let big = dir.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let mut step = if big > 2.0 { 2.0 / big } else { 1.0 };
-            for _ in 0..8 {
-                let mut xn = x.clone();
-                for (a, &i) in free.iter().enumerate() {
-                    xn[i] += step * dir[a];
-                }
-                let xn = t.clamp(&xn);
-                evaluations += 1;
-                if let Ok((ln, gam, gn)) = evaluate_point(prepared, t, &xn, noise) {
-                    if ln > lp + 1e-12 * lp.abs().max(1.0) {
-                        x = xn;
-                        lp = ln;
-                        g = gn;
-                        gamma = Some(gam);
-                        moved = true;
-                        break 'dirs;
-                    }
-                }
-                step *= 0.5;
+        for dir in dirs {
+            let (found, evals) = backtrack(&point, t, &x, &free, &dir, lp + 1e-12 * lp.abs().max(1.0), 8);
+            evaluations += evals;
+            if let Some((xn, ln, gam, gn)) = found {
+                (x, lp, g, gamma) = (xn, ln, gn, Some(gam));
+                moved = true;
+                break;
             }
         }
         if !moved {
