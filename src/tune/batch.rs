@@ -87,12 +87,7 @@ impl<'a> Batcher<'a> {
 
     /// `(log evidence, gamma, gradient)` of [`Self::evaluate`], as [`super::refine::PointFn`] wants it.
     pub fn point(&self, template: usize, x: &[f64]) -> Result<(f64, f64, Vec<f64>)> {
-        let e = self.evaluate(template, x)?;
-        let g = e.gradient.ok_or_else(|| KilcError::numerical("gradient", "no gradient returned"))?;
-        if g.len() != x.len() {
-            return Err(KilcError::numerical("gradient", format!("{} derivatives for {} parameters", g.len(), x.len())));
-        }
-        Ok((e.log_evidence, e.gamma, g))
+        super::gradient::point_of(self.evaluate(template, x)?, x.len())
     }
 
     fn leave(&self) {

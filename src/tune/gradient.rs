@@ -24,10 +24,15 @@ pub fn log_evidence_and_gradient_noise(prepared: &Prepared, t: &Template, x: &[f
 
 /// Log evidence, noise variance (user units) and gradient with respect to `x`, from one factorisation.
 pub fn evaluate_point(prepared: &Prepared, t: &Template, x: &[f64], noise: Noise) -> Result<(f64, f64, Vec<f64>)> {
-    let e = evaluate_with_gradient_noise_on(prepared, &t.ratio_config(x), noise)?;
+    point_of(evaluate_with_gradient_noise_on(prepared, &t.ratio_config(x), noise)?, t.params.len())
+}
+
+/// `(log evidence, gamma, gradient)` of an evaluation made with gradients,
+/// checked to have one derivative for each of `n` coordinates.
+pub fn point_of(e: crate::backend::Evaluation, n: usize) -> Result<(f64, f64, Vec<f64>)> {
     let g = e.gradient.ok_or_else(|| KilcError::numerical("gradient", "no gradient returned"))?;
-    if g.len() != t.params.len() {
-        return Err(KilcError::numerical("gradient", format!("{} derivatives for {} parameters", g.len(), t.params.len())));
+    if g.len() != n {
+        return Err(KilcError::numerical("gradient", format!("{} derivatives for {n} parameters", g.len())));
     }
     Ok((e.log_evidence, e.gamma, g))
 }
@@ -66,7 +71,7 @@ pub fn hessian_on(
     let grads = backend
         .evaluate_with(bank, templates, &batch, Request { gradients: true, noise })
         .into_iter()
-        .map(|r| r.and_then(|e| e.gradient.ok_or_else(|| KilcError::numerical("gradient", "no gradient returned"))))
+        .map(|r| r.and_then(|e| point_of(e, x.len())).map(|(_, _, g)| g))
         .collect::<Result<Vec<_>>>()?;
     assemble(free, &grads)
 }
