@@ -326,12 +326,7 @@ impl EvidenceBackend for GpuBackend {
                 .filter(|&i| device && items[i].kernel.family_impl().closed_form_jacobian(&items[i].kernel).is_some())
                 .collect();
             let rest: Vec<usize> = (0..items.len()).filter(|i| !on_device.contains(i)).collect();
-            if !rest.is_empty() {
-                let cfgs: Vec<KilcConfig> = rest.iter().map(|&i| items[i].clone()).collect();
-                for (&i, r) in rest.iter().zip(super::cpu::CpuBackend.evaluate_configs(bank, &cfgs, request)) {
-                    results[i] = Some(r);
-                }
-            }
+            on_the_cpu(bank, items, &rest, request, &mut results);
             self.run_on_device(bank, items, &on_device, request, true, &mut results);
             return results.into_iter().map(|r| r.unwrap_or_else(|| Err(device_error("candidate not evaluated")))).collect();
         }
@@ -353,12 +348,7 @@ impl EvidenceBackend for GpuBackend {
                 }
             }
         }
-        if !on_cpu.is_empty() {
-            let cfgs: Vec<KilcConfig> = on_cpu.iter().map(|&i| items[i].clone()).collect();
-            for (&i, r) in on_cpu.iter().zip(super::cpu::CpuBackend.evaluate_configs(bank, &cfgs, request)) {
-                results[i] = Some(r);
-            }
-        }
+        on_the_cpu(bank, items, &on_cpu, request, &mut results);
         let todo: Vec<usize> = (0..items.len()).filter(|&i| results[i].is_none()).collect();
         self.run_on_device(bank, items, &todo, request, false, &mut results);
         let mut results: Vec<Result<Evaluation>> =
@@ -404,12 +394,7 @@ impl GpuBackend {
             let submitted = self.submit(bank, &groups);
             pending.push((groups, submitted));
         }
-        if !on_cpu.is_empty() {
-            let cfgs: Vec<KilcConfig> = on_cpu.iter().map(|&i| items[i].clone()).collect();
-            for (&i, r) in on_cpu.iter().zip(super::cpu::CpuBackend.evaluate_configs(bank, &cfgs, request)) {
-                results[i] = Some(r);
-            }
-        }
+        on_the_cpu(bank, items, &on_cpu, request, results);
         for (groups, submitted) in pending {
             match submitted.and_then(|p| p.wait(self)) {
                 Ok(outs) => {
@@ -437,5 +422,16 @@ impl GpuBackend {
                 }
             }
         }
+    }
+}
+
+/// Evaluate `items[indices]` on the CPU backend (in f64) into `results`.
+fn on_the_cpu(bank: &StatsBank, items: &[KilcConfig], indices: &[usize], request: Request, results: &mut [Option<Result<Evaluation>>]) {
+    if indices.is_empty() {
+        return;
+    }
+    let cfgs: Vec<KilcConfig> = indices.iter().map(|&i| items[i].clone()).collect();
+    for (&i, r) in indices.iter().zip(super::cpu::CpuBackend.evaluate_configs(bank, &cfgs, request)) {
+        results[i] = Some(r);
     }
 }
