@@ -13,7 +13,7 @@ use kilc::kernel::{FirLayout, KernelSpec};
 use kilc::learning::dense_regressor;
 use kilc::model::simulate_trial;
 use kilc::rng::Rng;
-use kilc::tune::candidate::{Candidate, Template};
+use kilc::tune::candidate::{Candidate, Stage, Template};
 use kilc::tune::design;
 use kilc::tune::space::SearchSpace;
 use kilc::tune::CandidateEvaluation;
@@ -101,7 +101,7 @@ fn bench_batch(c: &mut Criterion) {
         let tmpl = kilc::tune::templates(&space, &p.zeros, 1e-3, 1.0, 0);
         let (templates, fixed): (Vec<Template>, Vec<_>) = tmpl.into_iter().unzip();
         let batch: Vec<Candidate> =
-            design::points(&templates[0], &fixed[0], 512, 1).into_iter().map(|x| Candidate { template: 0, x, stage: "grid" }).collect();
+            design::points(&templates[0], &fixed[0], 512, 1).into_iter().map(|x| Candidate { template: 0, x, stage: Stage::Grid }).collect();
         g.throughput(criterion::Throughput::Elements(batch.len() as u64));
         g.bench_function(format!("{fam}: 512 candidates, CpuBackend ({} threads)", rayon::current_num_threads()), |b| {
             b.iter(|| black_box(CpuBackend.evaluate(&bank, &templates, &batch).len()))

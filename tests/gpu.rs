@@ -12,7 +12,7 @@ use kilc::basis::Basis;
 use kilc::error::Result;
 use kilc::evidence::{Prepared, Statistics, TrialSignals};
 use kilc::kernel::FirLayout;
-use kilc::tune::candidate::{Candidate, Template};
+use kilc::tune::candidate::{Candidate, Stage, Template};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::CandidateEvaluation;
 use std::collections::HashMap;
@@ -56,7 +56,7 @@ fn candidates(space: &SearchSpace, scale_ref: f64, alpha_ref: f64) -> (Vec<Templ
     let mut templates = Vec::new();
     for (ti, (t, fixed)) in tmpl.into_iter().enumerate() {
         for x in kilc::tune::design::points(&t, &fixed, space.points, 11 + ti as u64) {
-            batch.push(Candidate { template: ti, x, stage: "grid" });
+            batch.push(Candidate { template: ti, x, stage: Stage::Grid });
         }
         templates.push(t);
     }

@@ -6,7 +6,7 @@ use kilc::backend::StatsBank;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::evidence::{log_evidence, Prepared, PriorFactor, Statistics};
 use kilc::kernel::{FirLayout, KernelSpec};
-use kilc::tune::candidate::{scaled_config, Candidate};
+use kilc::tune::candidate::{scaled_config, Candidate, Stage};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{design, evaluate_one, gradient, templates, tune};
 use std::collections::HashMap;
@@ -116,7 +116,7 @@ fn profiled_evidence_equals_explicit_evidence_at_its_gamma() {
     let ts: Vec<_> = tmpl.iter().map(|(t, _)| t.clone()).collect();
     for (i, (t, fixed)) in tmpl.iter().enumerate() {
         let x = design::points(t, fixed, 2, 3)[1].clone();
-        let e = evaluate_one(&bank, &ts, &Candidate { template: i, x: x.clone(), stage: "grid" }).unwrap();
+        let e = evaluate_one(&bank, &ts, &Candidate { template: i, x: x.clone(), stage: Stage::Grid }).unwrap();
         let cfg = scaled_config(&t.ratio_config(&x), e.gamma);
         let lp = log_evidence(&stats, &cfg).unwrap();
         assert!((lp - e.log_evidence).abs() < 1e-9 * lp.abs(), "{}: {lp} vs {}", t.family, e.log_evidence);
@@ -263,7 +263,7 @@ fn stage_two_in_lockstep_batches_follows_the_same_paths() {
     .unwrap();
     let a = tune(&stats, &space, &[], &CpuBackend, 3, &|_, _, _| {}).unwrap();
     let b = tune(&stats, &space, &[], &Lockstep, 3, &|_, _, _| {}).unwrap();
-    assert!(a.ranked.iter().filter(|r| r.candidate.stage == "refined").count() >= 3, "stage 2 ran");
+    assert!(a.ranked.iter().filter(|r| r.candidate.stage == Stage::Refined).count() >= 3, "stage 2 ran");
     assert_eq!(a.best.log_evidence, b.best.log_evidence);
     assert_eq!(a.evaluations, b.evaluations);
     assert_eq!(a.ranked.len(), b.ranked.len());

@@ -117,7 +117,7 @@ fn an_impulse_response_longer_than_the_default_structures_grows_the_fir() {
     let truth = KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.97, lambda_ac: 0.2, beta_ac: 0.5 };
     let (alpha, gamma) = (1.0, 1e-6);
     let p = Problem::new(&truth, true_layout, 1800, alpha, gamma, 8);
-    let s = space("families = [\"tc\"]\nsums = []\nn_ac = [2]\npoints = 96\nrefine = 2\nexpand_budget_s = 60\n");
+    let s = space("families = [\"tc\"]\nsums = []\nn_ac = [2]\npoints = 96\nrefine = 2\nmax_evaluations = 400000\n");
     let stats = p.statistics(&p.basis(FirLayout { n_ac: 2, n_c: 100 })).unwrap();
     let res = tune_with(&stats, Some(&p), &s, &[], &CpuBackend, 1, &|_, _, _| {}, &Default::default()).unwrap();
     let n_c = res.best.n_c.unwrap();

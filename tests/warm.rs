@@ -8,6 +8,7 @@ use kilc::kernel::FirLayout;
 use kilc::model::simulate_trial;
 use kilc::rng::Rng;
 use kilc::tune::space::SearchSpace;
+use kilc::tune::candidate::Stage;
 use kilc::tune::warm::TuneOptions;
 use kilc::tune::{tune, tune_with};
 use std::path::Path;
@@ -72,7 +73,7 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
         warm.elapsed_s,
         warm.best.kernel.label()
     );
-    assert!(warm.ranked.iter().any(|r| r.candidate.stage == "start"), "the start matched a template");
+    assert!(warm.ranked.iter().any(|r| r.candidate.stage == Stage::Start), "the start matched a template");
     // The check: the same optimum as a cold tune to 0.01 nats (measured with this
     // tuner: 15516.5237 both, cold 20656 evaluations, warm 9126).
     assert!((lc - lw).abs() <= 0.01, "warm optimum {lw} vs cold {lc} (difference {:.4} nats)", lw - lc);

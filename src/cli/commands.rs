@@ -10,6 +10,7 @@ use crate::kernel::{FirLayout, KernelSpec};
 use crate::learning::SELF_MODEL_NOTE;
 use crate::model::{ClosedLoop, LoopModel};
 use crate::posterior_file::{DataIdentity, PosteriorFile};
+use crate::tune::candidate::Stage;
 use crate::tune::space::SearchSpace;
 use anyhow::Result;
 use serde_json::json;
@@ -541,7 +542,7 @@ fn tune(
     let opts = crate::tune::warm::TuneOptions { start: start.clone() };
     let result = crate::tune::tune_with(&stats, source, &space, &model.plant_zeros(), backend_impl.as_ref(), seed, &report, &opts)?;
     bar.finish_and_clear();
-    if start.is_some() && !result.ranked.iter().any(|r| r.candidate.stage == "start") {
+    if start.is_some() && !result.ranked.iter().any(|r| r.candidate.stage == Stage::Start) {
         eprintln!("warning: the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold");
     }
     let best = &result.best;

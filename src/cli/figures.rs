@@ -9,6 +9,7 @@ use crate::io::OutputSet;
 use crate::kernel::coords::Transform;
 use crate::report::{self, Landscape, Series, DEFAULT_SIZE};
 use crate::tune::landscape::{axis_label, axis_value};
+use crate::tune::candidate::Stage;
 use crate::tune::TuneResult;
 use anyhow::Result;
 use std::path::Path;
@@ -73,7 +74,7 @@ pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &Tune
         let grid: Vec<(f64, f64)> = res
             .ranked
             .iter()
-            .filter(|r| r.candidate.template == best.candidate.template && r.candidate.stage == "grid")
+            .filter(|r| r.candidate.template == best.candidate.template && r.candidate.stage == Stage::Grid)
             .map(|r| (axis_value(t, &r.candidate.x, ix, gamma), axis_value(t, &r.candidate.x, iy, gamma)))
             .filter(|&(x, y)| within(&sl.xs, x) && within(&sl.ys, y))
             .collect();

@@ -8,7 +8,7 @@
 //! families' gradients), and each run continues with its own result. The
 //! runs' sequences of points are those they follow alone, so the answers do
 //! not depend on the batching.
-use super::candidate::{Candidate, Template};
+use super::candidate::{Candidate, Stage, Template};
 use super::refine::PointFn;
 use super::CandidateEvaluation;
 use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
@@ -73,7 +73,7 @@ impl<'a> Batcher<'a> {
         let mut st = self.state.lock().map_err(|_| poisoned())?;
         let ticket = st.next;
         st.next += 1;
-        st.waiting.push((ticket, Candidate { template, x: x.to_vec(), stage: "refined" }));
+        st.waiting.push((ticket, Candidate { template, x: x.to_vec(), stage: Stage::Refined }));
         if st.waiting.len() >= st.active {
             self.dispatch(&mut st);
         }

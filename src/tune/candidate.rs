@@ -80,6 +80,52 @@ pub struct Candidate {
     pub template: usize,
     /// Coordinates.
     pub x: Vec<f64>,
-    /// Stage that produced it (`grid`, `seed`, `refined`).
-    pub stage: &'static str,
+    /// The phase that produced it.
+    pub stage: Stage,
+}
+
+/// The phase of the search that produced a candidate (the `stage` column of `candidates.csv`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// A point of the stage-1 quasi-random design.
+    Grid,
+    /// A warm start's own point.
+    Start,
+    /// A design point centred on a warm start.
+    Warm,
+    /// A local refinement (stage 2, multistart).
+    Refined,
+    /// A refinement of a nested family's optimum in a family that contains it.
+    Nested,
+    /// A point of the structure search (another FIR structure or a widened box).
+    Pushed,
+    /// A refinement at the answer's structure (families compared, basins checked).
+    Answer,
+    /// A finite-difference point of a Hessian.
+    Hessian,
+    /// A point of the landscape slice.
+    Slice,
+}
+
+impl Stage {
+    /// The word written to `candidates.csv`.
+    pub fn word(self) -> &'static str {
+        match self {
+            Stage::Grid => "grid",
+            Stage::Start => "start",
+            Stage::Warm => "warm",
+            Stage::Refined => "refined",
+            Stage::Nested => "nested",
+            Stage::Pushed => "pushed",
+            Stage::Answer => "answer",
+            Stage::Hessian => "hessian",
+            Stage::Slice => "slice",
+        }
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.word())
+    }
 }

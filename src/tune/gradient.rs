@@ -4,7 +4,7 @@
 //! The template's coordinates are its configuration's
 //! ([`crate::config::KilcConfig::hyperparameters`]), so the gradient is the
 //! evidence module's ([`crate::evidence::bank::evaluate_with_gradient_noise_on`]) as it is.
-use super::candidate::{Candidate, Template};
+use super::candidate::{Candidate, Stage, Template};
 use super::CandidateEvaluation;
 use crate::backend::{EvidenceBackend, Request, StatsBank};
 use crate::error::{KilcError, Result};
@@ -67,7 +67,7 @@ pub fn hessian_on(
     free: &[usize],
     noise: Noise,
 ) -> Result<Mat<f64>> {
-    let batch: Vec<Candidate> = difference_points(x, free).into_iter().map(|x| Candidate { template, x, stage: "hessian" }).collect();
+    let batch: Vec<Candidate> = difference_points(x, free).into_iter().map(|x| Candidate { template, x, stage: Stage::Hessian }).collect();
     let grads = backend
         .evaluate_with(bank, templates, &batch, Request { gradients: true, noise })
         .into_iter()

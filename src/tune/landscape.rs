@@ -1,5 +1,5 @@
 //! A two-parameter slice of the evidence through the optimum, for the landscape figure.
-use super::candidate::{Candidate, Template, Transform};
+use super::candidate::{Candidate, Stage, Template, Transform};
 use super::CandidateEvaluation;
 use crate::backend::{EvidenceBackend, Request, StatsBank};
 
@@ -85,7 +85,7 @@ pub fn slice(
             let mut p = best.x.clone();
             p[ix] = x;
             p[iy] = y;
-            batch.push(Candidate { template: best.template, x: p, stage: "slice" });
+            batch.push(Candidate { template: best.template, x: p, stage: Stage::Slice });
         }
     }
     let res = backend.evaluate_with(bank, templates, &batch, request);

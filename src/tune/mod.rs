@@ -26,7 +26,7 @@ use crate::error::{KilcError, Result};
 use crate::evidence::source::StatisticsSource;
 use crate::evidence::{Prepared, Statistics};
 use crate::kernel::{family_by_name, FirLayout, KernelFamily, RangeKind, SearchContext, FAMILIES};
-use candidate::{scaled_config, Candidate, ParamDef, Template, Transform};
+use candidate::{scaled_config, Candidate, ParamDef, Stage, Template, Transform};
 use faer::c64;
 use rayon::prelude::*;
 use space::{ScaleUnits, SearchSpace};
@@ -189,7 +189,7 @@ pub fn templates(space: &SearchSpace, zeros: &[c64], scale_ref: f64, alpha_ref: 
 /// The stage-1 seed of a template: the run's seed mixed with what the template
 /// is (kernel label, structure, origin), so that a template's design does not
 /// change when other families or sums join the search.
-fn design_seed(seed: u64, t: &Template) -> u64 {
+pub(crate) fn design_seed(seed: u64, t: &Template) -> u64 {
     // FNV-1a over the template's identity.
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     let id = format!("{}|{}|{}|{}", t.family, t.layout.n_ac, t.layout.n_c, t.origin);
@@ -277,7 +277,7 @@ pub fn tune_with(
         let n = points_for(space, &fixed[ti]);
         let n = if warm.matched > 0 { (n / warm::BOX_SHARE).max(1) } else { n };
         for x in design::points(t, &fixed[ti], n, design_seed(seed, t)) {
-            batch.push(Candidate { template: ti, x, stage: "grid" });
+            batch.push(Candidate { template: ti, x, stage: Stage::Grid });
         }
     }
     batch.extend(warm.starts.iter().chain(&warm.centred).cloned());
@@ -310,6 +310,8 @@ pub fn tune_with(
         structures: layouts.iter().copied().collect(),
         wide: HashMap::new(),
         backend,
+        seed,
+        budget: space.max_evaluations,
     };
     // Stage 2: the best basin of the best templates, and their next basins.
     // A warm start's points come first.
@@ -323,7 +325,7 @@ pub fn tune_with(
         noise,
         &starts,
         |s| s.template,
-        |s, point| refine::refine_runs_with(point, &search.templates, s, space.iterations, refine::RESTARTS, "refined"),
+        |s, point| refine::refine_runs_with(point, &search.templates, s, space.iterations, refine::RESTARTS, Stage::Refined),
     )
     .into_iter()
     .flatten()
@@ -375,20 +377,19 @@ pub fn tune_with(
     }
     // Pushing at the edges.
     progress(total, total, "pushing at edges");
-    let deadline = Instant::now() + std::time::Duration::from_secs_f64(space.expand_budget_s);
     trace(start, "Newton polish");
-    let (best, mut log) = push::push(&mut search, first, deadline);
+    let (best, mut log) = push::push(&mut search, first);
     trace(start, "pushing");
     progress(total, total, "settling the FIR orders");
-    let (mut best, moves) = orders::settle(&mut search, best, deadline);
+    let (mut best, moves) = orders::settle(&mut search, best);
     log.order_moves = moves;
     trace(start, "order line searches");
     // Edges the answer reached while its orders settled, then the basins.
     for _ in 0..3 {
-        if Instant::now() > deadline || !space.expand || !push::widen_edges(&mut search, &mut best, &mut log) {
+        if search.exhausted() || !space.expand || !push::widen_edges(&mut search, &mut best, &mut log) {
             break;
         }
-        let (b, moves) = orders::settle(&mut search, best, deadline);
+        let (b, moves) = orders::settle(&mut search, best);
         best = b;
         log.order_moves.extend(moves);
     }
@@ -527,7 +528,7 @@ fn diagnose(
         } else if push::user_given(space, p.kind) {
             push::Stop::UserRange
         } else {
-            log.stopped.get(&key).copied().unwrap_or(if log.out_of_time { push::Stop::Budget } else { push::Stop::Late })
+            log.stopped.get(&key).copied().unwrap_or(if log.out_of_budget { push::Stop::Budget } else { push::Stop::Late })
         };
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
         let unit = if p.transform.is_scale() { best.gamma } else { 1.0 };
@@ -556,7 +557,7 @@ fn diagnose(
             let why = if !space.expand {
                 "expand = false".to_string()
             } else {
-                log.structure_stops.get(name).cloned().unwrap_or_else(|| "push budget".into())
+                log.structure_stops.get(name).cloned().unwrap_or_else(|| "evaluation budget (max_evaluations)".into())
             };
             // Growing that stopped for lack of gain is an answer, not an edge.
             if !why.starts_with("gain") {

@@ -15,6 +15,7 @@
 //! best distinct optima found anywhere ([`basin_check`]).
 use super::gradient::hessian_on;
 use super::push::Search;
+use super::candidate::Stage;
 use super::refine::{abs_inverse, free_coords, quasi_newton, refine_runs_with, Refinement};
 use crate::kernel::FirLayout;
 use faer::Mat;
@@ -105,8 +106,8 @@ fn lines(search: &Search, here: FirLayout) -> Vec<Line> {
 
 /// Settle the orders of `best`: line searches until every open line is at a
 /// local maximum of the refined evidence at the same structure, or the
-/// deadline. Returns the answer and one line per move made.
-pub fn settle(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Refinement, Vec<String>) {
+/// evaluation budget. Returns the answer and one line per move made.
+pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<String>) {
     let mut log = Vec::new();
     if !search.space.expand {
         return (best, log);
@@ -124,17 +125,17 @@ pub fn settle(search: &mut Search, mut best: Refinement, deadline: Instant) -> (
     for _ in 0..12 {
         let here = search.templates[best.candidate.template].layout;
         let Some(line) = lines(search, here).into_iter().find(|l| !confirmed.contains(l)) else { break };
-        if Instant::now() > deadline {
+        if search.exhausted() {
             log.push("order line search stopped by the push budget".into());
             break;
         }
         let (t0, e0) = (Instant::now(), search.evaluations);
-        let found = line_search(search, &best, line, deadline);
+        let found = line_search(search, &best, line);
         let (t1, e1) = (Instant::now(), search.evaluations);
         // The trade line, and any line whose search moved, are checked by
         // L-BFGS; a single order that the search keeps is taken as kept.
         let kept = search.templates[found.candidate.template].layout == here;
-        let found = if line == Line::Trade || !kept { confirm(search, found, line, deadline) } else { found };
+        let found = if line == Line::Trade || !kept { confirm(search, found, line) } else { found };
         if std::env::var_os("KILC_TIMING").is_some() {
             // Where the order search spends its time (one line per line searched).
             let l = search.templates[found.candidate.template].layout;
@@ -175,7 +176,7 @@ pub fn settle(search: &mut Search, mut best: Refinement, deadline: Instant) -> (
 
 /// The best structure on `line` through `best`'s structure (a local maximum
 /// of the refined evidence on the integers, or `best` itself).
-fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Instant) -> Refinement {
+fn line_search(search: &mut Search, best: &Refinement, line: Line) -> Refinement {
     let limit = search.order_limit;
     let here = search.templates[best.candidate.template].layout;
     let (lo, hi) = line.range(here, limit);
@@ -211,7 +212,7 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
     let (mut behind, ahead);
     (behind, b) = if down { (k0, k0.saturating_sub(1)) } else { (k0, k0 + 1) };
     loop {
-        if (down && b <= lo) || (!down && b >= hi) || Instant::now() > deadline {
+        if (down && b <= lo) || (!down && b >= hi) || search.exhausted() {
             ahead = b;
             break;
         }
@@ -227,7 +228,7 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
     }
     (a, c) = if down { (ahead, behind) } else { (behind, ahead) };
     // Halve the bracket (a, b, c) with f(b) the largest, both sides at once.
-    while (b - a > 1 || c - b > 1) && Instant::now() <= deadline {
+    while (b - a > 1 || c - b > 1) && !search.exhausted() {
         ks.clear();
         if b - a > 1 {
             ks.push(a + (b - a) / 2);
@@ -259,7 +260,7 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line, deadline: Ins
 /// neighbour until none is better. Once the walk has a direction, each round
 /// refines the next two positions that way at once (one per core), so a walk
 /// over several structures takes half the rounds.
-fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Instant) -> Refinement {
+fn confirm(search: &mut Search, mut best: Refinement, line: Line) -> Refinement {
     let limit = search.order_limit;
     let mut visited: Vec<usize> = Vec::new();
     let mut first = true;
@@ -279,7 +280,7 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line, deadline: Inst
             ks.push(k0);
             first = false;
         }
-        if ks.is_empty() || Instant::now() > deadline {
+        if ks.is_empty() || search.exhausted() {
             break;
         }
         let mut jobs = Vec::new();
@@ -366,8 +367,8 @@ fn evaluate(
         |j| j.1,
         |(_, ti, x), point| {
             let t = &search.templates[*ti];
-            let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: "pushed" };
-            quasi_newton(point, &search.templates, &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, "pushed")
+            let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: Stage::Pushed };
+            quasi_newton(point, &search.templates, &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, Stage::Pushed)
         },
     )
     .into_iter()
@@ -397,8 +398,8 @@ fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
         jobs,
         |j| j.0,
         |(ti, x), point| {
-            let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: "pushed" };
-            refine_runs_with(point, &search.templates, &start, iterations, 1, "pushed")
+            let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: Stage::Pushed };
+            refine_runs_with(point, &search.templates, &start, iterations, 1, Stage::Pushed)
         },
     )
     .into_iter()
@@ -422,7 +423,7 @@ pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
     let mut pool: Vec<&super::Ranked> = search
         .ranked
         .iter()
-        .filter(|r| r.candidate.stage != "grid" && r.outcome.is_ok())
+        .filter(|r| r.candidate.stage != Stage::Grid && r.outcome.is_ok())
         .filter(|r| {
             let u = &search.templates[r.candidate.template];
             u.kernel.label() == t.kernel.label() && u.params.iter().map(|p| p.name.as_str()).eq(names.iter().copied())

@@ -9,7 +9,7 @@
 //! structure fits and rebuilt once from the data for a larger maximum. Each
 //! direction continues while the evidence improves by more than [`GAIN`] nats,
 //! within the limits [`LIMITS`] and `n_ac + n_c <= N / 3`, and a time budget.
-use super::candidate::{Candidate, Template};
+use super::candidate::{Candidate, Stage, Template};
 use super::refine::{refine_runs_with, Refinement};
 use super::space::SearchSpace;
 use super::Ranked;
@@ -22,7 +22,6 @@ use crate::evidence::{Prepared, Statistics, StatsBank};
 use crate::kernel::{FirLayout, RangeKind, Transform};
 use std::collections::{BTreeSet, HashMap};
 use std::f64::consts::PI;
-use std::time::Instant;
 
 /// Distance (in coordinates) from a bound that counts as on the edge.
 pub const EDGE_TOL: f64 = 0.05;
@@ -64,9 +63,18 @@ pub struct Search<'a> {
     pub wide: HashMap<String, (f64, f64)>,
     /// The evidence backend: every batch of values, gradients and refinements goes through it.
     pub backend: &'a dyn crate::backend::EvidenceBackend,
+    /// The run's seed (mixed into every design the search draws).
+    pub seed: u64,
+    /// Most evaluations of the whole search (the space's `max_evaluations`).
+    pub budget: usize,
 }
 
 impl Search<'_> {
+    /// Whether the evaluation budget is spent (a count, never a time).
+    pub fn exhausted(&self) -> bool {
+        self.evaluations >= self.budget
+    }
+
     /// Make sure the bank holds statistics for `layout`.
     pub fn ensure_layout(&mut self, layout: FirLayout) -> Result<()> {
         let key = (layout.n_ac, layout.n_c);
@@ -101,8 +109,8 @@ impl Search<'_> {
         if self.bank.get(t.layout).is_none() {
             return vec![x0];
         }
-        let points = super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, ti as u64);
-        let batch: Vec<Candidate> = points.iter().map(|p| Candidate { template: ti, x: p.clone(), stage: "pushed" }).collect();
+        let points = super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, super::design_seed(self.seed, t));
+        let batch: Vec<Candidate> = points.iter().map(|p| Candidate { template: ti, x: p.clone(), stage: Stage::Pushed }).collect();
         let request = crate::backend::Request { gradients: false, noise: self.noise };
         let results = super::CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
         self.evaluations += results.len();
@@ -114,7 +122,7 @@ impl Search<'_> {
                 }
             }
             self.ranked
-                .push(Ranked { candidate: Candidate { template: ti, x: p, stage: "pushed" }, outcome: e.map_err(|e| e.to_string()) });
+                .push(Ranked { candidate: Candidate { template: ti, x: p, stage: Stage::Pushed }, outcome: e.map_err(|e| e.to_string()) });
         }
         let mut out = vec![x0];
         if let Some((p, _)) = best {
@@ -160,12 +168,12 @@ impl Search<'_> {
         // From the old optimum and from the best design point, at once (the
         // two may lie in different basins of the new structure).
         let starts = self.move_starts(ti, &best.candidate.x);
-        self.refine_many_in(ti, &starts, "pushed")
+        self.refine_many_in(ti, &starts, Stage::Pushed)
     }
 
     /// Refine from each of `xs` in template `ti` at once (through the
     /// backend); all recorded in the ranking, the best returned.
-    pub fn refine_many_in(&mut self, ti: usize, xs: &[Vec<f64>], stage: &'static str) -> Option<Refinement> {
+    pub fn refine_many_in(&mut self, ti: usize, xs: &[Vec<f64>], stage: Stage) -> Option<Refinement> {
         let t = &self.templates[ti];
         self.bank.get(t.layout)?;
         self.structures.insert((t.layout.n_ac, t.layout.n_c));
@@ -193,7 +201,7 @@ impl Search<'_> {
     }
 
     /// Refine from `x` in template `ti`; records the result in the ranking.
-    pub fn refine_in(&mut self, ti: usize, x: &[f64], stage: &'static str) -> Option<Refinement> {
+    pub fn refine_in(&mut self, ti: usize, x: &[f64], stage: Stage) -> Option<Refinement> {
         self.refine_many_in(ti, &[x.to_vec()], stage)
     }
 
@@ -285,7 +293,7 @@ pub enum Stop {
     Limit,
     /// Pushing gained less than [`GAIN`].
     Flat,
-    /// The time budget ran out.
+    /// The evaluation budget ran out.
     Budget,
     /// `expand = false`.
     Off,
@@ -301,7 +309,7 @@ impl Stop {
             Stop::UserRange => "user range",
             Stop::Limit => "push limit",
             Stop::Flat => "flat beyond the edge (gain < 1 nat)",
-            Stop::Budget => "push budget",
+            Stop::Budget => "evaluation budget (max_evaluations)",
             Stop::Off => "expand = false",
             Stop::Late => "reached in the last push round, not pushed",
         }
@@ -317,8 +325,8 @@ pub struct PushLog {
     pub stopped: HashMap<(String, Side), Stop>,
     /// Why each structure direction stopped (`n_c grow: ...`).
     pub structure_stops: HashMap<&'static str, String>,
-    /// The budget ran out.
-    pub out_of_time: bool,
+    /// The evaluation budget ran out.
+    pub out_of_budget: bool,
     /// Moves of the order line search ([`super::orders::settle`]).
     pub order_moves: Vec<String>,
     /// Pushes made per (hyperparameter, side).
@@ -392,7 +400,7 @@ pub fn widen_edges(search: &mut Search, best: &mut Refinement, log: &mut PushLog
         search.templates.push(wider);
         let ti = search.templates.len() - 1;
         let x = best.candidate.x.clone();
-        if let Some(r) = search.refine_in(ti, &x, "pushed") {
+        if let Some(r) = search.refine_in(ti, &x, Stage::Pushed) {
             let gain = r.log_evidence - best.log_evidence;
             log.widened.extend(what.iter().map(|(_, s)| s.clone()));
             if gain > 0.0 {
@@ -411,22 +419,22 @@ pub fn widen_edges(search: &mut Search, best: &mut Refinement, log: &mut PushLog
 }
 
 /// Push from `best` until nothing improves by [`GAIN`], or the budget ends.
-pub fn push(search: &mut Search, mut best: Refinement, deadline: Instant) -> (Refinement, PushLog) {
+pub fn push(search: &mut Search, mut best: Refinement) -> (Refinement, PushLog) {
     let mut log = PushLog::default();
     let mut done_dirs: BTreeSet<&'static str> = BTreeSet::new();
     if !search.space.expand {
         return (best, log);
     }
     for _round in 0..24 {
-        if Instant::now() > deadline {
-            log.out_of_time = true;
+        if search.exhausted() {
+            log.out_of_budget = true;
             break;
         }
         // 1. Continuous edges.
         let mut progressed = widen_edges(search, &mut best, &mut log);
         // 2. FIR orders.
         for (name, move_ac, move_c, grow) in DIRECTIONS {
-            if done_dirs.contains(name) || Instant::now() > deadline {
+            if done_dirs.contains(name) || search.exhausted() {
                 continue;
             }
             let cur = search.templates[best.candidate.template].layout;

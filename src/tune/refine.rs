@@ -8,7 +8,7 @@
 //! it reached. Then projected Newton steps with the Hessian from central
 //! differences of the analytic gradient polish the optimum until the gradient
 //! over the free coordinates (those not held at a bound) is negligible.
-use super::candidate::{Candidate, Template};
+use super::candidate::{Candidate, Stage, Template};
 use super::gradient::{evaluate_point, hessian, HessianFn};
 use crate::evidence::bank::Noise;
 use crate::evidence::Prepared;
@@ -159,7 +159,7 @@ pub fn refine(
     start: &Candidate,
     iterations: u64,
     noise: Noise,
-    stage: &'static str,
+    stage: Stage,
 ) -> Option<Refinement> {
     refine_runs(prepared, templates, start, iterations, RESTARTS, noise, stage)
 }
@@ -173,7 +173,7 @@ pub fn refine_runs(
     iterations: u64,
     runs: usize,
     noise: Noise,
-    stage: &'static str,
+    stage: Stage,
 ) -> Option<Refinement> {
     let t = templates.get(start.template)?;
     refine_runs_with(&|x: &[f64]| evaluate_point(prepared, t, x, noise), templates, start, iterations, runs, stage)
@@ -187,7 +187,7 @@ pub fn refine_runs_with(
     start: &Candidate,
     iterations: u64,
     runs: usize,
-    stage: &'static str,
+    stage: Stage,
 ) -> Option<Refinement> {
     let t = templates.get(start.template)?;
     let count = AtomicUsize::new(0);
@@ -276,7 +276,7 @@ pub fn quasi_newton(
     metric: &Mat<f64>,
     free: &[usize],
     max_steps: usize,
-    stage: &'static str,
+    stage: Stage,
 ) -> Option<Refinement> {
     let t = templates.get(start.template)?;
     let n = free.len();
@@ -370,7 +370,7 @@ fn newton(
     mut g: Vec<f64>,
     noise: Noise,
     mut evaluations: usize,
-    stage: &'static str,
+    stage: Stage,
     hessian_at: HessianFn<'_>,
 ) -> Refinement {
     let mut hessian_pd = None;
@@ -442,7 +442,7 @@ fn finish(
     (x, lp, g): Point,
     gamma: f64,
     evaluations: usize,
-    stage: &'static str,
+    stage: Stage,
     hessian_pd: Option<bool>,
 ) -> Refinement {
     let free = free_coords(t, &x, &g);

@@ -108,10 +108,15 @@ pub struct SearchSpace {
     /// the default lists) outwards while the evidence improves (default true).
     #[serde(default = "yes")]
     pub expand: bool,
-    /// Time budget for pushing, in seconds (default 60, a safety net: pushing normally ends
-    /// at the gain and order limits; a refinement started within it finishes).
-    #[serde(default = "default_budget")]
-    pub expand_budget_s: f64,
+    /// Most evidence evaluations of the whole search (default 400,000: a safety
+    /// net, the search normally ends by its own rules far below it). A budget
+    /// counts evaluations, never seconds, so the answer does not depend on the
+    /// machine's speed or load.
+    #[serde(default = "default_max_evaluations")]
+    pub max_evaluations: usize,
+    /// The old wall-clock budget: refused with a message naming `max_evaluations`.
+    #[serde(default)]
+    pub expand_budget_s: Option<f64>,
     /// Kernel sums to try, each a list of families (`[["obf", "tc"]]`); absent:
     /// OBF+TC whenever both are searched; `[]`: none.
     #[serde(default)]
@@ -136,8 +141,8 @@ pub const DEFAULT_RHO: Range = Range::new(-0.99, 0.99);
 fn yes() -> bool {
     true
 }
-fn default_budget() -> f64 {
-    60.0
+fn default_max_evaluations() -> usize {
+    400_000
 }
 fn default_nonlinear() -> Vec<Nonlinear> {
     vec![Nonlinear::Coulomb]
@@ -198,8 +203,14 @@ impl SearchSpace {
             Some(GammaSpec::Bounded(r)) => r.check("gamma", 0.0, f64::INFINITY, true)?,
             _ => {}
         }
-        if !(self.expand_budget_s.is_finite() && self.expand_budget_s >= 0.0) {
-            return Err(KilcError::input("expand_budget_s", format!("must be >= 0 seconds, got {}", self.expand_budget_s)));
+        if self.expand_budget_s.is_some() {
+            return Err(KilcError::input(
+                "expand_budget_s",
+                "a time budget made the answer depend on the machine's speed; use max_evaluations (a count of evidence evaluations) instead",
+            ));
+        }
+        if self.max_evaluations < 1000 {
+            return Err(KilcError::input("max_evaluations", format!("must be at least 1000, got {}", self.max_evaluations)));
         }
         let ctx = crate::tune::search_context(self, &[], 1.0, 0);
         for f in FAMILIES {

@@ -21,7 +21,7 @@
 //! unchanged): the warm tune is cheaper because the likelihood of more data is
 //! expected near the old optimum. A start that matches no template changes
 //! nothing (the tune runs cold; [`WarmPlan::matched`] is 0).
-use super::candidate::{Candidate, Template};
+use super::candidate::{Candidate, Stage, Template};
 use super::design;
 use crate::config::KilcConfig;
 
@@ -114,9 +114,9 @@ pub fn plan(templates: &[Template], fixed: &[Vec<Option<f64>>], start: &KilcConf
         let n = (points / CENTRE_SHARE).max(1);
         // The first design point is the centre of the local box; skip it (the start itself is added below).
         for y in design::points(&local, &fixed[ti], n + 1, seed ^ 0x5741_524d ^ ti as u64).into_iter().skip(1) {
-            out.centred.push(Candidate { template: ti, x: y, stage: "warm" });
+            out.centred.push(Candidate { template: ti, x: y, stage: Stage::Warm });
         }
-        out.starts.push(Candidate { template: ti, x, stage: "start" });
+        out.starts.push(Candidate { template: ti, x, stage: Stage::Start });
     }
     out
 }
