@@ -63,6 +63,14 @@ pub struct Diagnostics {
     pub hessian_positive_definite: Option<bool>,
     /// The distinct local optima stage 2 reached, best first.
     pub local_optima: Vec<LocalOptimum>,
+    /// Every searched kernel's optimum at the answer's structure, best first
+    /// (nested families refined inside the families that contain them).
+    #[serde(default)]
+    pub families_at_answer: Vec<LocalOptimum>,
+    /// Independent starts whose refinement reached the answer (within
+    /// 0.01 nats): the search's stopping rule asks for three.
+    #[serde(default)]
+    pub starts_reaching_answer: usize,
     /// The FIR structures `[n_ac, n_c]` evaluated.
     pub structures: Vec<[usize; 2]>,
     /// Ranges widened by pushing (`beta_c: [0.05, 0.9999] -> [0.05, 0.99999]`).

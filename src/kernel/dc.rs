@@ -10,7 +10,7 @@
 //! Coordinates: `log_lambda_c`, `logit_beta_c`, `atanh_rho_c`, then the same
 //! for the anti-causal side.
 use super::coords::{Hyper, Transform};
-use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate};
+use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate, NEAR_ONE};
 use super::{check_correlation, check_open_unit, check_scale, per_side_matrix};
 use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
@@ -238,6 +238,18 @@ impl KernelFamily for Dc {
         }
         Ok(out)
     }
+    /// TC exactly (`rho = sqrt(beta)`: `beta^((i + i')/2) rho^|i - i'| = beta^max(i, i')`),
+    /// identity as the limit `beta -> 1`, `rho = 0`.
+    fn nested_values(&self, _container: &KernelSpec, inner: &KernelSpec) -> Option<Vec<f64>> {
+        match *inner {
+            KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } => {
+                Some(vec![lambda_c, beta_c, beta_c.sqrt(), lambda_ac, beta_ac, beta_ac.sqrt()])
+            }
+            KernelSpec::Identity { lambda } => Some(vec![lambda, NEAR_ONE, 0.0, lambda, NEAR_ONE, 0.0]),
+            _ => None,
+        }
+    }
+
     fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
         let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else { return None };
         let side = |l: f64, b: f64, r: f64| [l.sqrt(), b.sqrt(), r, (1.0 - r * r).sqrt()];

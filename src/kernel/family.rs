@@ -118,6 +118,17 @@ pub trait KernelFamily: Sync + Send {
         Ok(dws.iter().map(|d| frobenius(g, d.as_ref())).collect())
     }
 
+    /// Natural values (order of [`Self::hyperparameters`] of `container`, a
+    /// specification of this family whose structure is kept) at which this
+    /// family's kernel equals `inner`'s, or approaches it as a limit (a rate
+    /// at [`NEAR_ONE`], another term's scale at [`NEAR_ZERO`]); `None` when
+    /// this family does not contain `inner`. The tuner refines a nested
+    /// family's optimum as a point of every family that contains it, so that
+    /// the larger family's answer is never below the nested one's.
+    fn nested_values(&self, _container: &KernelSpec, _inner: &KernelSpec) -> Option<Vec<f64>> {
+        None
+    }
+
     /// A closed-form factor description for the GPU, where the family has one.
     fn closed_form(&self, _spec: &KernelSpec) -> Option<ClosedForm> {
         None
@@ -163,6 +174,11 @@ pub trait KernelFamily: Sync + Send {
     /// The family's templates for a search (empty when the search does not ask for it).
     fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate>;
 }
+
+/// A decay rate standing for the limit 1 in [`KernelFamily::nested_values`] (the tuner clamps it into its box).
+pub const NEAR_ONE: f64 = 1.0 - 1e-6;
+/// A scale standing for the limit 0 in [`KernelFamily::nested_values`] (the tuner clamps it into its box).
+pub const NEAR_ZERO: f64 = 1e-300;
 
 /// `sum_ij a_ij b_ij` over the common rows and columns of `a` and `b`.
 pub(crate) fn frobenius(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {

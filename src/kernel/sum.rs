@@ -17,7 +17,7 @@
 //! its terms' templates, leaving out random explorations (OBF's random pole
 //! sets) where a term has other templates.
 use super::coords::Hyper;
-use super::family::{wrong_family, KernelFamily, SearchContext, SearchTemplate};
+use super::family::{wrong_family, KernelFamily, SearchContext, SearchTemplate, NEAR_ZERO};
 use super::spec::family_by_name;
 use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::{KilcError, Result};
@@ -147,6 +147,36 @@ impl KernelFamily for Sum {
         }
         out
     }
+    /// Each term (or a family that a term contains) as the sum with every
+    /// other term's scales at [`NEAR_ZERO`]; the first term that holds `inner` is used.
+    fn nested_values(&self, container: &KernelSpec, inner: &KernelSpec) -> Option<Vec<f64>> {
+        let terms = terms_of(container).ok()?;
+        if matches!(inner, KernelSpec::Sum { .. }) {
+            return None;
+        }
+        let held = |t: &KernelSpec| -> Option<Vec<f64>> {
+            let f = t.family_impl();
+            if t.family() == inner.family() {
+                let v: Vec<f64> = f.hyperparameters(inner).iter().map(|h| h.value).collect();
+                // The same discrete structure (OBF poles and function counts).
+                (f.with_values(t, &v) == *inner).then_some(v)
+            } else {
+                f.nested_values(t, inner)
+            }
+        };
+        let k = terms.iter().position(|t| held(t).is_some())?;
+        let mut out = Vec::new();
+        for (i, t) in terms.iter().enumerate() {
+            if i == k {
+                out.extend(held(t)?);
+            } else {
+                let scale = |h: &Hyper| if h.transform == super::coords::Transform::Log { NEAR_ZERO } else { h.value };
+                out.extend(t.family_impl().hyperparameters(t).iter().map(scale));
+            }
+        }
+        Some(out)
+    }
+
     fn with_values(&self, template: &KernelSpec, values: &[f64]) -> KernelSpec {
         let Ok(terms) = terms_of(template) else { return template.clone() };
         let mut at = 0;

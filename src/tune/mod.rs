@@ -17,6 +17,9 @@ pub mod push;
 pub mod refine;
 pub mod region;
 pub mod space;
+pub mod state;
+pub mod nesting;
+pub mod families;
 pub mod warm;
 
 use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
@@ -220,6 +223,10 @@ pub fn tune(
     tune_with(stats, None, space, zeros, backend, seed, progress, &warm::TuneOptions::default())
 }
 
+/// Rounds of comparing the kernels at the answer's structure (each new winner
+/// gets its own structure search before the next round).
+const COMPARE_ROUNDS: usize = 3;
+
 /// Stage-2 optima within this many nats of the best are polished by Newton steps.
 const POLISH_NATS: f64 = 20.0;
 
@@ -296,7 +303,7 @@ pub fn tune_with(
     {}
     sort_ranked(&mut ranked);
     let order_limit = source.map_or(stats.n_samples, |s| s.shortest_trial()) / 3;
-    let mut search = push::Search {
+    let mut search = state::Search {
         stats,
         larger: None,
         source,
@@ -334,7 +341,7 @@ pub fn tune_with(
     trace(start, "stage 2");
     for r in &refined {
         search.evaluations += r.evaluations;
-        search.ranked.push(push::record(r));
+        search.ranked.push(state::record(r));
     }
     let mut refined = refined;
     refined.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
@@ -354,10 +361,16 @@ pub fn tune_with(
     for (a, b) in refined.iter().zip(&polished) {
         search.evaluations += b.evaluations - a.evaluations;
     }
+    // Nested families inside the families that contain them, at each optimum's structure.
+    let kernels = nesting::kernels(&search.templates);
+    let mut polished = polished;
+    let nested = nesting::nest(&mut search, &kernels, &polished);
+    polished.extend(nested);
+    trace(start, "nesting");
     let mut optima: Vec<&refine::Refinement> = polished.iter().collect();
     optima.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
     for r in optima.iter().take(3) {
-        search.ranked.push(push::record(r));
+        search.ranked.push(state::record(r));
     }
     let Some(first) = optima.first().map(|r| (*r).clone()) else {
         sort_ranked(&mut search.ranked);
@@ -394,8 +407,26 @@ pub fn tune_with(
         log.order_moves.extend(moves);
     }
     trace(start, "edges after settling");
-    let best = if space.expand { orders::basin_check(&mut search, best) } else { best };
+    let mut best = if space.expand { orders::basin_check(&mut search, best) } else { best };
     trace(start, "FIR orders (basin check)");
+    // Every kernel at the answer's structure; a new winner gets its own structure search.
+    let mut families_at_answer = Vec::new();
+    for _ in 0..COMPARE_ROUNDS {
+        let before = search.templates[best.candidate.template].clone();
+        let (winner, table) = families::compare(&mut search, &kernels, best);
+        best = winner;
+        families_at_answer = table;
+        if !space.expand || nesting::same_kernel(&before, &search.templates[best.candidate.template]) {
+            break;
+        }
+        let (b, moves) = orders::settle(&mut search, best);
+        log.order_moves.extend(moves);
+        best = orders::basin_check(&mut search, b);
+        if search.templates[best.candidate.template].layout == before.layout {
+            break;
+        }
+    }
+    trace(start, "families at the answer");
     // Where pushing moved the answer (its short refinements are not polished),
     // Newton steps finish it.
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {
@@ -405,13 +436,13 @@ pub fn tune_with(
             let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, noise);
             let b = refine::polish_with(p, &search.templates, &best, noise, &hess);
             search.evaluations += b.evaluations;
-            search.ranked.push(push::record(&b));
+            search.ranked.push(state::record(&b));
             b
         }
         _ => best,
     };
     trace(start, "final polish");
-    let push::Search { bank, templates, mut ranked, evaluations, structures, order_limit, .. } = search;
+    let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, .. } = search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
     let ratio = t.ratio_config(&best.candidate.x);
@@ -436,7 +467,8 @@ pub fn tune_with(
     let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, &sigma, request);
     trace(start, "landscape");
     let limits = bank.get(t.layout).map(|p| limit_gaps(p, t, &best, noise)).unwrap_or_default();
-    let diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures, &limits, order_limit);
+    let mut diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures, &limits, order_limit);
+    diagnostics.families_at_answer = families_at_answer;
     let elapsed_s = start.elapsed().as_secs_f64();
     best_cfg.log_evidence = Some(best.log_evidence);
     best_cfg.candidates_evaluated = Some(evaluations);

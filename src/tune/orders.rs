@@ -14,7 +14,7 @@
 //! parallel. At the end, the answer's structure is refined again from the
 //! best distinct optima found anywhere ([`basin_check`]).
 use super::gradient::hessian_on;
-use super::push::Search;
+use super::state::{distinct, Search};
 use super::candidate::Stage;
 use super::refine::{abs_inverse, free_coords, quasi_newton, refine_runs_with, Refinement};
 use crate::kernel::FirLayout;
@@ -26,6 +26,19 @@ use std::time::Instant;
 pub const LINE_ITERATIONS: u64 = 20;
 /// Chord steps at most per structure of a line search.
 pub const STEPS_PER_STRUCTURE: usize = 10;
+
+/// Positions of the coarse scan of a line (besides the start and its neighbours).
+const SCAN_POINTS: usize = 10;
+
+/// [`SCAN_POINTS`] positions spread evenly over `lo..=hi`.
+fn scan_positions(lo: usize, hi: usize) -> Vec<usize> {
+    if hi <= lo {
+        return vec![lo];
+    }
+    let mut out: Vec<usize> = (0..SCAN_POINTS).map(|i| lo + ((hi - lo) as f64 * (i as f64 + 0.5) / SCAN_POINTS as f64).round() as usize).collect();
+    out.dedup();
+    out
+}
 
 /// Distinct optima refined again at the answer's structure ([`basin_check`]).
 const BASIN_STARTS: usize = 3;
@@ -196,37 +209,30 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line) -> Refinement
     let mut f: BTreeMap<usize, Refinement> = BTreeMap::new();
     f.insert(k0, best.clone());
     let value = |f: &BTreeMap<usize, Refinement>, k: usize| f.get(&k).map_or(f64::NEG_INFINITY, |r| r.log_evidence);
-    // Neighbours first.
+    // The neighbours and a coarse scan of the whole line, at once: the
+    // bracket is then around the line's best scanned structure, wherever the
+    // search entered the line (a bracket grown from the start finds the
+    // nearest local maximum, which depends on the path).
     let mut ks: Vec<usize> = [k0.checked_sub(1), Some(k0 + 1)].into_iter().flatten().filter(|&k| k >= lo && k <= hi).collect();
+    for k in scan_positions(lo, hi) {
+        if k != k0 && !ks.contains(&k) {
+            ks.push(k);
+        }
+    }
+    // One factor for the whole line (without the data to rebuild it, the
+    // structures beyond the given statistics are left out by `evaluate`).
+    let cover: Vec<FirLayout> = [lo, hi].iter().map(|&k| line.layout(here, k, limit)).collect();
+    let _ = search.ensure_cover(&cover);
     evaluate(search, best, &metric, line, here, &ks, &mut f);
-    let (mut a, mut b, mut c) = (k0.saturating_sub(1), k0, k0 + 1);
-    let up = value(&f, c) > value(&f, b) + TOL;
-    let down = value(&f, a) > value(&f, b) + TOL && value(&f, a) >= value(&f, c);
-    if !(up || down) {
+    let keys: Vec<usize> = f.keys().copied().collect();
+    // The best position (ties: the one nearest the start), and its neighbours among those evaluated.
+    let ib = (0..keys.len())
+        .max_by(|&i, &j| value(&f, keys[i]).total_cmp(&value(&f, keys[j])).then(keys[j].abs_diff(k0).cmp(&keys[i].abs_diff(k0))))
+        .unwrap_or(0);
+    if keys.get(ib) == Some(&k0) && value(&f, k0) + TOL >= ks.iter().map(|&k| value(&f, k)).fold(f64::NEG_INFINITY, f64::max) {
         return f.remove(&k0).unwrap_or_else(|| best.clone());
     }
-    // Doubling steps in the better direction, until the evidence falls or the
-    // range ends: `behind` and `ahead` become the bracket's ends.
-    let mut step = 2usize;
-    let toward = |k: usize, s: usize| if down { k.saturating_sub(s).max(lo) } else { (k + s).min(hi) };
-    let (mut behind, ahead);
-    (behind, b) = if down { (k0, k0.saturating_sub(1)) } else { (k0, k0 + 1) };
-    loop {
-        if (down && b <= lo) || (!down && b >= hi) || search.exhausted() {
-            ahead = b;
-            break;
-        }
-        let k = toward(b, step);
-        evaluate(search, best, &metric, line, here, &[k], &mut f);
-        if value(&f, k) > value(&f, b) + TOL {
-            (behind, b) = (b, k);
-            step *= 2;
-        } else {
-            ahead = k;
-            break;
-        }
-    }
-    (a, c) = if down { (ahead, behind) } else { (behind, ahead) };
+    let (mut a, mut b, mut c) = (keys[ib.saturating_sub(1)], keys[ib], keys[(ib + 1).min(keys.len() - 1)]);
     // Halve the bracket (a, b, c) with f(b) the largest, both sides at once.
     while (b - a > 1 || c - b > 1) && !search.exhausted() {
         ks.clear();
@@ -405,11 +411,6 @@ fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
     .into_iter()
     .flatten()
     .collect()
-}
-
-/// Whether two points lie in different places (max-norm distance in coordinates above 0.25).
-pub(crate) fn distinct(a: &[f64], b: &[f64]) -> bool {
-    a.iter().zip(b).any(|(x, y)| (x - y).abs() > 0.25)
 }
 
 /// The answer refined at its structure from the best distinct optima of its

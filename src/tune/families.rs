@@ -1,0 +1,71 @@
+//! Every kernel compared at the answer's structure: each searched kernel is
+//! moved to the answer's FIR structure and refined there from its own best
+//! optimum found anywhere (and from the best of a few design points there),
+//! then nested kernels are refined inside the kernels that contain them
+//! ([`super::nesting`]). The family ranking changes with the structure, so the
+//! answer's family is decided where the answer is.
+use super::candidate::Stage;
+use super::nesting::{nest, same_kernel};
+use super::refine::Refinement;
+use super::state::Search;
+use crate::config::LocalOptimum;
+
+/// The best refined (non-design) point of each kernel of `kernels` found anywhere in the search.
+fn best_points(search: &Search, kernels: &[usize]) -> Vec<Option<Vec<f64>>> {
+    kernels
+        .iter()
+        .map(|&k| {
+            let t = &search.templates[k];
+            search
+                .ranked
+                .iter()
+                .filter(|r| r.candidate.stage != Stage::Grid && same_kernel(&search.templates[r.candidate.template], t))
+                .filter_map(|r| r.outcome.as_ref().ok().map(|e| (e.log_evidence, &r.candidate.x)))
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, x)| x.clone())
+        })
+        .collect()
+}
+
+/// Every kernel of `kernels` refined at `best`'s structure, then nested
+/// inside its containers there. Returns the best of all (never below `best`)
+/// and each kernel's optimum there, best first.
+pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Refinement, Vec<LocalOptimum>) {
+    let layout = search.templates[best.candidate.template].layout;
+    let starts = best_points(search, kernels);
+    let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
+    for (&k, start) in kernels.iter().zip(starts) {
+        if same_kernel(&search.templates[k], &search.templates[best.candidate.template]) {
+            continue;
+        }
+        let ti = search.template_at(k, layout);
+        let from = start.unwrap_or_else(|| search.templates[ti].params.iter().map(|p| 0.5 * (p.lo + p.hi)).collect());
+        for x in search.move_starts(ti, &from) {
+            jobs.push((ti, x));
+        }
+    }
+    let mut found = search.refine_jobs(&jobs, Stage::Answer);
+    found.push(best.clone());
+    let nested = nest(search, kernels, &found);
+    found.extend(nested);
+    // Each kernel's best at this structure.
+    let mut per_kernel: Vec<Refinement> = Vec::new();
+    for r in found {
+        let t = &search.templates[r.candidate.template];
+        match per_kernel.iter_mut().find(|o| same_kernel(&search.templates[o.candidate.template], t)) {
+            Some(o) if r.log_evidence > o.log_evidence => *o = r,
+            Some(_) => {}
+            None => per_kernel.push(r),
+        }
+    }
+    per_kernel.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
+    let table = per_kernel
+        .iter()
+        .map(|r| {
+            let t = &search.templates[r.candidate.template];
+            LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], log_evidence: r.log_evidence }
+        })
+        .collect();
+    let winner = per_kernel.into_iter().next().filter(|r| r.log_evidence > best.log_evidence).unwrap_or(best);
+    (winner, table)
+}

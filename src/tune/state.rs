@@ -1,0 +1,260 @@
+//! The one state every phase of the search takes and returns: statistics per
+//! structure, templates, the ranking of every evaluated candidate, the
+//! evaluation count and budget, the backend. Phases live in their own files
+//! ([`super::stage1`], [`super::local`], [`super::nesting`], [`super::push`],
+//! [`super::orders`], [`super::families`], [`super::finish`]); none of them
+//! imports the orchestrator ([`super::tune_with`]).
+use super::candidate::{Candidate, Stage, Template};
+use super::refine::{refine_runs_with, Refinement};
+use super::space::SearchSpace;
+use super::Ranked;
+use crate::backend::Evaluation;
+use crate::basis::Basis;
+use crate::error::Result;
+use crate::evidence::bank::Noise;
+use crate::evidence::source::StatisticsSource;
+use crate::evidence::{Prepared, Statistics, StatsBank};
+use crate::kernel::FirLayout;
+use std::collections::{BTreeSet, HashMap};
+
+/// Design points evaluated in a structure the search moves to.
+pub const MOVE_POINTS: usize = 48;
+/// L-BFGS iterations per run of the refinements after stage 2.
+pub const SHORT_ITERATIONS: u64 = 20;
+
+/// The state of a search that can grow: statistics, bank, templates, ranking.
+pub struct Search<'a> {
+    /// The statistics the search was given (its largest structure).
+    pub stats: &'a Statistics,
+    /// Statistics rebuilt from the data for a larger maximum structure.
+    pub larger: Option<Statistics>,
+    /// Where larger statistics come from (none: orders only shrink).
+    pub source: Option<&'a dyn StatisticsSource>,
+    /// The search space.
+    pub space: &'a SearchSpace,
+    /// How `gamma` enters.
+    pub noise: Noise,
+    /// Prepared statistics per structure.
+    pub bank: StatsBank,
+    /// Every template, including widened and moved ones.
+    pub templates: Vec<Template>,
+    /// Every evaluated candidate.
+    pub ranked: Vec<Ranked>,
+    /// Evidence evaluations made.
+    pub evaluations: usize,
+    /// Largest `n_ac + n_c` allowed.
+    pub order_limit: usize,
+    /// Structures evaluated.
+    pub structures: BTreeSet<(usize, usize)>,
+    /// The widest box (in coordinates) each parameter name was given by pushing;
+    /// templates made for new structures take these boxes.
+    pub wide: HashMap<String, (f64, f64)>,
+    /// The evidence backend: every batch of values, gradients and refinements goes through it.
+    pub backend: &'a dyn crate::backend::EvidenceBackend,
+    /// The run's seed (mixed into every design the search draws).
+    pub seed: u64,
+    /// Most evaluations of the whole search (the space's `max_evaluations`).
+    pub budget: usize,
+}
+
+impl Search<'_> {
+    /// Whether the evaluation budget is spent (a count, never a time).
+    pub fn exhausted(&self) -> bool {
+        self.evaluations >= self.budget
+    }
+
+    /// Make sure statistics exist (given or rebuilt once) whose largest
+    /// structure covers every one of `layouts`, so that a scan over them
+    /// takes subsets of one factor instead of rebuilding it as it grows.
+    pub fn ensure_cover(&mut self, layouts: &[FirLayout]) -> Result<()> {
+        let need = layouts.iter().fold(FirLayout { n_ac: 0, n_c: 0 }, |m, l| FirLayout { n_ac: m.n_ac.max(l.n_ac), n_c: m.n_c.max(l.n_c) });
+        let fits = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= need.n_ac && f.n_c >= need.n_c);
+        if fits(self.stats) || self.larger.as_ref().is_some_and(fits) {
+            return Ok(());
+        }
+        let Some(src) = self.source else {
+            return Err(crate::error::KilcError::numerical("push", "no data to build larger statistics from"));
+        };
+        let cur = self.larger.as_ref().unwrap_or(self.stats).basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
+        let max = FirLayout { n_ac: cur.n_ac.max(need.n_ac), n_c: cur.n_c.max(need.n_c) };
+        self.larger = Some(src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.clone() })?);
+        Ok(())
+    }
+
+    /// Make sure the bank holds statistics for `layout`.
+    pub fn ensure_layout(&mut self, layout: FirLayout) -> Result<()> {
+        let key = (layout.n_ac, layout.n_c);
+        if self.bank.by_layout.contains_key(&key) {
+            return Ok(());
+        }
+        let sub = Basis { fir: Some(layout), nonlinear: self.space.nonlinear.clone() };
+        let fits = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= layout.n_ac && f.n_c >= layout.n_c);
+        let stats = if fits(self.stats) {
+            self.stats.subset(&sub)?
+        } else if let Some(big) = self.larger.as_ref().filter(|s| fits(s)) {
+            big.subset(&sub)?
+        } else if let Some(src) = self.source {
+            let cur = self.larger.as_ref().unwrap_or(self.stats).basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
+            let max = FirLayout { n_ac: cur.n_ac.max(layout.n_ac), n_c: cur.n_c.max(layout.n_c) };
+            let big = src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.clone() })?;
+            let s = big.subset(&sub)?;
+            self.larger = Some(big);
+            s
+        } else {
+            return Err(crate::error::KilcError::numerical("push", "no data to build larger statistics from"));
+        };
+        self.bank.by_layout.insert(key, Prepared::new(&stats));
+        Ok(())
+    }
+
+    /// `x` (clamped) and the best of [`MOVE_POINTS`] design points of
+    /// template `ti` where it lies elsewhere (all recorded): the starts of a move.
+    pub fn move_starts(&mut self, ti: usize, x: &[f64]) -> Vec<Vec<f64>> {
+        let x0 = self.templates[ti].clamp(x);
+        let t = &self.templates[ti];
+        if self.bank.get(t.layout).is_none() {
+            return vec![x0];
+        }
+        let points = super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, super::design_seed(self.seed, t));
+        let batch: Vec<Candidate> = points.iter().map(|p| Candidate { template: ti, x: p.clone(), stage: Stage::Pushed }).collect();
+        let request = crate::backend::Request { gradients: false, noise: self.noise };
+        let results = super::CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
+        self.evaluations += results.len();
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        for (p, e) in points.into_iter().zip(results) {
+            if let Ok(e) = &e {
+                if best.as_ref().is_none_or(|b| e.log_evidence > b.1) {
+                    best = Some((p.clone(), e.log_evidence));
+                }
+            }
+            self.ranked
+                .push(Ranked { candidate: Candidate { template: ti, x: p, stage: Stage::Pushed }, outcome: e.map_err(|e| e.to_string()) });
+        }
+        let mut out = vec![x0];
+        if let Some((p, _)) = best {
+            if distinct(&p, &out[0]) {
+                out.push(p);
+            }
+        }
+        out
+    }
+
+    /// A template like `ti` at structure `layout`: an existing one with the same
+    /// kernel and boxes, or a new one.
+    pub fn template_at(&mut self, ti: usize, layout: FirLayout) -> usize {
+        let t = &self.templates[ti];
+        let origin = if t.layout == layout { t.origin.clone() } else { format!("{} (n_ac {}, n_c {})", t.origin, layout.n_ac, layout.n_c) };
+        let moved = self.widest(Template { layout, origin, ..t.clone() });
+        if moved == *t {
+            return ti;
+        }
+        if let Some(i) = self.templates.iter().position(|u| u.layout == layout && u.kernel == moved.kernel && u.params == moved.params) {
+            return i;
+        }
+        self.templates.push(moved);
+        self.templates.len() - 1
+    }
+
+    /// `t` with every box at least as wide as pushing made it anywhere.
+    pub fn widest(&self, mut t: Template) -> Template {
+        for p in &mut t.params {
+            if let Some(&(lo, hi)) = self.wide.get(&p.name) {
+                p.lo = p.lo.min(p.hi).min(lo);
+                p.hi = p.hi.max(p.lo).max(hi);
+            }
+        }
+        t
+    }
+
+    /// The answer's template moved to `layout` (statistics ready), refined from
+    /// the best of its old optimum and a few design points there: the optimum
+    /// of another structure can lie far away.
+    pub fn move_to(&mut self, best: &Refinement, layout: FirLayout) -> Option<Refinement> {
+        let ti = self.template_at(best.candidate.template, layout);
+        // From the old optimum and from the best design point, at once (the
+        // two may lie in different basins of the new structure).
+        let starts = self.move_starts(ti, &best.candidate.x);
+        self.refine_many_in(ti, &starts, Stage::Pushed)
+    }
+
+    /// Refine from each of `xs` in template `ti` at once (through the
+    /// backend); all recorded in the ranking, the best returned.
+    pub fn refine_many_in(&mut self, ti: usize, xs: &[Vec<f64>], stage: Stage) -> Option<Refinement> {
+        let t = &self.templates[ti];
+        self.bank.get(t.layout)?;
+        self.structures.insert((t.layout.n_ac, t.layout.n_c));
+        let starts: Vec<Candidate> = xs.iter().map(|x| Candidate { template: ti, x: t.clamp(x), stage }).collect();
+        // One L-BFGS run of at most 20 iterations per start: pushed structures
+        // are large, and the answer is polished by Newton steps at the end.
+        let iterations = self.space.iterations.min(20);
+        let found = super::batch::refine_all(
+            self.backend,
+            &self.bank,
+            &self.templates,
+            self.noise,
+            &starts,
+            |s| s.template,
+            |s, point| refine_runs_with(point, &self.templates, s, iterations, 1, stage),
+        );
+        let mut best: Option<Refinement> = None;
+        for r in found.into_iter().flatten() {
+            self.keep(&r);
+            if best.as_ref().is_none_or(|b| r.log_evidence > b.log_evidence) {
+                best = Some(r);
+            }
+        }
+        best
+    }
+
+    /// Refine from `x` in template `ti`; records the result in the ranking.
+    pub fn refine_in(&mut self, ti: usize, x: &[f64], stage: Stage) -> Option<Refinement> {
+        self.refine_many_in(ti, &[x.to_vec()], stage)
+    }
+
+    /// Refine every job `(template, start)` at once through the backend (one
+    /// L-BFGS run of at most [`SHORT_ITERATIONS`] iterations each); every
+    /// result recorded, returned in job order (failed jobs left out).
+    pub fn refine_jobs(&mut self, jobs: &[(usize, Vec<f64>)], stage: Stage) -> Vec<Refinement> {
+        let jobs: Vec<(usize, Vec<f64>)> = jobs.iter().filter(|(ti, _)| self.bank.get(self.templates[*ti].layout).is_some()).cloned().collect();
+        let iterations = self.space.iterations.min(SHORT_ITERATIONS);
+        let found = super::batch::refine_all(
+            self.backend,
+            &self.bank,
+            &self.templates,
+            self.noise,
+            &jobs,
+            |j| j.0,
+            |(ti, x), point| {
+                let start = Candidate { template: *ti, x: self.templates[*ti].clamp(x), stage };
+                refine_runs_with(point, &self.templates, &start, iterations, 1, stage)
+            },
+        );
+        let out: Vec<Refinement> = found.into_iter().flatten().collect();
+        for r in &out {
+            self.keep(r);
+        }
+        out
+    }
+
+    /// Count a refinement: its structure, its evaluations, its ranking entry.
+    pub fn keep(&mut self, r: &Refinement) {
+        let l = self.templates[r.candidate.template].layout;
+        self.structures.insert((l.n_ac, l.n_c));
+        self.evaluations += r.evaluations;
+        self.ranked.push(record(r));
+    }
+}
+
+/// The ranking entry of a refinement.
+pub fn record(r: &Refinement) -> Ranked {
+    Ranked {
+        candidate: r.candidate.clone(),
+        outcome: Ok(Evaluation { log_evidence: r.log_evidence, gamma: r.gamma, gradient: Some(r.gradient.clone()), precision: "f64" }),
+    }
+}
+
+
+/// Whether two points lie in different places (max-norm distance in coordinates above 0.25).
+pub(crate) fn distinct(a: &[f64], b: &[f64]) -> bool {
+    a.iter().zip(b).any(|(x, y)| (x - y).abs() > 0.25)
+}
