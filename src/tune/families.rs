@@ -4,11 +4,14 @@
 //! then nested kernels are refined inside the kernels that contain them
 //! ([`super::nesting`]). The family ranking changes with the structure, so the
 //! answer's family is decided where the answer is.
-use super::candidate::Stage;
+use super::candidate::{Candidate, Stage};
 use super::nesting::{nest, same_kernel};
 use super::refine::Refinement;
 use super::state::Search;
 use crate::config::LocalOptimum;
+
+/// Kernels whose best start at the answer's structure lies more than this many nats below the answer are not refined there.
+pub const COMPARE_NATS: f64 = 200.0;
 
 /// The best refined (non-design) point of each kernel of `kernels` found anywhere in the search.
 fn best_points(search: &Search, kernels: &[usize]) -> Vec<Option<Vec<f64>>> {
@@ -32,18 +35,37 @@ fn best_points(search: &Search, kernels: &[usize]) -> Vec<Option<Vec<f64>>> {
 /// and each kernel's optimum there, best first.
 pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Refinement, Vec<LocalOptimum>) {
     let layout = search.templates[best.candidate.template].layout;
-    let starts = best_points(search, kernels);
-    let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
-    for (&k, start) in kernels.iter().zip(starts) {
+    let starts_anywhere = best_points(search, kernels);
+    // Each kernel's starts there: its own best optimum moved, and the best of a few design points.
+    let mut starts: Vec<(usize, Vec<f64>)> = Vec::new();
+    for (&k, start) in kernels.iter().zip(starts_anywhere) {
         if same_kernel(&search.templates[k], &search.templates[best.candidate.template]) {
             continue;
         }
         let ti = search.template_at(k, layout);
         let from = start.unwrap_or_else(|| search.templates[ti].params.iter().map(|p| 0.5 * (p.lo + p.hi)).collect());
         for x in search.move_starts(ti, &from) {
-            jobs.push((ti, x));
+            starts.push((ti, x));
         }
     }
+    // One refinement per kernel, from its better start, where that start is
+    // within COMPARE_NATS of the answer (a kernel further below cannot win by
+    // a short refinement; its optimum elsewhere is in the ranking).
+    let batch: Vec<Candidate> = starts.iter().map(|(ti, x)| Candidate { template: *ti, x: x.clone(), stage: Stage::Answer }).collect();
+    let request = crate::backend::Request { gradients: false, noise: search.noise };
+    let values = super::CandidateEvaluation::evaluate_with(search.backend, &search.bank, &search.templates, &batch, request);
+    search.evaluations += values.len();
+    let mut chosen: Vec<(f64, usize, Vec<f64>)> = Vec::new();
+    for ((ti, x), v) in starts.into_iter().zip(values) {
+        let Ok(e) = v else { continue };
+        match chosen.iter_mut().find(|c| c.1 == ti) {
+            Some(c) if e.log_evidence > c.0 => *c = (e.log_evidence, ti, x),
+            Some(_) => {}
+            None => chosen.push((e.log_evidence, ti, x)),
+        }
+    }
+    let jobs: Vec<(usize, Vec<f64>)> =
+        chosen.into_iter().filter(|c| c.0 > best.log_evidence - COMPARE_NATS).map(|(_, ti, x)| (ti, x)).collect();
     let mut found = search.refine_jobs(&jobs, Stage::Answer);
     found.push(best.clone());
     let nested = nest(search, kernels, &found);

@@ -20,6 +20,7 @@ pub mod space;
 pub mod state;
 pub mod nesting;
 pub mod families;
+pub mod stopping;
 pub mod warm;
 
 use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
@@ -225,7 +226,7 @@ pub fn tune(
 
 /// Rounds of comparing the kernels at the answer's structure (each new winner
 /// gets its own structure search before the next round).
-const COMPARE_ROUNDS: usize = 3;
+const COMPARE_ROUNDS: usize = 2;
 
 /// Stage-2 optima within this many nats of the best are polished by Newton steps.
 const POLISH_NATS: f64 = 20.0;
@@ -411,12 +412,17 @@ pub fn tune_with(
     trace(start, "FIR orders (basin check)");
     // Every kernel at the answer's structure; a new winner gets its own structure search.
     let mut families_at_answer = Vec::new();
+    let mut starts_reaching_answer = 0;
     for _ in 0..COMPARE_ROUNDS {
         let before = search.templates[best.candidate.template].clone();
         let (winner, table) = families::compare(&mut search, &kernels, best);
-        best = winner;
+        let gain_before = winner.log_evidence;
         families_at_answer = table;
-        if !space.expand || nesting::same_kernel(&before, &search.templates[best.candidate.template]) {
+        let (winner, hits) = stopping::agree(&mut search, winner);
+        starts_reaching_answer = hits;
+        let improved = winner.log_evidence > gain_before + stopping::HIT_NATS;
+        best = winner;
+        if !space.expand || (!improved && nesting::same_kernel(&before, &search.templates[best.candidate.template])) {
             break;
         }
         let (b, moves) = orders::settle(&mut search, best);
@@ -469,6 +475,13 @@ pub fn tune_with(
     let limits = bank.get(t.layout).map(|p| limit_gaps(p, t, &best, noise)).unwrap_or_default();
     let mut diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures, &limits, order_limit);
     diagnostics.families_at_answer = families_at_answer;
+    diagnostics.starts_reaching_answer = starts_reaching_answer;
+    if starts_reaching_answer < stopping::AGREEING_STARTS {
+        diagnostics.warnings.push(format!(
+            "the answer was reached from {starts_reaching_answer} independent start(s), fewer than the {} the stopping rule asks for: another basin may be better",
+            stopping::AGREEING_STARTS
+        ));
+    }
     let elapsed_s = start.elapsed().as_secs_f64();
     best_cfg.log_evidence = Some(best.log_evidence);
     best_cfg.candidates_evaluated = Some(evaluations);

@@ -30,12 +30,13 @@ pub const STEPS_PER_STRUCTURE: usize = 10;
 /// Positions of the coarse scan of a line (besides the start and its neighbours).
 const SCAN_POINTS: usize = 10;
 
-/// [`SCAN_POINTS`] positions spread evenly over `lo..=hi`.
+/// [`SCAN_POINTS`] positions spread evenly over `lo..=hi`, both ends included.
 fn scan_positions(lo: usize, hi: usize) -> Vec<usize> {
     if hi <= lo {
         return vec![lo];
     }
-    let mut out: Vec<usize> = (0..SCAN_POINTS).map(|i| lo + ((hi - lo) as f64 * (i as f64 + 0.5) / SCAN_POINTS as f64).round() as usize).collect();
+    let last = (SCAN_POINTS - 1) as f64;
+    let mut out: Vec<usize> = (0..SCAN_POINTS).map(|i| lo + ((hi - lo) as f64 * i as f64 / last).round() as usize).collect();
     out.dedup();
     out
 }

@@ -215,8 +215,17 @@ impl Search<'_> {
     /// L-BFGS run of at most [`SHORT_ITERATIONS`] iterations each); every
     /// result recorded, returned in job order (failed jobs left out).
     pub fn refine_jobs(&mut self, jobs: &[(usize, Vec<f64>)], stage: Stage) -> Vec<Refinement> {
+        self.refine_jobs_runs(jobs, stage, self.space.iterations.min(SHORT_ITERATIONS), 1)
+    }
+
+    /// [`Self::refine_jobs`] with the space's iterations and restarts, as in
+    /// stage 2: starts far from an optimum (fresh design points) need them.
+    pub fn refine_jobs_long(&mut self, jobs: &[(usize, Vec<f64>)], stage: Stage) -> Vec<Refinement> {
+        self.refine_jobs_runs(jobs, stage, self.space.iterations, 2)
+    }
+
+    fn refine_jobs_runs(&mut self, jobs: &[(usize, Vec<f64>)], stage: Stage, iterations: u64, runs: usize) -> Vec<Refinement> {
         let jobs: Vec<(usize, Vec<f64>)> = jobs.iter().filter(|(ti, _)| self.bank.get(self.templates[*ti].layout).is_some()).cloned().collect();
-        let iterations = self.space.iterations.min(SHORT_ITERATIONS);
         let found = super::batch::refine_all(
             self.backend,
             &self.bank,
@@ -226,7 +235,7 @@ impl Search<'_> {
             |j| j.0,
             |(ti, x), point| {
                 let start = Candidate { template: *ti, x: self.templates[*ti].clamp(x), stage };
-                refine_runs_with(point, &self.templates, &start, iterations, 1, stage)
+                refine_runs_with(point, &self.templates, &start, iterations, runs, stage)
             },
         );
         let out: Vec<Refinement> = found.into_iter().flatten().collect();

@@ -1,0 +1,102 @@
+//! The stopping rule: the answer is accepted once it has been reached from at
+//! least [`AGREEING_STARTS`] independent starts at its structure.
+//!
+//! Starts are the answer's own path, the best distinct optima of its kernel
+//! found anywhere in the search, and the best distinct points of fresh
+//! quasi-random designs of its template (seeded by the run's seed and the
+//! round). Each round refines a few starts at once; a start that ends within
+//! [`HIT_NATS`] of the best agrees; one that ends higher becomes the answer
+//! and the count starts again. The rule spends evaluations only where the
+//! answer can still change, and the result does not depend on which start
+//! happened to come first, so not on the seed.
+use super::candidate::Stage;
+use super::design;
+use super::refine::Refinement;
+use super::state::{distinct, Search};
+
+/// Starts that must reach the answer (its own path included).
+pub const AGREEING_STARTS: usize = 3;
+/// Distance (nats) within which a refinement has reached the answer.
+pub const HIT_NATS: f64 = 0.01;
+/// Rounds of new starts at most.
+const ROUNDS: usize = 3;
+/// Starts per round (one per core of the 2-core reference machine).
+const STARTS_PER_ROUND: usize = 2;
+/// Design points per round, of which the best distinct ones start.
+const DESIGN_POINTS: usize = 96;
+
+/// Refine the answer's template from new independent starts until
+/// [`AGREEING_STARTS`] of them agree on its best optimum. Returns the answer
+/// and the number of starts that reached it.
+pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize) {
+    let ti = best.candidate.template;
+    let mut tried: Vec<Vec<f64>> = vec![best.candidate.x.clone()];
+    let mut hits = 1usize;
+    let mut earlier = earlier_optima(search, &best);
+    for round in 0..ROUNDS {
+        if hits >= AGREEING_STARTS || search.exhausted() {
+            break;
+        }
+        // Earlier optima of the kernel first, then design points.
+        let mut starts: Vec<Vec<f64>> = Vec::new();
+        while starts.len() < STARTS_PER_ROUND {
+            let Some(x) = earlier.pop() else { break };
+            if tried.iter().chain(&starts).all(|y| distinct(&x, y)) {
+                starts.push(x);
+            }
+        }
+        if starts.len() < STARTS_PER_ROUND {
+            let t = &search.templates[ti];
+            let seed = super::design_seed(search.seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(round as u64 + 1)), t);
+            let points = design::points(t, &vec![None; t.params.len()], DESIGN_POINTS, seed);
+            let batch: Vec<super::candidate::Candidate> =
+                points.iter().map(|x| super::candidate::Candidate { template: ti, x: x.clone(), stage: Stage::Answer }).collect();
+            let request = crate::backend::Request { gradients: false, noise: search.noise };
+            let values = super::CandidateEvaluation::evaluate_with(search.backend, &search.bank, &search.templates, &batch, request);
+            search.evaluations += values.len();
+            let mut scored: Vec<(f64, Vec<f64>)> =
+                points.into_iter().zip(values).filter_map(|(x, v)| v.ok().map(|e| (e.log_evidence, x))).collect();
+            scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+            for (_, x) in scored {
+                if starts.len() >= STARTS_PER_ROUND {
+                    break;
+                }
+                if tried.iter().chain(&starts).all(|y| distinct(&x, y)) {
+                    starts.push(x);
+                }
+            }
+        }
+        if starts.is_empty() {
+            break;
+        }
+        tried.extend(starts.iter().cloned());
+        let jobs: Vec<(usize, Vec<f64>)> = starts.into_iter().map(|x| (ti, x)).collect();
+        for r in search.refine_jobs_long(&jobs, Stage::Answer) {
+            if r.log_evidence > best.log_evidence + HIT_NATS {
+                best = r;
+                hits = 1;
+            } else if r.log_evidence >= best.log_evidence - HIT_NATS {
+                hits += 1;
+                if r.log_evidence > best.log_evidence {
+                    best = r;
+                }
+            }
+        }
+    }
+    (best, hits)
+}
+
+/// The distinct refined optima of `best`'s kernel found anywhere, worst first
+/// (so that `pop` gives the best), moved into `best`'s template.
+fn earlier_optima(search: &Search, best: &Refinement) -> Vec<Vec<f64>> {
+    let t = &search.templates[best.candidate.template];
+    let mut pool: Vec<(f64, Vec<f64>)> = search
+        .ranked
+        .iter()
+        .filter(|r| !matches!(r.candidate.stage, Stage::Grid | Stage::Hessian | Stage::Slice | Stage::Warm))
+        .filter(|r| super::nesting::same_kernel(&search.templates[r.candidate.template], t))
+        .filter_map(|r| r.outcome.as_ref().ok().map(|e| (e.log_evidence, t.clamp(&r.candidate.x))))
+        .collect();
+    pool.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pool.into_iter().map(|(_, x)| x).collect()
+}
