@@ -16,6 +16,7 @@
 //! * [`stats_file`]: stored square-root statistics for accumulating trials across tunes
 //! * [`posterior_file`]: the self-contained posterior JSON that `apply` reads
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
+//! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
 
 pub mod backend;
 pub mod basis;
@@ -29,6 +30,7 @@ pub mod io;
 pub mod kernel;
 pub mod learning;
 pub mod model;
+pub mod output;
 pub mod posterior_file;
 pub mod reference;
 pub mod report;

@@ -6,6 +6,7 @@ use crate::data::{fmt, Trial};
 use crate::evidence::{posterior, Statistics, TrialSignals};
 use crate::experiment::{report, run_methods, Experiment};
 use crate::io::OutputSet;
+use crate::output::{check_file_destination, check_folder_destination};
 use crate::kernel::{FirLayout, KernelSpec};
 use crate::learning::SELF_MODEL_NOTE;
 use crate::model::{ClosedLoop, LoopModel};
@@ -153,6 +154,10 @@ fn learn(
     as_json: bool,
     plots: bool,
 ) -> Result<()> {
+    check_file_destination(out)?;
+    if let Some(p) = posterior_path {
+        check_file_destination(p)?;
+    }
     let (model, cl) = load_stable(model_path)?;
     let cfg = KilcConfig::load(config_path)?;
     let trials = load_trials(data, &cl, &cfg, config_path)?;
@@ -202,6 +207,7 @@ fn learn(
 
 /// `apply`: the feedforward of a posterior file on a reference CSV.
 fn apply(posterior_path: &Path, reference: &Path, out: &Path, as_json: bool) -> Result<()> {
+    check_file_destination(out)?;
     let post = PosteriorFile::load(posterior_path)?;
     let r = read_reference(reference)?;
     let (f, f_std) = post.feedforward(&r);
@@ -272,7 +278,11 @@ fn evidence(model_path: &Path, data: &[PathBuf], config_path: &Path, as_json: bo
 }
 
 fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -> Result<()> {
-    OutputSet::prepare_dir(out)?;
+    // Checked before the work; created only when the outputs are committed.
+    check_folder_destination(out)?;
+    if let Some(r) = results {
+        check_file_destination(r)?;
+    }
     let mut exp = exp.clone();
     let mut tuned_result: Option<crate::tune::TuneResult> = None;
     let mut first_tunes: Vec<(crate::experiment::TunedMethod, crate::tune::TuneResult)> = Vec::new();
@@ -503,7 +513,7 @@ fn tune(
             Some(file)
         }
     };
-    OutputSet::prepare_dir(out)?;
+    check_folder_destination(out)?;
     // Chosen (and announced) only once the inputs are known to be valid.
     let backend_impl = choose_backend(backend, quiet)?;
     // With `--backend gpu` the device builds the statistics (the CPU where it cannot, saying why).
@@ -723,7 +733,7 @@ fn robust(model_path: &Path, config_path: &Path, data: &[PathBuf], set_path: &Pa
     let recorded: Vec<crate::robust::RecordedTrial> =
         trials.iter().map(|(t, _)| crate::robust::RecordedTrial { r: t.r.clone(), e: t.e.clone(), f: t.f.clone() }).collect();
     if let Some(dir) = out {
-        OutputSet::prepare_dir(dir)?;
+        check_folder_destination(dir)?;
     }
     let update = crate::robust::Update::new(&cl, model.sample_time(), &cfg, &recorded)?;
     let rep = crate::robust::assess_set(&update, &set, &model, &model_path.display().to_string())?;

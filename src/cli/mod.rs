@@ -198,6 +198,8 @@ pub enum BackendChoice {
 
 /// Parse the process arguments and run; the exit code of the process.
 pub fn main_entry() -> ExitCode {
+    // Before any other thread starts: interrupts wait for an output commit in progress.
+    crate::output::install_signal_handling();
     let cli = Cli::parse();
     match commands::dispatch(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
