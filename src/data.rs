@@ -52,7 +52,7 @@ impl Trial {
         let mut warnings = Vec::new();
         for name in &table.headers {
             if !KNOWN.contains(&name.as_str()) {
-                warnings.push(format!("{origin}:1: ignoring unknown column '{}'", one_line(name)));
+                warnings.push(format!("{origin}:1: ignoring unknown column {}", column_label(name, None)));
             }
         }
         let need = |name: &str| -> Result<Vec<f64>> {
@@ -142,7 +142,7 @@ pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Ta
             return Err(KilcError::input(format!("{origin}:1"), format!("header column {} is empty", i + 1)));
         }
         if headers[..i].contains(h) {
-            return Err(KilcError::input(format!("{origin}:1"), format!("duplicate column name '{}'", one_line(h))));
+            return Err(KilcError::input(format!("{origin}:1"), format!("duplicate column name {}", column_label(h, Some(i)))));
         }
     }
     if let Some(name) = required.iter().find(|r| !headers.iter().any(|h| h == *r)) {
@@ -171,7 +171,7 @@ pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Ta
         }
         for (j, cell) in rec.iter().enumerate() {
             let v = parse_cell(cell)
-                .map_err(|m| KilcError::input(format!("{origin}:{line}"), format!("column '{}': {m}", one_line(&headers[j]))))?;
+                .map_err(|m| KilcError::input(format!("{origin}:{line}"), format!("column {}: {m}", column_label(&headers[j], Some(j)))))?;
             columns[j].push(v);
         }
     }
@@ -187,22 +187,57 @@ pub(crate) fn one_line(text: &str) -> String {
     text.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect()
 }
 
-/// Header names for a message, each through [`one_line`].
+/// Longest column name or cell quoted in a message.
+const SHOWN_CHARS: usize = 32;
+
+/// Whether a header cell looks like a column name (short, letters, digits and
+/// a little punctuation), so that a message may quote it. A line of another
+/// file (`/etc/passwd` as a CSV) does not, and is not echoed.
+fn looks_like_name(h: &str) -> bool {
+    let ok = |c: char| c.is_alphanumeric() || " _-.()[]/%^*".contains(c);
+    !h.is_empty() && h.chars().count() <= SHOWN_CHARS && h.chars().all(ok) && h.chars().next().is_some_and(|c| !c.is_whitespace())
+}
+
+/// A column for a message: `'name'` when it looks like a name, else its position.
+fn column_label(h: &str, index: Option<usize>) -> String {
+    match (looks_like_name(h), index) {
+        (true, _) => format!("'{h}'"),
+        (false, Some(j)) => format!("{} (its name is not shown: it does not look like a column name)", j + 1),
+        (false, None) => "(its name is not shown: it does not look like a column name)".to_string(),
+    }
+}
+
+/// The header for a message: the names that look like names, and how many do not.
 fn header_list(headers: &[String]) -> String {
-    headers.iter().map(|h| one_line(h)).collect::<Vec<_>>().join(", ")
+    let names: Vec<&str> = headers.iter().filter(|h| looks_like_name(h)).map(String::as_str).take(12).collect();
+    let shown = headers.iter().filter(|h| looks_like_name(h)).count();
+    let others = headers.len() - shown;
+    let mut text = names.join(", ");
+    if shown > names.len() {
+        text.push_str(&format!(", ... ({shown} names)"));
+    }
+    match (shown, others) {
+        (0, _) => "no column names; the first line is not a header of names".to_string(),
+        (_, 0) => text,
+        (_, n) => format!("{text} and {n} column(s) whose names do not look like names"),
+    }
 }
 
 fn parse_cell(cell: &str) -> std::result::Result<f64, String> {
-    let shown = one_line(cell);
+    let shown = if cell.chars().count() <= SHOWN_CHARS {
+        format!("'{}'", one_line(cell))
+    } else {
+        format!("a cell of {} characters (not shown)", cell.chars().count())
+    };
     if cell.is_empty() {
         return Err("empty cell".into());
     }
     match cell.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
-        Ok(v) => Err(format!("'{shown}' is {} (not a finite number)", if v.is_nan() { "NaN" } else { "infinite" })),
+        Ok(v) => Err(format!("{shown} is {} (not a finite number)", if v.is_nan() { "NaN" } else { "infinite" })),
         Err(_) if cell.contains(',') && cell.replace(',', ".").parse::<f64>().is_ok() => {
-            Err(format!("'{shown}' uses a decimal comma; use '.' as the decimal separator"))
+            Err(format!("{shown} uses a decimal comma; use '.' as the decimal separator"))
         }
-        Err(_) => Err(format!("cannot parse '{shown}' as a number")),
+        Err(_) => Err(format!("cannot parse {shown} as a number")),
     }
 }

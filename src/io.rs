@@ -45,7 +45,25 @@ pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> R
             Some(i) => msg[..i].to_string(),
             None => msg,
         };
+        let clean = if clean.starts_with("expected value") && non_finite_at(text, e.line(), e.column()) {
+            "JSON has no NaN or infinity: write a finite number (a value that is not known has no place in this file)".to_string()
+        } else {
+            clean
+        };
         // A quoted string with a newline escape is echoed: keep the message on one line.
         KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), crate::data::one_line(&clean))
     })
+}
+
+/// Whether the text at `line`:`column` (1-based, as serde_json reports them)
+/// starts a NaN or infinity spelled as JavaScript or Python would write it.
+fn non_finite_at(text: &str, line: usize, column: usize) -> bool {
+    let Some(l) = text.lines().nth(line.saturating_sub(1)) else { return false };
+    // serde_json's column is the byte after the start of the bad token, or the token's first byte.
+    let from = column.saturating_sub(1).min(l.len());
+    let starts = |at: usize| {
+        let rest = l.get(at..).unwrap_or("").trim_start_matches(['-', '+']).to_ascii_lowercase();
+        rest.starts_with("nan") || rest.starts_with("inf")
+    };
+    starts(from) || (from > 0 && starts(from - 1))
 }

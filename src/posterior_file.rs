@@ -155,6 +155,9 @@ impl PosteriorFile {
             ));
         }
         finite("theta_std", &self.theta_std)?;
+        if let Some(i) = self.theta_std.iter().position(|&x| x < 0.0) {
+            return Err(KilcError::input(format!("theta_std[{i}]"), format!("{} is negative (a standard deviation is >= 0)", self.theta_std[i])));
+        }
         if !self.parameters.is_empty() && self.parameters.len() != p {
             return Err(KilcError::input(
                 "parameters",
@@ -170,6 +173,14 @@ impl PosteriorFile {
         let m = self.cov_factor.first().map_or(0, |r| r.len());
         if m == 0 {
             return Err(KilcError::input("cov_factor[0]", "rows must not be empty"));
+        }
+        // The factor `V = W T^-1` has one column per column of the configuration's prior factor `W`.
+        let rank = crate::evidence::PriorFactor::from_config(&self.config).map_err(|e| e.at("config"))?.w.ncols();
+        if m != rank {
+            return Err(KilcError::input(
+                "cov_factor[0]",
+                format!("has {m} entries, the configuration's prior factor has {rank} columns (the rank of its kernel)"),
+            ));
         }
         for (i, row) in self.cov_factor.iter().enumerate() {
             if row.len() != m {

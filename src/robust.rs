@@ -54,6 +54,10 @@ use toml::{Table, Value};
 /// Most members a set may expand to (a guard against a mistyped `count`).
 pub const MAX_MEMBERS: usize = 10_000;
 
+/// Largest `delay` of a member, in samples (the closed loop's degree grows with it,
+/// and the time of its poles with the cube); it must also be shorter than the record.
+pub const MAX_DELAY: usize = 1_000;
+
 /// Trials of the predicted error (trial 1 is the recorded one).
 pub const PREDICTED_TRIALS: usize = 10;
 
@@ -121,8 +125,8 @@ fn gain_value(v: &Value, origin: &str, path: &str) -> Result<f64> {
 
 fn delay_value(v: &Value, origin: &str, path: &str) -> Result<usize> {
     match v {
-        Value::Integer(i) if (0..=100_000).contains(i) => Ok(*i as usize),
-        Value::Integer(i) => Err(field(origin, path, format!("must be a whole number of samples in 0..=100000, got {i}"))),
+        Value::Integer(i) if (0..=MAX_DELAY as i64).contains(i) => Ok(*i as usize),
+        Value::Integer(i) => Err(field(origin, path, format!("must be a whole number of samples in 0..={MAX_DELAY}, got {i}"))),
         other => Err(field(origin, path, format!("expected a whole number of samples, found {}", other.type_str()))),
     }
 }
@@ -162,6 +166,13 @@ fn grid_gains(v: &Value, origin: &str, path: &str) -> Result<Vec<f64>> {
             };
             if count == 1 && lo != hi {
                 return Err(field(origin, &format!("{path}.count"), "count = 1 needs min = max"));
+            }
+            if count > 1 && lo == hi {
+                return Err(field(
+                    origin,
+                    &format!("{path}.count"),
+                    format!("min = max = {lo} gives one gain, not {count}: use count = 1, or a max above min"),
+                ));
             }
             Ok((0..count).map(|k| if count == 1 { lo } else { lo + (hi - lo) * k as f64 / (count - 1) as f64 }).collect())
         }
@@ -284,6 +295,22 @@ impl PlantSet {
             }
         }
         Ok(PlantSet { members })
+    }
+
+    /// Refuse a member whose delay is not shorter than the shortest record (`samples`):
+    /// such a delay shifts the whole update out of the data.
+    pub fn check_delays(&self, samples: usize) -> Result<()> {
+        match self.members.iter().find(|m| m.delay >= samples) {
+            Some(m) => Err(KilcError::input(
+                format!("{}.delay", m.defined_at),
+                format!(
+                    "member '{}' has a delay of {} samples, not shorter than the record ({samples} samples)",
+                    crate::data::one_line(&m.name),
+                    m.delay
+                ),
+            )),
+            None => Ok(()),
+        }
     }
 
     /// The members of a grid table (`plant_gain`, `delay`, `name`, and `model` when

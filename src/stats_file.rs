@@ -9,6 +9,7 @@
 //! {"format": "kilc-statistics", "version": 1, "sample_time": 0.001,
 //!  "n_ac": 100, "n_c": 100, "nonlinear": ["coulomb"],
 //!  "n_samples": 2400, "samples_per_trial": [1200, 1200], "files": ["t1.csv", "t2.csv"],
+//!  "trial_digests": ["9f0c...", "41aa..."],
 //!  "col_scale": [...], "y_scale": 0.05,
 //!  "factor": [[...row 0 from column 0...], [...row 1 from column 1...], ...],
 //!  "sp_head": [...]}
@@ -64,6 +65,10 @@ pub struct StatisticsFile {
     /// Trial files, when known.
     #[serde(default)]
     pub files: Vec<String>,
+    /// A digest of each trial's samples (`r`, `e`, `f`), in trial order, so that a
+    /// later `--accumulate` notices a recording added twice; absent in older files.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trial_digests: Vec<String>,
     /// Column scales `D`.
     pub col_scale: Vec<f64>,
     /// Scale `s` of `Y`.
@@ -100,6 +105,7 @@ impl StatisticsFile {
             n_samples: stats.n_samples,
             samples_per_trial,
             files,
+            trial_digests: Vec::new(),
             col_scale: stats.col_scale.clone(),
             y_scale: stats.y_scale,
             factor,
@@ -130,6 +136,12 @@ impl StatisticsFile {
         }
         if self.samples_per_trial.is_empty() || self.samples_per_trial.iter().sum::<usize>() != self.n_samples {
             return bad("samples_per_trial", format!("must be non-empty and sum to n_samples = {}", self.n_samples));
+        }
+        if !self.trial_digests.is_empty() && self.trial_digests.len() != self.samples_per_trial.len() {
+            return bad(
+                "trial_digests",
+                format!("has {} entries, samples_per_trial has {}", self.trial_digests.len(), self.samples_per_trial.len()),
+            );
         }
         let k = self.n_samples.min(p + 1);
         if self.factor.len() != k {

@@ -26,9 +26,10 @@ pub fn dispatch(cmd: Command) -> Result<()> {
         }
         Command::Apply { posterior, reference, out, json } => apply(&posterior, &reference, &out, json),
         Command::Evidence { model, data, config, json } => evidence(&model, &data, &config, json),
-        Command::Tune { model, data, space, backend, seed, out, start, accumulate, json, quiet, no_plots } => {
+        Command::Tune { model, data, space, backend, seed, out, start, accumulate, json, quiet, no_warnings, no_plots } => {
             let warm = Warm { start: start.as_deref(), accumulate: accumulate.as_deref() };
-            tune(&model, &data, space.as_deref(), backend, seed, &out, &warm, json, quiet, !no_plots)
+            let say = Say { progress: !quiet, warnings: !no_warnings };
+            tune(&model, &data, space.as_deref(), backend, seed, &out, &warm, json, say, !no_plots)
         }
         Command::Robust { model, config, data, set, json, out } => robust(&model, &config, &data, &set, json, out.as_deref()),
         Command::Simulate { experiment, out, results, no_plots } => {
@@ -436,6 +437,35 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
     Ok(())
 }
 
+/// What `tune` prints on stderr besides errors.
+#[derive(Debug, Clone, Copy)]
+struct Say {
+    /// The progress bar, backend and summary lines (`--quiet` turns them off).
+    progress: bool,
+    /// Warnings about the answer and the inputs (`--no-warnings` turns them off).
+    warnings: bool,
+}
+
+impl Say {
+    fn warn(&self, text: &str) {
+        if self.warnings {
+            eprintln!("warning: {text}");
+        }
+    }
+}
+
+/// A digest of a trial's samples (`r`, `e`, `f`, exact bits): equal digests are the same recording.
+fn trial_digest(t: &Trial) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in t.r.iter().chain(&t.e).chain(&t.f).chain([&(t.len() as f64)]) {
+        for b in v.to_bits().to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
+
 /// `tune`'s warm-start and accumulation inputs.
 struct Warm<'a> {
     start: Option<&'a Path>,
@@ -476,9 +506,10 @@ fn tune(
     out: &Path,
     warm: &Warm,
     as_json: bool,
-    quiet: bool,
+    say: Say,
     plots: bool,
 ) -> Result<()> {
+    let quiet = !say.progress;
     let (model, cl) = load_stable(model_path)?;
     let space = match space_path {
         Some(p) => SearchSpace::from_toml_str(&crate::io::read_text(p)?, &p.display().to_string())?,
@@ -494,6 +525,17 @@ fn tune(
     let where_ = space_path.map_or("search space (default)".to_string(), |p| p.display().to_string());
     let trials = load_trials(data, &cl, &full, Path::new(&where_))?;
     let start = warm.start.map(load_start).transpose()?;
+    if let (Some(cfg), Some(path)) = (&start, warm.start) {
+        let (a, c) = (cfg.n_ac.unwrap_or(0), cfg.n_c.unwrap_or(0));
+        if cfg.fir().is_some() && !(space.n_ac().contains(&a) && space.n_c().contains(&c)) {
+            say.warn(&format!(
+                "{}: the --start configuration has n_ac = {a}, n_c = {c}, a structure the search space does not list (n_ac {:?}, n_c {:?}); its kernel seeds the space's structures instead",
+                path.display(),
+                space.n_ac(),
+                space.n_c()
+            ));
+        }
+    }
     let stored = match warm.accumulate {
         None => None,
         Some(p) => {
@@ -501,8 +543,17 @@ fn tune(
             let file = crate::stats_file::StatisticsFile::load(p)?;
             file.check_model(model.sample_time(), &sp_head(&cl)).map_err(|e| e.at(&origin))?;
             if file.basis() != full.basis() {
+                // Name the field that differs.
+                let (fb, sb) = (file.basis(), full.basis());
+                let what = if fb.nonlinear != sb.nonlinear {
+                    "nonlinear"
+                } else if fb.fir.map(|l| l.n_ac) != sb.fir.map(|l| l.n_ac) {
+                    "n_ac"
+                } else {
+                    "n_c"
+                };
                 return Err(crate::KilcError::input(
-                    format!("{origin}: n_ac"),
+                    format!("{origin}: {what}"),
                     format!(
                         "the statistics are of n_ac = {}, n_c = {}, nonlinear {:?}; the search space's largest structure is n_ac = {}, n_c = {}, nonlinear {:?}",
                         file.n_ac, file.n_c, file.nonlinear, space.max_n_ac(), space.max_n_c(), space.nonlinear
@@ -510,9 +561,38 @@ fn tune(
                 )
                 .into());
             }
+            // The same recording added again counts twice (N doubles) without new information.
+            for (p, (t, _)) in data.iter().zip(&trials) {
+                let d = trial_digest(t);
+                let same = match file.trial_digests.iter().position(|s| *s == d) {
+                    Some(k) => Some(k),
+                    None if file.trial_digests.is_empty() => {
+                        let name = p.display().to_string();
+                        file.files.iter().zip(&file.samples_per_trial).position(|(f, &n)| *f == name && n == t.len())
+                    }
+                    None => None,
+                };
+                if let Some(k) = same {
+                    say.warn(&format!(
+                        "{}: its samples equal those of stored trial {} ({}) of {origin}; the statistics now count that recording twice",
+                        p.display(),
+                        k + 1,
+                        file.files.get(k).map_or("file not recorded", String::as_str)
+                    ));
+                }
+            }
             Some(file)
         }
     };
+    for (i, (t, _)) in trials.iter().enumerate() {
+        if let Some(j) = trials[..i].iter().position(|(u, _)| trial_digest(u) == trial_digest(t)) {
+            say.warn(&format!(
+                "{}: its samples equal those of {} (given twice?); the statistics count that recording twice",
+                data[i].display(),
+                data[j].display()
+            ));
+        }
+    }
     check_folder_destination(out)?;
     // Chosen (and announced) only once the inputs are known to be valid.
     let backend_impl = choose_backend(backend, quiet)?;
@@ -552,7 +632,7 @@ fn tune(
     let result = crate::tune::tune_with(&stats, source, &space, &model.plant_zeros(), backend_impl.as_ref(), seed, &report, &opts)?;
     bar.finish_and_clear();
     if start.is_some() && !result.ranked.iter().any(|r| r.candidate.stage == "start") {
-        eprintln!("warning: the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold");
+        say.warn("the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold");
     }
     let best = &result.best;
     // The best structure may have grown beyond the statistics the search started from.
@@ -577,6 +657,11 @@ fn tune(
         identity.samples_per_trial.clone(),
         identity.files.clone(),
     );
+    let mut stats_file = stats_file;
+    if stored.as_ref().is_none_or(|f| !f.trial_digests.is_empty()) {
+        let stored_digests = stored.as_ref().map_or(&[][..], |f| &f.trial_digests[..]);
+        stats_file.trial_digests = stored_digests.iter().cloned().chain(trials.iter().map(|(t, _)| trial_digest(t))).collect();
+    }
     outputs.write(&out.join("statistics.json"), stats_file.to_json().as_bytes())?;
     outputs.write(&out.join("candidates.csv"), crate::tune::output::candidates_csv(&result).as_bytes())?;
     outputs.write(&out.join("feedforward.csv"), feedforward_csv(&f, &f_std).as_bytes())?;
@@ -609,9 +694,9 @@ fn tune(
     }
     if !quiet {
         eprintln!("{}; wrote {}", best_summary(best, &result), out.display());
-        for w in best.diagnostics.iter().flat_map(|d| &d.warnings) {
-            eprintln!("warning: {w}");
-        }
+    }
+    for w in best.diagnostics.iter().flat_map(|d| &d.warnings) {
+        say.warn(w);
     }
     Ok(())
 }
@@ -730,6 +815,7 @@ fn robust(model_path: &Path, config_path: &Path, data: &[PathBuf], set_path: &Pa
     let cfg = KilcConfig::load(config_path)?;
     let set = crate::robust::PlantSet::load(set_path)?;
     let trials = load_trials(data, &cl, &cfg, config_path)?;
+    set.check_delays(trials.iter().map(|(t, _)| t.len()).min().unwrap_or(0))?;
     let recorded: Vec<crate::robust::RecordedTrial> =
         trials.iter().map(|(t, _)| crate::robust::RecordedTrial { r: t.r.clone(), e: t.e.clone(), f: t.f.clone() }).collect();
     if let Some(dir) = out {

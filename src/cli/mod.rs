@@ -127,9 +127,12 @@ pub enum Command {
         /// Print best.json on stdout.
         #[arg(long)]
         json: bool,
-        /// No progress bar.
+        /// No progress bar (and no backend or summary lines); warnings about the answer still go to stderr.
         #[arg(long)]
         quiet: bool,
+        /// Do not print the warnings about the answer (they stay in best.json's diagnostics and index.md).
+        #[arg(long)]
+        no_warnings: bool,
         /// Skip the PNG figures and index.md.
         #[arg(long)]
         no_plots: bool,

@@ -35,6 +35,20 @@ pub struct PriorFactor {
     pub upper_triangular: bool,
 }
 
+/// A FIR factor wider than this many times its height is compressed to a square one.
+pub const COMPRESS_COLUMNS: usize = 2;
+
+/// `W` itself, or the square `R^T` of `W^T = Q R` when `W` has more than
+/// [`COMPRESS_COLUMNS`] times as many columns as rows (the same `K = W W^T`).
+fn compressed(f: kernel::KernelFactor) -> kernel::KernelFactor {
+    let (p, m) = (f.w.nrows(), f.w.ncols());
+    if p == 0 || m <= COMPRESS_COLUMNS * p {
+        return f;
+    }
+    let r = stats::upper_factor(&f.w.transpose().to_owned());
+    kernel::KernelFactor { w: r.transpose().to_owned(), upper_triangular: false }
+}
+
 impl PriorFactor {
     /// Build from a FIR factor (if any) and the nonlinear block `alpha I_{n_nl}`.
     pub fn new(fir: Option<kernel::KernelFactor>, alpha: f64, n_nl: usize) -> Self {
@@ -66,9 +80,14 @@ impl PriorFactor {
     }
 
     /// The prior factor a configuration describes.
+    ///
+    /// A FIR factor with more than [`COMPRESS_COLUMNS`] times as many columns as
+    /// rows (a sum of many full-rank terms) is replaced by the square factor
+    /// `R^T` of the QR decomposition `W^T = Q R` (`W W^T = R^T R`), so that the
+    /// work and memory of a candidate do not grow with the number of terms.
     pub fn from_config(cfg: &KilcConfig) -> Result<Self> {
         let fir = match cfg.fir() {
-            Some(layout) => Some(kernel::build(&cfg.kernel, layout)?.factor()?),
+            Some(layout) => Some(compressed(kernel::build(&cfg.kernel, layout)?.factor()?)),
             None => None,
         };
         Ok(Self::new(fir, cfg.alpha, cfg.nonlinear.len()))

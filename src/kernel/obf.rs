@@ -653,14 +653,20 @@ pub struct ObfSearch {
     pub decay: DecayRange,
 }
 
-/// The decay range of [`ObfSearch`].
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// The decay range of [`ObfSearch`]: exactly two numbers `[min, max]` or `{ min, max }`.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DecayRange {
     /// Lower end, > 0.
     pub min: f64,
     /// Upper end, <= 1.
     pub max: f64,
+}
+
+impl<'de> Deserialize<'de> for DecayRange {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let r = crate::tune::space::Range::deserialize(d)?;
+        Ok(DecayRange { min: r.min, max: r.max })
+    }
 }
 
 fn yes() -> bool {

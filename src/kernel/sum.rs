@@ -23,6 +23,9 @@ use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::{KilcError, Result};
 use faer::{Mat, MatRef};
 
+/// Most terms in a sum (each term adds a factor block; a typo must not allocate gigabytes).
+pub const MAX_TERMS: usize = 16;
+
 /// The sum kernel of validated terms.
 pub struct SumKernel {
     layout: FirLayout,
@@ -127,6 +130,12 @@ impl KernelFamily for Sum {
         let terms = terms_of(spec)?;
         if terms.len() < 2 {
             return Err(KilcError::input("kernel.terms", format!("a sum needs at least two terms, got {}", terms.len())));
+        }
+        if terms.len() > MAX_TERMS {
+            return Err(KilcError::input(
+                "kernel.terms",
+                format!("a sum has at most {MAX_TERMS} terms, got {} (add the scales of terms of one family instead)", terms.len()),
+            ));
         }
         let mut built = Vec::with_capacity(terms.len());
         for (i, t) in terms.iter().enumerate() {

@@ -10,9 +10,9 @@ use crate::kernel::obf::ObfSearch;
 use crate::kernel::{family_by_name, family_names, FAMILIES};
 use serde::Deserialize;
 
-/// A closed range `[min, max]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// A closed range `[min, max]`: in TOML exactly two numbers `[min, max]` or a
+/// table `{ min = ..., max = ... }`.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Range {
     /// Lower end.
     pub min: f64,
@@ -38,15 +38,191 @@ impl Range {
     }
 }
 
-/// The `gamma` key of a search space.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(untagged)]
+/// What a range may be, for messages.
+const RANGE_FORMS: &str = "exactly two numbers [min, max] or a table { min = ..., max = ... }";
+
+/// A number of a range (TOML integers are accepted).
+struct Number;
+
+impl<'de> serde::de::DeserializeSeed<'de> for Number {
+    type Value = f64;
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> std::result::Result<f64, D::Error> {
+        d.deserialize_any(NumberVisitor)
+    }
+}
+
+struct NumberVisitor;
+
+impl serde::de::Visitor<'_> for NumberVisitor {
+    type Value = f64;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a number")
+    }
+    fn visit_f64<E>(self, v: f64) -> std::result::Result<f64, E> {
+        Ok(v)
+    }
+    fn visit_i64<E>(self, v: i64) -> std::result::Result<f64, E> {
+        Ok(v as f64)
+    }
+    fn visit_u64<E>(self, v: u64) -> std::result::Result<f64, E> {
+        Ok(v as f64)
+    }
+}
+
+/// Visits a range; `what` names the value in messages (`a range`, `gamma`).
+struct RangeVisitor {
+    what: &'static str,
+}
+
+impl<'de> serde::de::Visitor<'de> for RangeVisitor {
+    type Value = Range;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{}", RANGE_FORMS)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Range, A::Error> {
+        use serde::de::Error;
+        let mut v = Vec::new();
+        while let Some(x) = seq.next_element_seed(Number)? {
+            v.push(x);
+            if v.len() > 2 {
+                break;
+            }
+        }
+        match v[..] {
+            [min, max] => Ok(Range { min, max }),
+            _ => Err(A::Error::custom(format!(
+                "{} is {RANGE_FORMS}; got {} {}",
+                self.what,
+                if v.len() > 2 { "more than two".to_string() } else { v.len().to_string() },
+                if v.len() == 1 { "number" } else { "numbers" }
+            ))),
+        }
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Range, A::Error> {
+        use serde::de::Error;
+        let (mut min, mut max) = (None, None);
+        while let Some(key) = map.next_key::<String>()? {
+            match key.as_str() {
+                "min" => min = Some(map.next_value_seed(Number)?),
+                "max" => max = Some(map.next_value_seed(Number)?),
+                other => {
+                    return Err(A::Error::custom(format!(
+                        "unknown key '{}' in {} (a range has only min and max)",
+                        crate::data::one_line(other),
+                        self.what
+                    )))
+                }
+            }
+        }
+        match (min, max) {
+            (Some(min), Some(max)) => Ok(Range { min, max }),
+            (None, _) => Err(A::Error::missing_field("min")),
+            (_, None) => Err(A::Error::missing_field("max")),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Range {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_any(RangeVisitor { what: "a range" })
+    }
+}
+
+/// The `gamma` key of a search space: a number, or a range.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum GammaSpec {
     /// A known noise variance.
     Fixed(f64),
     /// Bounds on the profiled noise variance.
     Bounded(Range),
 }
+
+/// What `gamma` may be, for messages.
+const GAMMA_FORMS: &str = "gamma is a number (a known noise variance, e.g. gamma = 1e-10), [min, max] or { min = ..., max = ... } (bounds on the profiled noise variance); leave it out to profile gamma freely";
+
+struct GammaVisitor;
+
+impl<'de> serde::de::Visitor<'de> for GammaVisitor {
+    type Value = GammaSpec;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(GAMMA_FORMS)
+    }
+    fn visit_f64<E>(self, v: f64) -> std::result::Result<GammaSpec, E> {
+        Ok(GammaSpec::Fixed(v))
+    }
+    fn visit_i64<E>(self, v: i64) -> std::result::Result<GammaSpec, E> {
+        Ok(GammaSpec::Fixed(v as f64))
+    }
+    fn visit_u64<E>(self, v: u64) -> std::result::Result<GammaSpec, E> {
+        Ok(GammaSpec::Fixed(v as f64))
+    }
+    fn visit_str<E: serde::de::Error>(self, v: &str) -> std::result::Result<GammaSpec, E> {
+        Err(E::custom(format!("\"{}\" is not a value of gamma: {GAMMA_FORMS}", crate::data::one_line(&shorten(v, 24)))))
+    }
+    fn visit_bool<E: serde::de::Error>(self, v: bool) -> std::result::Result<GammaSpec, E> {
+        Err(E::custom(format!("{v} is not a value of gamma: {GAMMA_FORMS}")))
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> std::result::Result<GammaSpec, A::Error> {
+        RangeVisitor { what: "a gamma range" }.visit_seq(seq).map(GammaSpec::Bounded)
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> std::result::Result<GammaSpec, A::Error> {
+        RangeVisitor { what: "a gamma range" }.visit_map(map).map(GammaSpec::Bounded)
+    }
+}
+
+impl<'de> Deserialize<'de> for GammaSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_any(GammaVisitor)
+    }
+}
+
+/// At most `n` characters of `text`, with `...` when cut.
+fn shorten(text: &str, n: usize) -> String {
+    if text.chars().count() <= n {
+        text.to_string()
+    } else {
+        format!("{}...", text.chars().take(n).collect::<String>())
+    }
+}
+
+/// How many templates a search context gives, counted without building a sum's product.
+fn template_count(ctx: &crate::kernel::SearchContext) -> usize {
+    let of = |name: &str| -> usize {
+        let Some(f) = family_by_name(name) else { return 0 };
+        let only = [name.to_string()];
+        let sub = crate::kernel::SearchContext { families: &only, ..ctx.clone() };
+        let all = f.search_templates(&sub);
+        match all.iter().filter(|t| !t.exploratory).count() {
+            0 => all.len(),
+            n => n,
+        }
+    };
+    let single: usize = FAMILIES.iter().filter(|f| f.name() != "sum").map(|f| f.search_templates(ctx).len()).sum();
+    let default_sum = [vec!["obf".to_string(), "tc".to_string()]];
+    let sums: &[Vec<String>] = match ctx.sums {
+        Some(s) => s,
+        None if ctx.searches("obf") && ctx.searches("tc") => &default_sum,
+        None => &[],
+    };
+    sums.iter().fold(single, |acc, combo| acc.saturating_add(combo.iter().fold(1usize, |p, t| p.saturating_mul(of(t)))))
+}
+
+/// Largest `points` (stage-1 points per template and structure).
+pub const MAX_POINTS: usize = 65_536;
+/// Largest `refine` (stage-2 refinements).
+pub const MAX_REFINE: usize = 64;
+/// Largest `iterations` per refinement.
+pub const MAX_ITERATIONS: u64 = 10_000;
+/// Largest FIR order in `n_ac` / `n_c`.
+pub const MAX_ORDER: usize = 5_000;
+/// Most entries in a list of a space file (`n_ac`, `n_c`, `families`, `sums`, `obf.functions`, poles).
+pub const MAX_LIST: usize = 64;
+/// Largest count in the `[obf]` table (`random_sets`, `random_poles`, each entry of `functions`).
+pub const MAX_OBF_COUNT: usize = 64;
+/// Most terms in a searched sum (a sum's templates are the product of its terms').
+pub const MAX_SEARCH_TERMS: usize = 4;
+/// Most stage-1 evaluations a space may ask for (templates x structures x points).
+pub const MAX_STAGE1: usize = 4_000_000;
 
 /// Units of the scale ranges.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -187,6 +363,7 @@ impl SearchSpace {
         if self.points == 0 {
             return Err(KilcError::input("points", "must be at least 1"));
         }
+        self.check_counts()?;
         self.scale().check("scale", 0.0, f64::INFINITY, true)?;
         self.alpha().check("alpha", 0.0, f64::INFINITY, true)?;
         self.beta().check("beta", 0.0, 1.0, true)?;
@@ -204,6 +381,65 @@ impl SearchSpace {
         let ctx = crate::tune::search_context(self, &[], 1.0, 0);
         for f in FAMILIES {
             f.check_space(&ctx)?;
+        }
+        let templates = template_count(&ctx);
+        let work = templates.saturating_mul(self.n_ac().len() * self.n_c().len()).saturating_mul(self.points);
+        if work > MAX_STAGE1 {
+            return Err(KilcError::input(
+                "points",
+                format!(
+                    "the space asks for {work} stage-1 evaluations ({templates} templates x {} structures x {} points), more than the limit {MAX_STAGE1}: lower points or shorten the lists",
+                    self.n_ac().len() * self.n_c().len(),
+                    self.points
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Bounds on every count and list of the file, each error giving the limit.
+    fn check_counts(&self) -> Result<()> {
+        let over = |field: &str, got: u64, max: u64| -> Result<()> {
+            if got > max {
+                return Err(KilcError::input(field, format!("{got} is more than the limit {max}")));
+            }
+            Ok(())
+        };
+        over("points", self.points as u64, MAX_POINTS as u64)?;
+        over("refine", self.refine as u64, MAX_REFINE as u64)?;
+        over("iterations", self.iterations, MAX_ITERATIONS)?;
+        for (name, list) in [("n_ac", self.n_ac()), ("n_c", self.n_c())] {
+            if list.len() > MAX_LIST {
+                return Err(KilcError::input(name, format!("lists {} orders, more than the limit {MAX_LIST}", list.len())));
+            }
+            for (i, &v) in list.iter().enumerate() {
+                over(&format!("{name}[{i}]"), v as u64, MAX_ORDER as u64)?;
+            }
+        }
+        let lists = [
+            ("families", self.families.len()),
+            ("sums", self.sums.as_ref().map_or(0, Vec::len)),
+            ("obf.functions", self.obf.functions.len()),
+            ("obf.causal_poles", self.obf.causal_poles.len()),
+            ("obf.anticausal_poles", self.obf.anticausal_poles.len()),
+        ];
+        for (name, len) in lists {
+            if len > MAX_LIST {
+                return Err(KilcError::input(name, format!("has {len} entries, more than the limit {MAX_LIST}")));
+            }
+        }
+        for (i, sum) in self.sums.iter().flatten().enumerate() {
+            if sum.len() > MAX_SEARCH_TERMS {
+                return Err(KilcError::input(
+                    format!("sums[{i}]"),
+                    format!("has {} terms, more than the limit {MAX_SEARCH_TERMS} for a searched sum", sum.len()),
+                ));
+            }
+        }
+        over("obf.random_sets", self.obf.random_sets as u64, MAX_OBF_COUNT as u64)?;
+        over("obf.random_poles", self.obf.random_poles as u64, MAX_OBF_COUNT as u64)?;
+        for (i, &f) in self.obf.functions.iter().enumerate() {
+            over(&format!("obf.functions[{i}]"), f as u64, MAX_OBF_COUNT as u64)?;
         }
         Ok(())
     }
