@@ -413,7 +413,8 @@ fn a_failed_rename_rolls_back_to_the_previous_set() {
 fn signal_after(args: &[String], signal: &str, wait: Duration) -> std::process::ExitStatus {
     let mut child = Command::new(bin()).args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("spawn kilc-tune");
     std::thread::sleep(wait);
-    let _ = Command::new("kill").args([&format!("-{signal}"), &child.id().to_string()]).status();
+    // The shell's own `kill` (a procps `kill` binary may be missing on a fresh machine).
+    let _ = Command::new("sh").args(["-c", &format!("kill -{signal} {}", child.id())]).status();
     child.wait().unwrap()
 }
 
@@ -495,7 +496,7 @@ fn stale_temporaries_of_dead_processes_are_swept_by_the_next_run() {
     let dir = fx.path("o");
     std::fs::create_dir_all(&dir).unwrap();
     // A process id that has ended: a child that ran and was reaped.
-    let mut child = Command::new("true").spawn().unwrap();
+    let mut child = Command::new("sh").args(["-c", "exit 0"]).spawn().unwrap();
     let dead = child.id();
     child.wait().unwrap();
     let alive = std::process::id();
