@@ -3,8 +3,8 @@
 //! Outputs go through [`crate::output::OutputSet`] (re-exported here), which
 //! refuses to overwrite any file read by [`read_text`].
 use crate::error::{KilcError, Result};
-pub use crate::output::OutputSet;
 use crate::output::InputFile;
+pub use crate::output::OutputSet;
 use std::path::Path;
 use std::sync::Mutex;
 

@@ -175,8 +175,14 @@ impl OutputSet {
     }
 
     /// Stage `contents` for `path`; nothing is written before [`OutputSet::commit`].
+    /// The same file staged again with the same contents (`demo --results OUT/results.md`)
+    /// is written once; with other contents the commit refuses it.
     pub fn write(&mut self, path: &Path, contents: &[u8]) -> Result<()> {
         check_file_destination(path)?;
+        let key = normal(path);
+        if self.staged.iter().any(|(p, c)| c == contents && normal(p) == key) {
+            return Ok(());
+        }
         self.staged.push((path.to_path_buf(), contents.to_vec()));
         Ok(())
     }
@@ -225,7 +231,13 @@ impl OutputSet {
         let mut entries: Vec<Entry> = self
             .staged
             .iter()
-            .map(|(dest, _)| Entry { dest, tmp: sibling(dest, pid, "tmp"), old: sibling(dest, pid, "old"), had_old: false, installed: false })
+            .map(|(dest, _)| Entry {
+                dest,
+                tmp: sibling(dest, pid, "tmp"),
+                old: sibling(dest, pid, "old"),
+                had_old: false,
+                installed: false,
+            })
             .collect();
         let result = self.stage_all(&mut entries, &mut created);
         let result = result.and_then(|()| self.rename_all(&mut entries));

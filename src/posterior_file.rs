@@ -156,7 +156,10 @@ impl PosteriorFile {
         }
         finite("theta_std", &self.theta_std)?;
         if let Some(i) = self.theta_std.iter().position(|&x| x < 0.0) {
-            return Err(KilcError::input(format!("theta_std[{i}]"), format!("{} is negative (a standard deviation is >= 0)", self.theta_std[i])));
+            return Err(KilcError::input(
+                format!("theta_std[{i}]"),
+                format!("{} is negative (a standard deviation is >= 0)", self.theta_std[i]),
+            ));
         }
         if !self.parameters.is_empty() && self.parameters.len() != p {
             return Err(KilcError::input(

@@ -33,7 +33,8 @@ struct Run {
 
 /// Run the binary with at most `limit` of wall-clock time and `mem_mib` MiB of address space.
 fn run_limited(args: &[String], limit: Duration, mem_mib: u64) -> Run {
-    let quoted: Vec<String> = std::iter::once(bin()).chain(args.iter().cloned()).map(|a| format!("'{}'", a.replace('\'', "'\\''"))).collect();
+    let quoted: Vec<String> =
+        std::iter::once(bin()).chain(args.iter().cloned()).map(|a| format!("'{}'", a.replace('\'', "'\\''"))).collect();
     let script = format!("ulimit -v {}; exec {}", mem_mib * 1024, quoted.join(" "));
     let mut child = Command::new("sh")
         .args(["-c", &script])
@@ -165,7 +166,11 @@ fn every_count_of_a_search_space_is_bounded_with_the_limit_in_the_message() {
         ("random poles", "families = [\"obf\"]\n[obf]\nrandom_poles = 100000000\n", &["obf.random_poles", "64"]),
         ("functions", "families = [\"obf\"]\n[obf]\nfunctions = [4, 100000000]\n", &["obf.functions[1]", "64"]),
         ("sum terms", "families = [\"tc\"]\nsums = [[\"tc\", \"dc\", \"ss\", \"tc\", \"dc\"]]\n", &["sums[0]", "4"]),
-        ("total work", "families = [\"tc\", \"dc\"]\nn_ac = [1, 2, 3, 4, 5, 6, 7, 8]\nn_c = [1, 2, 3, 4, 5, 6, 7, 8]\npoints = 65536\n", &["points", "4000000"]),
+        (
+            "total work",
+            "families = [\"tc\", \"dc\"]\nn_ac = [1, 2, 3, 4, 5, 6, 7, 8]\nn_c = [1, 2, 3, 4, 5, 6, 7, 8]\npoints = 65536\n",
+            &["points", "4000000"],
+        ),
     ];
     let mut failures = Vec::new();
     for (name, text, want) in cases {
@@ -191,7 +196,11 @@ fn a_range_is_exactly_two_numbers() {
     ];
     let mut failures = Vec::new();
     for (name, text) in cases {
-        let space = fx.file(&format!("range-{}.toml", name.replace(' ', "-")), format!("{SMALL_SPACE}{text}\n").replace("families = [\"tc\"]\n", if text.contains("obf") { "" } else { "families = [\"tc\"]\n" }));
+        let space = fx.file(
+            &format!("range-{}.toml", name.replace(' ', "-")),
+            format!("{SMALL_SPACE}{text}\n")
+                .replace("families = [\"tc\"]\n", if text.contains("obf") { "" } else { "families = [\"tc\"]\n" }),
+        );
         let r = run_limited(&fx.tune(&space, "out"), Duration::from_secs(20), 4096);
         failures.extend(refused(&r, &["exactly two numbers [min, max]"], &[], name));
     }
@@ -257,7 +266,9 @@ fn a_robust_delay_of_at_least_the_record_is_refused_before_any_work() {
     let text = std::fs::read_to_string(fx.path("trial.csv")).unwrap();
     fx.file("short.csv", text.lines().take(601).map(|l| format!("{l}\n")).collect::<String>());
     let mut failures = Vec::new();
-    for (name, delay, want) in [("record length", 600, "600 samples"), ("longer than the record", 900, "600 samples"), ("huge", 100_000, "1000")] {
+    for (name, delay, want) in
+        [("record length", 600, "600 samples"), ("longer than the record", 900, "600 samples"), ("huge", 100_000, "1000")]
+    {
         let set = fx.file(&format!("set-{delay}.toml"), format!("[[member]]\nname = \"late\"\ndelay = {delay}\n"));
         let mut a: Vec<String> = vec!["robust".into(), "--model".into(), s(&fx.path("model.toml")), "--config".into()];
         a.extend([s(&fx.path("config.json")), "--data".into(), s(&fx.path("short.csv")), "--set".into(), s(&set), "--json".into()]);

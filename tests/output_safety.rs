@@ -100,7 +100,15 @@ impl Fx {
     }
     fn tune(&self, out: &Path, plots: bool) -> Vec<String> {
         let mut a = vec!["tune".to_string(), "--model".into(), s(&self.path("model.toml")), "--data".into(), s(&self.path("trial.csv"))];
-        a.extend(["--space".into(), s(&self.path("space.toml")), "--backend".into(), "cpu".into(), "--out".into(), s(out), "--quiet".into()]);
+        a.extend([
+            "--space".into(),
+            s(&self.path("space.toml")),
+            "--backend".into(),
+            "cpu".into(),
+            "--out".into(),
+            s(out),
+            "--quiet".into(),
+        ]);
         if !plots {
             a.push("--no-plots".into());
         }
@@ -224,6 +232,13 @@ fn symlink_fifo_or_folder_at_a_learn_or_apply_output_is_refused() {
             failures.push(format!("[apply, {kind}] something was written"));
         }
     }
+    // A device node is never replaced (as root, a rename would replace /dev/null).
+    let r = run(&fx.apply(&post, Path::new("/dev/null")));
+    failures.extend(refused(&r, "/dev/null", "apply --out /dev/null").err());
+    let kind = std::fs::symlink_metadata("/dev/null").map(|m| std::os::unix::fs::FileTypeExt::is_char_device(&m.file_type()));
+    if !matches!(kind, Ok(true)) {
+        failures.push("/dev/null is no longer a character device".into());
+    }
     check_all(failures);
 }
 
@@ -287,7 +302,11 @@ fn an_output_that_is_an_input_is_refused() {
         ("learn --out its trial", fx.learn("a.json", &fx.path("trial.csv"), None, false), fx.path("trial.csv")),
         ("learn --out its trial, another spelling", fx.learn("a.json", &fx.path("sub/../trial.csv"), None, false), fx.path("trial.csv")),
         ("learn --posterior its config", fx.learn("a.json", &fx.path("F2.csv"), Some(&fx.path("a.json")), false), fx.path("F2.csv")),
-        ("learn --posterior a hard link of its model", fx.learn("a.json", &fx.path("F3.csv"), Some(&fx.path("hard.toml")), false), fx.path("F3.csv")),
+        (
+            "learn --posterior a hard link of its model",
+            fx.learn("a.json", &fx.path("F3.csv"), Some(&fx.path("hard.toml")), false),
+            fx.path("F3.csv"),
+        ),
     ];
     for (case, args, _) in &cases {
         let r = run(args);
@@ -363,7 +382,14 @@ fn missing_parent_folders_are_created_for_every_command() {
     assert!(fx.path("e/f/T/best.json").is_file());
     let mut robust = vec!["robust".to_string(), "--model".into(), s(&fx.path("model.toml")), "--config".into(), s(&fx.path("a.json"))];
     fx.file("set.toml", "[[member]]\nname = \"gain\"\nplant_gain = 1.1\n");
-    robust.extend(["--data".into(), s(&fx.path("trial.csv")), "--set".into(), s(&fx.path("set.toml")), "--out".into(), s(&fx.path("g/h/R"))]);
+    robust.extend([
+        "--data".into(),
+        s(&fx.path("trial.csv")),
+        "--set".into(),
+        s(&fx.path("set.toml")),
+        "--out".into(),
+        s(&fx.path("g/h/R")),
+    ]);
     let r = run(&robust);
     assert_eq!(r.code, Some(0), "robust: {}", r.stderr);
     assert!(fx.path("g/h/R/robust.json").is_file());
@@ -407,6 +433,23 @@ fn a_failed_rename_rolls_back_to_the_previous_set() {
         assert_eq!(std::fs::read_to_string(dir.path().join(n)).unwrap(), format!("new {n}"));
     }
     assert!(temporaries(dir.path()).is_empty());
+}
+
+#[test]
+fn a_file_staged_twice_is_written_once_or_refused_when_the_contents_differ() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("results.md");
+    let mut same = OutputSet::new();
+    same.write(&p, b"page").unwrap();
+    same.write(&dir.path().join("./results.md"), b"page").unwrap();
+    same.commit().unwrap();
+    assert_eq!(std::fs::read(&p).unwrap(), b"page");
+    let mut differ = OutputSet::new();
+    differ.write(&p, b"new page").unwrap();
+    differ.write(&p, b"another page").unwrap();
+    let err = differ.commit().expect_err("two contents for one file").to_string();
+    assert!(err.contains("results.md") && err.contains("two outputs"), "{err}");
+    assert_eq!(std::fs::read(&p).unwrap(), b"page", "the refused set changed the file");
 }
 
 /// Send `signal` to a run of `args` after `wait`; the exit status.

@@ -6,10 +6,10 @@ use crate::data::{fmt, Trial};
 use crate::evidence::{posterior, Statistics, TrialSignals};
 use crate::experiment::{report, run_methods, Experiment};
 use crate::io::OutputSet;
-use crate::output::{check_file_destination, check_folder_destination};
 use crate::kernel::{FirLayout, KernelSpec};
 use crate::learning::SELF_MODEL_NOTE;
 use crate::model::{ClosedLoop, LoopModel};
+use crate::output::{check_file_destination, check_folder_destination};
 use crate::posterior_file::{DataIdentity, PosteriorFile};
 use crate::tune::space::SearchSpace;
 use anyhow::Result;
@@ -632,7 +632,9 @@ fn tune(
     let result = crate::tune::tune_with(&stats, source, &space, &model.plant_zeros(), backend_impl.as_ref(), seed, &report, &opts)?;
     bar.finish_and_clear();
     if start.is_some() && !result.ranked.iter().any(|r| r.candidate.stage == "start") {
-        say.warn("the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold");
+        say.warn(
+            "the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold",
+        );
     }
     let best = &result.best;
     // The best structure may have grown beyond the statistics the search started from.
