@@ -232,12 +232,21 @@ fn symlink_fifo_or_folder_at_a_learn_or_apply_output_is_refused() {
             failures.push(format!("[apply, {kind}] something was written"));
         }
     }
-    // A device node is never replaced (as root, a rename would replace /dev/null).
-    let r = run(&fx.apply(&post, Path::new("/dev/null")));
-    failures.extend(refused(&r, "/dev/null", "apply --out /dev/null").err());
-    let kind = std::fs::symlink_metadata("/dev/null").map(|m| std::os::unix::fs::FileTypeExt::is_char_device(&m.file_type()));
-    if !matches!(kind, Ok(true)) {
-        failures.push("/dev/null is no longer a character device".into());
+    // A device node is never replaced. It is made here (as root: `mknod`, the null
+    // device's numbers), not /dev/null itself, so that a build that does replace it
+    // harms nothing outside the test folder.
+    let dev = fx.path("apply-device/null");
+    std::fs::create_dir_all(dev.parent().unwrap()).unwrap();
+    let made = Command::new("mknod").arg(&dev).args(["c", "1", "3"]).stderr(Stdio::null()).status().is_ok_and(|s| s.success());
+    if made {
+        let r = run(&fx.apply(&post, &dev));
+        failures.extend(refused(&r, &s(&dev), "apply --out a device").err());
+        let kind = std::fs::symlink_metadata(&dev).map(|m| std::os::unix::fs::FileTypeExt::is_char_device(&m.file_type()));
+        if !matches!(kind, Ok(true)) {
+            failures.push("[apply --out a device] the device node was replaced".into());
+        }
+    } else {
+        eprintln!("note: mknod is not permitted here (not root?): the device case is skipped");
     }
     check_all(failures);
 }
