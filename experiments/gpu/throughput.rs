@@ -29,7 +29,7 @@ use kilc::kernel::FirLayout;
 use kilc::model::simulate_trial;
 use kilc::report::{fonts_ready, PALETTE, SANS};
 use kilc::rng::Rng;
-use kilc::tune::candidate::{Candidate, Template};
+use kilc::tune::candidate::{Candidate, Stage, Template};
 use kilc::tune::design;
 use kilc::tune::space::SearchSpace;
 use plotters::prelude::*;
@@ -170,7 +170,7 @@ fn workloads(args: &Args) -> anyhow::Result<Vec<Workload>> {
             let templates = [templates[0].clone()];
             let candidates: Vec<Candidate> = design::points(&templates[0], &fixed[0], n_max, 1)
                 .into_iter()
-                .map(|x| Candidate { template: 0, x, stage: "grid" })
+                .map(|x| Candidate { template: 0, x, stage: Stage::Grid })
                 .collect();
             let candidates: Vec<KilcConfig> = candidates.iter().map(|c| templates[0].ratio_config(&c.x)).collect();
             let reference = candidates

@@ -127,9 +127,12 @@ pub enum Command {
         /// Print best.json on stdout.
         #[arg(long)]
         json: bool,
-        /// No progress bar.
+        /// No progress bar (and no backend or summary lines); warnings about the answer still go to stderr.
         #[arg(long)]
         quiet: bool,
+        /// Do not print the warnings about the answer (they stay in best.json's diagnostics and index.md).
+        #[arg(long)]
+        no_warnings: bool,
         /// Skip the PNG figures and index.md.
         #[arg(long)]
         no_plots: bool,
@@ -198,6 +201,8 @@ pub enum BackendChoice {
 
 /// Parse the process arguments and run; the exit code of the process.
 pub fn main_entry() -> ExitCode {
+    // Before any other thread starts: interrupts wait for an output commit in progress.
+    crate::output::install_signal_handling();
     let cli = Cli::parse();
     match commands::dispatch(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
