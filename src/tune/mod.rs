@@ -413,26 +413,35 @@ pub fn tune_with(
     // Every kernel at the answer's structure; a new winner gets its own structure search.
     let mut families_at_answer = Vec::new();
     let mut starts_reaching_answer = 0;
-    for _ in 0..COMPARE_ROUNDS {
+    for round in 0..COMPARE_ROUNDS {
         let before = search.templates[best.candidate.template].clone();
+        let entering = best.log_evidence;
+        // Other structures of the answer's kernel, then every kernel at the answer's structure.
+        if space.expand {
+            best = stopping::structures(&mut search, best);
+        }
         let (winner, table) = families::compare(&mut search, &kernels, best);
-        let gain_before = winner.log_evidence;
         families_at_answer = table;
         let (winner, hits) = stopping::agree(&mut search, winner);
         starts_reaching_answer = hits;
-        let improved = winner.log_evidence > gain_before + stopping::HIT_NATS;
         best = winner;
-        if !space.expand || (!improved && nesting::same_kernel(&before, &search.templates[best.candidate.template])) {
+        let t = &search.templates[best.candidate.template];
+        let settled = nesting::same_kernel(&before, t) && before.layout == t.layout && best.log_evidence <= entering + stopping::HIT_NATS;
+        if !space.expand || settled || round + 1 == COMPARE_ROUNDS {
             break;
         }
+        // A new answer gets its own structure search before the next round.
         let (b, moves) = orders::settle(&mut search, best);
         log.order_moves.extend(moves);
         best = orders::basin_check(&mut search, b);
-        if search.templates[best.candidate.template].layout == before.layout {
+    }
+    trace(start, "families at the answer");
+    // Edges the final answer reached (its own boxes widened where the user gave no range).
+    for _ in 0..3 {
+        if search.exhausted() || !space.expand || !push::widen_edges(&mut search, &mut best, &mut log) {
             break;
         }
     }
-    trace(start, "families at the answer");
     // Where pushing moved the answer (its short refinements are not polished),
     // Newton steps finish it.
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {

@@ -86,6 +86,56 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize) {
     (best, hits)
 }
 
+/// Other structures whose best refined point of the answer's kernel lies within this many nats of the answer are refined again.
+const STRUCTURE_NATS: f64 = 20.0;
+/// Structures refined again by [`structures`] at most.
+const STRUCTURE_STARTS: usize = 3;
+/// Structures closer than this (in `n_ac` and in `n_c`) count as one basin of the structure search.
+const STRUCTURE_APART: usize = 8;
+
+/// The answer's kernel refined again, by full L-BFGS runs, at the best
+/// distinct other structures where the search refined it (a line search's
+/// short quasi-Newton steps rank nearby structures only roughly, and two
+/// local maxima of the structure can lie in one bracket). Returns the best.
+pub fn structures(search: &mut Search, best: Refinement) -> Refinement {
+    let t = search.templates[best.candidate.template].clone();
+    let mut per_layout: Vec<(f64, usize, Vec<f64>)> = Vec::new();
+    for r in &search.ranked {
+        if matches!(r.candidate.stage, Stage::Grid | Stage::Hessian | Stage::Slice | Stage::Warm) {
+            continue;
+        }
+        let u = &search.templates[r.candidate.template];
+        let Ok(e) = &r.outcome else { continue };
+        if !super::nesting::same_kernel(u, &t) || u.layout == t.layout || e.log_evidence < best.log_evidence - STRUCTURE_NATS {
+            continue;
+        }
+        match per_layout.iter_mut().find(|p| search.templates[p.1].layout == u.layout) {
+            Some(p) if e.log_evidence > p.0 => *p = (e.log_evidence, r.candidate.template, r.candidate.x.clone()),
+            Some(_) => {}
+            None => per_layout.push((e.log_evidence, r.candidate.template, r.candidate.x.clone())),
+        }
+    }
+    per_layout.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut chosen: Vec<(usize, Vec<f64>)> = Vec::new();
+    let apart = |a: crate::kernel::FirLayout, b: crate::kernel::FirLayout| {
+        a.n_ac.abs_diff(b.n_ac) > STRUCTURE_APART || a.n_c.abs_diff(b.n_c) > STRUCTURE_APART
+    };
+    for (_, ti, x) in per_layout {
+        let l = search.templates[ti].layout;
+        if chosen.len() < STRUCTURE_STARTS && apart(l, t.layout) && chosen.iter().all(|(j, _)| apart(search.templates[*j].layout, l)) {
+            let tj = search.template_at(best.candidate.template, l);
+            chosen.push((tj, x));
+        }
+    }
+    let mut best = best;
+    for r in search.refine_jobs_long(&chosen, Stage::Answer) {
+        if r.log_evidence > best.log_evidence + HIT_NATS {
+            best = r;
+        }
+    }
+    best
+}
+
 /// The distinct refined optima of `best`'s kernel found anywhere, worst first
 /// (so that `pop` gives the best), moved into `best`'s template.
 fn earlier_optima(search: &Search, best: &Refinement) -> Vec<Vec<f64>> {
