@@ -11,7 +11,7 @@
 //! * [`kernel`]: prior covariances of the FIR taps and their factors
 //! * [`evidence`]: square-root sufficient statistics, log evidence, posterior
 //! * [`learning`]: learning matrices and convergence measures
-//! * [`config`], [`data`]: the configuration JSON and trial CSV formats
+//! * [`config`], [`data`]: the configuration JSON and the trial logs (CSV, MAT, column mapping)
 //! * [`robust`]: convergence of the update over a set of plants (`kilc-tune robust`)
 //! * [`stats_file`]: stored square-root statistics for accumulating trials across tunes
 //! * [`posterior_file`]: the self-contained posterior JSON that `apply` reads

@@ -2,7 +2,7 @@
 use super::{figures, BackendChoice, Command};
 use crate::backend::{cpu::CpuBackend, EvidenceBackend};
 use crate::config::KilcConfig;
-use crate::data::{fmt, Trial};
+use crate::data::{fmt, ColumnMap, ReadOptions, Trial};
 use crate::evidence::{posterior, Statistics, TrialSignals};
 use crate::experiment::{report, run_methods, Experiment};
 use crate::io::OutputSet;
@@ -20,16 +20,22 @@ pub fn dispatch(cmd: Command) -> Result<()> {
     match cmd {
         Command::Devices { json } => devices(json),
         Command::Inspect { model, samples, json } => inspect(&model, samples, json),
-        Command::Learn { model, data, config, out, posterior, json, no_plots } => {
+        Command::Learn { model, data, columns, config, out, posterior, json, no_plots } => {
+            let data = Data { paths: &data, columns: columns.as_deref() };
             learn(&model, &data, &config, &out, posterior.as_deref(), json, !no_plots)
         }
-        Command::Apply { posterior, reference, out, json } => apply(&posterior, &reference, &out, json),
-        Command::Evidence { model, data, config, json } => evidence(&model, &data, &config, json),
-        Command::Tune { model, data, space, backend, seed, out, start, accumulate, json, quiet, no_plots } => {
+        Command::Apply { posterior, reference, columns, out, json } => apply(&posterior, &reference, columns.as_deref(), &out, json),
+        Command::Evidence { model, data, columns, config, json } => {
+            evidence(&model, &Data { paths: &data, columns: columns.as_deref() }, &config, json)
+        }
+        Command::Tune { model, data, columns, space, backend, seed, out, start, accumulate, json, quiet, no_plots } => {
             let warm = Warm { start: start.as_deref(), accumulate: accumulate.as_deref() };
+            let data = Data { paths: &data, columns: columns.as_deref() };
             tune(&model, &data, space.as_deref(), backend, seed, &out, &warm, json, quiet, !no_plots)
         }
-        Command::Robust { model, config, data, set, json, out } => robust(&model, &config, &data, &set, json, out.as_deref()),
+        Command::Robust { model, config, data, columns, set, json, out } => {
+            robust(&model, &config, &Data { paths: &data, columns: columns.as_deref() }, &set, json, out.as_deref())
+        }
         Command::Simulate { experiment, out, results, no_plots } => {
             let exp = Experiment::load(&experiment)?;
             simulate(&exp, &out, results.as_deref(), !no_plots)
@@ -97,17 +103,45 @@ fn inspect(path: &Path, samples: usize, as_json: bool) -> Result<()> {
     Ok(())
 }
 
-/// Read trial files and form `Y = e + J f` for each.
-fn load_trials(paths: &[PathBuf], cl: &ClosedLoop, cfg: &KilcConfig, config_path: &Path) -> Result<Vec<(Trial, TrialSignals)>> {
-    let mut out = Vec::with_capacity(paths.len());
+/// The `--data` files of a command and its `--columns` mapping.
+struct Data<'a> {
+    paths: &'a [PathBuf],
+    columns: Option<&'a str>,
+}
+
+/// How to read the logs: the model file's `[data]` mapping, overridden by
+/// `--columns`, and the model's sample time for the check of `t`.
+fn read_options(model_path: &Path, sample_time: f64, columns: Option<&str>) -> Result<ReadOptions> {
+    let mut map = ColumnMap::from_model_file(model_path)?;
+    if let Some(text) = columns {
+        map = map.overridden_by(&ColumnMap::parse_cli(text)?);
+    }
+    Ok(ReadOptions { columns: map, sample_time: Some(sample_time) })
+}
+
+/// Read trial files (CSV, or MAT with one or several trials each) and form `Y = e + J f` for each trial.
+fn load_trials(
+    data: &Data,
+    model_path: &Path,
+    model: &LoopModel,
+    cl: &ClosedLoop,
+    cfg: &KilcConfig,
+    config_path: &Path,
+) -> Result<Vec<(Trial, TrialSignals)>> {
+    let opts = read_options(model_path, model.sample_time(), data.columns)?;
+    let paths = data.paths;
+    let mut trials = Vec::with_capacity(paths.len());
     for p in paths {
-        let trial = Trial::load(p)?;
+        trials.extend(crate::data::read_trials(p, &opts)?);
+    }
+    let mut out = Vec::with_capacity(trials.len());
+    for trial in trials {
         for w in &trial.warnings {
             eprintln!("warning: {w}");
         }
         cfg.basis().check_length(
             trial.len(),
-            &format!("{}: n_ac + n_c (data {} has {} samples)", config_path.display(), p.display(), trial.len()),
+            &format!("{}: n_ac + n_c (data {} has {} samples)", config_path.display(), trial.origin, trial.len()),
         )?;
         let jf = cl.apply_sp(&trial.f);
         let y = trial.e.iter().zip(&jf).map(|(e, g)| e + g).collect();
@@ -132,21 +166,22 @@ fn statistics(model: &LoopModel, cl: &ClosedLoop, cfg: &KilcConfig, trials: &[(T
     Ok(Statistics::from_trials(cl, model.sample_time(), &cfg.basis(), &signals)?)
 }
 
-/// The identity of the data a posterior is learned from.
-fn data_identity(paths: &[PathBuf], trials: &[(Trial, TrialSignals)]) -> DataIdentity {
+/// The identity of the data a posterior is learned from (one file entry per
+/// trial: `log.mat (trial 2 of 3)` for a MAT file of several).
+fn data_identity(trials: &[(Trial, TrialSignals)]) -> DataIdentity {
     let lens: Vec<usize> = trials.iter().map(|(t, _)| t.len()).collect();
     DataIdentity {
         trials: lens.len(),
         samples: lens.iter().sum(),
         samples_per_trial: lens,
-        files: paths.iter().map(|p| p.display().to_string()).collect(),
+        files: trials.iter().map(|(t, _)| t.origin.clone()).collect(),
     }
 }
 
 #[allow(clippy::too_many_arguments)]
 fn learn(
     model_path: &Path,
-    data: &[PathBuf],
+    data: &Data,
     config_path: &Path,
     out: &Path,
     posterior_path: Option<&Path>,
@@ -155,16 +190,21 @@ fn learn(
 ) -> Result<()> {
     let (model, cl) = load_stable(model_path)?;
     let cfg = KilcConfig::load(config_path)?;
-    let trials = load_trials(data, &cl, &cfg, config_path)?;
+    let trials = load_trials(data, model_path, &model, &cl, &cfg, config_path)?;
     let stats = statistics(&model, &cl, &cfg, &trials)?;
     let post = posterior(&stats, &cfg)?;
     let ts = model.sample_time();
     let last_r = &trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?.1.r;
     let (f, f_std) = post.feedforward(last_r, ts);
     let mut outputs = OutputSet::new();
-    outputs.write(out, feedforward_csv(&f, &f_std).as_bytes())?;
+    let ff = if crate::data::is_mat_path(out) {
+        crate::data::mat_write::column_vectors(&[("r", last_r), ("f", &f), ("f_std", &f_std)])
+    } else {
+        feedforward_csv(&f, &f_std).into_bytes()
+    };
+    outputs.write(out, &ff)?;
     if let Some(p) = posterior_path {
-        let file = PosteriorFile::from_posterior(&post, ts, data_identity(data, &trials));
+        let file = PosteriorFile::from_posterior(&post, ts, data_identity(&trials));
         outputs.write(p, file.to_json().as_bytes())?;
     }
     if plots {
@@ -201,9 +241,10 @@ fn learn(
 }
 
 /// `apply`: the feedforward of a posterior file on a reference CSV.
-fn apply(posterior_path: &Path, reference: &Path, out: &Path, as_json: bool) -> Result<()> {
+fn apply(posterior_path: &Path, reference: &Path, columns: Option<&str>, out: &Path, as_json: bool) -> Result<()> {
     let post = PosteriorFile::load(posterior_path)?;
-    let r = read_reference(reference)?;
+    let map = columns.map(ColumnMap::parse_cli).transpose()?.unwrap_or_default();
+    let r = crate::data::read_reference(reference, &ReadOptions { columns: map, sample_time: Some(post.sample_time) })?;
     let (f, f_std) = post.feedforward(&r);
     if let Some(i) = f.iter().chain(&f_std).position(|v| !v.is_finite()) {
         return Err(crate::KilcError::numerical(
@@ -242,15 +283,7 @@ fn apply(posterior_path: &Path, reference: &Path, out: &Path, as_json: bool) -> 
     Ok(())
 }
 
-/// The column `r` of a reference CSV (header row; other columns ignored).
-fn read_reference(path: &Path) -> Result<Vec<f64>> {
-    let origin = path.display().to_string();
-    let text = crate::io::read_text(path)?;
-    let table = crate::data::read_table_with(&text, &origin, &["r"])?;
-    Ok(table.column("r").ok_or_else(|| crate::KilcError::input(format!("{origin}:1"), "missing required column 'r'"))?)
-}
-
-fn evidence(model_path: &Path, data: &[PathBuf], config_path: &Path, as_json: bool) -> Result<()> {
+fn evidence(model_path: &Path, data: &Data, config_path: &Path, as_json: bool) -> Result<()> {
     let (model, cl) = load_stable(model_path)?;
     let cfg = KilcConfig::load(config_path)?;
     if cfg.gamma <= 0.0 {
@@ -260,7 +293,7 @@ fn evidence(model_path: &Path, data: &[PathBuf], config_path: &Path, as_json: bo
         )
         .into());
     }
-    let trials = load_trials(data, &cl, &cfg, config_path)?;
+    let trials = load_trials(data, model_path, &model, &cl, &cfg, config_path)?;
     let stats = statistics(&model, &cl, &cfg, &trials)?;
     let lp = crate::evidence::log_evidence(&stats, &cfg)?;
     if as_json {
@@ -459,7 +492,7 @@ fn sp_head(cl: &ClosedLoop) -> Vec<f64> {
 #[allow(clippy::too_many_arguments)]
 fn tune(
     model_path: &Path,
-    data: &[PathBuf],
+    data: &Data,
     space_path: Option<&Path>,
     backend: BackendChoice,
     seed: u64,
@@ -482,7 +515,7 @@ fn tune(
         1.0,
     );
     let where_ = space_path.map_or("search space (default)".to_string(), |p| p.display().to_string());
-    let trials = load_trials(data, &cl, &full, Path::new(&where_))?;
+    let trials = load_trials(data, model_path, &model, &cl, &full, Path::new(&where_))?;
     let start = warm.start.map(load_start).transpose()?;
     let stored = match warm.accumulate {
         None => None,
@@ -517,7 +550,7 @@ fn tune(
         Some(file) => file.to_statistics().combine(&new_stats)?,
         None => new_stats,
     };
-    let mut identity = data_identity(data, &trials);
+    let mut identity = data_identity(&trials);
     if let Some(file) = &stored {
         identity.trials += file.samples_per_trial.len();
         identity.samples += file.n_samples;
@@ -715,11 +748,11 @@ fn feedforward_csv(f: &[f64], f_std: &[f64]) -> String {
 }
 
 /// `robust`: the trial-to-trial map of the update over a set of plants.
-fn robust(model_path: &Path, config_path: &Path, data: &[PathBuf], set_path: &Path, as_json: bool, out: Option<&Path>) -> Result<()> {
+fn robust(model_path: &Path, config_path: &Path, data: &Data, set_path: &Path, as_json: bool, out: Option<&Path>) -> Result<()> {
     let (model, cl) = load_stable(model_path)?;
     let cfg = KilcConfig::load(config_path)?;
     let set = crate::robust::PlantSet::load(set_path)?;
-    let trials = load_trials(data, &cl, &cfg, config_path)?;
+    let trials = load_trials(data, model_path, &model, &cl, &cfg, config_path)?;
     let recorded: Vec<crate::robust::RecordedTrial> =
         trials.iter().map(|(t, _)| crate::robust::RecordedTrial { r: t.r.clone(), e: t.e.clone(), f: t.f.clone() }).collect();
     if let Some(dir) = out {

@@ -46,13 +46,19 @@ pub enum Command {
         /// Model file (TOML).
         #[arg(long)]
         model: PathBuf,
-        /// Trial CSV (columns r, e, f); repeat for several trials.
+        /// Trial log: CSV (columns r, e, f) or MAT file (variables r, e, f; an N x k matrix
+        /// is k trials); repeat for several trials.
         #[arg(long, required = true)]
         data: Vec<PathBuf>,
+        /// Map the log's names and units to kilc's: `r=pos_ref*1e-6,e=pos_err*1e-6,f=ff_cmd`
+        /// (CSV columns or MAT variables; overrides the model file's [data] table).
+        #[arg(long)]
+        columns: Option<String>,
         /// Configuration JSON (as written by `tune`).
         #[arg(long)]
         config: PathBuf,
-        /// Output CSV with columns f, f_std over the reference of the last data file.
+        /// Output with f, f_std over the reference of the last trial: CSV, or a MAT file
+        /// (variables r, f, f_std) when the name ends in .mat.
         #[arg(long)]
         out: PathBuf,
         /// Also write the posterior (configuration, theta, covariance factor) as JSON,
@@ -71,9 +77,13 @@ pub enum Command {
         /// Posterior JSON written by `learn --posterior` or `tune` (DIR/posterior.json).
         #[arg(long)]
         posterior: PathBuf,
-        /// Reference CSV with a header row and a column `r` (other columns are ignored).
+        /// Reference: CSV with a header row and a column `r`, or a MAT file with a variable `r`
+        /// (other columns are ignored).
         #[arg(long)]
         reference: PathBuf,
+        /// Map the file's name and units for `r` (and `t`) to kilc's: `r=pos_ref*1e-6`.
+        #[arg(long)]
+        columns: Option<String>,
         /// Output CSV with columns r, f, f_std.
         #[arg(long)]
         out: PathBuf,
@@ -86,9 +96,13 @@ pub enum Command {
         /// Model file (TOML).
         #[arg(long)]
         model: PathBuf,
-        /// Trial CSV; repeat for several trials.
+        /// Trial log (CSV or MAT); repeat for several trials.
         #[arg(long, required = true)]
         data: Vec<PathBuf>,
+        /// Map the log's names and units to kilc's: `r=pos_ref*1e-6,e=pos_err*1e-6,f=ff_cmd`
+        /// (CSV columns or MAT variables; overrides the model file's [data] table).
+        #[arg(long)]
+        columns: Option<String>,
         /// Configuration JSON.
         #[arg(long)]
         config: PathBuf,
@@ -101,9 +115,14 @@ pub enum Command {
         /// Model file (TOML).
         #[arg(long)]
         model: PathBuf,
-        /// Trial CSV (columns r, e, f); repeat for several trials.
+        /// Trial log: CSV (columns r, e, f) or MAT file (variables r, e, f; an N x k matrix
+        /// is k trials); repeat for several trials.
         #[arg(long, required = true)]
         data: Vec<PathBuf>,
+        /// Map the log's names and units to kilc's: `r=pos_ref*1e-6,e=pos_err*1e-6,f=ff_cmd`
+        /// (CSV columns or MAT variables; overrides the model file's [data] table).
+        #[arg(long)]
+        columns: Option<String>,
         /// Search space (TOML); every part has a default.
         #[arg(long)]
         space: Option<PathBuf>,
@@ -142,9 +161,13 @@ pub enum Command {
         /// Configuration JSON of the update.
         #[arg(long)]
         config: PathBuf,
-        /// Recorded trial CSV; repeat for a cycle of several references.
+        /// Recorded trial log (CSV or MAT); repeat for a cycle of several references.
         #[arg(long, required = true)]
         data: Vec<PathBuf>,
+        /// Map the log's names and units to kilc's: `r=pos_ref*1e-6,e=pos_err*1e-6,f=ff_cmd`
+        /// (CSV columns or MAT variables; overrides the model file's [data] table).
+        #[arg(long)]
+        columns: Option<String>,
         /// Set of plants (TOML: [[member]] tables and an optional [grid]).
         #[arg(long)]
         set: PathBuf,

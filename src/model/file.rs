@@ -11,6 +11,9 @@
 //! den = [1, -1.65, 0.704]
 //! ```
 //!
+//! An optional `[data]` table maps this machine's log columns to kilc's
+//! (`r = "pos_ref*1e-6"`, see [`crate::data::columns`]).
+//!
 //! In the factored form `zeros` may be left out (no zeros). Unknown keys,
 //! mixed or missing forms are errors. Syntax errors are reported as
 //! `FILE:LINE: message`, semantic ones as `FILE: plant.den: message`.
@@ -64,7 +67,8 @@ impl LoopModel {
             return parse_model(&table).map(LoopModel::Transfer).map_err(|e| e.at(origin));
         }
         let at = |e: KilcError| e.at(origin);
-        check_keys(&table, "", &["sample_time", "closed_loop", "plant", "controller"]).map_err(at)?;
+        check_keys(&table, "", &["sample_time", "closed_loop", "plant", "controller", "data"]).map_err(at)?;
+        check_data(&table).map_err(at)?;
         if table.contains_key("plant") || table.contains_key("controller") {
             return Err(at(KilcError::input("closed_loop", "give either [plant] and [controller] or [closed_loop], not both")));
         }
@@ -222,7 +226,8 @@ impl Model {
 }
 
 fn parse_model(table: &Table) -> Result<Model> {
-    check_keys(table, "", &["sample_time", "plant", "controller", "closed_loop"])?;
+    check_keys(table, "", &["sample_time", "plant", "controller", "closed_loop", "data"])?;
+    check_data(table)?;
     let sample_time = parse_sample_time(table)?;
     let plant = parse_tf(table, "plant")?;
     if plant.num().is_empty() {
@@ -231,6 +236,16 @@ fn parse_model(table: &Table) -> Result<Model> {
     let controller = parse_tf(table, "controller")?;
     ClosedLoop::new(&plant, &controller).map_err(|e| e.at("controller"))?;
     Ok(Model { sample_time, plant, controller })
+}
+
+/// The optional `[data]` table (the column mapping of this machine's logs, see
+/// [`crate::data::columns`]) is checked here; the commands that read logs use it.
+fn check_data(table: &Table) -> Result<()> {
+    match table.get("data") {
+        None => Ok(()),
+        Some(Value::Table(t)) => crate::data::ColumnMap::from_toml(t, "").map(|_| ()),
+        Some(v) => Err(KilcError::input("data", format!("expected a table, found {}", v.type_str()))),
+    }
 }
 
 fn join(prefix: &str, key: &str) -> String {

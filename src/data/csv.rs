@@ -1,106 +1,10 @@
-//! Trial logs (CSV with a header row): `r`, `e`, `f` required; `t`, `y`, `u` optional.
+//! Numeric CSV with a header row, and a trial log read from it.
 //!
 //! A UTF-8 byte-order mark and CRLF line ends are accepted. Decimal commas,
 //! non-numeric cells, NaN and inf are errors naming the line and column.
-//! Unknown columns are ignored with a warning.
+use super::columns::{ColumnMap, NAMES};
+use super::{Log, Signal};
 use crate::error::{KilcError, Result};
-use std::path::Path;
-
-/// One recorded trial.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Trial {
-    /// Where it came from (file name), for messages.
-    pub origin: String,
-    /// Reference.
-    pub r: Vec<f64>,
-    /// Measured tracking error.
-    pub e: Vec<f64>,
-    /// Feedforward applied during the trial.
-    pub f: Vec<f64>,
-    /// Optional time column.
-    pub t: Option<Vec<f64>>,
-    /// Optional measured output.
-    pub y: Option<Vec<f64>>,
-    /// Optional plant input.
-    pub u: Option<Vec<f64>>,
-    /// Warnings raised while reading (unknown columns).
-    pub warnings: Vec<String>,
-}
-
-const KNOWN: [&str; 6] = ["r", "e", "f", "t", "y", "u"];
-
-impl Trial {
-    /// Number of samples.
-    pub fn len(&self) -> usize {
-        self.r.len()
-    }
-
-    /// True for a trial without samples (never produced by the reader).
-    pub fn is_empty(&self) -> bool {
-        self.r.is_empty()
-    }
-
-    /// Read a trial CSV file.
-    pub fn load(path: &Path) -> Result<Trial> {
-        let text = crate::io::read_text(path)?;
-        Self::from_csv_str(&text, &path.display().to_string())
-    }
-
-    /// Parse trial CSV text; `origin` names the file in errors.
-    pub fn from_csv_str(text: &str, origin: &str) -> Result<Trial> {
-        let table = read_table_with(text, origin, &["r", "e", "f"])?;
-        let mut warnings = Vec::new();
-        for name in &table.headers {
-            if !KNOWN.contains(&name.as_str()) {
-                warnings.push(format!("{origin}:1: ignoring unknown column '{}'", one_line(name)));
-            }
-        }
-        let need = |name: &str| -> Result<Vec<f64>> {
-            table.column(name).ok_or_else(|| {
-                KilcError::input(
-                    format!("{origin}:1"),
-                    format!("missing required column '{name}' (header has: {})", header_list(&table.headers)),
-                )
-            })
-        };
-        let r = need("r")?;
-        let e = need("e")?;
-        let f = need("f")?;
-        Ok(Trial { origin: origin.to_string(), r, e, f, t: table.column("t"), y: table.column("y"), u: table.column("u"), warnings })
-    }
-
-    /// Write this trial as CSV (`t, r, e, f` and `y`, `u` where present).
-    pub fn to_csv(&self) -> String {
-        let mut out = String::new();
-        let mut names = vec!["t", "r", "e", "f"];
-        if self.y.is_some() {
-            names.push("y");
-        }
-        if self.u.is_some() {
-            names.push("u");
-        }
-        out.push_str(&names.join(","));
-        out.push('\n');
-        for i in 0..self.len() {
-            let t = self.t.as_ref().map_or(i as f64, |t| t[i]);
-            let mut row = vec![fmt(t), fmt(self.r[i]), fmt(self.e[i]), fmt(self.f[i])];
-            if let Some(y) = &self.y {
-                row.push(fmt(y[i]));
-            }
-            if let Some(u) = &self.u {
-                row.push(fmt(u[i]));
-            }
-            out.push_str(&row.join(","));
-            out.push('\n');
-        }
-        out
-    }
-}
-
-/// Shortest round-trip representation of a float.
-pub fn fmt(x: f64) -> String {
-    format!("{x:e}")
-}
 
 /// A numeric table read from CSV.
 #[derive(Debug, Clone)]
@@ -109,6 +13,8 @@ pub struct Table {
     pub headers: Vec<String>,
     /// Columns, each as long as the table.
     pub columns: Vec<Vec<f64>>,
+    /// The line (1-based) of each data row, for messages.
+    pub lines: Vec<u64>,
 }
 
 impl Table {
@@ -126,6 +32,13 @@ pub fn read_table(text: &str, origin: &str) -> Result<Table> {
 /// [`read_table`] that first checks the header for the `required` columns, so a
 /// missing column (or a file with another separator) is reported at line 1.
 pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Table> {
+    let req: Vec<(&str, String)> = required.iter().map(|r| (*r, String::new())).collect();
+    read_table_noted(text, origin, &req)
+}
+
+/// [`read_table_with`] where each required column has a note for the message
+/// (e.g. `for r, mapped by --columns`).
+fn read_table_noted(text: &str, origin: &str, required: &[(&str, String)]) -> Result<Table> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     if text.trim().is_empty() {
         return Err(KilcError::input(format!("{origin}:1"), "file is empty (expected a header row and data)"));
@@ -145,15 +58,17 @@ pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Ta
             return Err(KilcError::input(format!("{origin}:1"), format!("duplicate column name '{}'", one_line(h))));
         }
     }
-    if let Some(name) = required.iter().find(|r| !headers.iter().any(|h| h == *r)) {
+    if let Some((name, note)) = required.iter().find(|(r, _)| !headers.iter().any(|h| h == *r)) {
         let sep = [';', '\t', '|'].into_iter().find(|c| headers.len() == 1 && headers[0].contains(*c));
         let hint = sep.map_or(String::new(), |c| format!("; the separator must be ',' (this header uses {c:?})"));
+        let note = if note.is_empty() { String::new() } else { format!(" ({note})") };
         return Err(KilcError::input(
             format!("{origin}:1"),
-            format!("missing required column '{name}' (header has: {}){hint}", header_list(&headers)),
+            format!("missing required column '{}'{note} (header has: {}){hint}", one_line(name), header_list(&headers)),
         ));
     }
     let mut columns = vec![Vec::new(); headers.len()];
+    let mut lines = Vec::new();
     for rec in rdr.records() {
         let rec = rec.map_err(|e| {
             let line = e.position().map_or(0, |p| p.line());
@@ -174,11 +89,48 @@ pub fn read_table_with(text: &str, origin: &str, required: &[&str]) -> Result<Ta
                 .map_err(|m| KilcError::input(format!("{origin}:{line}"), format!("column '{}': {m}", one_line(&headers[j]))))?;
             columns[j].push(v);
         }
+        lines.push(line);
     }
     if columns.first().is_none_or(|c| c.is_empty()) {
         return Err(KilcError::input(format!("{origin}:2"), "no data rows after the header"));
     }
-    Ok(Table { headers, columns })
+    Ok(Table { headers, columns, lines })
+}
+
+/// The log in CSV `text`: kilc's columns found through `map`; `required` must
+/// be there, the other names of [`NAMES`] are taken when present (or when mapped).
+pub(crate) fn read_log(text: &str, origin: &str, map: &ColumnMap, required: &[&str]) -> Result<Log> {
+    let mut need: Vec<(&str, String)> = Vec::new();
+    let sources: Vec<_> = NAMES.iter().map(|n| (*n, map.source(n))).collect();
+    for (name, src) in &sources {
+        if required.contains(name) || !src.given_by.is_empty() {
+            let note = if src.given_by.is_empty() { String::new() } else { format!("for {name}, mapped by {}", src.given_by) };
+            need.push((src.name.as_str(), note));
+        }
+    }
+    let table = read_table_noted(text, origin, &need)?;
+    let mut log = Log { origin: origin.to_string(), signals: Default::default(), lines: Some(table.lines.clone()), warnings: vec![] };
+    for name in &table.headers {
+        if !map.uses(name) {
+            log.warnings.push(format!("{origin}:1: ignoring unknown column '{}'", one_line(name)));
+        }
+    }
+    for (name, src) in sources {
+        let Some(mut data) = table.column(&src.name) else { continue };
+        let label = if src.name == name { format!("column '{name}'") } else { format!("column '{}' ({name})", one_line(&src.name)) };
+        if let Some(i) = super::apply_scale(&mut data, src.scale) {
+            return Err(KilcError::input(
+                format!("{origin}:{}", table.lines[i]),
+                format!("{label}: {} is not finite after scaling", fmt_scaled(&table, &src.name, i)),
+            ));
+        }
+        log.signals.insert(name, Signal { label, n: data.len(), k: 1, data });
+    }
+    Ok(log)
+}
+
+fn fmt_scaled(table: &Table, name: &str, i: usize) -> String {
+    table.column(name).map_or(String::new(), |c| format!("the value {} (row {})", c[i], i + 1))
 }
 
 /// `text` with its control characters (a quoted newline, a carriage return)
@@ -188,7 +140,7 @@ pub(crate) fn one_line(text: &str) -> String {
 }
 
 /// Header names for a message, each through [`one_line`].
-fn header_list(headers: &[String]) -> String {
+pub(crate) fn header_list(headers: &[String]) -> String {
     headers.iter().map(|h| one_line(h)).collect::<Vec<_>>().join(", ")
 }
 
