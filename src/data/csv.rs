@@ -97,11 +97,11 @@ fn read_table_noted(text: &str, origin: &str, required: &[(&str, String)]) -> Re
     Ok(Table { headers, columns, lines })
 }
 
-/// The log in CSV `text`: kilc's columns found through `map`; `required` must
-/// be there, the other names of [`NAMES`] are taken when present (or when mapped).
-pub(crate) fn read_log(text: &str, origin: &str, map: &ColumnMap, required: &[&str]) -> Result<Log> {
+/// The log in CSV `text`: kilc's columns `wanted` found through `map`; `required`
+/// must be there, the others are taken when present (and must be when mapped).
+pub(crate) fn read_log(text: &str, origin: &str, map: &ColumnMap, required: &[&str], wanted: &[&'static str]) -> Result<Log> {
     let mut need: Vec<(&str, String)> = Vec::new();
-    let sources: Vec<_> = NAMES.iter().map(|n| (*n, map.source(n))).collect();
+    let sources: Vec<_> = NAMES.iter().filter(|n| wanted.contains(n)).map(|n| (*n, map.source(n))).collect();
     for (name, src) in &sources {
         if required.contains(name) || !src.given_by.is_empty() {
             let note = if src.given_by.is_empty() { String::new() } else { format!("for {name}, mapped by {}", src.given_by) };

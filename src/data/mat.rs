@@ -38,17 +38,17 @@ pub struct Variable {
 }
 
 impl Variable {
-    /// What the variable is, in MATLAB's words (`double`, `struct`, ...).
+    /// What the variable is, in MATLAB's words (`double`, `a struct`, ...).
     pub fn class_name(&self) -> &'static str {
         if self.logical {
             return "logical";
         }
         match self.class {
-            1 => "cell array",
-            2 => "struct",
-            3 => "object",
-            4 => "char array",
-            5 => "sparse matrix",
+            1 => "a cell array",
+            2 => "a struct",
+            3 => "an object",
+            4 => "a char array",
+            5 => "a sparse matrix",
             6 => "double",
             7 => "single",
             8 => "int8",
@@ -59,9 +59,9 @@ impl Variable {
             13 => "uint32",
             14 => "int64",
             15 => "uint64",
-            16 => "function handle",
-            17 => "object (string, table, datetime, ...)",
-            _ => "unknown class",
+            16 => "a function handle",
+            17 => "an object (string, table, datetime, ...)",
+            _ => "of an unknown class",
         }
     }
 
@@ -286,7 +286,7 @@ impl Catalogue {
                 8..=15 => "; save it as double(...) or single(...)",
                 _ => "",
             };
-            return Err(fail(format!("is a {class}; kilc reads real numeric vectors or matrices (double or single){hint}")));
+            return Err(fail(format!("is {class}; kilc reads real numeric vectors or matrices (double or single){hint}")));
         }
         if var.complex {
             return Err(fail(format!("is complex ({class}); kilc reads real signals")));
@@ -322,13 +322,13 @@ impl Catalogue {
     }
 }
 
-/// The log in MAT file `bytes`: kilc's signals through `map`; `required` must be there.
+/// The log in MAT file `bytes`: kilc's signals `wanted` through `map`; `required` must be there.
 ///
 /// A row or column vector is one trial; an `N x k` matrix is `k` trials, one per column.
-pub(crate) fn read_log(bytes: &[u8], origin: &str, map: &ColumnMap, required: &[&str]) -> Result<Log> {
+pub(crate) fn read_log(bytes: &[u8], origin: &str, map: &ColumnMap, required: &[&str], wanted: &[&'static str]) -> Result<Log> {
     let cat = scan(bytes, origin)?;
     let mut log = Log { origin: origin.to_string(), signals: Default::default(), lines: None, warnings: vec![] };
-    for name in NAMES {
+    for &name in NAMES.iter().filter(|n| wanted.contains(n)) {
         let src = map.source(name);
         let label =
             if src.name == name { format!("variable '{name}'") } else { format!("variable '{}' ({name})", crate::data::one_line(&src.name)) };

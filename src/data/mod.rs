@@ -66,7 +66,7 @@ impl Trial {
 
     /// Parse trial CSV text with kilc's column names; `origin` names the file in errors.
     pub fn from_csv_str(text: &str, origin: &str) -> Result<Trial> {
-        let log = csv::read_log(text, origin, &ColumnMap::new(), &REQUIRED)?;
+        let log = csv::read_log(text, origin, &ColumnMap::new(), &REQUIRED, &columns::NAMES)?;
         let mut trials = trials_from_log(log, None)?;
         trials.pop().ok_or_else(|| KilcError::input(origin, "no trial"))
     }
@@ -156,25 +156,24 @@ pub fn is_mat_path(path: &Path) -> bool {
     path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mat"))
 }
 
-fn read_log(path: &Path, columns: &ColumnMap, required: &[&str]) -> Result<Log> {
+fn read_log(path: &Path, columns: &ColumnMap, required: &[&str], wanted: &[&'static str]) -> Result<Log> {
     let origin = path.display().to_string();
     if is_mat_path(path) {
         let bytes = std::fs::read(path).map_err(|source| KilcError::Io { path: origin.clone(), source })?;
-        mat::read_log(&bytes, &origin, columns, required)
+        mat::read_log(&bytes, &origin, columns, required, wanted)
     } else {
-        csv::read_log(&crate::io::read_text(path)?, &origin, columns, required)
+        csv::read_log(&crate::io::read_text(path)?, &origin, columns, required, wanted)
     }
 }
 
 /// The trials of a CSV (one trial) or MAT file (one per column of its `N x k` matrices).
 pub fn read_trials(path: &Path, opts: &ReadOptions) -> Result<Vec<Trial>> {
-    trials_from_log(read_log(path, &opts.columns, &REQUIRED)?, opts.sample_time)
+    trials_from_log(read_log(path, &opts.columns, &REQUIRED, &columns::NAMES)?, opts.sample_time)
 }
 
 /// The reference `r` of a CSV or MAT file (other columns ignored; `t` checked when present).
 pub fn read_reference(path: &Path, opts: &ReadOptions) -> Result<Vec<f64>> {
-    let mut log = read_log(path, &opts.columns, &["r"])?;
-    log.signals.retain(|name, _| *name == "r" || *name == "t");
+    let log = read_log(path, &opts.columns, &["r"], &["r", "t"])?;
     let origin = log.origin.clone();
     let mut parts = split(&log, opts.sample_time)?;
     if parts.len() != 1 {
@@ -211,10 +210,14 @@ pub(crate) fn trials_from_log(log: Log, sample_time: Option<f64>) -> Result<Vec<
 /// own warnings, and a shared clock's, with the first trial only).
 fn split(log: &Log, sample_time: Option<f64>) -> Result<Vec<(BTreeMap<&'static str, Vec<f64>>, Vec<String>)>> {
     let origin = &log.origin;
-    let first = log.signals.values().next().ok_or_else(|| KilcError::input(origin, "missing required column 'r'"))?;
+    // Lengths are compared with the first of r, e, f, t, y, u there.
+    let first = columns::NAMES
+        .iter()
+        .find_map(|n| log.signals.get(n))
+        .ok_or_else(|| KilcError::input(origin, "missing required column 'r'"))?;
     let (n, first_label) = (first.n, first.label.clone());
     let (mut k, mut k_label) = (1usize, first_label.clone());
-    for s in log.signals.values() {
+    for s in columns::NAMES.iter().filter_map(|n| log.signals.get(n)) {
         if s.n != n {
             return Err(KilcError::input(format!("{origin}: {}", s.label), format!("lengths differ: {} samples, {first_label} has {n}", s.n)));
         }
