@@ -240,7 +240,7 @@ pub fn scan(bytes: &[u8], origin: &str) -> Result<Catalogue> {
             _ => format!("element {index} at byte {pos}"),
         };
         if n > available {
-            return Err(fail(format!("truncated file: the file ends inside {what} ({available} of its {n} bytes are there); save it again")));
+            return Err(fail(format!("truncated file: it ends inside {what}, after {available} of its {n} bytes; save it again")));
         }
         if let Some(p) = problem {
             return Err(fail(format!("{what}: {p}; the file is damaged, save it again")));
@@ -296,7 +296,7 @@ impl Catalogue {
         }
         let (rows, cols) = (var.dims[0], var.dims[1]);
         if rows <= 0 || cols <= 0 {
-            return Err(fail(format!("is empty ({})", var.size_text())));
+            return Err(fail(format!("is empty ({}): no samples", var.size_text())));
         }
         let mut file = Vec::with_capacity(128 + var.element.len());
         file.extend_from_slice(format!("{:<116}", "MATLAB 5.0 MAT-file, rewritten by kilc").as_bytes());
