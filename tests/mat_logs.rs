@@ -731,3 +731,61 @@ fn files_written_by_scipy_read_as_their_formulas() {
         }
     }
 }
+
+// ---------------------------------------------------------------- damaged files never panic
+
+/// Random damage to small MAT files (flipped bytes, cuts, inserted bytes, wild
+/// sizes): every outcome is a trial or one error line naming the file, never a panic.
+#[test]
+fn damaged_mat_files_are_errors_not_panics() {
+    let n = 40;
+    let sig = |k: f64| (0..n).map(|i| ((i as f64) * k).sin()).collect::<Vec<f64>>();
+    let t: Vec<f64> = (0..n).map(|i| i as f64 * 1e-3).collect();
+    let vars = vec![col("r", &sig(0.1)), matrix("e", &[&sig(0.2), &sig(0.3)]), row("f", &sig(0.4)), col("t", &t)];
+    let files = [mat_file(&vars, true, false), mat_file(&vars, false, false), mat_file(&vars, false, true)];
+    let opts = ReadOptions { columns: Default::default(), sample_time: Some(1e-3) };
+    for f in &files {
+        let trials = kilc::data::read_mat_trials(f, "ok.mat", &opts).unwrap();
+        assert_eq!(trials.len(), 2);
+        assert_eq!(trials[1].e, sig(0.3));
+    }
+    let mut state = 0x9e3779b97f4a7c15u64;
+    let mut next = move |m: usize| {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 33) as usize) % m.max(1)
+    };
+    let (mut errors, mut oks) = (0, 0);
+    for case in 0..3000 {
+        let mut b = files[case % 3].clone();
+        match next(4) {
+            0 => {
+                for _ in 0..1 + next(4) {
+                    let i = next(b.len());
+                    b[i] ^= 1 << next(8);
+                }
+            }
+            1 => b.truncate(next(b.len())),
+            2 => {
+                let i = next(b.len());
+                let junk: Vec<u8> = (0..1 + next(16)).map(|_| next(256) as u8).collect();
+                b.splice(i..i, junk);
+            }
+            _ => {
+                let i = 4 * next(b.len() / 4);
+                let v = [0u32, 1, 7, 0xffff, 0x7fff_ffff, 0xffff_ffff, next(1 << 20) as u32][next(7)];
+                b[i..i + 4].copy_from_slice(&v.to_le_bytes());
+            }
+        }
+        let got = std::panic::catch_unwind(|| kilc::data::read_mat_trials(&b, "damaged.mat", &opts));
+        match got {
+            Err(_) => panic!("case {case}: the reader panicked"),
+            Ok(Ok(_)) => oks += 1,
+            Ok(Err(e)) => {
+                let m = e.to_string();
+                assert!(m.starts_with("damaged.mat") && !m.contains('\n'), "case {case}: {m}");
+                errors += 1;
+            }
+        }
+    }
+    assert!(errors > 1000 && oks > 0, "errors {errors}, readable {oks}");
+}

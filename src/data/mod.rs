@@ -171,6 +171,11 @@ pub fn read_trials(path: &Path, opts: &ReadOptions) -> Result<Vec<Trial>> {
     trials_from_log(read_log(path, &opts.columns, &REQUIRED, &columns::NAMES)?, opts.sample_time)
 }
 
+/// The trials of MAT file contents already in memory (`origin` names them in errors).
+pub fn read_mat_trials(bytes: &[u8], origin: &str, opts: &ReadOptions) -> Result<Vec<Trial>> {
+    trials_from_log(mat::read_log(bytes, origin, &opts.columns, &REQUIRED, &columns::NAMES)?, opts.sample_time)
+}
+
 /// The reference `r` of a CSV or MAT file (other columns ignored; `t` checked when present).
 pub fn read_reference(path: &Path, opts: &ReadOptions) -> Result<Vec<f64>> {
     let log = read_log(path, &opts.columns, &["r"], &["r", "t"])?;
