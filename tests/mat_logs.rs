@@ -240,7 +240,16 @@ fn printer_trial(seed: u64, gain: f64) -> Trial {
     let f: Vec<f64> = r.iter().map(|v| gain * v).collect();
     let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(seed));
     let ts = exp.model.sample_time;
-    Trial { origin: "test".into(), t: Some((0..r.len()).map(|i| i as f64 * ts).collect()), r, e: sim.e, f, y: None, u: None, warnings: vec![] }
+    Trial {
+        origin: "test".into(),
+        t: Some((0..r.len()).map(|i| i as f64 * ts).collect()),
+        r,
+        e: sim.e,
+        f,
+        y: None,
+        u: None,
+        warnings: vec![],
+    }
 }
 
 impl Fx {
@@ -401,11 +410,8 @@ fn single_precision_equals_the_csv_of_the_same_numbers() {
     let single = rounded_to_single(&fx.trial);
     assert_ne!(single.e, fx.trial.e, "the rounding changes the data");
     let csv = fx.file("single.csv", single.to_csv());
-    let vars: Vec<Var> = trial_vars(&single, false)
-        .into_iter()
-        .enumerate()
-        .map(|(i, v)| if i < 3 { stored(v, Store::Single) } else { v })
-        .collect();
+    let vars: Vec<Var> =
+        trial_vars(&single, false).into_iter().enumerate().map(|(i, v)| if i < 3 { stored(v, Store::Single) } else { v }).collect();
     let mat = fx.file("single.mat", mat_file(&vars, true, false));
     let (a, b) = (fx.evidence(&[&csv], &[]), fx.evidence(&[&mat], &[]));
     ok(&a, "csv");
@@ -445,7 +451,8 @@ fn several_trials_in_one_file_equal_several_csv_files() {
         assert_eq!((l.stdout, f), (wl.stdout.clone(), wf.clone()), "[{what}] learn");
     }
     // And a MAT file of two trials with one more CSV: three trials.
-    let mat = fx.file("two.mat", mat_file(&[matrix("r", &[&a.r, &b.r]), matrix("e", &[&a.e, &b.e]), matrix("f", &[&a.f, &b.f])], false, false));
+    let mat =
+        fx.file("two.mat", mat_file(&[matrix("r", &[&a.r, &b.r]), matrix("e", &[&a.e, &b.e]), matrix("f", &[&a.f, &b.f])], false, false));
     let three = fx.evidence(&[&mat, &c1], &[]);
     ok(&three, "mat + csv");
     assert_eq!(three.stdout, fx.evidence(&[&c1, &c2, &c1], &[]).stdout);
@@ -492,7 +499,11 @@ fn a_log_in_micrometres_with_its_own_names_equals_the_converted_csv() {
     // The same log as a MAT file with its own variable names.
     let mat = fx.file(
         "drive.mat",
-        mat_file(&[col("pos_ref", &r_um), col("pos_err", &e_um), col("ff_cmd", &tr.f), col("time_ms", &t_ms), row("tout", &t_ms)], true, false),
+        mat_file(
+            &[col("pos_ref", &r_um), col("pos_err", &e_um), col("ff_cmd", &tr.f), col("time_ms", &t_ms), row("tout", &t_ms)],
+            true,
+            false,
+        ),
     );
     let got = fx.evidence(&[&mat], &["--columns", map]);
     ok(&got, "mapped mat");
@@ -523,7 +534,11 @@ fn a_log_in_micrometres_with_its_own_names_equals_the_converted_csv() {
     assert!(r.stderr.contains("'pos_cmd'") && r.stderr.contains("time_ms, pos_ref, pos_err, ff_cmd"), "{}", r.stderr);
     let r = fx.evidence(&[&mat], &["--columns", "r=pos_cmd,e=pos_err,f=ff_cmd"]);
     assert_eq!(r.code, Some(2));
-    assert!(r.stderr.contains("missing variable 'pos_cmd'") && r.stderr.contains("pos_ref, pos_err, ff_cmd, time_ms, tout"), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("missing variable 'pos_cmd'") && r.stderr.contains("pos_ref, pos_err, ff_cmd, time_ms, tout"),
+        "{}",
+        r.stderr
+    );
     // A bad [data] table is the model file's error.
     let bad = fx.file("bad.toml", format!("{PRINTER_MODEL}\n[data]\nx = \"pos\"\n"));
     let r = run(&["evidence", "--model", bad.to_str().unwrap(), "--config", fx.config.to_str().unwrap(), "--data", conv.to_str().unwrap()]);
@@ -650,22 +665,34 @@ fn bad_mat_files_give_one_line_exit_2_and_write_nothing() {
         ("missing", mat_file(&trial_vars(tr, false)[..2], true, false), vec!["missing variable 'f'", "the file has: r, e"]),
         ("lengths", with(1, col("e", &tr.e[..n - 1])), vec!["variable 'e'", "lengths differ", &"1199"[..]]),
         ("nan", with(1, col("e", &nan_e)), vec!["variable 'e'", "e(17,1) is NaN"]),
-        ("empty", with(2, Var::Num { name: "f".into(), rows: 0, cols: 0, data: vec![], store: Store::Double }), vec!["variable 'f'", "empty", "0 x 0"]),
+        (
+            "empty",
+            with(2, Var::Num { name: "f".into(), rows: 0, cols: 0, data: vec![], store: Store::Double }),
+            vec!["variable 'f'", "empty", "0 x 0"],
+        ),
         ("truncated", good[..good.len() * 2 / 3].to_vec(), vec!["truncated"]),
         ("truncated v6", good_v6[..good_v6.len() / 2].to_vec(), vec!["truncated", "variable"]),
         ("short", good[..100].to_vec(), vec!["128-byte header"]),
-        ("corrupt", {
-            let mut b = good.clone();
-            let at = 128 + 8 + 100; // inside the zlib stream of r
-            b[at..at + 64].fill(0x55);
-            b
-        }, vec!["damaged"]),
+        (
+            "corrupt",
+            {
+                let mut b = good.clone();
+                let at = 128 + 8 + 100; // inside the zlib stream of r
+                b[at..at + 64].fill(0x55);
+                b
+            },
+            vec!["damaged"],
+        ),
         ("mismatch", with(3, col("t", &(0..n).map(|i| i as f64 * 2e-3).collect::<Vec<_>>())), vec!["variable 't'", "0.002 s", "0.001 s"]),
         ("transposed", with(1, matrix("e", &[&tr.e[..2], &tr.e[2..4], &tr.e[4..6]])), vec!["variable 'e'", "more columns than rows"]),
-        ("trials differ", {
-            let vars = vec![matrix("r", &[&tr.r, &tr.r]), matrix("e", &[&tr.e, &tr.e, &tr.e]), col("f", &tr.f)];
-            mat_file(&vars, false, false)
-        }, vec!["holds 3 trials", "holds 2"]),
+        (
+            "trials differ",
+            {
+                let vars = vec![matrix("r", &[&tr.r, &tr.r]), matrix("e", &[&tr.e, &tr.e, &tr.e]), col("f", &tr.f)];
+                mat_file(&vars, false, false)
+            },
+            vec!["holds 3 trials", "holds 2"],
+        ),
         ("text", b"r,e,f\n1,2,3\n".repeat(20), vec!["not a level-5 MAT file"]),
     ];
     let outs = fx.path("outs");

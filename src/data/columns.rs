@@ -63,9 +63,8 @@ impl ColumnMap {
         let mut map = ColumnMap::new();
         for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
             let at = || format!("--columns '{}'", crate::data::one_line(item));
-            let (key, value) = item
-                .split_once('=')
-                .ok_or_else(|| KilcError::input(at(), "expected kilc=NAME (e.g. r=pos_ref or r=pos_ref*1e-6)"))?;
+            let (key, value) =
+                item.split_once('=').ok_or_else(|| KilcError::input(at(), "expected kilc=NAME (e.g. r=pos_ref or r=pos_ref*1e-6)"))?;
             map.insert(key.trim(), value.trim(), &at(), "--columns")?;
         }
         if map.entries.is_empty() {
@@ -109,10 +108,7 @@ impl ColumnMap {
 
     /// Where kilc's column `name` comes from.
     pub fn source(&self, name: &str) -> Source {
-        self.entries
-            .get(name)
-            .cloned()
-            .unwrap_or_else(|| Source { name: name.to_string(), scale: Scale::None, given_by: String::new() })
+        self.entries.get(name).cloned().unwrap_or_else(|| Source { name: name.to_string(), scale: Scale::None, given_by: String::new() })
     }
 
     /// True when no column is renamed or scaled.

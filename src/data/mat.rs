@@ -266,8 +266,7 @@ impl Catalogue {
 
     /// The names of the file's variables, for messages.
     pub fn names(&self) -> String {
-        let names: Vec<String> =
-            self.variables.iter().filter(|v| !v.name.is_empty()).map(|v| crate::data::one_line(&v.name)).collect();
+        let names: Vec<String> = self.variables.iter().filter(|v| !v.name.is_empty()).map(|v| crate::data::one_line(&v.name)).collect();
         if names.is_empty() {
             "none".into()
         } else {
@@ -330,8 +329,11 @@ pub(crate) fn read_log(bytes: &[u8], origin: &str, map: &ColumnMap, required: &[
     let mut log = Log { origin: origin.to_string(), signals: Default::default(), lines: None, warnings: vec![] };
     for &name in NAMES.iter().filter(|n| wanted.contains(n)) {
         let src = map.source(name);
-        let label =
-            if src.name == name { format!("variable '{name}'") } else { format!("variable '{}' ({name})", crate::data::one_line(&src.name)) };
+        let label = if src.name == name {
+            format!("variable '{name}'")
+        } else {
+            format!("variable '{}' ({name})", crate::data::one_line(&src.name))
+        };
         let Some(var) = cat.get(&src.name) else {
             if required.contains(&name) || !src.given_by.is_empty() {
                 let note = if src.given_by.is_empty() { String::new() } else { format!(" (for {name}, mapped by {})", src.given_by) };
@@ -347,7 +349,10 @@ pub(crate) fn read_log(bytes: &[u8], origin: &str, map: &ColumnMap, required: &[
         if m.rows > 1 && m.cols > m.rows {
             return Err(KilcError::input(
                 format!("{origin}: {label}"),
-                format!("is {} x {}: more columns than rows; store one trial per column (N samples x k trials), e.g. save its transpose", m.rows, m.cols),
+                format!(
+                    "is {} x {}: more columns than rows; store one trial per column (N samples x k trials), e.g. save its transpose",
+                    m.rows, m.cols
+                ),
             ));
         }
         let mut data = m.data;

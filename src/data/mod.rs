@@ -15,8 +15,8 @@ pub mod mat;
 pub mod mat_write;
 pub mod timebase;
 
-pub use self::csv::{read_table, read_table_with, Table};
 pub(crate) use self::csv::one_line;
+pub use self::csv::{read_table, read_table_with, Table};
 pub use columns::ColumnMap;
 
 use crate::error::{KilcError, Result};
@@ -195,7 +195,8 @@ pub(crate) fn trials_from_log(log: Log, sample_time: Option<f64>) -> Result<Vec<
     let k = parts.len();
     let mut trials = Vec::with_capacity(k);
     for (j, (mut s, warnings)) in parts.into_iter().enumerate() {
-        let mut need = |name: &str| s.remove(name).ok_or_else(|| KilcError::input(&log.origin, format!("missing required column '{name}'")));
+        let mut need =
+            |name: &str| s.remove(name).ok_or_else(|| KilcError::input(&log.origin, format!("missing required column '{name}'")));
         let (r, e, f) = (need("r")?, need("e")?, need("f")?);
         trials.push(Trial {
             origin: if k == 1 { log.origin.clone() } else { format!("{} (trial {} of {k})", log.origin, j + 1) },
@@ -216,15 +217,16 @@ pub(crate) fn trials_from_log(log: Log, sample_time: Option<f64>) -> Result<Vec<
 fn split(log: &Log, sample_time: Option<f64>) -> Result<Vec<(BTreeMap<&'static str, Vec<f64>>, Vec<String>)>> {
     let origin = &log.origin;
     // Lengths are compared with the first of r, e, f, t, y, u there.
-    let first = columns::NAMES
-        .iter()
-        .find_map(|n| log.signals.get(n))
-        .ok_or_else(|| KilcError::input(origin, "missing required column 'r'"))?;
+    let first =
+        columns::NAMES.iter().find_map(|n| log.signals.get(n)).ok_or_else(|| KilcError::input(origin, "missing required column 'r'"))?;
     let (n, first_label) = (first.n, first.label.clone());
     let (mut k, mut k_label) = (1usize, first_label.clone());
     for s in columns::NAMES.iter().filter_map(|n| log.signals.get(n)) {
         if s.n != n {
-            return Err(KilcError::input(format!("{origin}: {}", s.label), format!("lengths differ: {} samples, {first_label} has {n}", s.n)));
+            return Err(KilcError::input(
+                format!("{origin}: {}", s.label),
+                format!("lengths differ: {} samples, {first_label} has {n}", s.n),
+            ));
         }
         if s.k != 1 && k != 1 && s.k != k {
             return Err(KilcError::input(format!("{origin}: {}", s.label), format!("holds {} trials (columns), {k_label} holds {k}", s.k)));
