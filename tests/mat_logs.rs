@@ -37,12 +37,40 @@ enum Store {
 
 /// A variable for the test writer.
 enum Var {
-    Num { name: String, rows: usize, cols: usize, data: Vec<f64>, store: Store },
-    Struct { name: String, fields: Vec<(String, Vec<f64>)> },
-    Cell { name: String, items: Vec<Vec<f64>> },
-    Complex { name: String, re: Vec<f64>, im: Vec<f64> },
-    Sparse { name: String, n: usize },
-    Int32 { name: String, data: Vec<i32> },
+    Num {
+        name: String,
+        rows: usize,
+        cols: usize,
+        data: Vec<f64>,
+        store: Store,
+    },
+    Struct {
+        name: String,
+        fields: Vec<(String, Vec<f64>)>,
+    },
+    Cell {
+        name: String,
+        items: Vec<Vec<f64>>,
+    },
+    Complex {
+        name: String,
+        re: Vec<f64>,
+        im: Vec<f64>,
+    },
+    Sparse {
+        name: String,
+        n: usize,
+    },
+    Int32 {
+        name: String,
+        data: Vec<i32>,
+    },
+    /// MATLAB's `string`, `table`, `datetime`: an opaque (class 17) MCOS object.
+    Opaque {
+        name: String,
+    },
+    /// A matrix element of class 16 with a body kilc does not parse.
+    Unknown,
 }
 
 fn col(name: &str, data: &[f64]) -> Var {
@@ -180,6 +208,23 @@ impl Enc {
                 let bytes: Vec<u8> = data.iter().flat_map(|&x| self.u32(x as u32)).collect();
                 self.sub(&mut b, 5, &bytes, true);
             }
+            Var::Opaque { .. } | Var::Unknown => {}
+        }
+        if let Var::Opaque { name } = v {
+            // flags, name, type system, class name, then the object's data (a uint32 matrix).
+            b.clear();
+            let fl = [self.u32(17), self.u32(0)].concat();
+            self.sub(&mut b, 6, &fl, false);
+            self.sub(&mut b, 1, name.as_bytes(), true);
+            self.sub(&mut b, 1, b"MCOS", true);
+            self.sub(&mut b, 1, b"string", false);
+            b.extend(self.element(&Var::Int32 { name: String::new(), data: vec![7, 1, 2, 3] }));
+        }
+        if let Var::Unknown = v {
+            b.clear();
+            let fl = [self.u32(16), self.u32(0)].concat();
+            self.sub(&mut b, 6, &fl, false);
+            self.sub(&mut b, 99, b"not a layout kilc knows", false);
         }
         let mut el = Vec::new();
         self.sub(&mut el, 14, &b, false);
@@ -370,6 +415,22 @@ fn a_mat_trial_gives_the_csv_results_to_the_last_bit() {
         ("compressed, rows", trial_vars(&fx.trial, true), true, false),
         ("uncompressed, rows", trial_vars(&fx.trial, true), false, false),
         ("big-endian, compressed", trial_vars(&fx.trial, false), true, true),
+        (
+            "among other variables",
+            {
+                let mut v = vec![
+                    Var::Struct { name: "logsout".into(), fields: vec![("pos".into(), vec![1.0, 2.0])] },
+                    Var::Opaque { name: "label".into() },
+                    Var::Unknown,
+                    Var::Cell { name: "notes".into(), items: vec![vec![3.0]] },
+                ];
+                v.extend(trial_vars(&fx.trial, false));
+                v.extend([Var::Int32 { name: "status".into(), data: vec![1, 2, 3] }, Var::Sparse { name: "A".into(), n: 3 }]);
+                v
+            },
+            true,
+            false,
+        ),
     ];
     for (i, (what, vars, compressed, be)) in variants.into_iter().enumerate() {
         let mat = fx.file(&format!("trial{i}.mat"), mat_file(&vars, compressed, be));
@@ -662,7 +723,16 @@ fn bad_mat_files_give_one_line_exit_2_and_write_nothing() {
         ("complex", with(1, Var::Complex { name: "e".into(), re: tr.e.clone(), im: tr.e.clone() }), vec!["variable 'e'", "complex"]),
         ("sparse", with(2, Var::Sparse { name: "f".into(), n: 4 }), vec!["variable 'f'", "sparse"]),
         ("int32", with(2, Var::Int32 { name: "f".into(), data: vec![1; n] }), vec!["variable 'f'", "int32"]),
-        ("missing", mat_file(&trial_vars(tr, false)[..2], true, false), vec!["missing variable 'f'", "the file has: r, e"]),
+        ("missing", mat_file(&trial_vars(tr, false)[..2], true, false), vec!["missing variable 'f'", "the file has: r, e)"]),
+        (
+            "missing among unreadable",
+            {
+                let mut v = trial_vars(tr, false);
+                v[2] = Var::Unknown;
+                mat_file(&v, false, false)
+            },
+            vec!["missing variable 'f'", "the file has: r, e, t; 1 element(s) could not be read"],
+        ),
         ("lengths", with(1, col("e", &tr.e[..n - 1])), vec!["variable 'e'", "lengths differ", &"1199"[..]]),
         ("nan", with(1, col("e", &nan_e)), vec!["variable 'e'", "e(17,1) is NaN"]),
         (

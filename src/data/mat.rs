@@ -246,9 +246,10 @@ pub fn scan(bytes: &[u8], origin: &str) -> Result<Catalogue> {
             return Err(fail(format!("{what}: {p}; the file is damaged, save it again")));
         }
         let complete = inner.is_some_and(|(_, m)| element.len() >= 8 + m as usize);
-        let Some((class, complex, logical, dims, name)) = header.filter(|_| complete) else {
-            return Err(fail(format!("{what}: not a valid MAT matrix element (the file is damaged)")));
-        };
+        // An element whose header kilc cannot read (a kind it does not know, or
+        // damage that left the sizes intact) is kept without a name: it only
+        // matters when a wanted variable is then missing.
+        let (class, complex, logical, dims, name) = header.filter(|_| complete).unwrap_or((0, false, false, Vec::new(), String::new()));
         if !name.is_empty() && variables.iter().any(|v| v.name == name) {
             return Err(fail(format!("variable '{}' appears twice", crate::data::one_line(&name))));
         }
@@ -264,13 +265,14 @@ impl Catalogue {
         self.variables.iter().find(|v| v.name == name)
     }
 
-    /// The names of the file's variables, for messages.
+    /// The names of the file's variables, for messages (and how many elements had none that could be read).
     pub fn names(&self) -> String {
         let names: Vec<String> = self.variables.iter().filter(|v| !v.name.is_empty()).map(|v| crate::data::one_line(&v.name)).collect();
-        if names.is_empty() {
-            "none".into()
-        } else {
-            names.join(", ")
+        let unread = self.variables.iter().filter(|v| v.class == 0).count();
+        let list = if names.is_empty() { "none".to_string() } else { names.join(", ") };
+        match unread {
+            0 => list,
+            k => format!("{list}; {k} element(s) could not be read: damaged, or of a kind kilc does not know"),
         }
     }
 
