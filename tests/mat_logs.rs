@@ -753,6 +753,17 @@ fn bad_mat_files_give_one_line_exit_2_and_write_nothing() {
             },
             vec!["damaged"],
         ),
+        (
+            "checksum",
+            {
+                // The last byte of r's zlib stream (its Adler-32): found only when r is read in full.
+                let mut b = good.clone();
+                let n = u32::from_le_bytes(b[132..136].try_into().unwrap()) as usize;
+                b[136 + n - 1] ^= 0x40;
+                b
+            },
+            vec!["variable 'r'", "damaged"],
+        ),
         ("mismatch", with(3, col("t", &(0..n).map(|i| i as f64 * 2e-3).collect::<Vec<_>>())), vec!["variable 't'", "0.002 s", "0.001 s"]),
         ("transposed", with(1, matrix("e", &[&tr.e[..2], &tr.e[2..4], &tr.e[4..6]])), vec!["variable 'e'", "more columns than rows"]),
         (

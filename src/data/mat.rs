@@ -33,8 +33,12 @@ pub struct Variable {
     pub logical: bool,
     /// Size (empty where the class does not store one, as for objects).
     pub dims: Vec<i64>,
-    /// The uncompressed matrix element (tag and data).
-    element: Vec<u8>,
+    /// Where its top-level element starts in the file.
+    at: usize,
+    /// The element's byte count (after its 8-byte tag).
+    len: usize,
+    /// True for a zlib-compressed element (inflated only when the variable is read).
+    compressed: bool,
 }
 
 impl Variable {
@@ -70,14 +74,17 @@ impl Variable {
     }
 }
 
-/// The variables of a MAT file.
+/// The variables of a MAT file (the file's bytes are borrowed, not copied).
 #[derive(Debug, Clone)]
-pub struct Catalogue {
-    /// Bytes 124..128 of the header: version and endian mark.
-    version_and_endian: [u8; 4],
+pub struct Catalogue<'a> {
+    /// The whole file.
+    bytes: &'a [u8],
     /// The variables in file order.
     pub variables: Vec<Variable>,
 }
+
+/// Output bytes inflated to read a compressed variable's header (flags, size, name).
+const HEAD_BYTES: usize = 4096;
 
 /// A real 2-D numeric variable: `rows x cols`, column-major.
 #[derive(Debug, Clone, PartialEq)]
@@ -145,11 +152,15 @@ fn matrix_header(data: &[u8], little: bool) -> Option<(u8, bool, bool, Vec<i64>,
     Some((class, complex, logical, dims, name))
 }
 
-/// Inflate a zlib stream; the bytes it gave and, when it did not end properly, why.
-fn inflate(data: &[u8]) -> (Vec<u8>, Option<String>) {
+/// Inflate a zlib stream (up to about `limit` output bytes when given); the
+/// bytes it gave and, when the stream is corrupt or ends early, why.
+fn inflate(data: &[u8], limit: Option<usize>) -> (Vec<u8>, Option<String>) {
     let mut d = flate2::Decompress::new(true);
-    let mut out = Vec::with_capacity(data.len().saturating_mul(4).max(256));
+    let mut out = Vec::with_capacity(limit.unwrap_or(data.len().saturating_mul(4)).max(256));
     loop {
+        if limit.is_some_and(|l| out.len() >= l) {
+            return (out, None);
+        }
         if out.len() == out.capacity() {
             out.reserve(out.capacity());
         }
@@ -171,7 +182,7 @@ fn is_v73(bytes: &[u8], version: u16) -> bool {
 }
 
 /// Walk the top-level elements of a MAT file; errors name `origin`.
-pub fn scan(bytes: &[u8], origin: &str) -> Result<Catalogue> {
+pub fn scan<'a>(bytes: &'a [u8], origin: &str) -> Result<Catalogue<'a>> {
     let fail = |m: String| KilcError::input(origin, m);
     let v73 = "is a MATLAB v7.3 (HDF5) MAT file, which kilc cannot read: save it with save(..., '-v7') or export a CSV";
     if bytes.starts_with(HDF5) {
@@ -218,14 +229,10 @@ pub fn scan(bytes: &[u8], origin: &str) -> Result<Catalogue> {
         let available = rest.len() - 8;
         let body = &rest[8..8 + n.min(available)];
         let (element, next, problem) = match ty {
-            MI_MATRIX => {
-                let mut el = rest[..8 + n.min(available)].to_vec();
-                el.resize(8 + pad8(n.min(available)), 0);
-                (el, pos + 8 + pad8(n), None)
-            }
+            MI_MATRIX => (std::borrow::Cow::Borrowed(&rest[..8 + n.min(available)]), pos + 8 + pad8(n), None),
             MI_COMPRESSED => {
-                let (out, err) = inflate(body);
-                (out, pos + 8 + n, err)
+                let (out, err) = inflate(body, Some(HEAD_BYTES));
+                (std::borrow::Cow::Owned(out), pos + 8 + n, err)
             }
             _ => return Err(fail(format!("not a valid MAT file: unexpected element type {ty} at byte {pos} (variable {index})"))),
         };
@@ -245,7 +252,8 @@ pub fn scan(bytes: &[u8], origin: &str) -> Result<Catalogue> {
         if let Some(p) = problem {
             return Err(fail(format!("{what}: {p}; the file is damaged, save it again")));
         }
-        let complete = inner.is_some_and(|(_, m)| element.len() >= 8 + m as usize);
+        // The size of a compressed element is checked when it is read in full.
+        let complete = ty == MI_COMPRESSED || inner.is_some_and(|(_, m)| element.len() >= 8 + m as usize);
         // An element whose header kilc cannot read (a kind it does not know, or
         // damage that left the sizes intact) is kept without a name: it only
         // matters when a wanted variable is then missing.
@@ -253,13 +261,13 @@ pub fn scan(bytes: &[u8], origin: &str) -> Result<Catalogue> {
         if !name.is_empty() && variables.iter().any(|v| v.name == name) {
             return Err(fail(format!("variable '{}' appears twice", crate::data::one_line(&name))));
         }
-        variables.push(Variable { name, class, complex, logical, dims, element });
+        variables.push(Variable { name, class, complex, logical, dims, at: pos, len: n, compressed: ty == MI_COMPRESSED });
         pos = next;
     }
-    Ok(Catalogue { version_and_endian: [bytes[124], bytes[125], bytes[126], bytes[127]], variables })
+    Ok(Catalogue { bytes, variables })
 }
 
-impl Catalogue {
+impl Catalogue<'_> {
     /// A variable by name.
     pub fn get(&self, name: &str) -> Option<&Variable> {
         self.variables.iter().find(|v| v.name == name)
@@ -299,11 +307,25 @@ impl Catalogue {
         if rows <= 0 || cols <= 0 {
             return Err(fail(format!("is empty ({}): no samples", var.size_text())));
         }
-        let mut file = Vec::with_capacity(128 + var.element.len());
+        let mut file = Vec::with_capacity(128 + 8 + pad8(var.len));
         file.extend_from_slice(format!("{:<116}", "MATLAB 5.0 MAT-file, rewritten by kilc").as_bytes());
         file.extend_from_slice(&[0u8; 8]);
-        file.extend_from_slice(&self.version_and_endian);
-        file.extend_from_slice(&var.element);
+        file.extend_from_slice(&self.bytes[124..128]); // version and endian mark
+        let body = &self.bytes[var.at + 8..var.at + 8 + var.len];
+        if var.compressed {
+            let (element, err) = inflate(body, None);
+            if let Some(e) = err {
+                return Err(fail(format!("{e}; the file is damaged, save it again")));
+            }
+            let rd = Reader { buf: &element, little: &self.bytes[126..128] == b"IM" };
+            if rd.u32(0) != Some(MI_MATRIX) || rd.u32(4).is_none_or(|m| element.len() < 8 + m as usize) {
+                return Err(fail("its compressed element is not a complete matrix: the file is damaged, save it again".into()));
+            }
+            file.extend_from_slice(&element);
+        } else {
+            file.extend_from_slice(&self.bytes[var.at..var.at + 8 + var.len]);
+        }
+        file.resize(128 + pad8(file.len() - 128), 0);
         let decoded = matfile::MatFile::parse(file.as_slice()).map_err(|e| fail(format!("cannot decode its values ({e})")))?;
         let arr = decoded.arrays().first().ok_or_else(|| fail("cannot decode its values".into()))?;
         let data: Vec<f64> = match arr.data() {
