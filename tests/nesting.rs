@@ -1,0 +1,167 @@
+//! Nested families (the search's nesting phase): the values at which a
+//! containing family equals a nested one, checked against the kernels'
+//! defining formulas, and a tune whose answer is never below a nested
+//! family's optimum at its structure; the same tune gives the same bits with
+//! the machine's cores busy (budgets count evaluations, never seconds).
+use kilc::basis::{Basis, Nonlinear};
+use kilc::error::Result;
+use kilc::evidence::source::StatisticsSource;
+use kilc::evidence::Statistics;
+use kilc::kernel::{build, FirLayout, KernelSpec};
+use kilc::tune::space::SearchSpace;
+use kilc::tune::{tune_with, TuneResult};
+
+#[path = "common/lcg.rs"]
+mod lcg;
+use lcg::Lcg;
+
+fn matrix(spec: &KernelSpec, layout: FirLayout) -> Vec<f64> {
+    let k = build(spec, layout).expect("kernel").matrix();
+    let n = layout.n_taps();
+    (0..n * n).map(|i| k[(i / n, i % n)]).collect()
+}
+
+fn max_rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
+}
+
+#[test]
+fn dc_at_the_nested_values_of_tc_is_tc() {
+    let layout = FirLayout { n_ac: 7, n_c: 12 };
+    let tc = KernelSpec::Tc { lambda_c: 3.0, beta_c: 0.8, lambda_ac: 0.5, beta_ac: 0.6 };
+    let dc_template = KernelSpec::Dc { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 };
+    let f = dc_template.family_impl();
+    let v = f.nested_values(&dc_template, &tc).expect("DC contains TC");
+    let dc = f.with_values(&dc_template, &v);
+    assert!(max_rel_diff(&matrix(&dc, layout), &matrix(&tc, layout)) < 1e-14);
+}
+
+#[test]
+fn dc_near_the_limit_of_identity_is_close_to_identity() {
+    let layout = FirLayout { n_ac: 10, n_c: 40 };
+    let id = KernelSpec::Identity { lambda: 2.5 };
+    let dc_template = KernelSpec::Dc { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 };
+    let f = dc_template.family_impl();
+    let dc = f.with_values(&dc_template, &f.nested_values(&dc_template, &id).expect("DC contains identity as a limit"));
+    // beta = 1 - 1e-6 over 41 taps: within 41e-6 of lambda I.
+    assert!(max_rel_diff(&matrix(&dc, layout), &matrix(&id, layout)) < 1e-4);
+    // TC does not contain identity.
+    let tc = KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 };
+    assert!(tc.family_impl().nested_values(&tc, &id).is_none());
+}
+
+#[test]
+fn a_sum_at_the_nested_values_of_a_term_is_that_term() {
+    let layout = FirLayout { n_ac: 5, n_c: 15 };
+    let sum = KernelSpec::Sum {
+        terms: vec![
+            KernelSpec::Identity { lambda: 1.0 },
+            KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 },
+        ],
+    };
+    let f = sum.family_impl();
+    // The TC term, and DC's nested TC through no term (DC is not a term): only the TC term holds it.
+    let tc = KernelSpec::Tc { lambda_c: 7.0, beta_c: 0.9, lambda_ac: 2.0, beta_ac: 0.3 };
+    let at = f.with_values(&sum, &f.nested_values(&sum, &tc).expect("the sum holds TC"));
+    assert!(max_rel_diff(&matrix(&at, layout), &matrix(&tc, layout)) < 1e-14);
+    let id = KernelSpec::Identity { lambda: 4.0 };
+    let at = f.with_values(&sum, &f.nested_values(&sum, &id).expect("the sum holds identity"));
+    assert!(max_rel_diff(&matrix(&at, layout), &matrix(&id, layout)) < 1e-14);
+    let dc = KernelSpec::Dc { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 };
+    assert!(f.nested_values(&sum, &dc).is_none(), "no term contains DC");
+}
+
+/// Data `y = Phi theta + noise`, theta drawn from a TC prior, a random-walk input.
+struct Problem {
+    r: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Problem {
+    fn new(n: usize, seed: u64) -> Self {
+        let layout = FirLayout { n_ac: 4, n_c: 30 };
+        let basis = Basis { fir: Some(layout), nonlinear: vec![Nonlinear::Coulomb] };
+        let mut g = Lcg(seed);
+        let mut acc = 0.0;
+        let r: Vec<f64> = (0..n)
+            .map(|_| {
+                acc = 0.95 * acc + g.next();
+                acc
+            })
+            .collect();
+        let cols = basis.columns(&r, 1.0);
+        let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.85, lambda_ac: 0.5, beta_ac: 0.4 };
+        let k = build(&truth, layout).unwrap().factor().unwrap().w;
+        let z: Vec<f64> = (0..k.ncols()).map(|_| g.normal()).collect();
+        let mut theta: Vec<f64> = (0..k.nrows()).map(|i| (0..z.len()).map(|j| k[(i, j)] * z[j]).sum()).collect();
+        theta.push(1.5 * g.normal());
+        let y = (0..n).map(|t| (0..theta.len()).map(|j| cols[j][t] * theta[j]).sum::<f64>() + 0.03 * g.normal()).collect();
+        Problem { r, y }
+    }
+}
+
+impl StatisticsSource for Problem {
+    fn statistics(&self, basis: &Basis) -> Result<Statistics> {
+        Statistics::from_columns(basis, &basis.columns(&self.r, 1.0), &self.y)
+    }
+    fn shortest_trial(&self) -> usize {
+        self.r.len()
+    }
+}
+
+fn run(p: &Problem, space: &SearchSpace, seed: u64) -> TuneResult {
+    let basis = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.clone() };
+    let stats = p.statistics(&basis).unwrap();
+    let backend = kilc::backend::cpu::CpuBackend;
+    tune_with(&stats, Some(p), space, &[], &backend, seed, &|_, _, _| {}, &Default::default()).unwrap()
+}
+
+#[test]
+fn the_answer_is_never_below_a_nested_family_at_its_structure() {
+    let p = Problem::new(600, 11);
+    let space = SearchSpace::from_toml_str("families = [\"tc\", \"dc\", \"identity\"]\nsums = []\nn_ac = [4]\nn_c = [30]\npoints = 64\n", "test").unwrap();
+    let res = run(&p, &space, 0);
+    let d = res.best.diagnostics.as_ref().unwrap();
+    let value = |f: &str| d.families_at_answer.iter().find(|o| o.family == f).map(|o| o.log_evidence);
+    let (tc, dc, id) = (value("tc").expect("tc compared"), value("dc").expect("dc compared"), value("identity").expect("identity compared"));
+    assert!(dc >= tc - 1e-6, "DC {dc} below the TC it contains {tc}");
+    assert!(dc >= id - 1e-3, "DC {dc} below the identity it contains as a limit {id}");
+    let best = res.best.log_evidence.unwrap();
+    assert!(best >= dc - 1e-9 && best >= tc - 1e-9 && best >= id - 1e-9);
+}
+
+#[test]
+fn the_same_tune_with_the_cores_busy_gives_the_same_bits() {
+    let p = Problem::new(500, 5);
+    let space = SearchSpace::from_toml_str("families = [\"tc\"]\nsums = []\npoints = 48\n", "test").unwrap();
+    let idle = run(&p, &space, 3);
+    // Busy the machine's cores while the same tune runs again.
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let busy = std::thread::scope(|s| {
+        let spinners: Vec<_> = (0..std::thread::available_parallelism().map_or(2, |n| n.get()))
+            .map(|_| {
+                s.spawn(|| {
+                    let mut x = 1u64;
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+                    }
+                    x
+                })
+            })
+            .collect();
+        let r = run(&p, &space, 3);
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for h in spinners {
+            let _ = h.join();
+        }
+        r
+    });
+    let strip = |r: &TuneResult| {
+        let mut c = r.best.clone();
+        c.elapsed_s = None;
+        serde_json::to_string(&c).unwrap()
+    };
+    assert_eq!(strip(&idle), strip(&busy));
+    assert_eq!(idle.evaluations, busy.evaluations);
+}
