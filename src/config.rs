@@ -87,7 +87,7 @@ pub struct Edge {
     pub name: String,
     /// The natural value of the bound it sits on (scales in the user's units).
     pub bound: f64,
-    /// `user range`, `push limit` or `push budget`.
+    /// `user range`, `push limit` or `evaluation budget (max_evaluations)`.
     pub reason: String,
 }
 

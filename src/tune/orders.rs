@@ -140,7 +140,7 @@ pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<Str
         let here = search.templates[best.candidate.template].layout;
         let Some(line) = lines(search, here).into_iter().find(|l| !confirmed.contains(l)) else { break };
         if search.exhausted() {
-            log.push("order line search stopped by the push budget".into());
+            log.push("order line search stopped by the evaluation budget (max_evaluations)".into());
             break;
         }
         let (t0, e0) = (Instant::now(), search.evaluations);
