@@ -346,7 +346,15 @@ impl Fx {
     fn tune(&self, data: &[&Path], out: &str, extra: &[&str]) -> (Run, [String; 3]) {
         let out = self.path(out);
         let mut args = vec!["tune".to_string(), "--model".into(), s(&self.model), "--space".into(), s(&self.space)];
-        args.extend(["--out".to_string(), s(&out), "--backend".into(), "cpu".into(), "--quiet".into(), "--no-plots".into()]);
+        args.extend([
+            "--out".to_string(),
+            s(&out),
+            "--backend".into(),
+            "cpu".into(),
+            "--quiet".into(),
+            "--no-warnings".into(),
+            "--no-plots".into(),
+        ]);
         for d in data {
             args.extend(["--data".to_string(), s(d)]);
         }
