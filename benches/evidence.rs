@@ -100,8 +100,10 @@ fn bench_batch(c: &mut Criterion) {
         let space = SearchSpace::from_toml_str(&text, "bench").unwrap();
         let tmpl = kilc::tune::templates(&space, &p.zeros, 1e-3, 1.0, 0);
         let (templates, fixed): (Vec<Template>, Vec<_>) = tmpl.into_iter().unzip();
-        let batch: Vec<Candidate> =
-            design::points(&templates[0], &fixed[0], 512, 1).into_iter().map(|x| Candidate { template: 0, x, stage: Stage::Grid }).collect();
+        let batch: Vec<Candidate> = design::points(&templates[0], &fixed[0], 512, 1)
+            .into_iter()
+            .map(|x| Candidate { template: 0, x, stage: Stage::Grid })
+            .collect();
         g.throughput(criterion::Throughput::Elements(batch.len() as u64));
         g.bench_function(format!("{fam}: 512 candidates, CpuBackend ({} threads)", rayon::current_num_threads()), |b| {
             b.iter(|| black_box(CpuBackend.evaluate(&bank, &templates, &batch).len()))

@@ -55,10 +55,7 @@ fn dc_near_the_limit_of_identity_is_close_to_identity() {
 fn a_sum_at_the_nested_values_of_a_term_is_that_term() {
     let layout = FirLayout { n_ac: 5, n_c: 15 };
     let sum = KernelSpec::Sum {
-        terms: vec![
-            KernelSpec::Identity { lambda: 1.0 },
-            KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 },
-        ],
+        terms: vec![KernelSpec::Identity { lambda: 1.0 }, KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 }],
     };
     let f = sum.family_impl();
     // The TC term, and DC's nested TC through no term (DC is not a term): only the TC term holds it.
@@ -120,11 +117,14 @@ fn run(p: &Problem, space: &SearchSpace, seed: u64) -> TuneResult {
 #[test]
 fn the_answer_is_never_below_a_nested_family_at_its_structure() {
     let p = Problem::new(600, 11);
-    let space = SearchSpace::from_toml_str("families = [\"tc\", \"dc\", \"identity\"]\nsums = []\nn_ac = [4]\nn_c = [30]\npoints = 64\n", "test").unwrap();
+    let space =
+        SearchSpace::from_toml_str("families = [\"tc\", \"dc\", \"identity\"]\nsums = []\nn_ac = [4]\nn_c = [30]\npoints = 64\n", "test")
+            .unwrap();
     let res = run(&p, &space, 0);
     let d = res.best.diagnostics.as_ref().unwrap();
     let value = |f: &str| d.families_at_answer.iter().find(|o| o.family == f).map(|o| o.log_evidence);
-    let (tc, dc, id) = (value("tc").expect("tc compared"), value("dc").expect("dc compared"), value("identity").expect("identity compared"));
+    let (tc, dc, id) =
+        (value("tc").expect("tc compared"), value("dc").expect("dc compared"), value("identity").expect("identity compared"));
     assert!(dc >= tc - 1e-6, "DC {dc} below the TC it contains {tc}");
     assert!(dc >= id - 1e-3, "DC {dc} below the identity it contains as a limit {id}");
     let best = res.best.log_evidence.unwrap();

@@ -7,8 +7,8 @@ use kilc::experiment::{run_methods, tune_on_first_trial, Experiment, Method, Ret
 use kilc::kernel::FirLayout;
 use kilc::model::simulate_trial;
 use kilc::rng::Rng;
-use kilc::tune::space::SearchSpace;
 use kilc::tune::candidate::Stage;
+use kilc::tune::space::SearchSpace;
 use kilc::tune::warm::TuneOptions;
 use kilc::tune::{tune, tune_with};
 use std::path::Path;

@@ -621,8 +621,7 @@ fn tune(
         if let Some(j) = trials[..i].iter().position(|(u, _)| trial_digest(u) == trial_digest(t)) {
             say.warn(&format!(
                 "{}: its samples equal those of {} (given twice?); the statistics count that recording twice",
-                t.origin,
-                trials[j].0.origin
+                t.origin, trials[j].0.origin
             ));
         }
     }

@@ -13,10 +13,10 @@
 //! corrected by BFGS updates, one gradient each. The two interior points of each bracket halving are refined in
 //! parallel. At the end, the answer's structure is refined again from the
 //! best distinct optima found anywhere ([`basin_check`]).
-use super::gradient::hessian_on;
-use super::state::{distinct, Search};
 use super::candidate::Stage;
+use super::gradient::hessian_on;
 use super::refine::{abs_inverse, free_coords, quasi_newton, refine_runs_with, Refinement};
+use super::state::{distinct, Search};
 use crate::kernel::FirLayout;
 use faer::Mat;
 use std::collections::BTreeMap;

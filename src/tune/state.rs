@@ -225,7 +225,8 @@ impl Search<'_> {
     }
 
     fn refine_jobs_runs(&mut self, jobs: &[(usize, Vec<f64>)], stage: Stage, iterations: u64, runs: usize) -> Vec<Refinement> {
-        let jobs: Vec<(usize, Vec<f64>)> = jobs.iter().filter(|(ti, _)| self.bank.get(self.templates[*ti].layout).is_some()).cloned().collect();
+        let jobs: Vec<(usize, Vec<f64>)> =
+            jobs.iter().filter(|(ti, _)| self.bank.get(self.templates[*ti].layout).is_some()).cloned().collect();
         let found = super::batch::refine_all(
             self.backend,
             &self.bank,
@@ -261,7 +262,6 @@ pub fn record(r: &Refinement) -> Ranked {
         outcome: Ok(Evaluation { log_evidence: r.log_evidence, gamma: r.gamma, gradient: Some(r.gradient.clone()), precision: "f64" }),
     }
 }
-
 
 /// Whether two points lie in different places (max-norm distance in coordinates above 0.25).
 pub(crate) fn distinct(a: &[f64], b: &[f64]) -> bool {
