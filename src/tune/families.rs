@@ -4,7 +4,7 @@
 //! then nested kernels are refined inside the kernels that contain them
 //! ([`super::nesting`]). The family ranking changes with the structure, so the
 //! answer's family is decided where the answer is.
-use super::candidate::{Candidate, Stage};
+use super::candidate::Stage;
 use super::nesting::{nest, same_kernel};
 use super::refine::Refinement;
 use super::state::Search;
@@ -51,10 +51,7 @@ pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Ref
     // One refinement per kernel, from its better start, where that start is
     // within COMPARE_NATS of the answer (a kernel further below cannot win by
     // a short refinement; its optimum elsewhere is in the ranking).
-    let batch: Vec<Candidate> = starts.iter().map(|(ti, x)| Candidate { template: *ti, x: x.clone(), stage: Stage::Answer }).collect();
-    let request = crate::backend::Request { gradients: false, noise: search.noise };
-    let values = super::CandidateEvaluation::evaluate_with(search.backend, &search.bank, &search.templates, &batch, request);
-    search.evaluations += values.len();
+    let values = search.values(&starts, Stage::Answer);
     let mut chosen: Vec<(f64, usize, Vec<f64>)> = Vec::new();
     for ((ti, x), v) in starts.into_iter().zip(values) {
         let Ok(e) = v else { continue };

@@ -107,6 +107,16 @@ impl Search<'_> {
         Ok(())
     }
 
+    /// Log evidences (values only, the search's noise model) of `points`
+    /// `(template, x)` as one batch through the backend; counted, not recorded.
+    pub fn values(&mut self, points: &[(usize, Vec<f64>)], stage: Stage) -> Vec<crate::error::Result<Evaluation>> {
+        let batch: Vec<Candidate> = points.iter().map(|(ti, x)| Candidate { template: *ti, x: x.clone(), stage }).collect();
+        let request = crate::backend::Request { gradients: false, noise: self.noise };
+        let results = super::CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
+        self.evaluations += results.len();
+        results
+    }
+
     /// `x` (clamped) and the best of [`MOVE_POINTS`] design points of
     /// template `ti` where it lies elsewhere (all recorded): the starts of a move.
     pub fn move_starts(&mut self, ti: usize, x: &[f64]) -> Vec<Vec<f64>> {
@@ -116,10 +126,8 @@ impl Search<'_> {
             return vec![x0];
         }
         let points = super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, super::design_seed(self.seed, t));
-        let batch: Vec<Candidate> = points.iter().map(|p| Candidate { template: ti, x: p.clone(), stage: Stage::Pushed }).collect();
-        let request = crate::backend::Request { gradients: false, noise: self.noise };
-        let results = super::CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
-        self.evaluations += results.len();
+        let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|p| (ti, p.clone())).collect();
+        let results = self.values(&jobs, Stage::Pushed);
         let mut best: Option<(Vec<f64>, f64)> = None;
         for (p, e) in points.into_iter().zip(results) {
             if let Ok(e) = &e {

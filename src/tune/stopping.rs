@@ -49,11 +49,8 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize) {
             let t = &search.templates[ti];
             let seed = super::design_seed(search.seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(round as u64 + 1)), t);
             let points = design::points(t, &vec![None; t.params.len()], DESIGN_POINTS, seed);
-            let batch: Vec<super::candidate::Candidate> =
-                points.iter().map(|x| super::candidate::Candidate { template: ti, x: x.clone(), stage: Stage::Answer }).collect();
-            let request = crate::backend::Request { gradients: false, noise: search.noise };
-            let values = super::CandidateEvaluation::evaluate_with(search.backend, &search.bank, &search.templates, &batch, request);
-            search.evaluations += values.len();
+            let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|x| (ti, x.clone())).collect();
+            let values = search.values(&jobs, Stage::Answer);
             let mut scored: Vec<(f64, Vec<f64>)> =
                 points.into_iter().zip(values).filter_map(|(x, v)| v.ok().map(|e| (e.log_evidence, x))).collect();
             scored.sort_by(|a, b| b.0.total_cmp(&a.0));
