@@ -23,7 +23,8 @@ fn distance(t: &Template, a: &[f64], b: &[f64]) -> f64 {
     let mut s = 0.0;
     let mut n = 0;
     for (i, p) in t.params.iter().enumerate() {
-        let w = (p.hi - p.lo).abs();
+        let (lo, hi) = p.design_box();
+        let w = hi - lo;
         if w > 0.0 {
             s += ((a[i] - b[i]) / w).powi(2);
             n += 1;

@@ -23,12 +23,21 @@ pub struct ParamDef {
     pub hi: f64,
     /// The search-space range the box comes from.
     pub kind: RangeKind,
+    /// Where designs draw their points (coordinates), when narrower than the
+    /// box the refinements move in (see [`super::limits::open`]).
+    pub design: Option<(f64, f64)>,
 }
 
 impl ParamDef {
     /// A parameter whose box is given by natural values.
     pub fn new(name: &str, transform: Transform, lo: f64, hi: f64) -> Self {
-        ParamDef { name: name.into(), transform, lo: transform.coord(lo), hi: transform.coord(hi), kind: RangeKind::Own }
+        ParamDef { name: name.into(), transform, lo: transform.coord(lo), hi: transform.coord(hi), kind: RangeKind::Own, design: None }
+    }
+
+    /// The box designs draw from (coordinates, low end first).
+    pub fn design_box(&self) -> (f64, f64) {
+        let (lo, hi) = self.design.unwrap_or((self.lo, self.hi));
+        (lo.min(hi), lo.max(hi))
     }
 }
 

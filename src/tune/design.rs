@@ -15,7 +15,8 @@ fn radical_inverse(mut i: u64, base: u64, shift: f64) -> f64 {
     (r + shift).fract()
 }
 
-/// `n` points in the box of `t`; coordinates with a fixed value stay there.
+/// `n` points in the design boxes of `t` ([`super::candidate::ParamDef::design_box`]);
+/// coordinates with a fixed value stay there.
 /// The first point is the centre of the box (fixed values kept).
 pub fn points(t: &Template, fixed: &[Option<f64>], n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = crate::rng::Rng::new(seed);
@@ -30,7 +31,8 @@ pub fn points(t: &Template, fixed: &[Option<f64>], n: usize, seed: u64) -> Vec<V
                         return v;
                     }
                     let u = if i == 0 { 0.5 } else { radical_inverse(i as u64, PRIMES[d % PRIMES.len()], shifts[d]) };
-                    p.lo + u * (p.hi - p.lo)
+                    let (lo, hi) = p.design_box();
+                    lo + u * (hi - lo)
                 })
                 .collect()
         })

@@ -43,7 +43,16 @@ pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Ref
             continue;
         }
         let ti = search.template_at(k, layout);
-        let from = start.unwrap_or_else(|| search.templates[ti].params.iter().map(|p| 0.5 * (p.lo + p.hi)).collect());
+        let from = start.unwrap_or_else(|| {
+            search.templates[ti]
+                .params
+                .iter()
+                .map(|p| {
+                    let (lo, hi) = p.design_box();
+                    0.5 * (lo + hi)
+                })
+                .collect()
+        });
         for x in search.move_starts(ti, &from) {
             starts.push((ti, x));
         }

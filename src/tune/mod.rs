@@ -12,6 +12,7 @@ pub mod design;
 pub mod families;
 pub mod gradient;
 pub mod landscape;
+pub mod limits;
 pub mod nesting;
 pub mod orders;
 pub mod output;
@@ -168,7 +169,7 @@ pub fn templates(space: &SearchSpace, zeros: &[c64], scale_ref: f64, alpha_ref: 
                 let mut params: Vec<ParamDef> = hypers
                     .iter()
                     .zip(st.bounds.iter().zip(&st.kinds))
-                    .map(|(h, (&(lo, hi), &kind))| ParamDef { name: h.name.clone(), transform: h.transform, lo, hi, kind })
+                    .map(|(h, (&(lo, hi), &kind))| ParamDef { name: h.name.clone(), transform: h.transform, lo, hi, kind, design: None })
                     .collect();
                 let mut fixed = st.fixed.clone();
                 if !nl.is_empty() {
@@ -277,7 +278,10 @@ pub fn tune_with(
             stats.subset(&sub).map(|s| ((a, c), Prepared::new(&s)))
         })
         .collect::<Result<_>>()?;
-    let (templates, fixed): (Vec<Template>, Vec<Vec<Option<f64>>>) = tmpl.into_iter().unzip();
+    let (mut templates, fixed): (Vec<Template>, Vec<Vec<Option<f64>>>) = tmpl.into_iter().unzip();
+    if space.expand {
+        limits::open(space, &mut templates);
+    }
     // Stage 1 (a warm start shrinks the box designs and adds points around the start).
     let warm = opts.start.as_ref().map(|s| warm::plan(&templates, &fixed, s, space.points, seed)).unwrap_or_default();
     let mut batch = Vec::new();
@@ -393,6 +397,7 @@ pub fn tune_with(
     progress(total, total, "pushing at edges");
     trace(start, "Newton polish");
     let (best, mut log) = push::push(&mut search, first);
+    let best = limits::reach(&mut search, best);
     trace(start, "pushing");
     progress(total, total, "settling the FIR orders");
     let (mut best, moves) = orders::settle(&mut search, best);
@@ -442,10 +447,11 @@ pub fn tune_with(
             break;
         }
     }
+    let best = limits::reach(&mut search, best);
     // Where pushing moved the answer (its short refinements are not polished),
     // Newton steps finish it.
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {
-        Some(p) if best.hessian_pd.is_none() => {
+        Some(p) if best.hessian_pd != Some(true) => {
             // The final polish's Hessians through the backend (one batch of 2 d gradients each).
             let (bank, templates, ti) = (&search.bank, &search.templates, best.candidate.template);
             let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, noise);
@@ -523,12 +529,7 @@ fn limit_gaps(
     let mut out = HashMap::new();
     for (i, side) in push::edges(t, &best.candidate.x) {
         let p = &t.params[i];
-        let open = match (p.transform, side) {
-            (Transform::Logit, push::Side::High) | (Transform::Atanh, push::Side::High) => 1.0,
-            (Transform::Atanh, push::Side::Low) => -1.0,
-            (Transform::Logit, push::Side::Low) => 0.0,
-            _ => continue,
-        };
+        let Some(open) = limits::open_limit(p.transform, side) else { continue };
         // The probe, LIMIT_PROBE inside the limit.
         let limit = if side == push::Side::High { open - LIMIT_PROBE } else { open + LIMIT_PROBE };
         // Only a bound next to the limit (a pushed box, not a user's range inside it).

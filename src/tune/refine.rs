@@ -22,6 +22,8 @@ use std::sync::Mutex;
 const PENALTY: f64 = 1e3;
 /// Newton iterations of the polish.
 const NEWTON_STEPS: usize = 8;
+/// Floors of the curvatures (fractions of the largest) of the polish's steps, tried in turn.
+const NEWTON_DAMPING: [f64; 4] = [1e-8, 1e-5, 1e-3, 1e-1];
 /// L-BFGS runs at most (each from the best point of the last).
 pub const RESTARTS: usize = 4;
 /// Gain (nats) of a predicted Newton step below which the polish stops at a maximum.
@@ -400,13 +402,25 @@ fn newton(
         if hessian_pd == Some(true) && (small || predicted < PREDICTED_GAIN) {
             break;
         }
+        // On a ridge (curvatures near zero besides the others, none clearly
+        // negative) the gain the curved directions predict decides: the flat
+        // ones change the evidence by rounding alone.
+        let ridge = 1e-6 * smax.max(1e-300);
+        let curved: f64 = 0.5 * (0..n).filter(|&k| svals[k].abs() > ridge).map(|k| ug[k] * ug[k] / svals[k].abs()).sum::<f64>();
+        if svals[0] > -ridge && curved < PREDICTED_GAIN {
+            break;
+        }
         // Saddle-free Newton: the step with |eigenvalues| is an ascent direction
         // everywhere; at a saddle with a vanishing gradient, the escape is along
-        // the eigenvector of the most negative curvature.
-        let floor = 1e-8 * smax.max(1e-300);
+        // the eigenvector of the most negative curvature. Curvatures are
+        // floored, first at 1e-8 of the largest, then (when that step fails,
+        // as it does along a ridge, where a near-zero curvature makes it long
+        // in a flat direction) at larger fractions: damped steps.
         let mut dirs: Vec<Vec<f64>> = Vec::new();
-        let newton: Vec<f64> = (0..n).map(|i| (0..n).map(|k| u[(i, k)] * ug[k] / svals[k].abs().max(floor)).sum()).collect();
-        dirs.push(newton);
+        for damping in NEWTON_DAMPING {
+            let floor = damping * smax.max(1e-300);
+            dirs.push((0..n).map(|i| (0..n).map(|k| u[(i, k)] * ug[k] / svals[k].abs().max(floor)).sum()).collect());
+        }
         if svals[0] < 0.0 {
             let e: Vec<f64> = (0..n).map(|i| u[(i, 0)]).collect();
             dirs.push(e.clone());

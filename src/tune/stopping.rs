@@ -125,13 +125,27 @@ pub fn structures(search: &mut Search, best: Refinement) -> Refinement {
         }
     }
     let mut best = best;
-    for r in search.refine_jobs_long(&chosen, Stage::Answer) {
+    let mut found = search.refine_jobs_long(&chosen, Stage::Answer);
+    found.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
+    for r in found {
         if r.log_evidence > best.log_evidence + HIT_NATS {
             best = r;
+        } else if r.log_evidence > best.log_evidence - CLIMB_NATS && !search.exhausted() {
+            // A basin of another structure close below the answer: its own
+            // structure search (the orders' line searches from there) may
+            // climb above the answer, since the refined evidence can peak
+            // at other orders in each basin.
+            let (climbed, _) = super::orders::settle(search, r);
+            if climbed.log_evidence > best.log_evidence + HIT_NATS {
+                best = climbed;
+            }
         }
     }
     best
 }
+
+/// Other structures' refined basins within this many nats below the answer get their own structure search.
+const CLIMB_NATS: f64 = 10.0;
 
 /// The distinct refined optima of `best`'s kernel found anywhere, worst first
 /// (so that `pop` gives the best), moved into `best`'s template.

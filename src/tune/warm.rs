@@ -106,10 +106,10 @@ pub fn plan(templates: &[Template], fixed: &[Vec<Option<f64>>], start: &KilcConf
         out.matched += 1;
         let mut local = t.clone();
         for (d, p) in local.params.iter_mut().enumerate() {
-            let half = CENTRE_WIDTH * (p.hi - p.lo).abs();
+            let (dlo, dhi) = p.design_box();
+            let half = CENTRE_WIDTH * (dhi - dlo);
             let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
-            p.lo = (x[d] - half).max(lo);
-            p.hi = (x[d] + half).min(hi);
+            p.design = Some(((x[d] - half).max(lo), (x[d] + half).min(hi)));
         }
         let n = (points / CENTRE_SHARE).max(1);
         // The first design point is the centre of the local box; skip it (the start itself is added below).
