@@ -303,7 +303,8 @@ fn evidence(model_path: &Path, data: &Data, config_path: &Path, as_json: bool) -
     }
     let trials = load_trials(data, model_path, &model, &cl, &cfg, config_path)?;
     let stats = statistics(&model, &cl, &cfg, &trials)?;
-    let lp = crate::evidence::log_evidence(&stats, &cfg)?;
+    let signals: Vec<TrialSignals> = trials.iter().map(|(_, s)| s.clone()).collect();
+    let lp = crate::evidence::refined::log_evidence(&stats, &cl, model.sample_time(), &cfg, &signals)?;
     if as_json {
         emit(&serde_json::to_string(&json!({"log_evidence": lp, "n_samples": stats.n_samples, "n_theta": stats.n_theta()}))?)?;
     } else {

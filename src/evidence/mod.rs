@@ -6,9 +6,11 @@
 //! triangularised ([`sqrt`]). DESIGN.md section 1 gives the formulas.
 
 pub mod bank;
+pub(crate) mod dd;
 pub mod measured;
 pub mod nspace;
 pub mod posterior;
+pub mod refined;
 pub mod source;
 pub mod sqrt;
 pub mod stats;
@@ -626,9 +628,15 @@ pub struct Solved {
 impl Solved {
     /// `log p(Y)` including `-N/2 log(2 pi)`, in the user's units.
     pub fn log_evidence(&self) -> Result<f64> {
+        self.log_evidence_with_quadratic(self.factor.residual() / self.gamma_s)
+    }
+
+    /// `log p(Y)` as [`Self::log_evidence`] with the quadratic term
+    /// `Y^T Sigma^-1 Y` given (dimensionless: the same in normalised and in
+    /// the user's units), e.g. refined by [`refined::evaluate`].
+    pub fn log_evidence_with_quadratic(&self, quad: f64) -> Result<f64> {
         let (n, m) = (self.n as f64, self.factor.m as f64);
         let g = self.gamma_s;
-        let quad = self.factor.residual() / g;
         let lp = -0.5 * (quad + (n - m) * g.ln() + self.factor.log_det_a() + n * (2.0 * std::f64::consts::PI).ln()) - n * self.y_scale.ln();
         if lp.is_finite() {
             Ok(lp)

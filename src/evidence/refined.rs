@@ -1,0 +1,201 @@
+//! The log evidence with its quadratic term evaluated in double-double from
+//! the signals: what `kilc-tune evidence` reports (and `tune` writes into
+//! `best.json`).
+//!
+//! Why: at the printer's extremes (a kernel scale of 1e15 with
+//! `gamma` = 4e-10 m^2, the paper's OBF kernel) the quadratic term
+//! `Y^T Sigma^-1 Y` is ~1e6 nats and is sensitive to perturbations of the
+//! regressor that break its structure. `B = Phi W` has a condition number
+//! near 1e13 there: rounding the exact `B` to f64 moves the log evidence by
+//! 7e-3 nats, a 1-ulp change of every entry of `Phi` by 3e-3, while a 1-ulp
+//! change of the inputs themselves (`r`, `Y`, the kernel factor `W`) moves
+//! it by 3e-9. Every f64 representation of `[Phi Y]` or of `B` (the
+//! square-root statistics `R`, the product `R W`) carries errors of the
+//! first kind, so the f64 square-root path is off by ~1e-2 nats whatever
+//! its algorithm (on the printer trial of issue 20, 2.9e-3 nats).
+//!
+//! The fix: the quadratic term is a minimum,
+//! `gamma Y^T Sigma^-1 Y = min_w ||Y - Phi W w||^2 + gamma ||w||^2`, so its
+//! value at the f64 square-root path's minimiser `w0` is wrong only to second
+//! order in that path's error: `(w0 - w*)^T A (w0 - w*)`. It is evaluated
+//! exactly enough by one pass over the signals in double-double
+//! (`theta = W w0`, `Phi theta = J (Psi theta)` by filtering, the residual
+//! and its norm), `O(N n_theta)` per configuration. The log determinant is
+//! well conditioned (relative errors of the pivots) and stays the f64
+//! path's. On the issue's trial this is within 1e-6 nats of an independent
+//! 40-digit evaluation (`tests/obf_exact.rs` checks the same on a shorter
+//! record against a double-double N-space oracle).
+//!
+//! `Y = e + J f` is taken as given (f64), as every other path does.
+use super::dd::Dd;
+use super::{matching, Prepared, PriorFactor, Statistics, TrialSignals};
+use crate::basis::Basis;
+use crate::config::KilcConfig;
+use crate::error::{KilcError, Result};
+use crate::model::ClosedLoop;
+use rayon::prelude::*;
+
+/// Samples per parallel task of the double-double passes.
+const CHUNK: usize = 4096;
+
+/// Log evidence of `cfg` with the quadratic term refined on the trials'
+/// signals (see the module documentation). `stats` are the statistics of
+/// exactly these trials (of a basis that contains the configuration's);
+/// `ts` is the sample time (for the nonlinear columns).
+pub fn log_evidence(stats: &Statistics, cl: &ClosedLoop, ts: f64, cfg: &KilcConfig, trials: &[TrialSignals]) -> Result<f64> {
+    Ok(evaluate(stats, cl, ts, cfg, trials)?.log_evidence)
+}
+
+/// The parts of a refined evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Refined {
+    /// Log evidence with the refined quadratic term.
+    pub log_evidence: f64,
+    /// The f64 square-root path's log evidence ([`super::log_evidence`]).
+    pub unrefined: f64,
+    /// The refined `Y^T Sigma^-1 Y`.
+    pub quadratic: f64,
+}
+
+/// [`log_evidence`] with the unrefined value and the quadratic term.
+pub fn evaluate(stats: &Statistics, cl: &ClosedLoop, ts: f64, cfg: &KilcConfig, trials: &[TrialSignals]) -> Result<Refined> {
+    if !(cfg.gamma > 0.0 && cfg.gamma.is_finite()) {
+        return Err(KilcError::input("gamma", format!("the evidence needs a finite gamma > 0, got {}", cfg.gamma)));
+    }
+    let stats = matching(stats, cfg)?;
+    let basis = cfg.basis();
+    let n_total: usize = trials.iter().map(|t| t.y.len()).sum();
+    if n_total != stats.n_samples {
+        return Err(KilcError::input(
+            "data",
+            format!("the trials have {n_total} samples, the statistics {}: they must describe the same data", stats.n_samples),
+        ));
+    }
+    for tr in trials {
+        basis.check_length(tr.r.len(), "n_ac + n_c")?;
+        if tr.r.len() != tr.y.len() {
+            return Err(KilcError::input("data", format!("r has {} samples, Y has {}", tr.r.len(), tr.y.len())));
+        }
+    }
+    let prior = PriorFactor::from_config(cfg)?;
+    let solved = Prepared::new(&stats).factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
+    let unrefined = solved.log_evidence()?;
+    let w = solved.factor.solution();
+    if w.iter().any(|v| !v.is_finite()) {
+        return Err(KilcError::numerical("evidence", "the factor-space solution is not finite"));
+    }
+    // theta = W w in double-double (W and w taken as exact).
+    let (p, m) = (prior.w.nrows(), prior.w.ncols());
+    let theta: Vec<Dd> = (0..p)
+        .map(|i| {
+            let mut s = Dd::ZERO;
+            for (c, &wc) in w.iter().enumerate().take(m) {
+                s += Dd::prod(prior.w[(i, c)], wc);
+            }
+            s
+        })
+        .collect();
+    let mut q = Dd::ZERO;
+    for tr in trials {
+        q += residual_norm_sq(cl, ts, &basis, &theta, tr);
+    }
+    for &wc in &w {
+        q += Dd::prod(wc, wc).mul_f64(cfg.gamma);
+    }
+    let quadratic = q.to_f64() / cfg.gamma;
+    if !(quadratic.is_finite() && quadratic >= 0.0) {
+        return Err(KilcError::numerical("evidence", format!("refined quadratic term {quadratic} is not a finite, non-negative number")));
+    }
+    let log_evidence = solved.log_evidence_with_quadratic(quadratic)?;
+    Ok(Refined { log_evidence, unrefined, quadratic })
+}
+
+/// `||Y - J Psi theta||^2` of one trial in double-double.
+fn residual_norm_sq(cl: &ClosedLoop, ts: f64, basis: &Basis, theta: &[Dd], tr: &TrialSignals) -> Dd {
+    let u = regressor_input(basis, ts, theta, &tr.r);
+    let ju = apply_sp_dd(cl, &u);
+    tr.y.par_chunks(CHUNK)
+        .zip(ju.par_chunks(CHUNK))
+        .map(|(y, g)| {
+            let mut s = Dd::ZERO;
+            for (&yt, &gt) in y.iter().zip(g) {
+                s += (gt - Dd::new(yt)).square();
+            }
+            s
+        })
+        .reduce(|| Dd::ZERO, |a, b| a + b)
+}
+
+/// `Psi theta` (the feedforward of `theta` on reference `r`) in double-double.
+fn regressor_input(basis: &Basis, ts: f64, theta: &[Dd], r: &[f64]) -> Vec<Dd> {
+    let n = r.len();
+    let taps: Vec<i64> = basis.fir.map_or(Vec::new(), |l| (-(l.n_ac as i64)..=(l.n_c as i64)).collect());
+    let nl: Vec<Vec<f64>> = basis.nonlinear.iter().map(|c| c.column(r, ts)).collect();
+    let nf = taps.len();
+    let mut u = vec![Dd::ZERO; n];
+    u.par_chunks_mut(CHUNK).enumerate().for_each(|(ci, chunk)| {
+        let t0 = ci * CHUNK;
+        for (k, &tau) in taps.iter().enumerate() {
+            let th = theta[k];
+            if th.hi == 0.0 {
+                continue;
+            }
+            for (i, ut) in chunk.iter_mut().enumerate() {
+                let s = (t0 + i) as i64 - tau;
+                if s >= 0 && (s as usize) < n {
+                    *ut += th.mul_f64(r[s as usize]);
+                }
+            }
+        }
+        for (j, col) in nl.iter().enumerate() {
+            let th = theta[nf + j];
+            for (i, ut) in chunk.iter_mut().enumerate() {
+                *ut += th.mul_f64(col[t0 + i]);
+            }
+        }
+    });
+    u
+}
+
+/// `J u` in double-double: the closed-loop difference equation (the
+/// realisation's f64 coefficients taken as exact), or the convolution with a
+/// measured response.
+fn apply_sp_dd(cl: &ClosedLoop, u: &[Dd]) -> Vec<Dd> {
+    if let Some(meas) = cl.measured() {
+        let h = &meas.sp;
+        let n = u.len();
+        let mut y = vec![Dd::ZERO; n];
+        y.par_chunks_mut(CHUNK).enumerate().for_each(|(ci, chunk)| {
+            for (i, yt) in chunk.iter_mut().enumerate() {
+                let t = ci * CHUNK + i;
+                let mut acc = Dd::ZERO;
+                for (k, &hk) in h.iter().enumerate().take(t + 1) {
+                    acc += u[t - k].mul_f64(hk);
+                }
+                *yt = acc;
+            }
+        });
+        return y;
+    }
+    let sp = cl.sp_state_space();
+    let nx = sp.n;
+    let mut x = vec![Dd::ZERO; nx];
+    let mut next = vec![Dd::ZERO; nx];
+    let mut y = Vec::with_capacity(u.len());
+    for &ut in u {
+        let mut out = ut.mul_f64(sp.d);
+        for (xj, &cj) in x.iter().zip(&sp.c) {
+            out += xj.mul_f64(cj);
+        }
+        y.push(out);
+        for (i, ni) in next.iter_mut().enumerate() {
+            let mut s = ut.mul_f64(sp.b[i]);
+            for (xj, &aij) in x.iter().zip(&sp.a[i * nx..(i + 1) * nx]) {
+                s += xj.mul_f64(aij);
+            }
+            *ni = s;
+        }
+        std::mem::swap(&mut x, &mut next);
+    }
+    y
+}
