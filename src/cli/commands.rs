@@ -669,7 +669,24 @@ fn tune(
             "the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold",
         );
     }
-    let best = &result.best;
+    // best.json's log_evidence is the value `evidence --config best.json` computes on
+    // the same data (statistics of exactly its structure, quadratic term refined from
+    // the signals): the search's own value comes from a column subset of a larger
+    // factor and agrees only to ~1e-9 relative (issue 20 item 17). Stored statistics
+    // (--accumulate) have no signals: there the search's value is kept.
+    let mut best = result.best.clone();
+    if stored.is_none() {
+        let ts = model.sample_time();
+        match Statistics::from_trials(&cl, ts, &best.basis(), &signals)
+            .and_then(|st| crate::evidence::refined::log_evidence(&st, &cl, ts, &best, &signals))
+        {
+            Ok(lp) => best.log_evidence = Some(lp),
+            Err(e) => {
+                say.warn(&format!("the answer's evidence could not be re-evaluated on the data ({e}); best.json keeps the search's value"))
+            }
+        }
+    }
+    let best = &best;
     // The best structure may have grown beyond the statistics the search started from.
     let best_stats = if crate::evidence::matching(&stats, best).is_ok() {
         stats.clone()

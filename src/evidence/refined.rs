@@ -84,24 +84,54 @@ pub fn evaluate(stats: &Statistics, cl: &ClosedLoop, ts: f64, cfg: &KilcConfig, 
     if w.iter().any(|v| !v.is_finite()) {
         return Err(KilcError::numerical("evidence", "the factor-space solution is not finite"));
     }
-    // theta = W w in double-double (W and w taken as exact).
-    let (p, m) = (prior.w.nrows(), prior.w.ncols());
-    let theta: Vec<Dd> = (0..p)
-        .map(|i| {
-            let mut s = Dd::ZERO;
-            for (c, &wc) in w.iter().enumerate().take(m) {
-                s += Dd::prod(prior.w[(i, c)], wc);
+    let objective = |w: &[f64]| -> (Dd, Vec<Vec<Dd>>) {
+        let theta = factor_times(&prior.w, w);
+        let mut q = Dd::ZERO;
+        let mut residuals = Vec::with_capacity(trials.len());
+        for tr in trials {
+            let res = residual(cl, ts, &basis, &theta, tr);
+            q += norm_sq(&res);
+            residuals.push(res);
+        }
+        for &wc in w {
+            q += Dd::prod(wc, wc).mul_f64(cfg.gamma);
+        }
+        (q, residuals)
+    };
+    let (q0, residuals) = objective(&w);
+    // One step of iterative refinement: the gradient
+    // g = W^T Phi^T (Y - Phi W w0) - gamma w0 in double-double, the step
+    // A^-1 g by the f64 factor (A = T^T T s^2), and the objective at the new
+    // point. Both values are the objective at some w, never below its
+    // minimum: the smaller is kept.
+    let mut g = vec![Dd::ZERO; prior.w.nrows()];
+    for (tr, res) in trials.iter().zip(&residuals) {
+        for (gi, v) in g.iter_mut().zip(regressor_transpose(cl, ts, &basis, res, &tr.r)) {
+            *gi += v;
+        }
+    }
+    let mut step: Vec<f64> = (0..prior.w.ncols())
+        .map(|c| {
+            let mut s = Dd::prod(w[c], -cfg.gamma);
+            for (i, gi) in g.iter().enumerate() {
+                s += gi.mul_f64(prior.w[(i, c)]);
             }
-            s
+            s.to_f64() / (solved.y_scale * solved.y_scale)
         })
         .collect();
-    let mut q = Dd::ZERO;
-    for tr in trials {
-        q += residual_norm_sq(cl, ts, &basis, &theta, tr);
-    }
-    for &wc in &w {
-        q += Dd::prod(wc, wc).mul_f64(cfg.gamma);
-    }
+    solved.factor.solve_row(&mut step);
+    solved.factor.solve_col(&mut step);
+    let w1: Vec<f64> = w.iter().zip(&step).map(|(a, b)| a + b).collect();
+    let q = if w1.iter().all(|v| v.is_finite()) {
+        let (q1, _) = objective(&w1);
+        if q1.to_f64() < q0.to_f64() {
+            q1
+        } else {
+            q0
+        }
+    } else {
+        q0
+    };
     let quadratic = q.to_f64() / cfg.gamma;
     if !(quadratic.is_finite() && quadratic >= 0.0) {
         return Err(KilcError::numerical("evidence", format!("refined quadratic term {quadratic} is not a finite, non-negative number")));
@@ -110,20 +140,72 @@ pub fn evaluate(stats: &Statistics, cl: &ClosedLoop, ts: f64, cfg: &KilcConfig, 
     Ok(Refined { log_evidence, unrefined, quadratic })
 }
 
-/// `||Y - J Psi theta||^2` of one trial in double-double.
-fn residual_norm_sq(cl: &ClosedLoop, ts: f64, basis: &Basis, theta: &[Dd], tr: &TrialSignals) -> Dd {
-    let u = regressor_input(basis, ts, theta, &tr.r);
-    let ju = apply_sp_dd(cl, &u);
-    tr.y.par_chunks(CHUNK)
-        .zip(ju.par_chunks(CHUNK))
-        .map(|(y, g)| {
+/// `theta = W w` in double-double (`W` and `w` taken as exact).
+fn factor_times(w_mat: &faer::Mat<f64>, w: &[f64]) -> Vec<Dd> {
+    (0..w_mat.nrows())
+        .map(|i| {
             let mut s = Dd::ZERO;
-            for (&yt, &gt) in y.iter().zip(g) {
-                s += (gt - Dd::new(yt)).square();
+            for (c, &wc) in w.iter().enumerate() {
+                s += Dd::prod(w_mat[(i, c)], wc);
+            }
+            s
+        })
+        .collect()
+}
+
+/// `Y - J Psi theta` of one trial in double-double.
+fn residual(cl: &ClosedLoop, ts: f64, basis: &Basis, theta: &[Dd], tr: &TrialSignals) -> Vec<Dd> {
+    let u = regressor_input(basis, ts, theta, &tr.r);
+    let mut ju = apply_sp_dd(cl, &u);
+    for (g, &y) in ju.iter_mut().zip(&tr.y) {
+        *g = Dd::new(y) - *g;
+    }
+    ju
+}
+
+/// `||v||^2` in double-double.
+fn norm_sq(v: &[Dd]) -> Dd {
+    v.par_chunks(CHUNK)
+        .map(|c| {
+            let mut s = Dd::ZERO;
+            for &x in c {
+                s += x.square();
             }
             s
         })
         .reduce(|| Dd::ZERO, |a, b| a + b)
+}
+
+/// `Phi^T v = Psi^T J^T v` of one trial in double-double, with
+/// `J^T v = rev(J rev(v))` (`J` is Toeplitz).
+fn regressor_transpose(cl: &ClosedLoop, ts: f64, basis: &Basis, v: &[Dd], r: &[f64]) -> Vec<Dd> {
+    let rev: Vec<Dd> = v.iter().rev().copied().collect();
+    let mut z = apply_sp_dd(cl, &rev);
+    z.reverse();
+    let n = r.len();
+    let taps: Vec<i64> = basis.fir.map_or(Vec::new(), |l| (-(l.n_ac as i64)..=(l.n_c as i64)).collect());
+    let mut out: Vec<Dd> = taps
+        .par_iter()
+        .map(|&tau| {
+            let mut s = Dd::ZERO;
+            for (t, zt) in z.iter().enumerate() {
+                let src = t as i64 - tau;
+                if src >= 0 && (src as usize) < n {
+                    s += zt.mul_f64(r[src as usize]);
+                }
+            }
+            s
+        })
+        .collect();
+    for c in &basis.nonlinear {
+        let col = c.column(r, ts);
+        let mut s = Dd::ZERO;
+        for (zt, &x) in z.iter().zip(&col) {
+            s += zt.mul_f64(x);
+        }
+        out.push(s);
+    }
+    out
 }
 
 /// `Psi theta` (the feedforward of `theta` on reference `r`) in double-double.
