@@ -17,14 +17,24 @@
 //! The fix: the quadratic term is a minimum,
 //! `gamma Y^T Sigma^-1 Y = min_w ||Y - Phi W w||^2 + gamma ||w||^2`, so its
 //! value at the f64 square-root path's minimiser `w0` is wrong only to second
-//! order in that path's error: `(w0 - w*)^T A (w0 - w*)`. It is evaluated
-//! exactly enough by one pass over the signals in double-double
-//! (`theta = W w0`, `Phi theta = J (Psi theta)` by filtering, the residual
-//! and its norm), `O(N n_theta)` per configuration. The log determinant is
-//! well conditioned (relative errors of the pivots) and stays the f64
-//! path's. On the trial this is within 1e-6 nats of an independent
-//! 40-digit evaluation (`tests/obf_exact.rs` checks the same on a shorter
-//! record against a double-double N-space oracle).
+//! order in that path's error: `(w0 - w*)^T A (w0 - w*)`. The objective is
+//! evaluated in double-double from the signals (`theta = W w0`,
+//! `Phi theta = J (Psi theta)` by filtering, the residual and its norm), then
+//! improved by one step of iterative refinement (the gradient
+//! `W^T Phi^T res - gamma w0` in double-double, `J^T` as the time-reversed
+//! filter, the step through the f64 factor) and evaluated again; the smaller
+//! value is kept (each is the objective at some `w`, never below the
+//! minimum). Three passes over the signals, `O(N n_theta)` each. The log
+//! determinant is well conditioned (relative errors of the pivots) and stays
+//! the f64 path's. On the trial (N = 1200) this is 2.9e-7 nats from
+//! an independent 50-digit evaluation, 2.1e-7 with the TC term added
+//! (`tests/obf_exact.rs` checks 1e-6 nats on a shorter record against a
+//! double-double N-space oracle).
+//!
+//! A measured closed loop is convolved directly (`O(N L)` per pass, `L` the
+//! response length); above [`MAX_CONVOLUTION`] multiply-adds per pass the
+//! refinement is skipped and the f64 value returned ([`Refined::refined`]
+//! says which).
 //!
 //! `Y = e + J f` is taken as given (f64), as every other path does.
 use super::dd::Dd;
@@ -37,6 +47,10 @@ use rayon::prelude::*;
 
 /// Samples per parallel task of the double-double passes.
 const CHUNK: usize = 4096;
+
+/// Most double-double multiply-adds of one pass of a measured-loop
+/// convolution (over all trials) for which the refinement is done.
+pub const MAX_CONVOLUTION: u64 = 2_000_000_000;
 
 /// Log evidence of `cfg` with the quadratic term refined on the trials'
 /// signals (see the module documentation). `stats` are the statistics of
@@ -53,8 +67,12 @@ pub struct Refined {
     pub log_evidence: f64,
     /// The f64 square-root path's log evidence ([`super::log_evidence`]).
     pub unrefined: f64,
-    /// The refined `Y^T Sigma^-1 Y`.
+    /// The refined `Y^T Sigma^-1 Y` (the f64 path's where not refined).
     pub quadratic: f64,
+    /// False where the refinement was skipped (a measured loop whose
+    /// convolution exceeds [`MAX_CONVOLUTION`]): then `log_evidence` is
+    /// `unrefined`.
+    pub refined: bool,
 }
 
 /// [`log_evidence`] with the unrefined value and the quadratic term.
@@ -80,6 +98,13 @@ pub fn evaluate(stats: &Statistics, cl: &ClosedLoop, ts: f64, cfg: &KilcConfig, 
     let prior = PriorFactor::from_config(cfg)?;
     let solved = Prepared::new(&stats).factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
     let unrefined = solved.log_evidence()?;
+    if let Some(meas) = cl.measured() {
+        let work: u64 = trials.iter().map(|t| (t.y.len() as u64).saturating_mul(meas.sp.len().min(t.y.len()) as u64)).sum();
+        if work > MAX_CONVOLUTION {
+            let quadratic = solved.factor.residual() / solved.gamma_s;
+            return Ok(Refined { log_evidence: unrefined, unrefined, quadratic, refined: false });
+        }
+    }
     let w = solved.factor.solution();
     if w.iter().any(|v| !v.is_finite()) {
         return Err(KilcError::numerical("evidence", "the factor-space solution is not finite"));
@@ -137,7 +162,7 @@ pub fn evaluate(stats: &Statistics, cl: &ClosedLoop, ts: f64, cfg: &KilcConfig, 
         return Err(KilcError::numerical("evidence", format!("refined quadratic term {quadratic} is not a finite, non-negative number")));
     }
     let log_evidence = solved.log_evidence_with_quadratic(quadratic)?;
-    Ok(Refined { log_evidence, unrefined, quadratic })
+    Ok(Refined { log_evidence, unrefined, quadratic, refined: true })
 }
 
 /// `theta = W w` in double-double (`W` and `w` taken as exact).
@@ -280,4 +305,47 @@ fn apply_sp_dd(cl: &ClosedLoop, u: &[Dd]) -> Vec<Dd> {
         std::mem::swap(&mut x, &mut next);
     }
     y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::basis::Nonlinear;
+    use crate::kernel::{FirLayout, KernelSpec};
+    use crate::model::Model;
+
+    fn problem() -> (ClosedLoop, Vec<TrialSignals>, KilcConfig) {
+        let cl = Model::from_toml_str(crate::experiment::PRINTER_MODEL, "printer").unwrap().closed_loop();
+        let n = 240;
+        let r: Vec<f64> = (0..n).map(|t| (t as f64 / 40.0).sin() * 0.1 + if t > 120 { 0.05 } else { 0.0 }).collect();
+        let sr = cl.apply_s(&r);
+        let y: Vec<f64> = sr.iter().enumerate().map(|(t, v)| v + 1e-4 * ((t * 7919) % 13) as f64 / 13.0).collect();
+        let kernel = KernelSpec::Tc { lambda_c: 1e3, beta_c: 0.8, lambda_ac: 1e2, beta_ac: 0.7 };
+        let cfg = KilcConfig::new(Some(FirLayout { n_ac: 4, n_c: 6 }), vec![Nonlinear::Coulomb], kernel, 1.0, 1e-6);
+        (cl, vec![TrialSignals { r: r.clone(), y: y.clone() }, TrialSignals { r, y: sr }], cfg)
+    }
+
+    /// Where the f64 path is accurate (moderate hyperparameters), the refined
+    /// value agrees with it; a measured loop (the same impulse response,
+    /// convolved) gives the same value; the refined quadratic term is the
+    /// objective at a point, so it is not below the f64 path's minimum by
+    /// more than rounding.
+    #[test]
+    fn agrees_with_the_f64_path_where_that_is_accurate() {
+        let (cl, trials, cfg) = problem();
+        let ts = 1e-3;
+        let stats = Statistics::from_trials(&cl, ts, &cfg.basis(), &trials).unwrap();
+        let a = evaluate(&stats, &cl, ts, &cfg, &trials).unwrap();
+        assert!(a.refined);
+        let rel = (a.log_evidence - a.unrefined).abs() / a.unrefined.abs();
+        assert!(rel < 1e-10, "refined {} vs f64 {} ({rel:.1e})", a.log_evidence, a.unrefined);
+        let n: usize = trials.iter().map(|t| t.y.len()).sum();
+        let measured = ClosedLoop::from_impulse_responses(cl.impulse_sp(n), None).unwrap();
+        let b = evaluate(&stats, &measured, ts, &cfg, &trials).unwrap();
+        let rel = (a.log_evidence - b.log_evidence).abs() / a.log_evidence.abs();
+        assert!(rel < 1e-12, "state space {} vs measured {} ({rel:.1e})", a.log_evidence, b.log_evidence);
+        // Statistics of other data are refused.
+        let other = Statistics::from_trials(&cl, ts, &cfg.basis(), &trials[..1]).unwrap();
+        assert!(evaluate(&other, &cl, ts, &cfg, &trials).is_err());
+    }
 }
