@@ -12,14 +12,16 @@ use std::process::Command;
 const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
 
 /// A small search whose answer is a sum (OBF alone cannot fit the printer's
-/// inverse; the sum with TC can), at two FIR structures.
+/// inverse; the sum with TC can), at four FIR structures (statistics of the
+/// largest, the others as column subsets).
 const SUM_SPACE: &str = r#"families = ["obf"]
 sums = [["obf", "tc"]]
-n_ac = [6]
-n_c = [10, 14]
+n_ac = [4, 40]
+n_c = [8, 60]
 points = 16
 refine = 1
 iterations = 15
+expand = false
 [obf]
 functions = [2]
 random_sets = 0
@@ -40,6 +42,10 @@ fn evidence_of_best_json_reproduces_its_log_evidence_for_a_sum_kernel() {
     let f = vec![0.0; r.len()];
     let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(5));
     let csv: String = std::iter::once("r,e,f\n".to_string()).chain(r.iter().zip(&sim.e).map(|(a, b)| format!("{a:?},{b:?},0\n"))).collect();
+    if let Some(dump) = std::env::var_os("EVIDENCE_REPRODUCES_DUMP") {
+        // For running another build of the command on the same data.
+        std::fs::write(Path::new(&dump).join("trial.csv"), &csv).unwrap();
+    }
     std::fs::write(d.join("trial.csv"), csv).unwrap();
     std::fs::write(d.join("model.toml"), kilc::experiment::PRINTER_MODEL).unwrap();
     std::fs::write(d.join("space.toml"), SUM_SPACE).unwrap();
