@@ -17,7 +17,7 @@
 //! At these settings the f64 square-root path (the statistics `R` of
 //! `[Phi Y]`, `B = R W`) is off by ~1e-3 nats on this record: the evidence is
 //! sensitive to unstructured f64 perturbations of `Phi` (see
-//! `src/evidence/refined.rs`). The command's value must be within 1e-6 nats.
+//! `src/evidence/refined.rs`). The command's value must be within [`TOL`].
 //!
 //! Run: `cargo test --release --test obf_exact -- --nocapture` (the oracle is
 //! O(N^3) in double-double; it is skipped in unoptimised builds).
@@ -42,8 +42,12 @@ const FUNCTIONS: usize = 4;
 const CAUSAL: [f64; 2] = [0.141, -0.0905];
 /// `1 / -29.8` and `1 / -1.46` as the configuration writes them.
 const ANTICAUSAL: [f64; 2] = [-0.03355704697986577, -0.684931506849315];
-/// Required agreement with the oracle, in nats.
-const TOL: f64 = 1e-6;
+/// Required agreement with the oracle, in nats: far below the issue's
+/// `1e-6 N` (4.8e-4 here). Measured: 9.2e-7 (OBF) and 7.1e-7 (OBF + TC),
+/// what remains being the f64 log determinant's rounding (it varies with the
+/// f64 path's operation order, hence the margin); the f64 square-root path
+/// alone (main before the fix) misses by 5.9e-3 and 1.2e-5.
+const TOL: f64 = 4e-6;
 
 // ---------------------------------------------------------------- data
 
