@@ -17,6 +17,7 @@
 //! * [`posterior_file`]: the self-contained posterior JSON that `apply` reads
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 //! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
+//! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
 
 pub mod backend;
 pub mod basis;
@@ -31,6 +32,7 @@ pub mod kernel;
 pub mod learning;
 pub mod model;
 pub mod output;
+pub mod pipeline;
 pub mod posterior_file;
 pub mod reference;
 pub mod report;

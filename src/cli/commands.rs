@@ -1,12 +1,11 @@
 //! The commands behind `kilc-tune`.
 use super::{figures, BackendChoice, Command};
-use crate::backend::{cpu::CpuBackend, EvidenceBackend};
+use crate::backend::cpu::CpuBackend;
 use crate::config::KilcConfig;
 use crate::data::{fmt, ColumnMap, ReadOptions, Trial};
 use crate::evidence::{posterior, Statistics, TrialSignals};
 use crate::experiment::{report, run_methods, Experiment};
 use crate::io::OutputSet;
-use crate::kernel::{FirLayout, KernelSpec};
 use crate::learning::SELF_MODEL_NOTE;
 use crate::model::{ClosedLoop, LoopModel};
 use crate::output::{check_file_destination, check_folder_destination};
@@ -146,21 +145,11 @@ fn load_trials(
             trial.len(),
             &format!("{}: n_ac + n_c (data {} has {} samples)", config_path.display(), trial.origin, trial.len()),
         )?;
-        let jf = cl.apply_sp(&trial.f);
-        let y = trial.e.iter().zip(&jf).map(|(e, g)| e + g).collect();
-        let sig = TrialSignals { r: trial.r.clone(), y };
+        let sig = crate::pipeline::trial_signals(cl, &trial.r, &trial.e, &trial.f);
         out.push((trial, sig));
     }
-    // No excitation: a constant reference makes every column of Psi a (shifted)
-    // constant or zero, so the evidence has no information to rank configurations by.
-    if out.iter().all(|(t, _)| t.r.iter().all(|&v| v == t.r[0])) {
-        let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
-        return Err(crate::KilcError::input(
-            format!("{}: column 'r'", names.join(", ")),
-            "the reference is constant (no excitation): nothing can be learned or tuned from it; record a trial with motion",
-        )
-        .into());
-    }
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    crate::pipeline::check_excitation(out.iter().map(|(t, _)| &t.r[..]), &names)?;
     Ok(out)
 }
 
@@ -549,13 +538,7 @@ fn tune(
         Some(p) => SearchSpace::from_toml_str(&crate::io::read_text(p)?, &p.display().to_string())?,
         None => SearchSpace::default(),
     };
-    let full = KilcConfig::new(
-        Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
-        space.nonlinear.clone(),
-        KernelSpec::default(),
-        1.0,
-        1.0,
-    );
+    let full = crate::pipeline::largest_structure(&space);
     let where_ = space_path.map_or("search space (default)".to_string(), |p| p.display().to_string());
     let trials = load_trials(data, model_path, &model, &cl, &full, Path::new(&where_))?;
     let start = warm.start.map(load_start).transpose()?;
@@ -627,7 +610,7 @@ fn tune(
     }
     check_folder_destination(out)?;
     // Chosen (and announced) only once the inputs are known to be valid.
-    let backend_impl = choose_backend(backend, quiet)?;
+    let backend_impl = crate::pipeline::choose_backend(backend, quiet)?;
     // With `--backend gpu` the device builds the statistics (the CPU where it cannot, saying why).
     let signals: Vec<TrialSignals> = trials.iter().map(|(_, s)| s.clone()).collect();
     let built = backend_impl.statistics(&cl, model.sample_time(), &full.basis(), &signals)?;
@@ -670,12 +653,7 @@ fn tune(
     }
     let best = &result.best;
     // The best structure may have grown beyond the statistics the search started from.
-    let best_stats = if crate::evidence::matching(&stats, best).is_ok() {
-        stats.clone()
-    } else {
-        backend_impl.statistics(&cl, model.sample_time(), &best.basis(), &signals)?.statistics
-    };
-    let post = posterior(&best_stats, best)?;
+    let post = crate::pipeline::posterior_of_best(&stats, best, backend_impl.as_ref(), &cl, model.sample_time(), &signals)?;
     let ts = model.sample_time();
     let last_r = &trials.last().ok_or_else(|| anyhow::anyhow!("no --data given"))?.1.r;
     let (f, f_std) = post.feedforward(last_r, ts);
@@ -758,55 +736,6 @@ fn best_summary(best: &KilcConfig, res: &crate::tune::TuneResult) -> String {
         res.elapsed_s,
         res.backend
     )
-}
-
-/// The evidence backend for `--backend`: `gpu` insists on an adapter; `auto`
-/// takes a hardware adapter when there is one (a software rasteriser such as
-/// lavapipe is slower than the CPU backend) and says which; `cpu` is the CPU.
-fn choose_backend(choice: BackendChoice, quiet: bool) -> Result<Box<dyn EvidenceBackend>> {
-    use crate::backend::gpu::{list_adapters, GpuBackend};
-    Ok(match choice {
-        BackendChoice::Cpu => Box::new(CpuBackend),
-        BackendChoice::Gpu => {
-            let g = GpuBackend::new()?;
-            if !quiet {
-                eprintln!("backend gpu: {} ({})", g.name(), g.precision());
-            }
-            Box::new(g)
-        }
-        BackendChoice::Auto => {
-            // Without a GPU device node there is no hardware adapter to find:
-            // skip wgpu (and the software drivers' start-up and stderr noise).
-            let hardware = gpu_device_node_present() && list_adapters().into_iter().any(|a| a.device_type != "cpu");
-            match (hardware, hardware.then(GpuBackend::new)) {
-                (true, Some(Ok(g))) => {
-                    if !quiet {
-                        eprintln!("backend auto: using GPU adapter {} ({})", g.name(), g.precision());
-                    }
-                    Box::new(g)
-                }
-                _ => {
-                    if !quiet {
-                        eprintln!("backend auto: no hardware GPU adapter found, using the CPU backend");
-                    }
-                    Box::new(CpuBackend)
-                }
-            }
-        }
-    })
-}
-
-/// Whether this machine may have a hardware GPU: on Linux, a DRM render
-/// node (`/dev/dri/renderD*`), an NVIDIA device (`/dev/nvidia0`), AMD's
-/// `/dev/kfd` or WSL's `/dev/dxg`; elsewhere always (adapters are enumerated).
-fn gpu_device_node_present() -> bool {
-    if !cfg!(target_os = "linux") {
-        return true;
-    }
-    let node = |p: &str| std::path::Path::new(p).exists();
-    let render =
-        std::fs::read_dir("/dev/dri").map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with("renderD"))).unwrap_or(false);
-    render || node("/dev/nvidia0") || node("/dev/kfd") || node("/dev/dxg")
 }
 
 fn devices(as_json: bool) -> Result<()> {

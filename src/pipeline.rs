@@ -1,0 +1,160 @@
+//! The steps that the commands of `kilc-tune` and the Python package share.
+//!
+//! A command reads a model and trial logs, forms the data `Y = e + J f` of
+//! each trial, picks an evidence backend and tunes or learns. The CLI
+//! (`src/cli/commands.rs`) and the Python bindings (`python/`) call these
+//! functions, so that both reach the same numbers from the same inputs.
+use crate::backend::{cpu::CpuBackend, BackendTrials, EvidenceBackend};
+use crate::config::KilcConfig;
+use crate::data::Trial;
+use crate::error::{KilcError, Result};
+use crate::evidence::{posterior, Posterior, Statistics, TrialSignals};
+use crate::kernel::{FirLayout, KernelSpec};
+use crate::model::ClosedLoop;
+use crate::tune::space::SearchSpace;
+use crate::tune::{Progress, TuneResult};
+
+pub use crate::cli::BackendChoice;
+
+/// The data of one trial for the evidence: its reference and `Y = e + J f`.
+///
+/// Using the logged `f` (not the parameters that produced it) makes `Y`
+/// independent of how that trial's feedforward was built (DESIGN.md §1).
+pub fn trial_signals(cl: &ClosedLoop, r: &[f64], e: &[f64], f: &[f64]) -> TrialSignals {
+    let jf = cl.apply_sp(f);
+    let y = e.iter().zip(&jf).map(|(e, g)| e + g).collect();
+    TrialSignals { r: r.to_vec(), y }
+}
+
+/// Refuse data without excitation: a constant reference makes every column
+/// of `Psi` a (shifted) constant or zero, so the evidence has nothing to rank
+/// configurations by. `names` are the data's origins for the message.
+pub fn check_excitation<'a>(references: impl IntoIterator<Item = &'a [f64]>, names: &[String]) -> Result<()> {
+    if references.into_iter().all(|r| r.iter().all(|&v| v == r[0])) {
+        return Err(KilcError::input(
+            format!("{}: column 'r'", names.join(", ")),
+            "the reference is constant (no excitation): nothing can be learned or tuned from it; record a trial with motion",
+        ));
+    }
+    Ok(())
+}
+
+/// The evidence backend for `--backend`: `gpu` insists on an adapter; `auto`
+/// takes a hardware adapter when there is one (a software rasteriser such as
+/// lavapipe is slower than the CPU backend) and says which unless `quiet`;
+/// `cpu` is the CPU.
+pub fn choose_backend(choice: BackendChoice, quiet: bool) -> Result<Box<dyn EvidenceBackend>> {
+    use crate::backend::gpu::{list_adapters, GpuBackend};
+    Ok(match choice {
+        BackendChoice::Cpu => Box::new(CpuBackend),
+        BackendChoice::Gpu => {
+            let g = GpuBackend::new()?;
+            if !quiet {
+                eprintln!("backend gpu: {} ({})", g.name(), g.precision());
+            }
+            Box::new(g)
+        }
+        BackendChoice::Auto => {
+            // Without a GPU device node there is no hardware adapter to find:
+            // skip wgpu (and the software drivers' start-up and stderr noise).
+            let hardware = gpu_device_node_present() && list_adapters().into_iter().any(|a| a.device_type != "cpu");
+            match (hardware, hardware.then(GpuBackend::new)) {
+                (true, Some(Ok(g))) => {
+                    if !quiet {
+                        eprintln!("backend auto: using GPU adapter {} ({})", g.name(), g.precision());
+                    }
+                    Box::new(g)
+                }
+                _ => {
+                    if !quiet {
+                        eprintln!("backend auto: no hardware GPU adapter found, using the CPU backend");
+                    }
+                    Box::new(CpuBackend)
+                }
+            }
+        }
+    })
+}
+
+/// Whether this machine may have a hardware GPU: on Linux, a DRM render
+/// node (`/dev/dri/renderD*`), an NVIDIA device (`/dev/nvidia0`), AMD's
+/// `/dev/kfd` or WSL's `/dev/dxg`; elsewhere always (adapters are enumerated).
+pub fn gpu_device_node_present() -> bool {
+    if !cfg!(target_os = "linux") {
+        return true;
+    }
+    let node = |p: &str| std::path::Path::new(p).exists();
+    let render =
+        std::fs::read_dir("/dev/dri").map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with("renderD"))).unwrap_or(false);
+    render || node("/dev/nvidia0") || node("/dev/kfd") || node("/dev/dxg")
+}
+
+/// The configuration whose basis is the search space's largest structure
+/// (the statistics a tune starts from are built for it).
+pub fn largest_structure(space: &SearchSpace) -> KilcConfig {
+    KilcConfig::new(
+        Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
+        space.nonlinear.clone(),
+        KernelSpec::default(),
+        1.0,
+        1.0,
+    )
+}
+
+/// The posterior of a tune's best configuration. The best structure may have
+/// grown beyond the statistics the search started from (`stats`); then the
+/// backend builds them again from the trials' signals.
+pub fn posterior_of_best(
+    stats: &Statistics,
+    best: &KilcConfig,
+    backend: &dyn EvidenceBackend,
+    cl: &ClosedLoop,
+    sample_time: f64,
+    signals: &[TrialSignals],
+) -> Result<Posterior> {
+    let best_stats =
+        if crate::evidence::matching(stats, best).is_ok() { stats.clone() } else { backend.statistics(cl, sample_time, &best.basis(), signals)?.statistics };
+    posterior(&best_stats, best)
+}
+
+/// What [`tune_signals`] returns.
+#[derive(Debug, Clone)]
+pub struct Tuned {
+    /// The search's result (best configuration, ranking, diagnostics).
+    pub result: TuneResult,
+    /// The posterior of the best configuration.
+    pub posterior: Posterior,
+    /// The statistics of the search space's largest structure.
+    pub statistics: Statistics,
+    /// Where the statistics were built (`cpu` or a device name).
+    pub statistics_device: String,
+}
+
+/// A cold tune of recorded trials (what `kilc-tune tune` does without
+/// `--start` and `--accumulate`): the statistics of the space's largest
+/// structure on `backend`, the search, and the best configuration's posterior.
+#[allow(clippy::too_many_arguments)]
+pub fn tune_signals(
+    cl: &ClosedLoop,
+    sample_time: f64,
+    zeros: &[faer::c64],
+    signals: &[TrialSignals],
+    space: &SearchSpace,
+    backend: &dyn EvidenceBackend,
+    seed: u64,
+    progress: Progress,
+) -> Result<Tuned> {
+    let full = largest_structure(space);
+    let built = backend.statistics(cl, sample_time, &full.basis(), signals)?;
+    let stats = built.statistics;
+    let source = BackendTrials { backend, closed_loop: cl, sample_time, trials: signals };
+    let opts = crate::tune::warm::TuneOptions { start: None };
+    let result = crate::tune::tune_with(&stats, Some(&source), space, zeros, backend, seed, progress, &opts)?;
+    let posterior = posterior_of_best(&stats, &result.best, backend, cl, sample_time, signals)?;
+    Ok(Tuned { result, posterior, statistics: stats, statistics_device: built.device })
+}
+
+/// `Y` of library trials (see [`trial_signals`]).
+pub fn signals_of(cl: &ClosedLoop, trials: &[Trial]) -> Vec<TrialSignals> {
+    trials.iter().map(|t| trial_signals(cl, &t.r, &t.e, &t.f)).collect()
+}
