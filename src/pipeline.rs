@@ -112,8 +112,11 @@ pub fn posterior_of_best(
     sample_time: f64,
     signals: &[TrialSignals],
 ) -> Result<Posterior> {
-    let best_stats =
-        if crate::evidence::matching(stats, best).is_ok() { stats.clone() } else { backend.statistics(cl, sample_time, &best.basis(), signals)?.statistics };
+    let best_stats = if crate::evidence::matching(stats, best).is_ok() {
+        stats.clone()
+    } else {
+        backend.statistics(cl, sample_time, &best.basis(), signals)?.statistics
+    };
     posterior(&best_stats, best)
 }
 
