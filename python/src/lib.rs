@@ -78,7 +78,9 @@ fn float_array<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<Bound<'py, 
     let np = py.import("numpy")?;
     let kwargs = PyDict::new(py);
     kwargs.set_item("dtype", "float64")?;
-    let arr = np.call_method("ascontiguousarray", (obj,), Some(&kwargs)).map_err(|e| input_err(what, format!("expected a 1-D float array ({e})")))?;
+    let arr = np
+        .call_method("ascontiguousarray", (obj,), Some(&kwargs))
+        .map_err(|e| input_err(what, format!("expected a 1-D float array ({e})")))?;
     let ndim: usize = arr.getattr("ndim")?.extract()?;
     if ndim != 1 {
         return Err(input_err(what, format!("expected a 1-D array, got {ndim} dimensions")));
@@ -246,7 +248,7 @@ struct PyTrial {
 #[pymethods]
 impl PyTrial {
     #[new]
-    #[pyo3(signature = (r, e, f, name = "trial".to_string()))]
+    #[pyo3(signature = (r, e, f, name = "trial".to_string()), text_signature = "(r, e, f, name='trial')")]
     fn new(r: &Bound<'_, PyAny>, e: &Bound<'_, PyAny>, f: &Bound<'_, PyAny>, name: String) -> PyResult<Self> {
         let arrays = [("r", r), ("e", e), ("f", f)]
             .into_iter()
@@ -255,7 +257,10 @@ impl PyTrial {
         let n = arrays[0].len();
         for (k, a) in ["r", "e", "f"].iter().zip(&arrays) {
             if a.len() != n {
-                return Err(input_err(&format!("{name}: {k}"), format!("has {} samples, r has {n}: r, e and f must have one length", a.len())));
+                return Err(input_err(
+                    &format!("{name}: {k}"),
+                    format!("has {} samples, r has {n}: r, e and f must have one length", a.len()),
+                ));
             }
             let ro = a.readonly();
             check_finite(slice(&ro, &format!("{name}: {k}"))?, &format!("{name}: {k}"))?;
@@ -325,12 +330,7 @@ impl PyTrial {
 
 impl PyTrial {
     fn from_lib(py: Python<'_>, t: kilc::data::Trial) -> PyTrial {
-        PyTrial {
-            r: t.r.into_pyarray(py).unbind(),
-            e: t.e.into_pyarray(py).unbind(),
-            f: t.f.into_pyarray(py).unbind(),
-            origin: t.origin,
-        }
+        PyTrial { r: t.r.into_pyarray(py).unbind(), e: t.e.into_pyarray(py).unbind(), f: t.f.into_pyarray(py).unbind(), origin: t.origin }
     }
 }
 
@@ -393,7 +393,12 @@ struct View<'a> {
 }
 
 /// The CLI's checks of trials against a configuration, then `Y = e + J f` of each.
-fn signals(cl: &kilc::model::ClosedLoop, views: &[View], cfg: &KilcConfig, cfg_origin: &str) -> kilc::Result<Vec<kilc::evidence::TrialSignals>> {
+fn signals(
+    cl: &kilc::model::ClosedLoop,
+    views: &[View],
+    cfg: &KilcConfig,
+    cfg_origin: &str,
+) -> kilc::Result<Vec<kilc::evidence::TrialSignals>> {
     for v in views {
         cfg.basis().check_length(v.r.len(), &format!("{cfg_origin}: n_ac + n_c (data {} has {} samples)", v.name, v.r.len()))?;
     }
@@ -421,7 +426,12 @@ fn identity(views: &[View]) -> DataIdentity {
 /// Returns a list of :class:`Trial`.
 #[pyfunction]
 #[pyo3(signature = (paths, model = None, columns = None))]
-fn read_trials(py: Python<'_>, paths: &Bound<'_, PyAny>, model: Option<&Bound<'_, PyModel>>, columns: Option<String>) -> PyResult<Vec<PyTrial>> {
+fn read_trials(
+    py: Python<'_>,
+    paths: &Bound<'_, PyAny>,
+    model: Option<&Bound<'_, PyModel>>,
+    columns: Option<String>,
+) -> PyResult<Vec<PyTrial>> {
     let paths: Vec<PathBuf> = match paths.extract::<PathBuf>() {
         Ok(p) if paths.is_instance_of::<PyString>() || !paths.is_instance_of::<PyList>() && !paths.is_instance_of::<PyTuple>() => vec![p],
         _ => paths.extract().map_err(|_| input_err("paths", "expected a path or a list of paths"))?,
@@ -462,10 +472,35 @@ fn config_arg(py: Python<'_>, obj: &Bound<'_, PyAny>) -> PyResult<(KilcConfig, S
         }
         None => {
             let (text, paths): (String, Vec<String>) = py.import("kilc")?.call_method1("_dumps_paths", (obj,))?.extract()?;
-            let cfg = detached(py, || KilcConfig::from_json_str(&text, "config").map_err(|e| Failure::Kilc(at_field(e, "config", &paths))))?;
+            let cfg =
+                detached(py, || KilcConfig::from_json_str(&text, "config").map_err(|e| Failure::Kilc(at_field(e, "config", &paths))))?;
             Ok((cfg, "config".into()))
         }
     }
+}
+
+/// The field path of each line of TOML text as `toml::to_string` writes a
+/// table (`[a.b]` headers, `key = value` lines; inline arrays and tables stay on one line).
+fn toml_paths(text: &str) -> Vec<String> {
+    let mut table = String::new();
+    text.lines()
+        .map(|line| {
+            let l = line.trim();
+            if l.starts_with('[') {
+                table = l.trim_start_matches('[').trim_end_matches(']').replace('"', "");
+                table.clone()
+            } else if let Some((k, _)) = l.split_once(" = ") {
+                let k = k.trim().trim_matches('"');
+                if table.is_empty() {
+                    k.to_string()
+                } else {
+                    format!("{table}.{k}")
+                }
+            } else {
+                table.clone()
+            }
+        })
+        .collect()
 }
 
 /// An error that JSON parsing located at `origin:LINE:COLUMN` of text written
@@ -506,7 +541,10 @@ fn space_arg(py: Python<'_>, obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Search
             let json: serde_json::Value = serde_json::from_str(&json_dumps(obj)?).map_err(|e| input_err("space", e.to_string()))?;
             let value = toml::Value::try_from(json).map_err(|e| input_err("space", e.to_string()))?;
             let text = toml::to_string(&value).map_err(|e| input_err("space", e.to_string()))?;
-            Ok((detached(py, || SearchSpace::from_toml_str(&text, "space").map_err(Failure::from))?, "space".into()))
+            let paths = toml_paths(&text);
+            let space =
+                detached(py, || SearchSpace::from_toml_str(&text, "space").map_err(|e| Failure::Kilc(at_field(e, "space", &paths))))?;
+            Ok((space, "space".into()))
         }
     }
 }
@@ -616,7 +654,11 @@ impl PyPosterior {
         let (f, f_std) = detached(py, || {
             let (f, f_std) = file.feedforward(r);
             if let Some(i) = f.iter().chain(&f_std).position(|v| !v.is_finite()) {
-                return Err(kilc::KilcError::numerical("feedforward of the posterior", format!("sample {} is not finite", i % r.len().max(1))).into());
+                return Err(kilc::KilcError::numerical(
+                    "feedforward of the posterior",
+                    format!("sample {} is not finite", i % r.len().max(1)),
+                )
+                .into());
             }
             Ok((f, f_std))
         })?;
@@ -856,7 +898,8 @@ fn robust<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let model = model.get();
     let (cfg, origin) = config_arg(py, config)?;
-    let set_path = if members.is_instance_of::<PyString>() || members.hasattr("__fspath__")? { Some(members.extract::<PathBuf>()?) } else { None };
+    let set_path =
+        if members.is_instance_of::<PyString>() || members.hasattr("__fspath__")? { Some(members.extract::<PathBuf>()?) } else { None };
     let set_text = match set_path {
         Some(_) => None,
         None => {
@@ -902,7 +945,10 @@ fn robust<'py>(
 /// ``noise_std`` [m] drawn from ``seed``, input ``saturation`` [V].
 /// Returns a :class:`Trial` (``r``, the measured ``e``, ``f``).
 #[pyfunction]
-#[pyo3(signature = (model, r, f = None, coulomb = 0.0, quantisation = None, noise_std = 0.0, saturation = None, seed = 0, name = "simulated".to_string()))]
+#[pyo3(
+    signature = (model, r, f = None, coulomb = 0.0, quantisation = None, noise_std = 0.0, saturation = None, seed = 0, name = "simulated".to_string()),
+    text_signature = "(model, r, f=None, coulomb=0.0, quantisation=None, noise_std=0.0, saturation=None, seed=0, name='simulated')"
+)]
 #[allow(clippy::too_many_arguments)]
 fn simulate(
     py: Python<'_>,
@@ -934,7 +980,11 @@ fn simulate(
     let settings = kilc::model::TrialSettings { coulomb, quantisation, noise_std, saturation };
     let trial = detached(py, || {
         let Some(m) = model.model.transfer() else {
-            return Err(kilc::KilcError::input(&model.origin, "simulation needs the plant and controller; this model is a measured closed loop").into());
+            return Err(kilc::KilcError::input(
+                &model.origin,
+                "simulation needs the plant and controller; this model is a measured closed loop",
+            )
+            .into());
         };
         let zeros;
         let f = match fv {
@@ -945,7 +995,16 @@ fn simulate(
             }
         };
         let sim = kilc::model::try_simulate_trial(m, rv, f, &settings, &mut kilc::rng::Rng::new(seed))?;
-        Ok(kilc::data::Trial { origin: name, r: rv.to_vec(), e: sim.e, f: f.to_vec(), t: None, y: Some(sim.y), u: Some(sim.u), warnings: Vec::new() })
+        Ok(kilc::data::Trial {
+            origin: name,
+            r: rv.to_vec(),
+            e: sim.e,
+            f: f.to_vec(),
+            t: None,
+            y: Some(sim.y),
+            u: Some(sim.u),
+            warnings: Vec::new(),
+        })
     })?;
     Ok(PyTrial::from_lib(py, trial))
 }
