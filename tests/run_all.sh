@@ -3,10 +3,12 @@
 #
 #   bash tests/run_all.sh
 #
-# Step 1 is `cargo test --release` (it also builds target/release/kilc-tune,
-# which the Python tests compare against). Step 2 builds the extension with
-# `pip install ./python` into a virtual environment (target/pyenv) in release,
-# sharing this workspace's target/ so that the library compiles once, and runs
+# Step 1 is `cargo test --release --workspace`: the library's tests (python/
+# has none in Rust); it also builds target/release/kilc-tune, which the Python
+# tests compare against. `--workspace` resolves the dependencies' features
+# together with python/'s, so step 2 reuses what step 1 compiled. Step 2 builds
+# the extension with `pip install ./python` into a virtual environment
+# (target/pyenv) in release, sharing this workspace's target/, and runs
 # pytest on python/tests/ (parity with the CLI, error messages, GIL release,
 # float32 and strided inputs, the Dask fleet example on 2 workers).
 # KILC_SKIP_RUST=1 skips step 1 (the binary must exist).
@@ -15,7 +17,7 @@ cd "$(dirname "$0")/.."
 root=$PWD
 
 if [ "${KILC_SKIP_RUST:-0}" != 1 ]; then
-  cargo test --release
+  cargo test --release --workspace
 fi
 
 start=$(date +%s)
