@@ -31,8 +31,8 @@ HERE = pathlib.Path(__file__).resolve().parent
 #: The search space of every axis: small, so that a tune takes a few seconds.
 SPACE = {
     "families": ["tc", "dc"],
-    "n_ac": [5],
-    "n_c": [15, 30],
+    "n_ac": [5, 10],
+    "n_c": [20, 40, 80],
     "nonlinear": ["coulomb"],
     "points": 64,
     "refine": 2,
@@ -199,13 +199,13 @@ def write_figure(rows, out):
     a1.set_ylabel("RMS tracking error [µm]")
     a1.set_title("each axis tuned on its own first trial")
     a1.legend()
-    families = sorted({r["family"] for r in rows})
-    for fam in families:
-        sel = [r for r in rows if r["family"] == fam]
-        a2.plot([r["tune_s"] for r in sel], [r["n_c"] for r in sel], "o", label=fam)
-    a2.set_xlabel("task time [s] (simulate + tune + check)")
-    a2.set_ylabel("tuned n_c")
-    a2.set_title("winning family and structure")
+    workers = sorted({r["worker"] for r in rows})
+    for w in workers:
+        sel = [(i, r) for i, r in enumerate(rows) if r["worker"] == w]
+        a2.bar([i for i, _ in sel], [r["tune_s"] for _, r in sel], label=f"worker {w}")
+    a2.set_xlabel("axis (one Dask task each)")
+    a2.set_ylabel("task time [s] (simulate + tune + check)")
+    a2.set_title("where the tasks ran")
     a2.legend()
     fig.tight_layout()
     fig.savefig(out / "fleet.png", dpi=110)

@@ -55,18 +55,28 @@ print(f"tuned in {time.perf_counter() - t0:.1f} s: {cfg['kernel']['family']} ker
 post = kilc.learn(model, trial, cfg)
 print(f"evidence of the tuned configuration: {kilc.evidence(model, trial, cfg):.2f}; {len(post.theta)} parameters")
 
-# 4. Apply to a new reference: one slower 0.2 m quintic move, of another length.
+# 4. Apply to a new reference that learning never saw (the demo's [transfer] reference: a 0.2 m move,
+#    then two 0.1 m moves back; another length), and run it once in closed loop with that feedforward.
 r_new = kilc.reference(
-    [{"kind": "rest", "duration": 0.1}, {"kind": "move", "distance": 0.2, "duration": 0.6, "profile": "quintic"},
-     {"kind": "rest", "duration": 0.3}], ts)
+    [{"kind": "rest", "duration": 0.05}, {"kind": "move", "distance": 0.2, "duration": 0.3, "profile": "cubic"},
+     {"kind": "rest", "duration": 0.15}, {"kind": "move", "distance": -0.1, "duration": 0.25, "profile": "cubic"},
+     {"kind": "rest", "duration": 0.1}, {"kind": "move", "distance": -0.1, "duration": 0.25, "profile": "cubic"},
+     {"kind": "rest", "duration": 0.2}], ts)
 f_new, f_std = post.apply(r_new)
 f_rec, _ = post.apply(trial.r)
+settings = dict(coulomb=0.3, quantisation=0.0254 / 600, noise_std=1e-5, seed=2)
+without = kilc.simulate(model, r_new, **settings)
+with_ff = kilc.simulate(model, r_new, f=f_new, **settings)
+rms = lambda x: 1e3 * np.sqrt(np.mean(np.square(x)))
+print(f"new reference ({len(r_new)} samples): RMS error {rms(without.e):.3f} mm without feedforward, "
+      f"{rms(with_ff.e):.4f} mm with the learned one")
 
 # 5. Plot: the FIR taps with their uncertainty, and the new reference's feedforward.
 n_ac = cfg["n_ac"]
 n_fir = n_ac + 1 + cfg["n_c"]
 tau = np.arange(-n_ac, cfg["n_c"] + 1)
 fig, (a0, a1, a2) = plt.subplots(3, 1, figsize=(8, 9))
+
 a0.fill_between(tau, post.theta[:n_fir] - 2 * post.theta_std[:n_fir], post.theta[:n_fir] + 2 * post.theta_std[:n_fir],
                 alpha=0.3, label="±2 std")
 a0.plot(tau, post.theta[:n_fir], label="posterior mean")
@@ -80,14 +90,14 @@ a1.set_ylabel("f [V]")
 a1.set_title("recorded reference")
 a1.legend()
 t_new = np.arange(len(r_new)) * ts
-a2.plot(t_new, f_new, label="f")
-a2.fill_between(t_new, f_new - 2 * f_std, f_new + 2 * f_std, alpha=0.3, label="±2 std")
+a2.plot(t_new, 1e3 * without.e, label=f"no feedforward (RMS {rms(without.e):.2f} mm)")
+a2.plot(t_new, 1e3 * with_ff.e, label=f"learned feedforward (RMS {rms(with_ff.e):.3f} mm)")
 a2.set_xlabel("time [s]")
-a2.set_ylabel("f [V]")
-a2.set_title("new reference (0.2 m quintic move), no new trial")
+a2.set_ylabel("e [mm]")
+a2.set_title("new reference, no new trial: simulated closed-loop error")
 a2.legend()
 fig.tight_layout()
 out = pathlib.Path(args.out) / "quickstart.png"
 out.parent.mkdir(parents=True, exist_ok=True)
 fig.savefig(out, dpi=100)
-print(f"wrote {out}")
+print(f"max f_std on the new reference: {f_std.max():.3g} V; wrote {out}")
