@@ -120,6 +120,16 @@ pub fn posterior_of_best(
     posterior(&best_stats, best)
 }
 
+/// The log evidence reported for an answer: what `kilc-tune evidence --config
+/// best.json` computes on the same data (statistics of exactly its structure,
+/// the quadratic term refined from the signals, [`crate::evidence::refined`]).
+/// The search's own value comes from a column subset of a larger factor in
+/// f64 and agrees to about 1e-9 relative.
+pub fn reported_evidence(cl: &ClosedLoop, sample_time: f64, cfg: &KilcConfig, signals: &[TrialSignals]) -> Result<f64> {
+    let stats = crate::evidence::Statistics::from_trials(cl, sample_time, &cfg.basis(), signals)?;
+    crate::evidence::refined::log_evidence(&stats, cl, sample_time, cfg, signals)
+}
+
 /// What [`tune_signals`] returns.
 #[derive(Debug, Clone)]
 pub struct Tuned {
@@ -152,7 +162,8 @@ pub fn tune_signals(
     let stats = built.statistics;
     let source = BackendTrials { backend, closed_loop: cl, sample_time, trials: signals };
     let opts = crate::tune::warm::TuneOptions { start: None };
-    let result = crate::tune::tune_with(&stats, Some(&source), space, zeros, backend, seed, progress, &opts)?;
+    let mut result = crate::tune::tune_with(&stats, Some(&source), space, zeros, backend, seed, progress, &opts)?;
+    result.best.log_evidence = Some(reported_evidence(cl, sample_time, &result.best, signals)?);
     let posterior = posterior_of_best(&stats, &result.best, backend, cl, sample_time, signals)?;
     Ok(Tuned { result, posterior, statistics: stats, statistics_device: built.device })
 }

@@ -569,8 +569,7 @@ fn evidence(py: Python<'_>, model: &Bound<'_, PyModel>, trials: &Bound<'_, PyAny
     detached(py, || {
         let cl = model.stable_loop()?;
         let sig = signals(&cl, &views, &cfg, &origin)?;
-        let stats = kilc::evidence::Statistics::from_trials(&cl, model.model.sample_time(), &cfg.basis(), &sig)?;
-        Ok(kilc::evidence::log_evidence(&stats, &cfg)?)
+        Ok(kilc::pipeline::reported_evidence(&cl, model.model.sample_time(), &cfg, &sig)?)
     })
 }
 

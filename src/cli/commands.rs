@@ -660,9 +660,7 @@ fn tune(
     let mut best = result.best.clone();
     if stored.is_none() {
         let ts = model.sample_time();
-        match Statistics::from_trials(&cl, ts, &best.basis(), &signals)
-            .and_then(|st| crate::evidence::refined::log_evidence(&st, &cl, ts, &best, &signals))
-        {
+        match crate::pipeline::reported_evidence(&cl, ts, &best, &signals) {
             Ok(lp) => best.log_evidence = Some(lp),
             Err(e) => {
                 say.warn(&format!("the answer's evidence could not be re-evaluated on the data ({e}); best.json keeps the search's value"))
