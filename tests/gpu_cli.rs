@@ -1,6 +1,19 @@
 //! `tune --backend gpu` against `--backend cpu` on the printer demo data, and
 //! `devices --json`, through the real binary. Skips visibly without an adapter
 //! unless `KILC_REQUIRE_GPU=1` (CI), where a missing adapter fails.
+//!
+//! The backends agree (issue 19): on each space the GPU run (lavapipe, f64)
+//! ends at the CPU run's family and structure with a log evidence within
+//! 1e-6 relative (it was 1e-4, about 1 nat, which could not see a search that
+//! stops early on one backend). Spaces: a small mixed tc/dc/obf space, and
+//! TC only at 100/100, the issue's case. `-- --nocapture` prints both optima,
+//! their difference and the wall times.
+//!
+//! Status on main (fc92649), lavapipe (Mesa 22.3.6, f64): the mixed space
+//! agrees to 8.1e-7 relative (5.9e-3 nats, DC and one structure on both), so it holds at
+//! 1e-6 with little margin; TC 100/100 does not (5.7e-6 relative, the GPU run
+//! 4.4e-2 nats above the CPU's) and its GPU run takes about 10 minutes, so it
+//! is `#[ignore]`d with its numbers.
 use kilc::experiment::Experiment;
 use kilc::model::simulate_trial;
 use kilc::rng::Rng;
@@ -28,11 +41,9 @@ fn has_adapter() -> bool {
     found
 }
 
-#[test]
-fn tune_on_gpu_returns_the_cpu_configuration() {
-    if !has_adapter() {
-        return;
-    }
+/// `tune --backend cpu` and `--backend gpu` on the printer's first trial with
+/// the search space `space_text`: both `best.json` values and the wall times.
+fn tune_cpu_and_gpu(space_text: &str) -> ((serde_json::Value, f64), (serde_json::Value, f64)) {
     let dir = tempfile::tempdir().unwrap();
     let exp = Experiment::printer().unwrap();
     let mut rng = Rng::new(exp.seed);
@@ -46,10 +57,10 @@ fn tune_on_gpu_returns_the_cpu_configuration() {
     let model = dir.path().join("model.toml");
     std::fs::write(&model, kilc::experiment::PRINTER_MODEL).unwrap();
     let space = dir.path().join("space.toml");
-    // Small enough for lavapipe (a CPU rasteriser): both full-rank and low-rank families.
-    std::fs::write(&space, "families = [\"tc\", \"dc\", \"obf\"]\nn_ac = [20]\nn_c = [20, 40]\npoints = 12\nrefine = 2\n[obf]\nrandom_sets = 1\nfunctions = [2, 4]\n").unwrap();
+    std::fs::write(&space, space_text).unwrap();
     let run = |backend: &str| {
         let out = dir.path().join(backend);
+        let t = std::time::Instant::now();
         let o = bin()
             .args(["tune", "--no-plots", "--backend", backend, "--model"])
             .arg(&model)
@@ -61,6 +72,7 @@ fn tune_on_gpu_returns_the_cpu_configuration() {
             .arg(&out)
             .output()
             .unwrap();
+        let secs = t.elapsed().as_secs_f64();
         assert!(o.status.success(), "tune --backend {backend}: {}", String::from_utf8_lossy(&o.stderr));
         // With --backend gpu the statistics are built on the device, and it says so.
         let err = String::from_utf8_lossy(&o.stderr);
@@ -77,21 +89,58 @@ fn tune_on_gpu_returns_the_cpu_configuration() {
         for line in csv.lines().skip(1).filter(|l| l.ends_with(",ok")) {
             assert_eq!(line.split(',').nth(at), Some("f64"), "{line}");
         }
-        v
+        (v, secs)
     };
-    let cpu = run("cpu");
-    let gpu = run("gpu");
+    (run("cpu"), run("gpu"))
+}
+
+/// The issue's agreement (issue 19, "The backends agree"): the GPU backend
+/// reaches the CPU's optimum to 1e-6 relative, with the same family and
+/// structure. Returns the relative difference of the optima.
+fn assert_same_optimum(name: &str, cpu: &(serde_json::Value, f64), gpu: &(serde_json::Value, f64)) -> f64 {
+    let ((cpu, tc), (gpu, tg)) = (cpu, gpu);
     let (a, b) = (cpu["log_evidence"].as_f64().unwrap(), gpu["log_evidence"].as_f64().unwrap());
-    eprintln!("optimum: cpu {a} gpu {b} (relative {:e})", (a - b).abs() / a.abs());
-    // With the statistics built on the device (equal to the CPU's to rounding,
-    // see tests/gpu_statistics.rs) the tuner's search path can part from the
-    // CPU run's: the 1e-9 agreement of the issue holds only for evaluations on
-    // the same statistics (tests/gpu.rs). Here: the same family and structure,
-    // and an optimum within 1e-4.
-    assert!((a - b).abs() <= 1e-4 * a.abs(), "log evidence cpu {a} vs gpu {b}");
-    assert_eq!(cpu["kernel"]["family"], gpu["kernel"]["family"]);
-    assert_eq!(cpu["n_ac"], gpu["n_ac"]);
-    assert_eq!(cpu["n_c"], gpu["n_c"]);
+    let rel = (a - b).abs() / a.abs();
+    eprintln!(
+        "{name}: optimum cpu {a} ({tc:.1} s) gpu {b} ({tg:.1} s): {:.3e} nats, relative {rel:.3e}; kernels cpu {} gpu {}",
+        (a - b).abs(),
+        cpu["kernel"],
+        gpu["kernel"]
+    );
+    assert_eq!(cpu["kernel"]["family"], gpu["kernel"]["family"], "{name}: family");
+    assert_eq!(cpu["n_ac"], gpu["n_ac"], "{name}: n_ac");
+    assert_eq!(cpu["n_c"], gpu["n_c"], "{name}: n_c");
     assert_eq!(gpu["precision"], "f64");
     assert!(gpu["backend"].as_str().unwrap().contains("vulkan") || gpu["backend"].as_str().unwrap() != cpu["backend"].as_str().unwrap());
+    assert!(rel <= 1e-6, "{name}: log evidence cpu {a} vs gpu {b}, relative {rel:e} > 1e-6");
+    rel
+}
+
+#[test]
+fn tune_on_gpu_returns_the_cpu_configuration() {
+    if !has_adapter() {
+        return;
+    }
+    // Small enough for lavapipe (a CPU rasteriser): both full-rank and low-rank families.
+    let space = "families = [\"tc\", \"dc\", \"obf\"]\nn_ac = [20]\nn_c = [20, 40]\npoints = 12\nrefine = 2\n[obf]\nrandom_sets = 1\nfunctions = [2, 4]\n";
+    let (cpu, gpu) = tune_cpu_and_gpu(space);
+    // The statistics are built on the device (equal to the CPU's to rounding,
+    // see tests/gpu_statistics.rs), so the search paths may part; the optimum
+    // they reach must not (1e-6 relative, the issue's tolerance; it was 1e-4).
+    assert_same_optimum("tc/dc/obf 20/[20, 40]", &cpu, &gpu);
+}
+
+#[test]
+#[ignore = "fails on main (fc92649), and the GPU run takes about 10 minutes on lavapipe: cpu 7688.402625 (7.6 s), \
+            gpu 7688.446437 (609 s), 4.4e-2 nats apart, relative 5.7e-6 > 1e-6 (lambda_c 2.43e10 vs 1.81e10); \
+            run with KILC_REQUIRE_GPU=1 cargo test --release --test gpu_cli -- --ignored"]
+fn tc_only_100_100_on_gpu_reaches_the_cpu_optimum() {
+    if !has_adapter() {
+        return;
+    }
+    // The issue's case: TC only at n_ac = n_c = 100 on the printer's first
+    // trial (the space of the TC-only speed row), where the GPU stopped
+    // 4.8e-3 nats below the CPU with lambda_c 21 % apart.
+    let (cpu, gpu) = tune_cpu_and_gpu("families = [\"tc\"]\nn_ac = [100]\nn_c = [100]\n");
+    assert_same_optimum("tc 100/100", &cpu, &gpu);
 }
