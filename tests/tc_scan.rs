@@ -40,6 +40,7 @@
 //! Run (release only; about a minute on two cores):
 //! `cargo test --release --test tc_scan -- --ignored --nocapture` prints both
 //! optima and every refinement start.
+#[allow(dead_code)] // the precision helpers; this test uses the TC oracle only
 mod common;
 #[path = "common/lcg.rs"]
 mod lcg;
@@ -299,12 +300,16 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
     let t_oracle = Instant::now();
     let phi: Vec<Vec<f64>> = basis.columns(&r, ts).iter().map(|c| cl.apply_sp(c)).collect();
     let k = reference::tc_dd(LAYOUT, lambda_c * gamma, beta_c, lambda_ac * gamma, beta_ac, ratio.alpha * gamma, 1);
-    let oracle = reference::nspace(&phi, &k, gamma, &y, false).log_evidence.to_f64();
+    let rf = reference::nspace(&phi, &k, gamma, &y, false);
+    let oracle = rf.log_evidence.to_f64();
+    // The oracle vouches for itself: its a priori error bound is far below the tolerance.
+    assert!(rf.error_bound <= 0.1 * 1e-8 * oracle.abs(), "N-space oracle's error bound {} nats", rf.error_bound);
     let direct = log_evidence(&stats, &user).unwrap();
     eprintln!(
-        "scan optimum in user units: {:?}, alpha {:e}, gamma {gamma:e}; N-space {oracle:.9}, square root {direct:.9}, scan {scan_best:.9} ({:.1} s)",
+        "scan optimum in user units: {:?}, alpha {:e}, gamma {gamma:e}; N-space {oracle:.9} (a priori error bound {:.1e}), square root {direct:.9}, scan {scan_best:.9} ({:.1} s)",
         user.kernel,
         user.alpha,
+        rf.error_bound,
         t_oracle.elapsed().as_secs_f64()
     );
     assert!((oracle - scan_best).abs() <= 1e-8 * oracle.abs(), "scan {scan_best} vs N-space {oracle}");
