@@ -7,8 +7,12 @@
 //! (0.835 +- 0.434j) pole pair, plus a lightly damped resonance (poles at
 //! radius 0.985, angle 0.3 rad/sample, non-collocated: no anti-resonance) and
 //! zeros at -9.9, 1.92, 0.24 and -0.1 (two outside the unit disk). Its inverse
-//! has a causal mode 0.24^k and an anti-causal mode (1/1.92)^k = 0.52^k: the
-//! decay rates of the TC optimum. The data are linear, one trial of the
+//! has a causal mode 0.24^k and an anti-causal mode (1/1.92)^k = 0.52^k, the
+//! decay rates of the TC optimum. On these data the TC optimum itself
+//! lies at beta_c 0.51, beta_ac 0.68 (over beta_c 0.05 to 0.7 the grid's best
+//! values are within 6 nats of each other: the fast causal taps leave beta_c
+//! weakly determined); the small-beta_c region is refined from its own grid
+//! points and joins the same basin. The data are linear, one trial of the
 //! printer reference (N = 1200) with zero feedforward:
 //! `Y = S r - J (0.3 sign r') + w`, w white with standard deviation 1e-5 m
 //! (the Coulomb term is the reference-velocity disturbance of DESIGN.md, so the
