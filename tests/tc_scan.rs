@@ -39,7 +39,9 @@
 //!
 //! Status on main (fc92649): fails, so it is `#[ignore]`d with the numbers
 //! (see the attribute). Every refinement start ends at the same optimum: one
-//! basin, which the tuner stops short of by 0.146 nats.
+//! basin, which the tuner stops short of by 0.146 nats. (Not asserted here,
+//! measured once: seeds 1, 2 and 3 end at 12006.274, 12006.082 and 12004.170,
+//! 0.26, 0.46 and 2.37 nats below the scan.)
 //!
 //! Run (release only; about a minute on two cores):
 //! `cargo test --release --test tc_scan -- --ignored --nocapture` prints both
