@@ -37,14 +37,16 @@
 //! Asserted: the tuner's log evidence (re-evaluated from its configuration)
 //! is at least the scan's optimum minus 1e-3 nats.
 //!
-//! Status on main (fc92649): fails, so it is `#[ignore]`d with the numbers
-//! (see the attribute). Every refinement start ends at the same optimum: one
-//! basin, which the tuner stops short of by 0.146 nats. (Not asserted here,
+//! Every refinement start of the scan ends at the same optimum: one basin.
+//! The tuner's gradient-based polish stopped 0.146 nats short of it (the
+//! analytic gradient there is about 10 in norm at the optimum itself: at these
+//! scale ratios its rounding is large); the simplex check on values
+//! ([`kilc::tune::simplex`]) now reaches it to about 1e-6 nats. (Not asserted here,
 //! measured once: seeds 1, 2 and 3 end at 12006.274, 12006.082 and 12004.170,
 //! 0.26, 0.46 and 2.37 nats below the scan.)
 //!
 //! Run (release only; about a minute on two cores):
-//! `cargo test --release --test tc_scan -- --ignored --nocapture` prints both
+//! `cargo test --release --test tc_scan -- --nocapture` prints both
 //! optima and every refinement start.
 #[allow(dead_code)] // the precision helpers; this test uses the TC oracle only
 mod common;
@@ -176,9 +178,6 @@ fn nelder_mead(f: &dyn Fn(&[f64; 5]) -> f64, x0: [f64; 5], step: f64) -> ([f64; 
 }
 
 #[test]
-#[ignore = "fails on main (fc92649): the tuner ends at 12006.392826 (TC beta_c 0.5295, beta_ac 0.6759), \
-            0.146 nats below the scan's optimum 12006.538647 (beta_c 0.5066, beta_ac 0.6809), \
-            which the N-space form confirms to 3e-12 relative; run with --release -- --ignored"]
 fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
     let exp = Experiment::printer().expect("printer experiment");
     let model = two_mass_model();
@@ -219,6 +218,12 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
         "tuner ({t_tune:.1} s, {} evaluations): {tuned:.6}, {:?}, alpha {:e}, gamma {:e}",
         res.evaluations, res.best.kernel, res.best.alpha, res.best.gamma
     );
+    if let Some(d) = &res.best.diagnostics {
+        eprintln!(
+            "tuner diagnostics: gradient norm {:e}, Hessian negative definite {:?}, warnings {:?}",
+            d.gradient_norm, d.hessian_positive_definite, d.warnings
+        );
+    }
 
     // The scan, in normalised ratios: lambda / gamma times the median squared
     // FIR column scale, alpha / gamma times the Coulomb column's.

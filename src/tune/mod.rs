@@ -19,6 +19,7 @@ pub mod output;
 pub mod push;
 pub mod refine;
 pub mod region;
+pub mod simplex;
 pub mod space;
 pub mod state;
 pub mod stopping;
@@ -459,6 +460,39 @@ pub fn tune_with(
             search.evaluations += b.evaluations;
             search.ranked.push(state::record(&b));
             b
+        }
+        _ => best,
+    };
+    // Where the polish ends short of convergence (a stiff ridge whose gradients
+    // and finite-difference Hessians it cannot trust), the values decide: a
+    // simplex run, then the polish again from where it ends.
+    let tol = 1e-4 * best.log_evidence.abs().max(1.0);
+    let best = match search.bank.get(search.templates[best.candidate.template].layout) {
+        Some(p) if best.free_gradient_norm > tol && !search.exhausted() => {
+            let ti = best.candidate.template;
+            let s = simplex::nelder_mead(p, &search.templates[ti], &best, noise);
+            search.evaluations += s.evaluations;
+            if s.log_evidence > best.log_evidence {
+                let (bank, templates) = (&search.bank, &search.templates);
+                let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, noise);
+                let mut s = s;
+                s.evaluations = 0;
+                // The simplex's point has no gradient of its own: the polish starts by evaluating it.
+                let point = gradient::evaluate_point(p, &search.templates[ti], &s.candidate.x, noise);
+                if let Ok((lp, gamma, g)) = point {
+                    (s.log_evidence, s.gamma, s.gradient) = (lp, gamma, g);
+                }
+                let b = refine::polish_with(p, &search.templates, &s, noise, &hess);
+                search.evaluations += b.evaluations + 1;
+                search.ranked.push(state::record(&b));
+                if b.log_evidence >= s.log_evidence {
+                    b
+                } else {
+                    s
+                }
+            } else {
+                best
+            }
         }
         _ => best,
     };
