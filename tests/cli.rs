@@ -423,7 +423,10 @@ fn tune_small_space_outputs_and_reproducible_best() {
             seen_failure = true;
         }
     }
-    assert!(rel(rows[0][le].parse::<f64>().unwrap(), lp) < 1e-12, "rank 1 is best.json");
+    // best.json holds the value `evidence --config best.json` computes (statistics of
+    // exactly its structure, the quadratic term refined); candidates.csv the search's
+    // f64 values from a column subset of a larger factor: equal to ~1e-9 relative.
+    assert!(rel(rows[0][le].parse::<f64>().unwrap(), lp) < 1e-9, "rank 1 ({}) is best.json ({lp})", rows[0][le]);
     let (fh, frows) = read_csv(&dir.join("feedforward.csv"));
     assert_eq!(fh, ["f", "f_std"]);
     assert_eq!(frows.len(), fx.n());

@@ -2,23 +2,21 @@
 //! kinds (tests/common/corpus.rs), each tuned with the default search space
 //! and three seeds, end at one family and structure within 0.01 nats, and the
 //! winner is never below another kernel's optimum at its structure (nested
-//! families included). Two data sets run by default; the whole corpus runs
+//! families included). One data set runs by default; the whole corpus runs
 //! with `cargo test --release --test seed_corpus -- --ignored` and as the
 //! example `seed_corpus` (its table is in the README).
 //!
-//! The issue's tolerance is 0.01 nats. On the printer's first trial the
-//! three seeds end at one family and structure (DC 399/1) but 0.025 nats
-//! apart, on a ridge (the Hessian there is not negative definite), so the
-//! test run by default holds them to [`RIDGE_NATS`]; the corpus at 0.01
-//! nats runs under `--ignored` and does not hold yet on every set (README).
+//! The tolerance is 0.01 nats. The printer's first trial runs by default
+//! (its answer lies on a ridge: DC 399/1, the Hessian there not negative
+//! definite, which is where the seeds parted before the boxes of rates and
+//! correlations were opened to their limits); the whole corpus, about half
+//! an hour on two cores, runs under `--ignored` (its table is in the README).
 #[path = "common/corpus.rs"]
 mod corpus;
 use corpus::{answer, data_sets, tune_default, DataSet};
 
 /// Tolerance of the agreement between seeds (nats) that the issue asks for.
 const SEED_NATS: f64 = 0.01;
-/// The agreement the printer's first trial reaches today (its answer lies on a ridge).
-const RIDGE_NATS: f64 = 0.05;
 
 fn check(ds: &DataSet, seeds: &[u64], tolerance: f64) {
     let mut first: Option<(String, [usize; 2], f64)> = None;
@@ -45,7 +43,7 @@ fn check(ds: &DataSet, seeds: &[u64], tolerance: f64) {
 #[test]
 fn printer_first_trial_gives_one_structure_for_three_seeds() {
     let sets = data_sets();
-    check(&sets[0], &[0, 1, 2], RIDGE_NATS);
+    check(&sets[0], &[0, 1, 2], SEED_NATS);
 }
 
 #[test]

@@ -488,6 +488,7 @@ pub fn tune_with(
                 if b.log_evidence >= s.log_evidence {
                     b
                 } else {
+                    search.ranked.push(state::record(&s));
                     s
                 }
             } else {
