@@ -130,6 +130,20 @@ pub fn reported_evidence(cl: &ClosedLoop, sample_time: f64, cfg: &KilcConfig, si
     crate::evidence::refined::log_evidence(&stats, cl, sample_time, cfg, signals)
 }
 
+/// One line describing the winner of a search (the CLI's and the Python package's summary).
+pub fn best_summary(best: &KilcConfig, res: &crate::tune::TuneResult) -> String {
+    format!(
+        "best: {} (n_ac {}, n_c {}), log evidence {:.6}; {} candidates in {:.2} s on {}",
+        best.kernel.label(),
+        best.n_ac.unwrap_or(0),
+        best.n_c.unwrap_or(0),
+        best.log_evidence.unwrap_or(f64::NAN),
+        res.evaluations,
+        res.elapsed_s,
+        res.backend
+    )
+}
+
 /// What [`tune_signals`] returns.
 #[derive(Debug, Clone)]
 pub struct Tuned {

@@ -20,6 +20,9 @@
 //! Run: `cargo test --release --test evidence_precision -- --nocapture` prints
 //! the measured errors (the oracle tests are skipped in unoptimised builds).
 mod common;
+#[path = "common/lcg.rs"]
+mod lcg;
+use lcg::Lcg;
 
 use common::dd::{self, Dd};
 use common::reference::{self, DdSquare, Reference};
@@ -46,20 +49,6 @@ const TOL_SIGMA: f64 = 1e-3;
 const NOISE_STD: f64 = 1e-5;
 
 // ---------------------------------------------------------------- data
-
-/// Deterministic pseudo-random numbers (an LCG), independent of the crate's RNG.
-struct Lcg(u64);
-impl Lcg {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / ((1u64 << 53) as f64)
-    }
-    /// Standard normal (Box-Muller).
-    fn normal(&mut self) -> f64 {
-        let (u, v) = (self.uniform(), self.uniform());
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-    }
-}
 
 fn printer_loop() -> ClosedLoop {
     Model::from_toml_str(kilc::experiment::PRINTER_MODEL, "printer").unwrap().closed_loop()
@@ -121,7 +110,7 @@ fn trial(cl: &ClosedLoop, layout: FirLayout, r: &[f64], seed: u64) -> (Vec<Vec<f
     let phi: Vec<Vec<f64>> = basis_of(layout).columns(r, TS).iter().map(|c| cl.apply_sp(c)).collect();
     let th = theta_true(layout);
     let mut rng = Lcg(seed);
-    let y = (0..r.len()).map(|t| phi.iter().zip(&th).map(|(c, a)| c[t] * a).sum::<f64>() + NOISE_STD * rng.normal()).collect();
+    let y = (0..r.len()).map(|t| phi.iter().zip(&th).map(|(c, a)| c[t] * a).sum::<f64>() + NOISE_STD * rng.box_muller()).collect();
     (phi, y)
 }
 
@@ -302,8 +291,8 @@ fn oracle_matches_f64_forms_on_a_well_conditioned_problem() {
     // problem it agrees with the f64 N-space form and with a closed form.
     let (n, layout) = (40, FirLayout { n_ac: 1, n_c: 2 });
     let mut g = Lcg(3);
-    let phi: Vec<Vec<f64>> = (0..5).map(|_| (0..n).map(|_| g.normal()).collect()).collect();
-    let y: Vec<f64> = (0..n).map(|_| g.normal()).collect();
+    let phi: Vec<Vec<f64>> = (0..5).map(|_| (0..n).map(|_| g.box_muller()).collect()).collect();
+    let y: Vec<f64> = (0..n).map(|_| g.box_muller()).collect();
     let cfg = config(FirLayout { n_ac: 1, n_c: 2 }, tc(2.0, 0.6), 0.5, 0.3);
     let kd = kernel_dd(&cfg);
     let rf = reference::nspace(&phi, &kd, cfg.gamma, &y, true);
@@ -586,7 +575,7 @@ fn subset_matches_the_oracle_on_the_smaller_regressor() {
 
 /// Every input perturbed by one ulp in a random direction (seeded).
 fn one_ulp(v: &[f64], rng: &mut Lcg) -> Vec<f64> {
-    v.iter().map(|&x| if rng.uniform() < 0.5 { x.next_down() } else { x.next_up() }).collect()
+    v.iter().map(|&x| if rng.uniform_open() < 0.5 { x.next_down() } else { x.next_up() }).collect()
 }
 
 /// KNOWN FAILURE, kept as a report (run with `--ignored`).

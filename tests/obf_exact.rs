@@ -23,6 +23,9 @@
 //! O(N^3) in double-double; it is skipped in unoptimised builds).
 #[allow(dead_code)]
 mod common;
+#[path = "common/lcg.rs"]
+mod lcg;
+use lcg::Lcg;
 
 use common::dd::{self, Dd};
 use kilc::basis::Nonlinear;
@@ -51,19 +54,6 @@ const TOL: f64 = 4e-6;
 
 // ---------------------------------------------------------------- data
 
-/// Deterministic pseudo-random numbers (an LCG).
-struct Lcg(u64);
-impl Lcg {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / ((1u64 << 53) as f64)
-    }
-    fn normal(&mut self) -> f64 {
-        let (u, v) = (self.uniform(), self.uniform());
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-    }
-}
-
 /// A first printer trial (`f = 0`): two 0.3 m cubic moves, `e = S r` minus the
 /// response to 0.3 V of Coulomb friction, plus 1e-5 m of noise. N = 480.
 fn trial() -> (Vec<f64>, Vec<f64>) {
@@ -79,7 +69,7 @@ fn trial() -> (Vec<f64>, Vec<f64>) {
     let friction: Vec<f64> = Nonlinear::Coulomb.column(&r, TS).iter().map(|s| 0.3 * s).collect();
     let (sr, jv) = (cl.apply_s(&r), cl.apply_sp(&friction));
     let mut rng = Lcg(20);
-    let e = (0..r.len()).map(|t| sr[t] - jv[t] + 1e-5 * rng.normal()).collect();
+    let e = (0..r.len()).map(|t| sr[t] - jv[t] + 1e-5 * rng.box_muller()).collect();
     (r, e)
 }
 

@@ -854,17 +854,7 @@ fn tune(
     })?;
     let res = &tuned.result;
     if progress {
-        let b = &res.best;
-        eprintln!(
-            "best: {} (n_ac {}, n_c {}), log evidence {:.6}; {} candidates in {:.2} s on {}",
-            b.kernel.label(),
-            b.n_ac.unwrap_or(0),
-            b.n_c.unwrap_or(0),
-            b.log_evidence.unwrap_or(f64::NAN),
-            res.evaluations,
-            res.elapsed_s,
-            res.backend
-        );
+        eprintln!("{}", pipeline::best_summary(&res.best, res));
     }
     Ok(PyTuneResult {
         best_json: res.best.to_json(),

@@ -319,7 +319,7 @@ fn simulate(exp: &Experiment, out: &Path, results: Option<&Path>, plots: bool) -
             None => {
                 eprintln!("tuning '{}' on the first recorded trial (marginal likelihood, CPU backend)", t.name);
                 let r = crate::experiment::tune_on_first_trial(&exp, &exp.model, &t, &CpuBackend, &|_, _, _| {})?;
-                eprintln!("  {}", best_summary(&r.best, &r));
+                eprintln!("  {}", crate::pipeline::best_summary(&r.best, &r));
                 r
             }
         };
@@ -721,7 +721,7 @@ fn tune(
         emit(&best_json)?;
     }
     if !quiet {
-        eprintln!("{}; wrote {}", best_summary(best, &result), out.display());
+        eprintln!("{}; wrote {}", crate::pipeline::best_summary(best, &result), out.display());
     }
     for w in best.diagnostics.iter().flat_map(|d| &d.warnings) {
         say.warn(w);
@@ -738,20 +738,6 @@ fn emit(text: &str) -> Result<()> {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
         _ => Ok(()),
     }
-}
-
-/// One line describing the winner of a search.
-fn best_summary(best: &KilcConfig, res: &crate::tune::TuneResult) -> String {
-    format!(
-        "best: {} (n_ac {}, n_c {}), log evidence {:.6}; {} candidates in {:.2} s on {}",
-        best.kernel.label(),
-        best.n_ac.unwrap_or(0),
-        best.n_c.unwrap_or(0),
-        best.log_evidence.unwrap_or(f64::NAN),
-        res.evaluations,
-        res.elapsed_s,
-        res.backend
-    )
 }
 
 fn devices(as_json: bool) -> Result<()> {
