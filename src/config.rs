@@ -71,6 +71,10 @@ pub struct Diagnostics {
     /// 0.01 nats): the search's stopping rule asks for three.
     #[serde(default)]
     pub starts_reaching_answer: usize,
+    /// The stopping rule's estimate (Good–Turing) of the chance that one more
+    /// start would end in a basin no start reached.
+    #[serde(default)]
+    pub unseen_basin_chance: f64,
     /// The FIR structures `[n_ac, n_c]` evaluated.
     pub structures: Vec<[usize; 2]>,
     /// Ranges widened by pushing (`beta_c: [0.05, 0.9999] -> [0.05, 0.99999]`).

@@ -305,7 +305,7 @@ pub fn tune_with(
         }
         progress((i * chunk + part.len()).min(total), total, "stage 1: batch search");
     }
-    trace(start, "stage 1");
+    trace(start, "stage 1", total);
     {}
     sort_ranked(&mut ranked);
     let order_limit = source.map_or(stats.n_samples, |s| s.shortest_trial()) / 3;
@@ -344,7 +344,7 @@ pub fn tune_with(
     .flatten()
     .collect();
     progress(total, total, "stage 2: refinement");
-    trace(start, "stage 2");
+    trace(start, "stage 2", search.evaluations + refined.iter().map(|r| r.evaluations).sum::<usize>());
     for r in &refined {
         search.evaluations += r.evaluations;
         search.ranked.push(state::record(r));
@@ -372,7 +372,7 @@ pub fn tune_with(
     let mut polished = polished;
     let nested = nesting::nest(&mut search, &kernels, &polished);
     polished.extend(nested);
-    trace(start, "nesting");
+    trace(start, "nesting", search.evaluations);
     let mut optima: Vec<&refine::Refinement> = polished.iter().collect();
     optima.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
     for r in optima.iter().take(3) {
@@ -396,14 +396,14 @@ pub fn tune_with(
     }
     // Pushing at the edges.
     progress(total, total, "pushing at edges");
-    trace(start, "Newton polish");
+    trace(start, "Newton polish", search.evaluations);
     let (best, mut log) = push::push(&mut search, first);
     let best = limits::reach(&mut search, best);
-    trace(start, "pushing");
+    trace(start, "pushing", search.evaluations);
     progress(total, total, "settling the FIR orders");
     let (mut best, moves) = orders::settle(&mut search, best);
     log.order_moves = moves;
-    trace(start, "order line searches");
+    trace(start, "order line searches", search.evaluations);
     // Edges the answer reached while its orders settled, then the basins.
     for _ in 0..3 {
         if search.exhausted() || !space.expand || !push::widen_edges(&mut search, &mut best, &mut log) {
@@ -413,26 +413,32 @@ pub fn tune_with(
         best = b;
         log.order_moves.extend(moves);
     }
-    trace(start, "edges after settling");
+    trace(start, "edges after settling", search.evaluations);
     let mut best = if space.expand { orders::basin_check(&mut search, best) } else { best };
-    trace(start, "FIR orders (basin check)");
+    trace(start, "FIR orders (basin check)", search.evaluations);
     // Every kernel at the answer's structure; a new winner gets its own structure search.
     let mut families_at_answer = Vec::new();
     let mut starts_reaching_answer = 0;
+    let mut unseen_basin_chance = 1.0;
     for round in 0..COMPARE_ROUNDS {
         let before = search.templates[best.candidate.template].clone();
-        let entering = best.log_evidence;
         // Other structures of the answer's kernel, then every kernel at the answer's structure.
         if space.expand {
             best = stopping::structures(&mut search, best);
         }
+        trace(start, &format!("  structures -> {} {:?} {:.5}", search.templates[best.candidate.template].family, search.templates[best.candidate.template].layout, best.log_evidence), search.evaluations);
         let (winner, table) = families::compare(&mut search, &kernels, best);
         families_at_answer = table;
-        let (winner, hits) = stopping::agree(&mut search, winner);
+        trace(start, &format!("  compare -> {} {:?} {:.5}", search.templates[winner.candidate.template].family, search.templates[winner.candidate.template].layout, winner.log_evidence), search.evaluations);
+        let (winner, hits, unseen) = stopping::agree(&mut search, winner);
         starts_reaching_answer = hits;
+        unseen_basin_chance = unseen;
+        trace(start, &format!("  agree -> {} {:?} {:.5}", search.templates[winner.candidate.template].family, search.templates[winner.candidate.template].layout, winner.log_evidence), search.evaluations);
         best = winner;
         let t = &search.templates[best.candidate.template];
-        let settled = nesting::same_kernel(&before, t) && before.layout == t.layout && best.log_evidence <= entering + stopping::HIT_NATS;
+        // The structure search was made for this kernel and structure: a higher
+        // value there (the stopping rule's starts) needs no second one.
+        let settled = nesting::same_kernel(&before, t) && before.layout == t.layout;
         if !space.expand || settled || round + 1 == COMPARE_ROUNDS {
             break;
         }
@@ -441,7 +447,7 @@ pub fn tune_with(
         log.order_moves.extend(moves);
         best = orders::basin_check(&mut search, b);
     }
-    trace(start, "families at the answer");
+    trace(start, "families at the answer", search.evaluations);
     // Edges the final answer reached (its own boxes widened where the user gave no range).
     for _ in 0..3 {
         if search.exhausted() || !space.expand || !push::widen_edges(&mut search, &mut best, &mut log) {
@@ -497,7 +503,7 @@ pub fn tune_with(
         }
         _ => best,
     };
-    trace(start, "final polish");
+    trace(start, "final polish", search.evaluations);
     let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, .. } = search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
@@ -512,7 +518,7 @@ pub fn tune_with(
             Some(Ok((iv, pd))) => (iv, Some(pd)),
             _ => (vec![], None),
         };
-    trace(start, "Laplace region");
+    trace(start, "Laplace region", evaluations);
     // The landscape's window from the region: sigma in coordinates from the 95 % interval.
     let sigma = |name: &str| -> Option<f64> {
         let (iv, p) = (region.iter().find(|iv| iv.name == name)?, t.params.iter().find(|p| p.name == name)?);
@@ -521,15 +527,16 @@ pub fn tune_with(
         Some((b - a).abs() / (2.0 * region::Z95))
     };
     let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, &sigma, request);
-    trace(start, "landscape");
+    trace(start, "landscape", evaluations);
     let limits = bank.get(t.layout).map(|p| limit_gaps(p, t, &best, noise)).unwrap_or_default();
     let mut diagnostics = diagnose(space, t, &best, &log, region_pd, local_optima, &structures, &limits, order_limit);
     diagnostics.families_at_answer = families_at_answer;
     diagnostics.starts_reaching_answer = starts_reaching_answer;
-    if starts_reaching_answer < stopping::AGREEING_STARTS {
+    diagnostics.unseen_basin_chance = unseen_basin_chance;
+    if starts_reaching_answer < stopping::AGREEING_STARTS && unseen_basin_chance >= stopping::UNSEEN_MASS {
         diagnostics.warnings.push(format!(
-            "the answer was reached from {starts_reaching_answer} independent start(s), fewer than the {} the stopping rule asks for: another basin may be better",
-            stopping::AGREEING_STARTS
+            "the answer was reached from {starts_reaching_answer} independent start(s), fewer than the {} the stopping rule asks for, and the estimated chance that one more start finds a basin no start reached is {:.2} (the rule accepts below {}): another basin may be better",
+            stopping::AGREEING_STARTS, unseen_basin_chance, stopping::UNSEEN_MASS
         ));
     }
     let elapsed_s = start.elapsed().as_secs_f64();
@@ -583,9 +590,9 @@ fn limit_gaps(
 }
 
 /// With `KILC_TIMING` set, one line on stderr: the seconds since `start` at the end of a phase.
-fn trace(start: Instant, phase: &str) {
+fn trace(start: Instant, phase: &str, evaluations: usize) {
     if std::env::var_os("KILC_TIMING").is_some() {
-        eprintln!("timing: {phase} done at {:.2} s", start.elapsed().as_secs_f64());
+        eprintln!("timing: {phase} done at {:.2} s, {evaluations} evaluations", start.elapsed().as_secs_f64());
     }
 }
 

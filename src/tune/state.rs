@@ -232,7 +232,9 @@ impl Search<'_> {
         self.refine_jobs_runs(jobs, stage, self.space.iterations, 2)
     }
 
-    fn refine_jobs_runs(&mut self, jobs: &[(usize, Vec<f64>)], stage: Stage, iterations: u64, runs: usize) -> Vec<Refinement> {
+    /// Refine every job with at most `iterations` L-BFGS iterations per run
+    /// and `runs` runs (restarts from where the last ended).
+    pub fn refine_jobs_runs(&mut self, jobs: &[(usize, Vec<f64>)], stage: Stage, iterations: u64, runs: usize) -> Vec<Refinement> {
         let jobs: Vec<(usize, Vec<f64>)> =
             jobs.iter().filter(|(ti, _)| self.bank.get(self.templates[*ti].layout).is_some()).cloned().collect();
         let found = super::batch::refine_all(

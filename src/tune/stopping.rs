@@ -1,5 +1,8 @@
 //! The stopping rule: the answer is accepted once it has been reached from at
-//! least [`AGREEING_STARTS`] independent starts at its structure.
+//! least [`AGREEING_STARTS`] independent starts at its structure, or once the
+//! estimated chance that one more start ends in a basin no start reached
+//! (the Good–Turing estimate [`unseen_mass`]: the share of starts that were
+//! alone in their basin) is below [`UNSEEN_MASS`].
 //!
 //! Starts are the answer's own path, the best distinct optima of its kernel
 //! found anywhere in the search, and the best distinct points of fresh
@@ -24,17 +27,50 @@ const ROUNDS: usize = 3;
 const STARTS_PER_ROUND: usize = 2;
 /// Design points per round, of which the best distinct ones start.
 const DESIGN_POINTS: usize = 96;
+/// Ends of starts closer than this (nats) count as one basin in [`unseen_mass`].
+const BASIN_NATS: f64 = 0.05;
+/// The rule stops once the estimated chance that a new start ends in a basin
+/// not yet seen ([`unseen_mass`]) falls below this, after [`MIN_ROUNDS`] rounds.
+pub const UNSEEN_MASS: f64 = 0.25;
+/// Rounds of new starts before [`UNSEEN_MASS`] may stop the rule.
+const MIN_ROUNDS: usize = 2;
+
+/// The Good–Turing estimate of the probability that one more start ends in a
+/// basin no start has reached yet: the share of starts whose basin (ends
+/// within [`BASIN_NATS`] of each other) was reached by that start alone.
+pub fn unseen_mass(ends: &[f64]) -> f64 {
+    if ends.is_empty() {
+        return 1.0;
+    }
+    let mut v = ends.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    let mut singletons = 0usize;
+    let mut size = 1usize;
+    for i in 1..=v.len() {
+        if i < v.len() && v[i] - v[i - 1] <= BASIN_NATS {
+            size += 1;
+        } else {
+            singletons += usize::from(size == 1);
+            size = 1;
+        }
+    }
+    singletons as f64 / v.len() as f64
+}
 
 /// Refine the answer's template from new independent starts until
-/// [`AGREEING_STARTS`] of them agree on its best optimum. Returns the answer
-/// and the number of starts that reached it.
-pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize) {
+/// [`AGREEING_STARTS`] of them agree on its best optimum, or until the chance
+/// that a further start finds a basin not yet seen ([`unseen_mass`]) is below
+/// [`UNSEEN_MASS`]. Returns the answer, the number of starts that reached it
+/// and that chance.
+pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize, f64) {
     let ti = best.candidate.template;
     let mut tried: Vec<Vec<f64>> = vec![best.candidate.x.clone()];
     let mut hits = 1usize;
     let mut earlier = earlier_optima(search, &best);
+    // Where every start ended (the answer's own path first).
+    let mut ends = vec![best.log_evidence];
     for round in 0..ROUNDS {
-        if hits >= AGREEING_STARTS || search.exhausted() {
+        if hits >= AGREEING_STARTS || search.exhausted() || (round >= MIN_ROUNDS && unseen_mass(&ends) < UNSEEN_MASS) {
             break;
         }
         // Earlier optima of the kernel first, then design points.
@@ -68,7 +104,13 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize) {
         }
         tried.extend(starts.iter().cloned());
         let jobs: Vec<(usize, Vec<f64>)> = starts.into_iter().map(|x| (ti, x)).collect();
-        for r in search.refine_jobs_long(&jobs, Stage::Answer) {
+        // One L-BFGS run per start (a restart from where it stopped adds little on a ridge).
+        let iterations = search.space.iterations;
+        for r in search.refine_jobs_runs(&jobs, Stage::Answer, iterations, 1) {
+            ends.push(r.log_evidence);
+            if std::env::var_os("KILC_TIMING").is_some() {
+                eprintln!("agree round {round}: {:.5} ({} evaluations) vs best {:.5}", r.log_evidence, r.evaluations, best.log_evidence);
+            }
             if r.log_evidence > best.log_evidence + HIT_NATS {
                 best = r;
                 hits = 1;
@@ -80,7 +122,7 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize) {
             }
         }
     }
-    (best, hits)
+    (best, hits, unseen_mass(&ends))
 }
 
 /// Other structures whose best refined point of the answer's kernel lies within this many nats of the answer are refined again.
@@ -160,4 +202,23 @@ fn earlier_optima(search: &Search, best: &Refinement) -> Vec<Vec<f64>> {
         .collect();
     pool.sort_by(|a, b| a.0.total_cmp(&b.0));
     pool.into_iter().map(|(_, x)| x).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::unseen_mass;
+
+    #[test]
+    fn unseen_mass_is_the_share_of_singleton_basins() {
+        // Two basins, each reached twice: no singleton.
+        assert_eq!(unseen_mass(&[1.0, 1.01, 5.0, 5.02]), 0.0);
+        // One singleton of five starts.
+        assert!((unseen_mass(&[9.0, 1.0, 1.0, 1.001, 1.002]) - 0.2).abs() < 1e-15);
+        // Every start alone: certainly more basins to find.
+        assert_eq!(unseen_mass(&[1.0, 2.0, 3.0]), 1.0);
+        // Nothing seen.
+        assert_eq!(unseen_mass(&[]), 1.0);
+        // A chain of ends each within 0.05 of the next is one basin.
+        assert_eq!(unseen_mass(&[1.0, 1.04, 1.08, 1.12]), 0.0);
+    }
 }
