@@ -9,8 +9,8 @@
 //! runs' sequences of points are those they follow alone, so the answers do
 //! not depend on the batching.
 use super::candidate::{Candidate, Stage, Template};
+use super::evaluate::CandidateEvaluation;
 use super::refine::PointFn;
-use super::CandidateEvaluation;
 use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
 use crate::error::{KilcError, Result};
 use crate::evidence::bank::Noise;

@@ -5,7 +5,7 @@
 //! ([`crate::config::KilcConfig::hyperparameters`]), so the gradient is the
 //! evidence module's ([`crate::evidence::bank::evaluate_with_gradient_noise_on`]) as it is.
 use super::candidate::{Candidate, Stage, Template};
-use super::CandidateEvaluation;
+use super::evaluate::CandidateEvaluation;
 use crate::backend::{EvidenceBackend, Request, StatsBank};
 use crate::error::{KilcError, Result};
 use crate::evidence::bank::{evaluate_with_gradient_noise_on, Noise};

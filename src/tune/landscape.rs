@@ -1,6 +1,6 @@
 //! A two-parameter slice of the evidence through the optimum, for the landscape figure.
 use super::candidate::{Candidate, Stage, Template, Transform};
-use super::CandidateEvaluation;
+use super::evaluate::CandidateEvaluation;
 use crate::backend::{EvidenceBackend, Request, StatsBank};
 
 /// Log evidence on an `n x n` grid over parameters `ix`, `iy` of a template,

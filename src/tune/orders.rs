@@ -422,7 +422,7 @@ pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
     let names: Vec<&str> = t.params.iter().map(|p| p.name.as_str()).collect();
     let mut seen: Vec<Vec<f64>> = vec![best.candidate.x.clone()];
     let mut starts = Vec::new();
-    let mut pool: Vec<&super::Ranked> = search
+    let mut pool: Vec<&super::evaluate::Ranked> = search
         .ranked
         .iter()
         .filter(|r| r.candidate.stage != Stage::Grid && r.outcome.is_ok())
@@ -432,7 +432,7 @@ pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
         })
         .collect();
     pool.sort_by(|a, b| {
-        let v = |r: &super::Ranked| r.outcome.as_ref().map_or(f64::NEG_INFINITY, |e| e.log_evidence);
+        let v = |r: &super::evaluate::Ranked| r.outcome.as_ref().map_or(f64::NEG_INFINITY, |e| e.log_evidence);
         v(b).total_cmp(&v(a))
     });
     for r in pool {

@@ -389,7 +389,7 @@ impl SearchSpace {
         if self.max_evaluations < 1000 {
             return Err(KilcError::input("max_evaluations", format!("must be at least 1000, got {}", self.max_evaluations)));
         }
-        let ctx = crate::tune::search_context(self, &[], 1.0, 0);
+        let ctx = search_context(self, &[], 1.0, 0);
         for f in FAMILIES {
             f.check_space(&ctx)?;
         }
@@ -512,5 +512,23 @@ impl SearchSpace {
             Some(GammaSpec::Fixed(g)) => Noise::Fixed(g),
             Some(GammaSpec::Bounded(r)) => Noise::Bounded { min: r.min, max: r.max },
         }
+    }
+}
+
+/// The search context of a space (scale ranges converted with `scale_ref`).
+pub fn search_context<'a>(space: &'a SearchSpace, zeros: &'a [faer::c64], scale_ref: f64, seed: u64) -> crate::kernel::SearchContext<'a> {
+    let (slo, shi) = match space.units {
+        ScaleUnits::Normalised => (space.scale().min / (scale_ref * scale_ref), space.scale().max / (scale_ref * scale_ref)),
+        ScaleUnits::User => (space.scale().min, space.scale().max),
+    };
+    crate::kernel::SearchContext {
+        families: &space.families,
+        sums: space.sums.as_deref(),
+        scale: (slo, shi),
+        rate: (space.beta().min, space.beta().max),
+        correlation: (space.rho().min, space.rho().max),
+        obf: &space.obf,
+        zeros,
+        seed,
     }
 }

@@ -5,9 +5,9 @@
 //! [`super::orders`], [`super::families`], [`super::finish`]); none of them
 //! imports the orchestrator ([`super::tune_with`]).
 use super::candidate::{Candidate, Stage, Template};
+use super::evaluate::{CandidateEvaluation, Ranked};
 use super::refine::{refine_runs_with, Refinement};
 use super::space::SearchSpace;
-use super::Ranked;
 use crate::backend::Evaluation;
 use crate::basis::Basis;
 use crate::error::Result;
@@ -55,9 +55,16 @@ pub struct Search<'a> {
     pub seed: u64,
     /// Most evaluations of the whole search (the space's `max_evaluations`).
     pub budget: usize,
+    /// When the search started (for `KILC_TIMING` lines only).
+    pub started: std::time::Instant,
 }
 
 impl Search<'_> {
+    /// With `KILC_TIMING` set, one line on stderr at the end of a phase.
+    pub fn trace(&self, phase: &str) {
+        super::diagnostics::trace(self.started, phase, self.evaluations);
+    }
+
     /// Whether the evaluation budget is spent (a count, never a time).
     pub fn exhausted(&self) -> bool {
         self.evaluations >= self.budget
@@ -112,7 +119,7 @@ impl Search<'_> {
     pub fn values(&mut self, points: &[(usize, Vec<f64>)], stage: Stage) -> Vec<crate::error::Result<Evaluation>> {
         let batch: Vec<Candidate> = points.iter().map(|(ti, x)| Candidate { template: *ti, x: x.clone(), stage }).collect();
         let request = crate::backend::Request { gradients: false, noise: self.noise };
-        let results = super::CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
+        let results = CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
         self.evaluations += results.len();
         results
     }
@@ -125,7 +132,7 @@ impl Search<'_> {
         if self.bank.get(t.layout).is_none() {
             return vec![x0];
         }
-        let points = super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, super::design_seed(self.seed, t));
+        let points = super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, super::design::design_seed(self.seed, t));
         let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|p| (ti, p.clone())).collect();
         let results = self.values(&jobs, Stage::Pushed);
         let mut best: Option<(Vec<f64>, f64)> = None;

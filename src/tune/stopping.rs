@@ -83,7 +83,7 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize, f
         }
         if starts.len() < STARTS_PER_ROUND {
             let t = &search.templates[ti];
-            let seed = super::design_seed(search.seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(round as u64 + 1)), t);
+            let seed = super::design::design_seed(search.seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(round as u64 + 1)), t);
             let points = design::points(t, &vec![None; t.params.len()], DESIGN_POINTS, seed);
             let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|x| (ti, x.clone())).collect();
             let values = search.values(&jobs, Stage::Answer);

@@ -1,0 +1,68 @@
+//! Phase 4, the answer: other structures of the answer's kernel refined again,
+//! every kernel compared at the answer's structure with nested families inside
+//! the families that contain them ([`super::families`]), and the stopping rule
+//! ([`super::stopping`]). A new winner (another kernel or structure) gets its
+//! own structure search and one more round.
+use super::push::PushLog;
+use super::refine::Refinement;
+use super::state::Search;
+use super::{families, nesting, orders, stopping};
+use crate::config::LocalOptimum;
+
+/// Rounds of comparing the kernels at the answer's structure (each new winner
+/// gets its own structure search before the next round).
+const COMPARE_ROUNDS: usize = 2;
+
+/// The answer and what the stopping rule says about it.
+pub struct Answer {
+    /// The best optimum.
+    pub best: Refinement,
+    /// Every kernel's optimum at the answer's structure, best first.
+    pub families_at_answer: Vec<LocalOptimum>,
+    /// Independent starts that reached the answer.
+    pub starts_reaching_answer: usize,
+    /// The stopping rule's estimate of the chance that a further start finds an unseen basin.
+    pub unseen_basin_chance: f64,
+}
+
+fn trace_best(search: &Search, phase: &str, r: &Refinement) {
+    let t = &search.templates[r.candidate.template];
+    search.trace(&format!("  {phase} -> {} {}/{} {:.5}", t.family, t.layout.n_ac, t.layout.n_c, r.log_evidence));
+}
+
+/// Compare the kernels at the answer's structure and apply the stopping rule.
+pub fn settle_answer(search: &mut Search, kernels: &[usize], mut best: Refinement, log: &mut PushLog) -> Answer {
+    let mut families_at_answer = Vec::new();
+    let mut starts_reaching_answer = 0;
+    let mut unseen_basin_chance = 1.0;
+    let expand = search.space.expand;
+    for round in 0..COMPARE_ROUNDS {
+        let before = search.templates[best.candidate.template].clone();
+        // Other structures of the answer's kernel, then every kernel at the answer's structure.
+        if expand {
+            best = stopping::structures(search, best);
+        }
+        trace_best(search, "structures", &best);
+        let (winner, table) = families::compare(search, kernels, best);
+        families_at_answer = table;
+        trace_best(search, "compare", &winner);
+        let (winner, hits, unseen) = stopping::agree(search, winner);
+        starts_reaching_answer = hits;
+        unseen_basin_chance = unseen;
+        trace_best(search, "agree", &winner);
+        best = winner;
+        let t = &search.templates[best.candidate.template];
+        // The structure search was made for this kernel and structure: a higher
+        // value there (the stopping rule's starts) needs no second one.
+        let settled = nesting::same_kernel(&before, t) && before.layout == t.layout;
+        if !expand || settled || round + 1 == COMPARE_ROUNDS {
+            break;
+        }
+        // A new answer gets its own structure search before the next round.
+        let (b, moves) = orders::settle(search, best);
+        log.order_moves.extend(moves);
+        best = orders::basin_check(search, b);
+    }
+    search.trace("families at the answer");
+    Answer { best, families_at_answer, starts_reaching_answer, unseen_basin_chance }
+}

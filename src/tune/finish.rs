@@ -1,0 +1,71 @@
+//! Phase 5, the polish: the edges the final answer reached, open limits it
+//! reached, Newton steps (Hessians through the backend) where the answer is
+//! not yet a definite maximum, and where that polish ends short of
+//! convergence (a stiff ridge whose gradients it cannot trust) a simplex run
+//! on values, then the polish again from where it ends.
+use super::push::{self, PushLog};
+use super::refine::{self, Refinement};
+use super::state::{record, Search};
+use super::{gradient, limits, simplex};
+
+/// Rounds of widening the edges the final answer reached.
+const EDGE_ROUNDS: usize = 3;
+
+/// Widen the final edges, reach open limits, polish.
+pub fn polish(search: &mut Search, mut best: Refinement, log: &mut PushLog) -> Refinement {
+    let (backend, noise) = (search.backend, search.noise);
+    // Edges the final answer reached (its own boxes widened where the user gave no range).
+    for _ in 0..EDGE_ROUNDS {
+        if search.exhausted() || !search.space.expand || !push::widen_edges(search, &mut best, log) {
+            break;
+        }
+    }
+    let best = limits::reach(search, best);
+    // Where pushing moved the answer (its short refinements are not polished),
+    // Newton steps finish it.
+    let best = match search.bank.get(search.templates[best.candidate.template].layout) {
+        Some(p) if best.hessian_pd != Some(true) => {
+            // The final polish's Hessians through the backend (one batch of 2 d gradients each).
+            let (bank, templates, ti) = (&search.bank, &search.templates, best.candidate.template);
+            let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, noise);
+            let b = refine::polish_with(p, &search.templates, &best, noise, &hess);
+            search.evaluations += b.evaluations;
+            search.ranked.push(record(&b));
+            b
+        }
+        _ => best,
+    };
+    let tol = 1e-4 * best.log_evidence.abs().max(1.0);
+    let best = match search.bank.get(search.templates[best.candidate.template].layout) {
+        Some(p) if best.free_gradient_norm > tol && !search.exhausted() => {
+            let ti = best.candidate.template;
+            let s = simplex::nelder_mead(p, &search.templates[ti], &best, noise);
+            search.evaluations += s.evaluations;
+            if s.log_evidence > best.log_evidence {
+                let (bank, templates) = (&search.bank, &search.templates);
+                let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, noise);
+                let mut s = s;
+                s.evaluations = 0;
+                // The simplex's point has no gradient of its own: the polish starts by evaluating it.
+                let point = gradient::evaluate_point(p, &search.templates[ti], &s.candidate.x, noise);
+                if let Ok((lp, gamma, g)) = point {
+                    (s.log_evidence, s.gamma, s.gradient) = (lp, gamma, g);
+                }
+                let b = refine::polish_with(p, &search.templates, &s, noise, &hess);
+                search.evaluations += b.evaluations + 1;
+                search.ranked.push(record(&b));
+                if b.log_evidence >= s.log_evidence {
+                    b
+                } else {
+                    search.ranked.push(record(&s));
+                    s
+                }
+            } else {
+                best
+            }
+        }
+        _ => best,
+    };
+    search.trace("final polish");
+    best
+}
