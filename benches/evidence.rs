@@ -9,7 +9,7 @@ use kilc::backend::StatsBank;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::evidence::{nspace, Prepared, PriorFactor, Statistics, TrialSignals};
 use kilc::experiment::Experiment;
-use kilc::kernel::{FirLayout, KernelSpec};
+use kilc::kernel::{DcParams, FirLayout, KernelSpec, ObfParams, SsParams, TcParams};
 use kilc::learning::dense_regressor;
 use kilc::model::simulate_trial;
 use kilc::rng::Rng;
@@ -45,18 +45,20 @@ fn printer() -> Printer {
 }
 
 fn configs() -> Vec<(&'static str, KernelSpec)> {
-    let obf = |f: usize| KernelSpec::Obf {
-        causal_poles: vec![[0.141, 0.0], [-0.0905, 0.0]],
-        anticausal_poles: vec![[-1.0 / 29.8, 0.0], [-1.0 / 1.46, 0.0]],
-        lambda: 1e10,
-        functions_c: Some(f),
-        functions_ac: Some(f),
-        decay: Some(0.8),
+    let obf = |f: usize| {
+        KernelSpec::Obf(ObfParams {
+            causal_poles: vec![[0.141, 0.0], [-0.0905, 0.0]],
+            anticausal_poles: vec![[-1.0 / 29.8, 0.0], [-1.0 / 1.46, 0.0]],
+            lambda: 1e10,
+            functions_c: Some(f),
+            functions_ac: Some(f),
+            decay: Some(0.8),
+        })
     };
     vec![
-        ("tc", KernelSpec::Tc { lambda_c: 1e10, beta_c: 0.99, lambda_ac: 1e9, beta_ac: 0.9 }),
-        ("dc", KernelSpec::Dc { lambda_c: 1e10, beta_c: 0.99, rho_c: -0.9, lambda_ac: 1e9, beta_ac: 0.9, rho_ac: 0.5 }),
-        ("ss", KernelSpec::Ss { lambda_c: 1e10, beta_c: 0.95, lambda_ac: 1e9, beta_ac: 0.9 }),
+        ("tc", KernelSpec::Tc(TcParams { lambda_c: 1e10, beta_c: 0.99, lambda_ac: 1e9, beta_ac: 0.9 })),
+        ("dc", KernelSpec::Dc(DcParams { lambda_c: 1e10, beta_c: 0.99, rho_c: -0.9, lambda_ac: 1e9, beta_ac: 0.9, rho_ac: 0.5 })),
+        ("ss", KernelSpec::Ss(SsParams { lambda_c: 1e10, beta_c: 0.95, lambda_ac: 1e9, beta_ac: 0.9 })),
         ("obf-4", obf(2)),
         ("obf-8", obf(4)),
         ("obf-16", obf(8)),
@@ -127,7 +129,8 @@ fn bench_gradient(c: &mut Criterion) {
     let basis = Basis { fir: Some(layout), nonlinear: vec![Nonlinear::Coulomb] };
     let stats = Statistics::from_trials(&cl, exp.model.sample_time, &basis, &[TrialSignals { r, y: sim.e }]).expect("statistics");
     let prepared = Prepared::new(&stats);
-    let kernel = KernelSpec::Dc { lambda_c: 4.3e7, beta_c: 0.976, rho_c: -0.98, lambda_ac: 9.7e8, beta_ac: 0.99999, rho_ac: -0.76 };
+    let kernel =
+        KernelSpec::Dc(DcParams { lambda_c: 4.3e7, beta_c: 0.976, rho_c: -0.98, lambda_ac: 9.7e8, beta_ac: 0.99999, rho_ac: -0.76 });
     let cfg = kilc::config::KilcConfig::new(Some(layout), vec![Nonlinear::Coulomb], kernel, 0.1, 2.5e-8);
     let mut g = c.benchmark_group("gradient_printer_answer");
     g.bench_function("dc 124/276 + coulomb (n_theta 402): profiled evidence and gradient", |b| {

@@ -51,7 +51,7 @@ pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> R
             clean
         };
         // A quoted string with a newline escape is echoed: keep the message on one line.
-        KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), crate::data::one_line(&clean))
+        KilcError::input(format!("{origin}:{}:{}", e.line(), e.column()), crate::text::one_line(&clean))
     })
 }
 

@@ -18,6 +18,7 @@
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 //! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
+//! * [`linalg`], [`text`]: the lowest layer: the dot product, number formatting and one-line messages
 
 pub mod backend;
 pub mod basis;
@@ -30,6 +31,7 @@ pub mod experiment;
 pub mod io;
 pub mod kernel;
 pub mod learning;
+pub mod linalg;
 pub mod model;
 pub mod output;
 pub mod pipeline;
@@ -39,6 +41,7 @@ pub mod report;
 pub mod rng;
 pub mod robust;
 pub mod stats_file;
+pub mod text;
 pub mod tune;
 
 pub use error::{KilcError, Result};

@@ -125,7 +125,7 @@ impl PosteriorFile {
     /// Check what the types cannot: format, sizes, finiteness. Errors name the field.
     pub fn validate(&self) -> Result<()> {
         if self.format != FORMAT {
-            return Err(KilcError::input("format", format!("expected \"{FORMAT}\", found \"{}\"", crate::data::one_line(&self.format))));
+            return Err(KilcError::input("format", format!("expected \"{FORMAT}\", found \"{}\"", crate::text::one_line(&self.format))));
         }
         if self.version != VERSION {
             return Err(KilcError::input(

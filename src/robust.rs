@@ -305,7 +305,7 @@ impl PlantSet {
                 format!("{}.delay", m.defined_at),
                 format!(
                     "member '{}' has a delay of {} samples, not shorter than the record ({samples} samples)",
-                    crate::data::one_line(&m.name),
+                    crate::text::one_line(&m.name),
                     m.delay
                 ),
             )),

@@ -4,7 +4,7 @@ use faer::Mat;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::{nspace, posterior, sqrt, Prepared, PriorFactor, Statistics};
-use kilc::kernel::{FirLayout, KernelFactor, KernelSpec};
+use kilc::kernel::{FirLayout, IdentityParams, KernelFactor, KernelSpec};
 
 /// Deterministic test data (an LCG, independent of the crate's RNG).
 struct Lcg(u64);
@@ -41,7 +41,7 @@ fn check_against_nspace(w: Mat<f64>, upper: bool, gamma: f64, seed: u64) {
     let k = &w * w.transpose();
     let (lp_ref, theta_ref) = nspace::evidence_and_mean(&to_mat(&cols), &k, gamma, &y).unwrap();
     assert!((lp - lp_ref).abs() < 1e-9 * lp_ref.abs().max(1.0), "log evidence {lp} vs N-space {lp_ref}");
-    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity { lambda: 1.0 }, 1.0, gamma);
+    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity(IdentityParams { lambda: 1.0 }), 1.0, gamma);
     let post = posterior::from_solved(&solved, &w, &cfg);
     for (a, b) in post.theta.iter().zip(&theta_ref) {
         assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "theta {a} vs {b}");
@@ -84,7 +84,7 @@ fn posterior_covariance_matches_nspace() {
     let (cols, y) = random_problem(4, n, p);
     let stats = Statistics::from_columns(&basis_of(p), &cols, &y).unwrap();
     let solved = Prepared::new(&stats).factor(&w, false, gamma).unwrap();
-    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity { lambda: 1.0 }, 1.0, gamma);
+    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity(IdentityParams { lambda: 1.0 }), 1.0, gamma);
     let post = posterior::from_solved(&solved, &w, &cfg);
     // Cov = K - K Phi^T Sigma^-1 Phi K, by the N-space formula with explicit inverse.
     let phi = to_mat(&cols);
@@ -108,7 +108,7 @@ fn least_squares_with_zero_gamma_matches_normal_equations() {
     let stats = Statistics::from_columns(&basis_of(p), &cols, &y).unwrap();
     let w = Mat::<f64>::identity(p, p);
     let solved = Prepared::new(&stats).factor(&w, true, 0.0).unwrap();
-    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity { lambda: 1.0 }, 1.0, 0.0);
+    let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::Identity(IdentityParams { lambda: 1.0 }), 1.0, 0.0);
     let post = posterior::from_solved(&solved, &w, &cfg);
     // Normal equations (well conditioned here), solved by Cramer-free LU.
     let phi = to_mat(&cols);

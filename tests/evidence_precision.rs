@@ -31,7 +31,7 @@ use faer::{Mat, Side};
 use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::{self, nspace, Prepared, PriorFactor, Statistics, TrialSignals};
-use kilc::kernel::{FirLayout, KernelSpec};
+use kilc::kernel::{DcParams, FirLayout, KernelSpec, ObfParams, TcParams};
 use kilc::model::{ClosedLoop, Model};
 use kilc::reference::{Profile, Segment};
 use std::sync::OnceLock;
@@ -133,18 +133,18 @@ fn printer_problem() -> &'static Problem {
 // ---------------------------------------------------------------- kernels
 
 fn tc(lambda: f64, beta: f64) -> KernelSpec {
-    KernelSpec::Tc { lambda_c: lambda, beta_c: beta, lambda_ac: lambda, beta_ac: beta }
+    KernelSpec::Tc(TcParams { lambda_c: lambda, beta_c: beta, lambda_ac: lambda, beta_ac: beta })
 }
 
 fn obf(lambda: f64, decay: f64) -> KernelSpec {
-    KernelSpec::Obf {
+    KernelSpec::Obf(ObfParams {
         causal_poles: vec![[0.141, 0.0], [-0.0905, 0.0]],
         anticausal_poles: vec![[1.0 / -29.8, 0.0], [1.0 / -1.46, 0.0]],
         lambda,
         functions_c: Some(8),
         functions_ac: Some(8),
         decay: Some(decay),
-    }
+    })
 }
 
 /// The prior covariance in double-double, independent of the library where a
@@ -153,10 +153,10 @@ fn kernel_dd(cfg: &KilcConfig) -> DdSquare {
     let layout = cfg.fir().unwrap();
     let n_nl = cfg.nonlinear.len();
     match cfg.kernel {
-        KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } => {
+        KernelSpec::Tc(TcParams { lambda_c, beta_c, lambda_ac, beta_ac }) => {
             reference::tc_dd(layout, lambda_c, beta_c, lambda_ac, beta_ac, cfg.alpha, n_nl)
         }
-        KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } => {
+        KernelSpec::Dc(DcParams { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac }) => {
             reference::dc_dd(layout, lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac, cfg.alpha, n_nl)
         }
         _ => reference::from_factor(&PriorFactor::from_config(cfg).unwrap().w),
@@ -400,7 +400,7 @@ fn tc_at_moderate_hyperparameters() {
 }
 
 fn dc(lambda: f64, beta: f64, rho: f64) -> KernelSpec {
-    KernelSpec::Dc { lambda_c: lambda, beta_c: beta, rho_c: rho, lambda_ac: 0.5 * lambda, beta_ac: beta, rho_ac: -0.5 * rho }
+    KernelSpec::Dc(DcParams { lambda_c: lambda, beta_c: beta, rho_c: rho, lambda_ac: 0.5 * lambda, beta_ac: beta, rho_ac: -0.5 * rho })
 }
 
 #[test]

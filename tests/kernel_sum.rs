@@ -9,7 +9,7 @@ use kilc::config::KilcConfig;
 use kilc::evidence::bank::{evaluate_on, evaluate_with_gradient_on};
 use kilc::evidence::{log_evidence, nspace, posterior, Prepared, PriorFactor, Statistics};
 use kilc::kernel::grad::{contract_derivatives, factor_derivatives, from_unconstrained, to_unconstrained};
-use kilc::kernel::{build, FirLayout, KernelSpec};
+use kilc::kernel::{build, FirLayout, KernelSpec, ObfParams, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::tune;
 
@@ -18,22 +18,22 @@ mod lcg;
 use lcg::Lcg;
 
 fn obf_term() -> KernelSpec {
-    KernelSpec::Obf {
+    KernelSpec::Obf(ObfParams {
         causal_poles: vec![[0.6, 0.0], [0.3, 0.5], [0.3, -0.5]],
         anticausal_poles: vec![[-0.4, 0.0]],
         lambda: 2.0,
         functions_c: Some(4),
         functions_ac: Some(2),
         decay: Some(0.8),
-    }
+    })
 }
 
 fn tc_term() -> KernelSpec {
-    KernelSpec::Tc { lambda_c: 0.3, beta_c: 0.8, lambda_ac: 0.05, beta_ac: 0.6 }
+    KernelSpec::Tc(TcParams { lambda_c: 0.3, beta_c: 0.8, lambda_ac: 0.05, beta_ac: 0.6 })
 }
 
 fn sum() -> KernelSpec {
-    KernelSpec::Sum { terms: vec![obf_term(), tc_term()] }
+    KernelSpec::Sum(SumParams { terms: vec![obf_term(), tc_term()] })
 }
 
 fn max_abs(m: &Mat<f64>) -> f64 {
@@ -180,10 +180,10 @@ fn sum_factor_derivatives_match_central_differences() {
 fn bad_sums_are_refused_naming_the_field() {
     let layout = FirLayout { n_ac: 2, n_c: 3 };
     let err = |spec: KernelSpec| build(&spec, layout).err().expect("refused").to_string();
-    assert!(err(KernelSpec::Sum { terms: vec![tc_term()] }).starts_with("kernel.terms:"));
-    assert!(err(KernelSpec::Sum { terms: vec![tc_term(), sum()] }).starts_with("kernel.terms[1]:"));
-    let bad = KernelSpec::Tc { lambda_c: 1.0, beta_c: 1.5, lambda_ac: 1.0, beta_ac: 0.5 };
-    assert!(err(KernelSpec::Sum { terms: vec![obf_term(), bad] }).starts_with("kernel.terms[1].beta_c:"));
+    assert!(err(KernelSpec::Sum(SumParams { terms: vec![tc_term()] })).starts_with("kernel.terms:"));
+    assert!(err(KernelSpec::Sum(SumParams { terms: vec![tc_term(), sum()] })).starts_with("kernel.terms[1]:"));
+    let bad = KernelSpec::Tc(TcParams { lambda_c: 1.0, beta_c: 1.5, lambda_ac: 1.0, beta_ac: 0.5 });
+    assert!(err(KernelSpec::Sum(SumParams { terms: vec![obf_term(), bad] })).starts_with("kernel.terms[1].beta_c:"));
     // JSON: a sum configuration parses, validates and round-trips.
     let text = r#"{"n_ac": 2, "n_c": 3, "kernel": {"family": "sum", "terms": [
         {"family": "tc", "lambda_c": 1.0, "beta_c": 0.9, "lambda_ac": 1.0, "beta_ac": 0.5},
@@ -210,19 +210,19 @@ fn tuner_prefers_the_sum_on_data_from_an_obf_plus_tc_prior() {
     let mut g = Lcg(11);
     let r: Vec<f64> = (0..n).map(|_| g.next()).collect();
     let cols = basis.columns(&r, 1.0);
-    let truth = KernelSpec::Sum {
+    let truth = KernelSpec::Sum(SumParams {
         terms: vec![
-            KernelSpec::Obf {
+            KernelSpec::Obf(ObfParams {
                 causal_poles: vec![[0.85, 0.0], [0.5, 0.6], [0.5, -0.6]],
                 anticausal_poles: vec![[-0.5, 0.0]],
                 lambda: 4.0,
                 functions_c: Some(3),
                 functions_ac: Some(3),
                 decay: Some(0.7),
-            },
-            KernelSpec::Tc { lambda_c: 0.05, beta_c: 0.9, lambda_ac: 0.01, beta_ac: 0.5 },
+            }),
+            KernelSpec::Tc(TcParams { lambda_c: 0.05, beta_c: 0.9, lambda_ac: 0.01, beta_ac: 0.5 }),
         ],
-    };
+    });
     let (alpha, gamma) = (1.0f64, 1e-3f64);
     let prior = PriorFactor::new(Some(build(&truth, layout).unwrap().factor().unwrap()), alpha, 1);
     let z: Vec<f64> = (0..prior.w.ncols()).map(|_| g.normal()).collect();
@@ -246,7 +246,7 @@ fn tuner_prefers_the_sum_on_data_from_an_obf_plus_tc_prior() {
     };
     let (s, o, t) = (best_of("obf+tc"), best_of("obf"), best_of("tc"));
     eprintln!("best log evidence: sum {s:.2}, obf {o:.2}, tc {t:.2}");
-    assert!(matches!(res.best.kernel, KernelSpec::Sum { .. }), "best is {:?}", res.best.kernel);
+    assert!(matches!(res.best.kernel, KernelSpec::Sum(_)), "best is {:?}", res.best.kernel);
     assert!(s > o + 5.0 && s > t + 5.0, "sum {s}, obf {o}, tc {t}");
     // The truth lies inside the sum's template: the tuned optimum is at least as good.
     let true_cfg = KilcConfig::new(Some(layout), vec![Nonlinear::Coulomb], truth, alpha, gamma);

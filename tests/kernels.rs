@@ -1,7 +1,7 @@
 //! Kernel matrices, factors and OBF functions against independent derivations.
 use faer::{c64, Mat, Side};
 use kilc::kernel::obf::takenaka_malmquist;
-use kilc::kernel::{build, FirLayout, KernelSpec};
+use kilc::kernel::{build, DcParams, FirLayout, IdentityParams, KernelSpec, ObfParams, SsParams, TcParams};
 
 /// Small deterministic generator (LCG) for random hyperparameters.
 struct Lcg(u64);
@@ -55,16 +55,16 @@ fn check_entries(k: &Mat<f64>, layout: FirLayout, f: impl Fn(i64, i64) -> f64) {
 }
 
 fn tc(lc: f64, bc: f64, la: f64, ba: f64) -> KernelSpec {
-    KernelSpec::Tc { lambda_c: lc, beta_c: bc, lambda_ac: la, beta_ac: ba }
+    KernelSpec::Tc(TcParams { lambda_c: lc, beta_c: bc, lambda_ac: la, beta_ac: ba })
 }
 fn dc(lc: f64, bc: f64, rc: f64, la: f64, ba: f64, ra: f64) -> KernelSpec {
-    KernelSpec::Dc { lambda_c: lc, beta_c: bc, rho_c: rc, lambda_ac: la, beta_ac: ba, rho_ac: ra }
+    KernelSpec::Dc(DcParams { lambda_c: lc, beta_c: bc, rho_c: rc, lambda_ac: la, beta_ac: ba, rho_ac: ra })
 }
 fn ss(lc: f64, bc: f64, la: f64, ba: f64) -> KernelSpec {
-    KernelSpec::Ss { lambda_c: lc, beta_c: bc, lambda_ac: la, beta_ac: ba }
+    KernelSpec::Ss(SsParams { lambda_c: lc, beta_c: bc, lambda_ac: la, beta_ac: ba })
 }
 fn obf(c: &[[f64; 2]], ac: &[[f64; 2]], lambda: f64, fc: Option<usize>, fa: Option<usize>, decay: Option<f64>) -> KernelSpec {
-    KernelSpec::Obf { causal_poles: c.to_vec(), anticausal_poles: ac.to_vec(), lambda, functions_c: fc, functions_ac: fa, decay }
+    KernelSpec::Obf(ObfParams { causal_poles: c.to_vec(), anticausal_poles: ac.to_vec(), lambda, functions_c: fc, functions_ac: fa, decay })
 }
 
 #[test]
@@ -122,7 +122,7 @@ fn ss_entries() {
 
 #[test]
 fn identity_entries_and_factor() {
-    let k = build(&KernelSpec::Identity { lambda: 2.5 }, L).unwrap();
+    let k = build(&KernelSpec::Identity(IdentityParams { lambda: 2.5 }), L).unwrap();
     check_entries(&k.matrix(), L, |t, s| if t == s { 2.5 } else { 0.0 });
     let f = k.factor().unwrap();
     assert!(f.upper_triangular);
@@ -148,11 +148,11 @@ fn triangular_factors_reproduce_matrix() {
         dc(5.0, 0.9, -0.95, 0.2, 0.6, 0.0),
         ss(1.0, 0.5, 2.0, 0.8),
         ss(1e3, 0.7, 1.0, 0.6),
-        KernelSpec::Identity { lambda: 3.0 },
+        KernelSpec::Identity(IdentityParams { lambda: 3.0 }),
     ];
     for layout in layouts {
         for spec in &specs {
-            if matches!(spec, KernelSpec::Ss { .. }) && layout.n_taps() > 12 {
+            if matches!(spec, KernelSpec::Ss(_)) && layout.n_taps() > 12 {
                 continue; // SS matrix becomes numerically singular on long windows
             }
             let k = build(spec, layout).unwrap();
@@ -422,7 +422,7 @@ fn random_kernels_symmetric_psd() {
                     Some(g.range(0.1, 1.0)),
                 )
             },
-            KernelSpec::Identity { lambda: lam(&mut g) },
+            KernelSpec::Identity(IdentityParams { lambda: lam(&mut g) }),
         ];
         for spec in &specs {
             let k = build(spec, layout).unwrap();
@@ -462,7 +462,7 @@ fn validation_errors_name_the_field() {
         (dc(1.0, 0.5, 0.0, 1.0, 1.5, 0.0), "kernel.beta_ac"),
         (ss(1.0, 0.0, 1.0, 0.5), "kernel.beta_c"),
         (ss(1.0, 0.5, f64::NAN, 0.5), "kernel.lambda_ac"),
-        (KernelSpec::Identity { lambda: -2.0 }, "kernel.lambda"),
+        (KernelSpec::Identity(IdentityParams { lambda: -2.0 }), "kernel.lambda"),
         (obf(&[[0.5, 0.0]], &[], 0.0, None, None, None), "kernel.lambda"),
         (obf(&[[0.5, 0.0]], &[], 1.0, None, None, Some(0.0)), "kernel.decay"),
         (obf(&[[0.5, 0.0]], &[], 1.0, None, None, Some(1.5)), "kernel.decay"),
@@ -543,7 +543,7 @@ fn gradients_tc_dc_ss_identity() {
     check_gradient(&dc(2.0, 0.7, 0.3, 0.5, 0.4, -0.6), layout, &dc_names);
     check_gradient(&dc(1.0, 0.9, 0.0, 4.0, 0.2, 0.95), FirLayout { n_ac: 8, n_c: 12 }, &dc_names);
     check_gradient(&ss(2.0, 0.7, 0.5, 0.6), FirLayout { n_ac: 3, n_c: 4 }, &tc_names);
-    check_gradient(&KernelSpec::Identity { lambda: 3.0 }, layout, &["log_lambda"]);
+    check_gradient(&KernelSpec::Identity(IdentityParams { lambda: 3.0 }), layout, &["log_lambda"]);
 }
 
 #[test]
@@ -583,7 +583,7 @@ fn unconstrained_round_trip_and_errors() {
         tc(2.0, 0.7, 0.5, 0.4),
         dc(2.0, 0.7, -0.3, 0.5, 0.4, 0.6),
         ss(2.0, 0.7, 0.5, 0.6),
-        KernelSpec::Identity { lambda: 1e-9 },
+        KernelSpec::Identity(IdentityParams { lambda: 1e-9 }),
         obf(&[[0.3, -0.5], [0.6, 0.0], [0.3, 0.5]], &[[-0.2, 0.0]], 2.0, None, None, Some(0.5)),
     ];
     for spec in &specs {
@@ -630,7 +630,7 @@ fn unconstrained_round_trip_and_errors() {
 /// family with a closed form.
 #[test]
 fn closed_form_jacobians_match_central_differences() {
-    for spec in [tc(2.0, 0.7, 0.5, 0.4), dc(2.0, 0.7, 0.3, 0.5, 0.4, -0.6), KernelSpec::Identity { lambda: 3.0 }] {
+    for spec in [tc(2.0, 0.7, 0.5, 0.4), dc(2.0, 0.7, 0.3, 0.5, 0.4, -0.6), KernelSpec::Identity(IdentityParams { lambda: 3.0 })] {
         let fam = spec.family_impl();
         let jac = fam.closed_form_jacobian(&spec).expect("a Jacobian");
         let v0: Vec<f64> = to_unconstrained(&spec).iter().map(|(_, v)| *v).collect();

@@ -25,7 +25,7 @@
 use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::{log_evidence, Statistics, TrialSignals};
-use kilc::kernel::{FirLayout, KernelSpec};
+use kilc::kernel::{FirLayout, KernelSpec, TcParams};
 use kilc::model::Model;
 use kilc::reference::{Profile, Segment};
 use std::time::Instant;
@@ -86,7 +86,7 @@ fn peak_rss() -> u64 {
 }
 
 fn tc(lambda: f64, beta: f64, alpha: f64, gamma: f64) -> KilcConfig {
-    let kernel = KernelSpec::Tc { lambda_c: lambda, beta_c: beta, lambda_ac: lambda, beta_ac: beta };
+    let kernel = KernelSpec::Tc(TcParams { lambda_c: lambda, beta_c: beta, lambda_ac: lambda, beta_ac: beta });
     KilcConfig::new(Some(LAYOUT), vec![Nonlinear::Coulomb], kernel, alpha, gamma)
 }
 

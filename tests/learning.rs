@@ -6,7 +6,7 @@ use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::{posterior, PriorFactor, Statistics, TrialSignals};
 use kilc::experiment::{run_methods, Experiment};
-use kilc::kernel::{FirLayout, KernelSpec};
+use kilc::kernel::{FirLayout, IdentityParams, KernelSpec, TcParams};
 use kilc::learning::{convergence, dense_regressor, learning_matrices};
 use kilc::model::simulate_trial;
 use kilc::rng::Rng;
@@ -23,7 +23,13 @@ fn ilcbf_is_plain_least_squares_on_the_printer() {
     let (exp, e) = printer_trial();
     let ts = exp.model.sample_time;
     let cl = exp.model.closed_loop();
-    let cfg = KilcConfig::new(None, vec![Nonlinear::Acceleration, Nonlinear::Coulomb], KernelSpec::Identity { lambda: 1.0 }, 1.0, 0.0);
+    let cfg = KilcConfig::new(
+        None,
+        vec![Nonlinear::Acceleration, Nonlinear::Coulomb],
+        KernelSpec::Identity(IdentityParams { lambda: 1.0 }),
+        1.0,
+        0.0,
+    );
     let stats = Statistics::from_trials(&cl, ts, &cfg.basis(), &[TrialSignals { r: exp.reference.clone(), y: e.clone() }]).unwrap();
     let post = posterior(&stats, &cfg).unwrap();
     // Independent: normal equations of the 2-column regressor (well conditioned after column scaling).
@@ -47,7 +53,7 @@ fn small_problem() -> (Mat<f64>, PriorFactor, f64) {
     let basis = Basis { fir: Some(FirLayout { n_ac: 3, n_c: 5 }), nonlinear: vec![Nonlinear::Coulomb] };
     let phi = dense_regressor(&cl.apply_sp_columns(&basis.columns(&r, 0.02)));
     // Scales chosen so that the N-space reference is well conditioned (Phi entries ~ 1e-3).
-    let spec = KernelSpec::Tc { lambda_c: 1e4, beta_c: 0.8, lambda_ac: 1e3, beta_ac: 0.6 };
+    let spec = KernelSpec::Tc(TcParams { lambda_c: 1e4, beta_c: 0.8, lambda_ac: 1e3, beta_ac: 0.6 });
     let f = kilc::kernel::build(&spec, FirLayout { n_ac: 3, n_c: 5 }).unwrap().factor().unwrap();
     (phi, PriorFactor::new(Some(f), 1.0, 1), 1e-2)
 }

@@ -7,7 +7,7 @@ use kilc::basis::{Basis, Nonlinear};
 use kilc::error::Result;
 use kilc::evidence::source::StatisticsSource;
 use kilc::evidence::Statistics;
-use kilc::kernel::{build, FirLayout, KernelSpec};
+use kilc::kernel::{build, DcParams, FirLayout, IdentityParams, KernelSpec, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{tune_with, TuneResult};
 
@@ -29,8 +29,8 @@ fn max_rel_diff(a: &[f64], b: &[f64]) -> f64 {
 #[test]
 fn dc_at_the_nested_values_of_tc_is_tc() {
     let layout = FirLayout { n_ac: 7, n_c: 12 };
-    let tc = KernelSpec::Tc { lambda_c: 3.0, beta_c: 0.8, lambda_ac: 0.5, beta_ac: 0.6 };
-    let dc_template = KernelSpec::Dc { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 };
+    let tc = KernelSpec::Tc(TcParams { lambda_c: 3.0, beta_c: 0.8, lambda_ac: 0.5, beta_ac: 0.6 });
+    let dc_template = KernelSpec::Dc(DcParams { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 });
     let f = dc_template.family_impl();
     let v = f.nested_values(&dc_template, &tc).expect("DC contains TC");
     let dc = f.with_values(&dc_template, &v);
@@ -40,32 +40,35 @@ fn dc_at_the_nested_values_of_tc_is_tc() {
 #[test]
 fn dc_near_the_limit_of_identity_is_close_to_identity() {
     let layout = FirLayout { n_ac: 10, n_c: 40 };
-    let id = KernelSpec::Identity { lambda: 2.5 };
-    let dc_template = KernelSpec::Dc { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 };
+    let id = KernelSpec::Identity(IdentityParams { lambda: 2.5 });
+    let dc_template = KernelSpec::Dc(DcParams { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 });
     let f = dc_template.family_impl();
     let dc = f.with_values(&dc_template, &f.nested_values(&dc_template, &id).expect("DC contains identity as a limit"));
     // beta = 1 - 1e-6 over 41 taps: within 41e-6 of lambda I.
     assert!(max_rel_diff(&matrix(&dc, layout), &matrix(&id, layout)) < 1e-4);
     // TC does not contain identity.
-    let tc = KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 };
+    let tc = KernelSpec::Tc(TcParams { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 });
     assert!(tc.family_impl().nested_values(&tc, &id).is_none());
 }
 
 #[test]
 fn a_sum_at_the_nested_values_of_a_term_is_that_term() {
     let layout = FirLayout { n_ac: 5, n_c: 15 };
-    let sum = KernelSpec::Sum {
-        terms: vec![KernelSpec::Identity { lambda: 1.0 }, KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 }],
-    };
+    let sum = KernelSpec::Sum(SumParams {
+        terms: vec![
+            KernelSpec::Identity(IdentityParams { lambda: 1.0 }),
+            KernelSpec::Tc(TcParams { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 }),
+        ],
+    });
     let f = sum.family_impl();
     // The TC term, and DC's nested TC through no term (DC is not a term): only the TC term holds it.
-    let tc = KernelSpec::Tc { lambda_c: 7.0, beta_c: 0.9, lambda_ac: 2.0, beta_ac: 0.3 };
+    let tc = KernelSpec::Tc(TcParams { lambda_c: 7.0, beta_c: 0.9, lambda_ac: 2.0, beta_ac: 0.3 });
     let at = f.with_values(&sum, &f.nested_values(&sum, &tc).expect("the sum holds TC"));
     assert!(max_rel_diff(&matrix(&at, layout), &matrix(&tc, layout)) < 1e-14);
-    let id = KernelSpec::Identity { lambda: 4.0 };
+    let id = KernelSpec::Identity(IdentityParams { lambda: 4.0 });
     let at = f.with_values(&sum, &f.nested_values(&sum, &id).expect("the sum holds identity"));
     assert!(max_rel_diff(&matrix(&at, layout), &matrix(&id, layout)) < 1e-14);
-    let dc = KernelSpec::Dc { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 };
+    let dc = KernelSpec::Dc(DcParams { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 });
     assert!(f.nested_values(&sum, &dc).is_none(), "no term contains DC");
 }
 
@@ -88,7 +91,7 @@ impl Problem {
             })
             .collect();
         let cols = basis.columns(&r, 1.0);
-        let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.85, lambda_ac: 0.5, beta_ac: 0.4 };
+        let truth = KernelSpec::Tc(TcParams { lambda_c: 4.0, beta_c: 0.85, lambda_ac: 0.5, beta_ac: 0.4 });
         let k = build(&truth, layout).unwrap().factor().unwrap().w;
         let z: Vec<f64> = (0..k.ncols()).map(|_| g.normal()).collect();
         let mut theta: Vec<f64> = (0..k.nrows()).map(|i| (0..z.len()).map(|j| k[(i, j)] * z[j]).sum()).collect();

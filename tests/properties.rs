@@ -14,7 +14,7 @@ use faer::{Mat, Side};
 use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::{log_evidence, posterior, PriorFactor, Statistics, TrialSignals};
-use kilc::kernel::{build, FirLayout, KernelSpec};
+use kilc::kernel::{build, DcParams, FirLayout, IdentityParams, KernelSpec, ObfParams, SsParams, SumParams, TcParams};
 use kilc::model::Model;
 use kilc::rng::Rng;
 use proptest::prelude::*;
@@ -54,25 +54,32 @@ fn kernel_spec() -> impl Strategy<Value = KernelSpec> {
     let beta = || 1e-3f64..0.999;
     let rho = || -0.999f64..0.999;
     prop_oneof![
-        (scale(-6.0, 6.0), beta(), scale(-6.0, 6.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Tc {
+        (scale(-6.0, 6.0), beta(), scale(-6.0, 6.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Tc(TcParams {
             lambda_c,
             beta_c,
             lambda_ac,
             beta_ac
-        }),
+        })),
         (scale(-6.0, 6.0), beta(), rho(), scale(-6.0, 6.0), beta(), rho()).prop_map(
-            |(lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)| KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac }
+            |(lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)| KernelSpec::Dc(DcParams {
+                lambda_c,
+                beta_c,
+                rho_c,
+                lambda_ac,
+                beta_ac,
+                rho_ac
+            })
         ),
-        (scale(-6.0, 6.0), beta(), scale(-6.0, 6.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Ss {
+        (scale(-6.0, 6.0), beta(), scale(-6.0, 6.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Ss(SsParams {
             lambda_c,
             beta_c,
             lambda_ac,
             beta_ac
-        }),
+        })),
         (obf_side(), obf_side(), scale(-6.0, 6.0), prop::option::of(0.05f64..=1.0)).prop_map(|((c, fc), (ac, fa), lambda, decay)| {
-            KernelSpec::Obf { causal_poles: c, anticausal_poles: ac, lambda, functions_c: fc, functions_ac: fa, decay }
+            KernelSpec::Obf(ObfParams { causal_poles: c, anticausal_poles: ac, lambda, functions_c: fc, functions_ac: fa, decay })
         }),
-        scale(-6.0, 6.0).prop_map(|lambda| KernelSpec::Identity { lambda }),
+        scale(-6.0, 6.0).prop_map(|lambda| KernelSpec::Identity(IdentityParams { lambda })),
     ]
 }
 
@@ -81,25 +88,28 @@ fn kernel_spec() -> impl Strategy<Value = KernelSpec> {
 fn tame_kernel_spec() -> impl Strategy<Value = KernelSpec> {
     let beta = || 0.5f64..0.95;
     prop_oneof![
-        (scale(-2.0, 2.0), beta(), scale(-2.0, 2.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Tc {
+        (scale(-2.0, 2.0), beta(), scale(-2.0, 2.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Tc(TcParams {
             lambda_c,
             beta_c,
             lambda_ac,
             beta_ac
-        }),
+        })),
         (scale(-2.0, 2.0), beta(), -0.5f64..0.5, scale(-2.0, 2.0), beta(), -0.5f64..0.5).prop_map(
-            |(lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)| KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac }
+            |(lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)| KernelSpec::Dc(DcParams {
+                lambda_c,
+                beta_c,
+                rho_c,
+                lambda_ac,
+                beta_ac,
+                rho_ac
+            })
         ),
-        (scale(-2.0, 2.0), 0.6f64..0.9, scale(-2.0, 2.0), 0.6f64..0.9).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Ss {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac
-        }),
+        (scale(-2.0, 2.0), 0.6f64..0.9, scale(-2.0, 2.0), 0.6f64..0.9)
+            .prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Ss(SsParams { lambda_c, beta_c, lambda_ac, beta_ac })),
         (obf_side(), obf_side(), scale(-2.0, 2.0), prop::option::of(0.3f64..=1.0)).prop_map(|((c, fc), (ac, fa), lambda, decay)| {
-            KernelSpec::Obf { causal_poles: c, anticausal_poles: ac, lambda, functions_c: fc, functions_ac: fa, decay }
+            KernelSpec::Obf(ObfParams { causal_poles: c, anticausal_poles: ac, lambda, functions_c: fc, functions_ac: fa, decay })
         }),
-        scale(-2.0, 2.0).prop_map(|lambda| KernelSpec::Identity { lambda }),
+        scale(-2.0, 2.0).prop_map(|lambda| KernelSpec::Identity(IdentityParams { lambda })),
     ]
 }
 
@@ -115,14 +125,14 @@ fn nonlinear() -> impl Strategy<Value = Vec<Nonlinear>> {
 fn scaled_kernel(spec: &KernelSpec, f: f64) -> KernelSpec {
     let mut s = spec.clone();
     match &mut s {
-        KernelSpec::Tc { lambda_c, lambda_ac, .. }
-        | KernelSpec::Dc { lambda_c, lambda_ac, .. }
-        | KernelSpec::Ss { lambda_c, lambda_ac, .. } => {
+        KernelSpec::Tc(TcParams { lambda_c, lambda_ac, .. })
+        | KernelSpec::Dc(DcParams { lambda_c, lambda_ac, .. })
+        | KernelSpec::Ss(SsParams { lambda_c, lambda_ac, .. }) => {
             *lambda_c *= f;
             *lambda_ac *= f;
         }
-        KernelSpec::Obf { lambda, .. } | KernelSpec::Identity { lambda } => *lambda *= f,
-        KernelSpec::Sum { terms } => terms.iter_mut().for_each(|t| *t = scaled_kernel(t, f)),
+        KernelSpec::Obf(ObfParams { lambda, .. }) | KernelSpec::Identity(IdentityParams { lambda }) => *lambda *= f,
+        KernelSpec::Sum(SumParams { terms }) => terms.iter_mut().for_each(|t| *t = scaled_kernel(t, f)),
     }
     s
 }
@@ -208,7 +218,7 @@ proptest! {
         prop_assert_eq!(a.n_samples, b.n_samples);
         let y2: f64 = trials.iter().flat_map(|t| t.y.iter()).map(|v| v * v).sum();
         let gamma = (noise * noise).max(1e-6) * y2 / a.n_samples as f64;
-        let spec = KernelSpec::Tc { lambda_c: lambda, beta_c: beta, lambda_ac: lambda, beta_ac: beta };
+        let spec = KernelSpec::Tc(TcParams { lambda_c: lambda, beta_c: beta, lambda_ac: lambda, beta_ac: beta });
         let cfg = KilcConfig::new(Some(layout), basis.nonlinear.clone(), spec, 1.0, gamma);
         let la = log_evidence(&a, &cfg).map_err(|e| TestCaseError::fail(e.to_string()))?;
         let lb = log_evidence(&b, &cfg).map_err(|e| TestCaseError::fail(e.to_string()))?;

@@ -9,7 +9,7 @@ use kilc::basis::Basis;
 use kilc::config::KilcConfig;
 use kilc::evidence::{log_evidence, nspace, Statistics};
 use kilc::kernel::ss::wiener_factor;
-use kilc::kernel::{build, FirLayout, KernelSpec};
+use kilc::kernel::{build, FirLayout, KernelSpec, SsParams};
 use lcg::Lcg;
 
 /// The SS entry by its defining formula, in the integrated-Wiener form
@@ -62,7 +62,7 @@ fn the_integrated_wiener_factor_reproduces_the_ss_matrix() {
             }
         }
         // The kernel's own matrix agrees with the formula above.
-        let k = build(&KernelSpec::Ss { lambda_c: p[0], beta_c: p[1], lambda_ac: p[2], beta_ac: p[3] }, layout).unwrap().matrix();
+        let k = build(&KernelSpec::Ss(SsParams { lambda_c: p[0], beta_c: p[1], lambda_ac: p[2], beta_ac: p[3] }), layout).unwrap().matrix();
         for a in 0..n {
             for b in 0..n {
                 assert!((k[(a, b)] - expected(layout, p, a, b)).abs() < 1e-13 * scale);
@@ -102,7 +102,7 @@ fn the_ss_factor_holds_at_1000_taps_per_side_and_decay_1e5_from_one() {
     let layout = FirLayout { n_ac: 1000, n_c: 1000 };
     let beta = 1.0 - 1e-5;
     let p = [1.0, beta, 0.5, beta];
-    let spec = KernelSpec::Ss { lambda_c: p[0], beta_c: p[1], lambda_ac: p[2], beta_ac: p[3] };
+    let spec = KernelSpec::Ss(SsParams { lambda_c: p[0], beta_c: p[1], lambda_ac: p[2], beta_ac: p[3] });
     let f = build(&spec, layout).unwrap().factor().expect("the SS factor fails at this size");
     // The matrix is singular to working precision here: the Cholesky's pivot
     // fails and the integrated-Wiener factor (2n columns) is the one in use.

@@ -61,7 +61,7 @@ use kilc::evidence::bank::{evaluate_noise_on, Noise};
 use kilc::evidence::source::Trials;
 use kilc::evidence::{log_evidence, Prepared, Statistics, TrialSignals};
 use kilc::experiment::Experiment;
-use kilc::kernel::{FirLayout, KernelSpec};
+use kilc::kernel::{FirLayout, KernelSpec, TcParams};
 use kilc::model::Model;
 use kilc::tune::space::SearchSpace;
 use kilc::tune::tune_with;
@@ -233,12 +233,12 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
     fs.sort_by(f64::total_cmp);
     let (sf2, sa2) = (fs[nf / 2].powi(2), prepared.row_scale[nf].powi(2));
     let ratio_config = |p: &Point| {
-        let k = KernelSpec::Tc {
+        let k = KernelSpec::Tc(TcParams {
             lambda_c: 10f64.powf(p.log_lc) / sf2,
             beta_c: p.beta_c,
             lambda_ac: 10f64.powf(p.log_lac) / sf2,
             beta_ac: p.beta_ac,
-        };
+        });
         KilcConfig::new(Some(LAYOUT), space.nonlinear.clone(), k, 10f64.powf(p.log_alpha) / sa2, 1.0)
     };
     let value = |p: &Point| -> f64 {
@@ -300,11 +300,11 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
     // The scan's optimum in the user's units, through the N-space form.
     let ratio = ratio_config(&p_best);
     let gamma = evaluate_noise_on(&prepared, &ratio, Noise::Profiled).unwrap().gamma;
-    let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = ratio.kernel else { unreachable!() };
+    let KernelSpec::Tc(TcParams { lambda_c, beta_c, lambda_ac, beta_ac }) = ratio.kernel else { unreachable!() };
     let user = KilcConfig::new(
         Some(LAYOUT),
         space.nonlinear.clone(),
-        KernelSpec::Tc { lambda_c: lambda_c * gamma, beta_c, lambda_ac: lambda_ac * gamma, beta_ac },
+        KernelSpec::Tc(TcParams { lambda_c: lambda_c * gamma, beta_c, lambda_ac: lambda_ac * gamma, beta_ac }),
         ratio.alpha * gamma,
         gamma,
     );

@@ -5,7 +5,7 @@ use kilc::backend::cpu::CpuBackend;
 use kilc::backend::StatsBank;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::evidence::{log_evidence, Prepared, PriorFactor, Statistics};
-use kilc::kernel::{FirLayout, KernelSpec};
+use kilc::kernel::{FirLayout, KernelSpec, TcParams};
 use kilc::tune::candidate::{scaled_config, Candidate, Stage};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{design, evaluate_one, gradient, templates, tune};
@@ -141,7 +141,7 @@ fn tuner_beats_the_true_hyperparameters_on_data_from_a_tc_prior() {
     let mut g = Lcg(77);
     let r: Vec<f64> = (0..n).map(|_| g.next()).collect();
     let cols = basis.columns(&r, 1.0);
-    let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.6 };
+    let truth = KernelSpec::Tc(TcParams { lambda_c: 4.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.6 });
     let (alpha, gamma) = (2.0f64, 0.01f64);
     let kf = kilc::kernel::build(&truth, layout).unwrap().factor().unwrap();
     let prior = PriorFactor::new(Some(kf), alpha, 1);
@@ -169,7 +169,7 @@ fn tuner_beats_the_true_hyperparameters_on_data_from_a_tc_prior() {
         }
     }
     let bc = match res.best.kernel {
-        KernelSpec::Tc { beta_c, .. } => beta_c,
+        KernelSpec::Tc(TcParams { beta_c, .. }) => beta_c,
         _ => unreachable!(),
     };
     assert!((bc - 0.9).abs() < 0.06, "best beta_c {bc} far from the true 0.9");
@@ -199,7 +199,7 @@ fn tuner_beats_the_true_hyperparameters_on_data_from_a_tc_prior() {
     }
     let nearest = |axis: &[f64], v: f64| (0..axis.len()).min_by(|&a, &b| (axis[a] - v).abs().total_cmp(&(axis[b] - v).abs())).unwrap();
     let (bc_ac, oi) = match res.best.kernel {
-        KernelSpec::Tc { beta_ac, beta_c, .. } => (nearest(&sl.ys, 1.0 - beta_ac), nearest(&sl.xs, 1.0 - beta_c)),
+        KernelSpec::Tc(TcParams { beta_ac, beta_c, .. }) => (nearest(&sl.ys, 1.0 - beta_ac), nearest(&sl.xs, 1.0 - beta_c)),
         _ => unreachable!(),
     };
     assert!(bi.abs_diff(oi) <= 1 && bj.abs_diff(bc_ac) <= 1, "largest cell ({bi}, {bj}) vs optimum cell ({oi}, {bc_ac})");

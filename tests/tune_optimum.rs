@@ -9,7 +9,7 @@ use kilc::error::Result;
 use kilc::evidence::bank::{evaluate_noise_on, evaluate_with_gradient_noise_on, Noise};
 use kilc::evidence::source::StatisticsSource;
 use kilc::evidence::{log_evidence, Prepared, PriorFactor, Statistics};
-use kilc::kernel::{build, FirLayout, KernelSpec};
+use kilc::kernel::{build, DcParams, FirLayout, KernelSpec, ObfParams, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{tune, tune_with, TuneResult};
 
@@ -64,7 +64,7 @@ fn space(text: &str) -> SearchSpace {
 
 fn best_beta_c(res: &TuneResult) -> f64 {
     match res.best.kernel {
-        KernelSpec::Tc { beta_c, .. } => beta_c,
+        KernelSpec::Tc(TcParams { beta_c, .. }) => beta_c,
         ref k => panic!("best is {k:?}"),
     }
 }
@@ -76,7 +76,7 @@ fn edges(res: &TuneResult) -> Vec<String> {
 #[test]
 fn fast_decay_below_the_old_default_range_is_found() {
     let layout = FirLayout { n_ac: 4, n_c: 30 };
-    let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.2, lambda_ac: 0.5, beta_ac: 0.5 };
+    let truth = KernelSpec::Tc(TcParams { lambda_c: 4.0, beta_c: 0.2, lambda_ac: 0.5, beta_ac: 0.5 });
     let (alpha, gamma) = (2.0, 1e-3);
     let p = Problem::new(&truth, layout, 500, alpha, gamma, 21);
     let stats = p.statistics(&p.basis(layout)).unwrap();
@@ -93,7 +93,7 @@ fn fast_decay_below_the_old_default_range_is_found() {
 #[test]
 fn slow_decay_above_0999_is_found() {
     let layout = FirLayout { n_ac: 2, n_c: 300 };
-    let truth = KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.9998, lambda_ac: 0.5, beta_ac: 0.5 };
+    let truth = KernelSpec::Tc(TcParams { lambda_c: 1.0, beta_c: 0.9998, lambda_ac: 0.5, beta_ac: 0.5 });
     let (alpha, gamma) = (1.0, 1e-4);
     let p = Problem::new(&truth, layout, 1500, alpha, gamma, 5);
     let stats = p.statistics(&p.basis(layout)).unwrap();
@@ -114,7 +114,7 @@ fn an_impulse_response_longer_than_the_default_structures_grows_the_fir() {
     // still far above the noise); the default orders stop at 100, and growing
     // doubles them (50, 100, 200, ...), so the true structure is reachable.
     let true_layout = FirLayout { n_ac: 2, n_c: 200 };
-    let truth = KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.97, lambda_ac: 0.2, beta_ac: 0.5 };
+    let truth = KernelSpec::Tc(TcParams { lambda_c: 1.0, beta_c: 0.97, lambda_ac: 0.2, beta_ac: 0.5 });
     let (alpha, gamma) = (1.0, 1e-6);
     let p = Problem::new(&truth, true_layout, 1800, alpha, gamma, 8);
     let s = space("families = [\"tc\"]\nsums = []\nn_ac = [2]\npoints = 96\nrefine = 2\nmax_evaluations = 400000\n");
@@ -139,7 +139,7 @@ fn an_impulse_response_longer_than_the_default_structures_grows_the_fir() {
 #[test]
 fn an_optimum_on_a_user_given_bound_is_reported() {
     let layout = FirLayout { n_ac: 4, n_c: 40 };
-    let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.95, lambda_ac: 0.5, beta_ac: 0.5 };
+    let truth = KernelSpec::Tc(TcParams { lambda_c: 4.0, beta_c: 0.95, lambda_ac: 0.5, beta_ac: 0.5 });
     let p = Problem::new(&truth, layout, 500, 2.0, 1e-3, 4);
     let stats = p.statistics(&p.basis(layout)).unwrap();
     let s = space("families = [\"tc\"]\nsums = []\nn_ac = [4]\nn_c = [40]\npoints = 64\nrefine = 1\nbeta = { min = 0.3, max = 0.8 }\n");
@@ -154,7 +154,7 @@ fn an_optimum_on_a_user_given_bound_is_reported() {
 #[test]
 fn known_and_bounded_noise_match_the_evidence_of_the_same_configuration() {
     let layout = FirLayout { n_ac: 3, n_c: 20 };
-    let truth = KernelSpec::Tc { lambda_c: 2.0, beta_c: 0.8, lambda_ac: 0.5, beta_ac: 0.5 };
+    let truth = KernelSpec::Tc(TcParams { lambda_c: 2.0, beta_c: 0.8, lambda_ac: 0.5, beta_ac: 0.5 });
     let p = Problem::new(&truth, layout, 300, 1.0, 1e-2, 9);
     let stats = p.statistics(&p.basis(layout)).unwrap();
     let base = "families = [\"tc\"]\nsums = []\nn_ac = [3]\nn_c = [20]\npoints = 64\nrefine = 1\n";
@@ -177,13 +177,13 @@ fn known_and_bounded_noise_match_the_evidence_of_the_same_configuration() {
 #[test]
 fn gradient_at_a_fixed_noise_matches_central_differences() {
     let layout = FirLayout { n_ac: 3, n_c: 12 };
-    let truth = KernelSpec::Tc { lambda_c: 2.0, beta_c: 0.8, lambda_ac: 0.5, beta_ac: 0.5 };
+    let truth = KernelSpec::Tc(TcParams { lambda_c: 2.0, beta_c: 0.8, lambda_ac: 0.5, beta_ac: 0.5 });
     let p = Problem::new(&truth, layout, 200, 1.0, 1e-2, 12);
     let prepared = Prepared::new(&p.statistics(&p.basis(layout)).unwrap());
     let cfg = KilcConfig::new(
         Some(layout),
         p.nonlinear.clone(),
-        KernelSpec::Dc { lambda_c: 50.0, beta_c: 0.7, rho_c: 0.3, lambda_ac: 9.0, beta_ac: 0.6, rho_ac: -0.2 },
+        KernelSpec::Dc(DcParams { lambda_c: 50.0, beta_c: 0.7, rho_c: 0.3, lambda_ac: 9.0, beta_ac: 0.6, rho_ac: -0.2 }),
         20.0,
         1.0,
     );
@@ -235,14 +235,14 @@ fn two_seeds_agree_on_the_printer_data() {
 
 /// A one-function OBF kernel (rank 1 per side) with causal pole `xi`.
 fn obf1(xi: f64, lambda: f64) -> KernelSpec {
-    KernelSpec::Obf {
+    KernelSpec::Obf(ObfParams {
         causal_poles: vec![[xi, 0.0]],
         anticausal_poles: vec![[0.2, 0.0]],
         lambda,
         functions_c: Some(1),
         functions_ac: Some(1),
         decay: None,
-    }
+    })
 }
 
 #[test]
@@ -251,7 +251,7 @@ fn a_likelihood_with_two_basins_gives_the_better_one() {
     // OBF kernel (one real pole) explains one of them, so its likelihood over
     // the pole has two basins, one near each mode.
     let layout = FirLayout { n_ac: 2, n_c: 40 };
-    let truth = KernelSpec::Sum { terms: vec![obf1(0.6, 1.0), obf1(-0.7, 0.6)] };
+    let truth = KernelSpec::Sum(SumParams { terms: vec![obf1(0.6, 1.0), obf1(-0.7, 0.6)] });
     let (alpha, gamma) = (1.0, 1e-3);
     let p = Problem::new(&truth, layout, 600, alpha, gamma, 9);
     let stats = p.statistics(&p.basis(layout)).unwrap();
@@ -260,7 +260,7 @@ fn a_likelihood_with_two_basins_gives_the_better_one() {
     );
     let res = tune(&stats, &s, &[], &CpuBackend, 2, &|_, _, _| {}).unwrap();
     let best = res.best.log_evidence.unwrap();
-    let KernelSpec::Obf { ref anticausal_poles, .. } = res.best.kernel else { panic!("best is {:?}", res.best.kernel) };
+    let KernelSpec::Obf(ObfParams { ref anticausal_poles, .. }) = res.best.kernel else { panic!("best is {:?}", res.best.kernel) };
     let (g, a, pac) = (res.best.gamma, res.best.alpha, anticausal_poles.clone());
     // Brute force over (causal pole, lambda), the anti-causal pole and alpha at
     // the answer's values and gamma profiled: the profile over the pole.
@@ -271,14 +271,14 @@ fn a_likelihood_with_two_basins_gives_the_better_one() {
             let top = (0..241)
                 .map(|j| {
                     let lambda = 10f64.powf(-6.0 + 12.0 * j as f64 / 240.0);
-                    let k = KernelSpec::Obf {
+                    let k = KernelSpec::Obf(ObfParams {
                         causal_poles: vec![[xi, 0.0]],
                         anticausal_poles: pac.clone(),
                         lambda: lambda / g,
                         functions_c: Some(1),
                         functions_ac: Some(1),
                         decay: None,
-                    };
+                    });
                     let cfg = KilcConfig::new(Some(layout), p.nonlinear.clone(), k, a / g, 1.0);
                     evaluate_noise_on(&prepared, &cfg, Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.log_evidence)
                 })

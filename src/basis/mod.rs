@@ -6,8 +6,27 @@
 pub mod derivative;
 
 use crate::error::{KilcError, Result};
-use crate::kernel::FirLayout;
 use serde::{Deserialize, Serialize};
+
+/// Extent of the FIR block: taps `tau = -n_ac..=n_c`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FirLayout {
+    /// Number of anti-causal (look-ahead) taps, `tau = -n_ac..=-1`.
+    pub n_ac: usize,
+    /// Largest causal tap, `tau = 0..=n_c`.
+    pub n_c: usize,
+}
+
+impl FirLayout {
+    /// Number of taps `n_ac + 1 + n_c`; zero when there is no FIR block.
+    pub fn n_taps(&self) -> usize {
+        self.n_ac + 1 + self.n_c
+    }
+    /// Column index of tap `tau`.
+    pub fn index(&self, tau: i64) -> usize {
+        (tau + self.n_ac as i64) as usize
+    }
+}
 
 /// A nonlinear feedforward column, a function of the reference.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -62,7 +62,7 @@ impl ColumnMap {
     pub fn parse_cli(text: &str) -> Result<ColumnMap> {
         let mut map = ColumnMap::new();
         for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-            let at = || format!("--columns '{}'", crate::data::one_line(item));
+            let at = || format!("--columns '{}'", crate::text::one_line(item));
             let (key, value) =
                 item.split_once('=').ok_or_else(|| KilcError::input(at(), "expected kilc=NAME (e.g. r=pos_ref or r=pos_ref*1e-6)"))?;
             map.insert(key.trim(), value.trim(), &at(), "--columns")?;
@@ -125,7 +125,7 @@ impl ColumnMap {
         if !NAMES.contains(&key) {
             return Err(KilcError::input(
                 at,
-                format!("unknown kilc column '{}' (expected one of: {})", crate::data::one_line(key), NAMES.join(", ")),
+                format!("unknown kilc column '{}' (expected one of: {})", crate::text::one_line(key), NAMES.join(", ")),
             ));
         }
         if self.entries.contains_key(key) {
@@ -147,7 +147,7 @@ fn split_scale(text: &str) -> std::result::Result<(String, Scale), String> {
     let (name, num) = (text[..i].trim(), text[i + 1..].trim());
     let Ok(k) = num.parse::<f64>() else { return Ok((text.to_string(), Scale::None)) };
     if !k.is_finite() || k == 0.0 {
-        return Err(format!("the scale of '{}' must be a finite non-zero number, got {num}", crate::data::one_line(name)));
+        return Err(format!("the scale of '{}' must be a finite non-zero number, got {num}", crate::text::one_line(name)));
     }
     let scale = if text.as_bytes()[i] == b'*' { Scale::Mul(k) } else { Scale::Div(k) };
     Ok((name.to_string(), scale))

@@ -5,6 +5,7 @@
 use super::columns::{ColumnMap, NAMES};
 use super::{Log, Signal};
 use crate::error::{KilcError, Result};
+use crate::text::one_line;
 
 /// A numeric table read from CSV.
 #[derive(Debug, Clone)]
@@ -131,12 +132,6 @@ pub(crate) fn read_log(text: &str, origin: &str, map: &ColumnMap, required: &[&s
 
 fn fmt_scaled(table: &Table, name: &str, i: usize) -> String {
     table.column(name).map_or(String::new(), |c| format!("the value {} (row {})", c[i], i + 1))
-}
-
-/// `text` with its control characters (a quoted newline, a carriage return)
-/// escaped, so that a message quoting it stays on one line.
-pub(crate) fn one_line(text: &str) -> String {
-    text.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect()
 }
 
 /// Longest column name or cell quoted in a message.

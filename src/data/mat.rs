@@ -243,7 +243,7 @@ pub fn scan<'a>(bytes: &'a [u8], origin: &str) -> Result<Catalogue<'a>> {
             matrix_header(&data[..(m as usize).min(data.len())], little)
         });
         let what = match &header {
-            Some((.., name)) if !name.is_empty() => format!("variable '{}' (element {index} at byte {pos})", crate::data::one_line(name)),
+            Some((.., name)) if !name.is_empty() => format!("variable '{}' (element {index} at byte {pos})", crate::text::one_line(name)),
             _ => format!("element {index} at byte {pos}"),
         };
         if n > available {
@@ -259,7 +259,7 @@ pub fn scan<'a>(bytes: &'a [u8], origin: &str) -> Result<Catalogue<'a>> {
         // matters when a wanted variable is then missing.
         let (class, complex, logical, dims, name) = header.filter(|_| complete).unwrap_or((0, false, false, Vec::new(), String::new()));
         if !name.is_empty() && variables.iter().any(|v| v.name == name) {
-            return Err(fail(format!("variable '{}' appears twice", crate::data::one_line(&name))));
+            return Err(fail(format!("variable '{}' appears twice", crate::text::one_line(&name))));
         }
         variables.push(Variable { name, class, complex, logical, dims, at: pos, len: n, compressed: ty == MI_COMPRESSED });
         pos = next;
@@ -275,7 +275,7 @@ impl Catalogue<'_> {
 
     /// The names of the file's variables, for messages (and how many elements had none that could be read).
     pub fn names(&self) -> String {
-        let names: Vec<String> = self.variables.iter().filter(|v| !v.name.is_empty()).map(|v| crate::data::one_line(&v.name)).collect();
+        let names: Vec<String> = self.variables.iter().filter(|v| !v.name.is_empty()).map(|v| crate::text::one_line(&v.name)).collect();
         let unread = self.variables.iter().filter(|v| v.class == 0).count();
         let list = if names.is_empty() { "none".to_string() } else { names.join(", ") };
         match unread {
@@ -287,7 +287,7 @@ impl Catalogue<'_> {
     /// The values of a real double or single 2-D variable; anything else is an
     /// error naming the variable (`origin: variable 'r': ...`).
     pub fn matrix(&self, var: &Variable, origin: &str) -> Result<Matrix> {
-        let fail = |m: String| KilcError::input(format!("{origin}: variable '{}'", crate::data::one_line(&var.name)), m);
+        let fail = |m: String| KilcError::input(format!("{origin}: variable '{}'", crate::text::one_line(&var.name)), m);
         let class = var.class_name();
         if var.logical || !(var.class == 6 || var.class == 7) {
             let hint = match var.class {
@@ -356,14 +356,14 @@ pub(crate) fn read_log(bytes: &[u8], origin: &str, map: &ColumnMap, required: &[
         let label = if src.name == name {
             format!("variable '{name}'")
         } else {
-            format!("variable '{}' ({name})", crate::data::one_line(&src.name))
+            format!("variable '{}' ({name})", crate::text::one_line(&src.name))
         };
         let Some(var) = cat.get(&src.name) else {
             if required.contains(&name) || !src.given_by.is_empty() {
                 let note = if src.given_by.is_empty() { String::new() } else { format!(" (for {name}, mapped by {})", src.given_by) };
                 return Err(KilcError::input(
                     origin,
-                    format!("missing variable '{}'{note} (the file has: {})", crate::data::one_line(&src.name), cat.names()),
+                    format!("missing variable '{}'{note} (the file has: {})", crate::text::one_line(&src.name), cat.names()),
                 ));
             }
             continue;

@@ -15,8 +15,9 @@ pub mod mat;
 pub mod mat_write;
 pub mod timebase;
 
-pub(crate) use self::csv::one_line;
 pub use self::csv::{read_table, read_table_with, Table};
+/// Kept for the search-space messages (`tune::space`); the one definition is [`crate::text::one_line`].
+pub(crate) use crate::text::one_line;
 pub use columns::ColumnMap;
 
 use crate::error::{KilcError, Result};
@@ -100,10 +101,9 @@ impl Trial {
     }
 }
 
-/// Shortest round-trip representation of a float.
-pub fn fmt(x: f64) -> String {
-    format!("{x:e}")
-}
+/// Shortest round-trip representation of a float (kept here for the tables
+/// that write data; the one definition is [`crate::text::fmt`]).
+pub use crate::text::fmt;
 
 /// How logs are read: the column mapping and the sample time to check `t` against.
 #[derive(Debug, Clone, Default)]

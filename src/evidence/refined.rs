@@ -312,7 +312,7 @@ fn apply_sp_dd(cl: &ClosedLoop, u: &[Dd]) -> Vec<Dd> {
 mod tests {
     use super::*;
     use crate::basis::Nonlinear;
-    use crate::kernel::{FirLayout, KernelSpec};
+    use crate::kernel::{FirLayout, KernelSpec, TcParams};
     use crate::model::Model;
 
     fn problem() -> (ClosedLoop, Vec<TrialSignals>, KilcConfig) {
@@ -321,7 +321,7 @@ mod tests {
         let r: Vec<f64> = (0..n).map(|t| (t as f64 / 40.0).sin() * 0.1 + if t > 120 { 0.05 } else { 0.0 }).collect();
         let sr = cl.apply_s(&r);
         let y: Vec<f64> = sr.iter().enumerate().map(|(t, v)| v + 1e-4 * ((t * 7919) % 13) as f64 / 13.0).collect();
-        let kernel = KernelSpec::Tc { lambda_c: 1e3, beta_c: 0.8, lambda_ac: 1e2, beta_ac: 0.7 };
+        let kernel = KernelSpec::Tc(TcParams { lambda_c: 1e3, beta_c: 0.8, lambda_ac: 1e2, beta_ac: 0.7 });
         let cfg = KilcConfig::new(Some(FirLayout { n_ac: 4, n_c: 6 }), vec![Nonlinear::Coulomb], kernel, 1.0, 1e-6);
         (cl, vec![TrialSignals { r: r.clone(), y: y.clone() }, TrialSignals { r, y: sr }], cfg)
     }

@@ -20,6 +20,7 @@
 //! them. Dense columns after the triangular prefix (kernel-sum terms, any
 //! width) are reduced one reflector at a time.
 
+use crate::linalg::dot;
 use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
@@ -203,22 +204,6 @@ fn grow(v: &mut Vec<f64>, n: usize) {
 #[target_feature(enable = "avx2,fma")]
 unsafe fn reduce_avx2(sc: &mut Scratch, k: usize, m: usize, upper_cols: usize, gamma: f64) -> SqrtFactor {
     reduce(sc, k, m, upper_cols, gamma)
-}
-
-/// Dot product with eight independent accumulators (so that it vectorises).
-#[inline(always)]
-pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f64; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in ca.zip(cb) {
-        for i in 0..8 {
-            acc[i] += x[i] * y[i];
-        }
-    }
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
 /// The reduction of the filled working matrix `sc.a` (leading dimension `k + m`

@@ -10,11 +10,37 @@
 //! Coordinates: `log_lambda_c`, `logit_beta_c`, `atanh_rho_c`, then the same
 //! for the anti-causal side.
 use super::coords::{Hyper, Transform};
-use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate, NEAR_ONE};
+use super::family::{grid_template, ClosedForm, DeviceForm, Family, SearchContext, SearchTemplate, NEAR_ONE};
 use super::{check_correlation, check_open_unit, check_scale, per_side_matrix};
 use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::Result;
 use faer::{Mat, MatRef};
+use serde::{Deserialize, Serialize};
+
+/// The parameters of `dc`: a scale, a decay rate and a correlation per side.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DcParams {
+    /// Causal scale.
+    pub lambda_c: f64,
+    /// Causal decay rate in (0, 1).
+    pub beta_c: f64,
+    /// Causal correlation in (-1, 1).
+    pub rho_c: f64,
+    /// Anti-causal scale.
+    pub lambda_ac: f64,
+    /// Anti-causal decay rate in (0, 1).
+    pub beta_ac: f64,
+    /// Anti-causal correlation in (-1, 1).
+    pub rho_ac: f64,
+}
+
+impl DcParams {
+    /// `(causal, lambda, beta, rho)` of the causal side, then of the anti-causal side.
+    fn sides(&self) -> [(bool, f64, f64, f64); 2] {
+        [(true, self.lambda_c, self.beta_c, self.rho_c), (false, self.lambda_ac, self.beta_ac, self.rho_ac)]
+    }
+}
 
 /// The DC kernel with independent causal and anti-causal blocks.
 #[derive(Debug, Clone)]
@@ -192,71 +218,54 @@ pub(crate) fn contract_side<const K: usize>(g: MatRef<'_, f64>, visit: impl FnOn
 #[derive(Debug, Clone, Copy)]
 pub struct Dc;
 
-impl KernelFamily for Dc {
-    fn name(&self) -> &'static str {
-        "dc"
+impl Family for Dc {
+    type Params = DcParams;
+    fn kernel(&self, p: &DcParams, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        Ok(Box::new(DcKernel::new(layout, p.lambda_c, p.beta_c, p.rho_c, p.lambda_ac, p.beta_ac, p.rho_ac)?))
     }
-    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
-        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else {
-            return Err(wrong_family(self.name(), spec));
-        };
-        Ok(Box::new(DcKernel::new(layout, lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)?))
-    }
-    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
-        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else { return vec![] };
+    fn hyperparameters(&self, p: &DcParams) -> Vec<Hyper> {
         vec![
-            Hyper::standard("lambda_c", Transform::Log, lambda_c),
-            Hyper::standard("beta_c", Transform::Logit, beta_c),
-            Hyper::standard("rho_c", Transform::Atanh, rho_c),
-            Hyper::standard("lambda_ac", Transform::Log, lambda_ac),
-            Hyper::standard("beta_ac", Transform::Logit, beta_ac),
-            Hyper::standard("rho_ac", Transform::Atanh, rho_ac),
+            Hyper::standard("lambda_c", Transform::Log, p.lambda_c),
+            Hyper::standard("beta_c", Transform::Logit, p.beta_c),
+            Hyper::standard("rho_c", Transform::Atanh, p.rho_c),
+            Hyper::standard("lambda_ac", Transform::Log, p.lambda_ac),
+            Hyper::standard("beta_ac", Transform::Logit, p.beta_ac),
+            Hyper::standard("rho_ac", Transform::Atanh, p.rho_ac),
         ]
     }
-    fn with_values(&self, _template: &KernelSpec, v: &[f64]) -> KernelSpec {
-        KernelSpec::Dc { lambda_c: v[0], beta_c: v[1], rho_c: v[2], lambda_ac: v[3], beta_ac: v[4], rho_ac: v[5] }
+    fn with_values(&self, _template: &DcParams, v: &[f64]) -> DcParams {
+        DcParams { lambda_c: v[0], beta_c: v[1], rho_c: v[2], lambda_ac: v[3], beta_ac: v[4], rho_ac: v[5] }
     }
-    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
-        let factor = self.kernel(spec, layout)?.factor()?;
-        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else {
-            return Err(wrong_family(self.name(), spec));
-        };
+    fn factor_derivatives(&self, p: &DcParams, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        let factor = self.kernel(p, layout)?.factor()?;
         let mut out = Vec::with_capacity(6);
-        for (causal, l, b, r) in [(true, lambda_c, beta_c, rho_c), (false, lambda_ac, beta_ac, rho_ac)] {
+        for (causal, l, b, r) in p.sides() {
             out.extend(side_derivatives(layout, causal, l, b, r));
         }
         Ok((factor, out))
     }
-    fn contract_derivatives(&self, spec: &KernelSpec, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
-        self.kernel(spec, layout)?;
-        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else {
-            return Err(wrong_family(self.name(), spec));
-        };
+    fn contract_derivatives(&self, p: &DcParams, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
+        self.kernel(p, layout)?;
         let mut out = Vec::with_capacity(6);
-        for (causal, l, b, r) in [(true, lambda_c, beta_c, rho_c), (false, lambda_ac, beta_ac, rho_ac)] {
+        for (causal, l, b, r) in p.sides() {
             out.extend(contract_side(g, |f| for_each_side_derivative(layout, causal, l, b, r, f)));
         }
         Ok(out)
     }
     /// TC exactly (`rho = sqrt(beta)`: `beta^((i + i')/2) rho^|i - i'| = beta^max(i, i')`),
     /// identity as the limit `beta -> 1`, `rho = 0`.
-    fn nested_values(&self, _container: &KernelSpec, inner: &KernelSpec) -> Option<Vec<f64>> {
-        match *inner {
-            KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } => {
-                Some(vec![lambda_c, beta_c, beta_c.sqrt(), lambda_ac, beta_ac, beta_ac.sqrt()])
-            }
-            KernelSpec::Identity { lambda } => Some(vec![lambda, NEAR_ONE, 0.0, lambda, NEAR_ONE, 0.0]),
+    fn nested_values(&self, _container: &DcParams, inner: &KernelSpec) -> Option<Vec<f64>> {
+        match inner {
+            KernelSpec::Tc(t) => Some(vec![t.lambda_c, t.beta_c, t.beta_c.sqrt(), t.lambda_ac, t.beta_ac, t.beta_ac.sqrt()]),
+            KernelSpec::Identity(i) => Some(vec![i.lambda, NEAR_ONE, 0.0, i.lambda, NEAR_ONE, 0.0]),
             _ => None,
         }
     }
-
-    fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
-        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else { return None };
+    fn device_form(&self, p: &DcParams) -> DeviceForm {
         let side = |l: f64, b: f64, r: f64| [l.sqrt(), b.sqrt(), r, (1.0 - r * r).sqrt()];
-        Some(ClosedForm { causal: side(lambda_c, beta_c, rho_c), anticausal: side(lambda_ac, beta_ac, rho_ac) })
+        DeviceForm::Closed(ClosedForm { causal: side(p.lambda_c, p.beta_c, p.rho_c), anticausal: side(p.lambda_ac, p.beta_ac, p.rho_ac) })
     }
-    fn closed_form_jacobian(&self, spec: &KernelSpec) -> Option<Vec<ClosedForm>> {
-        let KernelSpec::Dc { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac } = *spec else { return None };
+    fn closed_form_jacobian(&self, p: &DcParams) -> Option<Vec<ClosedForm>> {
         // [sqrt(lambda), sqrt(beta), rho, sqrt(1 - rho^2)] in (log lambda, logit beta, atanh rho).
         let side = |l: f64, b: f64, r: f64| {
             [
@@ -267,21 +276,18 @@ impl KernelFamily for Dc {
         };
         let zero = [0.0; 4];
         let mut out: Vec<ClosedForm> =
-            side(lambda_c, beta_c, rho_c).into_iter().map(|d| ClosedForm { causal: d, anticausal: zero }).collect();
-        out.extend(side(lambda_ac, beta_ac, rho_ac).into_iter().map(|d| ClosedForm { causal: zero, anticausal: d }));
+            side(p.lambda_c, p.beta_c, p.rho_c).into_iter().map(|d| ClosedForm { causal: d, anticausal: zero }).collect();
+        out.extend(side(p.lambda_ac, p.beta_ac, p.rho_ac).into_iter().map(|d| ClosedForm { causal: zero, anticausal: d }));
         Some(out)
     }
     fn columns(&self) -> &'static [&'static str] {
         &["lambda_c", "beta_c", "rho_c", "lambda_ac", "beta_ac", "rho_ac"]
     }
-    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
-        value_cells(&self.hyperparameters(spec))
-    }
-    fn landscape_axes(&self, _spec: &KernelSpec) -> (String, String) {
+    fn landscape_axes(&self, _p: &DcParams) -> (String, String) {
         ("beta_c".into(), "beta_ac".into())
     }
     fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
-        let start = KernelSpec::Dc { lambda_c: 1.0, beta_c: 0.9, rho_c: 0.0, lambda_ac: 1.0, beta_ac: 0.9, rho_ac: 0.0 };
+        let start = DcParams { lambda_c: 1.0, beta_c: 0.9, rho_c: 0.0, lambda_ac: 1.0, beta_ac: 0.9, rho_ac: 0.0 };
         grid_template(self, start, ctx)
     }
 }

@@ -1,10 +1,19 @@
 //! Kernel family `identity`: the ridge prior `lambda * I`.
 //! Coordinate: `log_lambda`.
 use super::coords::{Hyper, Transform};
-use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate};
-use super::{check_scale, FirKernel, FirLayout, KernelFactor, KernelSpec};
+use super::family::{grid_template, ClosedForm, DeviceForm, Family, SearchContext, SearchTemplate};
+use super::{check_scale, FirKernel, FirLayout, KernelFactor};
 use crate::error::Result;
 use faer::Mat;
+use serde::{Deserialize, Serialize};
+
+/// The parameters of `identity`: the ridge scale.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IdentityParams {
+    /// The scale `lambda` of `lambda * I`.
+    pub lambda: f64,
+}
 
 /// The ridge kernel `lambda * I` on all taps.
 #[derive(Debug, Clone)]
@@ -40,49 +49,40 @@ impl FirKernel for IdentityKernel {
 #[derive(Debug, Clone, Copy)]
 pub struct Identity;
 
-impl KernelFamily for Identity {
-    fn name(&self) -> &'static str {
-        "identity"
+impl Family for Identity {
+    type Params = IdentityParams;
+    fn kernel(&self, p: &IdentityParams, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        Ok(Box::new(IdentityKernel::new(layout, p.lambda)?))
     }
-    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
-        let KernelSpec::Identity { lambda } = *spec else { return Err(wrong_family(self.name(), spec)) };
-        Ok(Box::new(IdentityKernel::new(layout, lambda)?))
+    fn hyperparameters(&self, p: &IdentityParams) -> Vec<Hyper> {
+        vec![Hyper::standard("lambda", Transform::Log, p.lambda)]
     }
-    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
-        let KernelSpec::Identity { lambda } = *spec else { return vec![] };
-        vec![Hyper::standard("lambda", Transform::Log, lambda)]
+    fn with_values(&self, _template: &IdentityParams, v: &[f64]) -> IdentityParams {
+        IdentityParams { lambda: v[0] }
     }
-    fn with_values(&self, _template: &KernelSpec, v: &[f64]) -> KernelSpec {
-        KernelSpec::Identity { lambda: v[0] }
-    }
-    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
-        let factor = self.kernel(spec, layout)?.factor()?;
+    fn factor_derivatives(&self, p: &IdentityParams, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        let factor = self.kernel(p, layout)?.factor()?;
         let n = layout.n_taps();
         // W = sqrt(lambda) I: dW / dlog lambda = W / 2.
         let d = Mat::from_fn(n, n, |r, c| factor.w[(r, c)] / 2.0);
         Ok((factor, vec![d]))
     }
-    fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
+    fn device_form(&self, p: &IdentityParams) -> DeviceForm {
         // sqrt(lambda) I: a = 1, b = 0 (no off-diagonal entry), s = 1.
-        let KernelSpec::Identity { lambda } = *spec else { return None };
-        let side = [lambda.sqrt(), 1.0, 0.0, 1.0];
-        Some(ClosedForm { causal: side, anticausal: side })
+        let side = [p.lambda.sqrt(), 1.0, 0.0, 1.0];
+        DeviceForm::Closed(ClosedForm { causal: side, anticausal: side })
     }
-    fn closed_form_jacobian(&self, spec: &KernelSpec) -> Option<Vec<ClosedForm>> {
-        let KernelSpec::Identity { lambda } = *spec else { return None };
-        let side = [lambda.sqrt() / 2.0, 0.0, 0.0, 0.0];
+    fn closed_form_jacobian(&self, p: &IdentityParams) -> Option<Vec<ClosedForm>> {
+        let side = [p.lambda.sqrt() / 2.0, 0.0, 0.0, 0.0];
         Some(vec![ClosedForm { causal: side, anticausal: side }])
     }
     fn columns(&self) -> &'static [&'static str] {
         &["lambda"]
     }
-    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
-        value_cells(&self.hyperparameters(spec))
-    }
-    fn landscape_axes(&self, _spec: &KernelSpec) -> (String, String) {
+    fn landscape_axes(&self, _p: &IdentityParams) -> (String, String) {
         ("lambda".into(), "alpha".into())
     }
     fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
-        grid_template(self, KernelSpec::Identity { lambda: 1.0 }, ctx)
+        grid_template(self, IdentityParams { lambda: 1.0 }, ctx)
     }
 }

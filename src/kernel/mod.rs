@@ -21,31 +21,23 @@ pub mod sum;
 pub mod tc;
 
 pub use coords::{Hyper, Transform};
-pub use family::{ClosedForm, KernelFamily, RangeKind, SearchContext, SearchTemplate};
-pub use spec::{family_by_name, family_names, KernelSpec, FAMILIES};
+pub use dc::DcParams;
+pub use family::{
+    ClosedForm, DeviceForm, DevicePole, Family, FamilyParams, KernelFamily, PoleForm, RangeKind, SearchContext, SearchTemplate,
+};
+pub use identity::IdentityParams;
+pub use obf::{ObfParams, ObfSearch};
+pub use spec::{default_sum, family_by_name, family_names, KernelSpec, FAMILIES};
+pub use ss::SsParams;
+pub use sum::SumParams;
+pub use tc::TcParams;
+
+/// The FIR layout lives with the basis it shapes; re-exported here because
+/// the kernels are built on it and most callers (tests, tuner) name it so.
+pub use crate::basis::FirLayout;
 
 use crate::error::{KilcError, Result};
 use faer::Mat;
-
-/// Extent of the FIR block: taps `tau = -n_ac..=n_c`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FirLayout {
-    /// Number of anti-causal (look-ahead) taps, `tau = -n_ac..=-1`.
-    pub n_ac: usize,
-    /// Largest causal tap, `tau = 0..=n_c`.
-    pub n_c: usize,
-}
-
-impl FirLayout {
-    /// Number of taps `n_ac + 1 + n_c`; zero when there is no FIR block.
-    pub fn n_taps(&self) -> usize {
-        self.n_ac + 1 + self.n_c
-    }
-    /// Column index of tap `tau`.
-    pub fn index(&self, tau: i64) -> usize {
-        (tau + self.n_ac as i64) as usize
-    }
-}
 
 /// A factor `W` (n_taps x m) with `K = W W^T`.
 #[derive(Debug, Clone)]

@@ -1,31 +1,54 @@
 //! The registry of kernel families and the kernel part of the configuration JSON.
 //!
-//! One entry per family: the JSON variant with its fields, and the unit struct
-//! that implements [`KernelFamily`] for it. The macro generates the
-//! [`KernelSpec`] enum (tagged by `"family"`), the dispatch
-//! [`KernelSpec::family_impl`] and the list [`FAMILIES`]. Adding a family is a
-//! new file in `src/kernel/` and one entry here.
-use super::family::KernelFamily;
+//! One entry per family: its name in JSON, the variant, the parameter struct
+//! (the fields, in the family's file) and the unit struct that implements
+//! [`Family`] for it. The macro generates the [`KernelSpec`] enum (tagged by
+//! `"family"`), the dispatch [`KernelSpec::family_impl`], the list
+//! [`FAMILIES`] and each parameter struct's [`FamilyParams`]. Adding a family
+//! is a new file in `src/kernel/` and one entry here.
+use super::family::{FamilyParams, KernelFamily};
 use super::{dc, identity, obf, ss, sum, tc};
 use serde::{Deserialize, Serialize};
 
 macro_rules! registry {
-    ($( $(#[$vmeta:meta])* $variant:ident => $family:path { $( $(#[$fmeta:meta])* $field:ident : $ty:ty ),* $(,)? } ),* $(,)?) => {
+    ($( $(#[$vmeta:meta])* $name:literal => $variant:ident($params:ty) by $family:path ),* $(,)?) => {
         /// Kernel family and hyperparameters, tagged by `"family"`.
         #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-        #[serde(tag = "family", rename_all = "lowercase", deny_unknown_fields)]
+        #[serde(tag = "family")]
         pub enum KernelSpec {
-            $( $(#[$vmeta])* $variant { $( $(#[$fmeta])* $field: $ty ),* } ),*
+            $( $(#[$vmeta])* #[serde(rename = $name)] $variant($params) ),*
         }
 
         impl KernelSpec {
             /// The family that implements this specification.
             pub fn family_impl(&self) -> &'static dyn KernelFamily {
                 match self {
-                    $( KernelSpec::$variant { .. } => &$family ),*
+                    $( KernelSpec::$variant(_) => &$family ),*
                 }
             }
         }
+
+        $(
+            impl FamilyParams for $params {
+                const NAME: &'static str = $name;
+                fn of(spec: &KernelSpec) -> Option<&Self> {
+                    match spec {
+                        KernelSpec::$variant(p) => Some(p),
+                        #[allow(unreachable_patterns)]
+                        _ => None,
+                    }
+                }
+                fn into_spec(self) -> KernelSpec {
+                    KernelSpec::$variant(self)
+                }
+            }
+
+            impl From<$params> for KernelSpec {
+                fn from(p: $params) -> Self {
+                    KernelSpec::$variant(p)
+                }
+            }
+        )*
 
         /// Every registered family, in registry order.
         pub static FAMILIES: &[&dyn KernelFamily] = &[ $( &$family ),* ];
@@ -34,36 +57,17 @@ macro_rules! registry {
 
 registry! {
     /// First-order stable spline (tuned/correlated), per side.
-    Tc => tc::Tc { lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64 },
+    "tc" => Tc(tc::TcParams) by tc::Tc,
     /// Diagonal/correlated kernel, per side.
-    Dc => dc::Dc { lambda_c: f64, beta_c: f64, rho_c: f64, lambda_ac: f64, beta_ac: f64, rho_ac: f64 },
+    "dc" => Dc(dc::DcParams) by dc::Dc,
     /// Second-order stable spline, per side.
-    Ss => ss::Ss { lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64 },
+    "ss" => Ss(ss::SsParams) by ss::Ss,
     /// Non-causal orthonormal basis functions (Takenaka-Malmquist).
-    Obf => obf::Obf {
-        /// Causal poles `[re, im]` inside the unit disk; complex ones with both conjugates.
-        causal_poles: Vec<[f64; 2]>,
-        /// Anti-causal poles `[re, im]` inside the unit disk (the inverse system's poles are `1/xi`).
-        anticausal_poles: Vec<[f64; 2]>,
-        /// Weight of the first function on each side.
-        lambda: f64,
-        /// Functions on the causal side (default: one per pole), cycling through the poles.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        functions_c: Option<usize>,
-        /// Functions on the anti-causal side (default: one per pole).
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        functions_ac: Option<usize>,
-        /// Weight decay per function, `w_k = lambda * decay^k` (default 1).
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        decay: Option<f64>,
-    },
+    "obf" => Obf(obf::ObfParams) by obf::Obf,
     /// Ridge `lambda * I`.
-    Identity => identity::Identity { lambda: f64 },
+    "identity" => Identity(identity::IdentityParams) by identity::Identity,
     /// A sum of kernels, `K = sum_i K_i`: the factors side by side, `W = [W_1 W_2 ...]`.
-    Sum => sum::Sum {
-        /// The terms, each a non-sum family with its own scale.
-        terms: Vec<KernelSpec>,
-    },
+    "sum" => Sum(sum::SumParams) by sum::Sum,
 }
 
 impl KernelSpec {
@@ -82,7 +86,7 @@ impl Default for KernelSpec {
     /// The unit ridge `K = I` (`identity`, `lambda = 1`): the prior of plain ILC
     /// with basis functions, and a placeholder where only the structure matters.
     fn default() -> Self {
-        KernelSpec::Identity { lambda: 1.0 }
+        KernelSpec::Identity(identity::IdentityParams { lambda: 1.0 })
     }
 }
 
@@ -94,4 +98,12 @@ pub fn family_by_name(name: &str) -> Option<&'static dyn KernelFamily> {
 /// Names of all registered families, in registry order.
 pub fn family_names() -> Vec<&'static str> {
     FAMILIES.iter().map(|f| f.name()).collect()
+}
+
+/// The terms of the default kernel sum, in their declared order
+/// ([`KernelFamily::default_sum_place`]).
+pub fn default_sum() -> Vec<&'static str> {
+    let mut placed: Vec<(usize, &'static str)> = FAMILIES.iter().filter_map(|f| Some((f.default_sum_place()?, f.name()))).collect();
+    placed.sort();
+    placed.into_iter().map(|(_, name)| name).collect()
 }

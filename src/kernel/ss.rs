@@ -16,14 +16,29 @@
 //! between consecutive knots contributes a rank-2 term in closed form, with
 //! closed-form derivatives: `W` is `n x 2n`, no pivot, no cancellation.
 use super::coords::Hyper;
-use super::family::{grid_template, value_cells, wrong_family, KernelFamily, SearchContext, SearchTemplate};
-use super::tc::per_side_hypers;
+use super::family::{grid_template, Family, SearchContext, SearchTemplate};
+use super::tc::{per_side_hypers, PER_SIDE_COLUMNS};
 use super::{check_open_unit, check_scale, per_side_matrix};
-use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
+use super::{FirKernel, FirLayout, KernelFactor};
 use crate::error::{KilcError, Result};
 use faer::linalg::cholesky::llt::factor as llt;
 use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
 use faer::{Mat, Par};
+use serde::{Deserialize, Serialize};
+
+/// The parameters of `ss`: a scale and a decay rate per side.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SsParams {
+    /// Causal scale.
+    pub lambda_c: f64,
+    /// Causal decay rate in (0, 1).
+    pub beta_c: f64,
+    /// Anti-causal scale.
+    pub lambda_ac: f64,
+    /// Anti-causal decay rate in (0, 1).
+    pub beta_ac: f64,
+}
 
 /// The SS kernel with independent causal and anti-causal blocks.
 #[derive(Debug, Clone)]
@@ -259,25 +274,19 @@ fn cholesky_derivative(u: &Mat<f64>, dk: &Mat<f64>) -> Mat<f64> {
 #[derive(Debug, Clone, Copy)]
 pub struct Ss;
 
-impl KernelFamily for Ss {
-    fn name(&self) -> &'static str {
-        "ss"
+impl Family for Ss {
+    type Params = SsParams;
+    fn kernel(&self, p: &SsParams, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        Ok(Box::new(SsKernel::new(layout, p.lambda_c, p.beta_c, p.lambda_ac, p.beta_ac)?))
     }
-    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
-        let KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
-        Ok(Box::new(SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?))
+    fn hyperparameters(&self, p: &SsParams) -> Vec<Hyper> {
+        per_side_hypers([p.lambda_c, p.beta_c, p.lambda_ac, p.beta_ac])
     }
-    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
-        match *spec {
-            KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } => per_side_hypers(lambda_c, beta_c, lambda_ac, beta_ac),
-            _ => vec![],
-        }
+    fn with_values(&self, _template: &SsParams, v: &[f64]) -> SsParams {
+        SsParams { lambda_c: v[0], beta_c: v[1], lambda_ac: v[2], beta_ac: v[3] }
     }
-    fn with_values(&self, _template: &KernelSpec, v: &[f64]) -> KernelSpec {
-        KernelSpec::Ss { lambda_c: v[0], beta_c: v[1], lambda_ac: v[2], beta_ac: v[3] }
-    }
-    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
-        let KernelSpec::Ss { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
+    fn factor_derivatives(&self, p: &SsParams, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        let SsParams { lambda_c, beta_c, lambda_ac, beta_ac } = *p;
         let ss = SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?;
         let Some(factor) = ss.cholesky() else { return wiener_factor(layout, lambda_c, beta_c, lambda_ac, beta_ac) };
         let mut out = Vec::with_capacity(4);
@@ -289,15 +298,12 @@ impl KernelFamily for Ss {
         Ok((factor, out))
     }
     fn columns(&self) -> &'static [&'static str] {
-        &["lambda_c", "beta_c", "lambda_ac", "beta_ac"]
+        PER_SIDE_COLUMNS
     }
-    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
-        value_cells(&self.hyperparameters(spec))
-    }
-    fn landscape_axes(&self, _spec: &KernelSpec) -> (String, String) {
+    fn landscape_axes(&self, _p: &SsParams) -> (String, String) {
         ("beta_c".into(), "beta_ac".into())
     }
     fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
-        grid_template(self, KernelSpec::Ss { lambda_c: 1.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.9 }, ctx)
+        grid_template(self, SsParams { lambda_c: 1.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.9 }, ctx)
     }
 }

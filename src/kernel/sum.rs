@@ -17,11 +17,20 @@
 //! its terms' templates, leaving out random explorations (OBF's random pole
 //! sets) where a term has other templates.
 use super::coords::Hyper;
-use super::family::{wrong_family, KernelFamily, SearchContext, SearchTemplate, NEAR_ZERO};
+use super::family::{Family, FamilyParams, SearchContext, SearchTemplate, NEAR_ZERO};
 use super::spec::family_by_name;
 use super::{FirKernel, FirLayout, KernelFactor, KernelSpec};
 use crate::error::{KilcError, Result};
 use faer::{Mat, MatRef};
+use serde::{Deserialize, Serialize};
+
+/// The parameters of `sum`: its terms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SumParams {
+    /// The terms, each a non-sum family with its own scale.
+    pub terms: Vec<KernelSpec>,
+}
 
 /// Most terms in a sum (each term adds a factor block; a typo must not allocate gigabytes).
 pub const MAX_TERMS: usize = 16;
@@ -73,13 +82,6 @@ fn side_by_side(rows: usize, blocks: &[Mat<f64>]) -> Mat<f64> {
     w
 }
 
-fn terms_of(spec: &KernelSpec) -> Result<&[KernelSpec]> {
-    match spec {
-        KernelSpec::Sum { terms } => Ok(terms),
-        other => Err(wrong_family("sum", other)),
-    }
-}
-
 /// Move a term's error location `kernel.x` to `kernel.terms[i].x`.
 fn in_term(e: KilcError, i: usize) -> KilcError {
     match e {
@@ -111,23 +113,10 @@ fn prefixes(terms: &[KernelSpec]) -> Vec<String> {
 #[derive(Debug, Clone, Copy)]
 pub struct Sum;
 
-impl Sum {
-    /// The sums a search asks for: the space's list, or OBF+TC when both are searched.
-    fn requested(ctx: &SearchContext) -> Vec<Vec<String>> {
-        match ctx.sums {
-            Some(s) => s.to_vec(),
-            None if ctx.searches("obf") && ctx.searches("tc") => vec![vec!["obf".into(), "tc".into()]],
-            None => vec![],
-        }
-    }
-}
-
-impl KernelFamily for Sum {
-    fn name(&self) -> &'static str {
-        "sum"
-    }
-    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
-        let terms = terms_of(spec)?;
+impl Family for Sum {
+    type Params = SumParams;
+    fn kernel(&self, p: &SumParams, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        let terms = &p.terms;
         if terms.len() < 2 {
             return Err(KilcError::input("kernel.terms", format!("a sum needs at least two terms, got {}", terms.len())));
         }
@@ -139,15 +128,15 @@ impl KernelFamily for Sum {
         }
         let mut built = Vec::with_capacity(terms.len());
         for (i, t) in terms.iter().enumerate() {
-            if matches!(t, KernelSpec::Sum { .. }) {
+            if matches!(t, KernelSpec::Sum(_)) {
                 return Err(KilcError::input(format!("kernel.terms[{i}]"), "a term of a sum cannot be a sum (list its terms instead)"));
             }
             built.push(t.family_impl().kernel(t, layout).map_err(|e| in_term(e, i))?);
         }
         Ok(Box::new(SumKernel { layout, terms: built }))
     }
-    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
-        let Ok(terms) = terms_of(spec) else { return vec![] };
+    fn hyperparameters(&self, p: &SumParams) -> Vec<Hyper> {
+        let terms = &p.terms;
         let mut out = Vec::new();
         for (t, p) in terms.iter().zip(prefixes(terms)) {
             for h in t.family_impl().hyperparameters(t) {
@@ -158,9 +147,9 @@ impl KernelFamily for Sum {
     }
     /// Each term (or a family that a term contains) as the sum with every
     /// other term's scales at [`NEAR_ZERO`]; the first term that holds `inner` is used.
-    fn nested_values(&self, container: &KernelSpec, inner: &KernelSpec) -> Option<Vec<f64>> {
-        let terms = terms_of(container).ok()?;
-        if matches!(inner, KernelSpec::Sum { .. }) {
+    fn nested_values(&self, container: &SumParams, inner: &KernelSpec) -> Option<Vec<f64>> {
+        let terms = &container.terms;
+        if matches!(inner, KernelSpec::Sum(_)) {
             return None;
         }
         let held = |t: &KernelSpec| -> Option<Vec<f64>> {
@@ -186,10 +175,10 @@ impl KernelFamily for Sum {
         Some(out)
     }
 
-    fn with_values(&self, template: &KernelSpec, values: &[f64]) -> KernelSpec {
-        let Ok(terms) = terms_of(template) else { return template.clone() };
+    fn with_values(&self, template: &SumParams, values: &[f64]) -> SumParams {
         let mut at = 0;
-        let terms = terms
+        let terms = template
+            .terms
             .iter()
             .map(|t| {
                 let f = t.family_impl();
@@ -199,11 +188,11 @@ impl KernelFamily for Sum {
                 f.with_values(t, &v)
             })
             .collect();
-        KernelSpec::Sum { terms }
+        SumParams { terms }
     }
-    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
-        self.kernel(spec, layout)?;
-        let terms = terms_of(spec)?;
+    fn factor_derivatives(&self, p: &SumParams, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        self.kernel(p, layout)?;
+        let terms = &p.terms;
         let parts = terms.iter().map(|t| t.family_impl().factor_derivatives(t, layout)).collect::<Result<Vec<_>>>()?;
         let n = layout.n_taps();
         let factors: Vec<KernelFactor> = parts.iter().map(|(f, _)| f.clone()).collect();
@@ -227,9 +216,9 @@ impl KernelFamily for Sum {
         }
         Ok((KernelFactor { w, upper_triangular: false }, derivs))
     }
-    fn contract_derivatives(&self, spec: &KernelSpec, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
-        self.kernel(spec, layout)?;
-        let terms = terms_of(spec)?;
+    fn contract_derivatives(&self, p: &SumParams, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
+        self.kernel(p, layout)?;
+        let terms = &p.terms;
         let factors = terms.iter().map(|t| t.family_impl().kernel(t, layout)?.factor()).collect::<Result<Vec<_>>>()?;
         // Each term's derivatives live in its own column block of W.
         let mut offset = vec![0; terms.len()];
@@ -247,16 +236,16 @@ impl KernelFamily for Sum {
     fn searched_by_default(&self) -> bool {
         false
     }
-    fn label(&self, spec: &KernelSpec) -> String {
-        terms_of(spec).map(|t| t.iter().map(|t| t.label()).collect::<Vec<_>>().join("+")).unwrap_or_else(|_| "sum".into())
+    fn label(&self, p: &SumParams) -> String {
+        p.terms.iter().map(|t| t.label()).collect::<Vec<_>>().join("+")
     }
     fn columns(&self) -> &'static [&'static str] {
         &[]
     }
-    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
+    fn cells(&self, p: &SumParams) -> Vec<(String, String)> {
         // The terms' cells; where two terms fill the same column, their values are joined by " | ".
         let mut out: Vec<(String, String)> = Vec::new();
-        for t in terms_of(spec).unwrap_or(&[]) {
+        for t in &p.terms {
             for (c, v) in t.family_impl().cells(t) {
                 match out.iter_mut().find(|(oc, _)| *oc == c) {
                     Some((_, ov)) => *ov = format!("{ov} | {v}"),
@@ -266,19 +255,19 @@ impl KernelFamily for Sum {
         }
         out
     }
-    fn landscape_axes(&self, spec: &KernelSpec) -> (String, String) {
+    fn landscape_axes(&self, p: &SumParams) -> (String, String) {
         // The first hyperparameter (the scale) of the first two terms: how the prior splits between them.
-        let h = self.hyperparameters(spec);
-        let terms = terms_of(spec).unwrap_or(&[]);
-        let first_len = terms.first().map_or(0, |t| t.family_impl().hyperparameters(t).len());
+        let h = self.hyperparameters(p);
+        let first_len = p.terms.first().map_or(0, |t| t.family_impl().hyperparameters(t).len());
         let name = |i: usize| h.get(i).map(|h| h.name.clone()).unwrap_or_default();
         (name(0), name(first_len))
     }
     fn check_space(&self, ctx: &SearchContext) -> Result<()> {
-        if let Some(i) = ctx.families.iter().position(|f| f == self.name()) {
+        if let Some(i) = ctx.families.iter().position(|f| f == SumParams::NAME) {
+            let example = super::spec::default_sum().iter().map(|t| format!("\"{t}\"")).collect::<Vec<_>>().join(", ");
             return Err(KilcError::input(
                 format!("families[{i}]"),
-                "sums are searched through `sums = [[\"obf\", \"tc\"]]`, not as a family",
+                format!("sums are searched through `sums = [[{example}]]`, not as a family"),
             ));
         }
         for (i, s) in ctx.sums.unwrap_or(&[]).iter().enumerate() {
@@ -286,7 +275,7 @@ impl KernelFamily for Sum {
                 return Err(KilcError::input(format!("sums[{i}]"), format!("a sum needs at least two families, got {}", s.len())));
             }
             for (j, f) in s.iter().enumerate() {
-                if f == self.name() || family_by_name(f).is_none() {
+                if f == SumParams::NAME || family_by_name(f).is_none() {
                     return Err(KilcError::input(format!("sums[{i}][{j}]"), format!("'{f}' is not a family that can be a term of a sum")));
                 }
             }
@@ -295,7 +284,7 @@ impl KernelFamily for Sum {
     }
     fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
         let mut out = Vec::new();
-        for combo in Self::requested(ctx) {
+        for combo in ctx.requested_sums() {
             // The cartesian product of the terms' templates.
             let mut partial: Vec<Vec<SearchTemplate>> = vec![vec![]];
             for name in &combo {
@@ -319,7 +308,7 @@ impl KernelFamily for Sum {
             }
             for parts in partial.into_iter().filter(|p| p.len() == combo.len()) {
                 out.push(SearchTemplate {
-                    kernel: KernelSpec::Sum { terms: parts.iter().map(|p| p.kernel.clone()).collect() },
+                    kernel: SumParams { terms: parts.iter().map(|p| p.kernel.clone()).collect() }.into_spec(),
                     bounds: parts.iter().flat_map(|p| p.bounds.clone()).collect(),
                     fixed: parts.iter().flat_map(|p| p.fixed.clone()).collect(),
                     kinds: parts.iter().flat_map(|p| p.kinds.clone()).collect(),

@@ -9,10 +9,32 @@
 //! Coordinates: `log_lambda_c`, `logit_beta_c`, `log_lambda_ac`, `logit_beta_ac`.
 use super::coords::{Hyper, Transform};
 use super::dc::{contract_side, for_each_side_entry, half_powers};
-use super::family::{grid_template, value_cells, wrong_family, ClosedForm, KernelFamily, SearchContext, SearchTemplate};
-use super::{check_open_unit, check_scale, per_side_matrix, FirKernel, FirLayout, KernelFactor, KernelSpec};
+use super::family::{grid_template, ClosedForm, DeviceForm, Family, SearchContext, SearchTemplate};
+use super::{check_open_unit, check_scale, per_side_matrix, FirKernel, FirLayout, KernelFactor};
 use crate::error::Result;
 use faer::{Mat, MatRef};
+use serde::{Deserialize, Serialize};
+
+/// The parameters of `tc`: a scale and a decay rate per side.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TcParams {
+    /// Causal scale.
+    pub lambda_c: f64,
+    /// Causal decay rate in (0, 1).
+    pub beta_c: f64,
+    /// Anti-causal scale.
+    pub lambda_ac: f64,
+    /// Anti-causal decay rate in (0, 1).
+    pub beta_ac: f64,
+}
+
+impl TcParams {
+    /// `(lambda, beta)` of the causal side, then of the anti-causal side.
+    pub(crate) fn sides(&self) -> [(bool, f64, f64); 2] {
+        [(true, self.lambda_c, self.beta_c), (false, self.lambda_ac, self.beta_ac)]
+    }
+}
 
 /// The TC kernel with independent causal and anti-causal blocks.
 #[derive(Debug, Clone)]
@@ -114,7 +136,7 @@ fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64) -> 
 }
 
 /// The hyperparameters shared by the per-side families `tc` and `ss`.
-pub(crate) fn per_side_hypers(lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_ac: f64) -> Vec<Hyper> {
+pub(crate) fn per_side_hypers([lambda_c, beta_c, lambda_ac, beta_ac]: [f64; 4]) -> Vec<Hyper> {
     vec![
         Hyper::standard("lambda_c", Transform::Log, lambda_c),
         Hyper::standard("beta_c", Transform::Logit, beta_c),
@@ -123,74 +145,68 @@ pub(crate) fn per_side_hypers(lambda_c: f64, beta_c: f64, lambda_ac: f64, beta_a
     ]
 }
 
+/// The `candidates.csv` columns of the per-side families `tc` and `ss`.
+pub(crate) const PER_SIDE_COLUMNS: &[&str] = &["lambda_c", "beta_c", "lambda_ac", "beta_ac"];
+
 /// The family `tc`.
 #[derive(Debug, Clone, Copy)]
 pub struct Tc;
 
-impl KernelFamily for Tc {
-    fn name(&self) -> &'static str {
-        "tc"
+impl Family for Tc {
+    type Params = TcParams;
+    fn kernel(&self, p: &TcParams, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
+        Ok(Box::new(TcKernel::new(layout, p.lambda_c, p.beta_c, p.lambda_ac, p.beta_ac)?))
     }
-    fn kernel(&self, spec: &KernelSpec, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
-        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
-        Ok(Box::new(TcKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?))
+    fn hyperparameters(&self, p: &TcParams) -> Vec<Hyper> {
+        per_side_hypers([p.lambda_c, p.beta_c, p.lambda_ac, p.beta_ac])
     }
-    fn hyperparameters(&self, spec: &KernelSpec) -> Vec<Hyper> {
-        match *spec {
-            KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } => per_side_hypers(lambda_c, beta_c, lambda_ac, beta_ac),
-            _ => vec![],
-        }
+    fn with_values(&self, _template: &TcParams, v: &[f64]) -> TcParams {
+        TcParams { lambda_c: v[0], beta_c: v[1], lambda_ac: v[2], beta_ac: v[3] }
     }
-    fn with_values(&self, _template: &KernelSpec, v: &[f64]) -> KernelSpec {
-        KernelSpec::Tc { lambda_c: v[0], beta_c: v[1], lambda_ac: v[2], beta_ac: v[3] }
-    }
-    fn factor_derivatives(&self, spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
-        let factor = self.kernel(spec, layout)?.factor()?;
-        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
+    fn factor_derivatives(&self, p: &TcParams, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
+        let factor = self.kernel(p, layout)?.factor()?;
         let mut out = Vec::with_capacity(4);
-        for (causal, lambda, beta) in [(true, lambda_c, beta_c), (false, lambda_ac, beta_ac)] {
+        for (causal, lambda, beta) in p.sides() {
             let (dl, db) = side_derivatives(layout, causal, lambda, beta);
             out.push(dl);
             out.push(db);
         }
         Ok((factor, out))
     }
-    fn contract_derivatives(&self, spec: &KernelSpec, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
-        self.kernel(spec, layout)?;
-        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return Err(wrong_family(self.name(), spec)) };
+    fn contract_derivatives(&self, p: &TcParams, layout: FirLayout, g: MatRef<'_, f64>) -> Result<Vec<f64>> {
+        self.kernel(p, layout)?;
         let mut out = Vec::with_capacity(4);
-        for (causal, lambda, beta) in [(true, lambda_c, beta_c), (false, lambda_ac, beta_ac)] {
+        for (causal, lambda, beta) in p.sides() {
             out.extend(contract_side(g, |f| for_each_side_derivative(layout, causal, lambda, beta, f)));
         }
         Ok(out)
     }
-    fn closed_form(&self, spec: &KernelSpec) -> Option<ClosedForm> {
-        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return None };
+    fn device_form(&self, p: &TcParams) -> DeviceForm {
         let side = |l: f64, b: f64| [l.sqrt(), b.sqrt(), b.sqrt(), (1.0 - b).sqrt()];
-        Some(ClosedForm { causal: side(lambda_c, beta_c), anticausal: side(lambda_ac, beta_ac) })
+        DeviceForm::Closed(ClosedForm { causal: side(p.lambda_c, p.beta_c), anticausal: side(p.lambda_ac, p.beta_ac) })
     }
-    fn closed_form_jacobian(&self, spec: &KernelSpec) -> Option<Vec<ClosedForm>> {
-        let KernelSpec::Tc { lambda_c, beta_c, lambda_ac, beta_ac } = *spec else { return None };
+    fn closed_form_jacobian(&self, p: &TcParams) -> Option<Vec<ClosedForm>> {
         // [sqrt(lambda), sqrt(beta), sqrt(beta), sqrt(1 - beta)] in (log lambda, logit beta).
         let side = |l: f64, b: f64| {
             let h = b.sqrt() * (1.0 - b) / 2.0;
             [[l.sqrt() / 2.0, 0.0, 0.0, 0.0], [0.0, h, h, -b * (1.0 - b).sqrt() / 2.0]]
         };
         let zero = [0.0; 4];
-        let mut out: Vec<ClosedForm> = side(lambda_c, beta_c).into_iter().map(|d| ClosedForm { causal: d, anticausal: zero }).collect();
-        out.extend(side(lambda_ac, beta_ac).into_iter().map(|d| ClosedForm { causal: zero, anticausal: d }));
+        let mut out: Vec<ClosedForm> = side(p.lambda_c, p.beta_c).into_iter().map(|d| ClosedForm { causal: d, anticausal: zero }).collect();
+        out.extend(side(p.lambda_ac, p.beta_ac).into_iter().map(|d| ClosedForm { causal: zero, anticausal: d }));
         Some(out)
     }
     fn columns(&self) -> &'static [&'static str] {
-        &["lambda_c", "beta_c", "lambda_ac", "beta_ac"]
+        PER_SIDE_COLUMNS
     }
-    fn cells(&self, spec: &KernelSpec) -> Vec<(String, String)> {
-        value_cells(&self.hyperparameters(spec))
-    }
-    fn landscape_axes(&self, _spec: &KernelSpec) -> (String, String) {
+    fn landscape_axes(&self, _p: &TcParams) -> (String, String) {
         ("beta_c".into(), "beta_ac".into())
     }
+    /// The default sum's smooth remainder, after OBF.
+    fn default_sum_place(&self) -> Option<usize> {
+        Some(1)
+    }
     fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
-        grid_template(self, KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.9 }, ctx)
+        grid_template(self, TcParams { lambda_c: 1.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.9 }, ctx)
     }
 }

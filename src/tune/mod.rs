@@ -82,8 +82,6 @@ impl TuneResult {
 /// Progress reporting hook: (done, total, stage).
 pub type Progress<'a> = &'a (dyn Fn(usize, usize, &str) + Sync);
 
-pub use crate::kernel::obf::poles_from_zeros;
-
 /// Scoring candidates of templates through any backend (the tuner's view of
 /// [`EvidenceBackend::evaluate_configs`]).
 pub trait CandidateEvaluation {

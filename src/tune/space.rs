@@ -6,8 +6,7 @@
 //! them literally.
 use crate::basis::Nonlinear;
 use crate::error::{KilcError, Result};
-use crate::kernel::obf::ObfSearch;
-use crate::kernel::{family_by_name, family_names, FAMILIES};
+use crate::kernel::{family_by_name, family_names, ObfSearch, FAMILIES};
 use serde::Deserialize;
 
 /// A closed range `[min, max]`: in TOML exactly two numbers `[min, max]` or a
@@ -198,13 +197,7 @@ fn template_count(ctx: &crate::kernel::SearchContext) -> usize {
         }
     };
     let single: usize = FAMILIES.iter().filter(|f| f.name() != "sum").map(|f| f.search_templates(ctx).len()).sum();
-    let default_sum = [vec!["obf".to_string(), "tc".to_string()]];
-    let sums: &[Vec<String>] = match ctx.sums {
-        Some(s) => s,
-        None if ctx.searches("obf") && ctx.searches("tc") => &default_sum,
-        None => &[],
-    };
-    sums.iter().fold(single, |acc, combo| acc.saturating_add(combo.iter().fold(1usize, |p, t| p.saturating_mul(of(t)))))
+    ctx.requested_sums().iter().fold(single, |acc, combo| acc.saturating_add(combo.iter().fold(1usize, |p, t| p.saturating_mul(of(t)))))
 }
 
 /// Largest `points` (stage-1 points per template and structure).
@@ -293,8 +286,9 @@ pub struct SearchSpace {
     /// The old wall-clock budget: refused with a message naming `max_evaluations`.
     #[serde(default)]
     pub expand_budget_s: Option<f64>,
-    /// Kernel sums to try, each a list of families (`[["obf", "tc"]]`); absent:
-    /// OBF+TC whenever both are searched; `[]`: none.
+    /// Kernel sums to try, each a list of families (`[[obf, tc]]`); absent:
+    /// the families' default sum ([`crate::kernel::default_sum`]) whenever
+    /// all its terms are searched; `[]`: none.
     #[serde(default)]
     pub sums: Option<Vec<Vec<String>>>,
     /// OBF pole choices.

@@ -1,25 +1,25 @@
 //! Packing: one candidate configuration into its dispatch group and per-candidate data.
 //!
-//! Families with a closed-form factor ([`crate::kernel::ClosedForm`]: TC,
-//! DC, and identity as `a = 1, b = 0, s = 1`) send twelve numbers and the
-//! shader builds `D W`; every other factor (OBF, SS, sums) is packed dense
-//! as `D W`. A factor
+//! Each family declares its [`DeviceForm`]: a closed-form factor
+//! ([`crate::kernel::ClosedForm`]) sends twelve numbers and the shader builds
+//! `D W`; poles ([`crate::kernel::PoleForm`]) send the poles, weights and
+//! counts and the shader builds the orthonormal functions; every other factor
+//! is packed dense as `D W`. A factor
 //! wider than the statistics (a kernel sum with a full-rank term) is first
 //! compressed to `p` columns with the same `W W^T` (QR of `W^T`).
 use super::GpuBackend;
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::evidence::{PriorFactor, StatsBank};
-use crate::kernel::obf::group_poles;
-use crate::kernel::KernelSpec;
+use crate::kernel::{DeviceForm, FirLayout, PoleForm};
 
 /// Candidates sharing one dispatch shape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub(super) struct GroupKey {
     pub(super) n_ac: usize,
     pub(super) n_c: usize,
-    /// 0: host-packed `D W`; 1: TC/DC/identity closed form in the shader;
-    /// 3: OBF from its poles in the shader.
+    /// 0: host-packed `D W`; 1: a closed form in the shader;
+    /// 3: orthonormal functions from their poles in the shader.
     pub(super) mode: u32,
     pub(super) m: usize,
     pub(super) upper: bool,
@@ -35,10 +35,10 @@ pub(super) struct Job {
 /// Numbers per candidate in closed-form mode.
 pub(super) const CLOSED_LEN: usize = 12;
 
-/// Numbers per candidate in OBF mode (`OBF_LEN` in `evidence.wgsl`).
+/// Numbers per candidate in pole mode (`OBF_LEN` in `evidence.wgsl`).
 pub(super) const OBF_LEN: usize = 55;
 
-/// Pole groups per side the OBF mode holds (`MAX_GROUPS` in `evidence.wgsl`);
+/// Pole groups per side the pole mode holds (`MAX_GROUPS` in `evidence.wgsl`);
 /// more go dense.
 pub(super) const OBF_MAX_GROUPS: usize = 8;
 
@@ -57,9 +57,8 @@ impl GpuBackend {
         let prepared = bank.for_config(cfg)?;
         let (k, p) = (prepared.k, prepared.p);
         let too_wide = |m: usize| KilcError::numerical("evidence", format!("{m} factor columns need more than {k} rows of statistics"));
-        // Identity needs no matrix: its closed form is sqrt(lambda) I (a = 1, b = 0, s = 1).
-        let closed = cfg.kernel.family_impl().closed_form(&cfg.kernel);
-        if let (Some(layout), Some(closed)) = (cfg.fir(), closed) {
+        let form = cfg.kernel.family_impl().device_form(&cfg.kernel);
+        if let (Some(layout), DeviceForm::Closed(closed)) = (cfg.fir(), &form) {
             crate::kernel::build(&cfg.kernel, layout)?;
             if layout.n_taps() + cfg.nonlinear.len() != p {
                 return Err(KilcError::numerical(
@@ -77,8 +76,10 @@ impl GpuBackend {
             let key = GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 1, m: p, upper: true, grad: false };
             return Ok((key, data));
         }
-        if let Some(packed) = pack_obf(cfg, p, k)? {
-            return Ok(packed);
+        if let (Some(layout), DeviceForm::Poles(poles)) = (cfg.fir(), &form) {
+            if let Some(packed) = pack_poles(cfg, layout, poles, p, k)? {
+                return Ok(packed);
+            }
         }
         let prior = PriorFactor::from_config(cfg)?;
         let (pw, m0) = (prior.w.nrows(), prior.w.ncols());
@@ -97,28 +98,21 @@ impl GpuBackend {
                 data[c * p + l] = w[(l, c)] * prepared.row_scale[l] * prepared.y_scale;
             }
         }
-        let layout = cfg.fir().unwrap_or(crate::kernel::FirLayout { n_ac: 0, n_c: 0 });
+        let layout = cfg.fir().unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
         Ok((GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 0, m, upper, grad: false }, data))
     }
 }
 
-/// OBF mode: the kernel's poles, weights and counts (validated as the CPU
-/// validates them), or `None` where the dense path is needed (not OBF, more
-/// than [`OBF_MAX_GROUPS`] pole groups on a side, a factor as wide as the statistics).
-fn pack_obf(cfg: &KilcConfig, p: usize, k: usize) -> Result<Option<(GroupKey, Vec<f64>)>> {
-    let (Some(layout), KernelSpec::Obf { causal_poles, anticausal_poles, lambda, functions_c, functions_ac, decay }) =
-        (cfg.fir(), &cfg.kernel)
-    else {
-        return Ok(None);
-    };
+/// Pole mode: the kernel's poles, weights and counts (validated as the CPU
+/// validates them), or `None` where the dense path is needed (more than
+/// [`OBF_MAX_GROUPS`] pole groups on a side, a factor as wide as the statistics).
+fn pack_poles(cfg: &KilcConfig, layout: FirLayout, poles: &PoleForm, p: usize, k: usize) -> Result<Option<(GroupKey, Vec<f64>)>> {
     crate::kernel::build(&cfg.kernel, layout)?;
-    let gc = group_poles("kernel.causal_poles", causal_poles)?;
-    let ga = group_poles("kernel.anticausal_poles", anticausal_poles)?;
+    let (gc, ga) = (&poles.causal, &poles.anticausal);
     if gc.len() > OBF_MAX_GROUPS || ga.len() > OBF_MAX_GROUPS {
         return Ok(None);
     }
-    let count_c = if gc.is_empty() { 0 } else { functions_c.unwrap_or(causal_poles.len()) };
-    let count_a = if ga.is_empty() { 0 } else { functions_ac.unwrap_or(anticausal_poles.len()) };
+    let (count_c, count_a) = (poles.functions_c, poles.functions_ac);
     let n_nl = cfg.nonlinear.len();
     if layout.n_taps() + n_nl != p {
         return Err(KilcError::numerical("tuner", format!("template has {} columns, statistics {p}", layout.n_taps() + n_nl)));
@@ -129,18 +123,18 @@ fn pack_obf(cfg: &KilcConfig, p: usize, k: usize) -> Result<Option<(GroupKey, Ve
     }
     let mut data = vec![0.0; OBF_LEN];
     data[0] = cfg.alpha.sqrt();
-    data[1] = *lambda;
-    data[2] = decay.unwrap_or(1.0);
+    data[1] = poles.lambda;
+    data[2] = poles.decay;
     data[3] = count_c as f64;
     data[4] = count_a as f64;
     data[5] = gc.len() as f64;
     data[6] = ga.len() as f64;
-    for (side, groups) in [&gc, &ga].into_iter().enumerate() {
+    for (side, groups) in [gc, ga].into_iter().enumerate() {
         for (i, g) in groups.iter().enumerate() {
             let at = 7 + side * OBF_MAX_GROUPS * 3 + 3 * i;
             data[at] = g.pole[0];
             data[at + 1] = g.pole[1];
-            data[at + 2] = if g.conj_index.is_some() { 1.0 } else { 0.0 };
+            data[at + 2] = if g.pair { 1.0 } else { 0.0 };
         }
     }
     Ok(Some((GroupKey { n_ac: layout.n_ac, n_c: layout.n_c, mode: 3, m, upper: false, grad: false }, data)))

@@ -1,0 +1,14 @@
+//! Small text helpers shared by every layer: how numbers are written in
+//! tables and files, and how quoted text is kept on one line in a message.
+//! Depends on nothing else in the crate.
+
+/// Shortest round-trip representation of a float.
+pub fn fmt(x: f64) -> String {
+    format!("{x:e}")
+}
+
+/// `text` with its control characters (a quoted newline, a carriage return)
+/// escaped, so that a message quoting it stays on one line.
+pub fn one_line(text: &str) -> String {
+    text.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect()
+}
