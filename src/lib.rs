@@ -9,16 +9,17 @@
 //! * [`reference`]: point-to-point reference profiles
 //! * [`basis`]: FIR and nonlinear feedforward columns `Psi(r)`
 //! * [`kernel`]: prior covariances of the FIR taps and their factors
-//! * [`evidence`]: square-root sufficient statistics, log evidence, posterior
-//! * [`learning`]: learning matrices and convergence measures
+//! * [`evidence`]: square-root sufficient statistics, log evidence, posterior; the
+//!   stored statistics ([`evidence::stats_file`]) and the posterior JSON that `apply`
+//!   reads ([`evidence::posterior_file`])
+//! * [`learning`]: learning matrices and convergence measures; [`learning::robust`]:
+//!   convergence of the update over a set of plants (`kilc-tune robust`)
 //! * [`config`], [`data`]: the configuration JSON and the trial logs (CSV, MAT, column mapping)
-//! * [`robust`]: convergence of the update over a set of plants (`kilc-tune robust`)
-//! * [`stats_file`]: stored square-root statistics for accumulating trials across tunes
-//! * [`posterior_file`]: the self-contained posterior JSON that `apply` reads
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 //! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
-//! * [`linalg`], [`text`]: the lowest layer: the dot product, number formatting and one-line messages
+//! * [`linalg`], [`range`], [`text`]: the lowest layer: the dot product, closed ranges
+//!   as files write them, number formatting and one-line messages
 
 pub mod backend;
 pub mod basis;
@@ -35,13 +36,16 @@ pub mod linalg;
 pub mod model;
 pub mod output;
 pub mod pipeline;
-pub mod posterior_file;
+pub mod range;
 pub mod reference;
 pub mod report;
 pub mod rng;
-pub mod robust;
-pub mod stats_file;
 pub mod text;
 pub mod tune;
 
 pub use error::{KilcError, Result};
+
+// Old paths of moved modules, kept so that the CLI, the experiments, the Python
+// package and the tests need no change.
+pub use evidence::{posterior_file, stats_file};
+pub use learning::robust;

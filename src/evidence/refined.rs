@@ -316,7 +316,7 @@ mod tests {
     use crate::model::Model;
 
     fn problem() -> (ClosedLoop, Vec<TrialSignals>, KilcConfig) {
-        let cl = Model::from_toml_str(crate::experiment::PRINTER_MODEL, "printer").unwrap().closed_loop();
+        let cl = Model::from_toml_str(include_str!("../../experiments/printer/model.toml"), "printer").unwrap().closed_loop();
         let n = 240;
         let r: Vec<f64> = (0..n).map(|t| (t as f64 / 40.0).sin() * 0.1 + if t > 120 { 0.05 } else { 0.0 }).collect();
         let sr = cl.apply_s(&r);

@@ -1,12 +1,14 @@
 //! The boundary of a kernel family: everything about one family behind one trait.
 //!
-//! A family owns its configuration fields (validated by [`KernelFamily::kernel`]),
-//! its continuous hyperparameters in the one unconstrained parametrisation of
-//! [`super::coords`], its factor and the exact factor derivatives in those
-//! coordinates, a closed-form factor description for the GPU where it has one,
-//! its columns in `candidates.csv`, its landscape axes and its search templates.
-//! Code outside `src/kernel/` reaches families only through this trait and the
-//! registry in [`super::spec`].
+//! A family ([`Family`], on its own parameter struct) owns its configuration
+//! fields (validated by [`Family::kernel`]), its continuous hyperparameters in
+//! the one unconstrained parametrisation of [`super::coords`], its factor and
+//! the exact factor derivatives in those coordinates, its form on the GPU
+//! ([`DeviceForm`]), its columns in `candidates.csv`, its landscape axes, its
+//! search options and templates, and its place in the default kernel sum.
+//! Code outside `src/kernel/` reaches families only through the object-safe
+//! [`KernelFamily`] (implemented for every [`Family`]) and the registry in
+//! [`super::spec`].
 use super::coords::Hyper;
 use super::obf::ObfSearch;
 use super::spec::KernelSpec;

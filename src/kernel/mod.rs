@@ -1,10 +1,13 @@
 //! Prior covariances of the FIR taps `tau = -n_ac..=n_c` (DESIGN.md section 2).
 //!
-//! Each family lives in one file and implements [`KernelFamily`]
-//! ([`family`]): its fields, hyperparameters in the one unconstrained
-//! parametrisation ([`coords`]), factor and exact factor derivatives, GPU
-//! closed form, table cells and search templates. The registry ([`spec`])
-//! generates the configuration enum [`KernelSpec`] and lists the families.
+//! Each family lives in one file (or folder, `obf/`) and implements [`Family`]
+//! ([`family`]) on its own parameter struct (`TcParams`, ...): its fields,
+//! hyperparameters in the one unconstrained parametrisation ([`coords`]),
+//! factor and exact factor derivatives, its form on the GPU ([`DeviceForm`]),
+//! table cells, search options and templates, and its place in the default
+//! sum. Code outside `src/kernel/` sees every family as a [`KernelFamily`].
+//! The registry ([`spec`]) names each family once and generates the
+//! configuration enum [`KernelSpec`] (`KernelSpec::Tc(TcParams)`, ...).
 //! Each built kernel implements [`FirKernel`]: the kernel matrix, and a factor
 //! `K = W W^T` that is exact (closed form) where one exists. Taps are indexed
 //! `tau + n_ac`, i.e. from `tau = -n_ac` up to `tau = n_c`.

@@ -63,7 +63,7 @@ pub struct DecayRange {
 
 impl<'de> Deserialize<'de> for DecayRange {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        let r = crate::tune::space::Range::deserialize(d)?;
+        let r = crate::range::Range::deserialize(d)?;
         Ok(DecayRange { min: r.min, max: r.max })
     }
 }

@@ -5,6 +5,8 @@
 //! when `sigma_max(Q - L J_true Psi) < 1`. Against the learning model itself
 //! (`J_true = J`) that matrix is exactly zero, so the measures are only
 //! informative against a different "true" system.
+pub mod robust;
+
 use crate::error::{KilcError, Result};
 use crate::evidence::PriorFactor;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
