@@ -1,10 +1,13 @@
 //! Prior covariances of the FIR taps `tau = -n_ac..=n_c` (DESIGN.md section 2).
 //!
-//! Each family lives in one file and implements [`KernelFamily`]
-//! ([`family`]): its fields, hyperparameters in the one unconstrained
-//! parametrisation ([`coords`]), factor and exact factor derivatives, GPU
-//! closed form, table cells and search templates. The registry ([`spec`])
-//! generates the configuration enum [`KernelSpec`] and lists the families.
+//! Each family lives in one file (or folder, `obf/`) and implements [`Family`]
+//! ([`family`]) on its own parameter struct (`TcParams`, ...): its fields,
+//! hyperparameters in the one unconstrained parametrisation ([`coords`]),
+//! factor and exact factor derivatives, its form on the GPU ([`DeviceForm`]),
+//! table cells, search options and templates, and its place in the default
+//! sum. Code outside `src/kernel/` sees every family as a [`KernelFamily`].
+//! The registry ([`spec`]) names each family once and generates the
+//! configuration enum [`KernelSpec`] (`KernelSpec::Tc(TcParams)`, ...).
 //! Each built kernel implements [`FirKernel`]: the kernel matrix, and a factor
 //! `K = W W^T` that is exact (closed form) where one exists. Taps are indexed
 //! `tau + n_ac`, i.e. from `tau = -n_ac` up to `tau = n_c`.
@@ -21,31 +24,23 @@ pub mod sum;
 pub mod tc;
 
 pub use coords::{Hyper, Transform};
-pub use family::{ClosedForm, KernelFamily, RangeKind, SearchContext, SearchTemplate};
-pub use spec::{family_by_name, family_names, KernelSpec, FAMILIES};
+pub use dc::DcParams;
+pub use family::{
+    ClosedForm, DeviceForm, DevicePole, Family, FamilyParams, KernelFamily, PoleForm, RangeKind, SearchContext, SearchTemplate,
+};
+pub use identity::IdentityParams;
+pub use obf::{ObfParams, ObfSearch};
+pub use spec::{default_sum, family_by_name, family_names, KernelSpec, FAMILIES};
+pub use ss::SsParams;
+pub use sum::SumParams;
+pub use tc::TcParams;
+
+/// The FIR layout lives with the basis it shapes; re-exported here because
+/// the kernels are built on it and most callers (tests, tuner) name it so.
+pub use crate::basis::FirLayout;
 
 use crate::error::{KilcError, Result};
 use faer::Mat;
-
-/// Extent of the FIR block: taps `tau = -n_ac..=n_c`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FirLayout {
-    /// Number of anti-causal (look-ahead) taps, `tau = -n_ac..=-1`.
-    pub n_ac: usize,
-    /// Largest causal tap, `tau = 0..=n_c`.
-    pub n_c: usize,
-}
-
-impl FirLayout {
-    /// Number of taps `n_ac + 1 + n_c`; zero when there is no FIR block.
-    pub fn n_taps(&self) -> usize {
-        self.n_ac + 1 + self.n_c
-    }
-    /// Column index of tap `tau`.
-    pub fn index(&self, tau: i64) -> usize {
-        (tau + self.n_ac as i64) as usize
-    }
-}
 
 /// A factor `W` (n_taps x m) with `K = W W^T`.
 #[derive(Debug, Clone)]

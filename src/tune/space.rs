@@ -6,127 +6,11 @@
 //! them literally.
 use crate::basis::Nonlinear;
 use crate::error::{KilcError, Result};
-use crate::kernel::obf::ObfSearch;
-use crate::kernel::{family_by_name, family_names, FAMILIES};
+use crate::kernel::{family_by_name, family_names, ObfSearch, FAMILIES};
 use serde::Deserialize;
 
-/// A closed range `[min, max]`: in TOML exactly two numbers `[min, max]` or a
-/// table `{ min = ..., max = ... }`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Range {
-    /// Lower end.
-    pub min: f64,
-    /// Upper end.
-    pub max: f64,
-}
-
-impl Range {
-    /// A range `[min, max]`.
-    pub const fn new(min: f64, max: f64) -> Self {
-        Range { min, max }
-    }
-    fn check(&self, field: &str, lo: f64, hi: f64, open: bool) -> Result<()> {
-        let inside = |v: f64| if open { v > lo && v < hi } else { v >= lo && v <= hi };
-        if !(self.min.is_finite() && self.max.is_finite()) || self.min > self.max {
-            return Err(KilcError::input(field, format!("empty or invalid range [{}, {}]", self.min, self.max)));
-        }
-        if !inside(self.min) || !inside(self.max) {
-            let (a, b) = if open { ("(", ")") } else { ("[", "]") };
-            return Err(KilcError::input(field, format!("range [{}, {}] must lie in {a}{lo}, {hi}{b}", self.min, self.max)));
-        }
-        Ok(())
-    }
-}
-
-/// What a range may be, for messages.
-const RANGE_FORMS: &str = "exactly two numbers [min, max] or a table { min = ..., max = ... }";
-
-/// A number of a range (TOML integers are accepted).
-struct Number;
-
-impl<'de> serde::de::DeserializeSeed<'de> for Number {
-    type Value = f64;
-    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> std::result::Result<f64, D::Error> {
-        d.deserialize_any(NumberVisitor)
-    }
-}
-
-struct NumberVisitor;
-
-impl serde::de::Visitor<'_> for NumberVisitor {
-    type Value = f64;
-    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str("a number")
-    }
-    fn visit_f64<E>(self, v: f64) -> std::result::Result<f64, E> {
-        Ok(v)
-    }
-    fn visit_i64<E>(self, v: i64) -> std::result::Result<f64, E> {
-        Ok(v as f64)
-    }
-    fn visit_u64<E>(self, v: u64) -> std::result::Result<f64, E> {
-        Ok(v as f64)
-    }
-}
-
-/// Visits a range; `what` names the value in messages (`a range`, `gamma`).
-struct RangeVisitor {
-    what: &'static str,
-}
-
-impl<'de> serde::de::Visitor<'de> for RangeVisitor {
-    type Value = Range;
-    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        write!(f, "{}", RANGE_FORMS)
-    }
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Range, A::Error> {
-        use serde::de::Error;
-        let mut v = Vec::new();
-        while let Some(x) = seq.next_element_seed(Number)? {
-            v.push(x);
-            if v.len() > 2 {
-                break;
-            }
-        }
-        match v[..] {
-            [min, max] => Ok(Range { min, max }),
-            _ => Err(A::Error::custom(format!(
-                "{} is {RANGE_FORMS}; got {} {}",
-                self.what,
-                if v.len() > 2 { "more than two".to_string() } else { v.len().to_string() },
-                if v.len() == 1 { "number" } else { "numbers" }
-            ))),
-        }
-    }
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Range, A::Error> {
-        use serde::de::Error;
-        let (mut min, mut max) = (None, None);
-        while let Some(key) = map.next_key::<String>()? {
-            match key.as_str() {
-                "min" => min = Some(map.next_value_seed(Number)?),
-                "max" => max = Some(map.next_value_seed(Number)?),
-                other => {
-                    return Err(A::Error::custom(format!(
-                        "unknown key '{}' in {} (a range has only min and max)",
-                        crate::data::one_line(other),
-                        self.what
-                    )))
-                }
-            }
-        }
-        match (min, max) {
-            (Some(min), Some(max)) => Ok(Range { min, max }),
-            (None, _) => Err(A::Error::missing_field("min")),
-            (_, None) => Err(A::Error::missing_field("max")),
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for Range {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        d.deserialize_any(RangeVisitor { what: "a range" })
-    }
-}
+pub use crate::range::Range;
+use crate::range::RangeVisitor;
 
 /// The `gamma` key of a search space: a number, or a range.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -198,13 +82,7 @@ fn template_count(ctx: &crate::kernel::SearchContext) -> usize {
         }
     };
     let single: usize = FAMILIES.iter().filter(|f| f.name() != "sum").map(|f| f.search_templates(ctx).len()).sum();
-    let default_sum = [vec!["obf".to_string(), "tc".to_string()]];
-    let sums: &[Vec<String>] = match ctx.sums {
-        Some(s) => s,
-        None if ctx.searches("obf") && ctx.searches("tc") => &default_sum,
-        None => &[],
-    };
-    sums.iter().fold(single, |acc, combo| acc.saturating_add(combo.iter().fold(1usize, |p, t| p.saturating_mul(of(t)))))
+    ctx.requested_sums().iter().fold(single, |acc, combo| acc.saturating_add(combo.iter().fold(1usize, |p, t| p.saturating_mul(of(t)))))
 }
 
 /// Largest `points` (stage-1 points per template and structure).
@@ -293,8 +171,9 @@ pub struct SearchSpace {
     /// The old wall-clock budget: refused with a message naming `max_evaluations`.
     #[serde(default)]
     pub expand_budget_s: Option<f64>,
-    /// Kernel sums to try, each a list of families (`[["obf", "tc"]]`); absent:
-    /// OBF+TC whenever both are searched; `[]`: none.
+    /// Kernel sums to try, each a list of families (`[[obf, tc]]`); absent:
+    /// the families' default sum ([`crate::kernel::default_sum`]) whenever
+    /// all its terms are searched; `[]`: none.
     #[serde(default)]
     pub sums: Option<Vec<Vec<String>>>,
     /// OBF pole choices.
