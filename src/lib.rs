@@ -18,6 +18,7 @@
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 //! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
+//! * [`workflow`]: the jobs behind the commands (tune, simulate, demo, ...), one file per job; [`cli`] parses arguments and calls them
 
 pub mod backend;
 pub mod basis;
@@ -40,5 +41,6 @@ pub mod rng;
 pub mod robust;
 pub mod stats_file;
 pub mod tune;
+pub mod workflow;
 
 pub use error::{KilcError, Result};

@@ -2,8 +2,9 @@
 //!
 //! A command reads a model and trial logs, forms the data `Y = e + J f` of
 //! each trial, picks an evidence backend and tunes or learns. The CLI
-//! (`src/cli/commands.rs`) and the Python bindings (`python/`) call these
-//! functions, so that both reach the same numbers from the same inputs.
+//! (`src/cli/`) and the Python bindings (`python/`) call these
+//! functions (the commands through [`crate::workflow`]), so that both reach
+//! the same numbers from the same inputs.
 use crate::backend::{cpu::CpuBackend, BackendTrials, EvidenceBackend};
 use crate::config::KilcConfig;
 use crate::data::Trial;
@@ -14,7 +15,16 @@ use crate::model::ClosedLoop;
 use crate::tune::space::SearchSpace;
 use crate::tune::{Progress, TuneResult};
 
-pub use crate::cli::BackendChoice;
+/// Which evidence backend evaluates the candidates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendChoice {
+    /// A hardware GPU adapter when one is found (not a software rasteriser), else the CPU; says which on stderr.
+    Auto,
+    /// The CPU (rayon) backend.
+    Cpu,
+    /// A GPU adapter (wgpu); an error when none is found.
+    Gpu,
+}
 
 /// The data of one trial for the evidence: its reference and `Y = e + J f`.
 ///

@@ -1,7 +1,7 @@
 //! Python bindings of kilc (`import kilc`).
 //!
 //! Every function calls the same library functions as `kilc-tune` (through
-//! [`kilc::pipeline`] where the CLI shares a step), releases the GIL around
+//! [`kilc::pipeline`] and [`kilc::workflow`] where the CLI shares a step), releases the GIL around
 //! the computation, converts every library error into `kilc.KilcError` (a
 //! `ValueError` carrying the CLI's one-line message with its field path) and
 //! catches panics, so that none crosses into Python.
@@ -915,11 +915,10 @@ fn robust<'py>(
         for v in &views {
             cfg.basis().check_length(v.r.len(), &format!("{origin}: n_ac + n_c (data {} has {} samples)", v.name, v.r.len()))?;
         }
-        set.check_delays(views.iter().map(|v| v.r.len()).min().unwrap_or(0))?;
         let recorded: Vec<kilc::robust::RecordedTrial> =
             views.iter().map(|v| kilc::robust::RecordedTrial { r: v.r.to_vec(), e: v.e.to_vec(), f: v.f.to_vec() }).collect();
-        let update = kilc::robust::Update::new(&cl, model.model.sample_time(), &cfg, &recorded)?;
-        let rep = kilc::robust::assess_set(&update, &set, &model.model, &model.origin)?;
+        // The delays check, the update and the assessment of `kilc-tune robust`.
+        let rep = kilc::workflow::robust::assess(&model.model, &cl, &cfg, &recorded, &set, &model.origin)?;
         serde_json::to_string(&rep.members).map_err(|e| Failure::Panic(e.to_string()))
     })?;
     json_loads(py, &text)

@@ -25,7 +25,7 @@ struct RawExperiment {
     #[serde(default)]
     simulation: RawSimulation,
     #[serde(rename = "method")]
-    methods: Vec<Method>,
+    methods: Vec<RawMethod>,
     #[serde(default, rename = "mismatch")]
     mismatches: Vec<Mismatch>,
     #[serde(default)]
@@ -36,9 +36,21 @@ struct RawExperiment {
     robust: Option<toml::Table>,
 }
 
+/// A `[[method]]` table: a [`Method`] and whether it belongs to the full study only.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMethod {
+    name: String,
+    config: KilcConfig,
+    #[serde(default)]
+    full: bool,
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawTransfer {
+    #[serde(default)]
+    full: bool,
     segments: Vec<Segment>,
     #[serde(default = "default_true")]
     lifted: bool,
@@ -84,6 +96,8 @@ pub struct Transfer {
     /// Weight `rho` of lifted ILC's update `(J^T J + rho I)^-1 J^T`, relative to
     /// `||J||_F^2 / N` (default 1e-6).
     pub lifted_weight: f64,
+    /// Runs only in the full study (`full = true`).
+    pub full: bool,
 }
 
 /// When a tuned method is tuned.
@@ -114,6 +128,9 @@ pub struct TunedMethod {
     /// `"first"` (default): tune once on the first trial; `"every"`: tune again before each update.
     #[serde(default)]
     pub retune: Retune,
+    /// Runs only in the full study (`full = true`).
+    #[serde(default)]
+    pub full: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -164,6 +181,9 @@ pub struct Mismatch {
     /// Whole samples of delay added to the true plant (default 0).
     #[serde(default)]
     pub delay: usize,
+    /// Runs only in the full study (`full = true`).
+    #[serde(default)]
+    pub full: bool,
 }
 
 impl Mismatch {
@@ -209,6 +229,10 @@ pub struct Experiment {
     pub robust: Option<crate::robust::PlantSet>,
     /// The task-flexibility study (`[transfer]`), if any.
     pub transfer: Option<Transfer>,
+    /// Names of the `[[method]]` entries marked `full = true`.
+    pub full_methods: Vec<String>,
+    /// The `[robust]` report is marked `full = true`.
+    pub robust_full: bool,
 }
 
 impl Experiment {
@@ -285,7 +309,10 @@ impl Experiment {
         if raw.methods.is_empty() {
             return Err(at("method", "at least one [[method]] is needed".into()));
         }
-        for (i, m) in raw.methods.iter().enumerate() {
+        let full_methods: Vec<String> = raw.methods.iter().filter(|m| m.full).map(|m| m.name.clone()).collect();
+        let methods: Vec<Method> =
+            raw.methods.into_iter().map(|m| Method { name: m.name, config: m.config, retune: None }).collect();
+        for (i, m) in methods.iter().enumerate() {
             m.config.validate().map_err(|e| e.at(&format!("{origin}: method[{i}].config")))?;
             m.config.basis().check_length(reference.len(), &format!("{origin}: method[{i}].config"))?;
         }
@@ -298,13 +325,19 @@ impl Experiment {
             let space = t.space.clone().unwrap_or_default();
             space.validate().map_err(|e| e.at(&format!("{origin}: {loc}.space")))?;
             space.check_length(reference.len()).map_err(|e| e.at(&format!("{origin}: {loc}.space")))?;
-            let clash = raw.methods.iter().any(|m| m.name == t.name) || tuned.iter().filter(|(_, u)| u.name == t.name).count() > 1;
+            let clash = methods.iter().any(|m| m.name == t.name) || tuned.iter().filter(|(_, u)| u.name == t.name).count() > 1;
             if clash {
                 return Err(at(&format!("{loc}.name"), format!("method name '{}' is used twice", t.name)));
             }
         }
-        let robust = raw
-            .robust
+        // `full` marks the part; the rest of the table is a set file's [grid].
+        let mut robust_table = raw.robust;
+        let robust_full = match robust_table.as_mut().and_then(|t| t.remove("full")) {
+            None => false,
+            Some(toml::Value::Boolean(b)) => b,
+            Some(other) => return Err(at("robust.full", format!("expected true or false, found {}", other.type_str()))),
+        };
+        let robust = robust_table
             .as_ref()
             .map(|t| {
                 crate::robust::PlantSet::from_grid_table(t, origin, "robust", None::<fn(&str) -> Result<(crate::model::LoopModel, String)>>)
@@ -339,7 +372,7 @@ impl Experiment {
                 if !(w.is_finite() && w > 0.0) {
                     return Err(at("transfer.lifted_weight", format!("must be finite and > 0, got {w}")));
                 }
-                Some(Transfer { reference: r, lifted: t.lifted, lifted_weight: w })
+                Some(Transfer { reference: r, lifted: t.lifted, lifted_weight: w, full: t.full })
             }
         };
         Ok(Experiment {
@@ -349,11 +382,40 @@ impl Experiment {
             seed: raw.seed,
             reference,
             settings: TrialSettings { coulomb: s.coulomb, quantisation, noise_std: s.noise_std, saturation: s.saturation },
-            methods: raw.methods,
+            methods,
             mismatches: raw.mismatches,
             tuned: tuned.into_iter().map(|(_, t)| t).collect(),
             robust,
+            full_methods,
+            robust_full,
         })
+    }
+
+    /// Whether any part is marked `full = true` (runs only in the full study).
+    pub fn has_full_parts(&self) -> bool {
+        !self.full_methods.is_empty()
+            || self.robust_full
+            || self.tuned.iter().any(|t| t.full)
+            || self.mismatches.iter().any(|m| m.full)
+            || self.transfer.as_ref().is_some_and(|t| t.full)
+    }
+
+    /// The main job: this experiment without the parts marked `full = true`
+    /// (what `kilc-tune demo` runs without `--full`).
+    pub fn main_parts(&self) -> Experiment {
+        let mut exp = self.clone();
+        exp.methods.retain(|m| !self.full_methods.contains(&m.name));
+        exp.tuned.retain(|t| !t.full);
+        exp.mismatches.retain(|m| !m.full);
+        if self.robust_full {
+            exp.robust = None;
+        }
+        if exp.transfer.as_ref().is_some_and(|t| t.full) {
+            exp.transfer = None;
+        }
+        exp.full_methods.clear();
+        exp.robust_full = false;
+        exp
     }
 
     /// RMSE floor of the measurement [m]: uniform quantisation (`q^2 / 12`) plus white noise.

@@ -79,12 +79,51 @@ fn rms(x: &[f64]) -> f64 {
     (x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64).sqrt()
 }
 
+/// What [`run_methods_reporting`] reports while the methods run (from several threads).
+#[derive(Debug, Clone, Copy)]
+pub enum RunEvent<'a> {
+    /// Trial `trial` (1-based) of `of` of method `method` is simulated and learned from.
+    Trial {
+        /// Method name.
+        method: &'a str,
+        /// The trial just done (1-based).
+        trial: usize,
+        /// Trials per method.
+        of: usize,
+    },
+    /// Method `method` re-tuned (a method with `retune = "every"`).
+    Retuned {
+        /// Method name.
+        method: &'a str,
+        /// The re-tune.
+        step: &'a RetuneStep,
+    },
+    /// Method `method` ran all its trials in `elapsed_s` seconds.
+    Done {
+        /// Method name.
+        method: &'a str,
+        /// Wall time of the method's trials [s].
+        elapsed_s: f64,
+    },
+}
+
 /// Simulate `exp.trials` trials of each method against `truth`, learning with `exp.model`.
 ///
 /// Each method sees the same noise sequence (the generator is re-seeded per method).
 /// `mismatch` describes the true system for the convergence measures; `None` means the
 /// truth is the learning model, where the measures are identically zero and skipped.
 pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch: Option<&Mismatch>) -> Result<Vec<MethodRun>> {
+    run_methods_reporting(exp, truth, methods, mismatch, &|_| {})
+}
+
+/// [`run_methods`], calling `report` after every trial, re-tune and method.
+pub fn run_methods_reporting(
+    exp: &Experiment,
+    truth: &Model,
+    methods: &[Method],
+    mismatch: Option<&Mismatch>,
+    report: &(dyn Fn(RunEvent) + Sync),
+) -> Result<Vec<MethodRun>> {
     let ts = exp.model.sample_time;
     let cl = exp.model.closed_loop();
     cl.ensure_stable("model")?;
@@ -93,6 +132,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
     methods
         .par_iter()
         .map(|method| {
+            let started = Instant::now();
             let mut config = method.config.clone();
             let mut rng = Rng::new(exp.seed);
             let mut f = vec![0.0; r.len()];
@@ -153,7 +193,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                         )?;
                         config = res.best.clone();
                         config.elapsed_s = None;
-                        retunes.push(RetuneStep {
+                        let step = RetuneStep {
                             trials: j + 1,
                             elapsed_s: t0.elapsed().as_secs_f64(),
                             evaluations: res.evaluations,
@@ -164,7 +204,9 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                                 config.n_ac.unwrap_or(0),
                                 config.n_c.unwrap_or(0)
                             ),
-                        });
+                        };
+                        report(RunEvent::Retuned { method: &method.name, step: &step });
+                        retunes.push(step);
                     }
                 }
                 let stats = Statistics::from_trials(&cl, ts, &config.basis(), &[sig])?;
@@ -176,6 +218,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                 theta_std = post.theta_std.clone();
                 f = config.basis().apply(r, ts, &theta);
                 last_post = Some(post);
+                report(RunEvent::Trial { method: &method.name, trial: j + 1, of: exp.trials });
             }
             let convergence = match (mismatch, logs.first()) {
                 (Some(mm), Some(first)) => {
@@ -187,6 +230,7 @@ pub fn run_methods(exp: &Experiment, truth: &Model, methods: &[Method], mismatch
                 }
                 _ => None,
             };
+            report(RunEvent::Done { method: &method.name, elapsed_s: started.elapsed().as_secs_f64() });
             Ok(MethodRun {
                 name: method.name.clone(),
                 final_rmse: *rmse.last().unwrap_or(&0.0),

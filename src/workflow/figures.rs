@@ -1,6 +1,6 @@
-//! Which figures each command writes, and its `index.md`.
+//! Which figures each job writes, and its `index.md`.
 //!
-//! Figures are staged in the command's [`OutputSet`] and land with its other
+//! Figures are staged in the job's [`OutputSet`] and land with its other
 //! outputs; they are computed from numbers the command already has and never
 //! change them.
 use crate::evidence::Posterior;
@@ -11,7 +11,7 @@ use crate::report::{self, Landscape, Series, DEFAULT_SIZE};
 use crate::tune::candidate::Stage;
 use crate::tune::landscape::{axis_label, axis_value};
 use crate::tune::TuneResult;
-use anyhow::Result;
+use crate::error::Result;
 use std::path::Path;
 
 /// Figures written so far and the key numbers, for `index.md`.

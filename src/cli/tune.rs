@@ -1,0 +1,80 @@
+//! `kilc-tune tune`: the configuration that maximises the marginal likelihood of recorded trials.
+use super::{emit, BackendChoice};
+use crate::workflow::tune::{tune, TuneJob};
+use crate::workflow::{DataFiles, Say};
+use anyhow::Result;
+use std::path::PathBuf;
+
+/// Arguments of `tune`.
+#[derive(Debug, clap::Args)]
+pub struct TuneArgs {
+    /// Model file (TOML).
+    #[arg(long)]
+    model: PathBuf,
+    /// Trial log: CSV (columns r, e, f) or MAT file (variables r, e, f; an N x k matrix
+    /// is k trials); repeat for several trials.
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
+    /// Map the log's names and units to kilc's: `r=pos_ref*1e-6,e=pos_err*1e-6,f=ff_cmd`
+    /// (CSV columns or MAT variables; overrides the model file's [data] table).
+    #[arg(long)]
+    columns: Option<String>,
+    /// Search space (TOML); every part has a default.
+    #[arg(long)]
+    space: Option<PathBuf>,
+    /// Evidence backend.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    backend: BackendChoice,
+    /// Seed of the quasi-random design.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder for best.json, posterior.json, statistics.json, candidates.csv, feedforward.csv.
+    #[arg(long)]
+    out: PathBuf,
+    /// Warm start from a previous optimum: DIR/best.json (or a configuration JSON) or a
+    /// posterior.json. It becomes a stage-2 start and part of the stage-1 design is centred on it.
+    #[arg(long)]
+    start: Option<PathBuf>,
+    /// Statistics of earlier trials (a previous tune's DIR/statistics.json): the --data
+    /// files are the new trials, added to them by a square-root update.
+    #[arg(long)]
+    accumulate: Option<PathBuf>,
+    /// Print best.json on stdout.
+    #[arg(long)]
+    json: bool,
+    /// No progress bar (and no backend or summary lines); warnings about the answer still go to stderr.
+    #[arg(long)]
+    quiet: bool,
+    /// Do not print the warnings about the answer (they stay in best.json's diagnostics and index.md).
+    #[arg(long)]
+    no_warnings: bool,
+    /// Skip the PNG figures and index.md.
+    #[arg(long)]
+    no_plots: bool,
+}
+
+/// Tune, then print best.json (with `--json`), the summary and the warnings.
+pub fn run(args: TuneArgs) -> Result<()> {
+    let say = Say { progress: !args.quiet, warnings: !args.no_warnings };
+    let job = TuneJob {
+        model: &args.model,
+        data: DataFiles { paths: &args.data, columns: args.columns.as_deref() },
+        space: args.space.as_deref(),
+        backend: args.backend,
+        seed: args.seed,
+        out: &args.out,
+        start: args.start.as_deref(),
+        accumulate: args.accumulate.as_deref(),
+        say,
+        plots: !args.no_plots,
+    };
+    let outcome = tune(&job)?;
+    if args.json {
+        emit(&outcome.best_json)?;
+    }
+    say.note(&format!("{}; wrote {}", outcome.summary(), args.out.display()));
+    for w in outcome.warnings() {
+        say.warn(w);
+    }
+    Ok(())
+}

@@ -1,0 +1,58 @@
+//! `apply`: the feedforward of a learned posterior on any reference.
+use super::inputs;
+use crate::data::{ColumnMap, ReadOptions};
+use crate::error::{KilcError, Result};
+use crate::io::OutputSet;
+use crate::output::check_file_destination;
+use crate::posterior_file::PosteriorFile;
+use std::path::Path;
+
+/// What `apply` is asked to do.
+#[derive(Debug, Clone, Copy)]
+pub struct ApplyJob<'a> {
+    /// Posterior JSON (`learn --posterior`, or `tune`'s `posterior.json`).
+    pub posterior: &'a Path,
+    /// Reference file (CSV or MAT with `r`).
+    pub reference: &'a Path,
+    /// The `--columns` mapping for `r` (and `t`), if given.
+    pub columns: Option<&'a str>,
+    /// Output CSV (`r, f, f_std`).
+    pub out: &'a Path,
+}
+
+/// What `apply` computed.
+#[derive(Debug, Clone)]
+pub struct Applied {
+    /// The posterior applied.
+    pub posterior: PosteriorFile,
+    /// Samples of the reference.
+    pub samples: usize,
+    /// Largest `|f|`.
+    pub max_abs_f: f64,
+    /// Largest `f_std`.
+    pub max_f_std: f64,
+}
+
+/// Apply the posterior to the reference and write the CSV.
+pub fn apply(job: &ApplyJob) -> Result<Applied> {
+    check_file_destination(job.out)?;
+    let post = PosteriorFile::load(job.posterior)?;
+    let map = job.columns.map(ColumnMap::parse_cli).transpose()?.unwrap_or_default();
+    let r = crate::data::read_reference(job.reference, &ReadOptions { columns: map, sample_time: Some(post.sample_time) })?;
+    let (f, f_std) = post.feedforward(&r);
+    if let Some(i) = f.iter().chain(&f_std).position(|v| !v.is_finite()) {
+        return Err(KilcError::numerical(
+            format!("feedforward of {} on {}", job.posterior.display(), job.reference.display()),
+            format!("sample {} is not finite", i % r.len().max(1)),
+        ));
+    }
+    let mut outputs = OutputSet::new();
+    outputs.write(job.out, inputs::reference_feedforward_csv(&r, &f, &f_std).as_bytes())?;
+    outputs.commit()?;
+    Ok(Applied {
+        samples: r.len(),
+        max_abs_f: f.iter().fold(0.0f64, |a, v| a.max(v.abs())),
+        max_f_std: f_std.iter().fold(0.0f64, |a, v| a.max(*v)),
+        posterior: post,
+    })
+}
