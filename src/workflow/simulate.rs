@@ -135,7 +135,7 @@ pub fn simulate(job: &SimulateJob) -> Result<Simulated> {
         }
         None => Vec::new(),
     };
-    say.note(&format!("writing trial logs, summaries and the results page{}", if job.plots { " and figures" } else { "" }));
+    say.note(if job.plots { "writing trial logs, summaries, the results page and figures" } else { "writing trial logs, summaries and the results page" });
     let study = Study { exp, tuned_result, nominal, mismatch_runs, robust, transfer };
     phases.time("outputs", || write_outputs(job, &study))?;
     Ok(Simulated { nominal: study.nominal, transfer: study.transfer, phases })
