@@ -64,7 +64,7 @@ fn write_outputs(dir: &Path, rep: &RobustReport) -> Result<()> {
     outputs.write(&dir.join("robust.json"), inputs::json_text(rep, true)?.as_bytes())?;
     let stable: Vec<&MemberReport> = rep.members.iter().filter(|m| m.spectral_radius.is_some() && m.sigma_max.is_some()).collect();
     // x: the plant gain, one series per (delay, model), when that names every member once; else the member's place in the set.
-    let mut groups: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+    let mut groups: Vec<crate::report::RobustSeries> = Vec::new();
     for m in &stable {
         let key = format!("delay {}{}", m.delay, m.model.as_ref().map_or(String::new(), |o| format!(", {o}")));
         let pt = (m.plant_gain.unwrap_or(1.0), m.spectral_radius.unwrap_or(0.0), m.sigma_max.unwrap_or(1.0));
