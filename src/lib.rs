@@ -20,6 +20,7 @@
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
 //! * [`linalg`], [`range`], [`text`]: the lowest layer: the dot product, closed ranges
 //!   as files write them, number formatting and one-line messages
+//! * [`workflow`]: the jobs behind the commands (tune, simulate, demo, ...), one file per job; [`cli`] parses arguments and calls them
 
 pub mod backend;
 pub mod basis;
@@ -42,6 +43,7 @@ pub mod report;
 pub mod rng;
 pub mod text;
 pub mod tune;
+pub mod workflow;
 
 pub use error::{KilcError, Result};
 
