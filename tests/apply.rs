@@ -9,37 +9,20 @@
 //! * bad posterior and reference files: exit 2, one `error:` line, no output.
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
-use kilc::data::Trial;
-use kilc::experiment::Experiment;
-use kilc::model::simulate_trial;
 use kilc::rng::Rng;
 use std::path::Path;
-use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
-const PRINTER_MODEL: &str = include_str!("../experiments/printer/model.toml");
-
-struct Run {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-}
-
-fn run<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Run {
-    let out = Command::new(BIN).args(args).env_remove("RUST_BACKTRACE").output().expect("spawn kilc-tune");
-    Run {
-        code: out.status.code(),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    }
-}
+mod common;
+use common::printer::{logged_trial as printer_trial, PRINTER_MODEL};
+use common::runner::{run, s, Run};
 
 fn ok(r: &Run) {
     assert_eq!(r.code, Some(0), "command failed: {}", r.stderr);
 }
 
-fn s(p: &Path) -> String {
-    p.display().to_string()
+/// `learn --no-plots` of `data` with `config`, writing the feedforward `fout` and the posterior `post`.
+fn learn(model: &Path, data: &Path, config: &Path, fout: &Path, post: &Path) -> Run {
+    run(&["learn", "--model", &s(model), "--data", &s(data), "--config", &s(config), "--out", &s(fout), "--posterior", &s(post), "--no-plots"])
 }
 
 /// Columns of a numeric CSV by name.
@@ -61,24 +44,6 @@ fn rel(got: &[f64], want: &[f64]) -> f64 {
     assert_eq!(got.len(), want.len(), "lengths differ");
     let scale = want.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
     got.iter().zip(want).fold(0.0f64, |a, (g, w)| a.max((g - w).abs())) / scale
-}
-
-fn printer_trial(seed: u64, f: Option<Vec<f64>>) -> Trial {
-    let exp = Experiment::printer().expect("embedded experiment");
-    let r = exp.reference.clone();
-    let f = f.unwrap_or_else(|| vec![0.0; r.len()]);
-    let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(seed));
-    let ts = exp.model.sample_time;
-    Trial {
-        origin: "test".into(),
-        t: Some((0..r.len()).map(|i| i as f64 * ts).collect()),
-        r,
-        e: sim.e,
-        f,
-        y: None,
-        u: None,
-        warnings: vec![],
-    }
 }
 
 const TC_CONFIG: &str = r#"{"n_ac": 20, "n_c": 30, "nonlinear": ["coulomb", "acceleration"],
@@ -276,20 +241,7 @@ fn f_std_agrees_with_an_n_space_posterior_covariance() {
     let config = dir.path().join("cfg.json");
     std::fs::write(&config, cfg).unwrap();
     let (fout, post) = (dir.path().join("F.csv"), dir.path().join("P.json"));
-    ok(&run(&[
-        "learn",
-        "--model",
-        &s(&model),
-        "--data",
-        &s(&data),
-        "--config",
-        &s(&config),
-        "--out",
-        &s(&fout),
-        "--posterior",
-        &s(&post),
-        "--no-plots",
-    ]));
+    ok(&learn(&model, &data, &config, &fout, &post));
 
     // N-space posterior: Y = e + J f, Phi = J Psi, Sigma = Phi K Phi^T + gamma I.
     let j = dense_j(N);
@@ -358,20 +310,7 @@ fn bad_posterior_and_reference_files_are_refused() {
     let config = dir.path().join("cfg.json");
     std::fs::write(&config, r#"{"n_ac": 2, "n_c": 2, "nonlinear": ["coulomb"], "kernel": {"family": "tc", "lambda_c": 1, "beta_c": 0.5, "lambda_ac": 1, "beta_ac": 0.5}, "alpha": 1, "gamma": 1e-3}"#).unwrap();
     let good = dir.path().join("P.json");
-    ok(&run(&[
-        "learn",
-        "--model",
-        &s(&model),
-        "--data",
-        &s(&data),
-        "--config",
-        &s(&config),
-        "--out",
-        &s(&dir.path().join("F.csv")),
-        "--posterior",
-        &s(&good),
-        "--no-plots",
-    ]));
+    ok(&learn(&model, &data, &config, &dir.path().join("F.csv"), &good));
     let text = std::fs::read_to_string(&good).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let reference = dir.path().join("ref.csv");

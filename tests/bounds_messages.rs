@@ -3,110 +3,29 @@
 //! Each case runs the binary under a wall-clock limit and an address-space
 //! limit, so a build without the bound fails the test instead of running for
 //! hours or taking the machine's memory. `KILC_TUNE_BIN` replaces the binary.
-use kilc::data::Trial;
-use kilc::experiment::Experiment;
-use kilc::model::simulate_trial;
-use kilc::rng::Rng;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::time::Duration;
 
-const PRINTER_MODEL: &str = include_str!("../experiments/printer/model.toml");
-
-const TC_CONFIG: &str = r#"{"n_ac": 20, "n_c": 20, "nonlinear": ["coulomb"],
- "kernel": {"family": "tc", "lambda_c": 1e3, "beta_c": 0.9, "lambda_ac": 1e2, "beta_ac": 0.9},
- "alpha": 1.0, "gamma": 1e-8}"#;
-
-const SMALL_SPACE: &str = "families = [\"tc\"]\nn_ac = [10]\nn_c = [10]\npoints = 16\nrefine = 1\niterations = 10\nexpand = false\n";
-
-fn bin() -> String {
-    std::env::var("KILC_TUNE_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_kilc-tune").to_string())
-}
-
-#[derive(Debug)]
-struct Run {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-    timed_out: bool,
-}
-
-/// Run the binary with at most `limit` of wall-clock time and `mem_mib` MiB of address space.
-fn run_limited(args: &[String], limit: Duration, mem_mib: u64) -> Run {
-    let quoted: Vec<String> =
-        std::iter::once(bin()).chain(args.iter().cloned()).map(|a| format!("'{}'", a.replace('\'', "'\\''"))).collect();
-    let script = format!("ulimit -v {}; exec {}", mem_mib * 1024, quoted.join(" "));
-    let mut child = Command::new("sh")
-        .args(["-c", &script])
-        .env_remove("RUST_BACKTRACE")
-        .env("MALLOC_ARENA_MAX", "2")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn sh");
-    let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
-    let o = std::thread::spawn(move || {
-        let mut s = String::new();
-        std::io::Read::read_to_string(&mut out, &mut s).ok();
-        s
-    });
-    let e = std::thread::spawn(move || {
-        let mut s = String::new();
-        std::io::Read::read_to_string(&mut err, &mut s).ok();
-        s
-    });
-    let t0 = Instant::now();
-    let mut timed_out = false;
-    let status = loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            break st;
-        }
-        if t0.elapsed() > limit {
-            timed_out = true;
-            let _ = child.kill();
-            break child.wait().unwrap();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    Run { code: status.code(), stdout: o.join().unwrap(), stderr: e.join().unwrap(), timed_out }
-}
+mod common;
+use common::folder::Folder;
+use common::printer::{self, SMALL_SPACE, TC_CONFIG};
+use common::runner::{check_all, run_limited, s, Run};
 
 fn run(args: &[String]) -> Run {
     run_limited(args, Duration::from_secs(120), 4096)
 }
 
-fn s(p: &Path) -> String {
-    p.display().to_string()
+/// The printer folder (`trial.csv` with noise seed 11) with `config.json`
+/// and `space.toml`, and the trial's length.
+fn fixture() -> (Folder, usize) {
+    let (folder, trial) = printer::folder(11);
+    folder.file("config.json", TC_CONFIG);
+    folder.file("space.toml", SMALL_SPACE);
+    (folder, trial.len())
 }
 
-struct Fx {
-    dir: tempfile::TempDir,
-    n: usize,
-}
-
-impl Fx {
-    fn new() -> Fx {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let exp = Experiment::printer().expect("embedded experiment");
-        let r = exp.reference.clone();
-        let f = vec![0.0; r.len()];
-        let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(11));
-        let trial = Trial { origin: "t".into(), t: None, r, e: sim.e, f, y: None, u: None, warnings: vec![] };
-        let fx = Fx { dir, n: trial.len() };
-        fx.file("model.toml", PRINTER_MODEL);
-        fx.file("trial.csv", trial.to_csv());
-        fx.file("config.json", TC_CONFIG);
-        fx.file("space.toml", SMALL_SPACE);
-        fx
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.dir.path().join(name)
-    }
-    fn file(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
-        let p = self.path(name);
-        std::fs::write(&p, contents).unwrap();
-        p
-    }
+/// The arguments of the commands on the fixture.
+impl Folder {
     fn tune(&self, space: &Path, out: &str) -> Vec<String> {
         let mut a: Vec<String> = vec!["tune".into(), "--model".into(), s(&self.path("model.toml"))];
         a.extend(["--data".into(), s(&self.path("trial.csv")), "--space".into(), s(space)]);
@@ -146,16 +65,12 @@ fn refused(r: &Run, want: &[&str], not: &[&str], case: &str) -> Option<String> {
     (!why.is_empty()).then(|| format!("[{case}] {}; stderr: {}", why.join(", "), r.stderr.trim().chars().take(400).collect::<String>()))
 }
 
-fn check_all(failures: Vec<String>) {
-    assert!(failures.is_empty(), "{} case(s) failed:\n{}", failures.len(), failures.join("\n"));
-}
-
 // ---------------------------------------------------------------------------
 // Items 6 and 9: counts and ranges of a search space
 
 #[test]
 fn every_count_of_a_search_space_is_bounded_with_the_limit_in_the_message() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let cases: &[(&str, &str, &[&str])] = &[
         ("points", "points = 1000000000\n", &["points", "65536"]),
         ("refine", "refine = 100000000\n", &["refine", "64"]),
@@ -186,7 +101,7 @@ fn every_count_of_a_search_space_is_bounded_with_the_limit_in_the_message() {
 
 #[test]
 fn a_range_is_exactly_two_numbers() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let cases: &[(&str, &str)] = &[
         ("beta", "beta = [0.1, 0.5, 0.9]"),
         ("scale", "scale = [1e-6, 1e18, 5]"),
@@ -232,7 +147,7 @@ fn log_evidence(r: &Run) -> f64 {
 
 #[test]
 fn a_sum_with_too_many_terms_is_refused_with_the_limit() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let cfg = fx.file("sum1000.json", identity_sum(20, 1000, 1e2));
     let r = run_limited(&fx.evidence(&cfg), Duration::from_secs(60), 2048);
     check_all(refused(&r, &["kernel.terms", "at most 16"], &["panicked", "memory allocation"], "1000 terms").into_iter().collect());
@@ -243,9 +158,9 @@ fn sum_memory_is_linear_in_the_terms_and_the_value_exact() {
     // 16 identity terms on 701 taps: a factor 701 x 11216. Side by side in the
     // square-root triangularisation this needs about 2.3 GB; linear in the
     // terms it fits in well under the limit here.
-    let fx = Fx::new();
+    let (fx, len) = fixture();
     let n = 350;
-    assert!(2 * n < fx.n);
+    assert!(2 * n < len);
     let sum = fx.file("sum16.json", identity_sum(n, 16, 1e2));
     let single = fx.file("single.json", identity_sum(n, 1, 1e2).replace("{\"family\": \"sum\", \"terms\": [", "").replace("}]}", "}"));
     let r = run_limited(&fx.evidence(&sum), Duration::from_secs(300), 1000);
@@ -261,7 +176,7 @@ fn sum_memory_is_linear_in_the_terms_and_the_value_exact() {
 
 #[test]
 fn a_robust_delay_of_at_least_the_record_is_refused_before_any_work() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     // A record of 600 samples: the first rows of the trial.
     let text = std::fs::read_to_string(fx.path("trial.csv")).unwrap();
     fx.file("short.csv", text.lines().take(601).map(|l| format!("{l}\n")).collect::<String>());
@@ -280,7 +195,7 @@ fn a_robust_delay_of_at_least_the_record_is_refused_before_any_work() {
 
 #[test]
 fn grid_gains_with_min_equal_max_and_count_above_one_say_so() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let set = fx.file("grid.toml", "[grid]\nplant_gain = { min = 1.0, max = 1.0, count = 3 }\n");
     let mut a: Vec<String> = vec!["robust".into(), "--model".into(), s(&fx.path("model.toml")), "--config".into()];
     a.extend([s(&fx.path("config.json")), "--data".into(), s(&fx.path("trial.csv")), "--set".into(), s(&set)]);
@@ -293,7 +208,7 @@ fn grid_gains_with_min_equal_max_and_count_above_one_say_so() {
 
 #[test]
 fn a_posterior_whose_factor_does_not_match_the_kernel_or_with_a_negative_std_is_refused() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let post = fx.path("P.json");
     let mut a: Vec<String> = vec!["learn".into(), "--model".into(), s(&fx.path("model.toml")), "--data".into(), s(&fx.path("trial.csv"))];
     a.extend(["--config".into(), s(&fx.path("config.json")), "--out".into(), s(&fx.path("F.csv")), "--posterior".into(), s(&post)]);
@@ -325,7 +240,7 @@ fn a_posterior_whose_factor_does_not_match_the_kernel_or_with_a_negative_std_is_
 
 #[test]
 fn file_contents_are_not_echoed_in_errors() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let secret = "root:$6$SECRET-HASH-abcdefghijklmnopqrstuvwxyz:19000:0:99999:7:::";
     fx.file("shadow", format!("{secret}\ndaemon:*:19000:0:99999:7:::\n"));
     fx.file("measured.toml", "sample_time = 0.001\n[closed_loop]\nsp = \"shadow\"\n");
@@ -352,7 +267,7 @@ fn file_contents_are_not_echoed_in_errors() {
 
 #[test]
 fn confusing_messages_are_plain() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let mut failures = Vec::new();
     // gamma = "auto": say what gamma may be.
     let space = fx.file("auto.toml", format!("{SMALL_SPACE}gamma = \"auto\"\n"));
@@ -379,7 +294,7 @@ fn warnings(text: &str) -> Vec<&str> {
 
 #[test]
 fn quiet_hides_the_progress_but_not_the_warnings() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let mut a = fx.tune(&fx.path("space.toml"), "q");
     a.push("--quiet".into());
     let r = run(&a);
@@ -400,7 +315,7 @@ fn quiet_hides_the_progress_but_not_the_warnings() {
 
 #[test]
 fn accumulating_the_same_recording_again_warns() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     let r = run(&fx.tune(&fx.path("space.toml"), "first"));
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     // The same samples under another name: the warning is about the samples, not the name.
@@ -414,11 +329,7 @@ fn accumulating_the_same_recording_again_warns() {
     let w = warnings(&r.stderr);
     assert!(w.iter().any(|l| l.contains("copy.csv") && l.contains("stored trial 1") && l.contains("twice")), "no warning: {}", r.stderr);
     // A different recording does not warn.
-    let exp = Experiment::printer().unwrap();
-    let rr = exp.reference.clone();
-    let f = vec![0.0; rr.len()];
-    let sim = simulate_trial(&exp.model, &rr, &f, &exp.settings, &mut Rng::new(99));
-    fx.file("other.csv", Trial { origin: "o".into(), t: None, r: rr, e: sim.e, f, y: None, u: None, warnings: vec![] }.to_csv());
+    fx.file("other.csv", printer::bare_trial(99, None).to_csv());
     a[i + 1] = s(&fx.path("other.csv"));
     let j = a.iter().position(|x| x == "--out").unwrap();
     a[j + 1] = s(&fx.path("third"));
@@ -429,7 +340,7 @@ fn accumulating_the_same_recording_again_warns() {
 
 #[test]
 fn a_start_of_another_structure_warns() {
-    let fx = Fx::new();
+    let (fx, _) = fixture();
     // config.json has n_ac = n_c = 20; the space lists only n_ac = n_c = 10.
     let mut a = fx.tune(&fx.path("space.toml"), "warm");
     a.extend(["--start".into(), s(&fx.path("config.json")), "--quiet".into()]);

@@ -8,16 +8,14 @@ use faer::Mat;
 use kilc::config::KilcConfig;
 use kilc::data::Trial;
 use kilc::evidence::{nspace, PriorFactor, Statistics, TrialSignals};
-use kilc::experiment::Experiment;
-use kilc::model::{simulate_trial, Model};
-use kilc::rng::Rng;
+use kilc::model::Model;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Duration;
 
-const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
-const PRINTER_MODEL: &str = include_str!("../experiments/printer/model.toml");
+mod common;
+use common::printer::PRINTER_MODEL;
+use common::runner::{command, run, s, Run};
 
 /// A TC configuration that fits the printer data (n_ac = n_c = 20, coulomb).
 const GOOD_CONFIG: &str = r#"{"n_ac": 20, "n_c": 20, "nonlinear": ["coulomb"],
@@ -38,25 +36,6 @@ fn simple_model(k: f64) -> String {
     format!("sample_time = 1e-3\n[plant]\nnum = [1.0]\nden = [1.0, -0.5]\n[controller]\nnum = [{k}]\nden = [1.0]\n")
 }
 
-struct Run {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-}
-
-fn run<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Run {
-    let out = Command::new(BIN).args(args).env_remove("RUST_BACKTRACE").output().expect("spawn kilc-tune");
-    Run {
-        code: out.status.code(),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    }
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
-}
-
 /// A temporary folder with the printer model, one recorded trial and a configuration.
 struct Fx {
     dir: tempfile::TempDir,
@@ -66,22 +45,9 @@ struct Fx {
     trial: Trial,
 }
 
+/// A printer trial with zero feedforward, every column recorded.
 fn printer_trial(seed: u64) -> Trial {
-    let exp = Experiment::printer().expect("embedded experiment");
-    let r = exp.reference.clone();
-    let f = vec![0.0; r.len()];
-    let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(seed));
-    let ts = exp.model.sample_time;
-    Trial {
-        origin: "test".into(),
-        t: Some((0..r.len()).map(|i| i as f64 * ts).collect()),
-        r,
-        e: sim.e,
-        f,
-        y: Some(sim.y),
-        u: Some(sim.u),
-        warnings: vec![],
-    }
+    common::printer::trial(seed, None)
 }
 
 impl Fx {
@@ -859,7 +825,7 @@ fn unwritable_output_is_an_error_without_output() {
 // Atomic results
 
 fn kill_after(args: &[String], wait: Duration) -> std::process::ExitStatus {
-    let mut child = Command::new(BIN)
+    let mut child = command()
         .args(args)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -905,7 +871,7 @@ fn killed_simulate_leaves_no_results() {
 #[test]
 fn stdout_closed_early_is_not_a_panic() {
     let fx = Fx::new();
-    let mut child = Command::new(BIN)
+    let mut child = command()
         .args(["inspect", "--model", &s(&fx.model), "--samples", "200000", "--json"])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

@@ -6,14 +6,10 @@ use kilc::config::KilcConfig;
 use kilc::evidence::{nspace, posterior, sqrt, Prepared, PriorFactor, Statistics};
 use kilc::kernel::{FirLayout, KernelFactor, KernelSpec};
 
-/// Deterministic test data (an LCG, independent of the crate's RNG).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
+mod common;
+use common::lcg::Lcg;
+
+/// Deterministic test data (the tests' LCG, independent of the crate's RNG).
 
 fn random_problem(seed: u64, n: usize, p: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
     let mut g = Lcg(seed);

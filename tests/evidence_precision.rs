@@ -20,9 +20,7 @@
 //! Run: `cargo test --release --test evidence_precision -- --nocapture` prints
 //! the measured errors (the oracle tests are skipped in unoptimised builds).
 mod common;
-#[path = "common/lcg.rs"]
-mod lcg;
-use lcg::Lcg;
+use common::lcg::Lcg;
 
 use common::dd::{self, Dd};
 use common::reference::{self, DdSquare, Reference};
@@ -32,7 +30,7 @@ use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::{self, nspace, Prepared, PriorFactor, Statistics, TrialSignals};
 use kilc::kernel::{FirLayout, KernelSpec};
-use kilc::model::{ClosedLoop, Model};
+use kilc::model::ClosedLoop;
 use kilc::reference::{Profile, Segment};
 use std::sync::OnceLock;
 
@@ -51,7 +49,7 @@ const NOISE_STD: f64 = 1e-5;
 // ---------------------------------------------------------------- data
 
 fn printer_loop() -> ClosedLoop {
-    Model::from_toml_str(kilc::experiment::PRINTER_MODEL, "printer").unwrap().closed_loop()
+    common::printer::closed_loop()
 }
 
 /// A short printer-like point-to-point reference.

@@ -3,13 +3,12 @@
 //! also when the winner is a kernel sum (the search evaluates it on a column
 //! subset of a larger factor, which agreed only to ~1e-9).
 use kilc::config::KilcConfig;
-use kilc::experiment::Experiment;
 use kilc::model::simulate_trial;
 use kilc::rng::Rng;
 use std::path::Path;
-use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
+mod common;
+use common::runner::run_in;
 
 /// A small search whose answer is a sum (OBF alone cannot fit the printer's
 /// inverse; the sum with TC can), at four FIR structures (statistics of the
@@ -28,8 +27,8 @@ random_sets = 0
 "#;
 
 fn run(args: &[&str], dir: &Path) -> (bool, String, String) {
-    let out = Command::new(BIN).args(args).current_dir(dir).env_remove("RUST_BACKTRACE").output().expect("spawn kilc-tune");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let r = run_in(args, dir);
+    (r.success(), r.stdout, r.stderr)
 }
 
 #[test]
@@ -37,7 +36,7 @@ fn evidence_of_best_json_reproduces_its_log_evidence_for_a_sum_kernel() {
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
     // A simulated first printer trial (f = 0), shortened to keep the tune small.
-    let exp = Experiment::printer().expect("embedded experiment");
+    let exp = common::printer::experiment();
     let r: Vec<f64> = exp.reference.clone();
     let f = vec![0.0; r.len()];
     let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(5));
@@ -47,7 +46,7 @@ fn evidence_of_best_json_reproduces_its_log_evidence_for_a_sum_kernel() {
         std::fs::write(Path::new(&dump).join("trial.csv"), &csv).unwrap();
     }
     std::fs::write(d.join("trial.csv"), csv).unwrap();
-    std::fs::write(d.join("model.toml"), kilc::experiment::PRINTER_MODEL).unwrap();
+    std::fs::write(d.join("model.toml"), common::printer::PRINTER_MODEL).unwrap();
     std::fs::write(d.join("space.toml"), SUM_SPACE).unwrap();
     let (ok, _, err) = run(
         &[

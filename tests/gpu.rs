@@ -10,24 +10,16 @@ use kilc::backend::gpu::{list_adapters, precision, GpuBackend, GpuOptions};
 use kilc::backend::{Evaluation, EvidenceBackend, StatsBank};
 use kilc::basis::Basis;
 use kilc::error::Result;
-use kilc::evidence::{Prepared, Statistics, TrialSignals};
+use kilc::evidence::{Prepared, Statistics};
 use kilc::kernel::FirLayout;
 use kilc::tune::candidate::{Candidate, Stage, Template};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::CandidateEvaluation;
 use std::collections::HashMap;
 
-#[path = "common/gpu.rs"]
-mod gpu_common;
-use gpu_common::{backend, f64_backend, f64_backend_with};
-
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
-    }
-}
+mod common;
+use common::gpu::{backend, f64_backend, f64_backend_with};
+use common::lcg::Lcg;
 
 /// Random well-conditioned statistics for a layout with one nonlinear column.
 fn random_prepared(layout: FirLayout, seed: u64) -> Prepared {
@@ -37,10 +29,10 @@ fn random_prepared(layout: FirLayout, seed: u64) -> Prepared {
     let mut r = vec![0.0; k * (p + 1)];
     for j in 0..=p {
         for i in 0..k.min(j + 1) {
-            r[j * k + i] = if i == j { 1.0 + g.next() } else { (g.next() - 0.5) / (p as f64).sqrt() };
+            r[j * k + i] = if i == j { 1.0 + g.unit() } else { (g.unit() - 0.5) / (p as f64).sqrt() };
         }
     }
-    let row_scale = (0..p).map(|_| 0.5 + 1.5 * g.next()).collect();
+    let row_scale = (0..p).map(|_| 0.5 + 1.5 * g.unit()).collect();
     Prepared { k, p, r, row_scale, y_scale: 0.7, n_samples: 40 * p }
 }
 
@@ -180,13 +172,10 @@ fn printer_size_random_statistics() {
 #[test]
 fn printer_statistics_from_simulation() {
     let Some(gpu) = f64_backend() else { return };
-    let exp = kilc::experiment::Experiment::printer().expect("embedded printer experiment");
-    let r = exp.reference.clone();
-    let mut rng = kilc::rng::Rng::new(exp.seed);
-    let sim = kilc::model::simulate_trial(&exp.model, &r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let (exp, first) = common::printer::first_trial();
     let s = space("families = ['tc', 'dc', 'obf']\nn_ac = [100]\nn_c = [100]\npoints = 6\n[obf]\nfunctions = [2, 8]\nrandom_sets = 0\n");
     let basis = Basis { fir: Some(FirLayout { n_ac: 100, n_c: 100 }), nonlinear: s.nonlinear.clone() };
-    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[TrialSignals { r, y: sim.e }])
+    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[first])
         .expect("statistics");
     let nf = basis.n_fir();
     let med = |mut v: Vec<f64>| {
@@ -245,13 +234,10 @@ fn f32_is_refused_on_printer_conditioned_statistics() {
     // The printer's regressor (condition number near 1e16) fails the f32 rule:
     // an f32 backend evaluates every candidate in f64 on the CPU and says so.
     let Some(gpu) = backend(GpuOptions { force_f32: true, verify_top: 0, ..Default::default() }) else { return };
-    let exp = kilc::experiment::Experiment::printer().expect("embedded printer experiment");
-    let r = exp.reference.clone();
-    let mut rng = kilc::rng::Rng::new(exp.seed);
-    let sim = kilc::model::simulate_trial(&exp.model, &r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let (exp, first) = common::printer::first_trial();
     let s = space("families = ['tc', 'obf']\nn_ac = [20]\nn_c = [20]\npoints = 8\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
     let basis = Basis { fir: Some(FirLayout { n_ac: 20, n_c: 20 }), nonlinear: s.nonlinear.clone() };
-    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[TrialSignals { r, y: sim.e }])
+    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[first])
         .expect("statistics");
     let prep = Prepared::new(&stats);
     let bound = precision::f32_error_bound(&prep);

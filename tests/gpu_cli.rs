@@ -14,13 +14,14 @@
 //! 1e-6 with little margin; TC 100/100 does not (5.7e-6 relative, the GPU run
 //! 4.4e-2 nats above the CPU's) and its GPU run takes about 10 minutes, so it
 //! is `#[ignore]`d with its numbers.
-use kilc::experiment::Experiment;
-use kilc::model::simulate_trial;
-use kilc::rng::Rng;
 use std::process::Command;
 
+mod common;
+use common::runner::s;
+
+/// The binary with a runtime folder for the Vulkan loader.
 fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_kilc-tune"));
+    let mut c = common::runner::command();
     c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
     c
 }
@@ -45,33 +46,22 @@ fn has_adapter() -> bool {
 /// the search space `space_text`: both `best.json` values and the wall times.
 fn tune_cpu_and_gpu(space_text: &str) -> ((serde_json::Value, f64), (serde_json::Value, f64)) {
     let dir = tempfile::tempdir().unwrap();
-    let exp = Experiment::printer().unwrap();
-    let mut rng = Rng::new(exp.seed);
-    let sim = simulate_trial(&exp.model, &exp.reference, &vec![0.0; exp.reference.len()], &exp.settings, &mut rng);
+    let (_, first) = common::printer::first_trial();
     let mut csv = String::from("r,e,f\n");
-    for (r, e) in exp.reference.iter().zip(&sim.e) {
+    for (r, e) in first.r.iter().zip(&first.y) {
         csv.push_str(&format!("{r:e},{e:e},0\n"));
     }
     let data = dir.path().join("trial.csv");
     std::fs::write(&data, csv).unwrap();
     let model = dir.path().join("model.toml");
-    std::fs::write(&model, kilc::experiment::PRINTER_MODEL).unwrap();
+    std::fs::write(&model, common::printer::PRINTER_MODEL).unwrap();
     let space = dir.path().join("space.toml");
     std::fs::write(&space, space_text).unwrap();
     let run = |backend: &str| {
         let out = dir.path().join(backend);
         let t = std::time::Instant::now();
-        let o = bin()
-            .args(["tune", "--no-plots", "--backend", backend, "--model"])
-            .arg(&model)
-            .arg("--data")
-            .arg(&data)
-            .arg("--space")
-            .arg(&space)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
+        let args = ["tune", "--no-plots", "--backend", backend, "--model", &s(&model), "--data", &s(&data), "--space", &s(&space)];
+        let o = bin().args(args).args(["--out", &s(&out)]).output().unwrap();
         let secs = t.elapsed().as_secs_f64();
         assert!(o.status.success(), "tune --backend {backend}: {}", String::from_utf8_lossy(&o.stderr));
         // With --backend gpu the statistics are built on the device, and it says so.

@@ -12,9 +12,9 @@ use kilc::experiment::{Experiment, PRINTER_MODEL};
 use kilc::kernel::FirLayout;
 use kilc::model::{Model, StateSpace};
 
-#[path = "common/gpu.rs"]
-mod gpu_common;
-use gpu_common::{backend, f64_backend};
+mod common;
+use common::gpu::{backend, f64_backend};
+use common::lcg::Lcg;
 
 /// Largest deviation relative to the largest |y| of the reference.
 fn assert_close(got: &[Vec<f64>], want: &[Vec<f64>], tol: f64) {
@@ -41,22 +41,14 @@ fn printer_columns_match_cpu() -> Result<()> {
     Ok(())
 }
 
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
-    }
-}
-
 /// A random stable realisation (A scaled so its rows sum below 0.9 in modulus).
 fn random_ss(n: usize, g: &mut Lcg) -> StateSpace {
-    let mut a: Vec<f64> = (0..n * n).map(|_| g.next()).collect();
+    let mut a: Vec<f64> = (0..n * n).map(|_| g.centered()).collect();
     for i in 0..n {
         let s: f64 = a[i * n..(i + 1) * n].iter().map(|v| v.abs()).sum();
         a[i * n..(i + 1) * n].iter_mut().for_each(|v| *v *= 0.9 / s.max(1e-3));
     }
-    StateSpace { n, a, b: (0..n).map(|_| g.next()).collect(), c: (0..n).map(|_| g.next()).collect(), d: g.next() }
+    StateSpace { n, a, b: (0..n).map(|_| g.centered()).collect(), c: (0..n).map(|_| g.centered()).collect(), d: g.centered() }
 }
 
 #[test]
@@ -66,7 +58,7 @@ fn random_models_match_cpu() -> Result<()> {
     for n in [0, 1, 3, MAX_STATE] {
         let ss = random_ss(n, &mut g);
         // More columns than one workgroup, to cover the partial last group.
-        let cols: Vec<Vec<f64>> = (0..70).map(|_| (0..200).map(|_| g.next()).collect()).collect();
+        let cols: Vec<Vec<f64>> = (0..70).map(|_| (0..200).map(|_| g.centered()).collect()).collect();
         let got = filter_columns(&gpu, &ss, &cols)?;
         let want: Vec<Vec<f64>> = cols.iter().map(|c| ss.filter(c)).collect();
         assert_close(&got, &want, 1e-12);

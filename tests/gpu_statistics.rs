@@ -20,9 +20,9 @@ use kilc::model::{simulate_trial, Model};
 use kilc::rng::Rng;
 use std::collections::HashMap;
 
-#[path = "common/gpu.rs"]
-mod gpu_common;
-use gpu_common::{backend, f64_backend, f64_backend_with};
+mod common;
+use common::gpu::{backend, f64_backend, f64_backend_with};
+use common::lcg::Lcg;
 
 /// `R^T R` of both factors equal to `tol` relative to the column norms
 /// (the backward-error statement of two stable QRs of the same matrix; `R`
@@ -128,14 +128,6 @@ fn block_size_does_not_change_the_factor() -> Result<()> {
     Ok(())
 }
 
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
-    }
-}
-
 #[test]
 fn short_blocks_and_structures_without_fir() -> Result<()> {
     // Blocks shorter than the factor is wide, a basis of nonlinear columns
@@ -143,8 +135,8 @@ fn short_blocks_and_structures_without_fir() -> Result<()> {
     let Some(gpu) = f64_backend_with(GpuOptions { stats_block_rows: Some(16), ..Default::default() }) else { return Ok(()) };
     let cl = Model::from_toml_str(PRINTER_MODEL, "printer")?.closed_loop();
     let mut g = Lcg(11);
-    let r: Vec<f64> = (0..90).map(|_| g.next()).collect();
-    let y: Vec<f64> = (0..90).map(|_| 1e-6 * g.next()).collect();
+    let r: Vec<f64> = (0..90).map(|_| g.centered()).collect();
+    let y: Vec<f64> = (0..90).map(|_| 1e-6 * g.centered()).collect();
     let trials = [TrialSignals { r, y }];
     for basis in [
         Basis { fir: Some(FirLayout { n_ac: 20, n_c: 19 }), nonlinear: vec![Nonlinear::Coulomb] },

@@ -13,9 +13,9 @@ use kilc::kernel::{build, FirLayout, KernelSpec};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::tune;
 
-#[path = "common/lcg.rs"]
-mod lcg;
-use lcg::Lcg;
+mod common;
+use common::fd;
+use common::lcg::Lcg;
 
 fn obf_term() -> KernelSpec {
     KernelSpec::Obf {
@@ -134,14 +134,7 @@ fn sum_gradient_matches_central_differences() {
     let g = evaluate_with_gradient_on(&prepared, &at(&x0)).unwrap().gradient.unwrap();
     assert_eq!(g.len(), hypers.len());
     let f = |x: &[f64]| evaluate_on(&prepared, &at(x)).unwrap().log_evidence;
-    for i in 0..x0.len() {
-        let h = 1e-5;
-        let (mut xp, mut xm) = (x0.clone(), x0.clone());
-        xp[i] += h;
-        xm[i] -= h;
-        let fd = (f(&xp) - f(&xm)) / (2.0 * h);
-        assert!((g[i] - fd).abs() <= 2e-5 * fd.abs().max(1.0), "{}: analytic {} vs finite difference {fd}", hypers[i].name, g[i]);
-    }
+    fd::assert_gradient(f, &g, &x0, 1e-5, 2e-5, |i| hypers[i].name.clone());
 }
 
 #[test]
@@ -158,9 +151,7 @@ fn sum_factor_derivatives_match_central_differences() {
     assert!(rel(&w_at(&v0), &f.w) < 1e-12, "round trip");
     for (i, d) in ders.iter().enumerate() {
         let h = 1e-5;
-        let (mut vp, mut vm) = (v0.clone(), v0.clone());
-        vp[i] += h;
-        vm[i] -= h;
+        let (vp, vm) = fd::steps(&v0, i, h);
         let fd = (w_at(&vp) - w_at(&vm)) * faer::Scale(1.0 / (2.0 * h));
         let err = max_abs(&(&fd - &d.dw)) / (max_abs(&d.dw) + 1e-8 * max_abs(&f.w));
         assert!(err < 1e-6, "d/d{}: rel err {err}", d.name);

@@ -3,17 +3,9 @@ use faer::{c64, Mat, Side};
 use kilc::kernel::obf::takenaka_malmquist;
 use kilc::kernel::{build, FirLayout, KernelSpec};
 
-/// Small deterministic generator (LCG) for random hyperparameters.
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.next()
-    }
-}
+mod common;
+// The tests' LCG draws the random hyperparameters.
+use common::lcg::Lcg;
 
 fn max_abs(m: &Mat<f64>) -> f64 {
     let mut x = 0.0f64;
@@ -503,9 +495,7 @@ fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
     assert!(rel_diff(&factor_at(spec, &v0, layout), &w) < 1e-12);
     let h = 1e-5;
     for (i, d) in ders.iter().enumerate() {
-        let (mut vp, mut vm) = (v0.clone(), v0.clone());
-        vp[i] += h;
-        vm[i] -= h;
+        let (vp, vm) = common::fd::steps(&v0, i, h);
         let fd = (factor_at(spec, &vp, layout) - factor_at(spec, &vm, layout)) * faer::Scale(1.0 / (2.0 * h));
         let scale = max_abs(&d.dw) + 1e-8 * max_abs(&w);
         let err = max_abs(&(&fd - &d.dw)) / scale;
@@ -519,11 +509,8 @@ fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
 /// families never forms dW) against the entry-wise sum `sum G o dW` of the
 /// derivative matrices checked above, for a dense pseudo-random `G`.
 fn check_contractions(spec: &KernelSpec, layout: FirLayout, w: &Mat<f64>, ders: &[kilc::kernel::grad::FactorDerivative]) {
-    let mut state = 0x9e3779b97f4a7c15u64;
-    let g = Mat::from_fn(w.nrows(), w.ncols(), |_, _| {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    });
+    let mut rng = Lcg(0x9e3779b97f4a7c15);
+    let g = Mat::from_fn(w.nrows(), w.ncols(), |_, _| rng.centered());
     let got = contract_derivatives(spec, layout, g.as_ref()).unwrap();
     assert_eq!(got.len(), ders.len());
     for (c, d) in got.iter().zip(ders) {
@@ -641,9 +628,7 @@ fn closed_form_jacobians_match_central_differences() {
         };
         let h = 1e-6;
         for (i, d) in jac.iter().enumerate() {
-            let (mut vp, mut vm) = (v0.clone(), v0.clone());
-            vp[i] += h;
-            vm[i] -= h;
+            let (vp, vm) = common::fd::steps(&v0, i, h);
             let (np, nm) = (numbers(&vp), numbers(&vm));
             let analytic = [d.causal, d.anticausal].concat();
             for q in 0..8 {

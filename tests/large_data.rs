@@ -26,46 +26,36 @@ use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::{log_evidence, Statistics, TrialSignals};
 use kilc::kernel::{FirLayout, KernelSpec};
-use kilc::model::Model;
 use kilc::reference::{Profile, Segment};
 use std::time::Instant;
+
+mod common;
+use common::lcg::Lcg;
 
 const TS: f64 = 1e-3;
 const N: usize = 100_000;
 const TRIALS: usize = 10;
 const LAYOUT: FirLayout = FirLayout { n_ac: 200, n_c: 200 };
 
-/// Deterministic pseudo-random numbers (an LCG).
-struct Lcg(u64);
-impl Lcg {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / ((1u64 << 53) as f64)
-    }
-    fn normal(&mut self) -> f64 {
-        let (u, v) = (self.uniform(), self.uniform());
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-    }
-    /// Whole milliseconds in `lo..=hi`, as seconds.
-    fn ms(&mut self, lo: usize, hi: usize) -> f64 {
-        (lo + (self.uniform() * (hi - lo + 1) as f64) as usize).min(hi) as f64 * TS
-    }
+/// Whole milliseconds in `lo..=hi`, as seconds.
+fn ms(g: &mut Lcg, lo: usize, hi: usize) -> f64 {
+    (lo + (g.uniform_open() * (hi - lo + 1) as f64) as usize).min(hi) as f64 * TS
 }
 
 /// A printer-like reference of exactly `N` samples: point-to-point moves to
 /// random targets in +-0.2 m with rests in between, at the printer's 1 ms.
 fn reference(g: &mut Lcg) -> Vec<f64> {
-    let first = g.ms(20, 80);
+    let first = ms(g, 20, 80);
     let mut segs = vec![Segment::Rest { duration: first }];
     let (mut pos, mut total) = (0.0, (first / TS).round() as usize);
     loop {
-        let (mv, rest) = (g.ms(40, 200), g.ms(20, 150));
+        let (mv, rest) = (ms(g, 40, 200), ms(g, 20, 150));
         let k = ((mv + rest) / TS).round() as usize;
         if total + k + 20 > N {
             break;
         }
-        let target = 0.4 * g.uniform() - 0.2;
-        let profile = if g.uniform() < 0.5 { Profile::Cubic } else { Profile::Quintic };
+        let target = 0.4 * g.uniform_open() - 0.2;
+        let profile = if g.uniform_open() < 0.5 { Profile::Cubic } else { Profile::Quintic };
         segs.push(Segment::Move { distance: target - pos, duration: mv, profile });
         segs.push(Segment::Rest { duration: rest });
         pos = target;
@@ -94,14 +84,14 @@ fn tc(lambda: f64, beta: f64, alpha: f64, gamma: f64) -> KilcConfig {
 #[cfg_attr(debug_assertions, ignore = "10 x 100,000 samples at n_theta = 402: run with --release")]
 fn ten_trials_of_100k_samples_stream_under_1_gib_and_match_pairwise_combination() {
     let start = Instant::now();
-    let cl = Model::from_toml_str(kilc::experiment::PRINTER_MODEL, "printer").unwrap().closed_loop();
+    let cl = common::printer::closed_loop();
     let basis = Basis { fir: Some(LAYOUT), nonlinear: vec![Nonlinear::Coulomb] };
     assert_eq!(basis.n_theta(), 402);
 
     // True parameters: a two-sided decaying FIR (the scale of the printer's
     // inverse-plant-like feedforward) and Coulomb friction; Y = J Psi theta + noise.
     let mut g = Lcg(20240611);
-    let theta: Vec<f64> = (-200i64..=200).map(|tau| 1e6 * 0.97f64.powi(tau.unsigned_abs() as i32) * g.normal()).chain([0.05]).collect();
+    let theta: Vec<f64> = (-200i64..=200).map(|tau| 1e6 * 0.97f64.powi(tau.unsigned_abs() as i32) * g.box_muller()).chain([0.05]).collect();
     let mut noise_var = 0.0;
     let trials: Vec<TrialSignals> = (0..TRIALS)
         .map(|_| {
@@ -109,7 +99,7 @@ fn ten_trials_of_100k_samples_stream_under_1_gib_and_match_pairwise_combination(
             let clean = cl.apply_sp(&basis.apply(&r, TS, &theta));
             let sd = 1e-2 * (clean.iter().map(|v| v * v).sum::<f64>() / N as f64).sqrt();
             noise_var += sd * sd / TRIALS as f64;
-            let y = clean.iter().map(|v| v + sd * g.normal()).collect();
+            let y = clean.iter().map(|v| v + sd * g.box_muller()).collect();
             TrialSignals { r, y }
         })
         .collect();

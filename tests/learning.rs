@@ -8,14 +8,12 @@ use kilc::evidence::{posterior, PriorFactor, Statistics, TrialSignals};
 use kilc::experiment::{run_methods, Experiment};
 use kilc::kernel::{FirLayout, KernelSpec};
 use kilc::learning::{convergence, dense_regressor, learning_matrices};
-use kilc::model::simulate_trial;
-use kilc::rng::Rng;
 
+mod common;
+
+/// The printer experiment and the error of a trial with zero feedforward (noise seed 3).
 fn printer_trial() -> (Experiment, Vec<f64>) {
-    let exp = Experiment::printer().unwrap();
-    let mut rng = Rng::new(3);
-    let sim = simulate_trial(&exp.model, &exp.reference, &vec![0.0; exp.reference.len()], &exp.settings, &mut rng);
-    (exp, sim.e)
+    (common::printer::experiment(), common::printer::bare_trial(3, None).e)
 }
 
 #[test]

@@ -9,15 +9,13 @@
 //! A MAT log must give the same results as its CSV to the last bit: outputs are
 //! compared byte for byte (JSON and CSV print round-trip floats).
 use kilc::data::{ReadOptions, Trial};
-use kilc::experiment::Experiment;
-use kilc::model::simulate_trial;
-use kilc::rng::Rng;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
-const PRINTER_MODEL: &str = include_str!("../experiments/printer/model.toml");
+mod common;
+use common::lcg::Lcg;
+use common::printer::PRINTER_MODEL;
+use common::runner::{run, s, Run};
 const CONFIG: &str = r#"{"n_ac": 20, "n_c": 20, "nonlinear": ["coulomb"],
  "kernel": {"family": "tc", "lambda_c": 1e3, "beta_c": 0.9, "lambda_ac": 1e2, "beta_ac": 0.9},
  "alpha": 1.0, "gamma": 1e-8}"#;
@@ -280,21 +278,7 @@ struct Fx {
 
 /// A simulated printer trial with feedforward `gain * r`, time stamps `i * Ts`.
 fn printer_trial(seed: u64, gain: f64) -> Trial {
-    let exp = Experiment::printer().expect("embedded experiment");
-    let r = exp.reference.clone();
-    let f: Vec<f64> = r.iter().map(|v| gain * v).collect();
-    let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(seed));
-    let ts = exp.model.sample_time;
-    Trial {
-        origin: "test".into(),
-        t: Some((0..r.len()).map(|i| i as f64 * ts).collect()),
-        r,
-        e: sim.e,
-        f,
-        y: None,
-        u: None,
-        warnings: vec![],
-    }
+    common::printer::logged_trial(seed, Some(common::printer::scaled_reference(gain)))
 }
 
 impl Fx {
@@ -365,25 +349,6 @@ impl Fx {
         let best: String = read("best.json").lines().filter(|l| !l.contains("\"elapsed_s\"")).collect::<Vec<_>>().join("\n");
         (r, [best, read("feedforward.csv"), read("candidates.csv")])
     }
-}
-
-struct Run {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-}
-
-fn run<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Run {
-    let out = Command::new(BIN).args(args).env_remove("RUST_BACKTRACE").output().expect("spawn kilc-tune");
-    Run {
-        code: out.status.code(),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    }
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
 }
 
 fn ok(r: &Run, what: &str) {
@@ -865,11 +830,8 @@ fn damaged_mat_files_are_errors_not_panics() {
         assert_eq!(trials.len(), 2);
         assert_eq!(trials[1].e, sig(0.3));
     }
-    let mut state = 0x9e3779b97f4a7c15u64;
-    let mut next = move |m: usize| {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((state >> 33) as usize) % m.max(1)
-    };
+    let mut g = Lcg(0x9e3779b97f4a7c15);
+    let mut next = move |m: usize| g.below(m);
     let (mut errors, mut oks) = (0, 0);
     for case in 0..3000 {
         let mut b = files[case % 3].clone();

@@ -10,6 +10,8 @@ use kilc::rng::Rng;
 use kilc::KilcError;
 use std::path::PathBuf;
 
+mod common;
+
 // ---------------------------------------------------------------- double-double
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -311,17 +313,7 @@ fn apply_sp_equals_dense_toeplitz_product() {
 }
 
 fn printer_reference() -> Vec<f64> {
-    let segs = vec![
-        Segment::Rest { duration: 0.1 },
-        Segment::Move { distance: 0.3, duration: 0.4, profile: Profile::Cubic },
-        Segment::Rest { duration: 0.2 },
-        Segment::Move { distance: -0.3, duration: 0.4, profile: Profile::Cubic },
-        Segment::Rest { duration: 0.1 },
-    ];
-    match build(&segs, 1e-3) {
-        Ok(r) => r,
-        Err(e) => panic!("{e}"),
-    }
+    common::printer::out_and_back(0.1, 0.4, 1e-3)
 }
 
 #[test]
@@ -546,13 +538,9 @@ fn with_plant_gain_scales_j() {
 fn reference_profiles_and_sample_count() {
     let r = printer_reference();
     assert_eq!(r.len(), 1200);
-    let segs = [
-        Segment::Rest { duration: 0.1 },
-        Segment::Move { distance: 0.3, duration: 0.4, profile: Profile::Cubic },
-        Segment::Rest { duration: 0.2 },
-        Segment::Move { distance: -0.3, duration: 0.4, profile: Profile::Cubic },
-        Segment::Rest { duration: 0.1 },
-    ];
+    let segs = common::printer::out_and_back_segments(0.1, 0.4);
+    assert_eq!(segs[1], Segment::Move { distance: 0.3, duration: 0.4, profile: Profile::Cubic });
+    assert_eq!(segs[2], Segment::Rest { duration: 0.2 });
     assert_eq!(total_samples(&segs, 1e-3).ok(), Some(1200));
     // Sample t is the position at t * Ts: rest until sample 100, first move ends exactly at 500.
     assert!(r[..=100].iter().all(|&x| x == 0.0));

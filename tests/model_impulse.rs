@@ -4,38 +4,17 @@
 //! the whole record) written as CSV files must give the same evidence,
 //! posterior and tuned optimum as the transfer-function model; bad response
 //! files are one line and exit 2; `simulate` refuses such a model.
-use kilc::data::{fmt, Trial};
-use kilc::experiment::Experiment;
-use kilc::model::{simulate_trial, ClosedLoop, Model};
-use kilc::rng::Rng;
+use kilc::data::fmt;
+use kilc::model::ClosedLoop;
 use std::path::Path;
-use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
-const PRINTER_MODEL: &str = include_str!("../experiments/printer/model.toml");
-
-struct Run {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-}
-
-fn run<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Run {
-    let out = Command::new(BIN).args(args).env_remove("RUST_BACKTRACE").output().expect("spawn kilc-tune");
-    Run {
-        code: out.status.code(),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    }
-}
+mod common;
+use common::printer::{self, PRINTER_MODEL};
+use common::runner::{run, s, Run};
 
 fn ok(r: &Run) -> serde_json::Value {
     assert_eq!(r.code, Some(0), "command failed: {}", r.stderr);
     serde_json::from_str(r.stdout.trim()).unwrap_or(serde_json::Value::Null)
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
 }
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -72,11 +51,10 @@ struct Fx {
 
 fn fixture() -> Fx {
     let dir = tempfile::tempdir().unwrap();
-    let exp = Experiment::printer().unwrap();
-    let n = exp.reference.len();
+    let n = printer::experiment().reference.len();
     let tf = dir.path().join("model.toml");
     std::fs::write(&tf, PRINTER_MODEL).unwrap();
-    let cl = Model::from_toml_str(PRINTER_MODEL, "printer").unwrap().closed_loop();
+    let cl = printer::closed_loop();
     let sub = dir.path().join("responses");
     std::fs::create_dir_all(&sub).unwrap();
     std::fs::write(sub.join("h_sp.csv"), response_csv(&cl.impulse_sp(n))).unwrap();
@@ -85,10 +63,7 @@ fn fixture() -> Fx {
     std::fs::write(&measured, "sample_time = 0.001\n[closed_loop]\nsp = \"responses/h_sp.csv\"\ns = \"responses/h_s.csv\"\n").unwrap();
     let mut data = Vec::new();
     for (seed, gain) in [(1u64, 0.0), (2, 1.5)] {
-        let r = exp.reference.clone();
-        let f: Vec<f64> = r.iter().map(|v| gain * v).collect();
-        let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(seed));
-        let t = Trial { origin: "t".into(), r, e: sim.e, f, t: None, y: None, u: None, warnings: vec![] };
+        let t = printer::bare_trial(seed, Some(printer::scaled_reference(gain)));
         let p = dir.path().join(format!("trial{seed}.csv"));
         std::fs::write(&p, t.to_csv()).unwrap();
         data.push(p);

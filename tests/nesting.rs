@@ -3,17 +3,14 @@
 //! defining formulas, and a tune whose answer is never below a nested
 //! family's optimum at its structure; the same tune gives the same bits with
 //! the machine's cores busy (budgets count evaluations, never seconds).
-use kilc::basis::{Basis, Nonlinear};
-use kilc::error::Result;
+use kilc::basis::Basis;
 use kilc::evidence::source::StatisticsSource;
-use kilc::evidence::Statistics;
 use kilc::kernel::{build, FirLayout, KernelSpec};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{tune_with, TuneResult};
 
-#[path = "common/lcg.rs"]
-mod lcg;
-use lcg::Lcg;
+mod common;
+use common::prior_data::Problem;
 
 fn matrix(spec: &KernelSpec, layout: FirLayout) -> Vec<f64> {
     let k = build(spec, layout).expect("kernel").matrix();
@@ -69,42 +66,11 @@ fn a_sum_at_the_nested_values_of_a_term_is_that_term() {
     assert!(f.nested_values(&sum, &dc).is_none(), "no term contains DC");
 }
 
-/// Data `y = Phi theta + noise`, theta drawn from a TC prior, a random-walk input.
-struct Problem {
-    r: Vec<f64>,
-    y: Vec<f64>,
-}
-
-impl Problem {
-    fn new(n: usize, seed: u64) -> Self {
-        let layout = FirLayout { n_ac: 4, n_c: 30 };
-        let basis = Basis { fir: Some(layout), nonlinear: vec![Nonlinear::Coulomb] };
-        let mut g = Lcg(seed);
-        let mut acc = 0.0;
-        let r: Vec<f64> = (0..n)
-            .map(|_| {
-                acc = 0.95 * acc + g.next();
-                acc
-            })
-            .collect();
-        let cols = basis.columns(&r, 1.0);
-        let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.85, lambda_ac: 0.5, beta_ac: 0.4 };
-        let k = build(&truth, layout).unwrap().factor().unwrap().w;
-        let z: Vec<f64> = (0..k.ncols()).map(|_| g.normal()).collect();
-        let mut theta: Vec<f64> = (0..k.nrows()).map(|i| (0..z.len()).map(|j| k[(i, j)] * z[j]).sum()).collect();
-        theta.push(1.5 * g.normal());
-        let y = (0..n).map(|t| (0..theta.len()).map(|j| cols[j][t] * theta[j]).sum::<f64>() + 0.03 * g.normal()).collect();
-        Problem { r, y }
-    }
-}
-
-impl StatisticsSource for Problem {
-    fn statistics(&self, basis: &Basis) -> Result<Statistics> {
-        Statistics::from_columns(basis, &basis.columns(&self.r, 1.0), &self.y)
-    }
-    fn shortest_trial(&self) -> usize {
-        self.r.len()
-    }
+/// Data `y = Phi theta + noise`, theta drawn from a TC prior (FIR 4/30, the
+/// Coulomb column's variance 2.25), noise of standard deviation 0.03.
+fn problem(n: usize, seed: u64) -> Problem {
+    let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.85, lambda_ac: 0.5, beta_ac: 0.4 };
+    Problem::new(&truth, FirLayout { n_ac: 4, n_c: 30 }, n, 2.25, 9e-4, seed)
 }
 
 fn run(p: &Problem, space: &SearchSpace, seed: u64) -> TuneResult {
@@ -116,7 +82,7 @@ fn run(p: &Problem, space: &SearchSpace, seed: u64) -> TuneResult {
 
 #[test]
 fn the_answer_is_never_below_a_nested_family_at_its_structure() {
-    let p = Problem::new(600, 11);
+    let p = problem(600, 11);
     let space =
         SearchSpace::from_toml_str("families = [\"tc\", \"dc\", \"identity\"]\nsums = []\nn_ac = [4]\nn_c = [30]\npoints = 64\n", "test")
             .unwrap();
@@ -133,7 +99,7 @@ fn the_answer_is_never_below_a_nested_family_at_its_structure() {
 
 #[test]
 fn the_same_tune_with_the_cores_busy_gives_the_same_bits() {
-    let p = Problem::new(500, 5);
+    let p = problem(500, 5);
     let space = SearchSpace::from_toml_str("families = [\"tc\"]\nsums = []\npoints = 48\n", "test").unwrap();
     let idle = run(&p, &space, 3);
     // Busy the machine's cores while the same tune runs again.

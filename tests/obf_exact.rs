@@ -21,19 +21,12 @@
 //!
 //! Run: `cargo test --release --test obf_exact -- --nocapture` (the oracle is
 //! O(N^3) in double-double; it is skipped in unoptimised builds).
-#[allow(dead_code)]
 mod common;
-#[path = "common/lcg.rs"]
-mod lcg;
-use lcg::Lcg;
+use common::lcg::Lcg;
 
 use common::dd::{self, Dd};
 use kilc::basis::Nonlinear;
-use kilc::model::Model;
-use kilc::reference::{Profile, Segment};
-use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
 const TS: f64 = 1e-3;
 const N_AC: usize = 100;
 const N_C: usize = 100;
@@ -57,15 +50,8 @@ const TOL: f64 = 4e-6;
 /// A first printer trial (`f = 0`): two 0.3 m cubic moves, `e = S r` minus the
 /// response to 0.3 V of Coulomb friction, plus 1e-5 m of noise. N = 480.
 fn trial() -> (Vec<f64>, Vec<f64>) {
-    let seg = vec![
-        Segment::Rest { duration: 0.04 },
-        Segment::Move { distance: 0.3, duration: 0.16, profile: Profile::Cubic },
-        Segment::Rest { duration: 0.08 },
-        Segment::Move { distance: -0.3, duration: 0.16, profile: Profile::Cubic },
-        Segment::Rest { duration: 0.04 },
-    ];
-    let r = kilc::reference::build(&seg, TS).unwrap();
-    let cl = Model::from_toml_str(kilc::experiment::PRINTER_MODEL, "printer").unwrap().closed_loop();
+    let r = common::printer::out_and_back(0.04, 0.16, TS);
+    let cl = common::printer::closed_loop();
     let friction: Vec<f64> = Nonlinear::Coulomb.column(&r, TS).iter().map(|s| 0.3 * s).collect();
     let (sr, jv) = (cl.apply_s(&r), cl.apply_sp(&friction));
     let mut rng = Lcg(20);
@@ -327,12 +313,12 @@ fn command_evidence(r: &[f64], e: &[f64], kernel_json: &str) -> f64 {
         std::fs::write(std::path::Path::new(&d).join("trial.csv"), &csv).unwrap();
     }
     std::fs::write(dir.path().join("trial.csv"), csv).unwrap();
-    std::fs::write(dir.path().join("model.toml"), kilc::experiment::PRINTER_MODEL).unwrap();
+    std::fs::write(dir.path().join("model.toml"), common::printer::PRINTER_MODEL).unwrap();
     let cfg = format!(
         r#"{{"n_ac": {N_AC}, "n_c": {N_C}, "nonlinear": ["coulomb"], "alpha": {ALPHA:?}, "gamma": {GAMMA:?}, "kernel": {kernel_json}}}"#
     );
     std::fs::write(dir.path().join("config.json"), cfg).unwrap();
-    let out = Command::new(BIN)
+    let out = common::runner::command()
         .args(["evidence", "--model", "model.toml", "--data", "trial.csv", "--config", "config.json", "--json"])
         .current_dir(dir.path())
         .output()

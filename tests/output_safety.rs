@@ -12,81 +12,39 @@
 //!
 //! The binary can be replaced with `KILC_TUNE_BIN=/path/to/kilc-tune` (to show
 //! that these checks fail on an older build).
-use kilc::data::Trial;
-use kilc::experiment::Experiment;
-use kilc::model::simulate_trial;
 use kilc::output::OutputSet;
-use kilc::rng::Rng;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const PRINTER_MODEL: &str = include_str!("../experiments/printer/model.toml");
+mod common;
+use common::folder::Folder;
+use common::printer::{self, SMALL_SPACE, TC_CONFIG as CONFIG_A};
+use common::runner::{check_all, command, run, s, Run};
 
-/// A TC configuration that fits the printer data.
-const CONFIG_A: &str = r#"{"n_ac": 20, "n_c": 20, "nonlinear": ["coulomb"],
- "kernel": {"family": "tc", "lambda_c": 1e3, "beta_c": 0.9, "lambda_ac": 1e2, "beta_ac": 0.9},
- "alpha": 1.0, "gamma": 1e-8}"#;
 /// Another configuration: every output differs from `CONFIG_A`'s.
 const CONFIG_B: &str = r#"{"n_ac": 30, "n_c": 30, "nonlinear": ["coulomb"],
  "kernel": {"family": "tc", "lambda_c": 1e4, "beta_c": 0.8, "lambda_ac": 1e3, "beta_ac": 0.8},
  "alpha": 1.0, "gamma": 1e-8}"#;
 
-const SMALL_SPACE: &str = "families = [\"tc\"]\nn_ac = [10]\nn_c = [10]\npoints = 16\nrefine = 1\niterations = 10\nexpand = false\n";
-
-fn bin() -> String {
-    std::env::var("KILC_TUNE_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_kilc-tune").to_string())
-}
-
-struct Run {
-    code: Option<i32>,
-    stderr: String,
-}
-
-fn run<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Run {
-    let out = Command::new(bin()).args(args).env_remove("RUST_BACKTRACE").output().expect("spawn kilc-tune");
-    Run { code: out.status.code(), stderr: String::from_utf8_lossy(&out.stderr).into_owned() }
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
-}
-
-/// A folder with the printer model, one recorded trial and two configurations.
-struct Fx {
-    dir: tempfile::TempDir,
-}
-
-impl Fx {
-    fn new() -> Fx {
-        let fx = Fx { dir: tempfile::tempdir().expect("tempdir") };
-        let exp = Experiment::printer().expect("embedded experiment");
-        let r = exp.reference.clone();
-        let f = vec![0.0; r.len()];
-        let sim = simulate_trial(&exp.model, &r, &f, &exp.settings, &mut Rng::new(3));
-        let trial = Trial { origin: "t".into(), t: None, r: r.clone(), e: sim.e, f, y: None, u: None, warnings: vec![] };
-        fx.file("model.toml", PRINTER_MODEL);
-        fx.file("trial.csv", trial.to_csv());
-        fx.file("a.json", CONFIG_A);
-        fx.file("b.json", CONFIG_B);
-        fx.file("space.toml", SMALL_SPACE);
-        let mut rcsv = String::from("r\n");
-        for v in r.iter().step_by(2) {
-            rcsv.push_str(&format!("{v}\n"));
-        }
-        fx.file("reference.csv", rcsv);
-        fx
+/// A folder with the printer model, one recorded trial (noise seed 3), two
+/// configurations, a search space and a new reference (every second sample).
+fn fixture() -> Folder {
+    let (folder, trial) = printer::folder(3);
+    folder.file("a.json", CONFIG_A);
+    folder.file("b.json", CONFIG_B);
+    folder.file("space.toml", SMALL_SPACE);
+    let mut rcsv = String::from("r\n");
+    for v in trial.r.iter().step_by(2) {
+        rcsv.push_str(&format!("{v}\n"));
     }
-    fn path(&self, name: &str) -> PathBuf {
-        self.dir.path().join(name)
-    }
-    fn file(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
-        let p = self.path(name);
-        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-        std::fs::write(&p, contents).unwrap();
-        p
-    }
+    folder.file("reference.csv", rcsv);
+    folder
+}
+
+/// The arguments of the commands on the fixture.
+impl Folder {
     fn learn(&self, config: &str, out: &Path, posterior: Option<&Path>, plots: bool) -> Vec<String> {
         let mut a = vec!["learn".to_string(), "--model".into(), s(&self.path("model.toml")), "--data".into(), s(&self.path("trial.csv"))];
         a.extend(["--config".into(), s(&self.path(config)), "--out".into(), s(out)]);
@@ -170,8 +128,33 @@ fn mkfifo(p: &Path) {
     assert!(st.success(), "mkfifo {}", p.display());
 }
 
-fn check_all(failures: Vec<String>) {
-    assert!(failures.is_empty(), "{} case(s) failed:\n{}", failures.len(), failures.join("\n"));
+/// Make `dir` and put an obstacle at `dir/name`: a symbolic link `symlink`
+/// to a new file `target` holding "the link's target", a `fifo`, or a
+/// `folder` (any other kind: nothing). The path of `target`.
+fn obstacle(fx: &Folder, dir: &Path, name: &str, kind: &str, target: &str) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let target = fx.file(target, "the link's target");
+    let at = dir.join(name);
+    match kind {
+        "symlink" => std::os::unix::fs::symlink(&target, &at).unwrap(),
+        "fifo" => mkfifo(&at),
+        "folder" => std::fs::create_dir(&at).unwrap(),
+        _ => {}
+    }
+    target
+}
+
+/// Run `args` with an obstacle at `dir/name`: refused naming `name`, `dir` unchanged, `target` not written.
+fn refused_untouched(args: &[String], dir: &Path, name: &str, target: &Path, case: &str, failures: &mut Vec<String>) {
+    let before = snapshot(dir);
+    let r = run(args);
+    failures.extend(refused(&r, name, case).err());
+    if snapshot(dir) != before {
+        failures.push(format!("[{case}] the output folder changed: {:?}", names_written(dir)));
+    }
+    if std::fs::read(target).unwrap() != b"the link's target" {
+        failures.push(format!("[{case}] the link's target was written"));
+    }
 }
 
 /// The file names a successful run writes into `dir`.
@@ -181,7 +164,7 @@ fn names_written(dir: &Path) -> Vec<String> {
 
 #[test]
 fn symlink_fifo_or_folder_at_a_learn_or_apply_output_is_refused() {
-    let fx = Fx::new();
+    let fx = fixture();
     let mut failures = Vec::new();
     // The names learn writes with its figures: every one of them gets each obstacle.
     let probe = fx.path("probe");
@@ -192,38 +175,17 @@ fn symlink_fifo_or_folder_at_a_learn_or_apply_output_is_refused() {
     for name in &names {
         for kind in ["symlink", "fifo", "folder"] {
             let dir = fx.path(&format!("case-{kind}-{name}"));
-            std::fs::create_dir_all(&dir).unwrap();
-            let target = fx.file(&format!("target-{kind}-{name}"), "the link's target");
-            let at = dir.join(name);
-            match kind {
-                "symlink" => std::os::unix::fs::symlink(&target, &at).unwrap(),
-                "fifo" => mkfifo(&at),
-                _ => std::fs::create_dir(&at).unwrap(),
-            }
-            let before = snapshot(&dir);
-            let r = run(&fx.learn("a.json", &dir.join("F.csv"), Some(&dir.join("P.json")), true));
-            failures.extend(refused(&r, name, &format!("learn, {kind} at {name}")).err());
-            if snapshot(&dir) != before {
-                failures.push(format!("[learn, {kind} at {name}] the output folder changed: {:?}", names_written(&dir)));
-            }
-            if std::fs::read(&target).unwrap() != b"the link's target" {
-                failures.push(format!("[learn, {kind} at {name}] the link's target was written"));
-            }
+            let target = obstacle(&fx, &dir, name, kind, &format!("target-{kind}-{name}"));
+            let args = fx.learn("a.json", &dir.join("F.csv"), Some(&dir.join("P.json")), true);
+            refused_untouched(&args, &dir, name, &target, &format!("learn, {kind} at {name}"), &mut failures);
         }
     }
     // apply: its one output.
     let post = fx.path("probe/P.json");
     for kind in ["symlink", "fifo", "folder", "dot"] {
         let dir = fx.path(&format!("apply-{kind}"));
-        std::fs::create_dir_all(&dir).unwrap();
-        let target = fx.file(&format!("apply-target-{kind}"), "the link's target");
+        let target = obstacle(&fx, &dir, "F.csv", kind, &format!("apply-target-{kind}"));
         let at = dir.join("F.csv");
-        match kind {
-            "symlink" => std::os::unix::fs::symlink(&target, &at).unwrap(),
-            "fifo" => mkfifo(&at),
-            "folder" => std::fs::create_dir(&at).unwrap(),
-            _ => {}
-        }
         let out = if kind == "dot" { dir.join(".") } else { at.clone() };
         let before = snapshot(&dir);
         let r = run(&fx.apply(&post, &out));
@@ -253,7 +215,7 @@ fn symlink_fifo_or_folder_at_a_learn_or_apply_output_is_refused() {
 
 #[test]
 fn symlink_fifo_or_folder_at_any_tune_output_is_refused_and_nothing_is_written() {
-    let fx = Fx::new();
+    let fx = fixture();
     let probe = fx.path("probe");
     let r = run(&fx.tune(&probe, true));
     assert_eq!(r.code, Some(0), "{}", r.stderr);
@@ -266,23 +228,8 @@ fn symlink_fifo_or_folder_at_any_tune_output_is_refused_and_nothing_is_written()
         // Each name once with each obstacle would take long; cycle through them.
         let kind = ["folder", "symlink", "fifo"][i % 3];
         let dir = fx.path(&format!("case-{i}"));
-        std::fs::create_dir_all(&dir).unwrap();
-        let target = fx.file(&format!("target-{i}"), "the link's target");
-        let at = dir.join(name);
-        match kind {
-            "symlink" => std::os::unix::fs::symlink(&target, &at).unwrap(),
-            "fifo" => mkfifo(&at),
-            _ => std::fs::create_dir(&at).unwrap(),
-        }
-        let before = snapshot(&dir);
-        let r = run(&fx.tune(&dir, true));
-        failures.extend(refused(&r, name, &format!("tune, {kind} at {name}")).err());
-        if snapshot(&dir) != before {
-            failures.push(format!("[tune, {kind} at {name}] the output folder changed: {:?}", names_written(&dir)));
-        }
-        if std::fs::read(&target).unwrap() != b"the link's target" {
-            failures.push(format!("[tune, {kind} at {name}] the link's target was written"));
-        }
+        let target = obstacle(&fx, &dir, name, kind, &format!("target-{i}"));
+        refused_untouched(&fx.tune(&dir, true), &dir, name, &target, &format!("tune, {kind} at {name}"), &mut failures);
     }
     // --out naming a file: refused before the work, with a message about folders.
     let file = fx.file("a-file", "x");
@@ -296,7 +243,7 @@ fn symlink_fifo_or_folder_at_any_tune_output_is_refused_and_nothing_is_written()
 
 #[test]
 fn an_output_that_is_an_input_is_refused() {
-    let fx = Fx::new();
+    let fx = fixture();
     let post = fx.path("P.json");
     let r = run(&fx.learn("a.json", &fx.path("F.csv"), Some(&post), false));
     assert_eq!(r.code, Some(0), "{}", r.stderr);
@@ -334,7 +281,7 @@ fn an_output_that_is_an_input_is_refused() {
 
 #[test]
 fn outputs_are_checked_together_before_anything_is_written() {
-    let fx = Fx::new();
+    let fx = fixture();
     let mut failures = Vec::new();
     // learn --out F.csv --posterior DIR: F.csv must not appear.
     std::fs::create_dir_all(fx.path("o1/P.json")).unwrap();
@@ -378,7 +325,7 @@ fn outputs_are_checked_together_before_anything_is_written() {
 
 #[test]
 fn missing_parent_folders_are_created_for_every_command() {
-    let fx = Fx::new();
+    let fx = fixture();
     let post = fx.path("a/b/P.json");
     let r = run(&fx.learn("a.json", &fx.path("a/b/F.csv"), Some(&post), false));
     assert_eq!(r.code, Some(0), "learn: {}", r.stderr);
@@ -463,7 +410,7 @@ fn a_file_staged_twice_is_written_once_or_refused_when_the_contents_differ() {
 
 /// Send `signal` to a run of `args` after `wait`; the exit status.
 fn signal_after(args: &[String], signal: &str, wait: Duration) -> std::process::ExitStatus {
-    let mut child = Command::new(bin()).args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("spawn kilc-tune");
+    let mut child = command().args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("spawn kilc-tune");
     std::thread::sleep(wait);
     // The shell's own `kill` (a procps `kill` binary may be missing on a fresh machine).
     let _ = Command::new("sh").args(["-c", &format!("kill -{signal} {}", child.id())]).status();
@@ -483,7 +430,7 @@ fn uniform(seed: u64, k: u64) -> f64 {
 
 #[test]
 fn signals_at_random_times_leave_the_old_set_or_the_new_set_and_no_temporaries() {
-    let fx = Fx::new();
+    let fx = fixture();
     let (old_dir, new_dir) = (fx.path("ref-old"), fx.path("ref-new"));
     let learn_into = |dir: &Path, cfg: &str| fx.learn(cfg, &dir.join("F.csv"), Some(&dir.join("P.json")), true);
     // The complete old and new sets, and how long a run takes.
@@ -528,7 +475,7 @@ fn signals_at_random_times_leave_the_old_set_or_the_new_set_and_no_temporaries()
 
 #[test]
 fn tune_creates_its_folder_only_when_it_commits() {
-    let fx = Fx::new();
+    let fx = fixture();
     // The default space on the printer's 1200 samples takes seconds.
     let out = fx.path("never");
     let mut a = fx.tune(&out, false);
@@ -544,7 +491,7 @@ fn tune_creates_its_folder_only_when_it_commits() {
 
 #[test]
 fn stale_temporaries_of_dead_processes_are_swept_by_the_next_run() {
-    let fx = Fx::new();
+    let fx = fixture();
     let dir = fx.path("o");
     std::fs::create_dir_all(&dir).unwrap();
     // A process id that has ended: a child that ran and was reaped.
@@ -571,7 +518,7 @@ fn stale_temporaries_of_dead_processes_are_swept_by_the_next_run() {
 
 #[test]
 fn killed_with_sigkill_then_rerun_leaves_a_complete_set_and_no_temporaries() {
-    let fx = Fx::new();
+    let fx = fixture();
     let args = |dir: &Path| fx.learn("b.json", &dir.join("F.csv"), Some(&dir.join("P.json")), true);
     let reference = fx.path("ref");
     let t0 = Instant::now();

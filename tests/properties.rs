@@ -19,6 +19,8 @@ use kilc::model::Model;
 use kilc::rng::Rng;
 use proptest::prelude::*;
 
+mod common;
+
 fn config() -> ProptestConfig {
     // PROPTEST_CASES runs a longer campaign; the default keeps the file at a second or so.
     let cases = std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(48);
@@ -311,7 +313,7 @@ fn constant_reference_is_refused() {
         vec!["tune", "--model", &m, "--data", &d, "--space", &s, "--out", &o, "--backend", "cpu", "--quiet", "--no-plots"],
     ];
     for args in runs {
-        let r = std::process::Command::new(env!("CARGO_BIN_EXE_kilc-tune")).args(&args).output().expect("spawn kilc-tune");
+        let r = common::runner::command().args(&args).output().expect("spawn kilc-tune");
         let err = String::from_utf8_lossy(&r.stderr);
         assert_eq!(r.status.code(), Some(2), "{args:?}: {err}");
         let lines: Vec<&str> = err.lines().filter(|l| !l.starts_with("warning:")).collect();

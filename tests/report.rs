@@ -9,20 +9,9 @@ use std::path::Path;
 
 const SIZE: (u32, u32) = (1200, 800);
 
-// ------------------------------------------------------------ PNG checking
+mod common;
 
-/// Width and height from the IHDR chunk, after checking the PNG signature.
-fn png_header(bytes: &[u8]) -> (u32, u32) {
-    const SIG: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
-    assert!(bytes.len() > 33, "file too short for a PNG");
-    assert_eq!(bytes[..8], SIG, "PNG signature");
-    // first chunk: length (4) = 13, type (4) = IHDR, then width, height (BE)
-    assert_eq!(u32::from_be_bytes(bytes[8..12].try_into().unwrap()), 13);
-    assert_eq!(&bytes[12..16], b"IHDR");
-    let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
-    let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
-    (w, h)
-}
+// ------------------------------------------------------------ PNG checking
 
 /// Decoded RGB8 pixels (the figures are written as RGB8).
 fn decode(bytes: &[u8]) -> (u32, u32, Vec<u8>) {
@@ -42,8 +31,8 @@ fn luminance(p: &[u8]) -> f64 {
 
 /// Check a written figure: PNG of `size`, not blank, text in the title band.
 fn check_figure(path: &Path, size: (u32, u32)) {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert_eq!(png_header(&bytes), size, "{}: IHDR size", path.display());
+    let (bytes, header) = common::png::read(path);
+    assert_eq!(header, size, "{}: IHDR size", path.display());
     let (w, h, px) = decode(&bytes);
     assert_eq!((w, h), size);
     assert_eq!(px.len(), (w * h * 3) as usize);
@@ -496,13 +485,8 @@ fn amplitude_spectrum_dc_and_edge_cases() {
 fn amplitude_spectrum_matches_a_direct_dft() {
     // pseudo-random signal, O(N^2) reference DFT of the Hann-windowed data
     for n in [64usize, 100, 257] {
-        let mut s = 12345u64;
-        let x: Vec<f64> = (0..n)
-            .map(|_| {
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-            })
-            .collect();
+        let mut g = common::lcg::Lcg(12345);
+        let x: Vec<f64> = (0..n).map(|_| g.centered()).collect();
         let (_, a) = report::amplitude_spectrum(&x, 1.0);
         for (k, ak) in a.iter().enumerate() {
             let (mut re, mut im) = (0.0, 0.0);

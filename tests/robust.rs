@@ -7,9 +7,9 @@ use kilc::model::{try_simulate_trial, LoopModel, Model, TrialSettings};
 use kilc::rng::Rng;
 use kilc::robust::{assess_set, Member, PlantSet, RecordedTrial, Update};
 use std::path::Path;
-use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
+mod common;
+use common::runner::command;
 
 /// A weakly controlled first-order plant: `J` is close to `P`, so a plant gain `k`
 /// against the model makes the least-squares-like update's map close to `1 - k`.
@@ -192,7 +192,7 @@ fn cli_json_report_exits_zero_and_writes_the_figure() {
     );
     let out = dir.path().join("rb");
     args.extend(["--set".into(), set.display().to_string(), "--json".into(), "--out".into(), out.display().to_string()]);
-    let o = Command::new(BIN).args(&args).output().unwrap();
+    let o = command().args(&args).output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let members = v["members"].as_array().unwrap();
@@ -244,7 +244,7 @@ fn bad_set_files_are_one_line_exit_2_without_output() {
         let out = dir.path().join(format!("out_{}", what.replace(' ', "_")));
         let mut a = args.clone();
         a.extend(["--set".into(), set.display().to_string(), "--json".into(), "--out".into(), out.display().to_string()]);
-        let o = Command::new(BIN).args(&a).env_remove("RUST_BACKTRACE").output().unwrap();
+        let o = command().args(&a).output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr).to_string();
         let lines: Vec<&str> = err.lines().collect();
         let ok = o.status.code() == Some(2)

@@ -11,9 +11,8 @@
 //! definite, which is where the seeds parted before the boxes of rates and
 //! correlations were opened to their limits); the whole corpus, about half
 //! an hour on two cores, runs under `--ignored` (its table is in the README).
-#[path = "common/corpus.rs"]
-mod corpus;
-use corpus::{answer, data_sets, tune_default, DataSet};
+mod common;
+use common::corpus::{answer, data_sets, tune_default, DataSet};
 
 /// Tolerance of the agreement between seeds (nats) that the issue asks for.
 const SEED_NATS: f64 = 0.01;

@@ -2,15 +2,14 @@
 //! the defining formula, its derivatives against central differences, and
 //! the SS factor at n_ac = n_c = 1000 with decay rates 1 - 1e-5 (where the
 //! Cholesky's pivot fails) against the N-space evidence.
-#[path = "common/lcg.rs"]
-mod lcg;
+mod common;
 use faer::Mat;
 use kilc::basis::Basis;
 use kilc::config::KilcConfig;
 use kilc::evidence::{log_evidence, nspace, Statistics};
 use kilc::kernel::ss::wiener_factor;
 use kilc::kernel::{build, FirLayout, KernelSpec};
-use lcg::Lcg;
+use common::lcg::Lcg;
 
 /// The SS entry by its defining formula, in the integrated-Wiener form
 /// `lambda (x x' min / 2 - min^3 / 6)` with `x = beta^i` (independent of the
@@ -77,16 +76,14 @@ fn the_integrated_wiener_derivatives_match_central_differences() {
     let (lc, bc, lac, bac) = (1.5_f64, 0.93_f64, 0.4_f64, 0.8_f64);
     // Coordinates: log lambda, logit beta.
     let x0 = [lc.ln(), (bc / (1.0 - bc)).ln(), lac.ln(), (bac / (1.0 - bac)).ln()];
-    let at = |x: &[f64; 4]| {
+    let at = |x: &[f64]| {
         let s = |z: f64| 1.0 / (1.0 + (-z).exp());
         wiener_factor(layout, x[0].exp(), s(x[1]), x[2].exp(), s(x[3])).unwrap().0.w
     };
     let (_, d) = wiener_factor(layout, lc, bc, lac, bac).unwrap();
     let h = 1e-6;
     for q in 0..4 {
-        let (mut xp, mut xm) = (x0, x0);
-        xp[q] += h;
-        xm[q] -= h;
+        let (xp, xm) = common::fd::steps(&x0, q, h);
         let (wp, wm) = (at(&xp), at(&xm));
         for i in 0..wp.nrows() {
             for j in 0..wp.ncols() {

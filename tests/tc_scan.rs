@@ -48,10 +48,7 @@
 //! Run (release only; about a minute on two cores):
 //! `cargo test --release --test tc_scan -- --nocapture` prints both
 //! optima and every refinement start.
-#[allow(dead_code)] // the precision helpers; this test uses the TC oracle only
 mod common;
-#[path = "common/lcg.rs"]
-mod lcg;
 
 use common::reference;
 use kilc::backend::cpu::CpuBackend;
@@ -200,7 +197,7 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
         })
         .collect();
     let (sr, friction) = (cl.apply_s(&r), cl.apply_sp(&sign_dr));
-    let mut g = lcg::Lcg(7);
+    let mut g = common::lcg::Lcg(7);
     let y: Vec<f64> = (0..n).map(|t| sr[t] - friction[t] + 1e-5 * g.normal()).collect();
     let signals = vec![TrialSignals { r: r.clone(), y: y.clone() }];
 

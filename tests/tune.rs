@@ -11,17 +11,9 @@ use kilc::tune::space::SearchSpace;
 use kilc::tune::{design, evaluate_one, gradient, templates, tune};
 use std::collections::HashMap;
 
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
-    }
-    fn normal(&mut self) -> f64 {
-        // Sum of 12 uniforms on [0,1) minus 6: adequate for test data.
-        (0..12).map(|_| 0.5 * (self.next() + 1.0)).sum::<f64>() - 6.0
-    }
-}
+mod common;
+use common::fd;
+use common::lcg::Lcg;
 
 fn random_stats(layout: FirLayout, n: usize, seed: u64) -> Statistics {
     let basis = Basis { fir: Some(layout), nonlinear: vec![Nonlinear::Coulomb] };
@@ -45,19 +37,13 @@ fn small_space(layout: FirLayout) -> SearchSpace {
 /// to `tol` relative; the value against `profiled` to 1e-10.
 fn check_gradient_at(prepared: &Prepared, t: &kilc::tune::candidate::Template, x: &[f64], h: f64, fourth: bool, tol: f64) {
     let (lp, g) = gradient::log_evidence_and_gradient(prepared, t, x).unwrap();
-    let f = |d: usize, s: f64| {
-        let mut xx = x.to_vec();
-        xx[d] += s;
-        let prior = PriorFactor::from_config(&t.ratio_config(&xx)).unwrap();
+    let f = |xx: &[f64]| {
+        let prior = PriorFactor::from_config(&t.ratio_config(xx)).unwrap();
         prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence
     };
-    assert!((lp - f(0, 0.0)).abs() < 1e-10 * lp.abs().max(1.0));
+    assert!((lp - f(x)).abs() < 1e-10 * lp.abs().max(1.0));
     for i in 0..x.len() {
-        let fd = if fourth {
-            (8.0 * (f(i, h) - f(i, -h)) - (f(i, 2.0 * h) - f(i, -2.0 * h))) / (12.0 * h)
-        } else {
-            (f(i, h) - f(i, -h)) / (2.0 * h)
-        };
+        let fd = if fourth { fd::central4(&f, x, i, h) } else { fd::central(&f, x, i, h) };
         assert!(
             (g[i] - fd).abs() <= tol * fd.abs().max(1.0),
             "{} ({}): analytic {} vs finite difference {fd}",

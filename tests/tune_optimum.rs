@@ -3,60 +3,18 @@
 //! structures, an optimum on a user-given bound, known and bounded noise, and
 //! two seeds on the printer data.
 use kilc::backend::cpu::CpuBackend;
-use kilc::basis::{Basis, Nonlinear};
+use kilc::basis::Basis;
 use kilc::config::KilcConfig;
-use kilc::error::Result;
 use kilc::evidence::bank::{evaluate_noise_on, evaluate_with_gradient_noise_on, Noise};
 use kilc::evidence::source::StatisticsSource;
-use kilc::evidence::{log_evidence, Prepared, PriorFactor, Statistics};
-use kilc::kernel::{build, FirLayout, KernelSpec};
+use kilc::evidence::{log_evidence, Prepared, Statistics};
+use kilc::kernel::{FirLayout, KernelSpec};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{tune, tune_with, TuneResult};
 
-#[path = "common/lcg.rs"]
-mod lcg;
-use lcg::Lcg;
-
-/// Data `y = Phi theta + noise` with theta drawn from `truth` (FIR `layout`, one Coulomb column).
-struct Problem {
-    r: Vec<f64>,
-    y: Vec<f64>,
-    nonlinear: Vec<Nonlinear>,
-}
-
-impl Problem {
-    fn new(truth: &KernelSpec, layout: FirLayout, n: usize, alpha: f64, gamma: f64, seed: u64) -> Self {
-        let nonlinear = vec![Nonlinear::Coulomb];
-        let basis = Basis { fir: Some(layout), nonlinear: nonlinear.clone() };
-        let mut g = Lcg(seed);
-        // A smooth random input (a random walk), so that long impulse responses are excited.
-        let mut acc = 0.0;
-        let r: Vec<f64> = (0..n)
-            .map(|_| {
-                acc = 0.95 * acc + g.next();
-                acc
-            })
-            .collect();
-        let cols = basis.columns(&r, 1.0);
-        let prior = PriorFactor::new(Some(build(truth, layout).unwrap().factor().unwrap()), alpha, 1);
-        let z: Vec<f64> = (0..prior.w.ncols()).map(|_| g.normal()).collect();
-        let theta: Vec<f64> = (0..prior.w.nrows()).map(|i| (0..z.len()).map(|j| prior.w[(i, j)] * z[j]).sum()).collect();
-        let y = (0..n).map(|t| (0..theta.len()).map(|j| cols[j][t] * theta[j]).sum::<f64>() + gamma.sqrt() * g.normal()).collect();
-        Problem { r, y, nonlinear }
-    }
-    fn basis(&self, layout: FirLayout) -> Basis {
-        Basis { fir: Some(layout), nonlinear: self.nonlinear.clone() }
-    }
-}
-
-impl StatisticsSource for Problem {
-    fn statistics(&self, basis: &Basis) -> Result<Statistics> {
-        Statistics::from_columns(basis, &basis.columns(&self.r, 1.0), &self.y)
-    }
-    fn shortest_trial(&self) -> usize {
-        self.r.len()
-    }
-}
+mod common;
+use common::fd;
+use common::prior_data::Problem;
 
 fn space(text: &str) -> SearchSpace {
     SearchSpace::from_toml_str(text, "test space").unwrap()
@@ -73,39 +31,37 @@ fn edges(res: &TuneResult) -> Vec<String> {
     res.best.diagnostics.as_ref().expect("diagnostics").edges.iter().map(|e| format!("{} ({})", e.name, e.reason)).collect()
 }
 
-#[test]
-fn fast_decay_below_the_old_default_range_is_found() {
-    let layout = FirLayout { n_ac: 4, n_c: 30 };
-    let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.2, lambda_ac: 0.5, beta_ac: 0.5 };
-    let (alpha, gamma) = (2.0, 1e-3);
-    let p = Problem::new(&truth, layout, 500, alpha, gamma, 21);
+/// `n` samples drawn from `truth` on `layout` (`alpha`, `gamma`, data seed
+/// `data_seed`), tuned with TC alone on that structure (`points`, two
+/// refinements, tuner seed `seed`): the tuned evidence is at least the
+/// truth's and `beta_c` is on no edge; the tuned `beta_c`.
+#[allow(clippy::too_many_arguments)]
+fn tuned_decay(truth: KernelSpec, layout: FirLayout, n: usize, alpha: f64, gamma: f64, data_seed: u64, points: usize, seed: u64) -> f64 {
+    let p = Problem::new(&truth, layout, n, alpha, gamma, data_seed);
     let stats = p.statistics(&p.basis(layout)).unwrap();
     let lp_true = log_evidence(&stats, &KilcConfig::new(Some(layout), p.nonlinear.clone(), truth, alpha, gamma)).unwrap();
-    let s = space("families = [\"tc\"]\nsums = []\nn_ac = [4]\nn_c = [30]\npoints = 128\nrefine = 2\n");
-    let res = tune(&stats, &s, &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
+    let (n_ac, n_c) = (layout.n_ac, layout.n_c);
+    let s = space(&format!("families = [\"tc\"]\nsums = []\nn_ac = [{n_ac}]\nn_c = [{n_c}]\npoints = {points}\nrefine = 2\n"));
+    let res = tune(&stats, &s, &[], &CpuBackend, seed, &|_, _, _| {}).unwrap();
     let best = res.best.log_evidence.unwrap();
     assert!(best >= lp_true, "tuned {best} < true {lp_true}");
-    let bc = best_beta_c(&res);
-    assert!((bc - 0.2).abs() < 0.15, "beta_c {bc} far from the true 0.2");
     assert!(!edges(&res).iter().any(|e| e.starts_with("beta_c")), "edges: {:?}", edges(&res));
+    best_beta_c(&res)
+}
+
+#[test]
+fn fast_decay_below_the_old_default_range_is_found() {
+    let truth = KernelSpec::Tc { lambda_c: 4.0, beta_c: 0.2, lambda_ac: 0.5, beta_ac: 0.5 };
+    let bc = tuned_decay(truth, FirLayout { n_ac: 4, n_c: 30 }, 500, 2.0, 1e-3, 21, 128, 1);
+    assert!((bc - 0.2).abs() < 0.15, "beta_c {bc} far from the true 0.2");
 }
 
 #[test]
 fn slow_decay_above_0999_is_found() {
-    let layout = FirLayout { n_ac: 2, n_c: 300 };
     let truth = KernelSpec::Tc { lambda_c: 1.0, beta_c: 0.9998, lambda_ac: 0.5, beta_ac: 0.5 };
-    let (alpha, gamma) = (1.0, 1e-4);
-    let p = Problem::new(&truth, layout, 1500, alpha, gamma, 5);
-    let stats = p.statistics(&p.basis(layout)).unwrap();
-    let lp_true = log_evidence(&stats, &KilcConfig::new(Some(layout), p.nonlinear.clone(), truth, alpha, gamma)).unwrap();
-    let s = space("families = [\"tc\"]\nsums = []\nn_ac = [2]\nn_c = [300]\npoints = 96\nrefine = 2\n");
-    let res = tune(&stats, &s, &[], &CpuBackend, 3, &|_, _, _| {}).unwrap();
-    let best = res.best.log_evidence.unwrap();
-    assert!(best >= lp_true, "tuned {best} < true {lp_true}");
-    let bc = best_beta_c(&res);
+    let bc = tuned_decay(truth, FirLayout { n_ac: 2, n_c: 300 }, 1500, 1.0, 1e-4, 5, 96, 3);
     // One draw's likelihood need not peak above 0.999 itself, but it must be in the slow regime.
     assert!(bc > 0.99, "beta_c {bc}: the slow decay was not found");
-    assert!(!edges(&res).iter().any(|e| e.starts_with("beta_c")), "edges: {:?}", edges(&res));
 }
 
 #[test]
@@ -193,25 +149,15 @@ fn gradient_at_a_fixed_noise_matches_central_differences() {
     for noise in [Noise::Fixed(0.02), Noise::Bounded { min: 1e-9, max: 1e-6 }] {
         let g = evaluate_with_gradient_noise_on(&prepared, &at(&x0), noise).unwrap().gradient.unwrap();
         let f = |x: &[f64]| evaluate_noise_on(&prepared, &at(x), noise).unwrap().log_evidence;
-        for i in 0..x0.len() {
-            let h = 1e-5;
-            let (mut xp, mut xm) = (x0.clone(), x0.clone());
-            xp[i] += h;
-            xm[i] -= h;
-            let fd = (f(&xp) - f(&xm)) / (2.0 * h);
-            assert!((g[i] - fd).abs() <= 2e-5 * fd.abs().max(1.0), "{noise:?} {}: analytic {} vs {fd}", hypers[i].name, g[i]);
-        }
+        fd::assert_gradient(f, &g, &x0, 1e-5, 2e-5, |i| format!("{noise:?} {}", hypers[i].name));
     }
 }
 
 #[test]
 fn two_seeds_agree_on_the_printer_data() {
-    let exp = kilc::experiment::Experiment::printer().unwrap();
-    let r = exp.reference.clone();
-    let mut rng = kilc::rng::Rng::new(exp.seed);
-    let sim = kilc::model::simulate_trial(&exp.model, &r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    let (exp, first) = common::printer::first_trial();
     let cl = exp.model.closed_loop();
-    let signals = [kilc::evidence::TrialSignals { r, y: sim.e }];
+    let signals = [first];
     let s = SearchSpace::default();
     let basis = Basis { fir: Some(FirLayout { n_ac: s.max_n_ac(), n_c: s.max_n_c() }), nonlinear: s.nonlinear.clone() };
     let stats = Statistics::from_trials(&cl, exp.model.sample_time, &basis, &signals).unwrap();

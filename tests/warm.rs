@@ -12,10 +12,9 @@ use kilc::tune::space::SearchSpace;
 use kilc::tune::warm::TuneOptions;
 use kilc::tune::{tune, tune_with};
 use std::path::Path;
-use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_kilc-tune");
-const PRINTER_MODEL: &str = include_str!("../experiments/printer/model.toml");
+mod common;
+use common::printer::PRINTER_MODEL;
 
 /// Two trials of the printer demo: trial 1 with zero feedforward, trial 2 with the
 /// feedforward learned from trial 1 with `cfg` (as the demo's `kilc-tuned`).
@@ -145,8 +144,8 @@ fn write(dir: &Path, name: &str, text: &str) -> String {
 }
 
 fn run(args: &[String]) -> (Option<i32>, String, String) {
-    let o = Command::new(BIN).args(args).env_remove("RUST_BACKTRACE").output().unwrap();
-    (o.status.code(), String::from_utf8_lossy(&o.stdout).into(), String::from_utf8_lossy(&o.stderr).into())
+    let r = common::runner::run(args);
+    (r.code, r.stdout, r.stderr)
 }
 
 fn tune_args(model: &str, space: &str, data: &[&str], out: &Path, extra: &[&str]) -> Vec<String> {

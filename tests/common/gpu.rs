@@ -1,7 +1,6 @@
 //! The GPU tests' shared way to get a backend: skip visibly without an adapter
 //! (or without `SHADER_F64` where a test needs it), fail instead when
 //! `KILC_REQUIRE_GPU=1` (CI, lavapipe).
-#![allow(dead_code)] // each test file uses part of this module
 use kilc::backend::gpu::{list_adapters, GpuBackend, GpuOptions};
 use kilc::backend::EvidenceBackend;
 

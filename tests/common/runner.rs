@@ -1,0 +1,108 @@
+//! The binary runner: `kilc-tune` spawned as a user runs it, with its exit
+//! code and output captured. `KILC_TUNE_BIN=/path/to/kilc-tune` replaces the
+//! binary (to show that a check fails on another build).
+use std::ffi::OsStr;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The binary under test: `KILC_TUNE_BIN`, or the one cargo built.
+pub fn bin() -> String {
+    std::env::var("KILC_TUNE_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_kilc-tune").to_string())
+}
+
+/// A command for the binary, without `RUST_BACKTRACE` (so a panic reads as a user sees it).
+pub fn command() -> Command {
+    let mut c = Command::new(bin());
+    c.env_remove("RUST_BACKTRACE");
+    c
+}
+
+/// What a finished run left: exit code (`None`: killed by a signal) and output.
+#[derive(Debug)]
+pub struct Run {
+    /// The exit code.
+    pub code: Option<i32>,
+    /// Standard output, lossily decoded.
+    pub stdout: String,
+    /// Standard error, lossily decoded.
+    pub stderr: String,
+    /// Whether [`run_limited`] killed it at its time limit.
+    pub timed_out: bool,
+}
+
+impl Run {
+    /// The run of a finished process.
+    pub fn from_output(o: &Output) -> Run {
+        Run {
+            code: o.status.code(),
+            stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+            stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+            timed_out: false,
+        }
+    }
+    /// Exit code 0.
+    pub fn success(&self) -> bool {
+        self.code == Some(0)
+    }
+}
+
+/// Run the binary with `args` to its end.
+pub fn run<S: AsRef<OsStr>>(args: &[S]) -> Run {
+    Run::from_output(&command().args(args).output().expect("spawn kilc-tune"))
+}
+
+/// Run the binary with `args` in the folder `dir`.
+pub fn run_in<S: AsRef<OsStr>>(args: &[S], dir: &Path) -> Run {
+    Run::from_output(&command().args(args).current_dir(dir).output().expect("spawn kilc-tune"))
+}
+
+/// Run the binary with at most `limit` of wall-clock time and `mem_mib` MiB of address space.
+pub fn run_limited(args: &[String], limit: Duration, mem_mib: u64) -> Run {
+    let quoted: Vec<String> =
+        std::iter::once(bin()).chain(args.iter().cloned()).map(|a| format!("'{}'", a.replace('\'', "'\\''"))).collect();
+    let script = format!("ulimit -v {}; exec {}", mem_mib * 1024, quoted.join(" "));
+    let mut child = Command::new("sh")
+        .args(["-c", &script])
+        .env_remove("RUST_BACKTRACE")
+        .env("MALLOC_ARENA_MAX", "2")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn sh");
+    let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
+    let o = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut out, &mut s).ok();
+        s
+    });
+    let e = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut err, &mut s).ok();
+        s
+    });
+    let t0 = Instant::now();
+    let mut timed_out = false;
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if t0.elapsed() > limit {
+            timed_out = true;
+            let _ = child.kill();
+            break child.wait().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    Run { code: status.code(), stdout: o.join().unwrap(), stderr: e.join().unwrap(), timed_out }
+}
+
+/// A path as an argument string.
+pub fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Assert that no case failed, listing the failures.
+pub fn check_all(failures: Vec<String>) {
+    assert!(failures.is_empty(), "{} case(s) failed:\n{}", failures.len(), failures.join("\n"));
+}
