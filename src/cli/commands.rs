@@ -26,8 +26,8 @@ pub fn dispatch(cmd: Command) -> Result<()> {
             learn(&model, &data, &config, &out, posterior.as_deref(), json, !no_plots)
         }
         Command::Apply { posterior, reference, columns, out, json } => apply(&posterior, &reference, columns.as_deref(), &out, json),
-        Command::Evidence { model, data, columns, config, json } => {
-            evidence(&model, &Data { paths: &data, columns: columns.as_deref() }, &config, json)
+        Command::Evidence { model, data, columns, config, noise_variance, json } => {
+            evidence(&model, &Data { paths: &data, columns: columns.as_deref() }, &config, noise_variance, json)
         }
         Command::Tune { model, data, columns, space, backend, seed, out, start, accumulate, json, quiet, no_warnings, no_plots } => {
             let warm = Warm { start: start.as_deref(), accumulate: accumulate.as_deref() };
@@ -280,7 +280,7 @@ fn apply(posterior_path: &Path, reference: &Path, columns: Option<&str>, out: &P
     Ok(())
 }
 
-fn evidence(model_path: &Path, data: &Data, config_path: &Path, as_json: bool) -> Result<()> {
+fn evidence(model_path: &Path, data: &Data, config_path: &Path, noise_variance: Option<f64>, as_json: bool) -> Result<()> {
     let (model, cl) = load_stable(model_path)?;
     let cfg = KilcConfig::load(config_path)?;
     if cfg.gamma <= 0.0 {
@@ -294,10 +294,13 @@ fn evidence(model_path: &Path, data: &Data, config_path: &Path, as_json: bool) -
     let stats = statistics(&model, &cl, &cfg, &trials)?;
     let signals: Vec<TrialSignals> = trials.iter().map(|(_, s)| s.clone()).collect();
     let lp = crate::evidence::refined::log_evidence(&stats, &cl, model.sample_time(), &cfg, &signals)?;
+    let criteria = super::criteria::evidence_criteria(&cl, model.sample_time(), &cfg, &stats, &signals, noise_variance)?;
     if as_json {
-        emit(&serde_json::to_string(&json!({"log_evidence": lp, "n_samples": stats.n_samples, "n_theta": stats.n_theta()}))?)?;
+        let out = json!({"log_evidence": lp, "n_samples": stats.n_samples, "n_theta": stats.n_theta(), "criteria": criteria});
+        emit(&serde_json::to_string(&out)?)?;
     } else {
         emit(&format!("log evidence {lp:.9} ({} samples, {} parameters)", stats.n_samples, stats.n_theta()))?;
+        emit(&super::criteria::summary_line(&criteria))?;
     }
     Ok(())
 }

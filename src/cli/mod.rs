@@ -4,6 +4,7 @@
 //! `error: ...`, with exit code 2.
 
 mod commands;
+mod criteria;
 mod figures;
 
 use clap::{Parser, Subcommand};
@@ -106,6 +107,10 @@ pub enum Command {
         /// Configuration JSON.
         #[arg(long)]
         config: PathBuf,
+        /// Noise variance sigma^2 of the SURE criterion, in the units of gamma
+        /// (default: the configuration's gamma).
+        #[arg(long)]
+        noise_variance: Option<f64>,
         /// Print JSON.
         #[arg(long)]
         json: bool,

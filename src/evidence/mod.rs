@@ -6,6 +6,7 @@
 //! triangularised ([`sqrt`]). DESIGN.md section 1 gives the formulas.
 
 pub mod bank;
+pub mod criteria;
 pub(crate) mod dd;
 pub mod measured;
 pub mod nspace;
@@ -16,6 +17,7 @@ pub mod sqrt;
 pub mod stats;
 
 pub use bank::{Evaluation, StatsBank};
+pub use criteria::{Criteria, CriteriaGradient};
 pub use posterior::{posterior, Posterior};
 pub use stats::{Statistics, TrialSignals};
 

@@ -1,0 +1,335 @@
+//! Criteria beside the evidence, from the same square-root factor: the
+//! residual, the trace of the hat matrix, GCV, SURE (Mallows' C_p) and
+//! leave-one-trial-out cross-validation (issue 24; docs/criteria.md).
+//!
+//! Notation and units are DESIGN.md section 1's, in the user's units: `Y`
+//! and `Phi = J Psi` as recorded (`Y` in metres for a position loop), `K`
+//! the prior covariance of theta, `gamma` the noise variance on `Y` (units
+//! of `Y^2`), `Sigma = Phi K Phi^T + gamma I_N`, `N` the samples of all
+//! trials. With `K = W W^T` (W is p x m) and `A = W^T Phi^T Phi W + gamma I_m
+//! = S^T S` (S upper triangular, the leading block of the factor of the
+//! stacked matrix `[[Phi W, Y], [sqrt(gamma) I_m, 0]]`, whose last diagonal
+//! entry squared is `t^2 = ||Y - Phi W w||^2 + gamma ||w||^2`):
+//!
+//! * `theta* = W w`, `w = A^-1 W^T Phi^T Y` (the posterior mean);
+//! * residual `||Y - Phi theta*||^2 = t^2 - gamma ||w||^2` (units of `Y^2`);
+//! * hat matrix `H = Phi K Phi^T Sigma^-1` (`Phi theta* = H Y`), with
+//!   `tr H = m - gamma ||S^-1||_F^2 = m - gamma tr A^-1` (dimensionless, the
+//!   effective number of parameters, between 0 and `min(N, m)`);
+//! * `GCV = N ||Y - Phi theta*||^2 / (N - tr H)^2` (units of `Y^2`, no
+//!   noise variance needed);
+//! * `SURE = ||Y - Phi theta*||^2 + 2 sigma^2 tr H` (units of `Y^2`) with
+//!   `sigma^2` a fixed noise variance in the units of `gamma`: with the plant
+//!   equal to the model its expectation is that of the next trial's measured
+//!   `||Y_new - Phi theta*||^2` on the same reference, new noise included;
+//! * trial CV `sum_j ||Y_j - Phi_j theta*_{-j}||^2` (units of `Y^2`), where
+//!   `theta*_{-j}` is the posterior mean learned from the combined statistics
+//!   of every trial but `j` (k factorisations for k trials).
+//!
+//! The code works in the statistics' normalised units (`Y / s`, the columns
+//! over their rms `D`, `gamma_s = gamma / s^2`, see [`super::stats`]); `H`
+//! and `tr H` are the same in both, squared norms of `Y` scale by `s^2`.
+//! GCV and SURE (at a fixed `sigma^2`) depend on `K` and `gamma` only through
+//! `K / gamma`: scaling every prior scale and `gamma` together leaves them
+//! unchanged.
+//!
+//! Cost: the values need the candidate's factor (as the evidence does) plus
+//! one triangular inverse (`m^3 / 3`); the gradient adds `O(k m^2 + p k m)`
+//! products (k = rows of the statistics, `p + 1` once N exceeds p); trial CV
+//! costs one factorisation per trial plus `O(k p^3)` to combine statistics.
+use super::stats::Statistics;
+use super::{matching, Prepared, PriorFactor, Solved};
+use crate::config::KilcConfig;
+use crate::error::{KilcError, Result};
+use crate::kernel::grad::contract_derivatives;
+use faer::linalg::triangular_inverse::invert_upper_triangular;
+use faer::{Mat, MatRef, Par};
+use serde::Serialize;
+
+/// The criteria of one configuration on one data set (see the module docs
+/// for definitions and units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Criteria {
+    /// `||Y - Phi theta*||^2`, units of `Y^2`.
+    pub residual: f64,
+    /// `tr H`, the effective number of parameters.
+    pub trace_hat: f64,
+    /// `N ||Y - Phi theta*||^2 / (N - tr H)^2`, units of `Y^2`.
+    pub gcv: f64,
+    /// `||Y - Phi theta*||^2 + 2 sigma^2 tr H`, units of `Y^2`.
+    pub sure: f64,
+    /// The fixed noise variance SURE uses, units of `Y^2` (as `gamma`).
+    pub sigma2: f64,
+    /// Leave-one-trial-out prediction error (two or more trials), units of `Y^2`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trial_cv: Option<f64>,
+}
+
+/// Gradients of the criteria in the coordinates [`CriteriaGradient::names`]:
+/// the configuration's hyperparameter coordinates
+/// ([`KilcConfig::hyperparameters`]: the kernel's unconstrained coordinates,
+/// then `log alpha` with nonlinear columns), then `log_gamma`; `sigma^2` is
+/// held fixed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CriteriaGradient {
+    /// Coordinate names, in order.
+    pub names: Vec<String>,
+    /// Gradient of [`Criteria::residual`].
+    pub residual: Vec<f64>,
+    /// Gradient of [`Criteria::trace_hat`].
+    pub trace_hat: Vec<f64>,
+    /// Gradient of [`Criteria::gcv`].
+    pub gcv: Vec<f64>,
+    /// Gradient of [`Criteria::sure`].
+    pub sure: Vec<f64>,
+}
+
+/// A usable noise variance for SURE: finite and non-negative.
+fn check_sigma2(sigma2: f64) -> Result<()> {
+    if sigma2.is_finite() && sigma2 >= 0.0 {
+        Ok(())
+    } else {
+        Err(KilcError::input("noise variance", format!("must be finite and >= 0, got {sigma2}")))
+    }
+}
+
+/// GCV and SURE from the residual (user units) and `tr H`.
+fn assemble(n: usize, residual: f64, trace_hat: f64, sigma2: f64) -> Result<Criteria> {
+    let nf = n as f64;
+    let dof = nf - trace_hat;
+    if !(dof > 0.0) {
+        return Err(KilcError::numerical("criteria", format!("N - tr H = {dof} is not positive: GCV is not defined")));
+    }
+    let gcv = nf * residual / (dof * dof);
+    let sure = residual + 2.0 * sigma2 * trace_hat;
+    if ![residual, trace_hat, gcv, sure].iter().all(|v| v.is_finite()) {
+        return Err(KilcError::numerical("criteria", "a criterion is not finite"));
+    }
+    Ok(Criteria { residual, trace_hat, gcv, sure, sigma2, trial_cv: None })
+}
+
+/// `S^-1` of the leading `m x m` block of a factor (upper triangular, zeros below).
+fn leading_inverse(solved: &Solved) -> Mat<f64> {
+    let m = solved.factor.m;
+    let t = MatRef::from_column_major_slice(&solved.factor.t, m + 1, m + 1).submatrix(0, 0, m, m);
+    let mut inv = Mat::<f64>::zeros(m, m);
+    invert_upper_triangular(inv.as_mut(), t, Par::Seq);
+    for c in 0..m {
+        for r in c + 1..m {
+            inv[(r, c)] = 0.0;
+        }
+    }
+    inv
+}
+
+/// Residual (normalised units) and `tr H` of a triangularised candidate.
+fn residual_and_trace(solved: &Solved, sinv: &Mat<f64>) -> (f64, f64) {
+    let g = solved.gamma_s;
+    let w = solved.factor.solution();
+    let ww: f64 = w.iter().map(|x| x * x).sum();
+    // Rounding may leave a tiny negative difference where the fit is exact.
+    let residual = (solved.factor.residual() - g * ww).max(0.0);
+    let m = solved.factor.m;
+    let mut ss = 0.0;
+    for c in 0..m {
+        for r in 0..=c {
+            ss += sinv[(r, c)] * sinv[(r, c)];
+        }
+    }
+    (residual, m as f64 - g * ss)
+}
+
+/// The criteria of a triangularised candidate (trial CV not included), with
+/// the fixed noise variance `sigma2` for SURE (units of `gamma`).
+pub fn from_solved(solved: &Solved, sigma2: f64) -> Result<Criteria> {
+    check_sigma2(sigma2)?;
+    let sinv = leading_inverse(solved);
+    let (res_s, trace) = residual_and_trace(solved, &sinv);
+    assemble(solved.n, res_s * solved.y_scale * solved.y_scale, trace, sigma2)
+}
+
+/// The criteria of `cfg` on `stats` (a superset structure is fine); `sigma2`
+/// defaults to the configuration's `gamma`. Trial CV needs the trials'
+/// own statistics: see [`with_trials`].
+pub fn criteria(stats: &Statistics, cfg: &KilcConfig, sigma2: Option<f64>) -> Result<Criteria> {
+    let stats = matching(stats, cfg)?;
+    let prior = PriorFactor::from_config(cfg)?;
+    let solved = Prepared::new(&stats).factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
+    from_solved(&solved, sigma2.unwrap_or(cfg.gamma))
+}
+
+/// [`criteria`] on the combined statistics of `per_trial` (one entry per
+/// trial), with [`Criteria::trial_cv`] filled when there are two or more.
+pub fn with_trials(per_trial: &[Statistics], cfg: &KilcConfig, sigma2: Option<f64>) -> Result<Criteria> {
+    let parts = per_trial.iter().map(|s| matching(s, cfg)).collect::<Result<Vec<_>>>()?;
+    let all = combine_all(&parts)?;
+    let mut c = criteria(&all, cfg, sigma2)?;
+    if parts.len() >= 2 {
+        c.trial_cv = Some(trial_cv(&parts, cfg)?);
+    }
+    Ok(c)
+}
+
+/// The statistics of all of `parts` stacked.
+fn combine_all(parts: &[Statistics]) -> Result<Statistics> {
+    let (first, rest) = parts.split_first().ok_or_else(|| KilcError::input("data", "no trials given"))?;
+    rest.iter().try_fold(first.clone(), |acc, s| acc.combine(s))
+}
+
+/// Leave-one-trial-out prediction error `sum_j ||Y_j - Phi_j theta*_{-j}||^2`
+/// (user units) of `cfg`, from the statistics of each trial (a superset
+/// structure is fine). `theta*_{-j}` is learned from the combined statistics
+/// of the other trials (prefix and suffix combinations: `O(k)` combinations
+/// of `O(p^3)` each, and `k` factorisations); the error on trial `j` comes
+/// from its own statistics, `s_j^2 ||R_j [D_j theta / s_j; -1]||^2`.
+pub fn trial_cv(per_trial: &[Statistics], cfg: &KilcConfig) -> Result<f64> {
+    let k = per_trial.len();
+    if k < 2 {
+        return Err(KilcError::input("data", format!("trial cross-validation needs two or more trials, got {k}")));
+    }
+    let parts = per_trial.iter().map(|s| matching(s, cfg)).collect::<Result<Vec<_>>>()?;
+    // prefix[j] = trials 0..=j, suffix[j] = trials j..k.
+    let mut prefix: Vec<Statistics> = Vec::with_capacity(k);
+    for (j, s) in parts.iter().enumerate() {
+        let next = if j == 0 { s.clone() } else { prefix[j - 1].combine(s)? };
+        prefix.push(next);
+    }
+    let mut suffix: Vec<Statistics> = parts.clone();
+    for j in (0..k - 1).rev() {
+        suffix[j] = parts[j].combine(&suffix[j + 1])?;
+    }
+    let prior = PriorFactor::from_config(cfg)?;
+    let mut total = 0.0;
+    for j in 0..k {
+        let others = match (j.checked_sub(1).map(|i| &prefix[i]), suffix.get(j + 1)) {
+            (Some(a), Some(b)) => a.combine(b)?,
+            (Some(a), None) => a.clone(),
+            (None, Some(b)) => b.clone(),
+            (None, None) => unreachable!("k >= 2"),
+        };
+        let solved = Prepared::new(&others).factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
+        let w = solved.factor.solution();
+        let theta: Vec<f64> = (0..prior.w.nrows()).map(|i| (0..w.len()).map(|c| prior.w[(i, c)] * w[c]).sum()).collect();
+        total += prediction_error(&parts[j], &theta);
+    }
+    if !total.is_finite() {
+        return Err(KilcError::numerical("trial cross-validation", "the prediction error is not finite"));
+    }
+    Ok(total)
+}
+
+/// `||Y - Phi theta||^2` of the data behind `stats` (user units), from its factor.
+pub fn prediction_error(stats: &Statistics, theta: &[f64]) -> f64 {
+    let (k, p) = (stats.r.nrows(), stats.n_theta());
+    let s = stats.y_scale;
+    let v: Vec<f64> = (0..p).map(|i| theta[i] * stats.col_scale[i] / s).collect();
+    let mut sum = 0.0;
+    for i in 0..k {
+        let mut x = -stats.r[(i, p)];
+        for (l, vl) in v.iter().enumerate().skip(i) {
+            x += stats.r[(i, l)] * vl;
+        }
+        sum += x * x;
+    }
+    sum * s * s
+}
+
+/// The criteria of `cfg` on `stats` and their gradients (see
+/// [`CriteriaGradient`]); needs `gamma > 0`.
+///
+/// In normalised units, with `B = M W` (`M = R_Phi diag(D / s)`), `g =
+/// gamma_s`, `r = y - B w`, `v = A^-1 w`, and `rho = ||r||^2`:
+/// `d rho / dB = -2 [(r - g B v) w^T + g r v^T]`,
+/// `d tr H / dB = 2 g B A^-2`, `d rho / dg = 2 g w^T A^-1 w`,
+/// `d tr H / dg = -tr A^-1 + g ||A^-1||_F^2`; then `d / dW = M^T d / dB`,
+/// contracted with the kernel's exact factor derivatives (and
+/// `d sqrt(alpha) / d log alpha = sqrt(alpha) / 2` for the nonlinear block),
+/// and GCV and SURE by the chain rule. The factor is the kernel's own
+/// (not the compressed one of [`PriorFactor::from_config`]).
+pub fn with_gradient(stats: &Statistics, cfg: &KilcConfig, sigma2: Option<f64>) -> Result<(Criteria, CriteriaGradient)> {
+    if !(cfg.gamma > 0.0 && cfg.gamma.is_finite()) {
+        return Err(KilcError::input("gamma", format!("the criteria's gradient needs a finite gamma > 0, got {}", cfg.gamma)));
+    }
+    let sigma2 = sigma2.unwrap_or(cfg.gamma);
+    check_sigma2(sigma2)?;
+    let stats = matching(stats, cfg)?;
+    let prepared = Prepared::new(&stats);
+    let n_nl = cfg.nonlinear.len();
+    let fir = match cfg.fir() {
+        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
+        None => None,
+    };
+    let (nf, mf) = fir.as_ref().map_or((0, 0), |f| (f.w.nrows(), f.w.ncols()));
+    let prior = PriorFactor::new(fir, cfg.alpha, n_nl);
+    let solved = prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
+    let sinv = leading_inverse(&solved);
+    let (rho, trace) = residual_and_trace(&solved, &sinv);
+    let s2 = solved.y_scale * solved.y_scale;
+    let crit = assemble(solved.n, rho * s2, trace, sigma2)?;
+
+    let (k, p, m) = (prepared.k, prepared.p, prior.w.ncols());
+    let g = solved.gamma_s;
+    let by = prepared.form_b(&prior.w, prior.upper_triangular);
+    let b = MatRef::from_column_major_slice(&by[..k * m], k, m);
+    let y = MatRef::from_column_major_slice(&by[k * m..], k, 1);
+    let w = Mat::from_fn(m, 1, {
+        let sol = solved.factor.solution();
+        move |i, _| sol[i]
+    });
+    let ainv = &sinv * sinv.transpose();
+    let r = y - b * &w;
+    let v = &ainv * &w;
+    let bv = b * &v;
+    // d rho / dB and d tr H / dB (k x m).
+    let g_rho_b = ((&r - &bv * g) * w.transpose() + (&r * v.transpose()) * g) * (-2.0);
+    let g_t_b = (b * &ainv * &ainv) * (2.0 * g);
+    let tr_ainv: f64 = (0..m).map(|i| ainv[(i, i)]).sum();
+    let mut ainv_sq = 0.0;
+    for c in 0..m {
+        for i in 0..m {
+            ainv_sq += ainv[(i, c)] * ainv[(i, c)];
+        }
+    }
+    let wv: f64 = (0..m).map(|i| w[(i, 0)] * v[(i, 0)]).sum();
+    // d / d log gamma = g d / dg (gamma_s = gamma / s^2).
+    let rho_lg = g * 2.0 * g * wv;
+    let t_lg = g * (-tr_ainv + g * ainv_sq);
+
+    let r_phi = MatRef::from_column_major_slice_with_stride(&prepared.r[..], k, p, k);
+    let to_w = |gb: &Mat<f64>| -> Mat<f64> {
+        let mut gw = r_phi.transpose() * gb;
+        for c in 0..m {
+            for l in 0..p {
+                gw[(l, c)] *= prepared.row_scale[l];
+            }
+        }
+        gw
+    };
+    let coords = |gw: &Mat<f64>, d_log_gamma: f64| -> Result<Vec<f64>> {
+        let mut out = match cfg.fir() {
+            Some(layout) => contract_derivatives(&cfg.kernel, layout, gw.as_ref().submatrix(0, 0, nf, mf))?,
+            None => vec![],
+        };
+        if n_nl > 0 {
+            let d = cfg.alpha.sqrt() / 2.0;
+            out.push((0..n_nl).map(|j| gw[(nf + j, mf + j)] * d).sum());
+        }
+        out.push(d_log_gamma);
+        Ok(out)
+    };
+    let residual: Vec<f64> = coords(&to_w(&g_rho_b), rho_lg)?.into_iter().map(|x| x * s2).collect();
+    let trace_hat = coords(&to_w(&g_t_b), t_lg)?;
+    let nn = solved.n as f64;
+    let dof = nn - trace;
+    let gcv = residual.iter().zip(&trace_hat).map(|(dr, dt)| nn * dr / (dof * dof) + 2.0 * nn * crit.residual * dt / (dof * dof * dof)).collect();
+    let sure = residual.iter().zip(&trace_hat).map(|(dr, dt)| dr + 2.0 * sigma2 * dt).collect();
+    let mut names: Vec<String> = cfg.hyperparameters().into_iter().map(|h| h.coordinate).collect();
+    names.push("log_gamma".into());
+    let grad = CriteriaGradient { names, residual, trace_hat, gcv, sure };
+    for v in [&grad.residual, &grad.trace_hat, &grad.gcv, &grad.sure] {
+        if v.len() != grad.names.len() || v.iter().any(|x| !x.is_finite()) {
+            return Err(KilcError::numerical("criteria gradient", "a gradient entry is not finite"));
+        }
+    }
+    Ok((crit, grad))
+}
