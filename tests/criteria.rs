@@ -106,8 +106,8 @@ fn regressor(cfg: &KilcConfig, trials: &[TrialSignals]) -> Mat<f64> {
     let mut row = 0;
     for cols in &per {
         for i in 0..cols[0].len() {
-            for j in 0..p {
-                phi[(row, j)] = cols[j][i];
+            for (j, col) in cols.iter().enumerate() {
+                phi[(row, j)] = col[i];
             }
             row += 1;
         }
@@ -343,7 +343,8 @@ fn evidence_json_prints_the_librarys_criteria() {
         let f: Vec<f64> = t.r.iter().map(|x| 0.1 * x).collect();
         let jf = cl.apply_sp(&f);
         let e: Vec<f64> = t.y.iter().zip(&jf).map(|(y, g)| y - g).collect();
-        let trial = Trial { origin: format!("t{i}"), r: t.r.clone(), e: e.clone(), f: f.clone(), t: None, y: None, u: None, warnings: vec![] };
+        let trial =
+            Trial { origin: format!("t{i}"), r: t.r.clone(), e: e.clone(), f: f.clone(), t: None, y: None, u: None, warnings: vec![] };
         let path = dir.path().join(format!("trial{i}.csv"));
         std::fs::write(&path, trial.to_csv()).unwrap();
         files.push(path);
@@ -365,7 +366,9 @@ fn evidence_json_prints_the_librarys_criteria() {
     assert!(v["log_evidence"].is_f64() && v["n_samples"].as_u64() == Some(80) && v["n_theta"].is_u64(), "{out}");
     let c = &v["criteria"];
     let lib = criteria(&Statistics::from_trials(&cl, TS, &cfg.basis(), &signals[..1]).unwrap(), &cfg, None).unwrap();
-    for (key, want) in [("gcv", lib.gcv), ("sure", lib.sure), ("sigma2", lib.sigma2), ("trace_hat", lib.trace_hat), ("residual", lib.residual)] {
+    for (key, want) in
+        [("gcv", lib.gcv), ("sure", lib.sure), ("sigma2", lib.sigma2), ("trace_hat", lib.trace_hat), ("residual", lib.residual)]
+    {
         let got = c[key].as_f64().unwrap_or_else(|| panic!("criteria.{key} missing: {out}"));
         assert!(close(got, want), "criteria.{key}: CLI {got} vs library {want}");
     }
@@ -378,11 +381,17 @@ fn evidence_json_prints_the_librarys_criteria() {
     let c = &v["criteria"];
     let stats = Statistics::from_trials(&cl, TS, &cfg.basis(), &signals).unwrap();
     let lib = criteria(&stats, &cfg, Some(0.002)).unwrap();
-    let per: Vec<Statistics> = signals.iter().map(|t| Statistics::from_trials(&cl, TS, &cfg.basis(), std::slice::from_ref(t)).unwrap()).collect();
+    let per: Vec<Statistics> =
+        signals.iter().map(|t| Statistics::from_trials(&cl, TS, &cfg.basis(), std::slice::from_ref(t)).unwrap()).collect();
     let cv = trial_cv(&per, &cfg).unwrap();
-    for (key, want) in
-        [("gcv", lib.gcv), ("sure", lib.sure), ("sigma2", 0.002), ("trace_hat", lib.trace_hat), ("residual", lib.residual), ("trial_cv", cv)]
-    {
+    for (key, want) in [
+        ("gcv", lib.gcv),
+        ("sure", lib.sure),
+        ("sigma2", 0.002),
+        ("trace_hat", lib.trace_hat),
+        ("residual", lib.residual),
+        ("trial_cv", cv),
+    ] {
         let got = c[key].as_f64().unwrap_or_else(|| panic!("criteria.{key} missing: {out}"));
         assert!(close(got, want), "criteria.{key}: CLI {got} vs library {want}");
     }

@@ -97,7 +97,7 @@ fn check_sigma2(sigma2: f64) -> Result<()> {
 fn assemble(n: usize, residual: f64, trace_hat: f64, sigma2: f64) -> Result<Criteria> {
     let nf = n as f64;
     let dof = nf - trace_hat;
-    if !(dof > 0.0) {
+    if !(dof > 0.0 && dof.is_finite()) {
         return Err(KilcError::numerical("criteria", format!("N - tr H = {dof} is not positive: GCV is not defined")));
     }
     let gcv = nf * residual / (dof * dof);
@@ -200,7 +200,7 @@ pub fn trial_cv(per_trial: &[Statistics], cfg: &KilcConfig) -> Result<f64> {
     }
     let prior = PriorFactor::from_config(cfg)?;
     let mut total = 0.0;
-    for j in 0..k {
+    for (j, own) in parts.iter().enumerate() {
         let others = match (j.checked_sub(1).map(|i| &prefix[i]), suffix.get(j + 1)) {
             (Some(a), Some(b)) => a.combine(b)?,
             (Some(a), None) => a.clone(),
@@ -210,7 +210,7 @@ pub fn trial_cv(per_trial: &[Statistics], cfg: &KilcConfig) -> Result<f64> {
         let solved = Prepared::new(&others).factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
         let w = solved.factor.solution();
         let theta: Vec<f64> = (0..prior.w.nrows()).map(|i| (0..w.len()).map(|c| prior.w[(i, c)] * w[c]).sum()).collect();
-        total += prediction_error(&parts[j], &theta);
+        total += prediction_error(own, &theta);
     }
     if !total.is_finite() {
         return Err(KilcError::numerical("trial cross-validation", "the prediction error is not finite"));
@@ -321,7 +321,8 @@ pub fn with_gradient(stats: &Statistics, cfg: &KilcConfig, sigma2: Option<f64>) 
     let trace_hat = coords(&to_w(&g_t_b), t_lg)?;
     let nn = solved.n as f64;
     let dof = nn - trace;
-    let gcv = residual.iter().zip(&trace_hat).map(|(dr, dt)| nn * dr / (dof * dof) + 2.0 * nn * crit.residual * dt / (dof * dof * dof)).collect();
+    let gcv =
+        residual.iter().zip(&trace_hat).map(|(dr, dt)| nn * dr / (dof * dof) + 2.0 * nn * crit.residual * dt / (dof * dof * dof)).collect();
     let sure = residual.iter().zip(&trace_hat).map(|(dr, dt)| dr + 2.0 * sigma2 * dt).collect();
     let mut names: Vec<String> = cfg.hyperparameters().into_iter().map(|h| h.coordinate).collect();
     names.push("log_gamma".into());
