@@ -22,7 +22,20 @@ fn ok(r: &Run) {
 
 /// `learn --no-plots` of `data` with `config`, writing the feedforward `fout` and the posterior `post`.
 fn learn(model: &Path, data: &Path, config: &Path, fout: &Path, post: &Path) -> Run {
-    run(&["learn", "--model", &s(model), "--data", &s(data), "--config", &s(config), "--out", &s(fout), "--posterior", &s(post), "--no-plots"])
+    run(&[
+        "learn",
+        "--model",
+        &s(model),
+        "--data",
+        &s(data),
+        "--config",
+        &s(config),
+        "--out",
+        &s(fout),
+        "--posterior",
+        &s(post),
+        "--no-plots",
+    ])
 }
 
 /// Columns of a numeric CSV by name.

@@ -825,12 +825,8 @@ fn unwritable_output_is_an_error_without_output() {
 // Atomic results
 
 fn kill_after(args: &[String], wait: Duration) -> std::process::ExitStatus {
-    let mut child = command()
-        .args(args)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("spawn kilc-tune");
+    let mut child =
+        command().args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().expect("spawn kilc-tune");
     std::thread::sleep(wait);
     let _ = child.kill(); // SIGKILL
     child.wait().unwrap()

@@ -6,11 +6,13 @@
 //! the library and the binary leave out.
 use kilc::experiment::{Experiment, PRINTER_EXPERIMENT};
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
+
+mod common;
 
 /// `kilc-tune ARGS` in the folder `cwd`.
 fn kilc(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kilc-tune")).args(args).current_dir(cwd).env_remove("RUST_BACKTRACE").output().expect("spawn kilc-tune")
+    common::runner::command().args(args).current_dir(cwd).output().expect("spawn kilc-tune")
 }
 
 fn stderr(o: &Output) -> String {
@@ -149,7 +151,10 @@ fn simulate_main_only_leaves_out_the_full_parts_and_keeps_the_main_job_unchanged
     assert_eq!(s_main["methods"].as_array().map(Vec::len), Some(1));
     // The main method's trials do not depend on which other parts ran.
     assert_eq!(s_main["methods"][0]["rmse"], s_all["methods"][0]["rmse"]);
-    assert_eq!(std::fs::read(main.join("nominal/ilcbf/trial_02.csv")).unwrap(), std::fs::read(all.join("nominal/ilcbf/trial_02.csv")).unwrap());
+    assert_eq!(
+        std::fs::read(main.join("nominal/ilcbf/trial_02.csv")).unwrap(),
+        std::fs::read(all.join("nominal/ilcbf/trial_02.csv")).unwrap()
+    );
 }
 
 #[test]

@@ -175,8 +175,7 @@ fn printer_statistics_from_simulation() {
     let (exp, first) = common::printer::first_trial();
     let s = space("families = ['tc', 'dc', 'obf']\nn_ac = [100]\nn_c = [100]\npoints = 6\n[obf]\nfunctions = [2, 8]\nrandom_sets = 0\n");
     let basis = Basis { fir: Some(FirLayout { n_ac: 100, n_c: 100 }), nonlinear: s.nonlinear.clone() };
-    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[first])
-        .expect("statistics");
+    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[first]).expect("statistics");
     let nf = basis.n_fir();
     let med = |mut v: Vec<f64>| {
         v.sort_by(|a, b| a.total_cmp(b));
@@ -237,8 +236,7 @@ fn f32_is_refused_on_printer_conditioned_statistics() {
     let (exp, first) = common::printer::first_trial();
     let s = space("families = ['tc', 'obf']\nn_ac = [20]\nn_c = [20]\npoints = 8\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
     let basis = Basis { fir: Some(FirLayout { n_ac: 20, n_c: 20 }), nonlinear: s.nonlinear.clone() };
-    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[first])
-        .expect("statistics");
+    let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[first]).expect("statistics");
     let prep = Prepared::new(&stats);
     let bound = precision::f32_error_bound(&prep);
     assert!(bound > precision::F32_BOUND, "printer statistics pass the f32 rule? bound {bound:e}");

@@ -5,7 +5,7 @@
 //! the machine's cores busy (budgets count evaluations, never seconds).
 use kilc::basis::Basis;
 use kilc::evidence::source::StatisticsSource;
-use kilc::kernel::{DcParams, FirLayout, IdentityParams, KernelSpec, SumParams, TcParams, build};
+use kilc::kernel::{build, DcParams, FirLayout, IdentityParams, KernelSpec, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{tune_with, TuneResult};
 
@@ -52,7 +52,10 @@ fn dc_near_the_limit_of_identity_is_close_to_identity() {
 fn a_sum_at_the_nested_values_of_a_term_is_that_term() {
     let layout = FirLayout { n_ac: 5, n_c: 15 };
     let sum = KernelSpec::Sum(SumParams {
-        terms: vec![KernelSpec::Identity(IdentityParams { lambda: 1.0 }), KernelSpec::Tc(TcParams { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 })],
+        terms: vec![
+            KernelSpec::Identity(IdentityParams { lambda: 1.0 }),
+            KernelSpec::Tc(TcParams { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 }),
+        ],
     });
     let f = sum.family_impl();
     // The TC term, and DC's nested TC through no term (DC is not a term): only the TC term holds it.

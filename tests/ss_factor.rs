@@ -3,13 +3,13 @@
 //! the SS factor at n_ac = n_c = 1000 with decay rates 1 - 1e-5 (where the
 //! Cholesky's pivot fails) against the N-space evidence.
 mod common;
+use common::lcg::Lcg;
 use faer::Mat;
 use kilc::basis::Basis;
 use kilc::config::KilcConfig;
 use kilc::evidence::{log_evidence, nspace, Statistics};
 use kilc::kernel::ss::wiener_factor;
-use kilc::kernel::{FirLayout, KernelSpec, SsParams, build};
-use common::lcg::Lcg;
+use kilc::kernel::{build, FirLayout, KernelSpec, SsParams};
 
 /// The SS entry by its defining formula, in the integrated-Wiener form
 /// `lambda (x x' min / 2 - min^3 / 6)` with `x = beta^i` (independent of the

@@ -21,6 +21,10 @@ pub struct EvidenceArgs {
     /// Configuration JSON.
     #[arg(long)]
     config: PathBuf,
+    /// Noise variance sigma^2 of the SURE criterion, in the units of gamma
+    /// (default: the configuration's gamma).
+    #[arg(long)]
+    noise_variance: Option<f64>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -29,10 +33,12 @@ pub struct EvidenceArgs {
 /// Compute and print the evidence.
 pub fn run(args: EvidenceArgs) -> Result<()> {
     let data = DataFiles { paths: &args.data, columns: args.columns.as_deref() };
-    let v = crate::workflow::evidence::evidence(&args.model, &data, &args.config)?;
+    let v = crate::workflow::evidence::evidence(&args.model, &data, &args.config, args.noise_variance)?;
     if args.json {
-        emit(&serde_json::to_string(&json!({"log_evidence": v.log_evidence, "n_samples": v.n_samples, "n_theta": v.n_theta}))?)
+        let out = json!({"log_evidence": v.log_evidence, "n_samples": v.n_samples, "n_theta": v.n_theta, "criteria": v.criteria});
+        emit(&serde_json::to_string(&out)?)
     } else {
-        emit(&format!("log evidence {:.9} ({} samples, {} parameters)", v.log_evidence, v.n_samples, v.n_theta))
+        emit(&format!("log evidence {:.9} ({} samples, {} parameters)", v.log_evidence, v.n_samples, v.n_theta))?;
+        emit(&crate::workflow::evidence::summary_line(&v.criteria))
     }
 }

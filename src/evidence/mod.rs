@@ -6,6 +6,7 @@
 //! triangularised ([`sqrt`]). DESIGN.md section 1 gives the formulas.
 
 pub mod bank;
+pub mod criteria;
 pub(crate) mod dd;
 pub mod measured;
 pub mod nspace;
@@ -20,6 +21,7 @@ pub mod stats;
 pub mod stats_file;
 
 pub use bank::{Evaluation, StatsBank};
+pub use criteria::{Criteria, CriteriaGradient};
 pub use posterior::{posterior, Posterior};
 pub use prepared::{prefix_parts, upper_prefix, Prepared, Profiled, Solved};
 pub use prior::{PriorFactor, COMPRESS_COLUMNS};

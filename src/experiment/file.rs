@@ -310,8 +310,7 @@ impl Experiment {
             return Err(at("method", "at least one [[method]] is needed".into()));
         }
         let full_methods: Vec<String> = raw.methods.iter().filter(|m| m.full).map(|m| m.name.clone()).collect();
-        let methods: Vec<Method> =
-            raw.methods.into_iter().map(|m| Method { name: m.name, config: m.config, retune: None }).collect();
+        let methods: Vec<Method> = raw.methods.into_iter().map(|m| Method { name: m.name, config: m.config, retune: None }).collect();
         for (i, m) in methods.iter().enumerate() {
             m.config.validate().map_err(|e| e.at(&format!("{origin}: method[{i}].config")))?;
             m.config.basis().check_length(reference.len(), &format!("{origin}: method[{i}].config"))?;

@@ -3,6 +3,7 @@
 //! Figures are staged in the job's [`OutputSet`] and land with its other
 //! outputs; they are computed from numbers the command already has and never
 //! change them.
+use crate::error::Result;
 use crate::evidence::Posterior;
 use crate::experiment::MethodRun;
 use crate::io::OutputSet;
@@ -11,7 +12,6 @@ use crate::report::{self, Landscape, Series, DEFAULT_SIZE};
 use crate::tune::candidate::Stage;
 use crate::tune::landscape::{axis_label, axis_value};
 use crate::tune::TuneResult;
-use crate::error::Result;
 use std::path::Path;
 
 /// Figures written so far and the key numbers, for `index.md`.

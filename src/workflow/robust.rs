@@ -98,8 +98,10 @@ fn write_outputs(dir: &Path, rep: &RobustReport) -> Result<()> {
 /// The text table of `robust` without `--json`: one row per member and the verdict.
 pub fn table(rep: &RobustReport) -> String {
     let num = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
-    let mut lines =
-        vec![format!("{:<28} {:>10} {:>12} {:>9} {:>9} {:>14}", "member", "spec.rad.", "sigma_max", "converges", "monotonic", "e10/e1 (pred.)")];
+    let mut lines = vec![format!(
+        "{:<28} {:>10} {:>12} {:>9} {:>9} {:>14}",
+        "member", "spec.rad.", "sigma_max", "converges", "monotonic", "e10/e1 (pred.)"
+    )];
     for m in &rep.members {
         lines.push(format!(
             "{:<28} {:>10} {:>12} {:>9} {:>9} {:>14}{}",

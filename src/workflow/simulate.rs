@@ -135,7 +135,11 @@ pub fn simulate(job: &SimulateJob) -> Result<Simulated> {
         }
         None => Vec::new(),
     };
-    say.note(if job.plots { "writing trial logs, summaries, the results page and figures" } else { "writing trial logs, summaries and the results page" });
+    say.note(if job.plots {
+        "writing trial logs, summaries, the results page and figures"
+    } else {
+        "writing trial logs, summaries and the results page"
+    });
     let study = Study { exp, tuned_result, nominal, mismatch_runs, robust, transfer };
     phases.time("outputs", || write_outputs(job, &study))?;
     Ok(Simulated { nominal: study.nominal, transfer: study.transfer, phases })

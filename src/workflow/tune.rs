@@ -114,7 +114,9 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     let result = crate::tune::tune_with(&stats, source, &space, &model.plant_zeros(), backend.as_ref(), job.seed, &report, &opts)?;
     progress.finish();
     if start.is_some() && !result.ranked.iter().any(|r| r.candidate.stage == Stage::Start) {
-        say.warn("the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold");
+        say.warn(
+            "the --start configuration matches no template of the search space (structure, family, nonlinear columns); the tune ran cold",
+        );
     }
     // best.json's log_evidence is the value `evidence --config best.json` computes on
     // the same data (statistics of exactly its structure, quadratic term refined from
@@ -125,7 +127,9 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     if stored.is_none() {
         match crate::pipeline::reported_evidence(&cl, ts, &best, &signals) {
             Ok(lp) => best.log_evidence = Some(lp),
-            Err(e) => say.warn(&format!("the answer's evidence could not be re-evaluated on the data ({e}); best.json keeps the search's value")),
+            Err(e) => {
+                say.warn(&format!("the answer's evidence could not be re-evaluated on the data ({e}); best.json keeps the search's value"))
+            }
         }
     }
     // The best structure may have grown beyond the statistics the search started from.
