@@ -2,7 +2,7 @@
 //! `coulomb` column: n_theta = 202), against the plain N-space formula, and a
 //! whole default `tune` on one printer trial.
 //!
-//! Run with `cargo bench --bench evidence`; the README's table comes from it.
+//! Run with `cargo bench --bench evidence`; docs/speed.md's table comes from it.
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use kilc::backend::cpu::CpuBackend;
 use kilc::backend::StatsBank;

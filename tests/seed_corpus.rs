@@ -4,13 +4,13 @@
 //! winner is never below another kernel's optimum at its structure (nested
 //! families included). One data set runs by default; the whole corpus runs
 //! with `cargo test --release --test seed_corpus -- --ignored` and as the
-//! example `seed_corpus` (its table is in the README).
+//! example `seed_corpus` (its table is in docs/tuner.md).
 //!
 //! The tolerance is 0.01 nats. The printer's first trial runs by default
 //! (its answer lies on a ridge: DC 399/1, the Hessian there not negative
 //! definite, which is where the seeds parted before the boxes of rates and
 //! correlations were opened to their limits); the whole corpus, about half
-//! an hour on two cores, runs under `--ignored` (its table is in the README).
+//! an hour on two cores, runs under `--ignored` (its table is in docs/tuner.md).
 mod common;
 use common::corpus::{answer, data_sets, tune_default, DataSet};
 
@@ -46,7 +46,7 @@ fn printer_first_trial_gives_one_structure_for_three_seeds() {
 }
 
 #[test]
-#[ignore = "the whole corpus takes many minutes; run with --ignored (the README gives its result)"]
+#[ignore = "the whole corpus takes many minutes; run with --ignored (docs/tuner.md gives its result)"]
 fn whole_corpus_gives_one_answer_per_data_set() {
     for ds in &data_sets() {
         check(ds, &[0, 1, 2], SEED_NATS);
