@@ -603,7 +603,7 @@ fn bad_model_corpus() {
         failures.extend(check_error(&fx, &format!("learn {name}"), &learn_args(&fx, &m, &fx.data, &fx.config), &want));
         failures.extend(check_error(&fx, &format!("evidence {name}"), &evidence_args(&m, &fx.data, &fx.config), &want));
         failures.extend(check_error(&fx, &format!("tune {name}"), &tune_args(&fx, &m, &fx.data, Some(&space)), &want));
-        let exp = fx.file("exp.toml", experiment_toml("model.bad.toml", ""));
+        let exp = fx.file("exp.toml", common::fixtures::experiment_toml("model.bad.toml", ""));
         failures.extend(check_error(&fx, &format!("simulate {name}"), &simulate_args(&fx, &exp), &want));
         if !name.contains("stable") && !name.contains("marginal") {
             let args = ["inspect".to_string(), "--model".into(), s(&m), "--json".into()];
@@ -717,29 +717,6 @@ fn bad_search_space_corpus_rejected_before_work() {
     report(failures);
 }
 
-fn experiment_toml(model: &str, extra: &str) -> String {
-    format!(
-        r#"model = "{model}"
-trials = 2
-seed = 1
-{extra}
-[reference]
-segments = [
-  {{ kind = "rest", duration = 0.05 }},
-  {{ kind = "move", distance = 0.1, duration = 0.2, profile = "cubic" }},
-  {{ kind = "rest", duration = 0.05 }},
-]
-
-[simulation]
-noise_std = 1e-6
-
-[[method]]
-name = "ilcbf"
-config = {{ nonlinear = ["acceleration"], kernel = {{ family = "identity", lambda = 1.0 }}, alpha = 1.0, gamma = 0.0 }}
-"#
-    )
-}
-
 fn simulate_args(fx: &Fx, exp: &Path) -> Vec<String> {
     vec!["simulate".into(), "--experiment".into(), s(exp), "--out".into(), s(&fx.outs().join("sim"))]
 }
@@ -747,7 +724,7 @@ fn simulate_args(fx: &Fx, exp: &Path) -> Vec<String> {
 #[test]
 fn simulate_small_experiment_and_bad_experiments() {
     let fx = Fx::new();
-    let exp = fx.file("exp.toml", experiment_toml("model.toml", ""));
+    let exp = fx.file("exp.toml", common::fixtures::experiment_toml("model.toml", ""));
     let r = run(&simulate_args(&fx, &exp));
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let dir = fx.outs().join("sim");
@@ -764,16 +741,16 @@ fn simulate_small_experiment_and_bad_experiments() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 
-    let good = experiment_toml("model.toml", "");
+    let good = common::fixtures::experiment_toml("model.toml", "");
     let cases: Vec<(&str, String, Vec<&str>)> = vec![
-        ("unknown key", experiment_toml("model.toml", "colour = 1"), vec!["exp.bad.toml:4", "colour"]),
+        ("unknown key", common::fixtures::experiment_toml("model.toml", "colour = 1"), vec!["exp.bad.toml:4", "colour"]),
         ("unknown simulation key", good.replace("noise_std = 1e-6", "noise_std = 1e-6\nwind = 3"), vec!["exp.bad.toml:14", "wind"]),
         ("unknown method config key", good.replace("gamma = 0.0 }", "gamma = 0.0, beta = 1 }"), vec!["exp.bad.toml", "beta"]),
         ("unknown segment kind", good.replace("kind = \"move\"", "kind = \"jump\""), vec!["exp.bad.toml", "jump"]),
         ("zero trials", good.replace("trials = 2", "trials = 0"), vec!["trials"]),
         ("negative noise", good.replace("noise_std = 1e-6", "noise_std = -1e-6"), vec!["simulation.noise_std"]),
-        ("missing model file", experiment_toml("nope.toml", ""), vec!["nope.toml"]),
-        ("unstable model", experiment_toml("unstable.toml", ""), vec!["unstable.toml", "unstable"]),
+        ("missing model file", common::fixtures::experiment_toml("nope.toml", ""), vec!["nope.toml"]),
+        ("unstable model", common::fixtures::experiment_toml("unstable.toml", ""), vec!["unstable.toml", "unstable"]),
         ("bad method structure", good.replace("config = {", "config = { n_ac = 200, n_c = 100,"), vec!["method[0]", "n_ac + n_c"]),
         (
             "tuned space too long",
@@ -801,7 +778,7 @@ fn unwritable_output_is_an_error_without_output() {
     let fx = Fx::new();
     let blocker = fx.file("outs/plain-file", "not a folder");
     let space = fx.file("space.toml", SMALL_SPACE);
-    let exp = fx.file("exp.toml", experiment_toml("model.toml", ""));
+    let exp = fx.file("exp.toml", common::fixtures::experiment_toml("model.toml", ""));
     let inside = blocker.join("sub");
     let mut failures = Vec::new();
     let mut learn = learn_args(&fx, &fx.model, &fx.data, &fx.config);

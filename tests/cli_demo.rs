@@ -84,25 +84,9 @@ const MODEL: &str = "sample_time = 1e-3\n[plant]\nnum = [0.0, 0.1]\nden = [1.0, 
 /// A small experiment: one main method, one full method and one full mismatch run.
 fn small_experiment(dir: &Path, extra: &str) -> std::path::PathBuf {
     std::fs::write(dir.join("model.toml"), MODEL).unwrap();
-    let text = format!(
-        r#"model = "model.toml"
-trials = 2
-seed = 1
-
-[reference]
-segments = [
-  {{ kind = "rest", duration = 0.05 }},
-  {{ kind = "move", distance = 0.1, duration = 0.2, profile = "cubic" }},
-  {{ kind = "rest", duration = 0.05 }},
-]
-
-[simulation]
-noise_std = 1e-6
-
-[[method]]
-name = "ilcbf"
-config = {{ nonlinear = ["acceleration"], kernel = {{ family = "identity", lambda = 1.0 }}, alpha = 1.0, gamma = 0.0 }}
-
+    let text = common::fixtures::experiment_toml("model.toml", "")
+        + &format!(
+            r#"
 [[method]]
 name = "ilcbf-half"
 full = true
@@ -113,7 +97,7 @@ name = "gain-1.2"
 plant_gain = 1.2
 full = true
 {extra}"#
-    );
+        );
     let p = dir.join("exp.toml");
     std::fs::write(&p, text).unwrap();
     p

@@ -12,7 +12,7 @@ use kilc::data::Trial;
 use kilc::evidence::criteria::{criteria, trial_cv, with_gradient, with_trials};
 use kilc::evidence::{posterior, Statistics, TrialSignals};
 use kilc::kernel::grad::{from_unconstrained, to_unconstrained};
-use kilc::kernel::{build, DcParams, FirLayout, IdentityParams, KernelSpec, ObfParams, SsParams, SumParams, TcParams};
+use kilc::kernel::{build, DcParams, FirLayout, IdentityParams, KernelSpec, SsParams, SumParams, TcParams};
 use kilc::model::{ClosedLoop, Model};
 
 mod common;
@@ -63,14 +63,7 @@ fn trials(seed: u64, count: usize, n: usize) -> Vec<TrialSignals> {
 }
 
 fn obf() -> KernelSpec {
-    KernelSpec::Obf(ObfParams {
-        causal_poles: vec![[0.6, 0.0], [0.3, 0.5], [0.3, -0.5]],
-        anticausal_poles: vec![[-0.4, 0.0]],
-        lambda: 2.0,
-        functions_c: Some(4),
-        functions_ac: Some(2),
-        decay: Some(0.8),
-    })
+    common::fixtures::obf_example()
 }
 
 fn tc() -> KernelSpec {

@@ -18,14 +18,7 @@ use common::fd;
 use common::lcg::Lcg;
 
 fn obf_term() -> KernelSpec {
-    KernelSpec::Obf(ObfParams {
-        causal_poles: vec![[0.6, 0.0], [0.3, 0.5], [0.3, -0.5]],
-        anticausal_poles: vec![[-0.4, 0.0]],
-        lambda: 2.0,
-        functions_c: Some(4),
-        functions_ac: Some(2),
-        decay: Some(0.8),
-    })
+    common::fixtures::obf_example()
 }
 
 fn tc_term() -> KernelSpec {

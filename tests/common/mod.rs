@@ -7,6 +7,7 @@
 pub mod corpus;
 pub mod dd;
 pub mod fd;
+pub mod fixtures;
 pub mod folder;
 pub mod gpu;
 pub mod lcg;
