@@ -3,23 +3,13 @@
 //! Outputs go through [`crate::output::OutputSet`] (re-exported here), which
 //! refuses to overwrite any file read by [`read_text`].
 use crate::error::{KilcError, Result};
-use crate::output::InputFile;
-pub use crate::output::OutputSet;
+pub use crate::output::{inputs_read, OutputSet};
 use std::path::Path;
-use std::sync::Mutex;
-
-/// Every file read by [`read_text`] in this process.
-static INPUTS: Mutex<Vec<InputFile>> = Mutex::new(Vec::new());
-
-/// The files read so far by [`read_text`] (an output set refuses to overwrite them).
-pub fn inputs_read() -> Vec<InputFile> {
-    INPUTS.lock().unwrap_or_else(|e| e.into_inner()).clone()
-}
 
 /// Read a UTF-8 text file; errors name the path. The file is remembered as an input.
 pub fn read_text(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|source| KilcError::Io { path: path.display().to_string(), source })?;
-    INPUTS.lock().unwrap_or_else(|e| e.into_inner()).push(InputFile::new(path));
+    crate::output::record_input(path);
     String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         let line = 1 + e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count();

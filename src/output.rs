@@ -200,7 +200,7 @@ impl OutputSet {
 
     /// Check every destination (see the module documentation).
     fn check(&self) -> Result<()> {
-        let inputs = crate::io::inputs_read();
+        let inputs = inputs_read();
         let mut seen: Vec<PathBuf> = Vec::new();
         for (dest, _) in &self.staged {
             check_file_destination(dest)?;
@@ -350,7 +350,20 @@ fn normal(path: &Path) -> PathBuf {
     }
 }
 
-/// A file a command has read, as [`crate::io::read_text`] records it.
+/// Every file read in this process ([`record_input`], called by `io::read_text`).
+static INPUTS: Mutex<Vec<InputFile>> = Mutex::new(Vec::new());
+
+/// Remember `path` as an input of this process (after it was read): no output set overwrites it.
+pub fn record_input(path: &Path) {
+    INPUTS.lock().unwrap_or_else(|e| e.into_inner()).push(InputFile::new(path));
+}
+
+/// The files read so far (an output set refuses to overwrite them).
+pub fn inputs_read() -> Vec<InputFile> {
+    INPUTS.lock().unwrap_or_else(|e| e.into_inner()).clone()
+}
+
+/// A file a command has read, as [`record_input`] records it.
 #[derive(Debug, Clone)]
 pub struct InputFile {
     /// The name it was read by.
