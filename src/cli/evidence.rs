@@ -1,6 +1,5 @@
 //! `kilc-tune evidence`: the log marginal likelihood of recorded trials under a configuration.
 use super::emit;
-use crate::workflow::DataFiles;
 use anyhow::Result;
 use serde_json::json;
 use std::path::PathBuf;
@@ -8,16 +7,9 @@ use std::path::PathBuf;
 /// Arguments of `evidence`.
 #[derive(Debug, clap::Args)]
 pub struct EvidenceArgs {
-    /// Model file (TOML).
-    #[arg(long)]
-    model: PathBuf,
-    /// Trial log (CSV or MAT); repeat for several trials.
-    #[arg(long, required = true)]
-    data: Vec<PathBuf>,
-    /// Map the log's names and units to kilc's: `r=pos_ref*1e-6,e=pos_err*1e-6,f=ff_cmd`
-    /// (CSV columns or MAT variables; overrides the model file's [data] table).
-    #[arg(long)]
-    columns: Option<String>,
+    /// The model and the recorded trials.
+    #[command(flatten)]
+    trials: super::trials::TrialArgs,
     /// Configuration JSON.
     #[arg(long)]
     config: PathBuf,
@@ -32,8 +24,8 @@ pub struct EvidenceArgs {
 
 /// Compute and print the evidence.
 pub fn run(args: EvidenceArgs) -> Result<()> {
-    let data = DataFiles { paths: &args.data, columns: args.columns.as_deref() };
-    let v = crate::workflow::evidence::evidence(&args.model, &data, &args.config, args.noise_variance)?;
+    let data = args.trials.files();
+    let v = crate::workflow::evidence::evidence(&args.trials.model, &data, &args.config, args.noise_variance)?;
     if args.json {
         let out = json!({"log_evidence": v.log_evidence, "n_samples": v.n_samples, "n_theta": v.n_theta, "criteria": v.criteria});
         emit(&serde_json::to_string(&out)?)

@@ -1,7 +1,6 @@
 //! `kilc-tune learn`: the posterior feedforward for the next trial.
 use super::emit;
 use crate::workflow::learn::{learn, LearnJob};
-use crate::workflow::DataFiles;
 use anyhow::Result;
 use serde_json::json;
 use std::path::PathBuf;
@@ -9,17 +8,9 @@ use std::path::PathBuf;
 /// Arguments of `learn`.
 #[derive(Debug, clap::Args)]
 pub struct LearnArgs {
-    /// Model file (TOML).
-    #[arg(long)]
-    model: PathBuf,
-    /// Trial log: CSV (columns r, e, f) or MAT file (variables r, e, f; an N x k matrix
-    /// is k trials); repeat for several trials.
-    #[arg(long, required = true)]
-    data: Vec<PathBuf>,
-    /// Map the log's names and units to kilc's: `r=pos_ref*1e-6,e=pos_err*1e-6,f=ff_cmd`
-    /// (CSV columns or MAT variables; overrides the model file's [data] table).
-    #[arg(long)]
-    columns: Option<String>,
+    /// The model and the recorded trials.
+    #[command(flatten)]
+    trials: super::trials::TrialArgs,
     /// Configuration JSON (as written by `tune`).
     #[arg(long)]
     config: PathBuf,
@@ -42,8 +33,8 @@ pub struct LearnArgs {
 /// Learn and print what was learned.
 pub fn run(args: LearnArgs) -> Result<()> {
     let job = LearnJob {
-        model: &args.model,
-        data: DataFiles { paths: &args.data, columns: args.columns.as_deref() },
+        model: &args.trials.model,
+        data: args.trials.files(),
         config: &args.config,
         out: &args.out,
         posterior: args.posterior.as_deref(),

@@ -12,6 +12,7 @@ mod inspect;
 mod learn;
 mod robust;
 mod simulate;
+mod trials;
 mod tune;
 
 use clap::{Parser, Subcommand};

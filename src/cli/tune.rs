@@ -1,24 +1,16 @@
 //! `kilc-tune tune`: the configuration that maximises the marginal likelihood of recorded trials.
 use super::{emit, BackendChoice};
 use crate::workflow::tune::{tune, TuneJob};
-use crate::workflow::{DataFiles, Say};
+use crate::workflow::Say;
 use anyhow::Result;
 use std::path::PathBuf;
 
 /// Arguments of `tune`.
 #[derive(Debug, clap::Args)]
 pub struct TuneArgs {
-    /// Model file (TOML).
-    #[arg(long)]
-    model: PathBuf,
-    /// Trial log: CSV (columns r, e, f) or MAT file (variables r, e, f; an N x k matrix
-    /// is k trials); repeat for several trials.
-    #[arg(long, required = true)]
-    data: Vec<PathBuf>,
-    /// Map the log's names and units to kilc's: `r=pos_ref*1e-6,e=pos_err*1e-6,f=ff_cmd`
-    /// (CSV columns or MAT variables; overrides the model file's [data] table).
-    #[arg(long)]
-    columns: Option<String>,
+    /// The model and the recorded trials.
+    #[command(flatten)]
+    trials: super::trials::TrialArgs,
     /// Search space (TOML); every part has a default.
     #[arg(long)]
     space: Option<PathBuf>,
@@ -57,8 +49,8 @@ pub struct TuneArgs {
 pub fn run(args: TuneArgs) -> Result<()> {
     let say = Say { progress: !args.quiet, warnings: !args.no_warnings };
     let job = TuneJob {
-        model: &args.model,
-        data: DataFiles { paths: &args.data, columns: args.columns.as_deref() },
+        model: &args.trials.model,
+        data: args.trials.files(),
         space: args.space.as_deref(),
         backend: args.backend,
         seed: args.seed,

@@ -147,17 +147,23 @@ pub fn evaluate_with_gradient_on(prepared: &Prepared, cfg: &KilcConfig) -> Resul
 
 /// [`evaluate_with_gradient`] on one structure's statistics with a noise model.
 ///
-/// At a fixed (or clamped) `gamma` the residual term of the profiled
-/// sensitivity changes weight: `d log p = -1/2 (dq / gamma_s + d log det A)`
-/// instead of `-1/2 (N dq / q + d log det A)`, and `dq/dW = -2 M^T res w^T`.
-pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
-    let n_nl = cfg.nonlinear.len();
+/// The prior factor of `cfg` with the row and column counts of its FIR block
+/// (zero without FIR taps), which a gradient needs to split `d/dW` by block.
+pub fn prior_with_fir_size(cfg: &KilcConfig) -> Result<(PriorFactor, usize, usize)> {
     let fir = match cfg.fir() {
         Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
         None => None,
     };
     let (nf, mf) = fir.as_ref().map_or((0, 0), |f| (f.w.nrows(), f.w.ncols()));
-    let prior = PriorFactor::new(fir, cfg.alpha, n_nl);
+    Ok((PriorFactor::new(fir, cfg.alpha, cfg.nonlinear.len()), nf, mf))
+}
+
+/// At a fixed (or clamped) `gamma` the residual term of the profiled
+/// sensitivity changes weight: `d log p = -1/2 (dq / gamma_s + d log det A)`
+/// instead of `-1/2 (N dq / q + d log det A)`, and `dq/dW = -2 M^T res w^T`.
+pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
+    let n_nl = cfg.nonlinear.len();
+    let (prior, nf, mf) = prior_with_fir_size(cfg)?;
     let (prof, mut g_w) = prepared.profiled_with_sensitivity(&prior.w, prior.upper_triangular)?;
     let (log_evidence, gamma) = match noise {
         Noise::Profiled => (prof.log_evidence, prof.gamma),

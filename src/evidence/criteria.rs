@@ -255,12 +255,7 @@ pub fn with_gradient(stats: &Statistics, cfg: &KilcConfig, sigma2: Option<f64>) 
     let stats = matching(stats, cfg)?;
     let prepared = Prepared::new(&stats);
     let n_nl = cfg.nonlinear.len();
-    let fir = match cfg.fir() {
-        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
-        None => None,
-    };
-    let (nf, mf) = fir.as_ref().map_or((0, 0), |f| (f.w.nrows(), f.w.ncols()));
-    let prior = PriorFactor::new(fir, cfg.alpha, n_nl);
+    let (prior, nf, mf) = crate::evidence::bank::prior_with_fir_size(cfg)?;
     let solved = prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
     let sinv = leading_inverse(&solved);
     let (rho, trace) = residual_and_trace(&solved, &sinv);
