@@ -8,14 +8,11 @@ use super::refine::{self, Refinement};
 use super::state::{record, Search};
 use super::{gradient, limits, simplex};
 
-/// Rounds of widening the edges the final answer reached.
-const EDGE_ROUNDS: usize = 3;
-
 /// Widen the final edges, reach open limits, polish.
 pub fn polish(search: &mut Search, mut best: Refinement, log: &mut PushLog) -> Refinement {
     let (backend, noise) = (search.backend, search.noise);
     // Edges the final answer reached (its own boxes widened where the user gave no range).
-    for _ in 0..EDGE_ROUNDS {
+    for _ in 0..push::EDGE_ROUNDS {
         if search.exhausted() || !search.space.expand || !push::widen_edges(search, &mut best, log) {
             break;
         }

@@ -150,6 +150,10 @@ const DIRECTIONS: [(&str, bool, bool, bool); 5] = [
 /// Pushes made per (hyperparameter, side).
 pub type Pushes = HashMap<(String, Side), usize>;
 
+/// Rounds of [`widen_edges`] after a phase that moved the answer (the structure
+/// search, the final polish) at most.
+pub const EDGE_ROUNDS: usize = 3;
+
 /// Widen the boxes of the answer's hyperparameters that sit on an edge (not
 /// on a user range, not stopped before) and refine in the wider boxes; true
 /// when that gained more than [`GAIN`].

@@ -108,9 +108,10 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize, f
         let iterations = search.space.iterations;
         for r in search.refine_jobs_runs(&jobs, Stage::Answer, iterations, 1) {
             ends.push(r.log_evidence);
-            if std::env::var_os("KILC_TIMING").is_some() {
-                eprintln!("agree round {round}: {:.5} ({} evaluations) vs best {:.5}", r.log_evidence, r.evaluations, best.log_evidence);
-            }
+            search.trace(&format!(
+                "  stopping-rule start (round {round}): {:.5} ({} evaluations) vs best {:.5}",
+                r.log_evidence, r.evaluations, best.log_evidence
+            ));
             if r.log_evidence > best.log_evidence + HIT_NATS {
                 best = r;
                 hits = 1;

@@ -7,9 +7,6 @@ use super::refine::Refinement;
 use super::state::Search;
 use super::{limits, orders, Progress};
 
-/// Rounds of widening the edges the answer reached while its orders settled.
-const EDGE_ROUNDS: usize = 3;
-
 /// Push, settle the orders, widen the new edges, check the basins.
 pub fn search_structure(search: &mut Search, first: Refinement, progress: Progress) -> (Refinement, PushLog) {
     let total = search.evaluations;
@@ -22,7 +19,7 @@ pub fn search_structure(search: &mut Search, first: Refinement, progress: Progre
     log.order_moves = moves;
     search.trace("order line searches");
     // Edges the answer reached while its orders settled, then the basins.
-    for _ in 0..EDGE_ROUNDS {
+    for _ in 0..push::EDGE_ROUNDS {
         if search.exhausted() || !search.space.expand || !push::widen_edges(search, &mut best, &mut log) {
             break;
         }
