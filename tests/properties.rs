@@ -52,26 +52,25 @@ fn obf_side() -> impl Strategy<Value = (Vec<[f64; 2]>, Option<usize>)> {
 }
 
 /// Any valid kernel specification.
+/// TC with log10 scales in `[-s, s]` and decay rates from `beta`.
+fn tc(s: f64, beta: std::ops::Range<f64>) -> impl Strategy<Value = KernelSpec> {
+    (scale(-s, s), beta.clone(), scale(-s, s), beta)
+        .prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Tc(TcParams { lambda_c, beta_c, lambda_ac, beta_ac }))
+}
+
+/// DC with log10 scales in `[-s, s]`, decay rates from `beta`, correlations from `rho`.
+fn dc(s: f64, beta: std::ops::Range<f64>, rho: std::ops::Range<f64>) -> impl Strategy<Value = KernelSpec> {
+    (scale(-s, s), beta.clone(), rho.clone(), scale(-s, s), beta, rho).prop_map(|(lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)| {
+        KernelSpec::Dc(DcParams { lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac })
+    })
+}
+
 fn kernel_spec() -> impl Strategy<Value = KernelSpec> {
     let beta = || 1e-3f64..0.999;
     let rho = || -0.999f64..0.999;
     prop_oneof![
-        (scale(-6.0, 6.0), beta(), scale(-6.0, 6.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Tc(TcParams {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac
-        })),
-        (scale(-6.0, 6.0), beta(), rho(), scale(-6.0, 6.0), beta(), rho()).prop_map(
-            |(lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)| KernelSpec::Dc(DcParams {
-                lambda_c,
-                beta_c,
-                rho_c,
-                lambda_ac,
-                beta_ac,
-                rho_ac
-            })
-        ),
+        tc(6.0, beta()),
+        dc(6.0, beta(), rho()),
         (scale(-6.0, 6.0), beta(), scale(-6.0, 6.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Ss(SsParams {
             lambda_c,
             beta_c,
@@ -90,22 +89,8 @@ fn kernel_spec() -> impl Strategy<Value = KernelSpec> {
 fn tame_kernel_spec() -> impl Strategy<Value = KernelSpec> {
     let beta = || 0.5f64..0.95;
     prop_oneof![
-        (scale(-2.0, 2.0), beta(), scale(-2.0, 2.0), beta()).prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Tc(TcParams {
-            lambda_c,
-            beta_c,
-            lambda_ac,
-            beta_ac
-        })),
-        (scale(-2.0, 2.0), beta(), -0.5f64..0.5, scale(-2.0, 2.0), beta(), -0.5f64..0.5).prop_map(
-            |(lambda_c, beta_c, rho_c, lambda_ac, beta_ac, rho_ac)| KernelSpec::Dc(DcParams {
-                lambda_c,
-                beta_c,
-                rho_c,
-                lambda_ac,
-                beta_ac,
-                rho_ac
-            })
-        ),
+        tc(2.0, beta()),
+        dc(2.0, beta(), -0.5f64..0.5),
         (scale(-2.0, 2.0), 0.6f64..0.9, scale(-2.0, 2.0), 0.6f64..0.9)
             .prop_map(|(lambda_c, beta_c, lambda_ac, beta_ac)| KernelSpec::Ss(SsParams { lambda_c, beta_c, lambda_ac, beta_ac })),
         (obf_side(), obf_side(), scale(-2.0, 2.0), prop::option::of(0.3f64..=1.0)).prop_map(|((c, fc), (ac, fa), lambda, decay)| {
