@@ -31,6 +31,16 @@ pub struct KilcConfig {
     /// Written by `tune`: log evidence of this configuration on its data.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub log_evidence: Option<f64>,
+    /// Written by `tune`: what the search maximised (`evidence`, `gcv`, `sure`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub criterion: Option<crate::evidence::criteria::Criterion>,
+    /// Written by `tune`: the criterion's value here, in its own units (the
+    /// log evidence in nats; GCV and SURE in units of `Y^2`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub criterion_value: Option<f64>,
+    /// Written by `tune --criterion sure`: the fixed noise variance SURE used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_variance: Option<f64>,
     /// Written by `tune`: number of candidates evaluated.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub candidates_evaluated: Option<usize>,
@@ -103,8 +113,10 @@ pub struct LocalOptimum {
     pub family: String,
     /// FIR structure `[n_ac, n_c]`.
     pub structure: [usize; 2],
-    /// Log evidence.
-    pub log_evidence: f64,
+    /// The search's score there: the log evidence, or the criterion's score
+    /// on the same log-likelihood scale (`criterion` of the configuration).
+    #[serde(alias = "log_evidence")]
+    pub score: f64,
 }
 
 fn default_alpha() -> f64 {
@@ -122,6 +134,9 @@ impl KilcConfig {
             alpha,
             gamma,
             log_evidence: None,
+            criterion: None,
+            criterion_value: None,
+            noise_variance: None,
             candidates_evaluated: None,
             elapsed_s: None,
             backend: None,

@@ -56,12 +56,7 @@ fn candidates(space: &SearchSpace, scale_ref: f64, alpha_ref: f64) -> (Vec<Templ
 }
 
 fn best(results: &[Result<Evaluation>]) -> Option<usize> {
-    results
-        .iter()
-        .enumerate()
-        .filter_map(|(i, r)| r.as_ref().ok().map(|e| (i, e.log_evidence)))
-        .max_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|x| x.0)
+    results.iter().enumerate().filter_map(|(i, r)| r.as_ref().ok().map(|e| (i, e.score))).max_by(|a, b| a.1.total_cmp(&b.1)).map(|x| x.0)
 }
 
 /// Evidence equal to `tol` relative, the same failures and the same winner.
@@ -75,10 +70,10 @@ fn assert_parity(gpu: &GpuBackend, bank: &StatsBank, templates: &[Template], bat
         let fam = &templates[batch[i].template].family;
         match (c, d) {
             (Ok(c), Ok(d)) => {
-                let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs().max(1.0);
+                let rel = (c.score - d.score).abs() / c.score.abs().max(1.0);
                 let relg = (c.gamma - d.gamma).abs() / c.gamma.abs();
                 worst = worst.max(rel);
-                assert!(rel <= tol, "candidate {i} ({fam}): cpu {} gpu {} (rel {rel:e})", c.log_evidence, d.log_evidence);
+                assert!(rel <= tol, "candidate {i} ({fam}): cpu {} gpu {} (rel {rel:e})", c.score, d.score);
                 assert!(relg <= 1e3 * tol, "candidate {i} ({fam}): gamma cpu {} gpu {}", c.gamma, d.gamma);
                 ok += 1;
             }
@@ -219,7 +214,7 @@ fn f32_path_verifies_the_winner_on_the_cpu() {
                 // Pivots to F32_BOUND relative: log det A and N log q move by at most (m + N) F32_BOUND.
                 let n = bank.by_layout[&(3, 6)].n_samples as f64;
                 let allowed = (11.0 + n) * precision::F32_BOUND;
-                assert!((c.log_evidence - d.log_evidence).abs() <= allowed, "f32 {} vs f64 {}", d.log_evidence, c.log_evidence);
+                assert!((c.score - d.score).abs() <= allowed, "f32 {} vs f64 {}", d.score, c.score);
             } else {
                 assert_eq!(c, d, "an f64 row is the CPU's value");
             }
@@ -294,14 +289,21 @@ fn compact_candidates_match_the_cpu() {
     for (c, w) in items.iter().zip(want) {
         assert_eq!(gpu.packing(&bank, c).expect("packs"), w, "{:?}", c.kernel);
     }
-    for noise in [kilc::backend::Noise::Profiled, kilc::backend::Noise::Fixed(0.3)] {
-        let request = kilc::backend::Request { gradients: false, noise };
+    // The evidence on the device; GCV and SURE (no shader) on the CPU through the same call.
+    let objectives = [
+        kilc::evidence::bank::Objective::EVIDENCE,
+        kilc::evidence::bank::Objective::Evidence(kilc::backend::Noise::Fixed(0.3)),
+        kilc::evidence::bank::Objective::Gcv,
+        kilc::evidence::bank::Objective::Sure { sigma2: 0.3 },
+    ];
+    for objective in objectives {
+        let request = kilc::backend::Request { gradients: false, objective };
         let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
         let dev = gpu.evaluate_configs(&bank, &items, request);
         for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
             let (c, d) = (c.as_ref().expect("cpu"), d.as_ref().expect("gpu"));
-            let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs().max(1.0);
-            assert!(rel <= 1e-10, "item {i} ({}): cpu {} gpu {} rel {rel:e}", want[i], c.log_evidence, d.log_evidence);
+            let rel = (c.score - d.score).abs() / c.score.abs().max(1.0);
+            assert!(rel <= 1e-10, "item {i} ({}): cpu {} gpu {} rel {rel:e}", want[i], c.score, d.score);
             assert!((c.gamma - d.gamma).abs() <= 1e-8 * c.gamma, "item {i}: gamma");
         }
     }
@@ -323,14 +325,14 @@ fn stage_two_batches_with_gradients_match_the_cpu() {
         for noise in
             [kilc::backend::Noise::Profiled, kilc::backend::Noise::Fixed(0.5), kilc::backend::Noise::Bounded { min: 0.1, max: 0.2 }]
         {
-            let request = kilc::backend::Request { gradients, noise };
+            let request = kilc::backend::Request { gradients, objective: kilc::evidence::bank::Objective::Evidence(noise) };
             let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
             let dev = gpu.evaluate_configs(&bank, &items, request);
             for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
                 match (c, d) {
                     (Ok(c), Ok(d)) => {
-                        let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs().max(1.0);
-                        assert!(rel <= 1e-9, "item {i}: cpu {} gpu {}", c.log_evidence, d.log_evidence);
+                        let rel = (c.score - d.score).abs() / c.score.abs().max(1.0);
+                        assert!(rel <= 1e-9, "item {i}: cpu {} gpu {}", c.score, d.score);
                         assert_eq!(c.gradient.is_some(), gradients);
                         assert_eq!(d.gradient.is_some(), gradients);
                         if let (Some(gc), Some(gd)) = (&c.gradient, &d.gradient) {
@@ -369,13 +371,13 @@ fn device_gradients_at_a_size_past_one_workgroup() {
     let (templates, batch) = candidates(&s, 1.0, 1.0);
     let bank = StatsBank { by_layout: HashMap::from([((30, 60), random_prepared(layout, 5))]) };
     let items: Vec<kilc::config::KilcConfig> = batch.iter().map(|c| templates[c.template].ratio_config(&c.x)).collect();
-    let request = kilc::backend::Request { gradients: true, noise: kilc::backend::Noise::Profiled };
+    let request = kilc::backend::Request { gradients: true, objective: kilc::evidence::bank::Objective::EVIDENCE };
     let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
     let dev = gpu.evaluate_configs(&bank, &items, request);
     let mut families = std::collections::BTreeSet::new();
     for (i, (c, d)) in cpu.iter().zip(&dev).enumerate() {
         let (c, d) = (c.as_ref().expect("cpu"), d.as_ref().expect("gpu"));
-        assert!((c.log_evidence - d.log_evidence).abs() <= 1e-10 * c.log_evidence.abs().max(1.0), "item {i}: value");
+        assert!((c.score - d.score).abs() <= 1e-10 * c.score.abs().max(1.0), "item {i}: value");
         let (gc, gd) = (c.gradient.as_ref().unwrap(), d.gradient.as_ref().unwrap());
         assert_eq!(gc.len(), gd.len());
         let norm = gc.iter().map(|v| v * v).sum::<f64>().sqrt().max(1.0);

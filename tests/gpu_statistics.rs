@@ -104,8 +104,8 @@ fn printer_statistics_match_the_cpu_over_blocks_and_trials() -> Result<()> {
     let ed = CpuBackend.evaluate_configs(&bd, &items, Request::default());
     for (i, (c, d)) in ec.iter().zip(&ed).enumerate() {
         let (c, d) = (c.as_ref().expect("cpu statistics evaluate"), d.as_ref().expect("device statistics evaluate"));
-        let rel = (c.log_evidence - d.log_evidence).abs() / c.log_evidence.abs();
-        assert!(rel <= 1e-9, "item {i}: log evidence {} (cpu statistics) vs {} (device), rel {rel:e}", c.log_evidence, d.log_evidence);
+        let rel = (c.score - d.score).abs() / c.score.abs();
+        assert!(rel <= 1e-9, "item {i}: log evidence {} (cpu statistics) vs {} (device), rel {rel:e}", c.score, d.score);
     }
     Ok(())
 }

@@ -105,7 +105,7 @@ fn sum_evidence_and_posterior_match_the_nspace_form() {
     let ratio = KilcConfig::new(basis.fir, basis.nonlinear.clone(), sum(), 0.7, 1.0);
     let e = evaluate_on(&prepared, &ratio).unwrap();
     let (lp_star, _) = oracle(&basis, &cols, &y, 0.7 * e.gamma, e.gamma, e.gamma);
-    assert!((e.log_evidence - lp_star).abs() < 1e-9 * lp_star.abs().max(1.0), "{} vs {lp_star}", e.log_evidence);
+    assert!((e.score - lp_star).abs() < 1e-9 * lp_star.abs().max(1.0), "{} vs {lp_star}", e.score);
     for f in [0.8, 1.25] {
         let (other, _) = oracle(&basis, &cols, &y, 0.7 * e.gamma * f, e.gamma * f, e.gamma * f);
         assert!(other < lp_star, "gamma* is not the optimum of the overall scale");
@@ -126,7 +126,7 @@ fn sum_gradient_matches_central_differences() {
     let at = |x: &[f64]| cfg.with_values(&hypers.iter().zip(x).map(|(h, &v)| h.transform.value(v)).collect::<Vec<_>>());
     let g = evaluate_with_gradient_on(&prepared, &at(&x0)).unwrap().gradient.unwrap();
     assert_eq!(g.len(), hypers.len());
-    let f = |x: &[f64]| evaluate_on(&prepared, &at(x)).unwrap().log_evidence;
+    let f = |x: &[f64]| evaluate_on(&prepared, &at(x)).unwrap().score;
     fd::assert_gradient(f, &g, &x0, 1e-5, 2e-5, |i| hypers[i].name.clone());
 }
 
@@ -225,7 +225,7 @@ fn tuner_prefers_the_sum_on_data_from_an_obf_plus_tc_prior() {
         res.ranked
             .iter()
             .filter(|r| res.templates[r.candidate.template].family == label)
-            .filter_map(|r| r.outcome.as_ref().ok().map(|e| e.log_evidence))
+            .filter_map(|r| r.outcome.as_ref().ok().map(|e| e.score))
             .fold(f64::NEG_INFINITY, f64::max)
     };
     let (s, o, t) = (best_of("obf+tc"), best_of("obf"), best_of("tc"));

@@ -91,7 +91,7 @@ fn the_answer_is_never_below_a_nested_family_at_its_structure() {
             .unwrap();
     let res = run(&p, &space, 0);
     let d = res.best.diagnostics.as_ref().unwrap();
-    let value = |f: &str| d.families_at_answer.iter().find(|o| o.family == f).map(|o| o.log_evidence);
+    let value = |f: &str| d.families_at_answer.iter().find(|o| o.family == f).map(|o| o.score);
     let (tc, dc, id) =
         (value("tc").expect("tc compared"), value("dc").expect("dc compared"), value("identity").expect("identity compared"));
     assert!(dc >= tc - 1e-6, "DC {dc} below the TC it contains {tc}");

@@ -27,7 +27,7 @@ fn check(ds: &DataSet, seeds: &[u64], tolerance: f64) {
         assert!(!d.families_at_answer.is_empty(), "{}: the kernels were compared at the answer", ds.name);
         for o in &d.families_at_answer {
             assert_eq!(o.structure, structure, "{}: {} compared at another structure", ds.name, o.family);
-            assert!(o.log_evidence <= lp + 1e-9, "{}: {} reaches {} above the answer {lp}", ds.name, o.family, o.log_evidence);
+            assert!(o.score <= lp + 1e-9, "{}: {} reaches {} above the answer {lp}", ds.name, o.family, o.score);
         }
         match &first {
             None => first = Some((family, structure, lp)),

@@ -243,7 +243,7 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
         if !ok {
             return f64::NEG_INFINITY;
         }
-        evaluate_noise_on(&prepared, &ratio_config(p), Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.log_evidence)
+        evaluate_noise_on(&prepared, &ratio_config(p), Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.score)
     };
     let t_scan = Instant::now();
     let betas = [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.97, 0.995, 0.9995];

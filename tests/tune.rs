@@ -36,7 +36,7 @@ fn small_space(layout: FirLayout) -> SearchSpace {
 /// profiled evidence (`fourth`: fourth order with step `h`, else second order),
 /// to `tol` relative; the value against `profiled` to 1e-10.
 fn check_gradient_at(prepared: &Prepared, t: &kilc::tune::candidate::Template, x: &[f64], h: f64, fourth: bool, tol: f64) {
-    let (lp, g) = gradient::log_evidence_and_gradient(prepared, t, x).unwrap();
+    let (lp, g) = gradient::score_and_gradient(prepared, t, x).unwrap();
     let f = |xx: &[f64]| {
         let prior = PriorFactor::from_config(&t.ratio_config(xx)).unwrap();
         prepared.profiled(&prior.w, prior.upper_triangular).unwrap().log_evidence
@@ -105,7 +105,7 @@ fn profiled_evidence_equals_explicit_evidence_at_its_gamma() {
         let e = evaluate_one(&bank, &ts, &Candidate { template: i, x: x.clone(), stage: Stage::Grid }).unwrap();
         let cfg = scaled_config(&t.ratio_config(&x), e.gamma);
         let lp = log_evidence(&stats, &cfg).unwrap();
-        assert!((lp - e.log_evidence).abs() < 1e-9 * lp.abs(), "{}: {lp} vs {}", t.family, e.log_evidence);
+        assert!((lp - e.score).abs() < 1e-9 * lp.abs(), "{}: {lp} vs {}", t.family, e.score);
         for f in [0.5, 2.0] {
             let other = scaled_config(&t.ratio_config(&x), e.gamma * f);
             let mut o2 = other.clone();

@@ -148,7 +148,7 @@ fn gradient_at_a_fixed_noise_matches_central_differences() {
     let at = |x: &[f64]| cfg.with_values(&hypers.iter().zip(x).map(|(h, &v)| h.transform.value(v)).collect::<Vec<_>>());
     for noise in [Noise::Fixed(0.02), Noise::Bounded { min: 1e-9, max: 1e-6 }] {
         let g = evaluate_with_gradient_noise_on(&prepared, &at(&x0), noise).unwrap().gradient.unwrap();
-        let f = |x: &[f64]| evaluate_noise_on(&prepared, &at(x), noise).unwrap().log_evidence;
+        let f = |x: &[f64]| evaluate_noise_on(&prepared, &at(x), noise).unwrap().score;
         fd::assert_gradient(f, &g, &x0, 1e-5, 2e-5, |i| format!("{noise:?} {}", hypers[i].name));
     }
 }
@@ -226,7 +226,7 @@ fn a_likelihood_with_two_basins_gives_the_better_one() {
                         decay: None,
                     });
                     let cfg = KilcConfig::new(Some(layout), p.nonlinear.clone(), k, a / g, 1.0);
-                    evaluate_noise_on(&prepared, &cfg, Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.log_evidence)
+                    evaluate_noise_on(&prepared, &cfg, Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.score)
                 })
                 .fold(f64::NEG_INFINITY, f64::max);
             (xi, top)

@@ -117,7 +117,7 @@ fn retune_every_ends_at_least_as_well_as_tuning_once_on_the_printer_demo() {
         .collect();
     let profiled = |cfg: &kilc::config::KilcConfig| {
         let stats = Statistics::from_trials(&cl, ts, &cfg.basis(), &signals).unwrap();
-        evaluate_on(&Prepared::new(&stats), &cfg.scaled(1.0 / cfg.gamma)).unwrap().log_evidence
+        evaluate_on(&Prepared::new(&stats), &cfg.scaled(1.0 / cfg.gamma)).unwrap().score
     };
     let (once_le, every_le) = (profiled(&res.best), profiled(&b.final_config));
     eprintln!("evidence on the re-tuned run's ten trials: tuned once {once_le:.3}, re-tuned {every_le:.3}");

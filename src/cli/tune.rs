@@ -1,9 +1,15 @@
 //! `kilc-tune tune`: the configuration that maximises the marginal likelihood of recorded trials.
 use super::{emit, BackendChoice};
+use crate::evidence::criteria::Criterion;
 use crate::workflow::tune::{tune, TuneJob};
 use crate::workflow::Say;
 use anyhow::Result;
 use std::path::PathBuf;
+
+/// `--criterion`: a criterion of the search (trial-cv is refused with its reason when the space is checked).
+fn parse_criterion(s: &str) -> std::result::Result<Criterion, String> {
+    s.parse()
+}
 
 /// Arguments of `tune`.
 #[derive(Debug, clap::Args)]
@@ -20,6 +26,14 @@ pub struct TuneArgs {
     /// Seed of the quasi-random design.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// What to maximise: evidence (the marginal likelihood, default), or minimise gcv or
+    /// sure (the next trial's squared error; docs/criteria.md). Overrides the space's `criterion`.
+    #[arg(long, value_parser = clap::builder::ValueParser::new(parse_criterion))]
+    criterion: Option<Criterion>,
+    /// SURE's fixed noise variance (units of gamma); default: the gamma of the evidence
+    /// optimum, found first in the same run. Overrides the space's `noise_variance`.
+    #[arg(long, value_name = "SIGMA2")]
+    noise_variance: Option<f64>,
     /// Output folder for best.json, posterior.json, statistics.json, candidates.csv, feedforward.csv.
     #[arg(long)]
     out: PathBuf,
@@ -54,6 +68,8 @@ pub fn run(args: TuneArgs) -> Result<()> {
         space: args.space.as_deref(),
         backend: args.backend,
         seed: args.seed,
+        criterion: args.criterion,
+        noise_variance: args.noise_variance,
         out: &args.out,
         start: args.start.as_deref(),
         accumulate: args.accumulate.as_deref(),

@@ -59,13 +59,51 @@ pub struct StatsBank {
     pub by_layout: HashMap<(usize, usize), Prepared>,
 }
 
+/// What an evaluation scores: the value the tuner maximises,
+/// [`Evaluation::score`]. Every score is on a log-likelihood scale (nats),
+/// so that the search's tolerances (0.01 nats between basins, 0.05 nats for
+/// one basin) mean the same for each.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Objective {
+    /// The log evidence `log p(Y)` with `gamma` entering as the noise model says.
+    Evidence(Noise),
+    /// `-N/2 ln GCV` (the profiled Gaussian log likelihood of a residual
+    /// variance of GCV): maximising it minimises GCV.
+    Gcv,
+    /// `-SURE / (2 sigma2)` with `sigma2` the fixed noise variance (user
+    /// units): maximising it minimises SURE.
+    Sure {
+        /// The noise variance SURE weighs `tr H` with, units of `gamma`.
+        sigma2: f64,
+    },
+}
+
+impl Default for Objective {
+    fn default() -> Self {
+        Objective::Evidence(Noise::Profiled)
+    }
+}
+
+impl Objective {
+    /// The log evidence with profiled noise (the default objective).
+    pub const EVIDENCE: Objective = Objective::Evidence(Noise::Profiled);
+
+    /// The noise model where the objective is the evidence.
+    pub fn noise(&self) -> Option<Noise> {
+        match *self {
+            Objective::Evidence(n) => Some(n),
+            _ => None,
+        }
+    }
+}
+
 /// What a backend is asked for, besides the configurations.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Request {
     /// Fill [`Evaluation::gradient`].
     pub gradients: bool,
-    /// How `gamma` enters (profiled by default).
-    pub noise: Noise,
+    /// What to score (the profiled log evidence by default).
+    pub objective: Objective,
 }
 
 impl StatsBank {
@@ -85,11 +123,14 @@ impl StatsBank {
 /// The value of one evaluated configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Evaluation {
-    /// Log evidence at the profiled noise level.
-    pub log_evidence: f64,
-    /// Profiled noise variance in the user's units.
+    /// The objective's value ([`Objective`]): the log evidence unless a
+    /// request asked for another criterion.
+    pub score: f64,
+    /// Noise variance in the user's units: the evidence's `gamma` (profiled,
+    /// fixed or clamped); for GCV and SURE, which fix only `K / gamma`, the
+    /// profiled `gamma*` at that ratio.
     pub gamma: f64,
-    /// Gradient of the log evidence in the configuration's coordinates
+    /// Gradient of the score in the configuration's coordinates
     /// ([`KilcConfig::hyperparameters`]), where asked for.
     pub gradient: Option<Vec<f64>>,
     /// Arithmetic this value was computed in (`f64`, or `f32` for a GPU
@@ -106,9 +147,25 @@ pub fn evaluate(bank: &StatsBank, cfg: &KilcConfig) -> Result<Evaluation> {
 pub fn evaluate_request(bank: &StatsBank, cfg: &KilcConfig, request: Request) -> Result<Evaluation> {
     let prepared = bank.for_config(cfg)?;
     if request.gradients {
-        evaluate_with_gradient_noise_on(prepared, cfg, request.noise)
+        evaluate_with_gradient_objective_on(prepared, cfg, request.objective)
     } else {
-        evaluate_noise_on(prepared, cfg, request.noise)
+        evaluate_objective_on(prepared, cfg, request.objective)
+    }
+}
+
+/// The score of `cfg` (ratio form) for an objective, on one structure's statistics.
+pub fn evaluate_objective_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective) -> Result<Evaluation> {
+    match objective {
+        Objective::Evidence(noise) => evaluate_noise_on(prepared, cfg, noise),
+        other => super::criteria::score_on(prepared, cfg, other, false),
+    }
+}
+
+/// [`evaluate_objective_on`] with the score's gradient.
+pub fn evaluate_with_gradient_objective_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective) -> Result<Evaluation> {
+    match objective {
+        Objective::Evidence(noise) => evaluate_with_gradient_noise_on(prepared, cfg, noise),
+        other => super::criteria::score_on(prepared, cfg, other, true),
     }
 }
 
@@ -128,7 +185,7 @@ pub fn evaluate_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) ->
         Noise::Profiled => (p.log_evidence, p.gamma),
         other => other.log_evidence(p.factor.residual(), p.factor.log_det_a(), prepared.n_samples, prepared.y_scale)?,
     };
-    Ok(Evaluation { log_evidence, gamma, gradient: None, precision: "f64" })
+    Ok(Evaluation { score: log_evidence, gamma, gradient: None, precision: "f64" })
 }
 
 /// Profiled log evidence and its gradient in the configuration's coordinates.
@@ -189,7 +246,7 @@ pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, no
     if grad.iter().any(|g| !g.is_finite()) {
         return Err(KilcError::numerical("gradient", "non-finite gradient"));
     }
-    Ok(Evaluation { log_evidence, gamma, gradient: Some(grad), precision: "f64" })
+    Ok(Evaluation { score: log_evidence, gamma, gradient: Some(grad), precision: "f64" })
 }
 
 /// `g_w += c M^T res w^T` with `res = y - B w` of the ratio-form factor.

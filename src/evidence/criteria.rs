@@ -37,6 +37,7 @@
 //! one triangular inverse (`m^3 / 3`); the gradient adds `O(k m^2 + p k m)`
 //! products (k = rows of the statistics, `p + 1` once N exceeds p); trial CV
 //! costs one factorisation per trial plus `O(k p^3)` to combine statistics.
+use super::bank::{Evaluation, Objective};
 use super::stats::Statistics;
 use super::{matching, Prepared, PriorFactor, Solved};
 use crate::config::KilcConfig;
@@ -45,6 +46,47 @@ use crate::kernel::grad::contract_derivatives;
 use faer::linalg::triangular_inverse::invert_upper_triangular;
 use faer::{Mat, MatRef, Par};
 use serde::Serialize;
+
+/// What the tuner maximises (`criterion` in a search space, `tune
+/// --criterion`): the evidence, or a criterion it minimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Criterion {
+    /// The marginal likelihood (empirical Bayes), the default.
+    #[default]
+    Evidence,
+    /// Generalised cross-validation (needs no noise variance).
+    Gcv,
+    /// SURE for the output (Mallows' C_p) at a fixed noise variance.
+    Sure,
+    /// Leave-one-trial-out cross-validation (two or more trials).
+    TrialCv,
+}
+
+impl Criterion {
+    /// Every criterion, in the order of the docs.
+    pub const ALL: [Criterion; 4] = [Criterion::Evidence, Criterion::Gcv, Criterion::Sure, Criterion::TrialCv];
+
+    /// The name in a space file and on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Criterion::Evidence => "evidence",
+            Criterion::Gcv => "gcv",
+            Criterion::Sure => "sure",
+            Criterion::TrialCv => "trial-cv",
+        }
+    }
+}
+
+impl std::str::FromStr for Criterion {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Criterion::ALL
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| format!("unknown criterion '{s}' (known: {})", Criterion::ALL.map(|c| c.name()).join(", ")))
+    }
+}
 
 /// The criteria of one configuration on one data set (see the module docs
 /// for definitions and units).
@@ -148,6 +190,14 @@ pub fn from_solved(solved: &Solved, sigma2: f64) -> Result<Criteria> {
     assemble(solved.n, res_s * solved.y_scale * solved.y_scale, trace, sigma2)
 }
 
+/// The criteria of `cfg` (user units) on one structure's prepared statistics,
+/// with the kernel's own factor (as the search scores them); `sigma2` is SURE's.
+pub fn criteria_on(prepared: &Prepared, cfg: &KilcConfig, sigma2: f64) -> Result<Criteria> {
+    check_sigma2(sigma2)?;
+    let (prior, _, _) = crate::evidence::bank::prior_with_fir_size(cfg)?;
+    from_solved(&prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?, sigma2)
+}
+
 /// The criteria of `cfg` on `stats` (a superset structure is fine); `sigma2`
 /// defaults to the configuration's `gamma`. Trial CV needs the trials'
 /// own statistics: see [`with_trials`].
@@ -247,75 +297,17 @@ pub fn prediction_error(stats: &Statistics, theta: &[f64]) -> f64 {
 /// and GCV and SURE by the chain rule. The factor is the kernel's own
 /// (not the compressed one of [`PriorFactor::from_config`]).
 pub fn with_gradient(stats: &Statistics, cfg: &KilcConfig, sigma2: Option<f64>) -> Result<(Criteria, CriteriaGradient)> {
-    if !(cfg.gamma > 0.0 && cfg.gamma.is_finite()) {
-        return Err(KilcError::input("gamma", format!("the criteria's gradient needs a finite gamma > 0, got {}", cfg.gamma)));
-    }
     let sigma2 = sigma2.unwrap_or(cfg.gamma);
     check_sigma2(sigma2)?;
     let stats = matching(stats, cfg)?;
     let prepared = Prepared::new(&stats);
-    let n_nl = cfg.nonlinear.len();
-    let (prior, nf, mf) = crate::evidence::bank::prior_with_fir_size(cfg)?;
-    let solved = prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
-    let sinv = leading_inverse(&solved);
-    let (rho, trace) = residual_and_trace(&solved, &sinv);
-    let s2 = solved.y_scale * solved.y_scale;
-    let crit = assemble(solved.n, rho * s2, trace, sigma2)?;
-
-    let (k, p, m) = (prepared.k, prepared.p, prior.w.ncols());
-    let g = solved.gamma_s;
-    let by = prepared.form_b(&prior.w, prior.upper_triangular);
-    let b = MatRef::from_column_major_slice(&by[..k * m], k, m);
-    let y = MatRef::from_column_major_slice(&by[k * m..], k, 1);
-    let w = Mat::from_fn(m, 1, {
-        let sol = solved.factor.solution();
-        move |i, _| sol[i]
-    });
-    let ainv = &sinv * sinv.transpose();
-    let r = y - b * &w;
-    let v = &ainv * &w;
-    let bv = b * &v;
-    // d rho / dB and d tr H / dB (k x m).
-    let g_rho_b = ((&r - &bv * g) * w.transpose() + (&r * v.transpose()) * g) * (-2.0);
-    let g_t_b = (b * &ainv * &ainv) * (2.0 * g);
-    let tr_ainv: f64 = (0..m).map(|i| ainv[(i, i)]).sum();
-    let mut ainv_sq = 0.0;
-    for c in 0..m {
-        for i in 0..m {
-            ainv_sq += ainv[(i, c)] * ainv[(i, c)];
-        }
-    }
-    let wv: f64 = (0..m).map(|i| w[(i, 0)] * v[(i, 0)]).sum();
-    // d / d log gamma = g d / dg (gamma_s = gamma / s^2).
-    let rho_lg = g * 2.0 * g * wv;
-    let t_lg = g * (-tr_ainv + g * ainv_sq);
-
-    let r_phi = MatRef::from_column_major_slice_with_stride(&prepared.r[..], k, p, k);
-    let to_w = |gb: &Mat<f64>| -> Mat<f64> {
-        let mut gw = r_phi.transpose() * gb;
-        for c in 0..m {
-            for l in 0..p {
-                gw[(l, c)] *= prepared.row_scale[l];
-            }
-        }
-        gw
-    };
-    let coords = |gw: &Mat<f64>, d_log_gamma: f64| -> Result<Vec<f64>> {
-        let mut out = match cfg.fir() {
-            Some(layout) => contract_derivatives(&cfg.kernel, layout, gw.as_ref().submatrix(0, 0, nf, mf))?,
-            None => vec![],
-        };
-        if n_nl > 0 {
-            let d = cfg.alpha.sqrt() / 2.0;
-            out.push((0..n_nl).map(|j| gw[(nf + j, mf + j)] * d).sum());
-        }
-        out.push(d_log_gamma);
-        Ok(out)
-    };
-    let residual: Vec<f64> = coords(&to_w(&g_rho_b), rho_lg)?.into_iter().map(|x| x * s2).collect();
-    let trace_hat = coords(&to_w(&g_t_b), t_lg)?;
-    let nn = solved.n as f64;
-    let dof = nn - trace;
+    let sens = Sensitivity::new(&prepared, cfg, sigma2)?;
+    let crit = sens.criteria;
+    let s2 = sens.s2;
+    let residual: Vec<f64> = sens.coordinates(&sens.g_rho_b, sens.rho_lg)?.into_iter().map(|x| x * s2).collect();
+    let trace_hat = sens.coordinates(&sens.g_t_b, sens.t_lg)?;
+    let nn = crit_n(&sens);
+    let dof = nn - crit.trace_hat;
     let gcv =
         residual.iter().zip(&trace_hat).map(|(dr, dt)| nn * dr / (dof * dof) + 2.0 * nn * crit.residual * dt / (dof * dof * dof)).collect();
     let sure = residual.iter().zip(&trace_hat).map(|(dr, dt)| dr + 2.0 * sigma2 * dt).collect();
@@ -328,4 +320,170 @@ pub fn with_gradient(stats: &Statistics, cfg: &KilcConfig, sigma2: Option<f64>) 
         }
     }
     Ok((crit, grad))
+}
+
+/// Samples `N` of a sensitivity's data.
+fn crit_n(sens: &Sensitivity<'_>) -> f64 {
+    sens.solved.n as f64
+}
+
+/// The criterion scores of a ratio-form configuration (`gamma = 1`, the
+/// scales as ratios to the noise variance) on one structure's statistics, on
+/// a log-likelihood scale ([`Objective`]): `-N/2 ln GCV` or `-SURE / (2
+/// sigma2)`, with the gradient in the configuration's coordinates where
+/// asked. The evaluation's `gamma` is the profiled `gamma* = Y^T Sigma_1^-1 Y
+/// / N` at the configuration's `K / gamma` (the criteria fix only that ratio).
+///
+/// The gradient is one combination of the residual's and `tr H`'s
+/// sensitivities (`d score / dB = a d rho / dB + b d tr H / dB`), so it
+/// costs one product with `R_Phi^T` beyond the factor.
+pub fn score_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective, gradient: bool) -> Result<Evaluation> {
+    let sigma2 = match objective {
+        Objective::Sure { sigma2 } => {
+            check_sigma2(sigma2)?;
+            if sigma2 == 0.0 {
+                return Err(KilcError::input("noise_variance", "SURE as a search criterion needs a noise variance > 0"));
+            }
+            sigma2
+        }
+        Objective::Gcv => cfg.gamma,
+        Objective::Evidence(_) => {
+            return Err(KilcError::numerical("criteria", "the evidence is scored by evidence::bank, not by the criteria"));
+        }
+    };
+    let value_of = |c: &Criteria, n: f64| -> f64 {
+        match objective {
+            Objective::Sure { sigma2 } => -c.sure / (2.0 * sigma2),
+            _ => -0.5 * n * c.gcv.ln(),
+        }
+    };
+    if !gradient {
+        let (prior, _, _) = crate::evidence::bank::prior_with_fir_size(cfg)?;
+        let solved = prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
+        let c = from_solved(&solved, sigma2)?;
+        let score = value_of(&c, solved.n as f64);
+        let gamma = profiled_gamma(&solved);
+        return finite_score(score, gamma, None);
+    }
+    let sens = Sensitivity::new(prepared, cfg, sigma2)?;
+    let c = sens.criteria;
+    let n = crit_n(&sens);
+    // Coefficients of d rho (normalised units) and d tr H in d score.
+    let (a, b) = match objective {
+        Objective::Sure { sigma2 } => (-sens.s2 / (2.0 * sigma2), -1.0),
+        _ => {
+            let rho_s = c.residual / sens.s2;
+            (-n / (2.0 * rho_s), -n / (n - c.trace_hat))
+        }
+    };
+    let g_b = &sens.g_rho_b * a + &sens.g_t_b * b;
+    let mut grad = sens.coordinates(&g_b, 0.0)?;
+    grad.pop(); // log gamma: a ratio-form configuration holds gamma at 1.
+    finite_score(value_of(&c, n), profiled_gamma(&sens.solved), Some(grad))
+}
+
+/// `gamma* = Y^T Sigma_1^-1 Y / N` (user units) of a factor: its last pivot
+/// squared is `y_n^T Sigma_1^-1 y_n` in normalised units, whatever `gamma`.
+fn profiled_gamma(solved: &Solved) -> f64 {
+    solved.factor.residual() * solved.y_scale * solved.y_scale / solved.n as f64
+}
+
+/// An evaluation, or an error where the score, `gamma` or a gradient entry is not finite.
+fn finite_score(score: f64, gamma: f64, gradient: Option<Vec<f64>>) -> Result<Evaluation> {
+    if !score.is_finite() || !(gamma > 0.0 && gamma.is_finite()) {
+        return Err(KilcError::numerical("criteria", format!("criterion score {score} or gamma {gamma} is not finite")));
+    }
+    if gradient.as_ref().is_some_and(|g| g.iter().any(|x| !x.is_finite())) {
+        return Err(KilcError::numerical("criteria gradient", "a gradient entry is not finite"));
+    }
+    Ok(Evaluation { score, gamma, gradient, precision: "f64" })
+}
+
+/// The residual's and `tr H`'s sensitivities to `B` (normalised units) and to
+/// `log gamma` at one configuration, with what it takes to carry them to the
+/// configuration's coordinates.
+struct Sensitivity<'a> {
+    prepared: &'a Prepared,
+    cfg: &'a KilcConfig,
+    solved: Solved,
+    criteria: Criteria,
+    /// Rows and columns of the FIR block of the prior factor.
+    fir_size: (usize, usize),
+    /// `s^2`, the squared scale of `Y`.
+    s2: f64,
+    g_rho_b: Mat<f64>,
+    g_t_b: Mat<f64>,
+    rho_lg: f64,
+    t_lg: f64,
+}
+
+impl<'a> Sensitivity<'a> {
+    /// Factor `cfg` on `prepared` and form both sensitivities (see [`with_gradient`]).
+    fn new(prepared: &'a Prepared, cfg: &'a KilcConfig, sigma2: f64) -> Result<Self> {
+        if !(cfg.gamma > 0.0 && cfg.gamma.is_finite()) {
+            return Err(KilcError::input("gamma", format!("the criteria's gradient needs a finite gamma > 0, got {}", cfg.gamma)));
+        }
+        let (prior, nf, mf) = crate::evidence::bank::prior_with_fir_size(cfg)?;
+        let solved = prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
+        let sinv = leading_inverse(&solved);
+        let (rho, trace) = residual_and_trace(&solved, &sinv);
+        let s2 = solved.y_scale * solved.y_scale;
+        let criteria = assemble(solved.n, rho * s2, trace, sigma2)?;
+
+        let (k, m) = (prepared.k, prior.w.ncols());
+        let g = solved.gamma_s;
+        let by = prepared.form_b(&prior.w, prior.upper_triangular);
+        let b = MatRef::from_column_major_slice(&by[..k * m], k, m);
+        let y = MatRef::from_column_major_slice(&by[k * m..], k, 1);
+        let w = Mat::from_fn(m, 1, {
+            let sol = solved.factor.solution();
+            move |i, _| sol[i]
+        });
+        let ainv = &sinv * sinv.transpose();
+        let r = y - b * &w;
+        let v = &ainv * &w;
+        let bv = b * &v;
+        // d rho / dB and d tr H / dB (k x m).
+        let g_rho_b = ((&r - &bv * g) * w.transpose() + (&r * v.transpose()) * g) * (-2.0);
+        let g_t_b = (b * &ainv * &ainv) * (2.0 * g);
+        let tr_ainv: f64 = (0..m).map(|i| ainv[(i, i)]).sum();
+        let mut ainv_sq = 0.0;
+        for c in 0..m {
+            for i in 0..m {
+                ainv_sq += ainv[(i, c)] * ainv[(i, c)];
+            }
+        }
+        let wv: f64 = (0..m).map(|i| w[(i, 0)] * v[(i, 0)]).sum();
+        // d / d log gamma = g d / dg (gamma_s = gamma / s^2).
+        let rho_lg = g * 2.0 * g * wv;
+        let t_lg = g * (-tr_ainv + g * ainv_sq);
+        Ok(Sensitivity { prepared, cfg, solved, criteria, fir_size: (nf, mf), s2, g_rho_b, g_t_b, rho_lg, t_lg })
+    }
+
+    /// A sensitivity to `B` carried to the configuration's coordinates, then
+    /// `d_log_gamma` appended: `d / dW = M^T d / dB`, contracted with the
+    /// kernel's factor derivatives and the nonlinear block's `sqrt(alpha)`.
+    fn coordinates(&self, gb: &Mat<f64>, d_log_gamma: f64) -> Result<Vec<f64>> {
+        let prepared = self.prepared;
+        let (k, p, m) = (prepared.k, prepared.p, gb.ncols());
+        let (nf, mf) = self.fir_size;
+        let r_phi = MatRef::from_column_major_slice_with_stride(&prepared.r[..], k, p, k);
+        let mut gw = r_phi.transpose() * gb;
+        for c in 0..m {
+            for l in 0..p {
+                gw[(l, c)] *= prepared.row_scale[l];
+            }
+        }
+        let mut out = match self.cfg.fir() {
+            Some(layout) => contract_derivatives(&self.cfg.kernel, layout, gw.as_ref().submatrix(0, 0, nf, mf))?,
+            None => vec![],
+        };
+        let n_nl = self.cfg.nonlinear.len();
+        if n_nl > 0 {
+            let d = self.cfg.alpha.sqrt() / 2.0;
+            out.push((0..n_nl).map(|j| gw[(nf + j, mf + j)] * d).sum());
+        }
+        out.push(d_log_gamma);
+        Ok(out)
+    }
 }

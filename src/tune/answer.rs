@@ -27,7 +27,7 @@ pub struct Answer {
 
 fn trace_best(search: &Search, phase: &str, r: &Refinement) {
     let t = &search.templates[r.candidate.template];
-    search.trace(&format!("  {phase} -> {} {}/{} {:.5}", t.family, t.layout.n_ac, t.layout.n_c, r.log_evidence));
+    search.trace(&format!("  {phase} -> {} {}/{} {:.5}", t.family, t.layout.n_ac, t.layout.n_c, r.score));
 }
 
 /// Compare the kernels at the answer's structure and apply the stopping rule.

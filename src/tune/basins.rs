@@ -57,9 +57,9 @@ pub fn starts(templates: &[Template], ranked: &[Ranked], refine: usize) -> Vec<C
         }
     }
     let mut out: Vec<Candidate> = Vec::new();
-    let top = ranked.iter().find_map(|r| r.outcome.as_ref().ok().map(|e| e.log_evidence)).unwrap_or(f64::NEG_INFINITY);
+    let top = ranked.iter().find_map(|r| r.outcome.as_ref().ok().map(|e| e.score)).unwrap_or(f64::NEG_INFINITY);
     let score = |c: &Candidate| {
-        ranked.iter().find(|r| r.candidate == *c).and_then(|r| r.outcome.as_ref().ok().map(|e| e.log_evidence)).unwrap_or(f64::NEG_INFINITY)
+        ranked.iter().find(|r| r.candidate == *c).and_then(|r| r.outcome.as_ref().ok().map(|e| e.score)).unwrap_or(f64::NEG_INFINITY)
     };
     for (k, (_, b)) in basins.iter().enumerate() {
         if k < refine.max(1) {

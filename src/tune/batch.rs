@@ -13,7 +13,7 @@ use super::evaluate::CandidateEvaluation;
 use super::refine::PointFn;
 use crate::backend::{Evaluation, EvidenceBackend, Request, StatsBank};
 use crate::error::{KilcError, Result};
-use crate::evidence::bank::Noise;
+use crate::evidence::bank::Objective;
 use std::collections::HashMap;
 use std::sync::{Condvar, Mutex};
 
@@ -121,7 +121,7 @@ pub fn refine_all<J: Sync, T: Send>(
     backend: &dyn EvidenceBackend,
     bank: &StatsBank,
     templates: &[Template],
-    noise: Noise,
+    objective: Objective,
     jobs: &[J],
     template_of: impl Fn(&J) -> usize + Sync,
     run: impl Fn(&J, PointFn<'_>) -> Option<T> + Sync,
@@ -133,11 +133,11 @@ pub fn refine_all<J: Sync, T: Send>(
             .map(|j| {
                 let t = templates.get(template_of(j))?;
                 let prepared = bank.get(t.layout)?;
-                run(j, &|x: &[f64]| super::gradient::evaluate_point(prepared, t, x, noise))
+                run(j, &|x: &[f64]| super::gradient::evaluate_point(prepared, t, x, objective))
             })
             .collect();
     }
-    let batcher = Batcher::new(backend, bank, templates, Request { gradients: true, noise }, jobs.len());
+    let batcher = Batcher::new(backend, bank, templates, Request { gradients: true, objective }, jobs.len());
     let out = std::thread::scope(|sc| {
         let handles: Vec<_> = jobs
             .iter()

@@ -28,7 +28,7 @@ pub fn limit_gaps(
     bank: &StatsBank,
     templates: &[Template],
     best: &refine::Refinement,
-    noise: crate::evidence::bank::Noise,
+    objective: crate::evidence::bank::Objective,
 ) -> HashMap<String, (f64, f64)> {
     let ti = best.candidate.template;
     let t = &templates[ti];
@@ -53,12 +53,8 @@ pub fn limit_gaps(
     }
     // One batch through the backend.
     let batch: Vec<Candidate> = probes.iter().map(|p| p.2.clone()).collect();
-    let values = backend.evaluate_with(bank, templates, &batch, Request { gradients: false, noise });
-    probes
-        .into_iter()
-        .zip(values)
-        .filter_map(|((name, open, _), v)| v.ok().map(|e| (name, (open, e.log_evidence - best.log_evidence))))
-        .collect()
+    let values = backend.evaluate_with(bank, templates, &batch, Request { gradients: false, objective });
+    probes.into_iter().zip(values).filter_map(|((name, open, _), v)| v.ok().map(|e| (name, (open, e.score - best.score)))).collect()
 }
 
 /// With `KILC_TIMING` set, one line on stderr: the seconds since `start` at
@@ -161,7 +157,7 @@ pub fn diagnose(
         d.warnings.push(line.clone());
         d.structure_edges.push(line);
     }
-    let tol = 1e-4 * best.log_evidence.abs().max(1.0);
+    let tol = 1e-4 * best.score.abs().max(1.0);
     if best.free_gradient_norm > tol {
         d.warnings.push(format!("stage 2 did not converge: gradient norm {:.3e} (tolerance {:.1e})", best.free_gradient_norm, tol));
     }

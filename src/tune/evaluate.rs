@@ -52,7 +52,7 @@ pub fn evaluate_one(bank: &StatsBank, templates: &[Template], cand: &Candidate) 
 /// Best first; failures last (in their original order).
 pub fn sort_ranked(r: &mut [Ranked]) {
     r.sort_by(|a, b| match (&a.outcome, &b.outcome) {
-        (Ok(x), Ok(y)) => y.log_evidence.total_cmp(&x.log_evidence),
+        (Ok(x), Ok(y)) => y.score.total_cmp(&x.score),
         (Ok(_), Err(_)) => std::cmp::Ordering::Less,
         (Err(_), Ok(_)) => std::cmp::Ordering::Greater,
         (Err(_), Err(_)) => std::cmp::Ordering::Equal,

@@ -23,7 +23,7 @@ fn best_points(search: &Search, kernels: &[usize]) -> Vec<Option<Vec<f64>>> {
                 .ranked
                 .iter()
                 .filter(|r| r.candidate.stage != Stage::Grid && same_kernel(&search.templates[r.candidate.template], t))
-                .filter_map(|r| r.outcome.as_ref().ok().map(|e| (e.log_evidence, &r.candidate.x)))
+                .filter_map(|r| r.outcome.as_ref().ok().map(|e| (e.score, &r.candidate.x)))
                 .max_by(|a, b| a.0.total_cmp(&b.0))
                 .map(|(_, x)| x.clone())
         })
@@ -65,13 +65,12 @@ pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Ref
     for ((ti, x), v) in starts.into_iter().zip(values) {
         let Ok(e) = v else { continue };
         match chosen.iter_mut().find(|c| c.1 == ti) {
-            Some(c) if e.log_evidence > c.0 => *c = (e.log_evidence, ti, x),
+            Some(c) if e.score > c.0 => *c = (e.score, ti, x),
             Some(_) => {}
-            None => chosen.push((e.log_evidence, ti, x)),
+            None => chosen.push((e.score, ti, x)),
         }
     }
-    let jobs: Vec<(usize, Vec<f64>)> =
-        chosen.into_iter().filter(|c| c.0 > best.log_evidence - COMPARE_NATS).map(|(_, ti, x)| (ti, x)).collect();
+    let jobs: Vec<(usize, Vec<f64>)> = chosen.into_iter().filter(|c| c.0 > best.score - COMPARE_NATS).map(|(_, ti, x)| (ti, x)).collect();
     let mut found = search.refine_jobs(&jobs, Stage::Answer);
     found.push(best.clone());
     let nested = nest(search, kernels, &found);
@@ -81,19 +80,19 @@ pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Ref
     for r in found {
         let t = &search.templates[r.candidate.template];
         match per_kernel.iter_mut().find(|o| same_kernel(&search.templates[o.candidate.template], t)) {
-            Some(o) if r.log_evidence > o.log_evidence => *o = r,
+            Some(o) if r.score > o.score => *o = r,
             Some(_) => {}
             None => per_kernel.push(r),
         }
     }
-    per_kernel.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
+    per_kernel.sort_by(|a, b| b.score.total_cmp(&a.score));
     let table = per_kernel
         .iter()
         .map(|r| {
             let t = &search.templates[r.candidate.template];
-            LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], log_evidence: r.log_evidence }
+            LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], score: r.score }
         })
         .collect();
-    let winner = per_kernel.into_iter().next().filter(|r| r.log_evidence > best.log_evidence).unwrap_or(best);
+    let winner = per_kernel.into_iter().next().filter(|r| r.score > best.score).unwrap_or(best);
     (winner, table)
 }

@@ -10,7 +10,7 @@ use super::{gradient, limits, simplex};
 
 /// Widen the final edges, reach open limits, polish.
 pub fn polish(search: &mut Search, mut best: Refinement, log: &mut PushLog) -> Refinement {
-    let (backend, noise) = (search.backend, search.noise);
+    let (backend, objective) = (search.backend, search.objective);
     // Edges the final answer reached (its own boxes widened where the user gave no range).
     for _ in 0..push::EDGE_ROUNDS {
         if search.exhausted() || !search.space.expand || !push::widen_edges(search, &mut best, log) {
@@ -24,34 +24,34 @@ pub fn polish(search: &mut Search, mut best: Refinement, log: &mut PushLog) -> R
         Some(p) if best.hessian_pd != Some(true) => {
             // The final polish's Hessians through the backend (one batch of 2 d gradients each).
             let (bank, templates, ti) = (&search.bank, &search.templates, best.candidate.template);
-            let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, noise);
-            let b = refine::polish_with(p, &search.templates, &best, noise, &hess);
+            let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, objective);
+            let b = refine::polish_with(p, &search.templates, &best, objective, &hess);
             search.evaluations += b.evaluations;
             search.ranked.push(record(&b));
             b
         }
         _ => best,
     };
-    let tol = 1e-4 * best.log_evidence.abs().max(1.0);
+    let tol = 1e-4 * best.score.abs().max(1.0);
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {
         Some(p) if best.free_gradient_norm > tol && !search.exhausted() => {
             let ti = best.candidate.template;
-            let s = simplex::nelder_mead(p, &search.templates[ti], &best, noise);
+            let s = simplex::nelder_mead(p, &search.templates[ti], &best, objective);
             search.evaluations += s.evaluations;
-            if s.log_evidence > best.log_evidence {
+            if s.score > best.score {
                 let (bank, templates) = (&search.bank, &search.templates);
-                let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, noise);
+                let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, objective);
                 let mut s = s;
                 s.evaluations = 0;
                 // The simplex's point has no gradient of its own: the polish starts by evaluating it.
-                let point = gradient::evaluate_point(p, &search.templates[ti], &s.candidate.x, noise);
+                let point = gradient::evaluate_point(p, &search.templates[ti], &s.candidate.x, objective);
                 if let Ok((lp, gamma, g)) = point {
-                    (s.log_evidence, s.gamma, s.gradient) = (lp, gamma, g);
+                    (s.score, s.gamma, s.gradient) = (lp, gamma, g);
                 }
-                let b = refine::polish_with(p, &search.templates, &s, noise, &hess);
+                let b = refine::polish_with(p, &search.templates, &s, objective, &hess);
                 search.evaluations += b.evaluations + 1;
                 search.ranked.push(record(&b));
-                if b.log_evidence >= s.log_evidence {
+                if b.score >= s.score {
                     b
                 } else {
                     search.ranked.push(record(&s));

@@ -1,5 +1,6 @@
-//! The analytic gradient of the log evidence in a template's coordinates, and
-//! the Hessian from central differences of it.
+//! The analytic gradient of the search's score (the log evidence, or a
+//! criterion's score: [`Objective`]) in a template's coordinates, and the
+//! Hessian from central differences of it.
 //!
 //! The template's coordinates are its configuration's
 //! ([`crate::config::KilcConfig::hyperparameters`]), so the gradient is the
@@ -8,23 +9,23 @@ use super::candidate::{Candidate, Stage, Template};
 use super::evaluate::CandidateEvaluation;
 use crate::backend::{EvidenceBackend, Request, StatsBank};
 use crate::error::{KilcError, Result};
-use crate::evidence::bank::{evaluate_with_gradient_noise_on, Noise};
+use crate::evidence::bank::{evaluate_with_gradient_objective_on, Objective};
 use crate::evidence::Prepared;
 use faer::Mat;
 
 /// Profiled log evidence and its gradient with respect to `x`.
-pub fn log_evidence_and_gradient(prepared: &Prepared, t: &Template, x: &[f64]) -> Result<(f64, Vec<f64>)> {
-    log_evidence_and_gradient_noise(prepared, t, x, Noise::Profiled)
+pub fn score_and_gradient(prepared: &Prepared, t: &Template, x: &[f64]) -> Result<(f64, Vec<f64>)> {
+    score_and_gradient_objective(prepared, t, x, Objective::EVIDENCE)
 }
 
-/// Log evidence (with a noise model) and its gradient with respect to `x`.
-pub fn log_evidence_and_gradient_noise(prepared: &Prepared, t: &Template, x: &[f64], noise: Noise) -> Result<(f64, Vec<f64>)> {
-    evaluate_point(prepared, t, x, noise).map(|(lp, _, g)| (lp, g))
+/// The score of an objective (the evidence with a noise model, or a criterion) and its gradient with respect to `x`.
+pub fn score_and_gradient_objective(prepared: &Prepared, t: &Template, x: &[f64], objective: Objective) -> Result<(f64, Vec<f64>)> {
+    evaluate_point(prepared, t, x, objective).map(|(lp, _, g)| (lp, g))
 }
 
-/// Log evidence, noise variance (user units) and gradient with respect to `x`, from one factorisation.
-pub fn evaluate_point(prepared: &Prepared, t: &Template, x: &[f64], noise: Noise) -> Result<(f64, f64, Vec<f64>)> {
-    point_of(evaluate_with_gradient_noise_on(prepared, &t.ratio_config(x), noise)?, t.params.len())
+/// Score, noise variance (user units) and gradient with respect to `x`, from one factorisation.
+pub fn evaluate_point(prepared: &Prepared, t: &Template, x: &[f64], objective: Objective) -> Result<(f64, f64, Vec<f64>)> {
+    point_of(evaluate_with_gradient_objective_on(prepared, &t.ratio_config(x), objective)?, t.params.len())
 }
 
 /// `(log evidence, gamma, gradient)` of an evaluation made with gradients,
@@ -34,7 +35,7 @@ pub fn point_of(e: crate::backend::Evaluation, n: usize) -> Result<(f64, f64, Ve
     if g.len() != n {
         return Err(KilcError::numerical("gradient", format!("{} derivatives for {n} parameters", g.len())));
     }
-    Ok((e.log_evidence, e.gamma, g))
+    Ok((e.score, e.gamma, g))
 }
 
 /// Step of the central differences of the gradient, in coordinates. The
@@ -47,12 +48,12 @@ pub const HESSIAN_STEP: f64 = 3e-2;
 
 /// The Hessian of the log evidence at `x` (symmetrised), from central
 /// differences of the analytic gradient over the coordinates in `free`, on the CPU.
-pub fn hessian(prepared: &Prepared, t: &Template, x: &[f64], free: &[usize], noise: Noise) -> Result<Mat<f64>> {
+pub fn hessian(prepared: &Prepared, t: &Template, x: &[f64], free: &[usize], objective: Objective) -> Result<Mat<f64>> {
     use rayon::prelude::*;
     // The 2 d gradients are independent: evaluate them in parallel.
     let points = difference_points(x, free);
     let grads: Vec<Vec<f64>> =
-        points.par_iter().map(|p| log_evidence_and_gradient_noise(prepared, t, p, noise).map(|(_, g)| g)).collect::<Result<_>>()?;
+        points.par_iter().map(|p| score_and_gradient_objective(prepared, t, p, objective).map(|(_, g)| g)).collect::<Result<_>>()?;
     assemble(free, &grads)
 }
 
@@ -65,11 +66,11 @@ pub fn hessian_on(
     template: usize,
     x: &[f64],
     free: &[usize],
-    noise: Noise,
+    objective: Objective,
 ) -> Result<Mat<f64>> {
     let batch: Vec<Candidate> = difference_points(x, free).into_iter().map(|x| Candidate { template, x, stage: Stage::Hessian }).collect();
     let grads = backend
-        .evaluate_with(bank, templates, &batch, Request { gradients: true, noise })
+        .evaluate_with(bank, templates, &batch, Request { gradients: true, objective })
         .into_iter()
         .map(|r| r.and_then(|e| point_of(e, x.len())).map(|(_, _, g)| g))
         .collect::<Result<Vec<_>>>()?;

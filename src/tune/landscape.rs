@@ -89,7 +89,7 @@ pub fn slice(
         }
     }
     let res = backend.evaluate_with(bank, templates, &batch, request);
-    let values = (0..n).map(|j| (0..n).map(|i| res[j * n + i].as_ref().map_or(f64::NAN, |e| e.log_evidence)).collect()).collect();
+    let values = (0..n).map(|j| (0..n).map(|i| res[j * n + i].as_ref().map_or(f64::NAN, |e| e.score)).collect()).collect();
     let on_axis = |i: usize, c: &[f64]| -> Vec<f64> {
         let mut x = best.x.clone();
         c.iter()

@@ -103,7 +103,7 @@ pub fn reach(search: &mut Search, best: Refinement) -> Refinement {
     let found = search.refine_jobs(&jobs, Stage::Pushed);
     let mut best = best;
     for r in found {
-        if r.log_evidence > best.log_evidence {
+        if r.score > best.score {
             best = r;
         }
     }

@@ -37,7 +37,7 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
         search.backend,
         &search.bank,
         &search.templates,
-        search.noise,
+        search.objective,
         &starts,
         |s| s.template,
         |s, point| refine::refine_runs_with(point, &search.templates, s, space.iterations, refine::RESTARTS, Stage::Refined),
@@ -53,16 +53,16 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
     }
     search.trace("stage 2");
     let mut refined = refined;
-    refined.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
+    refined.sort_by(|a, b| b.score.total_cmp(&a.score));
     // Newton polish for the optima within POLISH_NATS of the best (at most POLISHED).
-    let top = refined.first().map_or(f64::NEG_INFINITY, |r| r.log_evidence);
+    let top = refined.first().map_or(f64::NEG_INFINITY, |r| r.score);
     let polished: Vec<Refinement> = refined
         .par_iter()
         .enumerate()
         .map(|(i, r)| {
-            let near = i < POLISHED && r.log_evidence > top - POLISH_NATS;
+            let near = i < POLISHED && r.score > top - POLISH_NATS;
             match search.bank.get(search.templates[r.candidate.template].layout) {
-                Some(p) if near => refine::polish(p, &search.templates, r, search.noise),
+                Some(p) if near => refine::polish(p, &search.templates, r, search.objective),
                 _ => r.clone(),
             }
         })
@@ -77,7 +77,7 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
     polished.extend(nested);
     search.trace("nesting");
     let mut optima: Vec<&Refinement> = polished.iter().collect();
-    optima.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
+    optima.sort_by(|a, b| b.score.total_cmp(&a.score));
     for r in optima.iter().take(POLISHED) {
         search.ranked.push(record(r));
     }
@@ -89,9 +89,8 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
     let mut distinct: Vec<LocalOptimum> = Vec::new();
     for r in &optima {
         let t = &search.templates[r.candidate.template];
-        let lo = LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], log_evidence: r.log_evidence };
-        if !distinct.iter().any(|o| o.family == lo.family && o.structure == lo.structure && (o.log_evidence - lo.log_evidence).abs() < 1e-3)
-        {
+        let lo = LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], score: r.score };
+        if !distinct.iter().any(|o| o.family == lo.family && o.structure == lo.structure && (o.score - lo.score).abs() < 1e-3) {
             distinct.push(lo);
         }
     }

@@ -3,7 +3,9 @@
 //! refinement with argmin from the best distinct candidates.
 //!
 //! The search knows nothing about kernels beyond [`Template::ratio_config`]:
-//! the evidence is the problem, the design and argmin are solvers over it.
+//! the score is the problem (the log evidence, or `-N/2 ln GCV` or `-SURE /
+//! (2 sigma^2)` where the space sets `criterion`: [`Objective`]), the
+//! design and argmin are solvers over it.
 
 pub mod answer;
 pub mod basins;
@@ -39,6 +41,7 @@ pub use templates::templates;
 use crate::backend::{EvidenceBackend, Request};
 use crate::config::KilcConfig;
 use crate::error::Result;
+use crate::evidence::bank::Objective;
 use crate::evidence::source::StatisticsSource;
 use crate::evidence::Statistics;
 use candidate::{scaled_config, Template};
@@ -67,6 +70,8 @@ pub struct TuneResult {
     pub region: Vec<region::Interval>,
     /// Whether the negative Hessian at the optimum is positive definite (`None`: not computed).
     pub region_pd: Option<bool>,
+    /// What the search maximised (the log evidence by default).
+    pub objective: Objective,
 }
 
 impl TuneResult {
@@ -113,24 +118,57 @@ pub fn tune_with(
     opts: &warm::TuneOptions,
 ) -> Result<TuneResult> {
     let start = Instant::now();
-    let inputs = stage1::Inputs { stats, source, space, zeros, backend, seed };
+    space.validate()?;
+    // SURE without a given noise variance: the evidence optimum's gamma, found first.
+    let sure_sigma2 = if space.criterion == space::Criterion::Sure && space.noise_variance.is_none() {
+        let evidence_space = SearchSpace { criterion: space::Criterion::Evidence, ..space.clone() };
+        let first = search_once(stats, source, &evidence_space, zeros, backend, seed, progress, opts, Objective::EVIDENCE, start)?;
+        Some((first.best.gamma, first.evaluations))
+    } else {
+        None
+    };
+    let objective = space.objective(sure_sigma2.map(|s| s.0))?;
+    let mut res = search_once(stats, source, space, zeros, backend, seed, progress, opts, objective, start)?;
+    if let Some((_, first)) = sure_sigma2 {
+        res.evaluations += first;
+        res.best.candidates_evaluated = Some(res.evaluations);
+    }
+    Ok(res)
+}
+
+/// One search for one objective (see [`tune_with`]).
+#[allow(clippy::too_many_arguments)]
+fn search_once(
+    stats: &Statistics,
+    source: Option<&dyn StatisticsSource>,
+    space: &SearchSpace,
+    zeros: &[c64],
+    backend: &dyn EvidenceBackend,
+    seed: u64,
+    progress: Progress,
+    opts: &warm::TuneOptions,
+    objective: Objective,
+    start: Instant,
+) -> Result<TuneResult> {
+    let inputs = stage1::Inputs { stats, source, space, zeros, backend, seed, objective };
     let stage1::Designed { mut search, warm_starts } = stage1::design(&inputs, progress, opts, start)?;
     let local = local::refine(&mut search, &warm_starts, progress)?;
     search.trace("Newton polish");
     let (best, mut log) = structure::search_structure(&mut search, local.best, progress);
     let answer = answer::settle_answer(&mut search, &local.kernels, best, &mut log);
     let best = finish::polish(&mut search, answer.best.clone(), &mut log);
-    let noise = search.noise;
-    let request = Request { gradients: false, noise };
+    let objective = search.objective;
+    let request = Request { gradients: false, objective };
     let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, started, .. } = search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
     let ratio = t.ratio_config(&best.candidate.x);
     let mut best_cfg = scaled_config(&ratio, best.gamma);
+    let evidence_search = objective.noise().is_some();
     let (region, region_pd) =
-        // The region's Hessian through the backend.
-        match bank.get(t.layout).map(|_| {
-            let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, &bank, &templates, best.candidate.template, x, free, noise);
+        // The region's Hessian through the backend; a Laplace region is the evidence's only.
+        match bank.get(t.layout).filter(|_| evidence_search).map(|_| {
+            let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, &bank, &templates, best.candidate.template, x, free, objective);
             region::laplace_region_with(t, &best.candidate.x, best.gamma, region::Z95, &hess)
         }) {
             Some(Ok((iv, pd))) => (iv, Some(pd)),
@@ -144,17 +182,64 @@ pub fn tune_with(
         let (a, b) = (p.transform.coord(iv.lo / unit), p.transform.coord(iv.hi / unit));
         Some((b - a).abs() / (2.0 * region::Z95))
     };
-    let landscape = landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, &sigma, request);
+    let landscape =
+        if evidence_search { landscape::slice(&bank, &templates, backend, &best.candidate, 21, best.gamma, &sigma, request) } else { None };
     diagnostics::trace(started, "landscape", evaluations);
-    let limits = diagnostics::limit_gaps(backend, &bank, &templates, &best, noise);
+    let limits = diagnostics::limit_gaps(backend, &bank, &templates, &best, objective);
     let mut diagnostics = diagnostics::diagnose(space, t, &best, &log, region_pd, local.optima, &structures, &limits, order_limit);
     diagnostics::stopping_rule(&mut diagnostics, answer.families_at_answer, answer.starts_reaching_answer, answer.unseen_basin_chance);
     let elapsed_s = start.elapsed().as_secs_f64();
-    best_cfg.log_evidence = Some(best.log_evidence);
+    record_criterion(&mut best_cfg, &bank, &ratio, space, objective, best.score)?;
     best_cfg.candidates_evaluated = Some(evaluations);
     best_cfg.elapsed_s = Some(elapsed_s);
     best_cfg.backend = Some(backend.name());
     best_cfg.precision = Some(backend.precision().into());
     best_cfg.diagnostics = Some(diagnostics);
-    Ok(TuneResult { templates, ranked, best: best_cfg, evaluations, elapsed_s, backend: backend.name(), region, region_pd, landscape })
+    Ok(TuneResult {
+        templates,
+        ranked,
+        best: best_cfg,
+        evaluations,
+        elapsed_s,
+        backend: backend.name(),
+        region,
+        region_pd,
+        landscape,
+        objective,
+    })
+}
+
+/// Record in `best` what the search maximised: the criterion, its value in
+/// its own units, SURE's noise variance, and the log evidence (profiled at
+/// the answer's ratios, for comparison, where the criterion is not the evidence).
+fn record_criterion(
+    best: &mut KilcConfig,
+    bank: &crate::evidence::bank::StatsBank,
+    ratio: &KilcConfig,
+    space: &SearchSpace,
+    objective: Objective,
+    score: f64,
+) -> Result<()> {
+    best.criterion = Some(space.criterion);
+    match objective {
+        Objective::Evidence(_) => {
+            best.log_evidence = Some(score);
+            best.criterion_value = Some(score);
+        }
+        Objective::Gcv | Objective::Sure { .. } => {
+            let prepared = bank.for_config(ratio)?;
+            let evidence = crate::evidence::bank::evaluate_on(prepared, ratio)?;
+            let sigma2 = match objective {
+                Objective::Sure { sigma2 } => sigma2,
+                _ => best.gamma,
+            };
+            let c = crate::evidence::criteria::criteria_on(prepared, best, sigma2)?;
+            best.log_evidence = Some(evidence.score);
+            best.criterion_value = Some(if matches!(objective, Objective::Gcv) { c.gcv } else { c.sure });
+            if let Objective::Sure { sigma2 } = objective {
+                best.noise_variance = Some(sigma2);
+            }
+        }
+    }
+    Ok(())
 }

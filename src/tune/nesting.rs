@@ -54,9 +54,9 @@ pub fn embed(templates: &[Template], container: usize, inner: &Refinement) -> Op
 /// from the embedded point; all at once through the backend. The
 /// refinements, recorded in the search.
 pub fn nest(search: &mut Search, kernels: &[usize], optima: &[Refinement]) -> Vec<Refinement> {
-    let top = optima.iter().map(|r| r.log_evidence).fold(f64::NEG_INFINITY, f64::max);
+    let top = optima.iter().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
     let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
-    for inner in optima.iter().filter(|r| r.log_evidence > top - NEST_NATS) {
+    for inner in optima.iter().filter(|r| r.score > top - NEST_NATS) {
         let layout = search.templates[inner.candidate.template].layout;
         for &k in kernels {
             if search.templates[k].kernel.family() == search.templates[inner.candidate.template].kernel.family() {

@@ -131,7 +131,7 @@ pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<Str
     let ti = search.template_at(best.candidate.template, here);
     if let Some(r) = lbfgs_at(search, &[(ti, best.candidate.x.clone())]).pop() {
         search.evaluations += r.evaluations;
-        if r.log_evidence >= best.log_evidence {
+        if r.score >= best.score {
             best = r;
         }
     }
@@ -162,11 +162,11 @@ pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<Str
                 search.evaluations - e1,
                 l.n_ac,
                 l.n_c,
-                found.log_evidence
+                found.score
             );
         }
         let moved = search.templates[found.candidate.template].layout;
-        if moved != here && found.log_evidence > best.log_evidence + TOL {
+        if moved != here && found.score > best.score + TOL {
             log.push(format!(
                 "{}: ({}, {}) -> ({}, {}), {:+.3} nats",
                 line.word(),
@@ -174,12 +174,12 @@ pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<Str
                 here.n_c,
                 moved.n_ac,
                 moved.n_c,
-                found.log_evidence - best.log_evidence
+                found.score - best.score
             ));
             best = found;
             confirmed = vec![line];
         } else {
-            if found.log_evidence > best.log_evidence {
+            if found.score > best.score {
                 best = found;
             }
             confirmed.push(line);
@@ -201,7 +201,8 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line) -> Refinement
         return best.clone();
     }
     let free = free_coords(t, &best.candidate.x, &best.gradient);
-    let h = hessian_on(search.backend, &search.bank, &search.templates, best.candidate.template, &best.candidate.x, &free, search.noise);
+    let h =
+        hessian_on(search.backend, &search.bank, &search.templates, best.candidate.template, &best.candidate.x, &free, search.objective);
     let Some(metric) = h.ok().and_then(|h| abs_inverse(&h)) else {
         return best.clone();
     };
@@ -209,7 +210,7 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line) -> Refinement
     let metric = LineMetric { metric, free };
     let mut f: BTreeMap<usize, Refinement> = BTreeMap::new();
     f.insert(k0, best.clone());
-    let value = |f: &BTreeMap<usize, Refinement>, k: usize| f.get(&k).map_or(f64::NEG_INFINITY, |r| r.log_evidence);
+    let value = |f: &BTreeMap<usize, Refinement>, k: usize| f.get(&k).map_or(f64::NEG_INFINITY, |r| r.score);
     // The neighbours and a coarse scan of the whole line, at once: the
     // bracket is then around the line's best scanned structure, wherever the
     // search entered the line (a bracket grown from the start finds the
@@ -303,25 +304,22 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line) -> Refinement 
         if std::env::var_os("KILC_TIMING").is_some() {
             for r in &done {
                 let l = search.templates[r.candidate.template].layout;
-                eprintln!(
-                    "    confirm ({}, {}) {:.4} evals {} from {:.4}",
-                    l.n_ac, l.n_c, r.log_evidence, r.evaluations, best.log_evidence
-                );
+                eprintln!("    confirm ({}, {}) {:.4} evals {} from {:.4}", l.n_ac, l.n_c, r.score, r.evaluations, best.score);
             }
         }
-        let before = best.log_evidence;
+        let before = best.score;
         for r in &done {
             visited.push(line.position(search.templates[r.candidate.template].layout));
         }
         let mut moved = false;
         for r in done {
             search.keep(&r);
-            if r.log_evidence > best.log_evidence + TOL {
+            if r.score > best.score + TOL {
                 moved |= search.templates[r.candidate.template].layout != here;
                 best = r;
             }
         }
-        if !moved && best.log_evidence <= before + TOL {
+        if !moved && best.score <= before + TOL {
             break;
         }
         if moved {
@@ -369,7 +367,7 @@ fn evaluate(
         search.backend,
         &search.bank,
         &search.templates,
-        search.noise,
+        search.objective,
         &jobs,
         |j| j.1,
         |(_, ti, x), point| {
@@ -385,7 +383,7 @@ fn evaluate(
     for (k, r) in done {
         if let Some(r) = r {
             search.keep(&r);
-            if f.get(&k).is_none_or(|o| r.log_evidence > o.log_evidence) {
+            if f.get(&k).is_none_or(|o| r.score > o.score) {
                 f.insert(k, r);
             }
         }
@@ -401,7 +399,7 @@ fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
         search.backend,
         &search.bank,
         &search.templates,
-        search.noise,
+        search.objective,
         jobs,
         |j| j.0,
         |(ti, x), point| {
@@ -432,7 +430,7 @@ pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
         })
         .collect();
     pool.sort_by(|a, b| {
-        let v = |r: &super::evaluate::Ranked| r.outcome.as_ref().map_or(f64::NEG_INFINITY, |e| e.log_evidence);
+        let v = |r: &super::evaluate::Ranked| r.outcome.as_ref().map_or(f64::NEG_INFINITY, |e| e.score);
         v(b).total_cmp(&v(a))
     });
     for r in pool {
@@ -450,7 +448,7 @@ pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
     let mut best = best;
     for r in found {
         search.keep(&r);
-        if r.log_evidence > best.log_evidence + TOL {
+        if r.score > best.score + TOL {
             best = r;
         }
     }

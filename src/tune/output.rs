@@ -28,7 +28,10 @@ pub fn kernel_columns() -> Vec<&'static str> {
 
 /// One row per evaluated candidate, best first, failures last with their reason.
 pub fn candidates_csv(res: &TuneResult) -> String {
-    let columns: Vec<&str> = LEAD.iter().copied().chain(kernel_columns()).chain(TAIL).collect();
+    // The score column is the log evidence unless the search minimised a criterion.
+    let score = if res.objective.noise().is_some() { "log_evidence" } else { "score" };
+    let columns: Vec<&str> =
+        LEAD.iter().copied().chain(kernel_columns()).chain(TAIL.map(|c| if c == "log_evidence" { score } else { c })).collect();
     let mut out = columns.join(",");
     out.push_str(",status\n");
     for (i, r) in res.ranked.iter().enumerate() {
@@ -56,7 +59,7 @@ pub fn candidates_csv(res: &TuneResult) -> String {
         let status = match &r.outcome {
             Ok(e) => {
                 set("gamma", fmt(e.gamma));
-                set("log_evidence", fmt(e.log_evidence));
+                set(score, fmt(e.score));
                 set("precision", e.precision.to_string());
                 "ok".to_string()
             }

@@ -209,7 +209,7 @@ pub fn widen_edges(search: &mut Search, best: &mut Refinement, log: &mut PushLog
         let ti = search.templates.len() - 1;
         let x = best.candidate.x.clone();
         if let Some(r) = search.refine_in(ti, &x, Stage::Pushed) {
-            let gain = r.log_evidence - best.log_evidence;
+            let gain = r.score - best.score;
             log.widened.extend(what.iter().map(|(_, s)| s.clone()));
             if gain > 0.0 {
                 *best = r;
@@ -298,7 +298,7 @@ pub fn push(search: &mut Search, mut best: Refinement) -> (Refinement, PushLog) 
             }
             match search.move_to(&best, layout) {
                 Some(r) => {
-                    let gain = r.log_evidence - best.log_evidence;
+                    let gain = r.score - best.score;
                     if gain > 0.0 {
                         best = r;
                     }

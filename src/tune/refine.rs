@@ -10,7 +10,7 @@
 //! over the free coordinates (those not held at a bound) is negligible.
 use super::candidate::{Candidate, Stage, Template};
 use super::gradient::{evaluate_point, hessian, HessianFn};
-use crate::evidence::bank::Noise;
+use crate::evidence::bank::Objective;
 use crate::evidence::Prepared;
 use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
@@ -40,11 +40,12 @@ const GRAD_TOL: f64 = 1e-7;
 pub struct Refinement {
     /// The refined point (inside the box).
     pub candidate: Candidate,
-    /// Log evidence there.
-    pub log_evidence: f64,
+    /// The search's score there (the log evidence unless the space sets
+    /// another criterion: [`Objective`]).
+    pub score: f64,
     /// Noise variance there (user units).
     pub gamma: f64,
-    /// Gradient of the log evidence there.
+    /// Gradient of the score there.
     pub gradient: Vec<f64>,
     /// Norm of the gradient over the free coordinates (not held at a bound).
     pub free_gradient_norm: f64,
@@ -160,10 +161,10 @@ pub fn refine(
     templates: &[Template],
     start: &Candidate,
     iterations: u64,
-    noise: Noise,
+    objective: Objective,
     stage: Stage,
 ) -> Option<Refinement> {
-    refine_runs(prepared, templates, start, iterations, RESTARTS, noise, stage)
+    refine_runs(prepared, templates, start, iterations, RESTARTS, objective, stage)
 }
 
 /// [`refine`] with at most `runs` L-BFGS runs.
@@ -174,11 +175,11 @@ pub fn refine_runs(
     start: &Candidate,
     iterations: u64,
     runs: usize,
-    noise: Noise,
+    objective: Objective,
     stage: Stage,
 ) -> Option<Refinement> {
     let t = templates.get(start.template)?;
-    refine_runs_with(&|x: &[f64]| evaluate_point(prepared, t, x, noise), templates, start, iterations, runs, stage)
+    refine_runs_with(&|x: &[f64]| evaluate_point(prepared, t, x, objective), templates, start, iterations, runs, stage)
 }
 
 /// [`refine_runs`] with the evaluations from `point` (the CPU's, or one
@@ -229,22 +230,28 @@ pub fn refine_runs_with(
 /// Projected Newton steps from a refinement, with the Hessian from central
 /// differences of the analytic gradient and backtracking, until the gradient
 /// over the free coordinates is negligible.
-pub fn polish(prepared: &Prepared, templates: &[Template], r: &Refinement, noise: Noise) -> Refinement {
+pub fn polish(prepared: &Prepared, templates: &[Template], r: &Refinement, objective: Objective) -> Refinement {
     let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
-    polish_with(prepared, templates, r, noise, &|x: &[f64], free: &[usize]| hessian(prepared, t, x, free, noise))
+    polish_with(prepared, templates, r, objective, &|x: &[f64], free: &[usize]| hessian(prepared, t, x, free, objective))
 }
 
 /// [`polish`] with the Hessians from `hessian_at` (the CPU's or a backend's).
-pub fn polish_with(prepared: &Prepared, templates: &[Template], r: &Refinement, noise: Noise, hessian_at: HessianFn<'_>) -> Refinement {
+pub fn polish_with(
+    prepared: &Prepared,
+    templates: &[Template],
+    r: &Refinement,
+    objective: Objective,
+    hessian_at: HessianFn<'_>,
+) -> Refinement {
     let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
     newton(
         prepared,
         t,
         r.candidate.template,
         r.candidate.x.clone(),
-        r.log_evidence,
+        r.score,
         r.gradient.clone(),
-        noise,
+        objective,
         r.evaluations,
         r.candidate.stage,
         hessian_at,
@@ -370,7 +377,7 @@ fn newton(
     mut x: Vec<f64>,
     mut lp: f64,
     mut g: Vec<f64>,
-    noise: Noise,
+    objective: Objective,
     mut evaluations: usize,
     stage: Stage,
     hessian_at: HessianFn<'_>,
@@ -426,7 +433,7 @@ fn newton(
             dirs.push(e.clone());
             dirs.push(e.iter().map(|v| -v).collect());
         }
-        let point = |x: &[f64]| evaluate_point(prepared, t, x, noise);
+        let point = |x: &[f64]| evaluate_point(prepared, t, x, objective);
         let mut moved = false;
         for dir in dirs {
             let (found, evals) = backtrack(&point, t, &x, &free, &dir, lp + 1e-12 * lp.abs().max(1.0), 8);
@@ -444,7 +451,7 @@ fn newton(
     }
     // The start's noise variance where no step was taken.
     let gamma = gamma.unwrap_or_else(|| {
-        crate::evidence::bank::evaluate_noise_on(prepared, &t.ratio_config(&x), noise).map(|e| e.gamma).unwrap_or(f64::NAN)
+        crate::evidence::bank::evaluate_objective_on(prepared, &t.ratio_config(&x), objective).map(|e| e.gamma).unwrap_or(f64::NAN)
     });
     finish(t, template, (x, lp, g), gamma, evaluations, stage, hessian_pd)
 }
@@ -463,7 +470,7 @@ fn finish(
     Refinement {
         free_gradient_norm: norm(&free, &g),
         candidate: Candidate { template, x, stage },
-        log_evidence: lp,
+        score: lp,
         gamma,
         gradient: g,
         hessian_pd,

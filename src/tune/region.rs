@@ -10,7 +10,7 @@
 use super::candidate::Template;
 use super::gradient::{hessian, HessianFn};
 use crate::error::Result;
-use crate::evidence::bank::Noise;
+use crate::evidence::bank::Objective;
 use crate::evidence::Prepared;
 use faer::linalg::solvers::DenseSolveCore;
 use faer::Mat;
@@ -37,19 +37,19 @@ pub const Z95: f64 = 1.959963984540054;
 /// Laplace intervals at `x` (the optimum) with quantile `z`, and whether the
 /// negative Hessian is positive definite (no intervals when it is not).
 pub fn laplace_region(prepared: &Prepared, t: &Template, x: &[f64], gamma: f64, z: f64) -> Result<Vec<Interval>> {
-    Ok(laplace_region_noise(prepared, t, x, gamma, z, Noise::Profiled)?.0)
+    Ok(laplace_region_objective(prepared, t, x, gamma, z, Objective::EVIDENCE)?.0)
 }
 
 /// [`laplace_region_with`] with the CPU's Hessian.
-pub fn laplace_region_noise(
+pub fn laplace_region_objective(
     prepared: &Prepared,
     t: &Template,
     x: &[f64],
     gamma: f64,
     z: f64,
-    noise: Noise,
+    objective: Objective,
 ) -> Result<(Vec<Interval>, bool)> {
-    laplace_region_with(t, x, gamma, z, &|x: &[f64], free: &[usize]| hessian(prepared, t, x, free, noise))
+    laplace_region_with(t, x, gamma, z, &|x: &[f64], free: &[usize]| hessian(prepared, t, x, free, objective))
 }
 
 /// [`laplace_region`] with a Hessian from `hessian_at` (the CPU's or a

@@ -7,7 +7,7 @@
 //! along the ridge.
 use super::candidate::{Candidate, Template};
 use super::refine::Refinement;
-use crate::evidence::bank::{evaluate_noise_on, Noise};
+use crate::evidence::bank::{evaluate_objective_on, Objective};
 use crate::evidence::Prepared;
 
 /// Most evaluations of one simplex run.
@@ -20,7 +20,7 @@ const SPREAD: f64 = 1e-6;
 /// Nelder–Mead from `r` in its template; the better of the start and the
 /// simplex's best, with the evaluations added. Gradient and Hessian fields
 /// are left for the caller's polish (the gradient is `r`'s where nothing moved).
-pub fn nelder_mead(prepared: &Prepared, t: &Template, r: &Refinement, noise: Noise) -> Refinement {
+pub fn nelder_mead(prepared: &Prepared, t: &Template, r: &Refinement, objective: Objective) -> Refinement {
     let free: Vec<usize> = (0..t.params.len()).filter(|&i| t.params[i].hi != t.params[i].lo).collect();
     let n = free.len();
     if n == 0 {
@@ -34,14 +34,14 @@ pub fn nelder_mead(prepared: &Prepared, t: &Template, r: &Refinement, noise: Noi
         }
         let x = t.clamp(&x);
         *evals += 1;
-        match evaluate_noise_on(prepared, &t.ratio_config(&x), noise) {
-            Ok(e) if e.log_evidence.is_finite() => (x, e.log_evidence, e.gamma),
+        match evaluate_objective_on(prepared, &t.ratio_config(&x), objective) {
+            Ok(e) if e.score.is_finite() => (x, e.score, e.gamma),
             _ => (x, f64::NEG_INFINITY, f64::NAN),
         }
     };
     let y0: Vec<f64> = free.iter().map(|&i| r.candidate.x[i]).collect();
     // Vertices: (free coordinates, full point, value, gamma); maximising.
-    let mut simplex: Vec<(Vec<f64>, Vec<f64>, f64, f64)> = vec![(y0.clone(), r.candidate.x.clone(), r.log_evidence, r.gamma)];
+    let mut simplex: Vec<(Vec<f64>, Vec<f64>, f64, f64)> = vec![(y0.clone(), r.candidate.x.clone(), r.score, r.gamma)];
     for k in 0..n {
         let mut y = y0.clone();
         // Step inward where the start is on the upper bound.
@@ -86,9 +86,9 @@ pub fn nelder_mead(prepared: &Prepared, t: &Template, r: &Refinement, noise: Noi
     let (_, x, v, g) = simplex.swap_remove(0);
     let mut out = r.clone();
     out.evaluations = evaluations;
-    if v > r.log_evidence {
+    if v > r.score {
         out.candidate = Candidate { x, ..r.candidate.clone() };
-        out.log_evidence = v;
+        out.score = v;
         out.gamma = g;
         out.hessian_pd = None;
     }

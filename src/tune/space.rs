@@ -6,6 +6,8 @@
 //! them literally.
 use crate::basis::Nonlinear;
 use crate::error::{KilcError, Result};
+use crate::evidence::bank::{Noise, Objective};
+pub use crate::evidence::criteria::Criterion;
 use crate::kernel::{family_by_name, family_names, ObfSearch, FAMILIES};
 use serde::Deserialize;
 
@@ -179,6 +181,14 @@ pub struct SearchSpace {
     /// OBF pole choices.
     #[serde(default)]
     pub obf: ObfSearch,
+    /// What the search maximises: `"evidence"` (default), `"gcv"` or
+    /// `"sure"` (minimised; see docs/criteria.md).
+    #[serde(default)]
+    pub criterion: Criterion,
+    /// SURE's fixed noise variance `sigma^2` (units of `gamma`); absent: the
+    /// `gamma` of the evidence optimum, found first in the same run.
+    #[serde(default)]
+    pub noise_variance: Option<f64>,
 }
 
 fn default_families() -> Vec<String> {
@@ -258,6 +268,26 @@ impl SearchSpace {
             }
             Some(GammaSpec::Bounded(r)) => r.check("gamma", 0.0, f64::INFINITY, true)?,
             _ => {}
+        }
+        if let Some(s2) = self.noise_variance {
+            if !(s2.is_finite() && s2 > 0.0) {
+                return Err(KilcError::input("noise_variance", format!("must be positive and finite, got {s2}")));
+            }
+            if self.criterion != Criterion::Sure {
+                return Err(KilcError::input(
+                    "noise_variance",
+                    format!("is SURE's noise variance; criterion is \"{}\"", self.criterion.name()),
+                ));
+            }
+        }
+        if self.gamma.is_some() && !matches!(self.criterion, Criterion::Evidence) {
+            return Err(KilcError::input(
+                "gamma",
+                format!("is the evidence's noise model; criterion \"{}\" fixes only the ratios K / gamma (SURE's noise variance is noise_variance)", self.criterion.name()),
+            ));
+        }
+        if self.criterion == Criterion::TrialCv {
+            self.objective(None)?;
         }
         if self.expand_budget_s.is_some() {
             return Err(KilcError::input(
@@ -383,14 +413,38 @@ impl SearchSpace {
         self.rho_given.unwrap_or(DEFAULT_RHO)
     }
 
-    /// The noise model of the evaluations.
-    pub fn noise(&self) -> crate::evidence::bank::Noise {
-        use crate::evidence::bank::Noise;
+    /// The noise model of the evidence.
+    pub fn noise(&self) -> Noise {
         match self.gamma {
             None => Noise::Profiled,
             Some(GammaSpec::Fixed(g)) => Noise::Fixed(g),
             Some(GammaSpec::Bounded(r)) => Noise::Bounded { min: r.min, max: r.max },
         }
+    }
+
+    /// What the evaluations score: the evidence under [`Self::noise`], or the
+    /// space's criterion; SURE's `sigma^2` is `noise_variance`, else
+    /// `sure_sigma2` (the tuner passes the evidence optimum's `gamma`).
+    pub fn objective(&self, sure_sigma2: Option<f64>) -> Result<Objective> {
+        Ok(match self.criterion {
+            Criterion::Evidence => Objective::Evidence(self.noise()),
+            Criterion::Gcv => Objective::Gcv,
+            Criterion::Sure => match self.noise_variance.or(sure_sigma2) {
+                Some(sigma2) => Objective::Sure { sigma2 },
+                None => {
+                    return Err(KilcError::input(
+                        "noise_variance",
+                        "SURE needs a noise variance: set noise_variance, or let the tuner take the evidence optimum's gamma",
+                    ))
+                }
+            },
+            Criterion::TrialCv => {
+                return Err(KilcError::input(
+                    "criterion",
+                    "trial-cv is not a criterion of the search yet: use evidence, gcv or sure (kilc-tune evidence --json prints trial_cv)",
+                ))
+            }
+        })
     }
 }
 

@@ -44,6 +44,8 @@ pub struct Inputs<'a> {
     pub backend: &'a dyn EvidenceBackend,
     /// The run's seed.
     pub seed: u64,
+    /// What the evaluations score ([`SearchSpace::objective`]).
+    pub objective: crate::evidence::bank::Objective,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -62,15 +64,15 @@ fn points_for(space: &SearchSpace, fixed: &[Option<f64>]) -> usize {
 
 /// Validate the inputs, build the templates and evaluate the design.
 pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptions, started: Instant) -> Result<Designed<'a>> {
-    let Inputs { stats, source, space, zeros, backend, seed } = *input;
+    let Inputs { stats, source, space, zeros, backend, seed, .. } = *input;
     space.validate()?;
     let full = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.clone() };
     if stats.basis != full {
         return Err(KilcError::input("space", "statistics do not match the search space's largest structure"));
     }
     space.check_length(stats.n_samples)?;
-    let noise = space.noise();
-    let request = Request { gradients: false, noise };
+    let objective = input.objective;
+    let request = Request { gradients: false, objective };
     let nf = full.n_fir();
     let scale_ref = median(stats.col_scale[..nf].to_vec());
     let alpha_ref = median(stats.col_scale[nf..].to_vec());
@@ -119,7 +121,7 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
         larger: None,
         source,
         space,
-        noise,
+        objective,
         bank,
         templates,
         ranked,

@@ -11,7 +11,7 @@ use super::space::SearchSpace;
 use crate::backend::Evaluation;
 use crate::basis::Basis;
 use crate::error::Result;
-use crate::evidence::bank::Noise;
+use crate::evidence::bank::Objective;
 use crate::evidence::source::StatisticsSource;
 use crate::evidence::{Prepared, Statistics, StatsBank};
 use crate::kernel::FirLayout;
@@ -33,7 +33,7 @@ pub struct Search<'a> {
     /// The search space.
     pub space: &'a SearchSpace,
     /// How `gamma` enters.
-    pub noise: Noise,
+    pub objective: Objective,
     /// Prepared statistics per structure.
     pub bank: StatsBank,
     /// Every template, including widened and moved ones.
@@ -118,7 +118,7 @@ impl Search<'_> {
     /// `(template, x)` as one batch through the backend; counted, not recorded.
     pub fn values(&mut self, points: &[(usize, Vec<f64>)], stage: Stage) -> Vec<crate::error::Result<Evaluation>> {
         let batch: Vec<Candidate> = points.iter().map(|(ti, x)| Candidate { template: *ti, x: x.clone(), stage }).collect();
-        let request = crate::backend::Request { gradients: false, noise: self.noise };
+        let request = crate::backend::Request { gradients: false, objective: self.objective };
         let results = CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
         self.evaluations += results.len();
         results
@@ -138,8 +138,8 @@ impl Search<'_> {
         let mut best: Option<(Vec<f64>, f64)> = None;
         for (p, e) in points.into_iter().zip(results) {
             if let Ok(e) = &e {
-                if best.as_ref().is_none_or(|b| e.log_evidence > b.1) {
-                    best = Some((p.clone(), e.log_evidence));
+                if best.as_ref().is_none_or(|b| e.score > b.1) {
+                    best = Some((p.clone(), e.score));
                 }
             }
             self.ranked
@@ -206,7 +206,7 @@ impl Search<'_> {
             self.backend,
             &self.bank,
             &self.templates,
-            self.noise,
+            self.objective,
             &starts,
             |s| s.template,
             |s, point| refine_runs_with(point, &self.templates, s, iterations, 1, stage),
@@ -214,7 +214,7 @@ impl Search<'_> {
         let mut best: Option<Refinement> = None;
         for r in found.into_iter().flatten() {
             self.keep(&r);
-            if best.as_ref().is_none_or(|b| r.log_evidence > b.log_evidence) {
+            if best.as_ref().is_none_or(|b| r.score > b.score) {
                 best = Some(r);
             }
         }
@@ -248,7 +248,7 @@ impl Search<'_> {
             self.backend,
             &self.bank,
             &self.templates,
-            self.noise,
+            self.objective,
             &jobs,
             |j| j.0,
             |(ti, x), point| {
@@ -276,7 +276,7 @@ impl Search<'_> {
 pub fn record(r: &Refinement) -> Ranked {
     Ranked {
         candidate: r.candidate.clone(),
-        outcome: Ok(Evaluation { log_evidence: r.log_evidence, gamma: r.gamma, gradient: Some(r.gradient.clone()), precision: "f64" }),
+        outcome: Ok(Evaluation { score: r.score, gamma: r.gamma, gradient: Some(r.gradient.clone()), precision: "f64" }),
     }
 }
 

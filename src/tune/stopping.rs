@@ -68,7 +68,7 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize, f
     let mut hits = 1usize;
     let mut earlier = earlier_optima(search, &best);
     // Where every start ended (the answer's own path first).
-    let mut ends = vec![best.log_evidence];
+    let mut ends = vec![best.score];
     for round in 0..ROUNDS {
         if hits >= AGREEING_STARTS || search.exhausted() || (round >= MIN_ROUNDS && unseen_mass(&ends) < UNSEEN_MASS) {
             break;
@@ -88,7 +88,7 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize, f
             let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|x| (ti, x.clone())).collect();
             let values = search.values(&jobs, Stage::Answer);
             let mut scored: Vec<(f64, Vec<f64>)> =
-                points.into_iter().zip(values).filter_map(|(x, v)| v.ok().map(|e| (e.log_evidence, x))).collect();
+                points.into_iter().zip(values).filter_map(|(x, v)| v.ok().map(|e| (e.score, x))).collect();
             scored.sort_by(|a, b| b.0.total_cmp(&a.0));
             for (_, x) in scored {
                 if starts.len() >= STARTS_PER_ROUND {
@@ -107,17 +107,17 @@ pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize, f
         // One L-BFGS run per start (a restart from where it stopped adds little on a ridge).
         let iterations = search.space.iterations;
         for r in search.refine_jobs_runs(&jobs, Stage::Answer, iterations, 1) {
-            ends.push(r.log_evidence);
+            ends.push(r.score);
             search.trace(&format!(
                 "  stopping-rule start (round {round}): {:.5} ({} evaluations) vs best {:.5}",
-                r.log_evidence, r.evaluations, best.log_evidence
+                r.score, r.evaluations, best.score
             ));
-            if r.log_evidence > best.log_evidence + HIT_NATS {
+            if r.score > best.score + HIT_NATS {
                 best = r;
                 hits = 1;
-            } else if r.log_evidence >= best.log_evidence - HIT_NATS {
+            } else if r.score >= best.score - HIT_NATS {
                 hits += 1;
-                if r.log_evidence > best.log_evidence {
+                if r.score > best.score {
                     best = r;
                 }
             }
@@ -146,13 +146,13 @@ pub fn structures(search: &mut Search, best: Refinement) -> Refinement {
         }
         let u = &search.templates[r.candidate.template];
         let Ok(e) = &r.outcome else { continue };
-        if !super::nesting::same_kernel(u, &t) || u.layout == t.layout || e.log_evidence < best.log_evidence - STRUCTURE_NATS {
+        if !super::nesting::same_kernel(u, &t) || u.layout == t.layout || e.score < best.score - STRUCTURE_NATS {
             continue;
         }
         match per_layout.iter_mut().find(|p| search.templates[p.1].layout == u.layout) {
-            Some(p) if e.log_evidence > p.0 => *p = (e.log_evidence, r.candidate.template, r.candidate.x.clone()),
+            Some(p) if e.score > p.0 => *p = (e.score, r.candidate.template, r.candidate.x.clone()),
             Some(_) => {}
-            None => per_layout.push((e.log_evidence, r.candidate.template, r.candidate.x.clone())),
+            None => per_layout.push((e.score, r.candidate.template, r.candidate.x.clone())),
         }
     }
     per_layout.sort_by(|a, b| b.0.total_cmp(&a.0));
@@ -169,17 +169,17 @@ pub fn structures(search: &mut Search, best: Refinement) -> Refinement {
     }
     let mut best = best;
     let mut found = search.refine_jobs_long(&chosen, Stage::Answer);
-    found.sort_by(|a, b| b.log_evidence.total_cmp(&a.log_evidence));
+    found.sort_by(|a, b| b.score.total_cmp(&a.score));
     for r in found {
-        if r.log_evidence > best.log_evidence + HIT_NATS {
+        if r.score > best.score + HIT_NATS {
             best = r;
-        } else if r.log_evidence > best.log_evidence - CLIMB_NATS && !search.exhausted() {
+        } else if r.score > best.score - CLIMB_NATS && !search.exhausted() {
             // A basin of another structure close below the answer: its own
             // structure search (the orders' line searches from there) may
             // climb above the answer, since the refined evidence can peak
             // at other orders in each basin.
             let (climbed, _) = super::orders::settle(search, r);
-            if climbed.log_evidence > best.log_evidence + HIT_NATS {
+            if climbed.score > best.score + HIT_NATS {
                 best = climbed;
             }
         }
@@ -199,7 +199,7 @@ fn earlier_optima(search: &Search, best: &Refinement) -> Vec<Vec<f64>> {
         .iter()
         .filter(|r| !matches!(r.candidate.stage, Stage::Grid | Stage::Hessian | Stage::Slice | Stage::Warm))
         .filter(|r| super::nesting::same_kernel(&search.templates[r.candidate.template], t))
-        .filter_map(|r| r.outcome.as_ref().ok().map(|e| (e.log_evidence, t.clamp(&r.candidate.x))))
+        .filter_map(|r| r.outcome.as_ref().ok().map(|e| (e.score, t.clamp(&r.candidate.x))))
         .collect();
     pool.sort_by(|a, b| a.0.total_cmp(&b.0));
     pool.into_iter().map(|(_, x)| x).collect()

@@ -107,7 +107,7 @@ pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &Tune
         let tt = &res.templates[r.candidate.template];
         let label = format!("{} ({}, {})", tt.family, tt.layout.n_ac, tt.layout.n_c);
         if !bars.iter().any(|(l, _)| *l == label) {
-            bars.push((label, e.log_evidence));
+            bars.push((label, e.score));
         }
     }
     bars.truncate(12);

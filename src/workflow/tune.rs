@@ -32,6 +32,10 @@ pub struct TuneJob<'a> {
     pub backend: BackendChoice,
     /// Seed of the quasi-random design.
     pub seed: u64,
+    /// The criterion to search by (overrides the space's).
+    pub criterion: Option<crate::evidence::criteria::Criterion>,
+    /// SURE's noise variance (overrides the space's).
+    pub noise_variance: Option<f64>,
     /// Output folder.
     pub out: &'a Path,
     /// Warm start: a configuration JSON (best.json) or a posterior JSON.
@@ -81,7 +85,17 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     let quiet = !say.progress;
     let (model, cl) = inputs::load_stable(job.model)?;
     let ts = model.sample_time();
-    let space = load_space(job.space)?;
+    let mut space = load_space(job.space)?;
+    let where_space = job.space.map_or("search space (default)".to_string(), |p| p.display().to_string());
+    if let Some(c) = job.criterion {
+        space.criterion = c;
+    }
+    if job.noise_variance.is_some() {
+        space.noise_variance = job.noise_variance;
+    }
+    if job.criterion.is_some() || job.noise_variance.is_some() {
+        space.validate().map_err(|e| e.at(&format!("{where_space} with the command line's --criterion/--noise-variance")))?;
+    }
     let full = crate::pipeline::largest_structure(&space);
     let where_ = job.space.map_or("search space (default)".to_string(), |p| p.display().to_string());
     let trials = inputs::load_trials(&job.data, job.model, &model, &cl, &full, Path::new(&where_))?;
@@ -165,6 +179,7 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
 /// `region.json`: the Laplace region of the optimum in the search coordinates.
 pub fn region_json(result: &TuneResult, best: &KilcConfig) -> serde_json::Value {
     let note = match result.region_pd {
+        _ if result.objective.noise().is_none() => "no Laplace region: the search minimised a criterion, not the evidence",
         Some(true) => "intervals are not clamped to the search box; beyond_search_box marks those that leave it",
         Some(false) => "the negative Hessian at the optimum is not positive definite: no Laplace region exists there",
         None => "the Hessian could not be computed at the optimum",

@@ -332,5 +332,5 @@ pub(super) fn finish(prep: &Prepared, row: &[f64], noise: Noise, precision: &'st
     let m = row.len() - 1;
     let log_det: f64 = row[..m].iter().map(|d| 2.0 * d.abs().ln()).sum();
     let (log_evidence, gamma) = noise.log_evidence(row[m], log_det, prep.n_samples, prep.y_scale)?;
-    Ok(Evaluation { log_evidence, gamma, gradient: None, precision })
+    Ok(Evaluation { score: log_evidence, gamma, gradient: None, precision })
 }

@@ -317,11 +317,17 @@ impl EvidenceBackend for GpuBackend {
 
     fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>> {
         let mut results: Vec<Option<Result<Evaluation>>> = (0..items.len()).map(|_| None).collect();
+        let Some(noise) = request.objective.noise() else {
+            // GCV and SURE have no shader: every item on the CPU, in f64.
+            let all: Vec<usize> = (0..items.len()).collect();
+            on_the_cpu(bank, items, &all, request, &mut results);
+            return results.into_iter().map(|r| r.unwrap_or_else(|| Err(device_error("candidate not evaluated")))).collect();
+        };
         if request.gradients {
             // The device computes the gradient for closed-form factors (TC, DC,
             // identity) in f64 with profiled noise; every other item's
             // gradient is the CPU's.
-            let device = self.precision == Precision::F64 && request.noise == crate::evidence::bank::Noise::Profiled;
+            let device = self.precision == Precision::F64 && noise == crate::evidence::bank::Noise::Profiled;
             let on_device: Vec<usize> = (0..items.len())
                 .filter(|&i| device && items[i].kernel.family_impl().closed_form_jacobian(&items[i].kernel).is_some())
                 .collect();
@@ -406,7 +412,9 @@ impl GpuBackend {
                                 (Some(prep), Some(row)) if key.grad => {
                                     evidence::finish_gradient(prep, &items[job.index], row, key.m, self.precision())
                                 }
-                                (Some(prep), Some(row)) => evidence::finish(prep, row, request.noise, self.precision()),
+                                (Some(prep), Some(row)) => {
+                                    evidence::finish(prep, row, request.objective.noise().unwrap_or_default(), self.precision())
+                                }
                                 _ => Err(device_error("missing output row")),
                             });
                         }

@@ -85,11 +85,8 @@ pub(super) fn verify_f32(gpu: &GpuBackend, bank: &StatsBank, items: &[KilcConfig
     if gpu.precision != Precision::F32 || gpu.verify_top == 0 {
         return;
     }
-    let mut order: Vec<(usize, f64)> = results
-        .iter()
-        .enumerate()
-        .filter_map(|(i, r)| r.as_ref().ok().filter(|e| e.precision == "f32").map(|e| (i, e.log_evidence)))
-        .collect();
+    let mut order: Vec<(usize, f64)> =
+        results.iter().enumerate().filter_map(|(i, r)| r.as_ref().ok().filter(|e| e.precision == "f32").map(|e| (i, e.score))).collect();
     order.sort_by(|a, b| b.1.total_cmp(&a.1));
     for &(i, _) in order.iter().take(gpu.verify_top) {
         results[i] = cpu::evaluate_one(bank, &items[i], request);
