@@ -218,9 +218,79 @@ pub fn prior_with_fir_size(cfg: &KilcConfig) -> Result<(PriorFactor, usize, usiz
 /// At a fixed (or clamped) `gamma` the residual term of the profiled
 /// sensitivity changes weight: `d log p = -1/2 (dq / gamma_s + d log det A)`
 /// instead of `-1/2 (N dq / q + d log det A)`, and `dq/dW = -2 M^T res w^T`.
+///
+/// Where the prior factor is square upper triangular (TC, DC, SS, identity,
+/// the nonlinear block) the gradient is pulled back through it
+/// ([`super::pullback`]): accurate on ill-conditioned regressors, and the
+/// value is [`evaluate_noise_on`]'s to the last bit. Otherwise (OBF, sums)
+/// the sensitivity to `W` is formed directly.
 pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
-    let n_nl = cfg.nonlinear.len();
     let (prior, nf, mf) = prior_with_fir_size(cfg)?;
+    if prior.upper_triangular {
+        if let Some(e) = pulled_back_evidence(prepared, cfg, noise, &prior, nf, mf)? {
+            return Ok(e);
+        }
+    }
+    direct_evidence_gradient(prepared, cfg, noise, &prior, nf, mf)
+}
+
+/// The evidence and its gradient pulled back through a square upper-triangular
+/// prior factor; `None` where the factor is too close to singular for it.
+fn pulled_back_evidence(
+    prepared: &Prepared,
+    cfg: &KilcConfig,
+    noise: Noise,
+    prior: &PriorFactor,
+    nf: usize,
+    mf: usize,
+) -> Result<Option<Evaluation>> {
+    let fir = match cfg.fir() {
+        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
+        None => None,
+    };
+    let p = prepared.profiled_parts(fir.as_ref(), cfg.alpha, cfg.nonlinear.len())?;
+    let (log_evidence, gamma, c_q) = match noise {
+        Noise::Profiled => (p.log_evidence, p.gamma, prepared.n_samples as f64 / p.factor.residual()),
+        other => {
+            let (lp, gamma) = other.log_evidence(p.factor.residual(), p.factor.log_det_a(), prepared.n_samples, prepared.y_scale)?;
+            (lp, gamma, prepared.y_scale * prepared.y_scale / gamma)
+        }
+    };
+    let ainv = super::pullback::a_inverse(&super::pullback::leading_inverse(&p.factor));
+    let c = super::pullback::evidence_sensitivity(&p.factor, &ainv, c_q);
+    let Some(g_w) = super::pullback::pull_back(prior.w.as_ref(), c.as_ref()) else { return Ok(None) };
+    let grad = coordinates_of(cfg, &g_w, nf, mf)?;
+    Ok(Some(Evaluation { score: log_evidence, gamma, gradient: Some(grad), precision: "f64" }))
+}
+
+/// `d log p / d x` from the sensitivity `g_w` to the prior factor: the
+/// kernel's exact factor derivatives on the FIR block, then `d sqrt(alpha) /
+/// d log alpha = sqrt(alpha) / 2` on the nonlinear block.
+fn coordinates_of(cfg: &KilcConfig, g_w: &faer::Mat<f64>, nf: usize, mf: usize) -> Result<Vec<f64>> {
+    let n_nl = cfg.nonlinear.len();
+    let mut grad = match cfg.fir() {
+        Some(layout) => contract_derivatives(&cfg.kernel, layout, g_w.as_ref().submatrix(0, 0, nf, mf))?,
+        None => vec![],
+    };
+    if n_nl > 0 {
+        let d = cfg.alpha.sqrt() / 2.0;
+        grad.push((0..n_nl).map(|j| g_w[(nf + j, mf + j)] * d).sum());
+    }
+    if grad.iter().any(|g| !g.is_finite()) {
+        return Err(KilcError::numerical("gradient", "non-finite gradient"));
+    }
+    Ok(grad)
+}
+
+/// The evidence gradient with the sensitivity to `W` formed directly.
+fn direct_evidence_gradient(
+    prepared: &Prepared,
+    cfg: &KilcConfig,
+    noise: Noise,
+    prior: &PriorFactor,
+    nf: usize,
+    mf: usize,
+) -> Result<Evaluation> {
     let (prof, mut g_w) = prepared.profiled_with_sensitivity(&prior.w, prior.upper_triangular)?;
     let (log_evidence, gamma) = match noise {
         Noise::Profiled => (prof.log_evidence, prof.gamma),
@@ -235,17 +305,7 @@ pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, no
             (lp, gamma)
         }
     };
-    let mut grad = match cfg.fir() {
-        Some(layout) => contract_derivatives(&cfg.kernel, layout, g_w.as_ref().submatrix(0, 0, nf, mf))?,
-        None => vec![],
-    };
-    if n_nl > 0 {
-        let d = cfg.alpha.sqrt() / 2.0;
-        grad.push((0..n_nl).map(|j| g_w[(nf + j, mf + j)] * d).sum());
-    }
-    if grad.iter().any(|g| !g.is_finite()) {
-        return Err(KilcError::numerical("gradient", "non-finite gradient"));
-    }
+    let grad = coordinates_of(cfg, &g_w, nf, mf)?;
     Ok(Evaluation { score: log_evidence, gamma, gradient: Some(grad), precision: "f64" })
 }
 

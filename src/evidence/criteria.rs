@@ -304,8 +304,8 @@ pub fn with_gradient(stats: &Statistics, cfg: &KilcConfig, sigma2: Option<f64>) 
     let sens = Sensitivity::new(&prepared, cfg, sigma2)?;
     let crit = sens.criteria;
     let s2 = sens.s2;
-    let residual: Vec<f64> = sens.coordinates(&sens.g_rho_b, sens.rho_lg)?.into_iter().map(|x| x * s2).collect();
-    let trace_hat = sens.coordinates(&sens.g_t_b, sens.t_lg)?;
+    let residual: Vec<f64> = sens.coordinates(1.0, 0.0, sens.rho_lg)?.into_iter().map(|x| x * s2).collect();
+    let trace_hat = sens.coordinates(0.0, 1.0, sens.t_lg)?;
     let nn = crit_n(&sens);
     let dof = nn - crit.trace_hat;
     let gcv =
@@ -376,8 +376,7 @@ pub fn score_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective, gra
             (-n / (2.0 * rho_s), -n / (n - c.trace_hat))
         }
     };
-    let g_b = &sens.g_rho_b * a + &sens.g_t_b * b;
-    let mut grad = sens.coordinates(&g_b, 0.0)?;
+    let mut grad = sens.coordinates(a, b, 0.0)?;
     grad.pop(); // log gamma: a ratio-form configuration holds gamma at 1.
     finite_score(value_of(&c, n), profiled_gamma(&sens.solved), Some(grad))
 }
@@ -399,20 +398,31 @@ fn finite_score(score: f64, gamma: f64, gradient: Option<Vec<f64>>) -> Result<Ev
     Ok(Evaluation { score, gamma, gradient, precision: "f64" })
 }
 
-/// The residual's and `tr H`'s sensitivities to `B` (normalised units) and to
-/// `log gamma` at one configuration, with what it takes to carry them to the
-/// configuration's coordinates.
+/// The residual's and `tr H`'s sensitivities at one configuration, to `B`
+/// through `B^T d / dB` (`m x m`, see [`super::pullback`]) and to `log
+/// gamma`, with what it takes to carry them to the configuration's
+/// coordinates.
+///
+/// With `v = A^-1 w`: `B^T r = g w` and `B^T B = A - g I` give
+/// `B^T d rho / dB = -2 g^2 (v w^T + w v^T)` and
+/// `B^T d tr H / dB = 2 g (A^-1 - g A^-2)`.
 struct Sensitivity<'a> {
     prepared: &'a Prepared,
     cfg: &'a KilcConfig,
+    prior: PriorFactor,
     solved: Solved,
     criteria: Criteria,
     /// Rows and columns of the FIR block of the prior factor.
     fir_size: (usize, usize),
     /// `s^2`, the squared scale of `Y`.
     s2: f64,
-    g_rho_b: Mat<f64>,
-    g_t_b: Mat<f64>,
+    /// `B^T d rho / dB` and `B^T d tr H / dB`.
+    bt_rho: Mat<f64>,
+    bt_t: Mat<f64>,
+    /// `w`, `v = A^-1 w` and `A^-1` (for the direct form where the pull-back does not apply).
+    w: Mat<f64>,
+    v: Mat<f64>,
+    ainv: Mat<f64>,
     rho_lg: f64,
     t_lg: f64,
 }
@@ -430,22 +440,17 @@ impl<'a> Sensitivity<'a> {
         let s2 = solved.y_scale * solved.y_scale;
         let criteria = assemble(solved.n, rho * s2, trace, sigma2)?;
 
-        let (k, m) = (prepared.k, prior.w.ncols());
+        let m = prior.w.ncols();
         let g = solved.gamma_s;
-        let by = prepared.form_b(&prior.w, prior.upper_triangular);
-        let b = MatRef::from_column_major_slice(&by[..k * m], k, m);
-        let y = MatRef::from_column_major_slice(&by[k * m..], k, 1);
         let w = Mat::from_fn(m, 1, {
             let sol = solved.factor.solution();
             move |i, _| sol[i]
         });
-        let ainv = &sinv * sinv.transpose();
-        let r = y - b * &w;
+        let ainv = super::pullback::a_inverse(&sinv);
         let v = &ainv * &w;
-        let bv = b * &v;
-        // d rho / dB and d tr H / dB (k x m).
-        let g_rho_b = ((&r - &bv * g) * w.transpose() + (&r * v.transpose()) * g) * (-2.0);
-        let g_t_b = (b * &ainv * &ainv) * (2.0 * g);
+        let ainv2 = &ainv * &ainv;
+        let bt_rho = (&v * w.transpose() + &w * v.transpose()) * (-2.0 * g * g);
+        let bt_t = (&ainv - &ainv2 * g) * (2.0 * g);
         let tr_ainv: f64 = (0..m).map(|i| ainv[(i, i)]).sum();
         let mut ainv_sq = 0.0;
         for c in 0..m {
@@ -457,23 +462,22 @@ impl<'a> Sensitivity<'a> {
         // d / d log gamma = g d / dg (gamma_s = gamma / s^2).
         let rho_lg = g * 2.0 * g * wv;
         let t_lg = g * (-tr_ainv + g * ainv_sq);
-        Ok(Sensitivity { prepared, cfg, solved, criteria, fir_size: (nf, mf), s2, g_rho_b, g_t_b, rho_lg, t_lg })
+        Ok(Sensitivity { prepared, cfg, prior, solved, criteria, fir_size: (nf, mf), s2, bt_rho, bt_t, w, v, ainv, rho_lg, t_lg })
     }
 
-    /// A sensitivity to `B` carried to the configuration's coordinates, then
-    /// `d_log_gamma` appended: `d / dW = M^T d / dB`, contracted with the
-    /// kernel's factor derivatives and the nonlinear block's `sqrt(alpha)`.
-    fn coordinates(&self, gb: &Mat<f64>, d_log_gamma: f64) -> Result<Vec<f64>> {
-        let prepared = self.prepared;
-        let (k, p, m) = (prepared.k, prepared.p, gb.ncols());
+    /// The sensitivity `a d rho + b d tr H` carried to the configuration's
+    /// coordinates, then `d_log_gamma` appended: pulled back through a square
+    /// upper-triangular prior factor, else formed as `M^T d / dB`; then
+    /// contracted with the kernel's factor derivatives and the nonlinear
+    /// block's `sqrt(alpha)`.
+    fn coordinates(&self, a: f64, b: f64, d_log_gamma: f64) -> Result<Vec<f64>> {
+        let combo = &self.bt_rho * a + &self.bt_t * b;
+        let pulled = if self.prior.upper_triangular { super::pullback::pull_back(self.prior.w.as_ref(), combo.as_ref()) } else { None };
+        let gw = match pulled {
+            Some(gw) => gw,
+            None => self.direct(a, b),
+        };
         let (nf, mf) = self.fir_size;
-        let r_phi = MatRef::from_column_major_slice_with_stride(&prepared.r[..], k, p, k);
-        let mut gw = r_phi.transpose() * gb;
-        for c in 0..m {
-            for l in 0..p {
-                gw[(l, c)] *= prepared.row_scale[l];
-            }
-        }
         let mut out = match self.cfg.fir() {
             Some(layout) => contract_derivatives(&self.cfg.kernel, layout, gw.as_ref().submatrix(0, 0, nf, mf))?,
             None => vec![],
@@ -485,5 +489,29 @@ impl<'a> Sensitivity<'a> {
         }
         out.push(d_log_gamma);
         Ok(out)
+    }
+
+    /// `M^T (a d rho / dB + b d tr H / dB)` formed directly (`k x m` products):
+    /// `d rho / dB = -2 [(r - g B v) w^T + g r v^T]`, `d tr H / dB = 2 g B A^-2`.
+    fn direct(&self, a: f64, b: f64) -> Mat<f64> {
+        let prepared = self.prepared;
+        let (k, p, m) = (prepared.k, prepared.p, self.prior.w.ncols());
+        let g = self.solved.gamma_s;
+        let by = prepared.form_b(&self.prior.w, self.prior.upper_triangular);
+        let bm = MatRef::from_column_major_slice(&by[..k * m], k, m);
+        let y = MatRef::from_column_major_slice(&by[k * m..], k, 1);
+        let r = y - bm * &self.w;
+        let bv = bm * &self.v;
+        let g_rho_b = ((&r - &bv * g) * self.w.transpose() + (&r * self.v.transpose()) * g) * (-2.0);
+        let g_t_b = (bm * &self.ainv * &self.ainv) * (2.0 * g);
+        let gb = g_rho_b * a + g_t_b * b;
+        let r_phi = MatRef::from_column_major_slice_with_stride(&prepared.r[..], k, p, k);
+        let mut gw = r_phi.transpose() * gb;
+        for c in 0..m {
+            for l in 0..p {
+                gw[(l, c)] *= prepared.row_scale[l];
+            }
+        }
+        gw
     }
 }

@@ -14,6 +14,7 @@ pub mod posterior;
 pub mod posterior_file;
 mod prepared;
 mod prior;
+pub mod pullback;
 pub mod refined;
 pub mod source;
 pub mod sqrt;
