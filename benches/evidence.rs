@@ -134,10 +134,10 @@ fn bench_gradient(c: &mut Criterion) {
     let cfg = kilc::config::KilcConfig::new(Some(layout), vec![Nonlinear::Coulomb], kernel, 0.1, 2.5e-8);
     let mut g = c.benchmark_group("gradient_printer_answer");
     g.bench_function("dc 124/276 + coulomb (n_theta 402): profiled evidence and gradient", |b| {
-        b.iter(|| black_box(kilc::evidence::bank::evaluate_with_gradient_on(&prepared, &cfg).unwrap().log_evidence))
+        b.iter(|| black_box(kilc::evidence::bank::evaluate_with_gradient_on(&prepared, &cfg).unwrap().score))
     });
     g.bench_function("dc 124/276 + coulomb (n_theta 402): profiled evidence only", |b| {
-        b.iter(|| black_box(kilc::evidence::bank::evaluate_on(&prepared, &cfg).unwrap().log_evidence))
+        b.iter(|| black_box(kilc::evidence::bank::evaluate_on(&prepared, &cfg).unwrap().score))
     });
     g.finish();
 }

@@ -87,10 +87,28 @@ pub struct Diagnostics {
     pub unseen_basin_chance: f64,
     /// The FIR structures `[n_ac, n_c]` evaluated.
     pub structures: Vec<[usize; 2]>,
+    /// Every set's optimum, best first, where the space listed several sets
+    /// of nonlinear columns.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub nonlinear_sets: Vec<SetOptimum>,
     /// Ranges widened by pushing (`beta_c: [0.05, 0.9999] -> [0.05, 0.99999]`).
     pub widened: Vec<String>,
     /// One line per problem (empty when the answer is an interior, converged optimum).
     pub warnings: Vec<String>,
+}
+
+/// The optimum of one set of nonlinear columns (a space listing several).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SetOptimum {
+    /// The set's columns.
+    pub nonlinear: Vec<Nonlinear>,
+    /// Kernel label of the set's answer.
+    pub family: String,
+    /// FIR structure `[n_ac, n_c]` of the set's answer.
+    pub structure: [usize; 2],
+    /// The search's score there (the log evidence unless another criterion was searched).
+    pub score: f64,
 }
 
 /// A hyperparameter on an edge of its search range.

@@ -104,7 +104,7 @@ pub fn gpu_device_node_present() -> bool {
 pub fn largest_structure(space: &SearchSpace) -> KilcConfig {
     KilcConfig::new(
         Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
-        space.nonlinear.clone(),
+        space.nonlinear.union(),
         KernelSpec::default(),
         1.0,
         1.0,

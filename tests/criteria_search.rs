@@ -150,3 +150,61 @@ fn a_space_refuses_gamma_with_another_criterion_and_trial_cv_in_the_search() {
     let unknown = bad("criterion = \"aic\"\n");
     assert!(unknown.contains("aic") && unknown.contains("gcv"), "{unknown}");
 }
+
+/// A TC-only space on the problem's structure with the nonlinear key given.
+fn space_with_sets(nonlinear: &str, criterion: &str) -> SearchSpace {
+    let text = format!(
+        "families = [\"tc\"]\nsums = []\nn_ac = [3]\nn_c = [12]\npoints = 128\nrefine = 2\ncriterion = \"{criterion}\"\nnonlinear = {nonlinear}\n"
+    );
+    SearchSpace::from_toml_str(&text, "test space").unwrap()
+}
+
+#[test]
+fn nonlinear_sets_are_searched_and_the_best_set_wins() {
+    use kilc::basis::{Basis, Nonlinear};
+    let p = problem();
+    for criterion in ["evidence", "gcv"] {
+        let both = space_with_sets("[[\"coulomb\"], [\"coulomb\", \"velocity\"], []]", criterion);
+        assert_eq!(both.nonlinear.union(), vec![Nonlinear::Coulomb, Nonlinear::Velocity]);
+        let stats = p.statistics(&Basis { fir: Some(LAYOUT), nonlinear: both.nonlinear.union() }).unwrap();
+        let res = tune(&stats, &both, &[], &CpuBackend, 0, &|_, _, _| {}).unwrap();
+        // Each set tuned on its own, on statistics built for it alone.
+        let single = |set: &str| {
+            let s = space_with_sets(set, criterion);
+            let st = p.statistics(&Basis { fir: Some(LAYOUT), nonlinear: s.nonlinear.union() }).unwrap();
+            tune(&st, &s, &[], &CpuBackend, 0, &|_, _, _| {}).unwrap()
+        };
+        let singles = [single("[\"coulomb\"]"), single("[\"coulomb\", \"velocity\"]"), single("[]")];
+        let best_single = singles.iter().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
+        assert!((res.score - best_single).abs() < 1e-6 * best_single.abs().max(1.0), "{criterion}: {} vs {best_single}", res.score);
+        let d = res.best.diagnostics.as_ref().unwrap();
+        assert_eq!(d.nonlinear_sets.len(), 3, "{criterion}: {:?}", d.nonlinear_sets);
+        for r in &singles {
+            let row = d.nonlinear_sets.iter().find(|o| o.nonlinear == r.best.nonlinear).expect("every set listed");
+            assert!(
+                (row.score - r.score).abs() < 1e-6 * r.score.abs().max(1.0),
+                "{criterion} {:?}: {} vs {}",
+                r.best.nonlinear,
+                row.score,
+                r.score
+            );
+        }
+        let winner = singles.iter().max_by(|a, b| a.score.total_cmp(&b.score)).unwrap();
+        assert_eq!(res.best.nonlinear, winner.best.nonlinear, "{criterion}");
+        // The evaluations of every set are counted (each set's statistics are a
+        // re-triangularised subset, so its path may differ by rounding from a
+        // search on statistics built for it alone: no exact count).
+        let most = singles.iter().map(|r| r.evaluations).max().unwrap();
+        assert!(res.evaluations > 2 * most, "{criterion}: {} evaluations for three searches of up to {most}", res.evaluations);
+    }
+}
+
+#[test]
+fn a_space_refuses_bad_nonlinear_sets() {
+    let bad = |text: &str| SearchSpace::from_toml_str(text, "test space").unwrap_err().to_string();
+    assert!(bad("nonlinear = [\"coulomb\", [\"velocity\"]]\n").contains("mixes"));
+    assert!(bad("nonlinear = [[\"coulomb\", \"coulomb\"]]\n").contains("twice"));
+    assert!(bad("nonlinear = [[\"coulomb\"], [\"coulomb\"]]\n").contains("repeats"));
+    let unknown = bad("nonlinear = [[\"coulomb\"], [\"viscous\"]]\n");
+    assert!(unknown.contains("viscous") && unknown.contains("velocity"), "{unknown}");
+}

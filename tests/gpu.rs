@@ -169,7 +169,7 @@ fn printer_statistics_from_simulation() {
     let Some(gpu) = f64_backend() else { return };
     let (exp, first) = common::printer::first_trial();
     let s = space("families = ['tc', 'dc', 'obf']\nn_ac = [100]\nn_c = [100]\npoints = 6\n[obf]\nfunctions = [2, 8]\nrandom_sets = 0\n");
-    let basis = Basis { fir: Some(FirLayout { n_ac: 100, n_c: 100 }), nonlinear: s.nonlinear.clone() };
+    let basis = Basis { fir: Some(FirLayout { n_ac: 100, n_c: 100 }), nonlinear: s.nonlinear.union() };
     let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[first]).expect("statistics");
     let nf = basis.n_fir();
     let med = |mut v: Vec<f64>| {
@@ -230,7 +230,7 @@ fn f32_is_refused_on_printer_conditioned_statistics() {
     let Some(gpu) = backend(GpuOptions { force_f32: true, verify_top: 0, ..Default::default() }) else { return };
     let (exp, first) = common::printer::first_trial();
     let s = space("families = ['tc', 'obf']\nn_ac = [20]\nn_c = [20]\npoints = 8\n[obf]\nfunctions = [2]\nrandom_sets = 0\n");
-    let basis = Basis { fir: Some(FirLayout { n_ac: 20, n_c: 20 }), nonlinear: s.nonlinear.clone() };
+    let basis = Basis { fir: Some(FirLayout { n_ac: 20, n_c: 20 }), nonlinear: s.nonlinear.union() };
     let stats = Statistics::from_trials(&exp.model.closed_loop(), exp.model.sample_time, &basis, &[first]).expect("statistics");
     let prep = Prepared::new(&stats);
     let bound = precision::f32_error_bound(&prep);

@@ -77,7 +77,7 @@ fn problem(n: usize, seed: u64) -> Problem {
 }
 
 fn run(p: &Problem, space: &SearchSpace, seed: u64) -> TuneResult {
-    let basis = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.clone() };
+    let basis = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.union() };
     let stats = p.statistics(&basis).unwrap();
     let backend = kilc::backend::cpu::CpuBackend;
     tune_with(&stats, Some(p), space, &[], &backend, seed, &|_, _, _| {}, &Default::default()).unwrap()

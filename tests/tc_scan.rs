@@ -202,7 +202,7 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
     let signals = vec![TrialSignals { r: r.clone(), y: y.clone() }];
 
     let space = SearchSpace::from_toml_str("families = [\"tc\"]\nn_ac = [60]\nn_c = [60]\n", "tc space").unwrap();
-    let basis = Basis { fir: Some(LAYOUT), nonlinear: space.nonlinear.clone() };
+    let basis = Basis { fir: Some(LAYOUT), nonlinear: space.nonlinear.union() };
     let stats = Statistics::from_trials(&cl, ts, &basis, &signals).unwrap();
     let source = Trials { closed_loop: &cl, sample_time: ts, trials: &signals };
     let t_tune = Instant::now();
@@ -236,7 +236,7 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
             lambda_ac: 10f64.powf(p.log_lac) / sf2,
             beta_ac: p.beta_ac,
         });
-        KilcConfig::new(Some(LAYOUT), space.nonlinear.clone(), k, 10f64.powf(p.log_alpha) / sa2, 1.0)
+        KilcConfig::new(Some(LAYOUT), space.nonlinear.union(), k, 10f64.powf(p.log_alpha) / sa2, 1.0)
     };
     let value = |p: &Point| -> f64 {
         let ok = p.beta_c > 0.0 && p.beta_c < 1.0 && p.beta_ac > 0.0 && p.beta_ac < 1.0;
@@ -300,7 +300,7 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
     let KernelSpec::Tc(TcParams { lambda_c, beta_c, lambda_ac, beta_ac }) = ratio.kernel else { unreachable!() };
     let user = KilcConfig::new(
         Some(LAYOUT),
-        space.nonlinear.clone(),
+        space.nonlinear.union(),
         KernelSpec::Tc(TcParams { lambda_c: lambda_c * gamma, beta_c, lambda_ac: lambda_ac * gamma, beta_ac }),
         ratio.alpha * gamma,
         gamma,

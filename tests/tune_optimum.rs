@@ -159,7 +159,7 @@ fn two_seeds_agree_on_the_printer_data() {
     let cl = exp.model.closed_loop();
     let signals = [first];
     let s = SearchSpace::default();
-    let basis = Basis { fir: Some(FirLayout { n_ac: s.max_n_ac(), n_c: s.max_n_c() }), nonlinear: s.nonlinear.clone() };
+    let basis = Basis { fir: Some(FirLayout { n_ac: s.max_n_ac(), n_c: s.max_n_c() }), nonlinear: s.nonlinear.union() };
     let stats = Statistics::from_trials(&cl, exp.model.sample_time, &basis, &signals).unwrap();
     let source = kilc::evidence::source::Trials { closed_loop: &cl, sample_time: exp.model.sample_time, trials: &signals };
     let zeros = exp.model.plant.zeros();

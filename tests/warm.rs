@@ -43,7 +43,7 @@ fn two_trials(exp: &Experiment, cfg: &kilc::config::KilcConfig) -> (TrialSignals
 }
 
 fn full_basis(space: &SearchSpace) -> Basis {
-    Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.clone() }
+    Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.union() }
 }
 
 #[test]

@@ -176,7 +176,7 @@ fn workloads(args: &Args) -> anyhow::Result<Vec<Workload>> {
             let reference = candidates
                 .iter()
                 .take(args.check)
-                .map(|c| cpu::evaluate_one(&bank, c, Default::default()).ok().map(|e| (e.log_evidence, e.gamma)))
+                .map(|c| cpu::evaluate_one(&bank, c, Default::default()).ok().map(|e| (e.score, e.gamma)))
                 .collect();
             let origin = templates[0].origin.clone();
             out.push(Workload { n_theta, family: fam.clone(), origin, bank: bank.clone(), candidates, reference });
@@ -262,7 +262,7 @@ fn series(backend: &dyn EvidenceBackend, label: &str, is_cpu: bool, w: &Workload
             for (r, reference) in results.iter().zip(&w.reference) {
                 match (r, reference) {
                     (Ok(e), Some((le, g))) => {
-                        worst = worst.max(rel(e.log_evidence, *le)).max(rel(e.gamma, *g));
+                        worst = worst.max(rel(e.score, *le)).max(rel(e.gamma, *g));
                         compared += 1;
                     }
                     (Err(_), None) => compared += 1,

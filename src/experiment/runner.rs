@@ -166,7 +166,7 @@ pub fn run_methods_reporting(
                     let space = t.space.clone().unwrap_or_default();
                     let full = crate::basis::Basis {
                         fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
-                        nonlinear: space.nonlinear.clone(),
+                        nonlinear: space.nonlinear.union(),
                     };
                     let new = Statistics::from_trials(&cl, ts, &full, std::slice::from_ref(&sig))?;
                     recorded.push(sig.clone());
@@ -289,7 +289,7 @@ pub fn tune_on_first_trial(
     let space = tuned.space.clone().unwrap_or_default();
     let basis = crate::basis::Basis {
         fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
-        nonlinear: space.nonlinear.clone(),
+        nonlinear: space.nonlinear.union(),
     };
     let signals = [TrialSignals { r: r.clone(), y: sim.e }];
     let stats = Statistics::from_trials(&cl, ts, &basis, &signals)?;

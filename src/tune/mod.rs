@@ -72,6 +72,8 @@ pub struct TuneResult {
     pub region_pd: Option<bool>,
     /// What the search maximised (the log evidence by default).
     pub objective: Objective,
+    /// The answer's score for that objective (see [`Objective`]).
+    pub score: f64,
 }
 
 impl TuneResult {
@@ -119,16 +121,17 @@ pub fn tune_with(
 ) -> Result<TuneResult> {
     let start = Instant::now();
     space.validate()?;
+    let run = Shared { source, zeros, backend, seed, progress, opts, start };
     // SURE without a given noise variance: the evidence optimum's gamma, found first.
     let sure_sigma2 = if space.criterion == space::Criterion::Sure && space.noise_variance.is_none() {
         let evidence_space = SearchSpace { criterion: space::Criterion::Evidence, ..space.clone() };
-        let first = search_once(stats, source, &evidence_space, zeros, backend, seed, progress, opts, Objective::EVIDENCE, start)?;
+        let first = search_sets(stats, &evidence_space, &run, Objective::EVIDENCE)?;
         Some((first.best.gamma, first.evaluations))
     } else {
         None
     };
     let objective = space.objective(sure_sigma2.map(|s| s.0))?;
-    let mut res = search_once(stats, source, space, zeros, backend, seed, progress, opts, objective, start)?;
+    let mut res = search_sets(stats, space, &run, objective)?;
     if let Some((_, first)) = sure_sigma2 {
         res.evaluations += first;
         res.best.candidates_evaluated = Some(res.evaluations);
@@ -136,20 +139,55 @@ pub fn tune_with(
     Ok(res)
 }
 
-/// One search for one objective (see [`tune_with`]).
-#[allow(clippy::too_many_arguments)]
-fn search_once(
-    stats: &Statistics,
-    source: Option<&dyn StatisticsSource>,
-    space: &SearchSpace,
-    zeros: &[c64],
-    backend: &dyn EvidenceBackend,
+/// What every search of one tune shares (see [`tune_with`]).
+struct Shared<'a> {
+    source: Option<&'a dyn StatisticsSource>,
+    zeros: &'a [c64],
+    backend: &'a dyn EvidenceBackend,
     seed: u64,
-    progress: Progress,
-    opts: &warm::TuneOptions,
-    objective: Objective,
+    progress: Progress<'a>,
+    opts: &'a warm::TuneOptions,
     start: Instant,
-) -> Result<TuneResult> {
+}
+
+/// One search per set of nonlinear columns where the space lists several
+/// (each on the subset of `stats` for its set), the answer the best set's,
+/// with every set's optimum in `diagnostics.nonlinear_sets`; one search otherwise.
+fn search_sets(stats: &Statistics, space: &SearchSpace, run: &Shared, objective: Objective) -> Result<TuneResult> {
+    if !space.nonlinear.is_choice() {
+        return search_once(stats, space, run, objective);
+    }
+    let mut results = Vec::with_capacity(space.nonlinear.sets.len());
+    for set in &space.nonlinear.sets {
+        let sub = SearchSpace { nonlinear: space::NonlinearSets::one(set.clone()), ..space.clone() };
+        let basis = crate::basis::Basis { fir: stats.basis.fir, nonlinear: set.clone() };
+        results.push(search_once(&stats.subset(&basis)?, &sub, run, objective)?);
+    }
+    let evaluations: usize = results.iter().map(|r| r.evaluations).sum();
+    let mut table: Vec<crate::config::SetOptimum> = results
+        .iter()
+        .map(|r| crate::config::SetOptimum {
+            nonlinear: r.best.nonlinear.clone(),
+            family: r.best.kernel.label(),
+            structure: [r.best.n_ac.unwrap_or(0), r.best.n_c.unwrap_or(0)],
+            score: r.score,
+        })
+        .collect();
+    table.sort_by(|a, b| b.score.total_cmp(&a.score));
+    // The first set wins a tie (the order of the space file).
+    let winner = (0..results.len()).fold(0, |b, i| if results[i].score > results[b].score { i } else { b });
+    let mut best = results.swap_remove(winner);
+    best.evaluations = evaluations;
+    best.best.candidates_evaluated = Some(evaluations);
+    if let Some(d) = best.best.diagnostics.as_mut() {
+        d.nonlinear_sets = table;
+    }
+    Ok(best)
+}
+
+/// One search for one objective and one set of nonlinear columns (see [`tune_with`]).
+fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective: Objective) -> Result<TuneResult> {
+    let Shared { source, zeros, backend, seed, progress, opts, start } = *run;
     let inputs = stage1::Inputs { stats, source, space, zeros, backend, seed, objective };
     let stage1::Designed { mut search, warm_starts } = stage1::design(&inputs, progress, opts, start)?;
     let local = local::refine(&mut search, &warm_starts, progress)?;
@@ -206,6 +244,7 @@ fn search_once(
         region_pd,
         landscape,
         objective,
+        score: best.score,
     })
 }
 

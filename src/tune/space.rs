@@ -128,9 +128,11 @@ pub struct SearchSpace {
     /// Causal FIR orders to try (absent: `[50, 100]`, grown or shrunk at an edge).
     #[serde(default, rename = "n_c")]
     pub n_c_given: Option<Vec<usize>>,
-    /// Nonlinear columns (one set, in theta order).
+    /// Nonlinear columns: one set (`["coulomb"]`, in theta order) or several
+    /// (`[["coulomb"], ["coulomb", "velocity"]]`), one search per set, the
+    /// criterion choosing among them.
     #[serde(default = "default_nonlinear")]
-    pub nonlinear: Vec<Nonlinear>,
+    pub nonlinear: NonlinearSets,
     /// Stage-1 quasi-random points per family and structure.
     #[serde(default = "default_points")]
     pub points: usize,
@@ -209,8 +211,114 @@ fn yes() -> bool {
 fn default_max_evaluations() -> usize {
     400_000
 }
-fn default_nonlinear() -> Vec<Nonlinear> {
-    vec![Nonlinear::Coulomb]
+fn default_nonlinear() -> NonlinearSets {
+    NonlinearSets::one(vec![Nonlinear::Coulomb])
+}
+
+/// The `nonlinear` key of a search space: the sets of nonlinear columns to
+/// search (one set unless a list of lists is given).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NonlinearSets {
+    /// The sets, each in theta order; at least one.
+    pub sets: Vec<Vec<Nonlinear>>,
+}
+
+impl NonlinearSets {
+    /// A single set.
+    pub fn one(set: Vec<Nonlinear>) -> Self {
+        NonlinearSets { sets: vec![set] }
+    }
+
+    /// Every column of any set, in order of first appearance: the columns
+    /// the statistics are built with (each set's are a subset).
+    pub fn union(&self) -> Vec<Nonlinear> {
+        let mut out: Vec<Nonlinear> = Vec::new();
+        for n in self.sets.iter().flatten() {
+            if !out.contains(n) {
+                out.push(*n);
+            }
+        }
+        out
+    }
+
+    /// Whether the sets are a search dimension (more than one set).
+    pub fn is_choice(&self) -> bool {
+        self.sets.len() > 1
+    }
+}
+
+/// What the `nonlinear` key may be, for messages.
+const NONLINEAR_FORMS: &str = "nonlinear is a list of column names (e.g. [\"coulomb\"]) or a list of such lists, one set each (e.g. [[\"coulomb\"], [\"coulomb\", \"velocity\"]])";
+
+/// One column name, with the known names in the error.
+fn nonlinear_name<E: serde::de::Error>(name: &str) -> std::result::Result<Nonlinear, E> {
+    use serde::de::IntoDeserializer;
+    Nonlinear::deserialize(name.into_deserializer()).map_err(|_: E| {
+        E::custom(format!(
+            "unknown nonlinear column '{}' (known: coulomb, velocity, acceleration, jerk, snap)",
+            crate::data::one_line(&shorten(name, 24))
+        ))
+    })
+}
+
+/// An entry of the `nonlinear` list: a name (one set) or a list of names (a set).
+enum NonlinearEntry {
+    Name(Nonlinear),
+    Set(Vec<Nonlinear>),
+}
+
+struct NonlinearEntryVisitor;
+
+impl<'de> serde::de::Visitor<'de> for NonlinearEntryVisitor {
+    type Value = NonlinearEntry;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(NONLINEAR_FORMS)
+    }
+    fn visit_str<E: serde::de::Error>(self, v: &str) -> std::result::Result<NonlinearEntry, E> {
+        nonlinear_name(v).map(NonlinearEntry::Name)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<NonlinearEntry, A::Error> {
+        let mut set = Vec::new();
+        while let Some(name) = seq.next_element::<String>()? {
+            set.push(nonlinear_name(&name)?);
+        }
+        Ok(NonlinearEntry::Set(set))
+    }
+}
+
+impl<'de> Deserialize<'de> for NonlinearEntry {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_any(NonlinearEntryVisitor)
+    }
+}
+
+struct NonlinearSetsVisitor;
+
+impl<'de> serde::de::Visitor<'de> for NonlinearSetsVisitor {
+    type Value = NonlinearSets;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(NONLINEAR_FORMS)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<NonlinearSets, A::Error> {
+        let (mut names, mut sets) = (Vec::new(), Vec::new());
+        while let Some(entry) = seq.next_element::<NonlinearEntry>()? {
+            match entry {
+                NonlinearEntry::Name(n) => names.push(n),
+                NonlinearEntry::Set(s) => sets.push(s),
+            }
+        }
+        match (names.is_empty(), sets.is_empty()) {
+            (_, true) => Ok(NonlinearSets::one(names)),
+            (true, false) => Ok(NonlinearSets { sets }),
+            (false, false) => Err(serde::de::Error::custom(format!("mixes names and lists: {NONLINEAR_FORMS}"))),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for NonlinearSets {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_seq(NonlinearSetsVisitor)
+    }
 }
 fn default_points() -> usize {
     256
@@ -247,6 +355,18 @@ impl SearchSpace {
                     format!("unknown family '{f}' (known: {})", family_names().join(", ")),
                 ));
             }
+        }
+        for (i, set) in self.nonlinear.sets.iter().enumerate() {
+            if let Some(n) = set.iter().enumerate().find_map(|(j, n)| set[..j].contains(n).then_some(n)) {
+                let at = if self.nonlinear.is_choice() { format!("nonlinear[{i}]") } else { "nonlinear".into() };
+                return Err(KilcError::input(at, format!("lists '{}' twice", n.name())));
+            }
+            if self.nonlinear.sets[..i].contains(set) {
+                return Err(KilcError::input(format!("nonlinear[{i}]"), "repeats an earlier set"));
+            }
+        }
+        if self.nonlinear.sets.len() > MAX_LIST {
+            return Err(KilcError::input("nonlinear", format!("has {} sets, more than the limit {MAX_LIST}", self.nonlinear.sets.len())));
         }
         if self.n_ac().is_empty() {
             return Err(KilcError::input("n_ac", "empty list"));

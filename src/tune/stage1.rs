@@ -66,7 +66,7 @@ fn points_for(space: &SearchSpace, fixed: &[Option<f64>]) -> usize {
 pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptions, started: Instant) -> Result<Designed<'a>> {
     let Inputs { stats, source, space, zeros, backend, seed, .. } = *input;
     space.validate()?;
-    let full = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.clone() };
+    let full = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.union() };
     if stats.basis != full {
         return Err(KilcError::input("space", "statistics do not match the search space's largest structure"));
     }
@@ -86,7 +86,7 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
     let by_layout: HashMap<(usize, usize), Prepared> = layouts
         .par_iter()
         .map(|&(a, c)| {
-            let sub = Basis { fir: Some(FirLayout { n_ac: a, n_c: c }), nonlinear: space.nonlinear.clone() };
+            let sub = Basis { fir: Some(FirLayout { n_ac: a, n_c: c }), nonlinear: space.nonlinear.union() };
             stats.subset(&sub).map(|s| ((a, c), Prepared::new(&s)))
         })
         .collect::<Result<_>>()?;

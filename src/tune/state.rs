@@ -84,7 +84,7 @@ impl Search<'_> {
         };
         let cur = self.larger.as_ref().unwrap_or(self.stats).basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
         let max = FirLayout { n_ac: cur.n_ac.max(need.n_ac), n_c: cur.n_c.max(need.n_c) };
-        self.larger = Some(src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.clone() })?);
+        self.larger = Some(src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.union() })?);
         Ok(())
     }
 
@@ -94,7 +94,7 @@ impl Search<'_> {
         if self.bank.by_layout.contains_key(&key) {
             return Ok(());
         }
-        let sub = Basis { fir: Some(layout), nonlinear: self.space.nonlinear.clone() };
+        let sub = Basis { fir: Some(layout), nonlinear: self.space.nonlinear.union() };
         let fits = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= layout.n_ac && f.n_c >= layout.n_c);
         let stats = if fits(self.stats) {
             self.stats.subset(&sub)?
@@ -103,7 +103,7 @@ impl Search<'_> {
         } else if let Some(src) = self.source {
             let cur = self.larger.as_ref().unwrap_or(self.stats).basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
             let max = FirLayout { n_ac: cur.n_ac.max(layout.n_ac), n_c: cur.n_c.max(layout.n_c) };
-            let big = src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.clone() })?;
+            let big = src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.union() })?;
             let s = big.subset(&sub)?;
             self.larger = Some(big);
             s

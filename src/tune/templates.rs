@@ -27,7 +27,7 @@ pub fn templates(space: &SearchSpace, zeros: &[c64], scale_ref: f64, alpha_ref: 
     let ctx = search_context(space, zeros, scale_ref, seed);
     let families = family_order(space);
     let per_family: Vec<_> = families.iter().map(|f| f.search_templates(&ctx)).collect();
-    let nl = space.nonlinear.clone();
+    let nl = space.nonlinear.union();
     let mut out = Vec::new();
     for &n_ac in &space.n_ac() {
         for &n_c in &space.n_c() {

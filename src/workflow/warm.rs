@@ -90,7 +90,7 @@ pub fn load_accumulated(
                 file.nonlinear,
                 space.max_n_ac(),
                 space.max_n_c(),
-                space.nonlinear
+                space.nonlinear.union()
             ),
         ));
     }

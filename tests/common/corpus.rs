@@ -84,7 +84,7 @@ pub fn tune_default(ds: &DataSet, seed: u64) -> Result<TuneResult> {
     let ts = ds.model.sample_time;
     let basis = kilc::basis::Basis {
         fir: Some(kilc::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
-        nonlinear: space.nonlinear.clone(),
+        nonlinear: space.nonlinear.union(),
     };
     let stats = Statistics::from_trials(&cl, ts, &basis, &ds.signals)?;
     let source = Trials { closed_loop: &cl, sample_time: ts, trials: &ds.signals };
