@@ -1,5 +1,5 @@
 //! Phase 5, the polish: the edges the final answer reached, open limits it
-//! reached, Newton steps (Hessians through the backend) where the answer is
+//! reached, Newton steps (every point through the backend) where the answer is
 //! not yet a definite maximum, and where that polish ends short of
 //! convergence (a stiff ridge whose gradients it cannot trust) a simplex run
 //! on values, then the polish again from where it ends.
@@ -21,11 +21,11 @@ pub fn polish(search: &mut Search, mut best: Refinement, log: &mut PushLog) -> R
     // Where pushing moved the answer (its short refinements are not polished),
     // Newton steps finish it.
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {
-        Some(p) if best.hessian_pd != Some(true) => {
-            // The final polish's Hessians through the backend (one batch of 2 d gradients each).
+        Some(_) if best.hessian_pd != Some(true) => {
+            // The final polish through the backend (Hessians: one batch of 2 d gradients each).
             let (bank, templates, ti) = (&search.bank, &search.templates, best.candidate.template);
-            let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, objective);
-            let b = refine::polish_with(p, &search.templates, &best, objective, &hess);
+            let on = gradient::OnBackend { backend, bank, templates, template: ti, objective };
+            let b = refine::polish_with(templates, &best, &|x| on.point(x), &|x| on.value(x), &|x, f| on.hessian(x, f));
             search.evaluations += b.evaluations;
             search.ranked.push(record(&b));
             b
@@ -34,21 +34,19 @@ pub fn polish(search: &mut Search, mut best: Refinement, log: &mut PushLog) -> R
     };
     let tol = 1e-4 * best.score.abs().max(1.0);
     let best = match search.bank.get(search.templates[best.candidate.template].layout) {
-        Some(p) if best.free_gradient_norm > tol && !search.exhausted() => {
+        Some(_) if best.free_gradient_norm > tol && !search.exhausted() => {
             let ti = best.candidate.template;
-            let s = simplex::nelder_mead(p, &search.templates[ti], &best, objective);
+            let on = gradient::OnBackend { backend, bank: &search.bank, templates: &search.templates, template: ti, objective };
+            let s = simplex::nelder_mead(&search.templates[ti], &best, &|x| on.value(x));
             search.evaluations += s.evaluations;
             if s.score > best.score {
-                let (bank, templates) = (&search.bank, &search.templates);
-                let hess = |x: &[f64], free: &[usize]| gradient::hessian_on(backend, bank, templates, ti, x, free, objective);
                 let mut s = s;
                 s.evaluations = 0;
                 // The simplex's point has no gradient of its own: the polish starts by evaluating it.
-                let point = gradient::evaluate_point(p, &search.templates[ti], &s.candidate.x, objective);
-                if let Ok((lp, gamma, g)) = point {
+                if let Ok((lp, gamma, g)) = on.point(&s.candidate.x) {
                     (s.score, s.gamma, s.gradient) = (lp, gamma, g);
                 }
-                let b = refine::polish_with(p, &search.templates, &s, objective, &hess);
+                let b = refine::polish_with(&search.templates, &s, &|x| on.point(x), &|x| on.value(x), &|x, f| on.hessian(x, f));
                 search.evaluations += b.evaluations + 1;
                 search.ranked.push(record(&b));
                 if b.score >= s.score {

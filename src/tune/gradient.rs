@@ -77,6 +77,50 @@ pub fn hessian_on(
     assemble(free, &grads)
 }
 
+/// Points, values and Hessians of one template through a backend: what the
+/// Newton polish and the simplex evaluate, so that every evaluation of the
+/// search goes through the chosen backend.
+#[derive(Clone, Copy)]
+pub struct OnBackend<'a> {
+    /// The backend.
+    pub backend: &'a dyn EvidenceBackend,
+    /// The statistics per structure.
+    pub bank: &'a StatsBank,
+    /// The search's templates.
+    pub templates: &'a [Template],
+    /// The template evaluated.
+    pub template: usize,
+    /// What is scored.
+    pub objective: Objective,
+}
+
+impl OnBackend<'_> {
+    /// One item through the backend.
+    fn one(&self, x: &[f64], gradients: bool) -> Result<crate::backend::Evaluation> {
+        let batch = [Candidate { template: self.template, x: x.to_vec(), stage: Stage::Hessian }];
+        let request = Request { gradients, objective: self.objective };
+        self.backend
+            .evaluate_with(self.bank, self.templates, &batch, request)
+            .pop()
+            .unwrap_or_else(|| Err(KilcError::numerical("backend", "no result")))
+    }
+
+    /// Score, noise variance (user units) and gradient at `x`.
+    pub fn point(&self, x: &[f64]) -> Result<(f64, f64, Vec<f64>)> {
+        point_of(self.one(x, true)?, x.len())
+    }
+
+    /// Score and noise variance (user units) at `x`.
+    pub fn value(&self, x: &[f64]) -> Result<(f64, f64)> {
+        self.one(x, false).map(|e| (e.score, e.gamma))
+    }
+
+    /// The Hessian at `x` over `free` ([`hessian_on`]).
+    pub fn hessian(&self, x: &[f64], free: &[usize]) -> Result<Mat<f64>> {
+        hessian_on(self.backend, self.bank, self.templates, self.template, x, free, self.objective)
+    }
+}
+
 /// A Hessian at `x` over the coordinates `free` (the CPU's [`hessian`] or a backend's [`hessian_on`]).
 pub type HessianFn<'a> = &'a (dyn Fn(&[f64], &[usize]) -> Result<Mat<f64>> + Sync);
 

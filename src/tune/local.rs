@@ -62,7 +62,16 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
         .map(|(i, r)| {
             let near = i < POLISHED && r.score > top - POLISH_NATS;
             match search.bank.get(search.templates[r.candidate.template].layout) {
-                Some(p) if near => refine::polish(p, &search.templates, r, search.objective),
+                Some(_) if near => {
+                    let on = super::gradient::OnBackend {
+                        backend: search.backend,
+                        bank: &search.bank,
+                        templates: &search.templates,
+                        template: r.candidate.template,
+                        objective: search.objective,
+                    };
+                    refine::polish_with(&search.templates, r, &|x| on.point(x), &|x| on.value(x), &|x, f| on.hessian(x, f))
+                }
                 _ => r.clone(),
             }
         })

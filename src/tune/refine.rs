@@ -9,7 +9,7 @@
 //! differences of the analytic gradient polish the optimum until the gradient
 //! over the free coordinates (those not held at a bound) is negligible.
 use super::candidate::{Candidate, Stage, Template};
-use super::gradient::{evaluate_point, hessian, HessianFn};
+use super::gradient::{evaluate_point, HessianFn};
 use crate::evidence::bank::Objective;
 use crate::evidence::Prepared;
 use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient};
@@ -229,34 +229,22 @@ pub fn refine_runs_with(
 
 /// Projected Newton steps from a refinement, with the Hessian from central
 /// differences of the analytic gradient and backtracking, until the gradient
-/// over the free coordinates is negligible.
-pub fn polish(prepared: &Prepared, templates: &[Template], r: &Refinement, objective: Objective) -> Refinement {
-    let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
-    polish_with(prepared, templates, r, objective, &|x: &[f64], free: &[usize]| hessian(prepared, t, x, free, objective))
-}
-
-/// [`polish`] with the Hessians from `hessian_at` (the CPU's or a backend's).
+/// over the free coordinates is negligible; the points, values and Hessians
+/// from the closures (a backend's: [`super::gradient::OnBackend`]).
 pub fn polish_with(
-    prepared: &Prepared,
     templates: &[Template],
     r: &Refinement,
-    objective: Objective,
+    point: PointFn<'_>,
+    value: ValueFn<'_>,
     hessian_at: HessianFn<'_>,
 ) -> Refinement {
     let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
-    newton(
-        prepared,
-        t,
-        r.candidate.template,
-        r.candidate.x.clone(),
-        r.score,
-        r.gradient.clone(),
-        objective,
-        r.evaluations,
-        r.candidate.stage,
-        hessian_at,
-    )
+    let start = (r.candidate.x.clone(), r.score, r.gradient.clone());
+    newton(t, r.candidate.template, start, r.evaluations, r.candidate.stage, point, value, hessian_at)
 }
+
+/// Score and noise variance (user units) at a point of a template (values only).
+pub type ValueFn<'a> = &'a (dyn Fn(&[f64]) -> crate::error::Result<(f64, f64)> + Sync);
 
 /// The saddle-free Newton metric `|H|^-1` of a Hessian `h` (eigenvalues
 /// floored at a small fraction of the largest): positive definite whatever
@@ -371,15 +359,13 @@ fn bfgs_inverse_update(h: &mut Mat<f64>, s: &[f64], y: &[f64]) {
 /// Projected Newton steps from `(x, lp, g)` with backtracking.
 #[allow(clippy::too_many_arguments)]
 fn newton(
-    prepared: &Prepared,
     t: &Template,
     template: usize,
-    mut x: Vec<f64>,
-    mut lp: f64,
-    mut g: Vec<f64>,
-    objective: Objective,
+    (mut x, mut lp, mut g): (Vec<f64>, f64, Vec<f64>),
     mut evaluations: usize,
     stage: Stage,
+    point: PointFn<'_>,
+    value: ValueFn<'_>,
     hessian_at: HessianFn<'_>,
 ) -> Refinement {
     let mut hessian_pd = None;
@@ -433,10 +419,9 @@ fn newton(
             dirs.push(e.clone());
             dirs.push(e.iter().map(|v| -v).collect());
         }
-        let point = |x: &[f64]| evaluate_point(prepared, t, x, objective);
         let mut moved = false;
         for dir in dirs {
-            let (found, evals) = backtrack(&point, t, &x, &free, &dir, lp + 1e-12 * lp.abs().max(1.0), 8);
+            let (found, evals) = backtrack(point, t, &x, &free, &dir, lp + 1e-12 * lp.abs().max(1.0), 8);
             evaluations += evals;
             if let Some((xn, ln, gam, gn)) = found {
                 (x, lp, g, gamma) = (xn, ln, gn, Some(gam));
@@ -450,9 +435,7 @@ fn newton(
         hessian_pd = None;
     }
     // The start's noise variance where no step was taken.
-    let gamma = gamma.unwrap_or_else(|| {
-        crate::evidence::bank::evaluate_objective_on(prepared, &t.ratio_config(&x), objective).map(|e| e.gamma).unwrap_or(f64::NAN)
-    });
+    let gamma = gamma.unwrap_or_else(|| value(&x).map(|(_, gamma)| gamma).unwrap_or(f64::NAN));
     finish(t, template, (x, lp, g), gamma, evaluations, stage, hessian_pd)
 }
 

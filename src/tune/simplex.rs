@@ -7,8 +7,6 @@
 //! along the ridge.
 use super::candidate::{Candidate, Template};
 use super::refine::Refinement;
-use crate::evidence::bank::{evaluate_objective_on, Objective};
-use crate::evidence::Prepared;
 
 /// Most evaluations of one simplex run.
 pub const MAX_EVALUATIONS: usize = 400;
@@ -20,7 +18,7 @@ const SPREAD: f64 = 1e-6;
 /// Nelder–Mead from `r` in its template; the better of the start and the
 /// simplex's best, with the evaluations added. Gradient and Hessian fields
 /// are left for the caller's polish (the gradient is `r`'s where nothing moved).
-pub fn nelder_mead(prepared: &Prepared, t: &Template, r: &Refinement, objective: Objective) -> Refinement {
+pub fn nelder_mead(t: &Template, r: &Refinement, value_at: super::refine::ValueFn<'_>) -> Refinement {
     let free: Vec<usize> = (0..t.params.len()).filter(|&i| t.params[i].hi != t.params[i].lo).collect();
     let n = free.len();
     if n == 0 {
@@ -34,8 +32,8 @@ pub fn nelder_mead(prepared: &Prepared, t: &Template, r: &Refinement, objective:
         }
         let x = t.clamp(&x);
         *evals += 1;
-        match evaluate_objective_on(prepared, &t.ratio_config(&x), objective) {
-            Ok(e) if e.score.is_finite() => (x, e.score, e.gamma),
+        match value_at(&x) {
+            Ok((score, gamma)) if score.is_finite() => (x, score, gamma),
             _ => (x, f64::NEG_INFINITY, f64::NAN),
         }
     };
