@@ -45,6 +45,11 @@ fn scan_positions(lo: usize, hi: usize) -> Vec<usize> {
 const BASIN_STARTS: usize = 3;
 /// An improvement (nats) that moves the search.
 const TOL: f64 = 1e-4;
+/// A confirming neighbour within this many nats below the answer is refined
+/// again where its run stopped short of convergence.
+const RECHECK_NATS: f64 = 2.0;
+/// The relative gradient norm (of the score) below which a run counts as converged.
+const CONVERGED: f64 = 1e-6;
 
 /// The starting metric of a line search's refinements: `|H|^-1` over the free coordinates at its start.
 struct LineMetric {
@@ -300,7 +305,27 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line) -> Refinement 
         }
         let x = best.candidate.x.clone();
         let jobs: Vec<(usize, Vec<f64>)> = jobs.iter().map(|&ti| (ti, x.clone())).collect();
-        let done = lbfgs_at(search, &jobs);
+        let mut done = lbfgs_at(search, &jobs);
+        // A neighbour whose run stopped short of convergence within
+        // RECHECK_NATS below the answer runs once more from where it stopped:
+        // a structure is not rejected on an unfinished refinement.
+        let again: Vec<(usize, Vec<f64>)> = done
+            .iter()
+            .filter(|r| r.score <= best.score + TOL && r.score > best.score - RECHECK_NATS)
+            .filter(|r| r.free_gradient_norm > CONVERGED * r.score.abs().max(1.0))
+            .map(|r| (r.candidate.template, r.candidate.x.clone()))
+            .collect();
+        for more in lbfgs_at(search, &again) {
+            // The one not left in `done` is kept here; `done` is kept below.
+            if let Some(r) = done.iter_mut().find(|r| r.candidate.template == more.candidate.template) {
+                if more.score > r.score {
+                    search.keep(r);
+                    *r = more;
+                } else {
+                    search.keep(&more);
+                }
+            }
+        }
         if std::env::var_os("KILC_TIMING").is_some() {
             for r in &done {
                 let l = search.templates[r.candidate.template].layout;
