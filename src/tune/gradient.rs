@@ -38,12 +38,12 @@ pub fn point_of(e: crate::backend::Evaluation, n: usize) -> Result<(f64, f64, Ve
     Ok((e.score, e.gamma, g))
 }
 
-/// Step of the central differences of the gradient, in coordinates. The
-/// analytic gradient carries rounding noise of about 1e-2 at the printer's
-/// conditioning (Phi's condition number near 1e16); a step of 3e-2 keeps that
-/// noise in the Hessian near 0.2, below its smallest curvatures there, while
-/// a step of 1e-3 made the Hessian's eigenvalues change sign from one call to
-/// the next.
+/// Step of the central differences of the gradient, in coordinates. Chosen
+/// when the analytic gradient carried rounding noise of about 1e-2 at the
+/// printer's conditioning (Phi's condition number near 1e16): a step of 3e-2
+/// kept that noise in the Hessian near 0.2, below its smallest curvatures. The
+/// pulled-back gradient (square factors, [`crate::evidence::pullback`]) is
+/// accurate to ~1e-5 there; OBF factors and sums still carry the old noise.
 pub const HESSIAN_STEP: f64 = 3e-2;
 
 /// The Hessian of the log evidence at `x` (symmetrised), from central

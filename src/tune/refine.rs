@@ -29,8 +29,9 @@ pub const RESTARTS: usize = 4;
 /// Gain (nats) of a predicted Newton step below which the polish stops at a maximum.
 const PREDICTED_GAIN: f64 = 1e-5;
 /// Gain (nats) of a predicted quasi-Newton step below which [`quasi_newton`] stops: the
-/// structures they compare differ by more, and the gradient's rounding noise
-/// alone predicts about 1e-4 at the printer's conditioning.
+/// structures they compare differ by more, and the rounding noise of a
+/// gradient formed directly (OBF, sums) alone predicts about 1e-4 at the
+/// printer's conditioning.
 const STEP_GAIN: f64 = 1e-3;
 /// Gradient norm (free coordinates) below which the polish stops.
 const GRAD_TOL: f64 = 1e-7;
