@@ -148,3 +148,19 @@ def test_model_from_coefficients_equals_file(printer, model):
     b = kilc.Model(sample_time=1e-3, plant=([0.0, 1e-6, 0.5e-6], [1.0, -1.8, 0.81]), controller=([30.0, -27.0], [1.0, -0.5]))
     np.testing.assert_array_equal(a.impulse_sp(50), b.impulse_sp(50))
     assert a.stable == b.stable
+
+
+def test_tune_by_gcv_equals_cli(printer, model, tmp_path):
+    # The criterion in the space dict, as `tune --criterion gcv` on the CLI.
+    out = tmp_path / "gcv"
+    run_cli("tune", "--model", printer["model"], "--data", printer["t1"], "--space", printer["space"],
+            "--criterion", "gcv", "--seed", "2", "--backend", "cpu", "--out", out, "--quiet", "--no-plots")
+    want = json.loads((out / "best.json").read_text())
+    assert want["criterion"] == "gcv" and want["criterion_value"] > 0
+    trials = kilc.read_trials(printer["t1"], model=model)
+    space = {"families": ["tc", "obf"], "n_ac": [10], "n_c": [10, 20], "points": 32, "refine": 1, "iterations": 20,
+             "criterion": "gcv"}
+    res = kilc.tune(model, trials, space=space, backend="cpu", seed=2)
+    assert _without_timing(res.config) == _without_timing(want)
+    # candidates.csv names its score column after the criterion.
+    assert "score" in res.candidates[0] and "log_evidence" not in res.candidates[0]
