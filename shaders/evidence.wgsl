@@ -480,42 +480,48 @@ fn residual(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id)
 // ---------------------------------------------------------------- gradient
 //
 // The gradient of the profiled log evidence for closed-form factors (mode 1,
-// square upper triangular: k = p + 1, m = p), after `residual`, as
-// `Prepared::profiled_with_sensitivity` computes it on the CPU:
-//   T^-1 (g_inv), B = R_Phi D W and w = T^-1 T[.., m] (g_b),
-//   X = B T^-1 and res = r_y - B w (g_x),
-//   the upper triangle of G_B = (N / q) res w^T - X T^-T (g_gb),
-//   the upper triangle of G_W = D R_Phi^T G_B (g_gw),
-// then (g_contract) the contractions of G_W with the derivatives of W in
+// square upper triangular: k = p + 1, m = p), after `residual`, pulled back
+// through W as `evidence::bank` does on the CPU (src/evidence/pullback.rs):
+// with A = B^T B + I = T^T T (unit noise, ratio form), w = T^-1 T[.., m] and
+// q = T[m, m]^2, the sensitivity of the log evidence to B satisfies
+//   B^T G_B = C = (N / q) w w^T - I + T^-1 T^-T   (m x m, symmetric),
+// and since dB = B W^-1 dW, <G_B, dB> = <W^-T C, dW>. So the sensitivity to W
+// is G_W = W^-T C: it never meets the statistics' triangle R_Phi (whose
+// condition number reaches 1e16 on the printer, where the direct form
+// D R_Phi^T G_B lost the gradient entirely). The scratch holds D W (D = the
+// statistics' row scales times y_scale), so W^-T = D (D W)^-T and
+//   G_W = D Y,  (D W)^T Y = C.
+// Only the upper triangle of G_W is needed (dW is upper triangular like W),
+// and (D W)^T is lower triangular, so column j of Y above the diagonal
+// (rows 0..=j) needs only C[0..=j, j]: the upper triangle of C.
+// Passes:
+//   T^-1 by back substitution, one dispatch per row (g_inv, m dispatches),
+//   w (g_sol), the upper triangle of C (g_c),
+//   the upper triangle of Y by forward substitution with (D W)^T in place of
+//   C, one dispatch per row (g_pull, m dispatches),
+// then (g_contract) the contractions of G_W = D Y with the derivatives of W in
 // its nine closed-form numbers: per side d/d sqrt(lambda), d/da, d/db, d/ds,
 // and the sum of G_W over the nonlinear diagonal (d/d sqrt(alpha)). The
-// host maps them to the coordinates with the family's Jacobian. Each entry
-// point is one dispatch: every invocation writes entries no other
-// invocation of the dispatch reads, so no barrier is needed but the
-// reductions' (in uniform control flow). The region of candidate g sits after
-// D W in its scratch: T^-1 (m x m), B (k x m), X (m x m), G_B (m x m),
-// G_W (p x m), w (m), res (k). Output row: m pivots, residual, nine contractions.
+// host maps them to the coordinates with the family's Jacobian, and sends
+// to the CPU the candidates whose W has pivots too far apart for the pull-back
+// (`pullback::MIN_PIVOT_RATIO`, where the CPU uses its direct form). In each
+// dispatch every invocation writes entries no other invocation of the
+// dispatch reads, so no barrier is needed but the reductions' (in uniform
+// control flow), and no invocation loops over more than O(m) entries. The
+// region of candidate g sits after D W in its scratch: T^-1 (m x m), w (m),
+// C then Y (m x m). Output row: m pivots, residual, nine contractions.
 
 struct Grad {
     tinv: u32,
-    b: u32,
-    x: u32,
-    gb: u32,
-    gw: u32,
     sol: u32,
-    res: u32,
+    gw: u32,
 }
 
 fn grad_at(sh: Shape) -> Grad {
     let m = sh.m;
-    let k = sh.k;
     let t0 = sh.wbase + sh.p * m;
-    let b0 = t0 + m * m;
-    let x0 = b0 + k * m;
-    let gb0 = x0 + m * m;
-    let gw0 = gb0 + m * m;
-    let s0 = gw0 + sh.p * m;
-    return Grad(t0, b0, x0, gb0, gw0, s0, s0 + m);
+    let s0 = t0 + m * m;
+    return Grad(t0, s0, s0 + m);
 }
 
 // T[r, c] of the triangularised candidate (the pivots are in the output row).
@@ -526,98 +532,55 @@ fn t_at(sh: Shape, r: u32, c: u32) -> real {
     return scratch[sh.base + c * sh.rows + r];
 }
 
-// T^-1, one column per invocation (back substitution). One workgroup per candidate.
+// Row S.j of T^-1 (back substitution, one dispatch per row from the last to
+// the first): T^-1[r, c] = (delta_rc - sum over r < l <= c of T[r, l]
+// T^-1[l, c]) / T[r, r], zeros below the diagonal; the rows below r come
+// from the earlier dispatches. Grid: x over the m columns, y = candidate.
+// (One invocation per column over all rows, in one dispatch, gave wrong
+// columns on lavapipe for m > 256: see the note on long workgroups above.)
 @compute @workgroup_size(64)
-fn g_inv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
-    let g = wid.x;
-    if g >= P.n_cand {
+fn g_inv(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.y;
+    let sh = shape(g);
+    let c = gid.x;
+    if g >= P.n_cand || c >= sh.m {
         return;
     }
-    let sh = shape(g);
     let gr = grad_at(sh);
     let m = sh.m;
-    for (var c = lid3.x; c < m; c = c + WG) {
-        let col = gr.tinv + c * m;
-        for (var r = c + 1u; r < m; r = r + 1u) {
-            scratch[col + r] = real(0.0);
-        }
-        var rr = c + 1u;
-        loop {
-            if rr == 0u {
-                break;
-            }
-            rr = rr - 1u;
-            var s = select(real(0.0), real(1.0), rr == c);
-            for (var j = rr + 1u; j <= c; j = j + 1u) {
-                s = s - t_at(sh, rr, j) * scratch[col + j];
-            }
-            scratch[col + rr] = s / t_at(sh, rr, rr);
-        }
+    let r = S.j;
+    let col = gr.tinv + c * m;
+    if c < r {
+        scratch[col + r] = real(0.0);
+        return;
     }
+    var s = select(real(0.0), real(1.0), r == c);
+    for (var l = r + 1u; l <= c; l = l + 1u) {
+        s = s - t_at(sh, r, l) * scratch[col + l];
+    }
+    scratch[col + r] = s / t_at(sh, r, r);
 }
 
-// B = R_Phi D W (upper) and w = T^-1 T[.., m]. Grid: x over k * m + m entries, y = candidate.
+// w = T^-1 T[.., m]. Grid: x over m entries, y = candidate.
 @compute @workgroup_size(64)
-fn g_b(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn g_sol(@builtin(global_invocation_id) gid: vec3<u32>) {
     let g = gid.y;
     let sh = shape(g);
-    let e = gid.x;
-    let km = sh.k * sh.m;
-    if g >= P.n_cand || e >= km + sh.m {
+    let i = gid.x;
+    if g >= P.n_cand || i >= sh.m {
         return;
     }
     let gr = grad_at(sh);
-    if e < km {
-        let c = e / sh.k;
-        let i = e % sh.k;
-        var v = real(0.0);
-        let lmax = min(c + 1u, sh.p);
-        for (var l = i; l < lmax; l = l + 1u) {
-            v = v + stats[l * sh.k + i] * scratch[sh.wbase + c * sh.p + l];
-        }
-        scratch[gr.b + e] = v;
-    } else {
-        let i = e - km;
-        var v = real(0.0);
-        for (var c = i; c < sh.m; c = c + 1u) {
-            v = v + scratch[gr.tinv + c * sh.m + i] * t_at(sh, c, sh.m);
-        }
-        scratch[gr.sol + i] = v;
+    var v = real(0.0);
+    for (var c = i; c < sh.m; c = c + 1u) {
+        v = v + scratch[gr.tinv + c * sh.m + i] * t_at(sh, c, sh.m);
     }
+    scratch[gr.sol + i] = v;
 }
 
-// X = B T^-1 (upper) and res = r_y - B w. Grid: x over m * m + k entries, y = candidate.
+// Upper triangle of C = (N / q) w w^T - I + T^-1 T^-T (zeros below). Grid: x over m * m entries, y = candidate.
 @compute @workgroup_size(64)
-fn g_x(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let g = gid.y;
-    let sh = shape(g);
-    let e = gid.x;
-    let mm = sh.m * sh.m;
-    if g >= P.n_cand || e >= mm + sh.k {
-        return;
-    }
-    let gr = grad_at(sh);
-    if e < mm {
-        let c = e / sh.m;
-        let i = e % sh.m;
-        var v = real(0.0);
-        for (var l = i; l <= c; l = l + 1u) {
-            v = v + scratch[gr.b + l * sh.k + i] * scratch[gr.tinv + c * sh.m + l];
-        }
-        scratch[gr.x + e] = select(real(0.0), v, i <= c);
-    } else {
-        let i = e - mm;
-        var v = stats[sh.p * sh.k + i];
-        for (var c = 0u; c < sh.m; c = c + 1u) {
-            v = v - scratch[gr.b + c * sh.k + i] * scratch[gr.sol + c];
-        }
-        scratch[gr.res + i] = v;
-    }
-}
-
-// Upper triangle of G_B = (N / q) res w^T - X T^-T. Grid: x over m * m entries, y = candidate.
-@compute @workgroup_size(64)
-fn g_gb(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn g_c(@builtin(global_invocation_id) gid: vec3<u32>) {
     let g = gid.y;
     let sh = shape(g);
     let e = gid.x;
@@ -628,39 +591,43 @@ fn g_gb(@builtin(global_invocation_id) gid: vec3<u32>) {
     let j = e / sh.m;
     let i = e % sh.m;
     if i > j {
-        scratch[gr.gb + e] = real(0.0);
-        return;
-    }
-    let nq = real(P.n_samples) / outv[sh.ob + sh.m];
-    var v = nq * scratch[gr.res + i] * scratch[gr.sol + j];
-    for (var l = j; l < sh.m; l = l + 1u) {
-        v = v - scratch[gr.x + l * sh.m + i] * scratch[gr.tinv + l * sh.m + j];
-    }
-    scratch[gr.gb + e] = v;
-}
-
-// Upper triangle of G_W = D R_Phi^T G_B. Grid: x over p * m entries, y = candidate.
-@compute @workgroup_size(64)
-fn g_gw(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let g = gid.y;
-    let sh = shape(g);
-    let e = gid.x;
-    if g >= P.n_cand || e >= sh.p * sh.m {
-        return;
-    }
-    let gr = grad_at(sh);
-    let j = e / sh.p;
-    let i = e % sh.p;
-    if i > j {
         scratch[gr.gw + e] = real(0.0);
         return;
     }
-    var v = real(0.0);
-    for (var l = 0u; l <= i; l = l + 1u) {
-        v = v + stats[i * sh.k + l] * scratch[gr.gb + j * sh.m + l];
+    let nq = real(P.n_samples) / outv[sh.ob + sh.m];
+    // (T^-1 T^-T)[i, j] = sum over l >= j of T^-1[i, l] T^-1[j, l] (T^-1 upper, i <= j).
+    var a = real(0.0);
+    for (var l = j; l < sh.m; l = l + 1u) {
+        a = a + scratch[gr.tinv + l * sh.m + i] * scratch[gr.tinv + l * sh.m + j];
     }
-    let rs0 = sh.k * (sh.p + 1u);
-    scratch[gr.gw + e] = v * stats[rs0 + i] * stats[rs0 + sh.p];
+    let id = select(real(0.0), real(1.0), i == j);
+    scratch[gr.gw + e] = nq * scratch[gr.sol + i] * scratch[gr.sol + j] - id + a;
+}
+
+// Row S.j of Y = (D W)^-T C in place of C's upper triangle (forward
+// substitution, one dispatch per row from the first to the last): for
+// column j >= i = S.j, Y[i, j] = (C[i, j] - sum over l < i of (D W)[l, i]
+// Y[l, j]) / (D W)[i, i]; the rows above i come from the earlier
+// dispatches. G_W = D Y is formed in g_contract. Grid: x over the m
+// columns, y = candidate.
+@compute @workgroup_size(64)
+fn g_pull(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let g = gid.y;
+    let sh = shape(g);
+    let j = gid.x;
+    let i = S.j;
+    if g >= P.n_cand || j >= sh.m || j < i {
+        return;
+    }
+    let gr = grad_at(sh);
+    let col = gr.gw + j * sh.m;
+    // Column i of D W.
+    let dw = sh.wbase + i * sh.p;
+    var s = scratch[col + i];
+    for (var l = 0u; l < i; l = l + 1u) {
+        s = s - scratch[dw + l] * scratch[col + l];
+    }
+    scratch[col + i] = s / scratch[dw + i];
 }
 
 // The derivatives of W[r, c] (upper, inside the FIR block) in the four numbers
@@ -691,7 +658,7 @@ fn w_partials(g: u32, r: u32, c: u32) -> vec4<real> {
     return vec4<real>(ai * bd * sj, sl * da * bd * sj, sl * ai * db * sj, ds);
 }
 
-// The nine contractions of G_W. One workgroup per candidate.
+// The nine contractions of G_W = D Y (m x m, upper triangle; m = p). One workgroup per candidate.
 @compute @workgroup_size(64)
 fn g_contract(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
     let g = min(wid.x, P.n_cand - 1u);
@@ -700,16 +667,19 @@ fn g_contract(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let gr = grad_at(sh);
     let lid = lid3.x;
     let nt = P.n_ac + P.n_c + 1u;
+    let rs0 = sh.k * (sh.p + 1u);
+    let ys = stats[rs0 + sh.p];
     var causal = vec4<real>(real(0.0), real(0.0), real(0.0), real(0.0));
     var anti = vec4<real>(real(0.0), real(0.0), real(0.0), real(0.0));
     var alpha = real(0.0);
-    for (var e = lid; e < sh.p * sh.m; e = e + WG) {
-        let c = e / sh.p;
-        let r = e % sh.p;
+    for (var e = lid; e < sh.m * sh.m; e = e + WG) {
+        let c = e / sh.m;
+        let r = e % sh.m;
         if r > c {
             continue;
         }
-        let v = scratch[gr.gw + e];
+        // G_W[r, c] = D_r Y[r, c].
+        let v = scratch[gr.gw + e] * stats[rs0 + r] * ys;
         if c >= nt {
             if r == c {
                 alpha = alpha + v;

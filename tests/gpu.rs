@@ -388,3 +388,104 @@ fn device_gradients_at_a_size_past_one_workgroup() {
     }
     assert_eq!(families.len(), 3, "tc, dc and identity were all checked");
 }
+
+/// Ratio-form printer configurations where the regressor is ill-conditioned
+/// (cond(R_Phi) near 1e16): a DC at 399/1 near the optimum the default search
+/// reaches and a TC at 100/100 near its own (the configurations of
+/// tests/gradient_precision.rs).
+fn printer_optimum_configs() -> Vec<kilc::config::KilcConfig> {
+    use kilc::kernel::{DcParams, KernelSpec, TcParams};
+    let g = 1.42e-8;
+    let dc = KernelSpec::Dc(DcParams {
+        lambda_c: 1.36e8 / g,
+        beta_c: 0.99995,
+        rho_c: 0.92,
+        lambda_ac: 6.9e9 / g,
+        beta_ac: 0.9999,
+        rho_ac: -0.97,
+    });
+    let tc = KernelSpec::Tc(TcParams { lambda_c: 1e9 / g, beta_c: 0.99, lambda_ac: 1e9 / g, beta_ac: 0.95 });
+    let nl = vec![kilc::basis::Nonlinear::Coulomb];
+    vec![
+        kilc::config::KilcConfig::new(Some(FirLayout { n_ac: 399, n_c: 1 }), nl.clone(), dc, 0.0239 / g, 1.0),
+        kilc::config::KilcConfig::new(Some(FirLayout { n_ac: 100, n_c: 100 }), nl, tc, 0.0239 / g, 1.0),
+    ]
+}
+
+#[test]
+fn device_gradients_match_the_cpu_on_the_printers_ill_conditioned_regressor() {
+    // The device's gradient (TC, DC: evidence.wgsl's g_* passes) against the
+    // CPU's pulled-back one (src/evidence/pullback.rs) at the printer's
+    // optimum, where the gradient itself is of the order 1e-2. A gradient
+    // formed directly through the statistics' triangle (`G_W = D R_Phi^T G_B`,
+    // what the device computed before it pulled back through `W` too) is off
+    // by at least 1e-2 there, the size of the gradient (the old device passes
+    // gave 0.65 for the TC's d/dlog lambda_c against 0.074, and 59 for
+    // d/dlogit beta_c against 1.50): this test fails for any device gradient
+    // that meets `R_Phi`. It also fails where one invocation runs a whole
+    // triangular solve for m > 256 (the DC has m = 402; the old T^-1 pass
+    // gave wrong columns on lavapipe there). Measured with the pull-back: DC
+    // 3.5e-7 at most (3.9e-7 relative, in the anti-causal correlation's
+    // coordinate), TC 2.7e-9; both start from factors whose rounding differs,
+    // amplified by the regressor's conditioning.
+    let Some(gpu) = f64_backend() else { return };
+    let (exp, first) = common::printer::first_trial();
+    let cl = exp.model.closed_loop();
+    let request = kilc::backend::Request { gradients: true, objective: kilc::evidence::bank::Objective::EVIDENCE };
+    let mut failures = Vec::new();
+    for cfg in printer_optimum_configs() {
+        let stats = Statistics::from_trials(&cl, exp.model.sample_time, &cfg.basis(), std::slice::from_ref(&first)).expect("statistics");
+        let layout = cfg.fir().expect("fir");
+        let bank = StatsBank { by_layout: HashMap::from([((layout.n_ac, layout.n_c), Prepared::new(&stats))]) };
+        let items = vec![cfg.clone()];
+        let c = CpuBackend.evaluate_configs(&bank, &items, request).remove(0).expect("cpu");
+        let d = gpu.evaluate_configs(&bank, &items, request).remove(0).expect("gpu");
+        assert!(
+            (c.score - d.score).abs() <= 1e-10 * c.score.abs().max(1.0),
+            "{}: value cpu {} gpu {}",
+            cfg.kernel.label(),
+            c.score,
+            d.score
+        );
+        let (gc, gd) = (c.gradient.expect("cpu gradient"), d.gradient.expect("gpu gradient"));
+        assert_eq!(gc.len(), gd.len());
+        let worst = gc.iter().zip(&gd).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        eprintln!("{}: cpu {gc:?}\n  gpu {gd:?}\n  max |cpu - gpu| {worst:e}", cfg.kernel.label());
+        for (i, (a, b)) in gc.iter().zip(&gd).enumerate() {
+            if !((a - b).abs() <= 1e-6 * a.abs() + 1e-6) {
+                failures.push(format!("{} d/dx_{i}: cpu {a:e} gpu {b:e}", cfg.kernel.label()));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "device gradients off the CPU's:\n{}", failures.join("\n"));
+}
+
+#[test]
+fn device_gradients_leave_near_singular_factors_to_the_cpu() {
+    // TC with beta_c = 0.3 over 160 causal taps: W's pivots span 0.3^80, about
+    // 1e-42, past pullback::MIN_PIVOT_RATIO, so the CPU forms that gradient
+    // directly; the device must leave the item to the CPU (the very same
+    // numbers), while beta_c = 0.6 (pivots within 1e-18) is pulled back on
+    // the device and agrees to rounding.
+    use kilc::kernel::{KernelSpec, TcParams};
+    let Some(gpu) = f64_backend() else { return };
+    let layout = FirLayout { n_ac: 2, n_c: 160 };
+    let bank = StatsBank { by_layout: HashMap::from([((2, 160), random_prepared(layout, 17))]) };
+    let nl = vec![kilc::basis::Nonlinear::Coulomb];
+    let tc = |beta_c: f64| KernelSpec::Tc(TcParams { lambda_c: 2.0, beta_c, lambda_ac: 0.5, beta_ac: 0.7 });
+    let items: Vec<kilc::config::KilcConfig> =
+        [0.3, 0.6].into_iter().map(|b| kilc::config::KilcConfig::new(Some(layout), nl.clone(), tc(b), 1.5, 1.0)).collect();
+    let request = kilc::backend::Request { gradients: true, objective: kilc::evidence::bank::Objective::EVIDENCE };
+    let cpu = CpuBackend.evaluate_configs(&bank, &items, request);
+    let dev = gpu.evaluate_configs(&bank, &items, request);
+    let (c, d) = (cpu[0].as_ref().expect("cpu"), dev[0].as_ref().expect("gpu"));
+    assert_eq!(c.score, d.score, "beta_c = 0.3: value not the CPU's");
+    assert_eq!(c.gradient, d.gradient, "beta_c = 0.3: gradient not the CPU's");
+    let (c, d) = (cpu[1].as_ref().expect("cpu"), dev[1].as_ref().expect("gpu"));
+    assert!((c.score - d.score).abs() <= 1e-10 * c.score.abs().max(1.0), "beta_c = 0.6: value");
+    let (gc, gd) = (c.gradient.as_ref().unwrap(), d.gradient.as_ref().unwrap());
+    let norm = gc.iter().map(|v| v * v).sum::<f64>().sqrt().max(1.0);
+    for (a, b) in gc.iter().zip(gd) {
+        assert!((a - b).abs() <= 1e-8 * norm, "beta_c = 0.6: gradient {a} vs {b}");
+    }
+}

@@ -56,6 +56,22 @@ pub fn evidence_sensitivity(factor: &SqrtFactor, ainv: &Mat<f64>, c_q: f64) -> M
     Mat::from_fn(m, m, |i, j| c_q * w[i] * w[j] - if i == j { 1.0 } else { 0.0 } + ainv[(i, j)])
 }
 
+/// Whether `W^-T` is applied for a triangular `W` with these pivots: all
+/// finite and non-zero, spanning at most [`MIN_PIVOT_RATIO`] (the GPU
+/// backend asks the same of its closed-form factors).
+pub fn pivots_usable(pivots: impl IntoIterator<Item = f64>) -> bool {
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for d in pivots {
+        let d = d.abs();
+        if !(d.is_finite() && d > 0.0) {
+            return false;
+        }
+        lo = lo.min(d);
+        hi = hi.max(d);
+    }
+    hi == 0.0 || lo >= MIN_PIVOT_RATIO * hi
+}
+
 /// `G = W^-T C` for a square upper-triangular prior factor `W`: the
 /// sensitivity to `W` whose contraction with any `dW` is `<C, W^-1 dW>`.
 /// `None` where `W` is not square, a pivot is zero or not finite, the
@@ -65,16 +81,7 @@ pub fn pull_back(w: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Option<Mat<f64>> {
     if w.nrows() != m || c.nrows() != m || c.ncols() != m {
         return None;
     }
-    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-    for i in 0..m {
-        let d = w[(i, i)].abs();
-        if !(d.is_finite() && d > 0.0) {
-            return None;
-        }
-        lo = lo.min(d);
-        hi = hi.max(d);
-    }
-    if m > 0 && lo < MIN_PIVOT_RATIO * hi {
+    if !pivots_usable((0..m).map(|i| w[(i, i)])) {
         return None;
     }
     let mut g = c.to_owned();

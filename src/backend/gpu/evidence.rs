@@ -34,16 +34,19 @@ pub(super) struct Pipelines {
     pub(super) form_m: wgpu::ComputePipeline,
     pub(super) step: wgpu::ComputePipeline,
     pub(super) residual: wgpu::ComputePipeline,
-    /// The gradient's passes (closed-form groups with `GroupKey::grad`), in order.
-    pub(super) gradient: [wgpu::ComputePipeline; 6],
+    /// The gradient's passes (closed-form groups with `GroupKey::grad`), in
+    /// order: `g_inv`, `g_sol`, `g_c`, `g_pull`, `g_contract` (the pull-back
+    /// through `W` of `evidence.wgsl`'s "gradient" section).
+    pub(super) gradient: [wgpu::ComputePipeline; 5],
 }
 
 /// Contractions per output row after the pivots and the residual (gradient groups).
 pub(super) const CONTRACTIONS: usize = 9;
 
-/// Scratch numbers of the gradient's region per candidate (`grad_at` in the shader).
-fn gradient_scratch(k: u64, p: u64, m: u64) -> u64 {
-    m * m + k * m + m * m + m * m + p * m + m + k
+/// Scratch numbers of the gradient's region per candidate (`grad_at` in the
+/// shader): `T^-1`, `w`, and `C` overwritten by `Y = (D W)^-T C`.
+fn gradient_scratch(m: u64) -> u64 {
+    m * m + m + m * m
 }
 
 /// Numbers per output row of a group.
@@ -72,8 +75,8 @@ impl GpuBackend {
             m: usize,
             w_groups: u32,
             m_groups: u32,
-            /// Grids of the gradient passes, for gradient groups.
-            grad: Option<[u32; 4]>,
+            /// Grids of the gradient's passes (per column, per entry), for gradient groups.
+            grad: Option<[u32; 2]>,
         }
         // Plan chunks and the scratch size.
         let mut plans = Vec::new();
@@ -88,7 +91,7 @@ impl GpuBackend {
                     3 => p * m + 2 * p,
                     _ => 0,
                 }
-                + if key.grad { gradient_scratch(k, p, m) } else { 0 };
+                + if key.grad { gradient_scratch(m) } else { 0 };
             let per_cand = mode_len(key.mode).map_or(p * m, |l| l as u64);
             let biggest = (stride * eb).max(per_cand * eb).max((m + 1) * eb);
             if biggest > self.max_binding || stride > u32::MAX as u64 {
@@ -97,7 +100,8 @@ impl GpuBackend {
                     self.max_binding
                 )));
             }
-            let m_groups = ((k + m) * (m + 1)).max(k * m + m).div_ceil(64);
+            // form_m's grid; the gradient's entry-wise grids (m, m * m) are smaller.
+            let m_groups = ((k + m) * (m + 1)).div_ceil(64);
             if m_groups > MAX_GROUPS as u64 {
                 return Err(device_error(format!("{m} factor columns exceed the dispatch size of one candidate")));
             }
@@ -193,9 +197,9 @@ impl GpuBackend {
                 let (p, m) = (prep.p as u64, key.m as u64);
                 let w_groups = (p * m).div_ceil(64) as u32;
                 let m_groups = ((prep.k as u64 + m) * (m + 1)).div_ceil(64) as u32;
-                // Grids of the gradient's entry-wise passes (g_b, g_x, g_gb, g_gw).
-                let k = prep.k as u64;
-                let g_groups = [(k * m + m), (m * m + k), m * m, p * m].map(|e| e.div_ceil(64) as u32);
+                // Grids of the gradient's passes: one column per invocation
+                // (g_inv and g_pull rows, g_sol), one entry (g_c).
+                let g_groups = [m, m * m].map(|e| e.div_ceil(64) as u32);
                 chunks.push(Chunk {
                     group: gi,
                     bind,
@@ -245,24 +249,29 @@ impl GpuBackend {
                 pass.set_pipeline(&self.pipelines.residual);
                 pass.set_bind_group(0, &c.bind, &offsets[..1]);
                 pass.dispatch_workgroups(n, 1, 1);
-                if let Some(grids) = c.grad {
-                    // g_inv, g_b, g_x, g_gb, g_gw, g_contract: one dispatch each.
-                    let [inv, b, x, gb, gw, contract] = &self.pipelines.gradient;
-                    for (pipe, grid) in [
-                        (inv, None),
-                        (b, Some(grids[0])),
-                        (x, Some(grids[1])),
-                        (gb, Some(grids[2])),
-                        (gw, Some(grids[3])),
-                        (contract, None),
-                    ] {
-                        pass.set_pipeline(pipe);
-                        pass.set_bind_group(0, &c.bind, &offsets[..1]);
-                        match grid {
-                            Some(g) => pass.dispatch_workgroups(g, n, 1),
-                            None => pass.dispatch_workgroups(n, 1, 1),
-                        }
+                if let Some([per_column, per_entry]) = c.grad {
+                    let [inv, sol, c_pass, pull, contract] = &self.pipelines.gradient;
+                    // g_inv: one dispatch per row of T^-1, the last first.
+                    pass.set_pipeline(inv);
+                    for off in offsets[..c.m].iter().rev() {
+                        pass.set_bind_group(0, &c.bind, std::slice::from_ref(off));
+                        pass.dispatch_workgroups(per_column, n, 1);
                     }
+                    pass.set_pipeline(sol);
+                    pass.set_bind_group(0, &c.bind, &offsets[..1]);
+                    pass.dispatch_workgroups(per_column, n, 1);
+                    pass.set_pipeline(c_pass);
+                    pass.set_bind_group(0, &c.bind, &offsets[..1]);
+                    pass.dispatch_workgroups(per_entry, n, 1);
+                    // g_pull: one dispatch per row of Y, the first first.
+                    pass.set_pipeline(pull);
+                    for off in &offsets[..c.m] {
+                        pass.set_bind_group(0, &c.bind, std::slice::from_ref(off));
+                        pass.dispatch_workgroups(per_column, n, 1);
+                    }
+                    pass.set_pipeline(contract);
+                    pass.set_bind_group(0, &c.bind, &offsets[..1]);
+                    pass.dispatch_workgroups(n, 1, 1);
                 }
             }
         }
@@ -302,16 +311,19 @@ impl Pending {
 }
 
 /// The log evidence and its gradient from a gradient group's output row: the
-/// values as [`finish`], the gradient from the nine contractions by the
-/// family's [`crate::kernel::KernelFamily::closed_form_jacobian`] (profiled
-/// noise only; `m` factor columns).
+/// values as [`finish`], the gradient from the nine contractions of the
+/// pulled-back sensitivity `G_W = W^-T C` by the family's
+/// [`crate::kernel::KernelFamily::closed_form_jacobian`] (profiled noise
+/// only; `m` factor columns). `None` where the device's gradient is not
+/// finite: the CPU then evaluates the item (its pull-back falls back to the
+/// direct form there).
 pub(super) fn finish_gradient(
     prep: &Prepared,
     cfg: &crate::config::KilcConfig,
     row: &[f64],
     m: usize,
     precision: &'static str,
-) -> Result<Evaluation> {
+) -> Result<Option<Evaluation>> {
     let mut e = finish(prep, &row[..m + 1], Noise::Profiled, precision)?;
     let c = row.get(m + 1..m + 1 + CONTRACTIONS).ok_or_else(|| device_error("short gradient row"))?;
     let jac = cfg.kernel.family_impl().closed_form_jacobian(&cfg.kernel).ok_or_else(|| device_error("no closed-form Jacobian"))?;
@@ -319,11 +331,11 @@ pub(super) fn finish_gradient(
     if !cfg.nonlinear.is_empty() {
         g.push(c[8] * cfg.alpha.sqrt() / 2.0);
     }
-    if g.iter().any(|v| !v.is_finite()) {
-        return Err(crate::error::KilcError::numerical("gradient", "non-finite gradient from the device"));
+    if c.iter().chain(&g).any(|v| !v.is_finite()) {
+        return Ok(None);
     }
     e.gradient = Some(g);
-    Ok(e)
+    Ok(Some(e))
 }
 
 /// The log evidence from the pivots and residual (as [`Prepared::profiled`],

@@ -27,8 +27,12 @@
 //!
 //! Stage 2, landscape and region: [`EvidenceBackend::evaluate_configs`] with
 //! `request.gradients = false` runs any batch on the device (fixed, bounded
-//! or profiled noise); with `request.gradients = true` the values and
-//! gradients are computed on the CPU in f64 (rayon across the items).
+//! or profiled noise); with `request.gradients = true` the device computes
+//! values and gradients for closed-form factors (TC, DC, identity) in f64 with
+//! profiled noise, pulled back through the prior factor as the CPU does
+//! ([`crate::evidence::pullback`]); every other item, and those whose factor's
+//! pivots are too far apart for the pull-back, is computed on the CPU in f64
+//! (rayon across the items).
 
 pub mod adapters;
 mod buffers;
@@ -247,7 +251,7 @@ impl GpuBackend {
             form_m: make("form_m"),
             step: make("step"),
             residual: make("residual"),
-            gradient: [make("g_inv"), make("g_b"), make("g_x"), make("g_gb"), make("g_gw"), make("g_contract")],
+            gradient: [make("g_inv"), make("g_sol"), make("g_c"), make("g_pull"), make("g_contract")],
         };
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(device_error(format!("evidence shader rejected on {}: {e}", info.name)));
@@ -386,7 +390,12 @@ impl GpuBackend {
             let mut groups: BTreeMap<GroupKey, Vec<Job>> = BTreeMap::new();
             for &index in slice {
                 match self.pack(bank, &items[index]) {
-                    Ok((key, _)) if grad && !(key.mode == 1 && key.upper) => on_cpu.push(index),
+                    // The device pulls the gradient back through W as the CPU does
+                    // (square upper-triangular closed forms whose pivots allow it);
+                    // every other gradient is the CPU's, so both compute the same form.
+                    Ok((key, ref data)) if grad && !(key.mode == 1 && key.upper && pack::pivots_allow_pull_back(&key, data)) => {
+                        on_cpu.push(index)
+                    }
                     Ok((mut key, data)) => {
                         key.grad = grad;
                         groups.entry(key).or_default().push(Job { index, data })
@@ -401,6 +410,9 @@ impl GpuBackend {
             pending.push((groups, submitted));
         }
         on_the_cpu(bank, items, &on_cpu, request, results);
+        // Items whose device gradient is not finite (where the CPU's pull-back
+        // falls back to its direct form).
+        let mut retry = Vec::new();
         for (groups, submitted) in pending {
             match submitted.and_then(|p| p.wait(self)) {
                 Ok(outs) => {
@@ -410,7 +422,14 @@ impl GpuBackend {
                         for (i, job) in jobs.iter().enumerate() {
                             results[job.index] = Some(match (prep, out.get(i * w..(i + 1) * w)) {
                                 (Some(prep), Some(row)) if key.grad => {
-                                    evidence::finish_gradient(prep, &items[job.index], row, key.m, self.precision())
+                                    match evidence::finish_gradient(prep, &items[job.index], row, key.m, self.precision()) {
+                                        Ok(Some(e)) => Ok(e),
+                                        Ok(None) => {
+                                            retry.push(job.index);
+                                            continue;
+                                        }
+                                        Err(e) => Err(e),
+                                    }
                                 }
                                 (Some(prep), Some(row)) => {
                                     evidence::finish(prep, row, request.objective.noise().unwrap_or_default(), self.precision())
@@ -430,6 +449,7 @@ impl GpuBackend {
                 }
             }
         }
+        on_the_cpu(bank, items, &retry, request, results);
     }
 }
 

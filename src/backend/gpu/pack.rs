@@ -146,3 +146,29 @@ fn compress(w: &faer::Mat<f64>) -> faer::Mat<f64> {
     let p = w.nrows();
     faer::Mat::from_fn(p, p, |i, j| if j <= i && j < r.nrows() { r[(j, i)] } else { 0.0 })
 }
+
+/// Whether the device may pull the gradient of a closed-form candidate back
+/// through its factor `W` (mode 1, square upper triangular, `m = p`): the
+/// diagonal of `W` from the twelve numbers (as `w_closed` in `evidence.wgsl`)
+/// passes [`crate::evidence::pullback::pivots_usable`], the CPU's test for
+/// its own pull-back. Where it does not, the CPU forms the gradient directly,
+/// and the device leaves that item to the CPU.
+pub(super) fn pivots_allow_pull_back(key: &GroupKey, data: &[f64]) -> bool {
+    let (n_ac, n_c) = (key.n_ac, key.n_c);
+    let nt = n_ac + n_c + 1;
+    let Some(&[sl_c, a_c, _, s_c, sl_a, a_a, _, s_a, sqrt_alpha]) = data.get(..9) else {
+        return false;
+    };
+    let pivot = |r: usize| -> f64 {
+        if r >= nt {
+            sqrt_alpha
+        } else if r >= n_ac {
+            let i = r - n_ac;
+            sl_c * a_c.powi(i as i32) * if i == n_c { 1.0 } else { s_c }
+        } else {
+            let i = n_ac - 1 - r;
+            sl_a * a_a.powi(i as i32) * if i == 0 { 1.0 } else { s_a }
+        }
+    };
+    crate::evidence::pullback::pivots_usable((0..key.m).map(pivot))
+}
