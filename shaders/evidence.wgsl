@@ -83,11 +83,13 @@ struct Params {
 // Per candidate: D W (mode 0, p * m) or 12 closed-form numbers (mode 1).
 @group(0) @binding(2) var<storage, read> cand: array<real>;
 // Per candidate: M ((k + m) * (m + 1)), then (modes 1, 3) D W (p x m), then
-// (mode 3) the all-pass recursion state of each side (p each).
+// (mode 3) the all-pass recursion state of each side (p each) or (gradient
+// groups, mode 1) the gradient's region (`grad_at`).
 @group(0) @binding(3) var<storage, read_write> scratch: array<real>;
 // Per candidate: m pivots then the residual.
 @group(0) @binding(4) var<storage, read_write> outv: array<real>;
-// The Householder step of a `step` dispatch (dynamic offset per step).
+// The Householder step of a `step` dispatch, or the row of a `g_inv` or
+// `g_pull` dispatch (dynamic offset per dispatch).
 @group(0) @binding(5) var<uniform> S: Step;
 
 struct Step {
@@ -488,8 +490,8 @@ fn residual(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id)
 // and since dB = B W^-1 dW, <G_B, dB> = <W^-T C, dW>. So the sensitivity to W
 // is G_W = W^-T C: it never meets the statistics' triangle R_Phi (whose
 // condition number reaches 1e16 on the printer, where the direct form
-// D R_Phi^T G_B lost the gradient entirely). The scratch holds D W (D = the
-// statistics' row scales times y_scale), so W^-T = D (D W)^-T and
+// D R_Phi^T G_B was off by more than the gradient itself). The scratch holds
+// D W (D = the statistics' row scales times y_scale), so W^-T = D (D W)^-T and
 //   G_W = D Y,  (D W)^T Y = C.
 // Only the upper triangle of G_W is needed (dW is upper triangular like W),
 // and (D W)^T is lower triangular, so column j of Y above the diagonal
