@@ -452,7 +452,9 @@ fn device_gradients_match_the_cpu_on_the_printers_ill_conditioned_regressor() {
         let worst = gc.iter().zip(&gd).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         eprintln!("{}: cpu {gc:?}\n  gpu {gd:?}\n  max |cpu - gpu| {worst:e}", cfg.kernel.label());
         for (i, (a, b)) in gc.iter().zip(&gd).enumerate() {
-            if !((a - b).abs() <= 1e-6 * a.abs() + 1e-6) {
+            // Written so that a NaN fails too.
+            let close = (a - b).abs() <= 1e-6 * a.abs() + 1e-6;
+            if !close {
                 failures.push(format!("{} d/dx_{i}: cpu {a:e} gpu {b:e}", cfg.kernel.label()));
             }
         }

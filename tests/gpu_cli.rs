@@ -11,9 +11,11 @@
 //!
 //! Status on main (fc92649), lavapipe (Mesa 22.3.6, f64): the mixed space
 //! agrees to 8.1e-7 relative (5.9e-3 nats, DC and one structure on both), so it holds at
-//! 1e-6 with little margin; TC 100/100 does not (5.7e-6 relative, the GPU run
-//! 4.4e-2 nats above the CPU's) and its GPU run takes about 10 minutes, so it
-//! is `#[ignore]`d with its numbers.
+//! 1e-6 with little margin; TC 100/100 did not (5.7e-6 relative, the GPU run
+//! 4.4e-2 nats above the CPU's). With both gradients pulled back through the
+//! prior factor (src/evidence/pullback.rs, `evidence.wgsl`'s gradient) TC
+//! 100/100 agrees to 5.7e-15 relative; its GPU run takes about 8 minutes on
+//! lavapipe, so it stays `#[ignore]`d with its numbers.
 use std::process::Command;
 
 mod common;
@@ -121,8 +123,9 @@ fn tune_on_gpu_returns_the_cpu_configuration() {
 }
 
 #[test]
-#[ignore = "fails on main (fc92649), and the GPU run takes about 10 minutes on lavapipe: cpu 7688.402625 (7.6 s), \
-            gpu 7688.446437 (609 s), 4.4e-2 nats apart, relative 5.7e-6 > 1e-6 (lambda_c 2.43e10 vs 1.81e10); \
+#[ignore = "the GPU run takes about 8 minutes on lavapipe; passes with the pulled-back gradients (failed on \
+            fc92649 at 5.7e-6 relative): cpu 7688.446944402045 (5.6 s), gpu 7688.446944402089 (472 s), \
+            relative 5.7e-15 (lambda_c 1.73533e10 on both); \
             run with KILC_REQUIRE_GPU=1 cargo test --release --test gpu_cli -- --ignored"]
 fn tc_only_100_100_on_gpu_reaches_the_cpu_optimum() {
     if !has_adapter() {
