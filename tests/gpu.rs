@@ -389,29 +389,6 @@ fn device_gradients_at_a_size_past_one_workgroup() {
     assert_eq!(families.len(), 3, "tc, dc and identity were all checked");
 }
 
-/// Ratio-form printer configurations where the regressor is ill-conditioned
-/// (cond(R_Phi) near 1e16): a DC at 399/1 near the optimum the default search
-/// reaches and a TC at 100/100 near its own (the configurations of
-/// tests/gradient_precision.rs).
-fn printer_optimum_configs() -> Vec<kilc::config::KilcConfig> {
-    use kilc::kernel::{DcParams, KernelSpec, TcParams};
-    let g = 1.42e-8;
-    let dc = KernelSpec::Dc(DcParams {
-        lambda_c: 1.36e8 / g,
-        beta_c: 0.99995,
-        rho_c: 0.92,
-        lambda_ac: 6.9e9 / g,
-        beta_ac: 0.9999,
-        rho_ac: -0.97,
-    });
-    let tc = KernelSpec::Tc(TcParams { lambda_c: 1e9 / g, beta_c: 0.99, lambda_ac: 1e9 / g, beta_ac: 0.95 });
-    let nl = vec![kilc::basis::Nonlinear::Coulomb];
-    vec![
-        kilc::config::KilcConfig::new(Some(FirLayout { n_ac: 399, n_c: 1 }), nl.clone(), dc, 0.0239 / g, 1.0),
-        kilc::config::KilcConfig::new(Some(FirLayout { n_ac: 100, n_c: 100 }), nl, tc, 0.0239 / g, 1.0),
-    ]
-}
-
 #[test]
 fn device_gradients_match_the_cpu_on_the_printers_ill_conditioned_regressor() {
     // The device's gradient (TC, DC: evidence.wgsl's g_* passes) against the
@@ -433,7 +410,7 @@ fn device_gradients_match_the_cpu_on_the_printers_ill_conditioned_regressor() {
     let cl = exp.model.closed_loop();
     let request = kilc::backend::Request { gradients: true, objective: kilc::evidence::bank::Objective::EVIDENCE };
     let mut failures = Vec::new();
-    for cfg in printer_optimum_configs() {
+    for cfg in common::printer::optimum_configs() {
         let stats = Statistics::from_trials(&cl, exp.model.sample_time, &cfg.basis(), std::slice::from_ref(&first)).expect("statistics");
         let layout = cfg.fir().expect("fir");
         let bank = StatsBank { by_layout: HashMap::from([((layout.n_ac, layout.n_c), Prepared::new(&stats))]) };

@@ -43,8 +43,7 @@ use super::{matching, Prepared, PriorFactor, Solved};
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use crate::kernel::grad::contract_derivatives;
-use faer::linalg::triangular_inverse::invert_upper_triangular;
-use faer::{Mat, MatRef, Par};
+use faer::{Mat, MatRef};
 use serde::Serialize;
 
 /// What the tuner maximises (`criterion` in a search space, `tune
@@ -150,18 +149,9 @@ fn assemble(n: usize, residual: f64, trace_hat: f64, sigma2: f64) -> Result<Crit
     Ok(Criteria { residual, trace_hat, gcv, sure, sigma2, trial_cv: None })
 }
 
-/// `S^-1` of the leading `m x m` block of a factor (upper triangular, zeros below).
+/// `S^-1` of the leading `m x m` block of a candidate's factor.
 fn leading_inverse(solved: &Solved) -> Mat<f64> {
-    let m = solved.factor.m;
-    let t = MatRef::from_column_major_slice(&solved.factor.t, m + 1, m + 1).submatrix(0, 0, m, m);
-    let mut inv = Mat::<f64>::zeros(m, m);
-    invert_upper_triangular(inv.as_mut(), t, Par::Seq);
-    for c in 0..m {
-        for r in c + 1..m {
-            inv[(r, c)] = 0.0;
-        }
-    }
-    inv
+    super::pullback::leading_inverse(&solved.factor)
 }
 
 /// Residual (normalised units) and `tr H` of a triangularised candidate.

@@ -99,3 +99,26 @@ pub fn folder(seed: u64) -> (Folder, Trial) {
     folder.file("trial.csv", trial.to_csv());
     (folder, trial)
 }
+
+/// Ratio-form configurations (`gamma = 1`) on the printer's first trial
+/// where the regressor is ill-conditioned (cond(R_Phi) near 1e16): a DC at
+/// 399/1 near the optimum the default search reaches (both decays near 1,
+/// correlations near +-1) and a TC at 100/100 near its own.
+pub fn optimum_configs() -> Vec<kilc::config::KilcConfig> {
+    use kilc::kernel::{DcParams, FirLayout, KernelSpec, TcParams};
+    let g = 1.42e-8;
+    let dc = KernelSpec::Dc(DcParams {
+        lambda_c: 1.36e8 / g,
+        beta_c: 0.99995,
+        rho_c: 0.92,
+        lambda_ac: 6.9e9 / g,
+        beta_ac: 0.9999,
+        rho_ac: -0.97,
+    });
+    let tc = KernelSpec::Tc(TcParams { lambda_c: 1e9 / g, beta_c: 0.99, lambda_ac: 1e9 / g, beta_ac: 0.95 });
+    let nl = vec![kilc::basis::Nonlinear::Coulomb];
+    vec![
+        kilc::config::KilcConfig::new(Some(FirLayout { n_ac: 399, n_c: 1 }), nl.clone(), dc, 0.0239 / g, 1.0),
+        kilc::config::KilcConfig::new(Some(FirLayout { n_ac: 100, n_c: 100 }), nl, tc, 0.0239 / g, 1.0),
+    ]
+}
