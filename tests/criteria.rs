@@ -2,8 +2,10 @@
 //! SURE against the N-space formulas with the hat matrix formed explicitly,
 //! for every family and a sum; their gradients against central
 //! differences; trial cross-validation against separate posteriors per
-//! left-out trial; and `kilc-tune evidence --json`'s `criteria` object
-//! against the library.
+//! left-out trial; `kilc-tune evidence --json`'s `criteria` object against
+//! the library; and SURE's unbiasedness for the next trial's squared error
+//! over noise realisations (with a check that the same statistic rejects
+//! the plain residual and a wrong noise variance).
 use faer::linalg::solvers::DenseSolveCore;
 use faer::Mat;
 use kilc::basis::Nonlinear;
@@ -386,4 +388,72 @@ fn evidence_json_prints_the_librarys_criteria() {
     let (code, out, err) = run(&args(1, &["--noise-variance=-1"]));
     assert_eq!(code, Some(2), "{err}");
     assert!(out.is_empty() && err.starts_with("error:") && err.contains("--noise-variance") && err.trim().lines().count() == 1, "{err}");
+}
+
+// ------------------------------------------------------ SURE's unbiasedness
+
+/// The paired differences `a_i - b_i`: their mean and its standard error.
+fn paired_mean_and_se(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    let n = d.len() as f64;
+    let mean = d.iter().sum::<f64>() / n;
+    let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
+}
+
+#[test]
+fn sure_is_unbiased_for_the_next_trials_squared_error() {
+    // A known FIR (no nonlinear columns) behind the closed loop, known white
+    // noise, and hyperparameters held fixed over the realisations: Mallows'
+    // C_p, ||Y - H Y||^2 + 2 sigma^2 tr H with the true sigma^2, has the
+    // expectation of ||Phi theta0 + e_new - Phi theta*||^2 for any fixed
+    // linear smoother H (here the posterior mean's, at a gamma that is not
+    // the true noise variance).
+    let n = 80;
+    let sigma = 0.05;
+    let sigma2 = sigma * sigma;
+    let cfg = KilcConfig::new(Some(FirLayout { n_ac: 3, n_c: 8 }), vec![], tc(), 1.0, 4.0 * sigma2);
+    let p = cfg.basis().n_theta();
+    let mut g = Lcg(2024);
+    let r = reference(&mut g, n);
+    let probe = [TrialSignals { r: r.clone(), y: vec![0.0; n] }];
+    let phi = regressor(&cfg, &probe);
+    // theta0: a decaying, oscillating response with a small anti-causal part.
+    let theta0: Vec<f64> = (0..p).map(|i| 0.9f64.powi(i as i32) * (0.7 * i as f64).cos()).collect();
+    let clean: Vec<f64> = (0..n).map(|t| (0..p).map(|j| phi[(t, j)] * theta0[j]).sum()).collect();
+    let realisations = 200;
+    let (mut sure, mut sure_4x, mut residual, mut next_error) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut trace = Vec::new();
+    for _ in 0..realisations {
+        let y: Vec<f64> = clean.iter().map(|c| c + sigma * g.box_muller()).collect();
+        let data = [TrialSignals { r: r.clone(), y }];
+        let stats = stats_of(&cfg, &data);
+        let c = criteria(&stats, &cfg, Some(sigma2)).expect("criteria");
+        let c4 = criteria(&stats, &cfg, Some(4.0 * sigma2)).expect("criteria at 4 sigma^2");
+        let theta = posterior(&stats, &cfg).expect("posterior").theta;
+        let fit: Vec<f64> = (0..n).map(|t| (0..p).map(|j| phi[(t, j)] * theta[j]).sum()).collect();
+        // The next trial on the same reference: new noise, the same theta*.
+        let err: f64 = (0..n).map(|t| (clean[t] + sigma * g.box_muller() - fit[t]).powi(2)).sum();
+        sure.push(c.sure);
+        sure_4x.push(c4.sure);
+        residual.push(c.residual);
+        next_error.push(err);
+        trace.push(c.trace_hat);
+    }
+    // H does not depend on the data: tr H is the same in every realisation,
+    // and strictly between 0 and p (a smoother, not a projection).
+    let tr = trace[0];
+    assert!(trace.iter().all(|t| rel(*t, tr) < 1e-9), "tr H varies: {trace:?}");
+    assert!(tr > 1.0 && tr < p as f64 - 0.5, "tr H = {tr} of p = {p}");
+    let mean_error = next_error.iter().sum::<f64>() / realisations as f64;
+    let (d, se) = paired_mean_and_se(&sure, &next_error);
+    assert!(se > 0.0 && se < 0.1 * mean_error, "standard error {se} against the mean error {mean_error}");
+    assert!(d.abs() < 3.0 * se, "mean SURE - next-trial error = {d:.4e}, standard error {se:.4e} (mean error {mean_error:.4e})");
+    // The statistic can fail: the residual alone (bias -2 sigma^2 tr H) and
+    // SURE at four times the noise variance (bias +6 sigma^2 tr H) are rejected.
+    let (d_res, se_res) = paired_mean_and_se(&residual, &next_error);
+    assert!(d_res.abs() > 3.0 * se_res, "the residual was not rejected: mean difference {d_res:.4e}, standard error {se_res:.4e}");
+    assert!(rel(d_res, -2.0 * sigma2 * tr) < 0.5, "residual's bias {d_res:.4e} against -2 sigma^2 tr H = {:.4e}", -2.0 * sigma2 * tr);
+    let (d_4x, se_4x) = paired_mean_and_se(&sure_4x, &next_error);
+    assert!(d_4x.abs() > 3.0 * se_4x, "SURE at 4 sigma^2 was not rejected: mean difference {d_4x:.4e}, standard error {se_4x:.4e}");
 }
