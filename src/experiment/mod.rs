@@ -7,7 +7,10 @@ pub mod runner;
 pub mod transfer;
 
 pub use file::{Experiment, Method, Mismatch, Retune, Transfer, TunedMethod};
-pub use runner::{robust_reports, run_methods, run_methods_reporting, tune_on_first_trial, MethodRun, RetuneStep, RunEvent};
+pub use runner::{
+    recorded_signals, robust_reports, run_methods, run_methods_reporting, tune_on_first_trial, tune_on_trials, MethodRun, RetuneStep,
+    RunEvent,
+};
 
 /// The printer model shipped with the tool (`experiments/printer/model.toml`).
 pub const PRINTER_MODEL: &str = include_str!("../../experiments/printer/model.toml");

@@ -280,19 +280,47 @@ pub fn tune_on_first_trial(
     backend: &dyn crate::backend::EvidenceBackend,
     progress: crate::tune::Progress,
 ) -> Result<crate::tune::TuneResult> {
-    let ts = exp.model.sample_time;
-    let cl = exp.model.closed_loop();
-    cl.ensure_stable("model")?;
+    exp.model.closed_loop().ensure_stable("model")?;
     let r = &exp.reference;
     let mut rng = Rng::new(exp.seed);
     let sim = simulate_trial(truth, r, &vec![0.0; r.len()], &exp.settings, &mut rng);
+    tune_on_trials(exp, &[TrialSignals { r: r.clone(), y: sim.e }], tuned, backend, progress)
+}
+
+/// Tune a configuration on recorded trials (`Y = e + J f` of each, as
+/// [`recorded_signals`] gives them), learned with `exp.model`: the statistics of
+/// the search space's largest structure, and the signals for orders past it.
+pub fn tune_on_trials(
+    exp: &Experiment,
+    signals: &[TrialSignals],
+    tuned: &super::file::TunedMethod,
+    backend: &dyn crate::backend::EvidenceBackend,
+    progress: crate::tune::Progress,
+) -> Result<crate::tune::TuneResult> {
+    let ts = exp.model.sample_time;
+    let cl = exp.model.closed_loop();
+    cl.ensure_stable("model")?;
     let space = tuned.space.clone().unwrap_or_default();
     let basis = crate::basis::Basis {
         fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
         nonlinear: space.nonlinear.clone(),
     };
-    let signals = [TrialSignals { r: r.clone(), y: sim.e }];
-    let stats = Statistics::from_trials(&cl, ts, &basis, &signals)?;
-    let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: &signals };
+    let stats = Statistics::from_trials(&cl, ts, &basis, signals)?;
+    let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: signals };
     crate::tune::tune_with(&stats, Some(&source), &space, &exp.model.plant.zeros(), backend, tuned.seed, progress, &Default::default())
+}
+
+/// The first `count` trials of `run` as the tuner takes them: the reference
+/// and `Y = e + J f` (`J` of `exp.model`, the learning model), so that data
+/// recorded with a feedforward (e.g. ILCBF's trials 2 and 3) can be tuned on.
+pub fn recorded_signals(exp: &Experiment, run: &MethodRun, count: usize) -> Vec<TrialSignals> {
+    let cl = exp.model.closed_loop();
+    run.logs
+        .iter()
+        .take(count)
+        .map(|log| {
+            let jf = cl.apply_sp(&log.f);
+            TrialSignals { r: log.r.clone(), y: log.e.iter().zip(&jf).map(|(e, g)| e + g).collect() }
+        })
+        .collect()
 }

@@ -16,7 +16,7 @@ use super::{Experiment, MethodRun};
 use crate::error::{KilcError, Result};
 use crate::evidence::PriorFactor;
 use crate::learning::learning_matrices;
-use crate::model::simulate_trial;
+use crate::model::{simulate_trial, Model};
 use crate::posterior_file::{DataIdentity, PosteriorFile};
 use crate::rng::Rng;
 use faer::Mat;
@@ -60,6 +60,11 @@ fn max_abs(x: &[f64]) -> f64 {
 /// against the nominal truth. Returns the final-trial RMSE and the learned `f`
 /// (the feedforward for the next trial).
 pub fn lifted_ilc(exp: &Experiment, weight: f64) -> Result<(f64, Vec<f64>)> {
+    lifted_ilc_against(exp, &exp.model, weight)
+}
+
+/// [`lifted_ilc`] against the true plant `truth` (learning with `exp.model`).
+fn lifted_ilc_against(exp: &Experiment, truth: &Model, weight: f64) -> Result<(f64, Vec<f64>)> {
     let r = &exp.reference;
     let n = r.len();
     let cl = exp.model.try_closed_loop()?;
@@ -72,7 +77,7 @@ pub fn lifted_ilc(exp: &Experiment, weight: f64) -> Result<(f64, Vec<f64>)> {
     let mut f = vec![0.0; n];
     let mut last = f64::NAN;
     for _ in 0..exp.trials {
-        let sim = simulate_trial(&exp.model, r, &f, &exp.settings, &mut rng);
+        let sim = simulate_trial(truth, r, &f, &exp.settings, &mut rng);
         last = rms(&sim.e);
         for (i, fi) in f.iter_mut().enumerate() {
             *fi += (0..n).map(|t| lm.l[(i, t)] * sim.e[t]).sum::<f64>();
@@ -87,13 +92,19 @@ pub fn lifted_ilc(exp: &Experiment, weight: f64) -> Result<(f64, Vec<f64>)> {
 /// Run the new reference once per method with the feedforward learned on the
 /// original reference (`nominal` holds the methods' learning runs).
 pub fn run(exp: &Experiment, nominal: &[MethodRun]) -> Result<Vec<TransferRun>> {
+    run_against(exp, &exp.model, nominal)
+}
+
+/// [`run`] against the true plant `truth` (a mismatched plant: `nominal` holds
+/// the methods' learning runs against it, learned with `exp.model`).
+pub fn run_against(exp: &Experiment, truth: &Model, nominal: &[MethodRun]) -> Result<Vec<TransferRun>> {
     let Some(tr) = &exp.transfer else { return Ok(Vec::new()) };
     let r_new = &tr.reference;
     let n_new = r_new.len();
     let ts = exp.model.sample_time;
     let once = |f: &[f64]| {
         let mut rng = Rng::new(exp.seed);
-        simulate_trial(&exp.model, r_new, f, &exp.settings, &mut rng).e
+        simulate_trial(truth, r_new, f, &exp.settings, &mut rng).e
     };
     let mut out = Vec::new();
     let zero = vec![0.0; n_new];
@@ -135,7 +146,7 @@ pub fn run(exp: &Experiment, nominal: &[MethodRun]) -> Result<Vec<TransferRun>> 
         });
     }
     if tr.lifted {
-        let (rmse_old, f_old) = lifted_ilc(exp, tr.lifted_weight)?;
+        let (rmse_old, f_old) = lifted_ilc_against(exp, truth, tr.lifted_weight)?;
         let f: Vec<f64> = (0..n_new).map(|t| f_old.get(t).copied().unwrap_or(0.0)).collect();
         let e = once(&f);
         out.push(TransferRun {
