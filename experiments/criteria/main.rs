@@ -372,11 +372,32 @@ fn page(studies: &[PlantStudy], total_s: f64, jobs: usize, quick: bool, command:
             );
         }
     }
+    let _ = writeln!(s, "\n## Every trial\n\nRMSE [mm] of each of the ten trials.\n");
+    let _ = writeln!(
+        s,
+        "| plant | trained on | criterion | {} |\n| --- | --- | --- |{}",
+        (1..=base_trials(studies)).map(|j| j.to_string()).collect::<Vec<_>>().join(" | "),
+        " --- |".repeat(base_trials(studies))
+    );
+    for st in studies {
+        for row in &st.rows {
+            let t = &row.tuned;
+            let v: Vec<String> = row.run.rmse.iter().map(|x| mm(*x)).collect();
+            let _ = writeln!(s, "| {} | {} | {} | {} |", st.name, trained(t.training), t.crit.name(), v.join(" | "));
+        }
+        let v: Vec<String> = st.ilcbf.rmse.iter().map(|x| mm(*x)).collect();
+        let _ = writeln!(s, "| {} | | ILCBF | {} |", st.name, v.join(" | "));
+    }
     let _ = writeln!(s, "\nWall time per plant: {}.", {
         let v: Vec<String> = studies.iter().map(|st| format!("{} {:.0} s", st.name, st.seconds)).collect();
         v.join("; ")
     });
     s
+}
+
+/// Trials per run (the experiment's `trials`).
+fn base_trials(studies: &[PlantStudy]) -> usize {
+    studies.first().map_or(0, |st| st.ilcbf.rmse.len())
 }
 
 fn trained(n: usize) -> String {
