@@ -18,7 +18,7 @@ mod corpus;
 
 use kilc::backend::cpu::CpuBackend;
 use kilc::config::KilcConfig;
-use kilc::evidence::criteria::{self, Criteria};
+use kilc::evidence::criteria::{self, Criteria, Criterion as Crit};
 use kilc::evidence::{Statistics, TrialSignals};
 use kilc::experiment::{recorded_signals, run_methods, transfer, tune_on_trials, Experiment, Method, MethodRun, TunedMethod};
 use kilc::model::Model;
@@ -33,50 +33,29 @@ const RESULTS_PAGE: &str = "experiments/criteria/results.md";
 /// Trials of ILCBF's run the tuner sees: trial 1, and trials 1 to 3.
 const TRAINING: [usize; 2] = [1, 3];
 
-/// A tuning criterion of the study.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Crit {
-    Evidence,
-    Gcv,
-    Sure,
-    TrialCv,
-}
-
-impl Crit {
-    const ALL: [Crit; 4] = [Crit::Evidence, Crit::Gcv, Crit::Sure, Crit::TrialCv];
-
-    /// The name of the search space's `criterion` key.
-    fn name(self) -> &'static str {
-        match self {
-            Crit::Evidence => "evidence",
-            Crit::Gcv => "gcv",
-            Crit::Sure => "sure",
-            Crit::TrialCv => "trial-cv",
-        }
-    }
-
-    /// Whether the criterion is defined on `trials` training trials.
-    fn applies(self, trials: usize) -> bool {
-        self != Crit::TrialCv || trials >= 2
-    }
+/// Whether `crit` is defined on `trials` training trials (trial CV needs two or more).
+fn applies(crit: Crit, trials: usize) -> bool {
+    crit != Crit::TrialCv || trials >= 2
 }
 
 /// The search space that tunes for `crit`, SURE at the fixed noise variance
-/// `sigma2` (the evidence optimum's gamma on the same data); `None` where the
-/// library cannot tune for it.
-fn space_for(crit: Crit, sigma2: f64, quick: bool) -> Option<SearchSpace> {
+/// `sigma2` (the evidence optimum's gamma on the same data, what the search
+/// takes by default, found there by a first search; given here, since the
+/// study has just run that search); the library's message where the search
+/// cannot tune for it.
+fn space_for(crit: Crit, sigma2: f64, quick: bool) -> Result<SearchSpace, String> {
     let mut space = SearchSpace::default();
     if quick {
         space.points = 16;
         space.refine = 1;
         space.iterations = 10;
     }
-    let _ = sigma2;
-    match crit {
-        Crit::Evidence => Some(space),
-        // Until the search takes a criterion (issue 24).
-        _ => None,
+    space.criterion = crit;
+    if crit == Crit::Sure {
+        space.noise_variance = Some(sigma2);
     }
+    space.validate().map_err(|e| e.to_string())?;
+    Ok(space)
 }
 
 /// A plant of the study: the learning model and the true plant.
@@ -172,6 +151,8 @@ struct PlantStudy {
     ilcbf_transfer: f64,
     no_ff_transfer: f64,
     rows: Vec<Row>,
+    /// Criteria the search could not tune for, with the library's reason.
+    skipped: Vec<(Crit, String)>,
     seconds: f64,
 }
 
@@ -180,13 +161,18 @@ fn study_plant(base: &Experiment, plant: &Plant, quick: bool) -> PlantStudy {
     let exp = experiment_for(base, &plant.model);
     let ilcbf = run_methods(&exp, &plant.truth, &exp.methods, None).expect("ILCBF run").remove(0);
     let mut tunes = Vec::new();
+    let mut skipped = Vec::new();
     for training in TRAINING {
         let signals = recorded_signals(&exp, &ilcbf, training);
         let mut sigma2 = f64::NAN;
-        for crit in Crit::ALL.into_iter().filter(|c| c.applies(training)) {
-            let Some(space) = space_for(crit, sigma2, quick) else {
-                eprintln!("{}: trials 1..{training}: {} skipped (not in the library yet)", plant.name, crit.name());
-                continue;
+        for crit in Crit::ALL.into_iter().filter(|c| applies(*c, training)) {
+            let space = match space_for(crit, sigma2, quick) {
+                Ok(space) => space,
+                Err(why) => {
+                    eprintln!("{}: trials 1..{training}: {} skipped: {why}", plant.name, crit.name());
+                    skipped.push((crit, why));
+                    continue;
+                }
             };
             let tuned = TunedMethod { name: crit.name().into(), space: Some(space), seed: 0, retune: Default::default(), full: false };
             let start = Instant::now();
@@ -233,6 +219,7 @@ fn study_plant(base: &Experiment, plant: &Plant, quick: bool) -> PlantStudy {
         no_ff_transfer: rmse_of("no feedforward"),
         ilcbf,
         rows,
+        skipped,
         seconds: t0.elapsed().as_secs_f64(),
     }
 }
@@ -300,6 +287,12 @@ fn page(studies: &[PlantStudy], total_s: f64, jobs: usize, quick: bool, command:
             mm(late_mean(&st.ilcbf.rmse)),
             mm(st.ilcbf_transfer)
         );
+    }
+    let mut not_run: Vec<String> =
+        studies.iter().flat_map(|st| st.skipped.iter().map(|(c, why)| format!("`{}` ({why})", c.name()))).collect();
+    not_run.dedup();
+    if !not_run.is_empty() {
+        let _ = writeln!(s, "\nNot run, the search cannot tune for it: {}.", not_run.join("; "));
     }
     let _ = writeln!(s, "\nNo feedforward on the new reference: {}.\n", {
         let v: Vec<String> = studies.iter().map(|st| format!("{} {} mm", st.name, mm(st.no_ff_transfer))).collect();
@@ -426,14 +419,22 @@ fn main() {
     let jobs: usize = value(&args, "--jobs").map_or(2, |v| v.parse().unwrap_or_else(|_| panic!("--jobs: not a number: {v}"))).max(1);
     let chosen: Vec<&Plant> =
         which.iter().map(|&i| all.get(i).unwrap_or_else(|| panic!("--plants: no plant {i} (there are {})", all.len()))).collect();
-    // The tuner keeps about one core busy: `jobs` plants at a time (each on its own thread).
-    let mut studies: Vec<PlantStudy> = Vec::new();
-    for group in chosen.chunks(jobs) {
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = group.iter().map(|plant| scope.spawn(|| study_plant(&base, plant, quick))).collect();
-            studies.extend(handles.into_iter().map(|h| h.join().expect("a plant's study panicked")));
-        });
-    }
+    // The tuner keeps about one core busy: `jobs` threads take the plants in turn.
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done: std::sync::Mutex<Vec<(usize, PlantStudy)>> = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(chosen.len()) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some(plant) = chosen.get(i) else { break };
+                let st = study_plant(&base, plant, quick);
+                done.lock().expect("results lock").push((i, st));
+            });
+        }
+    });
+    let mut done = done.into_inner().expect("results lock");
+    done.sort_by_key(|(i, _)| *i);
+    let studies: Vec<PlantStudy> = done.into_iter().map(|(_, st)| st).collect();
     let partial = quick || which.len() != all.len();
     let command = "cargo run --release --example criteria_study";
     let text = page(&studies, start.elapsed().as_secs_f64(), jobs, quick, command);
