@@ -11,6 +11,7 @@
 //! `experiments/criteria/results.md` (run from the repository root) and prints
 //! the page. `-- --plants 0,2` picks plants (by index), `-- --jobs 1` runs one
 //! plant at a time (default 2: the tuner keeps about one core busy),
+//! `-- --training 1` tunes on trial 1 only (`1,3`: the default),
 //! `-- --quick` a small search (a plumbing check); either writes the page only to stdout, unless
 //! `-- --out PATH` names a file.
 #[path = "../../tests/common/corpus.rs"]
@@ -156,13 +157,13 @@ struct PlantStudy {
     seconds: f64,
 }
 
-fn study_plant(base: &Experiment, plant: &Plant, quick: bool) -> PlantStudy {
+fn study_plant(base: &Experiment, plant: &Plant, training_sets: &[usize], quick: bool) -> PlantStudy {
     let t0 = Instant::now();
     let exp = experiment_for(base, &plant.model);
     let ilcbf = run_methods(&exp, &plant.truth, &exp.methods, None).expect("ILCBF run").remove(0);
     let mut tunes = Vec::new();
     let mut skipped = Vec::new();
-    for training in TRAINING {
+    for &training in training_sets {
         let signals = recorded_signals(&exp, &ilcbf, training);
         let mut sigma2 = f64::NAN;
         for crit in Crit::ALL.into_iter().filter(|c| applies(*c, training)) {
@@ -416,6 +417,10 @@ fn main() {
         None => (0..all.len()).collect(),
     };
     let start = Instant::now();
+    let training_sets: Vec<usize> = match value(&args, "--training") {
+        Some(v) => v.split(',').map(|s| s.trim().parse().unwrap_or_else(|_| panic!("--training: not a number: {s}"))).collect(),
+        None => TRAINING.to_vec(),
+    };
     let jobs: usize = value(&args, "--jobs").map_or(2, |v| v.parse().unwrap_or_else(|_| panic!("--jobs: not a number: {v}"))).max(1);
     let chosen: Vec<&Plant> =
         which.iter().map(|&i| all.get(i).unwrap_or_else(|| panic!("--plants: no plant {i} (there are {})", all.len()))).collect();
@@ -427,7 +432,7 @@ fn main() {
             scope.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                 let Some(plant) = chosen.get(i) else { break };
-                let st = study_plant(&base, plant, quick);
+                let st = study_plant(&base, plant, &training_sets, quick);
                 done.lock().expect("results lock").push((i, st));
             });
         }
@@ -435,7 +440,7 @@ fn main() {
     let mut done = done.into_inner().expect("results lock");
     done.sort_by_key(|(i, _)| *i);
     let studies: Vec<PlantStudy> = done.into_iter().map(|(_, st)| st).collect();
-    let partial = quick || which.len() != all.len();
+    let partial = quick || which.len() != all.len() || training_sets != TRAINING;
     let command = "cargo run --release --example criteria_study";
     let text = page(&studies, start.elapsed().as_secs_f64(), jobs, quick, command);
     print!("{text}");
