@@ -166,7 +166,7 @@ pub fn run_methods_reporting(
                     let space = t.space.clone().unwrap_or_default();
                     let full = crate::basis::Basis {
                         fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
-                        nonlinear: space.nonlinear.clone(),
+                        nonlinear: space.nonlinear.union(),
                     };
                     let new = Statistics::from_trials(&cl, ts, &full, std::slice::from_ref(&sig))?;
                     recorded.push(sig.clone());
@@ -303,7 +303,7 @@ pub fn tune_on_trials(
     let space = tuned.space.clone().unwrap_or_default();
     let basis = crate::basis::Basis {
         fir: Some(crate::kernel::FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }),
-        nonlinear: space.nonlinear.clone(),
+        nonlinear: space.nonlinear.union(),
     };
     let stats = Statistics::from_trials(&cl, ts, &basis, signals)?;
     let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: signals };
