@@ -176,10 +176,7 @@ pub fn evaluate_on(prepared: &Prepared, cfg: &KilcConfig) -> Result<Evaluation> 
 
 /// [`evaluate`] on one structure's statistics with a noise model.
 pub fn evaluate_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
-    let fir = match cfg.fir() {
-        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
-        None => None,
-    };
+    let fir = kernel_factor(cfg)?;
     let p = prepared.profiled_parts(fir.as_ref(), cfg.alpha, cfg.nonlinear.len())?;
     let (log_evidence, gamma) = match noise {
         Noise::Profiled => (p.log_evidence, p.gamma),
@@ -202,19 +199,28 @@ pub fn evaluate_with_gradient_on(prepared: &Prepared, cfg: &KilcConfig) -> Resul
     evaluate_with_gradient_noise_on(prepared, cfg, Noise::Profiled)
 }
 
-/// [`evaluate_with_gradient`] on one structure's statistics with a noise model.
-///
+/// The kernel's own factor of `cfg`'s FIR block (none without FIR taps).
+fn kernel_factor(cfg: &KilcConfig) -> Result<Option<crate::kernel::KernelFactor>> {
+    match cfg.fir() {
+        Some(layout) => Ok(Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?)),
+        None => Ok(None),
+    }
+}
+
 /// The prior factor of `cfg` with the row and column counts of its FIR block
 /// (zero without FIR taps), which a gradient needs to split `d/dW` by block.
 pub fn prior_with_fir_size(cfg: &KilcConfig) -> Result<(PriorFactor, usize, usize)> {
-    let fir = match cfg.fir() {
-        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
-        None => None,
-    };
-    let (nf, mf) = fir.as_ref().map_or((0, 0), |f| (f.w.nrows(), f.w.ncols()));
-    Ok((PriorFactor::new(fir, cfg.alpha, cfg.nonlinear.len()), nf, mf))
+    Ok(prior_of(kernel_factor(cfg)?, cfg))
 }
 
+/// [`prior_with_fir_size`] from an already built kernel factor.
+fn prior_of(fir: Option<crate::kernel::KernelFactor>, cfg: &KilcConfig) -> (PriorFactor, usize, usize) {
+    let (nf, mf) = fir.as_ref().map_or((0, 0), |f| (f.w.nrows(), f.w.ncols()));
+    (PriorFactor::new(fir, cfg.alpha, cfg.nonlinear.len()), nf, mf)
+}
+
+/// [`evaluate_with_gradient`] on one structure's statistics with a noise model.
+///
 /// At a fixed (or clamped) `gamma` the residual term of the profiled
 /// sensitivity changes weight: `d log p = -1/2 (dq / gamma_s + d log det A)`
 /// instead of `-1/2 (N dq / q + d log det A)`, and `dq/dW = -2 M^T res w^T`.
@@ -225,9 +231,11 @@ pub fn prior_with_fir_size(cfg: &KilcConfig) -> Result<(PriorFactor, usize, usiz
 /// value is [`evaluate_noise_on`]'s to the last bit. Otherwise (OBF, sums)
 /// the sensitivity to `W` is formed directly.
 pub fn evaluate_with_gradient_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) -> Result<Evaluation> {
-    let (prior, nf, mf) = prior_with_fir_size(cfg)?;
+    // The kernel factor once: the pull-back's value needs it alone, its solve the assembled prior.
+    let fir = kernel_factor(cfg)?;
+    let (prior, nf, mf) = prior_of(fir.clone(), cfg);
     if prior.upper_triangular {
-        if let Some(e) = pulled_back_evidence(prepared, cfg, noise, &prior, nf, mf)? {
+        if let Some(e) = pulled_back_evidence(prepared, cfg, noise, fir.as_ref(), &prior, nf, mf)? {
             return Ok(e);
         }
     }
@@ -240,15 +248,12 @@ fn pulled_back_evidence(
     prepared: &Prepared,
     cfg: &KilcConfig,
     noise: Noise,
+    fir: Option<&crate::kernel::KernelFactor>,
     prior: &PriorFactor,
     nf: usize,
     mf: usize,
 ) -> Result<Option<Evaluation>> {
-    let fir = match cfg.fir() {
-        Some(layout) => Some(crate::kernel::build(&cfg.kernel, layout)?.factor()?),
-        None => None,
-    };
-    let p = prepared.profiled_parts(fir.as_ref(), cfg.alpha, cfg.nonlinear.len())?;
+    let p = prepared.profiled_parts(fir, cfg.alpha, cfg.nonlinear.len())?;
     let (log_evidence, gamma, c_q) = match noise {
         Noise::Profiled => (p.log_evidence, p.gamma, prepared.n_samples as f64 / p.factor.residual()),
         other => {
@@ -267,6 +272,17 @@ fn pulled_back_evidence(
 /// kernel's exact factor derivatives on the FIR block, then `d sqrt(alpha) /
 /// d log alpha = sqrt(alpha) / 2` on the nonlinear block.
 fn coordinates_of(cfg: &KilcConfig, g_w: &faer::Mat<f64>, nf: usize, mf: usize) -> Result<Vec<f64>> {
+    let grad = contract_sensitivity(cfg, g_w, nf, mf)?;
+    if grad.iter().any(|g| !g.is_finite()) {
+        return Err(KilcError::numerical("gradient", "non-finite gradient"));
+    }
+    Ok(grad)
+}
+
+/// The contraction of a sensitivity `g_w` to the prior factor (FIR block
+/// `nf x mf`, then the nonlinear diagonal) with the factor's derivatives in
+/// `cfg`'s coordinates ([`KilcConfig::hyperparameters`]), unchecked.
+pub(crate) fn contract_sensitivity(cfg: &KilcConfig, g_w: &faer::Mat<f64>, nf: usize, mf: usize) -> Result<Vec<f64>> {
     let n_nl = cfg.nonlinear.len();
     let mut grad = match cfg.fir() {
         Some(layout) => contract_derivatives(&cfg.kernel, layout, g_w.as_ref().submatrix(0, 0, nf, mf))?,
@@ -275,9 +291,6 @@ fn coordinates_of(cfg: &KilcConfig, g_w: &faer::Mat<f64>, nf: usize, mf: usize) 
     if n_nl > 0 {
         let d = cfg.alpha.sqrt() / 2.0;
         grad.push((0..n_nl).map(|j| g_w[(nf + j, mf + j)] * d).sum());
-    }
-    if grad.iter().any(|g| !g.is_finite()) {
-        return Err(KilcError::numerical("gradient", "non-finite gradient"));
     }
     Ok(grad)
 }

@@ -42,7 +42,6 @@ use super::stats::Statistics;
 use super::{matching, Prepared, PriorFactor, Solved};
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
-use crate::kernel::grad::contract_derivatives;
 use faer::{Mat, MatRef};
 use serde::Serialize;
 
@@ -184,8 +183,13 @@ pub fn from_solved(solved: &Solved, sigma2: f64) -> Result<Criteria> {
 /// with the kernel's own factor (as the search scores them); `sigma2` is SURE's.
 pub fn criteria_on(prepared: &Prepared, cfg: &KilcConfig, sigma2: f64) -> Result<Criteria> {
     check_sigma2(sigma2)?;
+    from_solved(&solved_on(prepared, cfg)?, sigma2)
+}
+
+/// The candidate's factor on one structure's statistics, with the kernel's own prior factor.
+fn solved_on(prepared: &Prepared, cfg: &KilcConfig) -> Result<Solved> {
     let (prior, _, _) = crate::evidence::bank::prior_with_fir_size(cfg)?;
-    from_solved(&prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?, sigma2)
+    prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)
 }
 
 /// The criteria of `cfg` on `stats` (a superset structure is fine); `sigma2`
@@ -348,8 +352,7 @@ pub fn score_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective, gra
         }
     };
     if !gradient {
-        let (prior, _, _) = crate::evidence::bank::prior_with_fir_size(cfg)?;
-        let solved = prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
+        let solved = solved_on(prepared, cfg)?;
         let c = from_solved(&solved, sigma2)?;
         let score = value_of(&c, solved.n as f64);
         let gamma = profiled_gamma(&solved);
@@ -442,12 +445,8 @@ impl<'a> Sensitivity<'a> {
         let bt_rho = (&v * w.transpose() + &w * v.transpose()) * (-2.0 * g * g);
         let bt_t = (&ainv - &ainv2 * g) * (2.0 * g);
         let tr_ainv: f64 = (0..m).map(|i| ainv[(i, i)]).sum();
-        let mut ainv_sq = 0.0;
-        for c in 0..m {
-            for i in 0..m {
-                ainv_sq += ainv[(i, c)] * ainv[(i, c)];
-            }
-        }
+        // ||A^-1||_F^2 = tr A^-2 (A^-1 is symmetric).
+        let ainv_sq: f64 = (0..m).map(|i| ainv2[(i, i)]).sum();
         let wv: f64 = (0..m).map(|i| w[(i, 0)] * v[(i, 0)]).sum();
         // d / d log gamma = g d / dg (gamma_s = gamma / s^2).
         let rho_lg = g * 2.0 * g * wv;
@@ -468,15 +467,7 @@ impl<'a> Sensitivity<'a> {
             None => self.direct(a, b),
         };
         let (nf, mf) = self.fir_size;
-        let mut out = match self.cfg.fir() {
-            Some(layout) => contract_derivatives(&self.cfg.kernel, layout, gw.as_ref().submatrix(0, 0, nf, mf))?,
-            None => vec![],
-        };
-        let n_nl = self.cfg.nonlinear.len();
-        if n_nl > 0 {
-            let d = self.cfg.alpha.sqrt() / 2.0;
-            out.push((0..n_nl).map(|j| gw[(nf + j, mf + j)] * d).sum());
-        }
+        let mut out = crate::evidence::bank::contract_sensitivity(self.cfg, &gw, nf, mf)?;
         out.push(d_log_gamma);
         Ok(out)
     }
