@@ -20,46 +20,44 @@ pub fn polish(search: &mut Search, mut best: Refinement, log: &mut PushLog) -> R
     let best = limits::reach(search, best);
     // Where pushing moved the answer (its short refinements are not polished),
     // Newton steps finish it.
-    let best = match search.bank.get(search.templates[best.candidate.template].layout) {
-        Some(_) if best.hessian_pd != Some(true) => {
-            // The final polish through the backend (Hessians: one batch of 2 d gradients each).
-            let (bank, templates, ti) = (&search.bank, &search.templates, best.candidate.template);
-            let on = gradient::OnBackend { backend, bank, templates, template: ti, objective };
-            let b = refine::polish_with(templates, &best, &|x| on.point(x), &|x| on.value(x), &|x, f| on.hessian(x, f));
-            search.evaluations += b.evaluations;
-            search.ranked.push(record(&b));
-            b
-        }
-        _ => best,
+    let has_stats = |search: &Search, r: &Refinement| search.bank.get(search.templates[r.candidate.template].layout).is_some();
+    let best = if has_stats(search, &best) && best.hessian_pd != Some(true) {
+        // The final polish through the backend (Hessians: one batch of 2 d gradients each).
+        let (bank, templates, ti) = (&search.bank, &search.templates, best.candidate.template);
+        let b = refine::polish_on(templates, &best, &gradient::OnBackend { backend, bank, templates, template: ti, objective });
+        search.evaluations += b.evaluations;
+        search.ranked.push(record(&b));
+        b
+    } else {
+        best
     };
     let tol = 1e-4 * best.score.abs().max(1.0);
-    let best = match search.bank.get(search.templates[best.candidate.template].layout) {
-        Some(_) if best.free_gradient_norm > tol && !search.exhausted() => {
-            let ti = best.candidate.template;
-            let on = gradient::OnBackend { backend, bank: &search.bank, templates: &search.templates, template: ti, objective };
-            let s = simplex::nelder_mead(&search.templates[ti], &best, &|x| on.value(x));
-            search.evaluations += s.evaluations;
-            if s.score > best.score {
-                let mut s = s;
-                s.evaluations = 0;
-                // The simplex's point has no gradient of its own: the polish starts by evaluating it.
-                if let Ok((lp, gamma, g)) = on.point(&s.candidate.x) {
-                    (s.score, s.gamma, s.gradient) = (lp, gamma, g);
-                }
-                let b = refine::polish_with(&search.templates, &s, &|x| on.point(x), &|x| on.value(x), &|x, f| on.hessian(x, f));
-                search.evaluations += b.evaluations + 1;
-                search.ranked.push(record(&b));
-                if b.score >= s.score {
-                    b
-                } else {
-                    search.ranked.push(record(&s));
-                    s
-                }
-            } else {
-                best
+    let best = if has_stats(search, &best) && best.free_gradient_norm > tol && !search.exhausted() {
+        let ti = best.candidate.template;
+        let on = gradient::OnBackend { backend, bank: &search.bank, templates: &search.templates, template: ti, objective };
+        let s = simplex::nelder_mead(&search.templates[ti], &best, &|x| on.value(x));
+        search.evaluations += s.evaluations;
+        if s.score > best.score {
+            let mut s = s;
+            s.evaluations = 0;
+            // The simplex's point has no gradient of its own: the polish starts by evaluating it.
+            if let Ok((lp, gamma, g)) = on.point(&s.candidate.x) {
+                (s.score, s.gamma, s.gradient) = (lp, gamma, g);
             }
+            let b = refine::polish_on(&search.templates, &s, &on);
+            search.evaluations += b.evaluations + 1;
+            search.ranked.push(record(&b));
+            if b.score >= s.score {
+                b
+            } else {
+                search.ranked.push(record(&s));
+                s
+            }
+        } else {
+            best
         }
-        _ => best,
+    } else {
+        best
     };
     search.trace("final polish");
     best

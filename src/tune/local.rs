@@ -70,7 +70,7 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
                         template: r.candidate.template,
                         objective: search.objective,
                     };
-                    refine::polish_with(&search.templates, r, &|x| on.point(x), &|x| on.value(x), &|x, f| on.hessian(x, f))
+                    refine::polish_on(&search.templates, r, &on)
                 }
                 _ => r.clone(),
             }

@@ -232,7 +232,7 @@ pub fn refine_runs_with(
 /// differences of the analytic gradient and backtracking, until the gradient
 /// over the free coordinates is negligible; the points, values and Hessians
 /// from the closures (a backend's: [`super::gradient::OnBackend`]).
-pub fn polish_with(
+fn polish_with(
     templates: &[Template],
     r: &Refinement,
     point: PointFn<'_>,
@@ -242,6 +242,11 @@ pub fn polish_with(
     let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
     let start = (r.candidate.x.clone(), r.score, r.gradient.clone());
     newton(t, r.candidate.template, start, r.evaluations, r.candidate.stage, point, value, hessian_at)
+}
+
+/// [`polish_with`] with every point, value and Hessian through a backend.
+pub fn polish_on(templates: &[Template], r: &Refinement, on: &super::gradient::OnBackend<'_>) -> Refinement {
+    polish_with(templates, r, &|x| on.point(x), &|x| on.value(x), &|x, f| on.hessian(x, f))
 }
 
 /// Score and noise variance (user units) at a point of a template (values only).
