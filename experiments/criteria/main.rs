@@ -239,7 +239,9 @@ fn geomean(xs: &[f64]) -> f64 {
     (xs.iter().map(|x| x.ln()).sum::<f64>() / xs.len() as f64).exp()
 }
 
-fn page(studies: &[PlantStudy], total_s: f64, jobs: usize, quick: bool, command: &str) -> String {
+/// The results page; `floor_mm` is the experiment's measurement floor, `training_sets` the trial counts trained on.
+fn page(studies: &[PlantStudy], floor_mm: f64, training_sets: &[usize], total_s: f64, jobs: usize, quick: bool, command: &str) -> String {
+    let training = training_sets.iter().map(|&n| format!("**{}**", trained(n))).collect::<Vec<_>>().join(" and on ");
     let mut s = String::new();
     let _ = writeln!(s, "# Which tuning criterion tracks best (issue 24)\n");
     let _ = writeln!(
@@ -252,14 +254,14 @@ fn page(studies: &[PlantStudy], total_s: f64, jobs: usize, quick: bool, command:
         s,
         "Each plant runs the printer experiment (experiments/printer: reference N = 1200, Coulomb friction, encoder \
          quantisation, 1e-5 m noise, seed 1). The tuner (default search space, seed 0, CPU backend) chooses a \
-         configuration by each criterion on **trial 1** and on **trials 1 to 3** of ILCBF's run (trial 1 with zero \
-         feedforward, trials 2 and 3 with ILCBF's; `Y = e + J f`), so that the training data are the same for every \
+         configuration by each criterion on {training} of ILCBF's run (trial 1 with zero \
+         feedforward, later trials with ILCBF's; `Y = e + J f`), so that the training data are the same for every \
          criterion. Each configuration then learns ten trials from zero feedforward against the true plant (the \
          library's trial runner, as the demo's tuned KILC), and its last posterior runs the new reference once \
          (N = 1300, `f = Psi(r_new) theta`, the demo's transfer study). SURE's noise variance is the gamma of the \
          evidence optimum on the same training data (the search's default). Trial CV needs two or more trials.\n"
     );
-    let _ = writeln!(s, "RMSE in mm; the measurement floor (quantisation and noise) is 0.0158 mm.\n");
+    let _ = writeln!(s, "RMSE in mm; the measurement floor (quantisation and noise) is {floor_mm:.4} mm.\n");
     let _ = writeln!(
         s,
         "| plant | trained on | criterion | chose | trial 10 | mean 6-10 | new reference | tune [s] |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
@@ -442,7 +444,8 @@ fn main() {
     let studies: Vec<PlantStudy> = done.into_iter().map(|(_, st)| st).collect();
     let partial = quick || which.len() != all.len() || training_sets != TRAINING;
     let command = "cargo run --release --example criteria_study";
-    let text = page(&studies, start.elapsed().as_secs_f64(), jobs, quick, command);
+    let floor_mm = base.measurement_floor() * 1e3;
+    let text = page(&studies, floor_mm, &training_sets, start.elapsed().as_secs_f64(), jobs, quick, command);
     print!("{text}");
     let out = value(&args, "--out").map(str::to_string).or_else(|| (!partial).then(|| RESULTS_PAGE.to_string()));
     if let Some(path) = out {

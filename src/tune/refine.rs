@@ -232,13 +232,7 @@ pub fn refine_runs_with(
 /// differences of the analytic gradient and backtracking, until the gradient
 /// over the free coordinates is negligible; the points, values and Hessians
 /// from the closures (a backend's: [`super::gradient::OnBackend`]).
-fn polish_with(
-    templates: &[Template],
-    r: &Refinement,
-    point: PointFn<'_>,
-    value: ValueFn<'_>,
-    hessian_at: HessianFn<'_>,
-) -> Refinement {
+fn polish_with(templates: &[Template], r: &Refinement, point: PointFn<'_>, value: ValueFn<'_>, hessian_at: HessianFn<'_>) -> Refinement {
     let Some(t) = templates.get(r.candidate.template) else { return r.clone() };
     let start = (r.candidate.x.clone(), r.score, r.gradient.clone());
     newton(t, r.candidate.template, start, r.evaluations, r.candidate.stage, point, value, hessian_at)
