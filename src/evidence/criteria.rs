@@ -441,7 +441,7 @@ impl<'a> Sensitivity<'a> {
         });
         let ainv = super::pullback::a_inverse(&sinv);
         let v = &ainv * &w;
-        let ainv2 = &ainv * &ainv;
+        let ainv2 = super::pullback::symmetric_square(&ainv);
         let bt_rho = (&v * w.transpose() + &w * v.transpose()) * (-2.0 * g * g);
         let bt_t = (&ainv - &ainv2 * g) * (2.0 * g);
         let tr_ainv: f64 = (0..m).map(|i| ainv[(i, i)]).sum();

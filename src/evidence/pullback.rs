@@ -18,9 +18,9 @@
 //! `W^T`, independent of the statistics' row count, and its error is the
 //! kernel factor's rounding, not the regressor's.
 use super::sqrt::SqrtFactor;
+use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
 use faer::linalg::triangular_inverse::invert_upper_triangular;
-use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
-use faer::{Mat, MatRef, Par};
+use faer::{Accum, Mat, MatRef, Par};
 
 /// Smallest ratio of the smallest to the largest `|W_ii|` for which `W^-T`
 /// is applied (below it, a fast decay's factor is too close to singular
@@ -41,9 +41,54 @@ pub fn leading_inverse(factor: &SqrtFactor) -> Mat<f64> {
     inv
 }
 
-/// `A^-1 = S^-1 S^-T` from `S^-1`.
+/// `A^-1 = S^-1 S^-T` from `S^-1` (upper triangular): the upper triangle as a
+/// triangular-times-triangular product (`m^3 / 3` flops, a sixth of a dense
+/// product), mirrored into the lower one.
 pub fn a_inverse(sinv: &Mat<f64>) -> Mat<f64> {
-    sinv * sinv.transpose()
+    let m = sinv.nrows();
+    let mut ainv = Mat::<f64>::zeros(m, m);
+    tri_matmul(
+        ainv.as_mut(),
+        BlockStructure::TriangularUpper,
+        Accum::Replace,
+        sinv.as_ref(),
+        BlockStructure::TriangularUpper,
+        sinv.transpose(),
+        BlockStructure::TriangularLower,
+        1.0,
+        Par::Seq,
+    );
+    mirror_upper(&mut ainv);
+    ainv
+}
+
+/// `S^2` of a symmetric `S`: the upper triangle as a product (`m^3` flops,
+/// half a dense product), mirrored into the lower one.
+pub fn symmetric_square(s: &Mat<f64>) -> Mat<f64> {
+    let m = s.nrows();
+    let mut sq = Mat::<f64>::zeros(m, m);
+    tri_matmul(
+        sq.as_mut(),
+        BlockStructure::TriangularUpper,
+        Accum::Replace,
+        s.as_ref(),
+        BlockStructure::Rectangular,
+        s.as_ref(),
+        BlockStructure::Rectangular,
+        1.0,
+        Par::Seq,
+    );
+    mirror_upper(&mut sq);
+    sq
+}
+
+/// Copy the strict upper triangle of a square matrix into its lower one.
+fn mirror_upper(a: &mut Mat<f64>) {
+    for c in 0..a.ncols() {
+        for r in c + 1..a.nrows() {
+            a[(r, c)] = a[(c, r)];
+        }
+    }
 }
 
 /// `B^T G_B` of the log evidence, `c_q w w^T - I + A^-1` (`m x m`), for a
@@ -72,10 +117,14 @@ pub fn pivots_usable(pivots: impl IntoIterator<Item = f64>) -> bool {
     hi == 0.0 || lo >= MIN_PIVOT_RATIO * hi
 }
 
-/// `G = W^-T C` for a square upper-triangular prior factor `W`: the
-/// sensitivity to `W` whose contraction with any `dW` is `<C, W^-1 dW>`.
-/// `None` where `W` is not square, a pivot is zero or not finite, the
-/// pivots span more than [`MIN_PIVOT_RATIO`], or the result is not finite.
+/// The upper triangle of `G = W^-T C` (zeros below) for a square
+/// upper-triangular prior factor `W`: the sensitivity to `W` whose
+/// contraction with any upper-triangular `dW` is `<C, W^-1 dW>`, which is all
+/// a kernel's factor derivatives touch. Formed as `W^-1` (`m^3 / 3` flops)
+/// and the upper triangle of `W^-T C` (`m^3 / 3`), a third less than a
+/// triangular solve with `m` right-hand sides. `None` where `W` is not
+/// square, a pivot is zero or not finite, the pivots span more than
+/// [`MIN_PIVOT_RATIO`], or the result is not finite.
 pub fn pull_back(w: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Option<Mat<f64>> {
     let m = w.ncols();
     if w.nrows() != m || c.nrows() != m || c.ncols() != m {
@@ -84,8 +133,20 @@ pub fn pull_back(w: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Option<Mat<f64>> {
     if !pivots_usable((0..m).map(|i| w[(i, i)])) {
         return None;
     }
-    let mut g = c.to_owned();
-    solve_lower_triangular_in_place(w.transpose(), g.as_mut(), Par::Seq);
+    let mut w_inv = Mat::<f64>::zeros(m, m);
+    invert_upper_triangular(w_inv.as_mut(), w, Par::Seq);
+    let mut g = Mat::<f64>::zeros(m, m);
+    tri_matmul(
+        g.as_mut(),
+        BlockStructure::TriangularUpper,
+        Accum::Replace,
+        w_inv.transpose(),
+        BlockStructure::TriangularLower,
+        c,
+        BlockStructure::Rectangular,
+        1.0,
+        Par::Seq,
+    );
     let finite = (0..m).all(|j| g.col_as_slice(j).iter().all(|x| x.is_finite()));
     finite.then_some(g)
 }
