@@ -16,7 +16,7 @@ use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 use faer::Mat;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 const PENALTY: f64 = 1e3;
@@ -33,6 +33,13 @@ const PREDICTED_GAIN: f64 = 1e-5;
 /// gradient formed directly (OBF, sums) alone predicts about 1e-4 at the
 /// printer's conditioning.
 const STEP_GAIN: f64 = 1e-3;
+/// An L-BFGS run stops once its best score has not risen by more than
+/// [`STALL_NATS`] over this many evaluations (without it, a converged run
+/// spent its remaining iterations on gains near 1e-9 nats: 150 of a
+/// TC-only refinement's 220 evaluations on the printer).
+const STALL_EVALS: usize = 12;
+/// See [`STALL_EVALS`].
+const STALL_NATS: f64 = 1e-6;
 /// Gradient norm (free coordinates) below which the polish stops.
 const GRAD_TOL: f64 = 1e-7;
 
@@ -74,6 +81,11 @@ struct Problem<'a> {
     count: &'a AtomicUsize,
     /// Evaluations allowed: past them, the run stops (keeping its best point).
     cap: usize,
+    /// This run's best score and the evaluation count when it last rose by
+    /// more than [`STALL_NATS`].
+    stall: Mutex<(f64, usize)>,
+    /// Set when this run ended by stalling (converged as far as L-BFGS goes: no restart).
+    stalled: &'a AtomicBool,
     /// The last point evaluated: (x, cost, gradient of the cost).
     cache: Mutex<Option<Point>>,
     /// The best point inside the box, kept by the caller.
@@ -95,6 +107,11 @@ impl Problem<'_> {
         self.count.fetch_add(1, Ordering::Relaxed);
         let (cost, grad) = match (self.point)(&xc) {
             Ok((lp, gamma, g)) => {
+                if let Ok(mut stall) = self.stall.lock() {
+                    if lp > stall.0 + STALL_NATS {
+                        *stall = (lp, self.count.load(Ordering::Relaxed));
+                    }
+                }
                 if let Ok(mut best) = self.best.lock() {
                     if best.as_ref().is_none_or(|b| lp > b.1) {
                         *best = Some((xc.clone(), lp, g.clone(), gamma));
@@ -112,10 +129,16 @@ impl Problem<'_> {
 }
 
 impl Problem<'_> {
-    /// [`Self::eval`], or an error (ending the run) once the evaluations are spent.
+    /// [`Self::eval`], or an error (ending the run) once the evaluations are
+    /// spent or the run has stalled ([`STALL_EVALS`]).
     fn capped(&self, x: &[f64]) -> Result<(f64, Vec<f64>), ArgminError> {
-        if self.count.load(Ordering::Relaxed) >= self.cap {
+        let n = self.count.load(Ordering::Relaxed);
+        if n >= self.cap {
             return Err(ArgminError::msg("evaluation budget spent"));
+        }
+        if self.stall.lock().is_ok_and(|s| n >= s.1 + STALL_EVALS) {
+            self.stalled.store(true, Ordering::Relaxed);
+            return Err(ArgminError::msg("stalled"));
         }
         Ok(self.eval(x))
     }
@@ -200,13 +223,24 @@ pub fn refine_runs_with(
     // A line search can spend many evaluations on one iteration: the runs
     // together get at most three per iteration (and a few to start).
     let cap = (iterations as usize).saturating_mul(3 * runs.max(1)).saturating_add(5);
-    Problem { point, template: t, count: &count, cap, cache: Mutex::new(None), best: &best }.eval(&x0);
+    let stalled = AtomicBool::new(false);
+    let problem = |at: usize| Problem {
+        point,
+        template: t,
+        count: &count,
+        cap,
+        stall: Mutex::new((f64::NEG_INFINITY, at)),
+        stalled: &stalled,
+        cache: Mutex::new(None),
+        best: &best,
+    };
+    problem(0).eval(&x0);
     if best.lock().ok()?.is_none() {
         return None;
     }
     // Restarted L-BFGS: a failed line search ends a run with an error, and the
     // evaluations it made are recorded in `best` either way; the next run
-    // starts from there, while runs still gain.
+    // starts from there, while runs still gain and none has stalled.
     let mut from = x0.clone();
     let mut last = f64::NEG_INFINITY;
     for _ in 0..runs.max(1) {
@@ -214,10 +248,10 @@ pub fn refine_runs_with(
         else {
             break;
         };
-        let run = Problem { point, template: t, count: &count, cap, cache: Mutex::new(None), best: &best };
+        let run = problem(count.load(Ordering::Relaxed));
         let _ = Executor::new(run, solver).configure(|s| s.param(from.clone()).max_iters(iterations)).run();
         let Some((x, lp, _, _)) = best.lock().ok()?.clone() else { break };
-        if lp - last < 1e-6 * lp.abs().max(1.0) {
+        if stalled.load(Ordering::Relaxed) || lp - last < 1e-6 * lp.abs().max(1.0) {
             break;
         }
         last = lp;
