@@ -31,7 +31,9 @@ fn trace_best(search: &Search, phase: &str, r: &Refinement) {
 }
 
 /// Compare the kernels at the answer's structure and apply the stopping rule.
-pub fn settle_answer(search: &mut Search, kernels: &[usize], mut best: Refinement, log: &mut PushLog) -> Answer {
+/// `independent` are the stage-2 refinements (distinct design basins), which
+/// the stopping rule counts as starts already made ([`stopping::agree`]).
+pub fn settle_answer(search: &mut Search, kernels: &[usize], independent: &[Refinement], mut best: Refinement, log: &mut PushLog) -> Answer {
     let mut families_at_answer = Vec::new();
     let mut starts_reaching_answer = 0;
     let mut unseen_basin_chance = 1.0;
@@ -46,7 +48,7 @@ pub fn settle_answer(search: &mut Search, kernels: &[usize], mut best: Refinemen
         let (winner, table) = families::compare(search, kernels, best);
         families_at_answer = table;
         trace_best(search, "compare", &winner);
-        let (winner, hits, unseen) = stopping::agree(search, winner);
+        let (winner, hits, unseen) = stopping::agree(search, winner, independent);
         starts_reaching_answer = hits;
         unseen_basin_chance = unseen;
         trace_best(search, "agree", &winner);

@@ -13,6 +13,12 @@ use crate::config::LocalOptimum;
 /// Kernels whose best start at the answer's structure lies more than this many nats below the answer are not refined there.
 pub const COMPARE_NATS: f64 = 200.0;
 
+/// Design points per kernel at the answer's structure, besides its own best
+/// optimum moved there (a third of a move's [`super::state::MOVE_POINTS`]:
+/// at the printer's order limit these values were 750 of the phase's 871
+/// evaluations, and no kernel's design start there refined to a winner).
+pub const COMPARE_POINTS: usize = 16;
+
 /// The best refined (non-design) point of each kernel of `kernels` found anywhere in the search.
 fn best_points(search: &Search, kernels: &[usize]) -> Vec<Option<Vec<f64>>> {
     kernels
@@ -53,7 +59,7 @@ pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Ref
                 })
                 .collect()
         });
-        for x in search.move_starts(ti, &from) {
+        for x in search.move_starts(ti, &from, COMPARE_POINTS) {
             starts.push((ti, x));
         }
     }

@@ -25,6 +25,9 @@ pub struct Local {
     pub optima: Vec<LocalOptimum>,
     /// One template per searched kernel ([`nesting::kernels`]).
     pub kernels: Vec<usize>,
+    /// The L-BFGS refinements of stage 2, one per start (distinct basins of
+    /// the design), before the polish: independent starts for the stopping rule.
+    pub independent: Vec<Refinement>,
 }
 
 /// Refine from the design's basins (and `warm_starts`), polish, nest.
@@ -54,6 +57,7 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
     search.trace("stage 2");
     let mut refined = refined;
     refined.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let independent = refined.clone();
     // Newton polish for the optima within POLISH_NATS of the best (at most POLISHED).
     let top = refined.first().map_or(f64::NEG_INFINITY, |r| r.score);
     let polished: Vec<Refinement> = refined
@@ -103,5 +107,5 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
             distinct.push(lo);
         }
     }
-    Ok(Local { best, optima: distinct, kernels })
+    Ok(Local { best, optima: distinct, kernels, independent })
 }

@@ -193,7 +193,7 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     let local = local::refine(&mut search, &warm_starts, progress)?;
     search.trace("Newton polish");
     let (best, mut log) = structure::search_structure(&mut search, local.best, progress);
-    let answer = answer::settle_answer(&mut search, &local.kernels, best, &mut log);
+    let answer = answer::settle_answer(&mut search, &local.kernels, &local.independent, best, &mut log);
     let best = finish::polish(&mut search, answer.best.clone(), &mut log);
     let objective = search.objective;
     let request = Request { gradients: false, objective };

@@ -124,15 +124,15 @@ impl Search<'_> {
         results
     }
 
-    /// `x` (clamped) and the best of [`MOVE_POINTS`] design points of
-    /// template `ti` where it lies elsewhere (all recorded): the starts of a move.
-    pub fn move_starts(&mut self, ti: usize, x: &[f64]) -> Vec<Vec<f64>> {
+    /// `x` (clamped) and the best of `points` design points of template
+    /// `ti` where it lies elsewhere (all recorded): the starts of a move.
+    pub fn move_starts(&mut self, ti: usize, x: &[f64], points: usize) -> Vec<Vec<f64>> {
         let x0 = self.templates[ti].clamp(x);
         let t = &self.templates[ti];
         if self.bank.get(t.layout).is_none() {
             return vec![x0];
         }
-        let points = super::design::points(t, &vec![None; t.params.len()], MOVE_POINTS, super::design::design_seed(self.seed, t));
+        let points = super::design::points(t, &vec![None; t.params.len()], points, super::design::design_seed(self.seed, t));
         let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|p| (ti, p.clone())).collect();
         let results = self.values(&jobs, Stage::Pushed);
         let mut best: Option<(Vec<f64>, f64)> = None;
@@ -188,7 +188,7 @@ impl Search<'_> {
         let ti = self.template_at(best.candidate.template, layout);
         // From the old optimum and from the best design point, at once (the
         // two may lie in different basins of the new structure).
-        let starts = self.move_starts(ti, &best.candidate.x);
+        let starts = self.move_starts(ti, &best.candidate.x, MOVE_POINTS);
         self.refine_many_in(ti, &starts, Stage::Pushed)
     }
 

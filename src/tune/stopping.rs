@@ -4,7 +4,8 @@
 //! (the Good–Turing estimate [`unseen_mass`]: the share of starts that were
 //! alone in their basin) is below [`UNSEEN_MASS`].
 //!
-//! Starts are the answer's own path, the best distinct optima of its kernel
+//! Starts are the answer's own path, the stage-2 refinements of its kernel
+//! and structure (each from a distinct basin of the design), the best distinct optima of its kernel
 //! found anywhere in the search, and the best distinct points of fresh
 //! quasi-random designs of its template (seeded by the run's seed and the
 //! round). Each round refines a few starts at once; a start that ends within
@@ -62,13 +63,31 @@ pub fn unseen_mass(ends: &[f64]) -> f64 {
 /// that a further start finds a basin not yet seen ([`unseen_mass`]) is below
 /// [`UNSEEN_MASS`]. Returns the answer, the number of starts that reached it
 /// and that chance.
-pub fn agree(search: &mut Search, mut best: Refinement) -> (Refinement, usize, f64) {
+///
+/// `independent` are refinements from distinct basins of the design (stage
+/// 2): those of the answer's kernel and structure count as starts already
+/// made. When the answer is one of them it is counted once, by them; so the
+/// count never exceeds the starts that reached it.
+pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinement]) -> (Refinement, usize, f64) {
     let ti = best.candidate.template;
     let mut tried: Vec<Vec<f64>> = vec![best.candidate.x.clone()];
-    let mut hits = 1usize;
+    let t = &search.templates[ti];
+    let made: Vec<&Refinement> = independent
+        .iter()
+        .filter(|r| {
+            let u = &search.templates[r.candidate.template];
+            super::nesting::same_kernel(u, t) && u.layout == t.layout
+        })
+        .collect();
+    let reached = made.iter().filter(|r| r.score >= best.score - HIT_NATS).count();
+    let mut hits = reached.max(1);
+    // Where every start ended (the answer's own path, or the stage-2 starts that reached it).
+    let mut ends: Vec<f64> = made.iter().map(|r| r.score).collect();
+    if reached == 0 {
+        ends.push(best.score);
+    }
+    tried.extend(made.iter().map(|r| r.candidate.x.clone()));
     let mut earlier = earlier_optima(search, &best);
-    // Where every start ended (the answer's own path first).
-    let mut ends = vec![best.score];
     for round in 0..ROUNDS {
         if hits >= AGREEING_STARTS || search.exhausted() || (round >= MIN_ROUNDS && unseen_mass(&ends) < UNSEEN_MASS) {
             break;
