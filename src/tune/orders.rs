@@ -306,16 +306,19 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line) -> Refinement 
         let x = best.candidate.x.clone();
         let jobs: Vec<(usize, Vec<f64>)> = jobs.iter().map(|&ti| (ti, x.clone())).collect();
         let mut done = lbfgs_at(search, &jobs);
-        // A neighbour whose run stopped short of convergence within
-        // RECHECK_NATS below the answer runs once more from where it stopped:
-        // a structure is not rejected on an unfinished refinement.
+        // A structure whose run stopped short of convergence, above
+        // RECHECK_NATS below the answer, runs again from where it stopped (a
+        // longer refinement, restarted once):
+        // a structure is neither rejected nor taken on an unfinished
+        // refinement (an unfinished better one would be walked away from, and
+        // its own optimum never seen again).
         let again: Vec<(usize, Vec<f64>)> = done
             .iter()
-            .filter(|r| r.score <= best.score + TOL && r.score > best.score - RECHECK_NATS)
+            .filter(|r| r.score > best.score - RECHECK_NATS)
             .filter(|r| r.free_gradient_norm > CONVERGED * r.score.abs().max(1.0))
             .map(|r| (r.candidate.template, r.candidate.x.clone()))
             .collect();
-        for more in lbfgs_at(search, &again) {
+        for more in lbfgs_long_at(search, &again) {
             // The one not left in `done` is kept here; `done` is kept below.
             if let Some(r) = done.iter_mut().find(|r| r.candidate.template == more.candidate.template) {
                 if more.score > r.score {
@@ -430,6 +433,27 @@ fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
         |(ti, x), point| {
             let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: Stage::Pushed };
             refine_runs_with(point, &search.templates, &start, iterations, 1, Stage::Pushed)
+        },
+    )
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// [`lbfgs_at`] with the space's iterations and two runs (the second from
+/// where the first stopped): the re-run of an unfinished refinement.
+fn lbfgs_long_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
+    let iterations = search.space.iterations;
+    super::batch::refine_all(
+        search.backend,
+        &search.bank,
+        &search.templates,
+        search.objective,
+        jobs,
+        |j| j.0,
+        |(ti, x), point| {
+            let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: Stage::Pushed };
+            refine_runs_with(point, &search.templates, &start, iterations, 2, Stage::Pushed)
         },
     )
     .into_iter()

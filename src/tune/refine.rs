@@ -40,6 +40,9 @@ const STEP_GAIN: f64 = 1e-3;
 const STALL_EVALS: usize = 12;
 /// See [`STALL_EVALS`].
 const STALL_NATS: f64 = 1e-6;
+/// Relative gradient norm (free coordinates) at or below which a stalled run
+/// counts as converged and is not restarted.
+const STALL_GRADIENT: f64 = 1e-6;
 /// Gradient norm (free coordinates) below which the polish stops.
 const GRAD_TOL: f64 = 1e-7;
 
@@ -251,7 +254,11 @@ pub fn refine_runs_with(
         let run = problem(count.load(Ordering::Relaxed));
         let _ = Executor::new(run, solver).configure(|s| s.param(from.clone()).max_iters(iterations)).run();
         let Some((x, lp, _, _)) = best.lock().ok()?.clone() else { break };
-        if stalled.load(Ordering::Relaxed) || lp - last < 1e-6 * lp.abs().max(1.0) {
+        // A stalled run ends the refinement where its gradient is negligible
+        // (converged); elsewhere (a ridge where the line search crawls) a
+        // fresh L-BFGS memory is worth one more run.
+        let converged = best.lock().ok().and_then(|b| b.as_ref().map(|(x, lp, g, _)| norm(&free_coords(t, x, g), g) <= STALL_GRADIENT * lp.abs().max(1.0)));
+        if (stalled.swap(false, Ordering::Relaxed) && converged != Some(false)) || lp - last < 1e-6 * lp.abs().max(1.0) {
             break;
         }
         last = lp;
