@@ -33,7 +33,7 @@ fn random_prepared(layout: FirLayout, seed: u64) -> Prepared {
         }
     }
     let row_scale = (0..p).map(|_| 0.5 + 1.5 * g.unit()).collect();
-    Prepared { k, p, r, row_scale, y_scale: 0.7, n_samples: 40 * p }
+    Prepared { k, p, r, row_scale, y_scale: 0.7, n_samples: 40 * p, folds: None }
 }
 
 fn space(toml: &str) -> SearchSpace {

@@ -93,4 +93,10 @@ impl StatisticsSource for BackendTrials<'_> {
     fn shortest_trial(&self) -> usize {
         self.trials.iter().map(|t| t.r.len()).min().unwrap_or(0)
     }
+    fn trial_statistics(&self, basis: &Basis) -> Result<Vec<Statistics>> {
+        self.trials
+            .iter()
+            .map(|t| Ok(self.backend.statistics(self.closed_loop, self.sample_time, basis, std::slice::from_ref(t))?.statistics))
+            .collect()
+    }
 }

@@ -76,6 +76,12 @@ pub enum Objective {
         /// The noise variance SURE weighs `tr H` with, units of `gamma`.
         sigma2: f64,
     },
+    /// `-(N/2) ln(CV / N)` with `CV = sum_j ||Y_j - Phi_j theta*_{-j}||^2`
+    /// the leave-one-trial-out prediction error (user units, `N` the samples
+    /// of all trials): maximising it minimises CV. Scored on the folds kept
+    /// beside a structure's statistics ([`Prepared::folds`],
+    /// [`super::trial_cv`]): one factorisation per trial.
+    TrialCv,
 }
 
 impl Default for Objective {
@@ -128,7 +134,9 @@ pub struct Evaluation {
     pub score: f64,
     /// Noise variance in the user's units: the evidence's `gamma` (profiled,
     /// fixed or clamped); for GCV and SURE, which fix only `K / gamma`, the
-    /// profiled `gamma*` at that ratio.
+    /// profiled `gamma*` at that ratio; for trial CV (which also fixes only
+    /// `K / gamma`), `CV / N`, the mean squared prediction error (no extra
+    /// factorisation; the tuner's answer takes `gamma*`).
     pub gamma: f64,
     /// Gradient of the score in the configuration's coordinates
     /// ([`KilcConfig::hyperparameters`]), where asked for.
@@ -157,6 +165,7 @@ pub fn evaluate_request(bank: &StatsBank, cfg: &KilcConfig, request: Request) ->
 pub fn evaluate_objective_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective) -> Result<Evaluation> {
     match objective {
         Objective::Evidence(noise) => evaluate_noise_on(prepared, cfg, noise),
+        Objective::TrialCv => super::trial_cv::score_on(prepared, cfg, false),
         other => super::criteria::score_on(prepared, cfg, other, false),
     }
 }
@@ -165,6 +174,7 @@ pub fn evaluate_objective_on(prepared: &Prepared, cfg: &KilcConfig, objective: O
 pub fn evaluate_with_gradient_objective_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective) -> Result<Evaluation> {
     match objective {
         Objective::Evidence(noise) => evaluate_with_gradient_noise_on(prepared, cfg, noise),
+        Objective::TrialCv => super::trial_cv::score_on(prepared, cfg, true),
         other => super::criteria::score_on(prepared, cfg, other, true),
     }
 }

@@ -232,25 +232,9 @@ pub fn trial_cv(per_trial: &[Statistics], cfg: &KilcConfig) -> Result<f64> {
         return Err(KilcError::input("data", format!("trial cross-validation needs two or more trials, got {k}")));
     }
     let parts = per_trial.iter().map(|s| matching(s, cfg)).collect::<Result<Vec<_>>>()?;
-    // prefix[j] = trials 0..=j, suffix[j] = trials j..k.
-    let mut prefix: Vec<Statistics> = Vec::with_capacity(k);
-    for (j, s) in parts.iter().enumerate() {
-        let next = if j == 0 { s.clone() } else { prefix[j - 1].combine(s)? };
-        prefix.push(next);
-    }
-    let mut suffix: Vec<Statistics> = parts.clone();
-    for j in (0..k - 1).rev() {
-        suffix[j] = parts[j].combine(&suffix[j + 1])?;
-    }
     let prior = PriorFactor::from_config(cfg)?;
     let mut total = 0.0;
-    for (j, own) in parts.iter().enumerate() {
-        let others = match (j.checked_sub(1).map(|i| &prefix[i]), suffix.get(j + 1)) {
-            (Some(a), Some(b)) => a.combine(b)?,
-            (Some(a), None) => a.clone(),
-            (None, Some(b)) => b.clone(),
-            (None, None) => unreachable!("k >= 2"),
-        };
+    for (own, others) in parts.iter().zip(leave_one_out(&parts)?) {
         let solved = Prepared::new(&others).factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
         let w = solved.factor.solution();
         let theta: Vec<f64> = (0..prior.w.nrows()).map(|i| (0..w.len()).map(|c| prior.w[(i, c)] * w[c]).sum()).collect();
@@ -260,6 +244,34 @@ pub fn trial_cv(per_trial: &[Statistics], cfg: &KilcConfig) -> Result<f64> {
         return Err(KilcError::numerical("trial cross-validation", "the prediction error is not finite"));
     }
     Ok(total)
+}
+
+/// For each trial `j`, the combined statistics of every other trial (at
+/// least two trials): prefix and suffix combinations, `O(k)` combinations of
+/// `O(p^3)` each instead of `O(k^2)`.
+pub fn leave_one_out(parts: &[Statistics]) -> Result<Vec<Statistics>> {
+    let k = parts.len();
+    if k < 2 {
+        return Err(KilcError::input("data", format!("trial cross-validation needs two or more trials, got {k}")));
+    }
+    // prefix[j] = trials 0..=j, suffix[j] = trials j..k.
+    let mut prefix: Vec<Statistics> = Vec::with_capacity(k);
+    for (j, s) in parts.iter().enumerate() {
+        let next = if j == 0 { s.clone() } else { prefix[j - 1].combine(s)? };
+        prefix.push(next);
+    }
+    let mut suffix: Vec<Statistics> = parts.to_vec();
+    for j in (0..k - 1).rev() {
+        suffix[j] = parts[j].combine(&suffix[j + 1])?;
+    }
+    (0..k)
+        .map(|j| match (j.checked_sub(1).map(|i| &prefix[i]), suffix.get(j + 1)) {
+            (Some(a), Some(b)) => a.combine(b),
+            (Some(a), None) => Ok(a.clone()),
+            (None, Some(b)) => Ok(b.clone()),
+            (None, None) => Err(KilcError::input("data", "trial cross-validation needs two or more trials, got 1")),
+        })
+        .collect()
 }
 
 /// `||Y - Phi theta||^2` of the data behind `stats` (user units), from its factor.
@@ -343,6 +355,9 @@ pub fn score_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective, gra
         Objective::Gcv => cfg.gamma,
         Objective::Evidence(_) => {
             return Err(KilcError::numerical("criteria", "the evidence is scored by evidence::bank, not by the criteria"));
+        }
+        Objective::TrialCv => {
+            return Err(KilcError::numerical("criteria", "trial cross-validation is scored by evidence::trial_cv, not by the criteria"));
         }
     };
     let value_of = |c: &Criteria, n: f64| -> f64 {

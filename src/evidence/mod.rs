@@ -20,6 +20,7 @@ pub mod source;
 pub mod sqrt;
 pub mod stats;
 pub mod stats_file;
+pub mod trial_cv;
 
 pub use bank::{Evaluation, StatsBank};
 pub use criteria::{Criteria, CriteriaGradient};

@@ -25,6 +25,9 @@ pub struct Prepared {
     pub y_scale: f64,
     /// Total samples.
     pub n_samples: usize,
+    /// The leave-one-trial-out folds of the same structure, where the search
+    /// scores trial cross-validation ([`super::trial_cv`]); none otherwise.
+    pub folds: Option<std::sync::Arc<super::trial_cv::Folds>>,
 }
 
 impl Prepared {
@@ -38,7 +41,7 @@ impl Prepared {
             }
         }
         let row_scale = stats.col_scale.iter().map(|d| d / stats.y_scale).collect();
-        Prepared { k, p, r, row_scale, y_scale: stats.y_scale, n_samples: stats.n_samples }
+        Prepared { k, p, r, row_scale, y_scale: stats.y_scale, n_samples: stats.n_samples, folds: None }
     }
 
     /// `[B, r_y]` column-major (`k x (m+1)`) with `B = R_Phi D W / s`.

@@ -2,7 +2,7 @@
 //! the one it was given (pushing an FIR order at an edge).
 use super::{Statistics, TrialSignals};
 use crate::basis::Basis;
-use crate::error::Result;
+use crate::error::{KilcError, Result};
 use crate::model::ClosedLoop;
 
 /// Builds statistics for any basis from the recorded data.
@@ -11,6 +11,21 @@ pub trait StatisticsSource: Sync {
     fn statistics(&self, basis: &Basis) -> Result<Statistics>;
     /// Samples of the shortest trial (bounds the FIR orders).
     fn shortest_trial(&self) -> usize;
+    /// The statistics of each trial on its own for `basis`, in the trials'
+    /// order (trial cross-validation needs them); a source that does not
+    /// hold its trials apart says so.
+    fn trial_statistics(&self, basis: &Basis) -> Result<Vec<Statistics>> {
+        let _ = basis;
+        Err(no_trials())
+    }
+}
+
+/// The error of a source without per-trial statistics.
+pub fn no_trials() -> KilcError {
+    KilcError::input(
+        "criterion",
+        "trial-cv needs each trial's own statistics, and these statistics do not keep the trials apart (stored statistics, --accumulate, or one combined data set)",
+    )
 }
 
 /// Recorded trials through a closed loop.
@@ -30,5 +45,8 @@ impl StatisticsSource for Trials<'_> {
     }
     fn shortest_trial(&self) -> usize {
         self.trials.iter().map(|t| t.r.len()).min().unwrap_or(0)
+    }
+    fn trial_statistics(&self, basis: &Basis) -> Result<Vec<Statistics>> {
+        self.trials.iter().map(|t| Statistics::from_trials(self.closed_loop, self.sample_time, basis, std::slice::from_ref(t))).collect()
     }
 }

@@ -3,8 +3,9 @@
 //! refinement with argmin from the best distinct candidates.
 //!
 //! The search knows nothing about kernels beyond [`Template::ratio_config`]:
-//! the score is the problem (the log evidence, or `-N/2 ln GCV` or `-SURE /
-//! (2 sigma^2)` where the space sets `criterion`: [`Objective`]), the
+//! the score is the problem (the log evidence, or `-N/2 ln GCV`, `-SURE /
+//! (2 sigma^2)` or `-N/2 ln(CV / N)` where the space sets `criterion`:
+//! [`Objective`]), the
 //! design and argmin are solvers over it.
 
 pub mod answer;
@@ -201,6 +202,12 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
     let ratio = t.ratio_config(&best.candidate.x);
+    // Trial CV's evaluations carry gamma = CV / N; the answer takes the
+    // profiled gamma* at its ratios, as GCV's and SURE's do.
+    let mut best = best;
+    if objective == Objective::TrialCv {
+        best.gamma = crate::evidence::bank::evaluate_on(bank.for_config(&ratio)?, &ratio)?.gamma;
+    }
     let mut best_cfg = scaled_config(&ratio, best.gamma);
     let evidence_search = objective.noise().is_some();
     let (region, region_pd) =
@@ -249,8 +256,9 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
 }
 
 /// Record in `best` what the search maximised: the criterion, its value in
-/// its own units, SURE's noise variance, and the log evidence (profiled at
-/// the answer's ratios, for comparison, where the criterion is not the evidence).
+/// its own units (GCV, SURE and trial CV in `Y^2`), SURE's noise variance,
+/// and the log evidence (profiled at the answer's ratios, for comparison,
+/// where the criterion is not the evidence).
 fn record_criterion(
     best: &mut KilcConfig,
     bank: &crate::evidence::bank::StatsBank,
@@ -278,6 +286,14 @@ fn record_criterion(
             if let Objective::Sure { sigma2 } = objective {
                 best.noise_variance = Some(sigma2);
             }
+        }
+        Objective::TrialCv => {
+            let prepared = bank.for_config(ratio)?;
+            let folds = prepared.folds.as_deref().ok_or_else(|| {
+                crate::error::KilcError::numerical("trial cross-validation", "the answer's structure has no folds")
+            })?;
+            best.log_evidence = Some(crate::evidence::bank::evaluate_on(prepared, ratio)?.score);
+            best.criterion_value = Some(folds.cv(ratio)?);
         }
     }
     Ok(())

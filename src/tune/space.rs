@@ -183,8 +183,9 @@ pub struct SearchSpace {
     /// OBF pole choices.
     #[serde(default)]
     pub obf: ObfSearch,
-    /// What the search maximises: `"evidence"` (default), `"gcv"` or
-    /// `"sure"` (minimised; see docs/criteria.md).
+    /// What the search maximises: `"evidence"` (default), `"gcv"`, `"sure"`
+    /// or `"trial-cv"` (minimised; trial CV needs two or more trials; see
+    /// docs/criteria.md).
     #[serde(default)]
     pub criterion: Criterion,
     /// SURE's fixed noise variance `sigma^2` (units of `gamma`); absent: the
@@ -406,9 +407,6 @@ impl SearchSpace {
                 format!("is the evidence's noise model; criterion \"{}\" fixes only the ratios K / gamma (SURE's noise variance is noise_variance)", self.criterion.name()),
             ));
         }
-        if self.criterion == Criterion::TrialCv {
-            self.objective(None)?;
-        }
         if self.expand_budget_s.is_some() {
             return Err(KilcError::input(
                 "expand_budget_s",
@@ -558,12 +556,7 @@ impl SearchSpace {
                     ))
                 }
             },
-            Criterion::TrialCv => {
-                return Err(KilcError::input(
-                    "criterion",
-                    "trial-cv is not a criterion of the search yet: use evidence, gcv or sure (kilc-tune evidence --json prints trial_cv)",
-                ))
-            }
+            Criterion::TrialCv => Objective::TrialCv,
         })
     }
 }

@@ -83,11 +83,22 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
         v.dedup();
         v
     };
+    // Trial CV: each trial's own statistics, whose subsets make every structure's folds.
+    let trials = if objective == crate::evidence::bank::Objective::TrialCv {
+        let src = source.ok_or_else(crate::evidence::source::no_trials)?;
+        Some(src.trial_statistics(&stats.basis)?)
+    } else {
+        None
+    };
     let by_layout: HashMap<(usize, usize), Prepared> = layouts
         .par_iter()
         .map(|&(a, c)| {
             let sub = Basis { fir: Some(FirLayout { n_ac: a, n_c: c }), nonlinear: space.nonlinear.union() };
-            stats.subset(&sub).map(|s| ((a, c), Prepared::new(&s)))
+            let mut prepared = Prepared::new(&stats.subset(&sub)?);
+            if let Some(t) = &trials {
+                prepared.folds = Some(super::state::folds_for(t, &sub)?);
+            }
+            Ok(((a, c), prepared))
         })
         .collect::<Result<_>>()?;
     let (mut templates, fixed): (Vec<Template>, Vec<Vec<Option<f64>>>) = tmpl.into_iter().unzip();
@@ -133,6 +144,7 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
         seed,
         budget: space.max_evaluations,
         started,
+        trials,
     };
     search.trace("stage 1");
     Ok(Designed { search, warm_starts: warm.starts })

@@ -57,6 +57,26 @@ pub struct Search<'a> {
     pub budget: usize,
     /// When the search started (for `KILC_TIMING` lines only).
     pub started: std::time::Instant,
+    /// Each trial's own statistics at a structure covering every one prepared
+    /// so far, where the objective is trial CV (none otherwise): the folds of
+    /// a new structure are subsets of them.
+    pub trials: Option<Vec<Statistics>>,
+}
+
+/// The trial-CV folds of the structure `sub` from each trial's statistics of
+/// a covering structure; two or more trials are needed.
+pub fn folds_for(trials: &[Statistics], sub: &Basis) -> Result<std::sync::Arc<crate::evidence::trial_cv::Folds>> {
+    if trials.len() < 2 {
+        return Err(crate::error::KilcError::input(
+            "criterion",
+            format!(
+                "trial-cv needs two or more trials (one --data file per trial, or a file of several), got {}",
+                trials.len()
+            ),
+        ));
+    }
+    let per = trials.iter().map(|s| s.subset(sub)).collect::<Result<Vec<_>>>()?;
+    Ok(std::sync::Arc::new(crate::evidence::trial_cv::Folds::new(&per)?))
 }
 
 impl Search<'_> {
@@ -75,6 +95,7 @@ impl Search<'_> {
     /// takes subsets of one factor instead of rebuilding it as it grows.
     pub fn ensure_cover(&mut self, layouts: &[FirLayout]) -> Result<()> {
         let need = layouts.iter().fold(FirLayout { n_ac: 0, n_c: 0 }, |m, l| FirLayout { n_ac: m.n_ac.max(l.n_ac), n_c: m.n_c.max(l.n_c) });
+        self.ensure_trials(need)?;
         let fits = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= need.n_ac && f.n_c >= need.n_c);
         if fits(self.stats) || self.larger.as_ref().is_some_and(fits) {
             return Ok(());
@@ -110,7 +131,31 @@ impl Search<'_> {
         } else {
             return Err(crate::error::KilcError::numerical("push", "no data to build larger statistics from"));
         };
-        self.bank.by_layout.insert(key, Prepared::new(&stats));
+        let mut prepared = Prepared::new(&stats);
+        if self.objective == Objective::TrialCv {
+            self.ensure_trials(layout)?;
+            let trials = self.trials.as_deref().unwrap_or_default();
+            prepared.folds = Some(folds_for(trials, &sub)?);
+        }
+        self.bank.by_layout.insert(key, prepared);
+        Ok(())
+    }
+
+    /// Where the objective is trial CV, make sure each trial's statistics
+    /// cover `need` (rebuilt once from the source for a larger structure).
+    fn ensure_trials(&mut self, need: FirLayout) -> Result<()> {
+        if self.objective != Objective::TrialCv {
+            return Ok(());
+        }
+        let fir = |s: &Statistics| s.basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
+        let cur = self.trials.as_ref().and_then(|t| t.first()).map(fir);
+        if cur.is_some_and(|f| f.n_ac >= need.n_ac && f.n_c >= need.n_c) {
+            return Ok(());
+        }
+        let src = self.source.ok_or_else(crate::evidence::source::no_trials)?;
+        let cur = cur.unwrap_or(fir(self.stats));
+        let max = FirLayout { n_ac: cur.n_ac.max(need.n_ac), n_c: cur.n_c.max(need.n_c) };
+        self.trials = Some(src.trial_statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.union() })?);
         Ok(())
     }
 
