@@ -6,7 +6,7 @@ use crate::workflow::Say;
 use anyhow::Result;
 use std::path::PathBuf;
 
-/// `--criterion`: a criterion of the search (trial-cv is refused with its reason when the space is checked).
+/// `--criterion`: a criterion of the search (`evidence`, `gcv`, `sure`, `trial-cv`).
 fn parse_criterion(s: &str) -> std::result::Result<Criterion, String> {
     s.parse()
 }
@@ -26,8 +26,9 @@ pub struct TuneArgs {
     /// Seed of the quasi-random design.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// What to maximise: evidence (the marginal likelihood, default), or minimise gcv or
-    /// sure (the next trial's squared error; docs/criteria.md). Overrides the space's `criterion`.
+    /// What to maximise: evidence (the marginal likelihood, default), or minimise gcv, sure
+    /// (the next trial's squared error) or trial-cv (leave-one-trial-out prediction error,
+    /// two or more trials; docs/criteria.md). Overrides the space's `criterion`.
     #[arg(long, value_parser = clap::builder::ValueParser::new(parse_criterion))]
     criterion: Option<Criterion>,
     /// SURE's fixed noise variance (units of gamma); default: the gamma of the evidence

@@ -322,7 +322,7 @@ impl EvidenceBackend for GpuBackend {
     fn evaluate_configs(&self, bank: &StatsBank, items: &[KilcConfig], request: Request) -> Vec<Result<Evaluation>> {
         let mut results: Vec<Option<Result<Evaluation>>> = (0..items.len()).map(|_| None).collect();
         let Some(noise) = request.objective.noise() else {
-            // GCV and SURE have no shader: every item on the CPU, in f64.
+            // GCV, SURE and trial CV have no shader: every item on the CPU, in f64.
             let all: Vec<usize> = (0..items.len()).collect();
             on_the_cpu(bank, items, &all, request, &mut results);
             return results.into_iter().map(|r| r.unwrap_or_else(|| Err(device_error("candidate not evaluated")))).collect();
