@@ -142,11 +142,13 @@ fn a_sure_tune_takes_the_evidence_optimums_noise_variance() {
 }
 
 #[test]
-fn a_space_refuses_gamma_with_another_criterion_and_trial_cv_in_the_search() {
+fn a_space_refuses_gamma_with_another_criterion_and_takes_trial_cv() {
     let bad = |text: &str| SearchSpace::from_toml_str(text, "test space").unwrap_err().to_string();
     assert!(bad("criterion = \"gcv\"\ngamma = 1e-10\n").contains("gamma"));
+    assert!(bad("criterion = \"trial-cv\"\ngamma = 1e-10\n").contains("gamma"));
     assert!(bad("noise_variance = 1e-10\n").contains("noise_variance"));
-    assert!(bad("criterion = \"trial-cv\"\n").contains("trial-cv"));
+    let cv = SearchSpace::from_toml_str("criterion = \"trial-cv\"\n", "test space").expect("trial-cv is a criterion of the search");
+    assert_eq!(cv.objective(None).unwrap(), Objective::TrialCv);
     let unknown = bad("criterion = \"aic\"\n");
     assert!(unknown.contains("aic") && unknown.contains("gcv"), "{unknown}");
 }
