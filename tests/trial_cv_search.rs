@@ -6,8 +6,8 @@
 //! that wins on trial CV, and the evidence tune on the evidence; one trial,
 //! and statistics without their trials, refused with the reason; and the
 //! CLI's `tune --criterion trial-cv` writing CV into best.json.
-use kilc::basis::{Basis, Nonlinear};
 use kilc::backend::cpu::CpuBackend;
+use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::data::Trial;
 use kilc::evidence::bank::{evaluate_objective_on, evaluate_on, evaluate_with_gradient_objective_on, Objective};
@@ -221,14 +221,19 @@ fn the_cli_tunes_by_trial_cv_on_several_data_files() {
     let model = dir.path().join("model.toml");
     std::fs::write(&model, MODEL).unwrap();
     let space_file = dir.path().join("space.toml");
-    std::fs::write(&space_file, "families = [\"tc\"]\nsums = []\nn_ac = [3]\nn_c = [8]\nnonlinear = [\"coulomb\"]\npoints = 64\nrefine = 1\n").unwrap();
+    std::fs::write(
+        &space_file,
+        "families = [\"tc\"]\nsums = []\nn_ac = [3]\nn_c = [8]\nnonlinear = [\"coulomb\"]\npoints = 64\nrefine = 1\n",
+    )
+    .unwrap();
     let cl = closed_loop();
     let data = trials(13, 3, 60);
     let mut files = Vec::new();
     let mut signals = Vec::new();
     for (i, t) in data.iter().enumerate() {
         let f = vec![0.0; t.r.len()];
-        let trial = Trial { origin: format!("t{i}"), r: t.r.clone(), e: t.y.clone(), f: f.clone(), t: None, y: None, u: None, warnings: vec![] };
+        let trial =
+            Trial { origin: format!("t{i}"), r: t.r.clone(), e: t.y.clone(), f: f.clone(), t: None, y: None, u: None, warnings: vec![] };
         let path = dir.path().join(format!("trial{i}.csv"));
         std::fs::write(&path, trial.to_csv()).unwrap();
         files.push(path);

@@ -397,7 +397,7 @@ fn profiled_gamma(solved: &Solved) -> f64 {
 
 /// An evaluation, or an error where the score, `gamma` or a gradient entry is not finite.
 fn finite_score(score: f64, gamma: f64, gradient: Option<Vec<f64>>) -> Result<Evaluation> {
-    if !score.is_finite() || !(gamma > 0.0 && gamma.is_finite()) {
+    if !(score.is_finite() && gamma > 0.0 && gamma.is_finite()) {
         return Err(KilcError::numerical("criteria", format!("criterion score {score} or gamma {gamma} is not finite")));
     }
     if gradient.as_ref().is_some_and(|g| g.iter().any(|x| !x.is_finite())) {

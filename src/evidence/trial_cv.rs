@@ -37,6 +37,15 @@ use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
 use faer::Mat;
 
+/// One fold's candidate: the factor on the other trials, its solution `w`,
+/// `theta = W w` and trial `j`'s residual `r_j` (normalised units).
+struct Solve {
+    solved: super::Solved,
+    w: Vec<f64>,
+    theta: Vec<f64>,
+    r: Vec<f64>,
+}
+
 /// One fold of the cross-validation: trial `j` left out.
 #[derive(Debug, Clone)]
 pub struct Fold {
@@ -59,7 +68,8 @@ impl Folds {
     /// The folds of per-trial statistics of one structure (two or more trials).
     pub fn new(per_trial: &[Statistics]) -> Result<Folds> {
         let others = leave_one_out(per_trial)?;
-        let folds = per_trial.iter().zip(&others).map(|(own, rest)| Fold { others: Prepared::new(rest), own: Prepared::new(own) }).collect();
+        let folds =
+            per_trial.iter().zip(&others).map(|(own, rest)| Fold { others: Prepared::new(rest), own: Prepared::new(own) }).collect();
         Ok(Folds { folds, n_samples: per_trial.iter().map(|s| s.n_samples).sum() })
     }
 
@@ -105,7 +115,7 @@ impl Folds {
             let r = residual(&fold.own, &theta);
             cv += fold.own.y_scale * fold.own.y_scale * r.iter().map(|x| x * x).sum::<f64>();
             if gradient {
-                parts.push((solved, w, theta, r));
+                parts.push(Solve { solved, w, theta, r });
             }
         }
         if !(cv.is_finite() && cv > 0.0) {
@@ -120,17 +130,17 @@ impl Folds {
             .folds
             .iter()
             .zip(&parts)
-            .map(|(fold, (solved, _, _, r))| {
+            .map(|(fold, part)| {
                 // v_j = A^-1 C_j^T r_j with A = S^T S, C_j^T r_j = W^T N_j^T r_j.
-                let mut v = transposed_times(wm, &scaled_transpose(&fold.own, r));
-                solved.factor.solve_row(&mut v);
-                solved.factor.solve_col(&mut v);
+                let mut v = transposed_times(wm, &scaled_transpose(&fold.own, &part.r));
+                part.solved.factor.solve_row(&mut v);
+                part.solved.factor.solve_col(&mut v);
                 v
             })
             .collect();
         let pulled = if prior.upper_triangular {
             let mut c = Mat::<f64>::zeros(m, m);
-            for ((fold, (solved, w, _, _)), v) in self.folds.iter().zip(&parts).zip(&vs) {
+            for ((fold, Solve { solved, w, .. }), v) in self.folds.iter().zip(&parts).zip(&vs) {
                 let a = coef * fold.own.y_scale * fold.own.y_scale * (-2.0 * solved.gamma_s);
                 for jc in 0..m {
                     for i in 0..m {
@@ -155,10 +165,10 @@ impl Folds {
 
     /// The score's sensitivity to `W` in the direct form: `coef sum_j s_j^2
     /// (-2) [(N_j^T r_j - M^T B v_j) w^T + M^T (y - B w) v_j^T]` (module docs).
-    fn direct(&self, wm: &Mat<f64>, parts: &[(super::Solved, Vec<f64>, Vec<f64>, Vec<f64>)], vs: &[Vec<f64>], coef: f64) -> Mat<f64> {
+    fn direct(&self, wm: &Mat<f64>, parts: &[Solve], vs: &[Vec<f64>], coef: f64) -> Mat<f64> {
         let (p, m) = (wm.nrows(), wm.ncols());
         let mut g = Mat::<f64>::zeros(p, m);
-        for ((fold, (_, w, theta, r)), v) in self.folds.iter().zip(parts).zip(vs) {
+        for ((fold, Solve { w, theta, r, .. }), v) in self.folds.iter().zip(parts).zip(vs) {
             let a = scaled_transpose(&fold.own, r);
             let bv = apply(&fold.others, &times(wm, v));
             let c = scaled_transpose(&fold.others, &bv);

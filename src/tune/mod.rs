@@ -289,9 +289,10 @@ fn record_criterion(
         }
         Objective::TrialCv => {
             let prepared = bank.for_config(ratio)?;
-            let folds = prepared.folds.as_deref().ok_or_else(|| {
-                crate::error::KilcError::numerical("trial cross-validation", "the answer's structure has no folds")
-            })?;
+            let folds = prepared
+                .folds
+                .as_deref()
+                .ok_or_else(|| crate::error::KilcError::numerical("trial cross-validation", "the answer's structure has no folds"))?;
             best.log_evidence = Some(crate::evidence::bank::evaluate_on(prepared, ratio)?.score);
             best.criterion_value = Some(folds.cv(ratio)?);
         }

@@ -69,10 +69,7 @@ pub fn folds_for(trials: &[Statistics], sub: &Basis) -> Result<std::sync::Arc<cr
     if trials.len() < 2 {
         return Err(crate::error::KilcError::input(
             "criterion",
-            format!(
-                "trial-cv needs two or more trials (one --data file per trial, or a file of several), got {}",
-                trials.len()
-            ),
+            format!("trial-cv needs two or more trials (one --data file per trial, or a file of several), got {}", trials.len()),
         ));
     }
     let per = trials.iter().map(|s| s.subset(sub)).collect::<Result<Vec<_>>>()?;
