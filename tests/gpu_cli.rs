@@ -10,12 +10,13 @@
 //! their difference and the wall times.
 //!
 //! Status on main (fc92649), lavapipe (Mesa 22.3.6, f64): the mixed space
-//! agrees to 8.1e-7 relative (5.9e-3 nats, DC and one structure on both), so it holds at
-//! 1e-6 with little margin; TC 100/100 did not (5.7e-6 relative, the GPU run
-//! 4.4e-2 nats above the CPU's). With both gradients pulled back through the
-//! prior factor (src/evidence/pullback.rs, `evidence.wgsl`'s gradient) TC
-//! 100/100 agrees to 5.7e-15 relative; its GPU run takes about 8 minutes on
-//! lavapipe, so it stays `#[ignore]`d with its numbers.
+//! agreed to 8.1e-7 relative; TC 100/100 did not (5.7e-6 relative, the GPU
+//! run 4.4e-2 nats above the CPU's). With both gradients pulled back through
+//! the prior factor (src/evidence/pullback.rs, `evidence.wgsl`'s gradient)
+//! TC 100/100 agrees to 3.1e-15 relative (7688.446944402027 on the CPU,
+//! .402051 on lavapipe); with the stall rule and the stopping rule's stage-2
+//! starts its GPU run takes 75 s on lavapipe (536 evaluations; it was 472 s
+//! for 1,283), so it runs by default.
 use std::process::Command;
 
 mod common;
@@ -123,10 +124,6 @@ fn tune_on_gpu_returns_the_cpu_configuration() {
 }
 
 #[test]
-#[ignore = "the GPU run takes about 8 minutes on lavapipe; passes with the pulled-back gradients (failed on \
-            fc92649 at 5.7e-6 relative): cpu 7688.446944402045 (5.6 s), gpu 7688.446944402089 (472 s), \
-            relative 5.7e-15 (lambda_c 1.73533e10 on both); \
-            run with KILC_REQUIRE_GPU=1 cargo test --release --test gpu_cli -- --ignored"]
 fn tc_only_100_100_on_gpu_reaches_the_cpu_optimum() {
     if !has_adapter() {
         return;

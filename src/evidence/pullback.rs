@@ -45,41 +45,24 @@ pub fn leading_inverse(factor: &SqrtFactor) -> Mat<f64> {
 /// triangular-times-triangular product (`m^3 / 3` flops, a sixth of a dense
 /// product), mirrored into the lower one.
 pub fn a_inverse(sinv: &Mat<f64>) -> Mat<f64> {
-    let m = sinv.nrows();
-    let mut ainv = Mat::<f64>::zeros(m, m);
-    tri_matmul(
-        ainv.as_mut(),
-        BlockStructure::TriangularUpper,
-        Accum::Replace,
-        sinv.as_ref(),
-        BlockStructure::TriangularUpper,
-        sinv.transpose(),
-        BlockStructure::TriangularLower,
-        1.0,
-        Par::Seq,
-    );
-    mirror_upper(&mut ainv);
-    ainv
+    symmetric_product(sinv.as_ref(), BlockStructure::TriangularUpper, sinv.transpose(), BlockStructure::TriangularLower)
 }
 
 /// `S^2` of a symmetric `S`: the upper triangle as a product (`m^3` flops,
 /// half a dense product), mirrored into the lower one.
 pub fn symmetric_square(s: &Mat<f64>) -> Mat<f64> {
-    let m = s.nrows();
-    let mut sq = Mat::<f64>::zeros(m, m);
-    tri_matmul(
-        sq.as_mut(),
-        BlockStructure::TriangularUpper,
-        Accum::Replace,
-        s.as_ref(),
-        BlockStructure::Rectangular,
-        s.as_ref(),
-        BlockStructure::Rectangular,
-        1.0,
-        Par::Seq,
-    );
-    mirror_upper(&mut sq);
-    sq
+    symmetric_product(s.as_ref(), BlockStructure::Rectangular, s.as_ref(), BlockStructure::Rectangular)
+}
+
+/// A product `L R` known to be symmetric, from its upper triangle alone
+/// (mirrored into the lower one); `ls` and `rs` say which parts of the
+/// factors are read.
+fn symmetric_product(l: MatRef<'_, f64>, ls: BlockStructure, r: MatRef<'_, f64>, rs: BlockStructure) -> Mat<f64> {
+    let m = l.nrows();
+    let mut out = Mat::<f64>::zeros(m, m);
+    tri_matmul(out.as_mut(), BlockStructure::TriangularUpper, Accum::Replace, l, ls, r, rs, 1.0, Par::Seq);
+    mirror_upper(&mut out);
+    out
 }
 
 /// Copy the strict upper triangle of a square matrix into its lower one.

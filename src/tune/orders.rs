@@ -422,28 +422,17 @@ fn evaluate(
 /// (`x` clamped into the template's box), all at once through the search's
 /// backend ([`super::batch::refine_all`]); the runs that gave a result.
 fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
-    let iterations = search.space.iterations.min(LINE_ITERATIONS);
-    super::batch::refine_all(
-        search.backend,
-        &search.bank,
-        &search.templates,
-        search.objective,
-        jobs,
-        |j| j.0,
-        |(ti, x), point| {
-            let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: Stage::Pushed };
-            refine_runs_with(point, &search.templates, &start, iterations, 1, Stage::Pushed)
-        },
-    )
-    .into_iter()
-    .flatten()
-    .collect()
+    lbfgs_runs_at(search, jobs, search.space.iterations.min(LINE_ITERATIONS), 1)
 }
 
-/// [`lbfgs_at`] with the space's iterations and two runs (the second from
-/// where the first stopped): the re-run of an unfinished refinement.
+/// The space's iterations and two runs (the second from where the first
+/// stopped): the re-run of an unfinished refinement.
 fn lbfgs_long_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
-    let iterations = search.space.iterations;
+    lbfgs_runs_at(search, jobs, search.space.iterations, 2)
+}
+
+/// At most `runs` L-BFGS runs of `iterations` iterations per job, as [`lbfgs_at`].
+fn lbfgs_runs_at(search: &Search, jobs: &[(usize, Vec<f64>)], iterations: u64, runs: usize) -> Vec<Refinement> {
     super::batch::refine_all(
         search.backend,
         &search.bank,
@@ -453,7 +442,7 @@ fn lbfgs_long_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement>
         |j| j.0,
         |(ti, x), point| {
             let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: Stage::Pushed };
-            refine_runs_with(point, &search.templates, &start, iterations, 2, Stage::Pushed)
+            refine_runs_with(point, &search.templates, &start, iterations, runs, Stage::Pushed)
         },
     )
     .into_iter()
