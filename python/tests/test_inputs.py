@@ -143,7 +143,9 @@ def test_gil_released_during_tune(model, trial):
             time.sleep(0.005)
 
     th = threading.Thread(target=count)
-    space = {"families": ["tc"], "n_ac": [10], "n_c": [10, 20], "points": 64, "refine": 2, "iterations": 40}
+    # Large enough to run well past the 0.05 s floor below on a fast machine
+    # (the 10/[10, 20] space fell under it once the search stopped stalled runs).
+    space = {"families": ["tc", "dc"], "n_ac": [60], "n_c": [60, 120], "points": 256, "refine": 2, "iterations": 40}
     th.start()
     try:
         time.sleep(0.05)
