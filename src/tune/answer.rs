@@ -33,7 +33,13 @@ fn trace_best(search: &Search, phase: &str, r: &Refinement) {
 /// Compare the kernels at the answer's structure and apply the stopping rule.
 /// `independent` are the stage-2 refinements (distinct design basins), which
 /// the stopping rule counts as starts already made ([`stopping::agree`]).
-pub fn settle_answer(search: &mut Search, kernels: &[usize], independent: &[Refinement], mut best: Refinement, log: &mut PushLog) -> Answer {
+pub fn settle_answer(
+    search: &mut Search,
+    kernels: &[usize],
+    independent: &[Refinement],
+    mut best: Refinement,
+    log: &mut PushLog,
+) -> Answer {
     let mut families_at_answer = Vec::new();
     let mut starts_reaching_answer = 0;
     let mut unseen_basin_chance = 1.0;

@@ -87,7 +87,8 @@ struct Problem<'a> {
     /// This run's best score and the evaluation count when it last rose by
     /// more than [`STALL_NATS`].
     stall: Mutex<(f64, usize)>,
-    /// Set when this run ended by stalling (converged as far as L-BFGS goes: no restart).
+    /// Set when this run ended by stalling (the refinement then restarts only
+    /// where the gradient is not negligible: [`STALL_GRADIENT`]).
     stalled: &'a AtomicBool,
     /// The last point evaluated: (x, cost, gradient of the cost).
     cache: Mutex<Option<Point>>,
@@ -243,7 +244,8 @@ pub fn refine_runs_with(
     }
     // Restarted L-BFGS: a failed line search ends a run with an error, and the
     // evaluations it made are recorded in `best` either way; the next run
-    // starts from there, while runs still gain and none has stalled.
+    // starts from there, while runs still gain and none has stalled at a
+    // negligible gradient.
     let mut from = x0.clone();
     let mut last = f64::NEG_INFINITY;
     for _ in 0..runs.max(1) {
@@ -257,7 +259,10 @@ pub fn refine_runs_with(
         // A stalled run ends the refinement where its gradient is negligible
         // (converged); elsewhere (a ridge where the line search crawls) a
         // fresh L-BFGS memory is worth one more run.
-        let converged = best.lock().ok().and_then(|b| b.as_ref().map(|(x, lp, g, _)| norm(&free_coords(t, x, g), g) <= STALL_GRADIENT * lp.abs().max(1.0)));
+        let converged = best
+            .lock()
+            .ok()
+            .and_then(|b| b.as_ref().map(|(x, lp, g, _)| norm(&free_coords(t, x, g), g) <= STALL_GRADIENT * lp.abs().max(1.0)));
         if (stalled.swap(false, Ordering::Relaxed) && converged != Some(false)) || lp - last < 1e-6 * lp.abs().max(1.0) {
             break;
         }
