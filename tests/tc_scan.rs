@@ -42,8 +42,9 @@
 //! analytic gradient there is about 10 in norm at the optimum itself: at these
 //! scale ratios its rounding is large); the simplex check on values
 //! ([`kilc::tune::simplex`]) now reaches it to about 1e-6 nats. (Not asserted here,
-//! measured once: seeds 1, 2 and 3 end at 12006.274, 12006.082 and 12004.170,
-//! 0.26, 0.46 and 2.37 nats below the scan.)
+//! measured: seeds 1, 2 and 3 once ended at 12006.274, 12006.082 and 12004.170,
+//! 0.26, 0.46 and 2.37 nats below the scan; with the pulled-back gradient and
+//! the stall rule all three end at 12006.538647, the scan's optimum.)
 //!
 //! Run (release only; about a minute on two cores):
 //! `cargo test --release --test tc_scan -- --nocapture` prints both
