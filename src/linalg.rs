@@ -16,3 +16,8 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     }
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
+
+/// `A x` for a dense matrix, each entry summed over the columns in order.
+pub fn mat_vec(a: &faer::Mat<f64>, x: &[f64]) -> Vec<f64> {
+    (0..a.nrows()).map(|i| (0..a.ncols()).map(|c| a[(i, c)] * x[c]).sum()).collect()
+}

@@ -16,55 +16,17 @@ use kilc::evidence::source::Trials;
 use kilc::evidence::trial_cv::Folds;
 use kilc::evidence::{posterior, Prepared, Statistics, TrialSignals};
 use kilc::kernel::{DcParams, FirLayout, KernelSpec, SsParams, SumParams, TcParams};
-use kilc::model::{ClosedLoop, Model};
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{tune, tune_with, warm::TuneOptions};
 use std::sync::Arc;
 
 mod common;
 use common::fd;
-use common::lcg::Lcg;
 use common::runner::s;
+use common::small_loop::{closed_loop, trials, MODEL};
 
 const TS: f64 = 1e-3;
 const LAYOUT: FirLayout = FirLayout { n_ac: 3, n_c: 8 };
-
-/// A stable second-order loop: `P = (0.1 z + 0.05) / (z^2 - 1.5 z + 0.7)`, `C = 0.5`.
-const MODEL: &str = "sample_time = 1e-3\n[plant]\nnum = [0.1, 0.05]\nden = [1.0, -1.5, 0.7]\n[controller]\nnum = [0.5]\nden = [1.0]\n";
-
-fn closed_loop() -> ClosedLoop {
-    Model::from_toml_str(MODEL, "test model").expect("model").closed_loop()
-}
-
-/// `n`-sample trials (smoothed random steps) whose `Y` is `J` of a FIR
-/// response plus Coulomb friction plus noise.
-fn trials(seed: u64, count: usize, n: usize) -> Vec<TrialSignals> {
-    let cl = closed_loop();
-    let mut g = Lcg(seed);
-    (0..count)
-        .map(|_| {
-            let (mut level, mut x) = (0.0, 0.0);
-            let r: Vec<f64> = (0..n)
-                .map(|t| {
-                    if t % 9 == 0 {
-                        level = g.next();
-                    }
-                    x += 0.3 * (level - x);
-                    x
-                })
-                .collect();
-            let u: Vec<f64> = (0..n)
-                .map(|t| {
-                    let prev = if t > 0 { r[t - 1] } else { 0.0 };
-                    let next = if t + 1 < n { r[t + 1] } else { r[t] };
-                    0.8 * r[t] + 0.3 * prev - 0.2 * next + 0.05 * (r[t] - prev).signum()
-                })
-                .collect();
-            let y = cl.apply_sp(&u).iter().map(|v| v + 0.05 * g.next()).collect();
-            TrialSignals { r, y }
-        })
-        .collect()
-}
 
 fn basis() -> Basis {
     Basis { fir: Some(LAYOUT), nonlinear: vec![Nonlinear::Coulomb] }

@@ -148,11 +148,6 @@ fn assemble(n: usize, residual: f64, trace_hat: f64, sigma2: f64) -> Result<Crit
     Ok(Criteria { residual, trace_hat, gcv, sure, sigma2, trial_cv: None })
 }
 
-/// `S^-1` of the leading `m x m` block of a candidate's factor.
-fn leading_inverse(solved: &Solved) -> Mat<f64> {
-    super::pullback::leading_inverse(&solved.factor)
-}
-
 /// Residual (normalised units) and `tr H` of a triangularised candidate.
 fn residual_and_trace(solved: &Solved, sinv: &Mat<f64>) -> (f64, f64) {
     let g = solved.gamma_s;
@@ -174,7 +169,7 @@ fn residual_and_trace(solved: &Solved, sinv: &Mat<f64>) -> (f64, f64) {
 /// the fixed noise variance `sigma2` for SURE (units of `gamma`).
 pub fn from_solved(solved: &Solved, sigma2: f64) -> Result<Criteria> {
     check_sigma2(sigma2)?;
-    let sinv = leading_inverse(solved);
+    let sinv = super::pullback::leading_inverse(&solved.factor);
     let (res_s, trace) = residual_and_trace(solved, &sinv);
     assemble(solved.n, res_s * solved.y_scale * solved.y_scale, trace, sigma2)
 }
@@ -227,18 +222,14 @@ fn combine_all(parts: &[Statistics]) -> Result<Statistics> {
 /// of `O(p^3)` each, and `k` factorisations); the error on trial `j` comes
 /// from its own statistics, `s_j^2 ||R_j [D_j theta / s_j; -1]||^2`.
 pub fn trial_cv(per_trial: &[Statistics], cfg: &KilcConfig) -> Result<f64> {
-    let k = per_trial.len();
-    if k < 2 {
-        return Err(KilcError::input("data", format!("trial cross-validation needs two or more trials, got {k}")));
-    }
+    // Fewer than two trials: refused by `leave_one_out`.
     let parts = per_trial.iter().map(|s| matching(s, cfg)).collect::<Result<Vec<_>>>()?;
     let prior = PriorFactor::from_config(cfg)?;
     let mut total = 0.0;
     for (own, others) in parts.iter().zip(leave_one_out(&parts)?) {
         let solved = Prepared::new(&others).factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
         let w = solved.factor.solution();
-        let theta: Vec<f64> = (0..prior.w.nrows()).map(|i| (0..w.len()).map(|c| prior.w[(i, c)] * w[c]).sum()).collect();
-        total += prediction_error(own, &theta);
+        total += prediction_error(own, &crate::linalg::mat_vec(&prior.w, &w));
     }
     if !total.is_finite() {
         return Err(KilcError::numerical("trial cross-validation", "the prediction error is not finite"));
@@ -443,7 +434,7 @@ impl<'a> Sensitivity<'a> {
         }
         let (prior, nf, mf) = crate::evidence::bank::prior_with_fir_size(cfg)?;
         let solved = prepared.factor(&prior.w, prior.upper_triangular, cfg.gamma)?;
-        let sinv = leading_inverse(&solved);
+        let sinv = super::pullback::leading_inverse(&solved.factor);
         let (rho, trace) = residual_and_trace(&solved, &sinv);
         let s2 = solved.y_scale * solved.y_scale;
         let criteria = assemble(solved.n, rho * s2, trace, sigma2)?;

@@ -35,6 +35,7 @@ use super::criteria::leave_one_out;
 use super::{Prepared, Statistics};
 use crate::config::KilcConfig;
 use crate::error::{KilcError, Result};
+use crate::linalg::mat_vec;
 use faer::Mat;
 
 /// One fold's candidate: the factor on the other trials, its solution `w`,
@@ -111,7 +112,7 @@ impl Folds {
         for fold in &self.folds {
             let solved = fold.others.factor(wm, prior.upper_triangular, cfg.gamma)?;
             let w = solved.factor.solution();
-            let theta = times(wm, &w);
+            let theta = mat_vec(wm, &w);
             let r = residual(&fold.own, &theta);
             cv += fold.own.y_scale * fold.own.y_scale * r.iter().map(|x| x * x).sum::<f64>();
             if gradient {
@@ -170,7 +171,7 @@ impl Folds {
         let mut g = Mat::<f64>::zeros(p, m);
         for ((fold, Solve { w, theta, r, .. }), v) in self.folds.iter().zip(parts).zip(vs) {
             let a = scaled_transpose(&fold.own, r);
-            let bv = apply(&fold.others, &times(wm, v));
+            let bv = apply(&fold.others, &mat_vec(wm, v));
             let c = scaled_transpose(&fold.others, &bv);
             let b = scaled_transpose(&fold.others, &residual(&fold.others, theta));
             let f = coef * fold.own.y_scale * fold.own.y_scale * -2.0;
@@ -197,11 +198,6 @@ pub fn score_on(prepared: &Prepared, cfg: &KilcConfig, gradient: bool) -> Result
             )
         })?
         .score(cfg, gradient)
-}
-
-/// `W x`.
-fn times(wm: &Mat<f64>, x: &[f64]) -> Vec<f64> {
-    (0..wm.nrows()).map(|i| (0..wm.ncols()).map(|c| wm[(i, c)] * x[c]).sum()).collect()
 }
 
 /// `W^T x`.

@@ -63,6 +63,21 @@ pub struct Search<'a> {
     pub trials: Option<Vec<Statistics>>,
 }
 
+/// The FIR structure of statistics (none: `0/0`).
+fn fir_of(s: &Statistics) -> FirLayout {
+    s.basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 })
+}
+
+/// Whether statistics hold every tap of structure `need`.
+fn covers(s: &Statistics, need: FirLayout) -> bool {
+    s.basis.fir.is_some_and(|f| f.n_ac >= need.n_ac && f.n_c >= need.n_c)
+}
+
+/// The smallest structure holding both `a` and `b`.
+fn joint(a: FirLayout, b: FirLayout) -> FirLayout {
+    FirLayout { n_ac: a.n_ac.max(b.n_ac), n_c: a.n_c.max(b.n_c) }
+}
+
 /// The trial-CV folds of the structure `sub` from each trial's statistics of
 /// a covering structure; two or more trials are needed.
 pub fn folds_for(trials: &[Statistics], sub: &Basis) -> Result<std::sync::Arc<crate::evidence::trial_cv::Folds>> {
@@ -89,48 +104,37 @@ impl Search<'_> {
 
     /// Make sure statistics exist (given or rebuilt once) whose largest
     /// structure covers every one of `layouts`, so that a scan over them
-    /// takes subsets of one factor instead of rebuilding it as it grows.
+    /// takes subsets of one factor instead of rebuilding it as it grows
+    /// (and, for trial CV, each trial's own statistics as well).
     pub fn ensure_cover(&mut self, layouts: &[FirLayout]) -> Result<()> {
-        let need = layouts.iter().fold(FirLayout { n_ac: 0, n_c: 0 }, |m, l| FirLayout { n_ac: m.n_ac.max(l.n_ac), n_c: m.n_c.max(l.n_c) });
+        let need = layouts.iter().fold(FirLayout { n_ac: 0, n_c: 0 }, |m, &l| joint(m, l));
         self.ensure_trials(need)?;
-        let fits = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= need.n_ac && f.n_c >= need.n_c);
-        if fits(self.stats) || self.larger.as_ref().is_some_and(fits) {
+        if covers(self.stats, need) || self.larger.as_ref().is_some_and(|s| covers(s, need)) {
             return Ok(());
         }
         let Some(src) = self.source else {
             return Err(crate::error::KilcError::numerical("push", "no data to build larger statistics from"));
         };
-        let cur = self.larger.as_ref().unwrap_or(self.stats).basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
-        let max = FirLayout { n_ac: cur.n_ac.max(need.n_ac), n_c: cur.n_c.max(need.n_c) };
+        let max = joint(fir_of(self.larger.as_ref().unwrap_or(self.stats)), need);
         self.larger = Some(src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.union() })?);
         Ok(())
     }
 
-    /// Make sure the bank holds statistics for `layout`.
+    /// Make sure the bank holds statistics for `layout` (a subset of the
+    /// given or the larger statistics, [`Self::ensure_cover`]).
     pub fn ensure_layout(&mut self, layout: FirLayout) -> Result<()> {
         let key = (layout.n_ac, layout.n_c);
         if self.bank.by_layout.contains_key(&key) {
             return Ok(());
         }
+        self.ensure_cover(&[layout])?;
         let sub = Basis { fir: Some(layout), nonlinear: self.space.nonlinear.union() };
-        let fits = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= layout.n_ac && f.n_c >= layout.n_c);
-        let stats = if fits(self.stats) {
-            self.stats.subset(&sub)?
-        } else if let Some(big) = self.larger.as_ref().filter(|s| fits(s)) {
-            big.subset(&sub)?
-        } else if let Some(src) = self.source {
-            let cur = self.larger.as_ref().unwrap_or(self.stats).basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
-            let max = FirLayout { n_ac: cur.n_ac.max(layout.n_ac), n_c: cur.n_c.max(layout.n_c) };
-            let big = src.statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.union() })?;
-            let s = big.subset(&sub)?;
-            self.larger = Some(big);
-            s
-        } else {
+        let from = if covers(self.stats, layout) { Some(self.stats) } else { self.larger.as_ref().filter(|s| covers(s, layout)) };
+        let Some(from) = from else {
             return Err(crate::error::KilcError::numerical("push", "no data to build larger statistics from"));
         };
-        let mut prepared = Prepared::new(&stats);
+        let mut prepared = Prepared::new(&from.subset(&sub)?);
         if self.objective == Objective::TrialCv {
-            self.ensure_trials(layout)?;
             let trials = self.trials.as_deref().unwrap_or_default();
             prepared.folds = Some(folds_for(trials, &sub)?);
         }
@@ -144,14 +148,12 @@ impl Search<'_> {
         if self.objective != Objective::TrialCv {
             return Ok(());
         }
-        let fir = |s: &Statistics| s.basis.fir.unwrap_or(FirLayout { n_ac: 0, n_c: 0 });
-        let cur = self.trials.as_ref().and_then(|t| t.first()).map(fir);
-        if cur.is_some_and(|f| f.n_ac >= need.n_ac && f.n_c >= need.n_c) {
+        let first = self.trials.as_ref().and_then(|t| t.first());
+        if first.is_some_and(|s| covers(s, need)) {
             return Ok(());
         }
         let src = self.source.ok_or_else(crate::evidence::source::no_trials)?;
-        let cur = cur.unwrap_or(fir(self.stats));
-        let max = FirLayout { n_ac: cur.n_ac.max(need.n_ac), n_c: cur.n_c.max(need.n_c) };
+        let max = joint(fir_of(first.unwrap_or(self.stats)), need);
         self.trials = Some(src.trial_statistics(&Basis { fir: Some(max), nonlinear: self.space.nonlinear.union() })?);
         Ok(())
     }

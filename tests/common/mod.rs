@@ -16,3 +16,4 @@ pub mod printer;
 pub mod prior_data;
 pub mod reference;
 pub mod runner;
+pub mod small_loop;
