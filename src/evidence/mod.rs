@@ -16,6 +16,7 @@ mod prepared;
 mod prior;
 pub mod pullback;
 pub mod refined;
+pub mod screen;
 pub mod source;
 pub mod sqrt;
 pub mod stats;
