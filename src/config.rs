@@ -87,6 +87,14 @@ pub struct Diagnostics {
     pub unseen_basin_chance: f64,
     /// The FIR structures `[n_ac, n_c]` evaluated.
     pub structures: Vec<[usize; 2]>,
+    /// Every other family and structure whose refined optimum lies within
+    /// 2 nats of the answer, best first: how sharp the choice is.
+    #[serde(default)]
+    pub runners_up: Vec<LocalOptimum>,
+    /// What the structure map covered, where it applied (the evidence with
+    /// a closed-form kernel: TC, DC, the ridge).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub structure_map: Option<MapSummary>,
     /// Every set's optimum, best first, where the space listed several sets
     /// of nonlinear columns.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -95,6 +103,20 @@ pub struct Diagnostics {
     pub widened: Vec<String>,
     /// One line per problem (empty when the answer is an interior, converged optimum).
     pub warnings: Vec<String>,
+}
+
+/// What the structure map of `tune` covered (`diagnostics.structure_map`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapSummary {
+    /// Structures whose evidence was screened at fixed hyperparameters.
+    pub screened: usize,
+    /// Structures profiled (refined over the hyperparameters).
+    pub profiled: usize,
+    /// Lines of the plane screened.
+    pub lines: usize,
+    /// The screening margin (nats): structures screened within it of the best were profiled.
+    pub margin: f64,
 }
 
 /// The optimum of one set of nonlinear columns (a space listing several).

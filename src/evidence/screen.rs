@@ -143,9 +143,13 @@ pub fn screen_line(stats: &Statistics, ratio: &KilcConfig, line: ScreenLine) -> 
         .nonlinear
         .iter()
         .map(|c| {
-            stats.basis.nonlinear.iter().position(|x| x == c).map(|i| full.n_taps() + i).ok_or_else(|| {
-                KilcError::input("nonlinear", format!("'{}' is not in the statistics", c.name()))
-            })
+            stats
+                .basis
+                .nonlinear
+                .iter()
+                .position(|x| x == c)
+                .map(|i| full.n_taps() + i)
+                .ok_or_else(|| KilcError::input("nonlinear", format!("'{}' is not in the statistics", c.name())))
         })
         .collect::<Result<_>>()?;
     let (held_grow, grow_taps) = match line.grow {

@@ -30,6 +30,7 @@ mod landscape;
 mod ranking;
 mod robust;
 mod spectrum;
+mod structure_map;
 mod time;
 
 pub use common::{fonts_ready, PALETTE, SANS};
@@ -40,6 +41,7 @@ pub use landscape::{evidence_landscape, evidence_landscape_png, Landscape};
 pub use ranking::{family_ranking, family_ranking_png};
 pub use robust::{robust, robust_png, RobustSeries};
 pub use spectrum::{amplitude_spectrum, spectra, spectra_png};
+pub use structure_map::{structure_map, structure_map_png, MapPoint};
 pub use time::{prediction_check, prediction_check_png, time_domain, time_domain_png, Series};
 
 /// Default figure size in pixels, `(width, height)`.

@@ -169,3 +169,34 @@ pub fn diagnose(
     }
     d
 }
+
+/// Every other family and structure whose best refined entry of the ranking
+/// lies within `nats` of the answer, best first (one entry per family and structure).
+pub fn runners_up(
+    templates: &[super::candidate::Template],
+    ranked: &[super::Ranked],
+    best: &super::refine::Refinement,
+    nats: f64,
+) -> Vec<LocalOptimum> {
+    let t = &templates[best.candidate.template];
+    let own = (t.kernel.label(), t.layout.n_ac, t.layout.n_c);
+    let mut top: std::collections::BTreeMap<(String, usize, usize), f64> = std::collections::BTreeMap::new();
+    for r in ranked {
+        let Ok(e) = &r.outcome else { continue };
+        // Refined entries carry their gradient; design points do not.
+        if e.gradient.is_none() || e.score < best.score - nats || !e.score.is_finite() {
+            continue;
+        }
+        let u = &templates[r.candidate.template];
+        let key = (u.kernel.label(), u.layout.n_ac, u.layout.n_c);
+        if key == own {
+            continue;
+        }
+        let v = top.entry(key).or_insert(f64::NEG_INFINITY);
+        *v = v.max(e.score);
+    }
+    let mut out: Vec<LocalOptimum> =
+        top.into_iter().map(|((family, a, c), score)| LocalOptimum { family, structure: [a, c], score }).collect();
+    out.sort_by(|a, b| b.score.total_cmp(&a.score));
+    out
+}

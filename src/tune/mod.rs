@@ -21,6 +21,7 @@ pub mod gradient;
 pub mod landscape;
 pub mod limits;
 pub mod local;
+pub mod map;
 pub mod nesting;
 pub mod orders;
 pub mod output;
@@ -75,6 +76,8 @@ pub struct TuneResult {
     pub objective: Objective,
     /// The answer's score for that objective (see [`Objective`]).
     pub score: f64,
+    /// The structure map of the answer's structure search, where it applied ([`map`]).
+    pub structure_map: Option<map::StructureMap>,
 }
 
 impl TuneResult {
@@ -198,7 +201,7 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     let best = finish::polish(&mut search, answer.best.clone(), &mut log);
     let objective = search.objective;
     let request = Request { gradients: false, objective };
-    let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, started, .. } = search;
+    let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, started, map: structure_map, .. } = search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
     let ratio = t.ratio_config(&best.candidate.x);
@@ -233,6 +236,13 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     let limits = diagnostics::limit_gaps(backend, &bank, &templates, &best, objective);
     let mut diagnostics = diagnostics::diagnose(space, t, &best, &log, region_pd, local.optima, &structures, &limits, order_limit);
     diagnostics::stopping_rule(&mut diagnostics, answer.families_at_answer, answer.starts_reaching_answer, answer.unseen_basin_chance);
+    diagnostics.runners_up = diagnostics::runners_up(&templates, &ranked, &best, RUNNER_UP_NATS);
+    diagnostics.structure_map = structure_map.as_ref().map(|m| crate::config::MapSummary {
+        screened: m.screened.len(),
+        profiled: m.profiled.len(),
+        lines: m.lines,
+        margin: map::MARGIN,
+    });
     let elapsed_s = start.elapsed().as_secs_f64();
     record_criterion(&mut best_cfg, &bank, &ratio, space, objective, best.score)?;
     best_cfg.candidates_evaluated = Some(evaluations);
@@ -252,8 +262,12 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
         landscape,
         objective,
         score: best.score,
+        structure_map,
     })
 }
+
+/// Runners-up within this many nats of the answer go to `diagnostics.runners_up`.
+pub const RUNNER_UP_NATS: f64 = 2.0;
 
 /// Record in `best` what the search maximised: the criterion, its value in
 /// its own units (GCV, SURE and trial CV in `Y^2`), SURE's noise variance,

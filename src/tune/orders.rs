@@ -131,6 +131,18 @@ pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<Str
     if !search.space.expand {
         return (best, log);
     }
+    // The structure map where it applies (the evidence, closed-form kernels):
+    // the structure found from a map of the plane, not walked to.
+    if let Some((found, map)) = super::map::map(search, &best) {
+        let (a, b) = (search.templates[best.candidate.template].layout, search.templates[found.candidate.template].layout);
+        if a != b {
+            log.push(format!("structure map: ({}, {}) -> ({}, {}), {:+.3} nats", a.n_ac, a.n_c, b.n_ac, b.n_c, found.score - best.score));
+        }
+        if search.map.as_ref().is_none_or(|m| m.profiled.values().map(|v| v.0).fold(f64::NEG_INFINITY, f64::max) <= found.score) {
+            search.map = Some(map);
+        }
+        return (found, log);
+    }
     // The answer refined the way its neighbours will be, in the widest boxes.
     let here = search.templates[best.candidate.template].layout;
     let ti = search.template_at(best.candidate.template, here);

@@ -145,6 +145,7 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
         budget: space.max_evaluations,
         started,
         trials,
+        map: None,
     };
     search.trace("stage 1");
     Ok(Designed { search, warm_starts: warm.starts })

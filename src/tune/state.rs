@@ -61,6 +61,8 @@ pub struct Search<'a> {
     /// so far, where the objective is trial CV (none otherwise): the folds of
     /// a new structure are subsets of them.
     pub trials: Option<Vec<Statistics>>,
+    /// The structure map of the answer's last structure search ([`super::map`]), where it applied.
+    pub map: Option<super::map::StructureMap>,
 }
 
 /// The FIR structure of statistics (none: `0/0`).

@@ -118,6 +118,29 @@ pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &Tune
         "best log evidence per family and structure (n_ac, n_c), relative to the best",
         report::family_ranking_png(DEFAULT_SIZE, &bars),
     )?;
+    if let Some(m) = &res.structure_map {
+        let pts = |it: &mut dyn Iterator<Item = ((usize, usize), f64)>| -> Vec<report::MapPoint> {
+            it.filter(|(_, v)| v.is_finite()).map(|((a, c), value)| report::MapPoint { n_ac: a, n_c: c, value }).collect()
+        };
+        let screened = pts(&mut m.screened.iter().map(|(k, v)| (*k, *v)));
+        let profiled = pts(&mut m.profiled.iter().map(|(k, v)| (*k, v.0)));
+        let limit = m.screened.keys().chain(m.profiled.keys()).map(|(a, c)| a + c).max().unwrap_or(1);
+        if let (Some(answer), false) = (m.answer, profiled.is_empty()) {
+            let line = format!(
+                "the evidence over the FIR structures (n_ac, n_c): squares screened at fixed hyperparameters ({} structures on {} lines), circles refined at each structure ({}), the cross the answer; the diagonal is the order limit",
+                screened.len(),
+                m.lines,
+                profiled.len()
+            );
+            index.figure(
+                outputs,
+                dir,
+                "structure_map.png",
+                &line,
+                report::structure_map_png(DEFAULT_SIZE, &screened, &profiled, answer, limit),
+            )?;
+        }
+    }
     index.number("best family", format!("{} (n_ac {}, n_c {})", t.family, t.layout.n_ac, t.layout.n_c));
     for w in res.best.diagnostics.iter().flat_map(|d| &d.warnings) {
         index.number("warning", w.clone());

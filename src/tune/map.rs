@@ -1,0 +1,331 @@
+//! The structure map: the FIR structure is found from a map of the whole
+//! `(n_ac, n_c)` plane, not walked to along lines.
+//!
+//! 1. **Screen.** At the hyperparameters of each basin (the answer so far
+//!    and the best refined optimum of every other closed-form kernel), the
+//!    exact evidence of every structure on a lattice of lines through the
+//!    plane ([`crate::evidence::screen`]: each line from one factor grown a
+//!    tap at a time): causal lines at the held `n_ac` of [`held_orders`],
+//!    anti-causal lines at the held `n_c` of the same set, each up to the
+//!    order limit, and both lines through the basin's own structure.
+//! 2. **Profile.** The best screened structures within [`MARGIN`] nats of
+//!    each basin's best (at most [`CANDIDATES`] per basin, spread apart) are
+//!    refined by L-BFGS from the basin's optimum: the evidence maximised over
+//!    the hyperparameters at each of them.
+//! 3. **Continue.** The best profiled structure's neighbours (one and two
+//!    taps on each side, and along the order limit) are profiled from it,
+//!    and the full lines through it are screened again at its own
+//!    hyperparameters; every structure there within the margin is profiled,
+//!    until the best profiled structure has no unprofiled neighbour and no
+//!    unprofiled structure of its lines screens within the margin.
+//!
+//! The answer is the best profiled structure, so it does not depend on the
+//! path that led to the first basin.
+use super::candidate::Stage;
+use super::refine::Refinement;
+use super::state::Search;
+use crate::evidence::screen::{screen_line, Grow, ScreenLine, SidePrecision};
+use crate::evidence::Statistics;
+use crate::kernel::FirLayout;
+use std::collections::BTreeMap;
+
+/// A structure is profiled where its screened evidence (at some basin's
+/// hyperparameters) is within this many nats of that basin's best screened value.
+pub const MARGIN: f64 = 6.0;
+/// Screened structures profiled per basin at most (the best, spread apart).
+pub const CANDIDATES: usize = 8;
+/// Two candidates of one basin are at least this far apart (Chebyshev distance in taps).
+const SPREAD: usize = 2;
+/// Basins screened: the answer's and the best optimum of each other kernel within this many nats.
+const BASIN_NATS: f64 = 20.0;
+/// Rounds of continuation at most.
+const ROUNDS: usize = 12;
+/// An improvement (nats) that moves the answer.
+const TOL: f64 = 1e-4;
+/// L-BFGS iterations of a profile refinement.
+const PROFILE_ITERATIONS: u64 = 30;
+
+/// What the map saw: for the figure and `best.json`.
+#[derive(Debug, Clone, Default)]
+pub struct StructureMap {
+    /// The best screened evidence of each screened structure over the basins.
+    pub screened: BTreeMap<(usize, usize), f64>,
+    /// The profiled (refined) evidence of each profiled structure, best family.
+    pub profiled: BTreeMap<(usize, usize), (f64, String)>,
+    /// The answer's structure.
+    pub answer: Option<(usize, usize)>,
+    /// Lines screened.
+    pub lines: usize,
+}
+
+/// The held orders of the lattice's lines below `limit`: every order up to
+/// 8, then steps of about 30 %, and the limit itself.
+pub fn held_orders(limit: usize) -> Vec<usize> {
+    let mut out: Vec<usize> = (1..=8.min(limit)).collect();
+    let mut k = 8.0f64;
+    while (k as usize) < limit {
+        k *= 1.3;
+        out.push((k.round() as usize).min(limit));
+    }
+    out.dedup();
+    out
+}
+
+/// Whether the map applies: the evidence, both orders free and growing, and
+/// a kernel whose prior has a closed-form precision.
+pub fn applies(search: &Search, best: &Refinement) -> bool {
+    let t = &search.templates[best.candidate.template];
+    search.space.expand
+        && search.space.n_ac_given.is_none()
+        && search.space.n_c_given.is_none()
+        && search.objective.noise().is_some()
+        && SidePrecision::supports(&t.kernel)
+        && search.source.is_some()
+}
+
+/// The statistics covering the whole plane up to the order limit (built once).
+fn plane_statistics<'s>(search: &'s mut Search) -> Option<&'s Statistics> {
+    let l = search.order_limit;
+    let need = FirLayout { n_ac: l, n_c: l };
+    search.ensure_cover(&[need]).ok()?;
+    let covers = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= l && f.n_c >= l);
+    if covers(search.stats) {
+        return Some(search.stats);
+    }
+    search.larger.as_ref().filter(|s| covers(s))
+}
+
+/// The screen of one line at `r`'s hyperparameters into `out` (the best value per structure).
+fn screen(search: &Search, stats: &Statistics, r: &Refinement, line: ScreenLine, out: &mut BTreeMap<(usize, usize), f64>) {
+    let ratio = search.templates[r.candidate.template].ratio_config(&r.candidate.x);
+    if let Ok(values) = screen_line(stats, &ratio, line) {
+        for (k, lp) in values {
+            let l = line.layout(k);
+            // Each order at least 1, as the order line searches keep them.
+            if l.n_ac == 0 || l.n_c == 0 {
+                continue;
+            }
+            let e = out.entry((l.n_ac, l.n_c)).or_insert(f64::NEG_INFINITY);
+            *e = e.max(lp);
+        }
+    }
+}
+
+/// The lines of the lattice and the two through `here`, each up to the limit.
+fn lattice(limit: usize, here: FirLayout) -> Vec<ScreenLine> {
+    let mut held = held_orders(limit);
+    let mut lines = Vec::new();
+    for (grow, h0) in [(Grow::Causal, here.n_ac), (Grow::Anticausal, here.n_c)] {
+        held.push(h0);
+        let mut hs = held.clone();
+        hs.sort_unstable();
+        hs.dedup();
+        for h in hs {
+            if h < limit && !(grow == Grow::Anticausal && h + 1 > limit) {
+                lines.push(ScreenLine { grow, held: h, max: limit - h });
+            }
+        }
+        held.pop();
+    }
+    lines
+}
+
+/// The best screened structures of one basin's screen: within [`MARGIN`] of
+/// its best, at most [`CANDIDATES`], at least [`SPREAD`] taps apart.
+fn candidates(screened: &BTreeMap<(usize, usize), f64>) -> Vec<(usize, usize)> {
+    let mut all: Vec<((usize, usize), f64)> = screened.iter().map(|(&k, &v)| (k, v)).collect();
+    all.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let Some(&(_, top)) = all.first() else { return vec![] };
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for (s, v) in all {
+        if v < top - MARGIN || out.len() >= CANDIDATES {
+            break;
+        }
+        if out.iter().all(|o| o.0.abs_diff(s.0).max(o.1.abs_diff(s.1)) > SPREAD) {
+            out.push(s);
+        }
+    }
+    out
+}
+
+/// Profile `structures` from the basin `from` (and from the nearest profiled
+/// optimum of the same kernel): the best refinement per structure.
+fn profile(
+    search: &mut Search,
+    from: &Refinement,
+    structures: &[(usize, usize)],
+    found: &mut BTreeMap<(usize, usize), Refinement>,
+) -> Vec<Refinement> {
+    let kernel = search.templates[from.candidate.template].kernel.label();
+    let mut jobs = Vec::new();
+    for &(a, c) in structures {
+        let layout = FirLayout { n_ac: a, n_c: c };
+        if search.ensure_layout(layout).is_err() {
+            continue;
+        }
+        let ti = search.template_at(from.candidate.template, layout);
+        jobs.push((ti, from.candidate.x.clone()));
+        let near = found
+            .iter()
+            .filter(|(_, r)| search.templates[r.candidate.template].kernel.label() == kernel)
+            .min_by_key(|(s, _)| (s.0.abs_diff(a) + s.1.abs_diff(c), **s))
+            .map(|(_, r)| r.candidate.x.clone());
+        if let Some(x) = near.filter(|x| super::state::distinct(x, &from.candidate.x)) {
+            jobs.push((ti, x));
+        }
+    }
+    let done = search.refine_jobs_runs(&jobs, Stage::Pushed, search.space.iterations.min(PROFILE_ITERATIONS), 1);
+    for r in &done {
+        let l = search.templates[r.candidate.template].layout;
+        let key = (l.n_ac, l.n_c);
+        if found.get(&key).is_none_or(|o| r.score > o.score) {
+            found.insert(key, r.clone());
+        }
+    }
+    done
+}
+
+/// The neighbours of `s` within two taps along each order, and along the
+/// order limit where `s` is on it (each order at least 0, within the limit).
+fn neighbours(s: (usize, usize), limit: usize) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    for d in [-2i64, -1, 1, 2] {
+        for (a, c) in [(s.0 as i64 + d, s.1 as i64), (s.0 as i64, s.1 as i64 + d), (s.0 as i64 + d, s.1 as i64 - d)] {
+            if a >= 1 && c >= 1 && (a + c) as usize <= limit {
+                out.push((a as usize, c as usize));
+            }
+        }
+    }
+    out
+}
+
+/// The best profiled refinement.
+fn best_of(found: &BTreeMap<(usize, usize), Refinement>) -> Option<&Refinement> {
+    found.values().max_by(|a, b| a.score.total_cmp(&b.score))
+}
+
+/// Map the structure plane from `best` and the other basins (see the module
+/// documentation); the best profiled refinement and the map. `None` where
+/// the map does not apply ([`applies`]) or the plane's statistics cannot be built.
+pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, StructureMap)> {
+    if !applies(search, best) {
+        return None;
+    }
+    let limit = search.order_limit;
+    let stats = plane_statistics(search)?.clone();
+    // The basins: the answer, then the best optimum of every other closed-form kernel.
+    let mut basins: Vec<Refinement> = vec![best.clone()];
+    let mut by_kernel: BTreeMap<String, Refinement> = BTreeMap::new();
+    for r in search.ranked.iter().filter(|r| r.candidate.stage != Stage::Grid) {
+        let Ok(e) = &r.outcome else { continue };
+        let t = &search.templates[r.candidate.template];
+        if !SidePrecision::supports(&t.kernel) || e.score < best.score - BASIN_NATS || e.gradient.is_none() {
+            continue;
+        }
+        let label = t.kernel.label();
+        if label == search.templates[best.candidate.template].kernel.label() {
+            continue;
+        }
+        if by_kernel.get(&label).is_none_or(|o| e.score > o.score) {
+            let rf = Refinement {
+                candidate: r.candidate.clone(),
+                score: e.score,
+                gamma: e.gamma,
+                gradient: e.gradient.clone().unwrap_or_default(),
+                ..best.clone()
+            };
+            by_kernel.insert(label, rf);
+        }
+    }
+    basins.extend(by_kernel.into_values());
+    let mut map = StructureMap::default();
+    let mut found: BTreeMap<(usize, usize), Refinement> = BTreeMap::new();
+    for b in &basins {
+        let here = search.templates[b.candidate.template].layout;
+        let lines = lattice(limit, here);
+        map.lines += lines.len();
+        let mut screened = BTreeMap::new();
+        let values: Vec<BTreeMap<(usize, usize), f64>> = {
+            use rayon::prelude::*;
+            let s: &Search = search;
+            lines
+                .par_iter()
+                .map(|&line| {
+                    let mut m = BTreeMap::new();
+                    screen(s, &stats, b, line, &mut m);
+                    m
+                })
+                .collect()
+        };
+        for m in values {
+            for (k, v) in m {
+                let e = screened.entry(k).or_insert(f64::NEG_INFINITY);
+                *e = f64::max(*e, v);
+            }
+        }
+        for (&k, &v) in &screened {
+            let e = map.screened.entry(k).or_insert(f64::NEG_INFINITY);
+            *e = e.max(v);
+        }
+        let mut cands = candidates(&screened);
+        let own = (here.n_ac, here.n_c);
+        if !cands.contains(&own) {
+            cands.push(own);
+        }
+        if found.get(&own).is_none_or(|o| b.score > o.score) {
+            found.insert(own, b.clone());
+        }
+        profile(search, b, &cands, &mut found);
+        search.trace(&format!("structure map: basin {} screened {} structures, profiled {}", b.score, screened.len(), cands.len()));
+    }
+    // Continuation from the best profiled structure.
+    let mut checked: Vec<(usize, usize)> = Vec::new();
+    for _ in 0..ROUNDS {
+        if search.exhausted() {
+            break;
+        }
+        let top = best_of(&found)?.clone();
+        let l = search.templates[top.candidate.template].layout;
+        let s = (l.n_ac, l.n_c);
+        let mut todo: Vec<(usize, usize)> = neighbours(s, limit).into_iter().filter(|n| !found.contains_key(n)).collect();
+        if !checked.contains(&s) {
+            checked.push(s);
+            // The full lines through the answer at its own hyperparameters.
+            let mut screened = BTreeMap::new();
+            for line in [
+                ScreenLine { grow: Grow::Causal, held: s.0, max: limit - s.0 },
+                ScreenLine { grow: Grow::Anticausal, held: s.1, max: limit - s.1 },
+            ] {
+                screen(search, &stats, &top, line, &mut screened);
+                map.lines += 1;
+            }
+            let here_v = screened.get(&s).copied().unwrap_or(f64::NEG_INFINITY);
+            for (k, v) in &screened {
+                let e = map.screened.entry(*k).or_insert(f64::NEG_INFINITY);
+                *e = e.max(*v);
+                if *v >= here_v - MARGIN && !found.contains_key(k) && !todo.contains(k) {
+                    todo.push(*k);
+                }
+            }
+        }
+        if todo.is_empty() {
+            break;
+        }
+        todo.sort_unstable();
+        let before = top.score;
+        profile(search, &top, &todo, &mut found);
+        let after = best_of(&found).map_or(before, |r| r.score);
+        if after <= before + TOL && checked.contains(&s) && neighbours(s, limit).iter().all(|n| found.contains_key(n)) {
+            break;
+        }
+    }
+    for (k, r) in &found {
+        let fam = search.templates[r.candidate.template].kernel.label();
+        map.profiled.insert(*k, (r.score, fam));
+    }
+    let answer = best_of(&found)?.clone();
+    let answer = if answer.score > best.score { answer } else { best.clone() };
+    let l = search.templates[answer.candidate.template].layout;
+    map.answer = Some((l.n_ac, l.n_c));
+    Some((answer, map))
+}
