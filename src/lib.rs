@@ -26,6 +26,7 @@ pub mod backend;
 pub mod basis;
 pub mod cli;
 pub mod config;
+pub mod corpus;
 pub mod data;
 pub mod error;
 pub mod evidence;

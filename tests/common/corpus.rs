@@ -79,7 +79,12 @@ pub fn data_sets() -> Vec<DataSet> {
 
 /// The default tune of a data set with `seed` on the CPU backend.
 pub fn tune_default(ds: &DataSet, seed: u64) -> Result<TuneResult> {
-    let space = SearchSpace::default();
+    tune_space(ds, &SearchSpace::default(), seed)
+}
+
+/// The tune of a data set in `space` with `seed` on the CPU backend (the statistics of the space's largest structure).
+pub fn tune_space(ds: &DataSet, space: &SearchSpace, seed: u64) -> Result<TuneResult> {
+    let space = space.clone();
     let cl = ds.model.closed_loop();
     let ts = ds.model.sample_time;
     let basis = kilc::basis::Basis {
