@@ -16,6 +16,7 @@
 //!   convergence of the update over a set of plants (`kilc-tune robust`)
 //! * [`config`], [`data`]: the configuration JSON and the trial logs (CSV, MAT, column mapping)
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
+//! * [`corpus`]: the random plant corpus (seeded closed-loop motion systems and their trials)
 //! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
 //! * [`linalg`], [`range`], [`text`]: the lowest layer: the dot product, closed ranges

@@ -33,8 +33,8 @@ impl Draw {
         ((self.uniform() * n as f64) as usize).min(n - 1)
     }
 
-    /// A generator for the noise of the trials, seeded from this stream.
-    pub fn noise_rng(&mut self) -> Rng {
-        Rng::new(self.rng.next_u64())
+    /// A seed for another generator (the trials' noise), drawn from this stream.
+    pub fn seed(&mut self) -> u64 {
+        self.rng.next_u64()
     }
 }

@@ -48,6 +48,8 @@ pub struct CaseSpec {
     pub reference: ReferenceSpec,
     /// The trials.
     pub trials: TrialSpec,
+    /// Seed of the measurement noise (`Rng::new(noise_seed)`, drawn in trial order).
+    pub noise_seed: u64,
 }
 
 /// One corpus case: the model the tuner learns with (the simulation truth) and its trials.
@@ -125,7 +127,7 @@ pub fn crossover_limit(spec: &PlantSpec, dd: &DesignDraw, ts: f64) -> f64 {
 /// One attempt: draw, design, simulate; an error says why it is rejected.
 pub fn attempt(index: u64, k: u64) -> Result<CorpusCase> {
     let mut d = Draw::new(index, k);
-    let ts = (d.log_uniform(1e-4, 2e-3) * 1e6).round() * 1e-6;
+    let ts = (d.log_uniform(1e-4, 2e-3) * 1e6).round() / 1e6;
     let n = d.log_uniform(500.0, 5000.0).round() as usize;
     let plant = PlantSpec::draw(&mut d, ts);
     let design_draw = DesignDraw::draw(&mut d);
@@ -133,7 +135,7 @@ pub fn attempt(index: u64, k: u64) -> Result<CorpusCase> {
     let r = reference.build(n);
     let peak_force = trials::rigid_feedforward(&plant, &r, ts, 1.0).iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let trial_spec = TrialSpec::draw(&mut d, peak_force);
-    let mut noise = d.noise_rng();
+    let noise_seed = d.seed();
     let (zeros, poles, gain) = plant.sampled(ts)?;
     let pz = Zpk { zeros, poles, gain };
     let ptf = pz.transfer_function()?;
@@ -144,9 +146,9 @@ pub fn attempt(index: u64, k: u64) -> Result<CorpusCase> {
     let model_toml = files::model_toml(&pz, &design.controller, ts, index);
     let model = Model::from_toml_str(&model_toml, &format!("corpus case {index}"))?;
     model.closed_loop().ensure_stable(&format!("corpus case {index}"))?;
-    let (settings, raw) = trials::simulate(&model, &plant, &trial_spec, &r, &mut noise)?;
+    let (settings, raw) = trials::simulate(&model, &plant, &trial_spec, &r, &mut crate::rng::Rng::new(noise_seed))?;
     let signals = trials::signals(&model, &raw);
-    let spec = CaseSpec { ts, n, plant, design_draw, reference, trials: trial_spec };
+    let spec = CaseSpec { ts, n, plant, design_draw, reference, trials: trial_spec, noise_seed };
     let name = describe(index, &spec, &design);
     Ok(CorpusCase { index, attempt: k, rejected: Vec::new(), name, spec, design, model, model_toml, settings, trials: raw, signals })
 }

@@ -26,7 +26,8 @@ pub struct TrialSpec {
     pub trials: usize,
     /// Coulomb friction at the plant input (0: none).
     pub coulomb: f64,
-    /// Stated signal-to-noise ratio of trial 1 [dB] (see [`noise_std`]).
+    /// Stated signal-to-noise ratio of trial 1 [dB]: the noise-free error's power
+    /// over that of the sensor noise's part `-S v` of the error (see [`noise_std`]).
     pub snr_db: f64,
     /// Mass-estimate factors of the feedforward of trials 2 and 3.
     pub mass_factor: [f64; 2],
