@@ -51,7 +51,11 @@ fn profile(full: &Statistics, layout: FirLayout, starts: &[Vec<f64>]) -> f64 {
         let cfg = KilcConfig::new(Some(layout), nonlinear.clone(), k, alpha, 1.0);
         evaluate_on(&prepared, &cfg).map_or(f64::NEG_INFINITY, |e| e.score)
     };
-    starts.iter().map(|x0| (0..3).fold(x0.clone(), |x, _| nelder_mead(&f, &x, 800)).to_vec()).map(|x| f(&x)).fold(f64::NEG_INFINITY, f64::max)
+    starts
+        .iter()
+        .map(|x0| (0..3).fold(x0.clone(), |x, _| nelder_mead(&f, &x, 800)).to_vec())
+        .map(|x| f(&x))
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// A plain Nelder-Mead maximisation of `f` from `x0` (unit initial simplex).
@@ -107,7 +111,15 @@ fn answer_coords(b: &KilcConfig) -> Vec<f64> {
     let KernelSpec::Dc(d) = &b.kernel else { panic!("answer is not dc: {}", b.kernel.label()) };
     let g = b.gamma;
     let logit = |p: f64| (p / (1.0 - p)).ln();
-    vec![(d.lambda_c / g).ln(), logit(d.beta_c), d.rho_c.atanh(), (d.lambda_ac / g).ln(), logit(d.beta_ac), d.rho_ac.atanh(), (b.alpha / g).ln()]
+    vec![
+        (d.lambda_c / g).ln(),
+        logit(d.beta_c),
+        d.rho_c.atanh(),
+        (d.lambda_ac / g).ln(),
+        logit(d.beta_ac),
+        d.rho_ac.atanh(),
+        (b.alpha / g).ln(),
+    ]
 }
 
 #[test]
@@ -126,8 +138,13 @@ fn the_answer_is_the_best_structure_of_the_plane() {
     // Independent profiles: at random structures and at the answer's neighbours.
     let limit = 600 / 3;
     let cl = small_loop::closed_loop();
-    let full = Statistics::from_trials(&cl, 1e-3, &Basis { fir: Some(FirLayout { n_ac: limit, n_c: limit }), nonlinear: best.nonlinear.clone() }, &trials)
-        .expect("statistics");
+    let full = Statistics::from_trials(
+        &cl,
+        1e-3,
+        &Basis { fir: Some(FirLayout { n_ac: limit, n_c: limit }), nonlinear: best.nonlinear.clone() },
+        &trials,
+    )
+    .expect("statistics");
     let x0 = answer_coords(best);
     let mut g = Lcg(5);
     let mut starts = vec![x0.clone()];

@@ -148,6 +148,24 @@ fn candidates(screened: &BTreeMap<(usize, usize), f64>) -> Vec<(usize, usize)> {
     out
 }
 
+/// The coarse profile of the plane: structures along the order limit at
+/// `n_ac` = 1, 1/8, 1/4, 1/2, 3/4 and 7/8 of it and `limit - 1`, and the
+/// centre of the triangle `(limit / 4, limit / 4)`.
+pub fn coarse(limit: usize) -> Vec<(usize, usize)> {
+    if limit < 4 {
+        return vec![];
+    }
+    let mut out: Vec<(usize, usize)> = [1, limit / 8, limit / 4, limit / 2, 3 * limit / 4, 7 * limit / 8, limit - 1]
+        .iter()
+        .map(|&a| (a.max(1), limit - a.max(1)))
+        .collect();
+    out.push((limit / 4, limit / 4));
+    out.retain(|s| s.0 >= 1 && s.1 >= 1);
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
 /// Profile `structures` from the basin `from` (and from the nearest profiled
 /// optimum of the same kernel): the best refinement per structure.
 fn profile(
@@ -268,6 +286,16 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
             *e = e.max(v);
         }
         let mut cands = candidates(&screened);
+        // A coarse profile of the plane as well, from the first basin: the
+        // screen at one basin's hyperparameters is blind to structures whose
+        // optimum lies in another basin of the hyperparameters.
+        if std::ptr::eq(b, &basins[0]) {
+            for s in coarse(limit) {
+                if !cands.contains(&s) {
+                    cands.push(s);
+                }
+            }
+        }
         let own = (here.n_ac, here.n_c);
         if !cands.contains(&own) {
             cands.push(own);
