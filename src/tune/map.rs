@@ -42,6 +42,12 @@ const BASIN_NATS: f64 = 20.0;
 const ROUNDS: usize = 12;
 /// An improvement (nats) that moves the answer.
 const TOL: f64 = 1e-4;
+/// Structures refined to convergence at the end, at most.
+const FINAL: usize = 4;
+/// Design points drawn at each of them for a fresh start.
+const FINAL_POINTS: usize = 64;
+/// ... within this many nats of the best.
+const FINAL_NATS: f64 = 3.0;
 /// L-BFGS iterations of a profile refinement.
 const PROFILE_ITERATIONS: u64 = 30;
 
@@ -327,12 +333,15 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
                 screen(search, &stats, &top, line, &mut screened);
                 map.lines += 1;
             }
-            let here_v = screened.get(&s).copied().unwrap_or(f64::NEG_INFINITY);
             for (k, v) in &screened {
                 let e = map.screened.entry(*k).or_insert(f64::NEG_INFINITY);
                 *e = e.max(*v);
-                if *v >= here_v - MARGIN && !found.contains_key(k) && !todo.contains(k) {
-                    todo.push(*k);
+            }
+            // The best of the lines within the margin, spread apart (a flat
+            // line would otherwise send every structure on it to a profile).
+            for k in candidates(&screened) {
+                if !found.contains_key(&k) && !todo.contains(&k) {
+                    todo.push(k);
                 }
             }
         }
@@ -345,6 +354,35 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
         let after = best_of(&found).map_or(before, |r| r.score);
         if after <= before + TOL && checked.contains(&s) && neighbours(s, limit).iter().all(|n| found.contains_key(n)) {
             break;
+        }
+    }
+    // The best few structures refined to convergence (the space's iterations,
+    // restarted once), each from its own optimum and from the best one's:
+    // a short profile can stop in a lower basin of the hyperparameters.
+    let mut top: Vec<(usize, usize, f64)> = found.iter().map(|(k, r)| (k.0, k.1, r.score)).collect();
+    top.sort_by(|a, b| b.2.total_cmp(&a.2));
+    if let Some(lead) = best_of(&found).cloned() {
+        let mut jobs = Vec::new();
+        for &(a, c, v) in top.iter().take(FINAL) {
+            if v < lead.score - FINAL_NATS {
+                break;
+            }
+            let Some(r) = found.get(&(a, c)).cloned() else { continue };
+            let ti = r.candidate.template;
+            // Its own optimum and the best of fresh design points there.
+            for x in search.move_starts(ti, &r.candidate.x, FINAL_POINTS) {
+                jobs.push((ti, x));
+            }
+            if super::state::distinct(&r.candidate.x, &lead.candidate.x) {
+                jobs.push((search.template_at(lead.candidate.template, FirLayout { n_ac: a, n_c: c }), lead.candidate.x.clone()));
+            }
+        }
+        for r in search.refine_jobs_long(&jobs, Stage::Pushed) {
+            let l = search.templates[r.candidate.template].layout;
+            let key = (l.n_ac, l.n_c);
+            if found.get(&key).is_none_or(|o| r.score > o.score) {
+                found.insert(key, r);
+            }
         }
     }
     for (k, r) in &found {
