@@ -16,6 +16,7 @@
 //!   convergence of the update over a set of plants (`kilc-tune robust`)
 //! * [`config`], [`data`]: the configuration JSON and the trial logs (CSV, MAT, column mapping)
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
+//! * [`export`]: a posterior as a real-time filter (C header, JSON, CSV), validated against `apply`
 //! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
 //! * [`linalg`], [`range`], [`text`]: the lowest layer: the dot product, closed ranges
@@ -30,6 +31,7 @@ pub mod data;
 pub mod error;
 pub mod evidence;
 pub mod experiment;
+pub mod export;
 pub mod io;
 pub mod kernel;
 pub mod learning;

@@ -588,7 +588,7 @@ fn learn(py: Python<'_>, model: &Bound<'_, PyModel>, trials: &Bound<'_, PyAny>, 
         let ts = model.model.sample_time();
         let stats = kilc::evidence::Statistics::from_trials(&cl, ts, &cfg.basis(), &sig)?;
         let post = kilc::evidence::posterior(&stats, &cfg)?;
-        Ok(PosteriorFile::from_posterior(&post, ts, identity(&views)))
+        Ok(PosteriorFile::from_posterior(&post, ts, identity(&views)).with_reference(views.last().map_or(&[][..], |v| v.r)))
     })?;
     Ok(PyPosterior { file })
 }
@@ -849,7 +849,7 @@ fn tune(
         };
         let ts = model.model.sample_time();
         let tuned = pipeline::tune_signals(&cl, ts, &model.model.plant_zeros(), &sig, &space, backend.as_ref(), seed, &report)?;
-        let file = PosteriorFile::from_posterior(&tuned.posterior, ts, identity(&views));
+        let file = PosteriorFile::from_posterior(&tuned.posterior, ts, identity(&views)).with_reference(views.last().map_or(&[][..], |v| v.r));
         Ok((tuned, file))
     })?;
     let res = &tuned.result;

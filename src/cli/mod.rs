@@ -8,6 +8,7 @@ mod apply;
 mod demo;
 mod devices;
 mod evidence;
+mod export;
 mod inspect;
 mod learn;
 mod robust;
@@ -41,6 +42,8 @@ pub enum Command {
     Learn(learn::LearnArgs),
     /// Feedforward of a learned posterior on any reference (no model, no new trials).
     Apply(apply::ApplyArgs),
+    /// A learned posterior as a filter for a real-time controller (C header, JSON, CSV), validated against apply.
+    Export(export::ExportArgs),
     /// Log marginal likelihood of recorded trials under a configuration.
     Evidence(evidence::EvidenceArgs),
     /// Choose the kernel configuration that maximises the marginal likelihood of recorded trials.
@@ -60,6 +63,7 @@ fn dispatch(cmd: Command) -> anyhow::Result<()> {
         Command::Inspect(a) => inspect::run(a),
         Command::Learn(a) => learn::run(a),
         Command::Apply(a) => apply::run(a),
+        Command::Export(a) => export::run(a),
         Command::Evidence(a) => evidence::run(a),
         Command::Tune(a) => tune::run(a),
         Command::Robust(a) => robust::run(a),

@@ -10,8 +10,13 @@
 //!  "theta": [...], "theta_std": [...],
 //!  "cov_factor": [[...], ...],
 //!  "log_evidence": 7710.2,
-//!  "data": {"trials": 1, "samples": 1200, "samples_per_trial": [1200], "files": ["trial.csv"]}}
+//!  "data": {"trials": 1, "samples": 1200, "samples_per_trial": [1200], "files": ["trial.csv"]},
+//!  "reference": [0.0, ...]}
 //! ```
+//!
+//! `reference` (optional) is the reference `r` of the last trial learned from,
+//! the recorded reference that `kilc-tune export` validates its filter on;
+//! files written before it existed lack it and stay valid.
 //!
 //! `cov_factor` is `V` (`n_theta` rows of `m` entries each) with
 //! `Cov(theta) = V V^T`, so the standard deviation of `f = Psi(r) theta` is the
@@ -71,6 +76,9 @@ pub struct PosteriorFile {
     pub log_evidence: Option<f64>,
     /// The data it was learned from.
     pub data: DataIdentity,
+    /// The reference `r` of the last trial learned from (optional; `export` validates on it).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reference: Vec<f64>,
 }
 
 impl PosteriorFile {
@@ -88,7 +96,14 @@ impl PosteriorFile {
             cov_factor: (0..v.nrows()).map(|i| (0..v.ncols()).map(|j| v[(i, j)]).collect()).collect(),
             log_evidence: post.log_evidence,
             data,
+            reference: Vec::new(),
         }
+    }
+
+    /// The same file carrying the recorded reference `r` (the last trial's).
+    pub fn with_reference(mut self, r: &[f64]) -> Self {
+        self.reference = r.to_vec();
+        self
     }
 
     /// The posterior it describes (for [`Posterior::feedforward`]); meaningful for
@@ -196,6 +211,7 @@ impl PosteriorFile {
                 return Err(KilcError::input("log_evidence", format!("{lp} is not finite")));
             }
         }
+        finite("reference", &self.reference)?;
         let d = &self.data;
         if d.trials == 0 || d.samples == 0 {
             return Err(KilcError::input("data", "trials and samples must be at least 1"));

@@ -131,7 +131,7 @@ pub fn run_against(exp: &Experiment, truth: &Model, nominal: &[MethodRun]) -> Re
             samples_per_trial: vec![n],
             files: vec![format!("{} trial {}", run.name, run.logs.len())],
         };
-        let file = PosteriorFile::from_posterior(post, ts, data);
+        let file = PosteriorFile::from_posterior(post, ts, data).with_reference(&exp.reference);
         let (f, _) = file.feedforward(r_new);
         let e = once(&f);
         out.push(TransferRun {

@@ -20,10 +20,11 @@
 //!
 //! Figures: [`time_domain`], [`convergence`], [`impulse_response`],
 //! [`evidence_landscape`], [`family_ranking`], [`prediction_check`],
-//! [`spectra`], [`robust`]; the page [`index_md`]; the spectrum [`amplitude_spectrum`].
+//! [`spectra`], [`robust`], [`export_check_png`]; the page [`index_md`]; the spectrum [`amplitude_spectrum`].
 
 mod common;
 mod convergence;
+mod export;
 mod impulse;
 mod index;
 mod landscape;
@@ -34,6 +35,7 @@ mod time;
 
 pub use common::{fonts_ready, PALETTE, SANS};
 pub use convergence::{convergence, convergence_png};
+pub use export::export_check_png;
 pub use impulse::{impulse_response, impulse_response_png};
 pub use index::index_md;
 pub use landscape::{evidence_landscape, evidence_landscape_png, Landscape};

@@ -60,7 +60,7 @@ pub fn learn(job: &LearnJob) -> Result<Learned> {
     };
     outputs.write(job.out, &ff)?;
     if let Some(p) = job.posterior {
-        let file = PosteriorFile::from_posterior(&post, ts, inputs::data_identity(&trials));
+        let file = PosteriorFile::from_posterior(&post, ts, inputs::data_identity(&trials)).with_reference(last_r);
         outputs.write(p, file.to_json().as_bytes())?;
     }
     if job.plots {

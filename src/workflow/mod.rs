@@ -7,7 +7,7 @@
 //! same work. The steps below the jobs (trial data, backend choice, a cold
 //! tune) are in [`crate::pipeline`].
 //!
-//! * [`inspect`], [`learn`], [`apply`], [`evidence`], [`tune`], [`robust`],
+//! * [`inspect`], [`learn`], [`apply`], [`export`], [`evidence`], [`tune`], [`robust`],
 //!   [`simulate`], [`demo`]: the jobs;
 //! * [`inputs`]: model, trial logs and their data `Y = e + J f`;
 //! * [`warm`]: a tune's warm start and stored statistics;
@@ -17,6 +17,7 @@
 pub mod apply;
 pub mod demo;
 pub mod evidence;
+pub mod export;
 pub mod figures;
 pub mod inputs;
 pub mod inspect;

@@ -154,7 +154,7 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     let mut outputs = OutputSet::new();
     let best_json = best.to_json();
     outputs.write(&out.join("best.json"), best_json.as_bytes())?;
-    let post_file = PosteriorFile::from_posterior(&post, ts, identity.clone());
+    let post_file = PosteriorFile::from_posterior(&post, ts, identity.clone()).with_reference(&sig.r);
     outputs.write(&out.join("posterior.json"), post_file.to_json().as_bytes())?;
     let mut stats_file = StatisticsFile::from_statistics(&stats, ts, warm::sp_head(&cl), identity.samples_per_trial, identity.files);
     if let Some(digests) = warm::combined_digests(stored.as_ref(), &trials) {
