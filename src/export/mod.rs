@@ -128,8 +128,7 @@ pub fn export(post: &PosteriorFile, origin: &str, opts: &Options, references: &[
         let fixed_f = fixed.as_ref().map(|_| filter::stream::<f64>(&filter, &coef, r));
         let float_f = opts.float.then(|| filter::stream::<f32>(&filter, &coef, r));
         let physical_f = physical.as_ref().map(|(p, _)| p.feedforward(&filter, r));
-        let exported = float_f.clone().or_else(|| fixed_f.clone());
-        let out = exported.as_deref().unwrap_or(&full_f);
+        let out = float_f.as_deref().or(fixed_f.as_deref()).unwrap_or(&full_f);
         if let Some(t) = apply.iter().chain(out).position(|v| !v.is_finite()) {
             return Err(KilcError::numerical(format!("export of {origin} on {}", nr.name), format!("f at sample {} is not finite", t % r.len().max(1))));
         }
@@ -140,11 +139,12 @@ pub fn export(post: &PosteriorFile, origin: &str, opts: &Options, references: &[
             samples: r.len(),
             peak_f: validate::peak(out),
             peak_df: validate::peak(&validate::rate(out, post.sample_time)),
+            exported: (if opts.float { "float" } else if fixed.is_some() { "fixed" } else { "full" }).to_string(),
             full: Errors::between(&full_f, &apply),
             float: errs(&float_f),
             fixed: errs(&fixed_f),
             physical: errs(&physical_f),
-            signals: validate::Signals { apply, full: full_f, exported, fixed: fixed_f, physical: physical_f },
+            signals: validate::Signals { apply, full: full_f, float: float_f, fixed: fixed_f, physical: physical_f },
         });
     }
     let mut ex = Export { filter, fixed, physical, checks, text: String::new() };

@@ -100,9 +100,11 @@ pub struct Check {
     pub peak_f: (f64, usize),
     /// Largest `|f'|` of the exported filter (per second), and its sample.
     pub peak_df: (f64, usize),
+    /// Which form the exported file computes: `full`, `fixed` or `float` (peaks and limits are of it).
+    pub exported: String,
     /// The full filter in `double` against `apply`.
     pub full: Errors,
-    /// The exported header's own arithmetic (`float` or fixed point) against `apply`, where it is not the full filter.
+    /// The float header (with its taps, fixed or not) against `apply`, for `--float`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub float: Option<Errors>,
     /// The fixed-point taps against `apply`.
@@ -123,8 +125,8 @@ pub struct Signals {
     pub apply: Vec<f64>,
     /// The full double filter's.
     pub full: Vec<f64>,
-    /// The exported header's (float or fixed), where it differs from the full one.
-    pub exported: Option<Vec<f64>>,
+    /// The float header's, for `--float` (with fixed-point taps where `--fixed` is given too).
+    pub float: Option<Vec<f64>>,
     /// The fixed-point filter's.
     pub fixed: Option<Vec<f64>>,
     /// The physical reduction's.

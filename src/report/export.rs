@@ -17,8 +17,8 @@ pub fn export_check_png(size: (u32, u32), ts: f64, reference: &str, s: &Signals)
     check_series(EC, "apply", &s.apply)?;
     let n = s.apply.len();
     let mut forms: Vec<(&str, &[f64])> = vec![("full filter (double)", &s.full)];
-    if let Some(x) = &s.exported {
-        forms.push(("exported header", x));
+    if let Some(x) = &s.float {
+        forms.push(("float header", x));
     }
     if let Some(x) = &s.fixed {
         forms.push(("fixed-point taps", x));
@@ -42,7 +42,8 @@ pub fn export_check_png(size: (u32, u32), ts: f64, reference: &str, s: &Signals)
         let (_, h) = area.dim_in_pixel();
         let (upper, lower) = area.split_vertically(h / 2);
         let xr = padded(0.0, t.last().copied().unwrap_or(1.0).max(ts), 0.0);
-        let mut lines: Vec<(&str, &[f64])> = vec![("apply", &s.apply), (forms.get(1).map_or(forms[0].0, |f| f.0), forms.get(1).map_or(&s.full[..], |f| f.1))];
+        let exported = s.float.as_deref().or(s.fixed.as_deref()).unwrap_or(&s.full);
+        let mut lines: Vec<(&str, &[f64])> = vec![("apply", &s.apply), ("exported filter", exported)];
         if let Some(x) = &s.physical {
             lines.push(("physical reduction", x));
         }
