@@ -203,3 +203,133 @@ fn the_double_header_reproduces_apply_and_fixed_and_float_stay_within_their_repo
         assert!(rel(&got, &want) > 1e-12 && rel(&got, &want) < 1e-2, "{name}: float header {:e} relative", rel(&got, &want));
     }
 }
+
+/// A pure mass `m` sampled so that its ideal feedforward is exactly `m r''`:
+/// `P(z) = (Ts^2 / m) z / (z - 1)^2`, whose inverse `(m / Ts^2)(z - 2 + z^-1)`
+/// is the central second difference; with a PD controller. The learned FIR
+/// (identity kernel, noise-free data) is that inverse, and its reduction to
+/// derivative gains must give `k_a = m`, the other gains near zero.
+#[test]
+fn the_physical_reduction_of_a_pure_mass_is_its_mass() {
+    let (m, ts) = (2.5, 1e-3);
+    let (kp, kd) = (m * 50.0f64.powi(2), 2.0 * 0.7 * m * 50.0);
+    let model = format!(
+        "sample_time = {ts:e}\n[plant]\nnum = [{:e}, 0.0]\nden = [1.0, -2.0, 1.0]\n[controller]\nnum = [{:e}, {:e}]\nden = [1.0, 0.0]\n",
+        ts * ts / m,
+        kp + kd / ts,
+        -kd / ts
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("mass.toml"), &model).unwrap();
+    let r = out_and_back(0.1, 0.4, ts);
+    let cl = kilc::model::Model::from_toml_str(&model, "mass").unwrap().closed_loop();
+    let e = cl.apply_s(&r);
+    let zero = vec![0.0; r.len()];
+    write_csv(&d.join("trial.csv"), &[("r", &r), ("e", &e), ("f", &zero)]);
+    std::fs::write(
+        d.join("config.json"),
+        r#"{"n_ac": 3, "n_c": 3, "nonlinear": [], "kernel": {"family": "identity", "lambda": 1e16}, "alpha": 1, "gamma": 1e-14}"#,
+    )
+    .unwrap();
+    let post = d.join("post.json");
+    ok(&run(&[
+        "learn", "--model", &s(&d.join("mass.toml")), "--data", &s(&d.join("trial.csv")), "--config", &s(&d.join("config.json")),
+        "--out", &s(&d.join("ff.csv")), "--posterior", &s(&post), "--no-plots",
+    ]));
+    let v = export(&post, &d.join("ff.json"), &["--format", "json", "--physical"]);
+    let k: Vec<f64> = v["physical"]["gains"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert!((k[1] - m).abs() <= 1e-3 * m, "k_a = {} for a mass of {m}", k[1]);
+    // The other terms' share of f, against the acceleration term's, on this reference.
+    let peak = |x: &[f64]| x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let d1 = kilc::basis::derivative::central_first(&r, ts);
+    let d2 = kilc::basis::derivative::second(&r, ts);
+    let d3 = kilc::basis::derivative::central_first(&d2, ts);
+    let d4 = kilc::basis::derivative::central_first(&d3, ts);
+    let acc = m * peak(&d2);
+    for (i, col) in [(0, &d1), (2, &d3), (3, &d4)] {
+        assert!(k[i].abs() * peak(col) <= 1e-3 * acc, "gain {i} = {:e} is not near zero", k[i]);
+    }
+    // The full filter is the mass's inverse, so the reduction loses (almost) nothing.
+    let phys = v["validation"][0]["physical"]["max_abs"].as_f64().unwrap();
+    assert!(phys <= 1e-3 * acc, "physical error {phys:e} against peak {acc:e}");
+}
+
+/// Edit the posterior JSON and write it as `name`.
+fn edited(post: &Path, name: &str, edit: impl Fn(&mut Value)) -> PathBuf {
+    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(post).unwrap()).unwrap();
+    edit(&mut v);
+    let p = post.with_file_name(name);
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+    p
+}
+
+#[test]
+fn bad_input_is_refused_with_one_line_and_nothing_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let post = learned(d, TC_CONFIG);
+    let out = d.join("out").join("ff.h");
+    let report = d.join("report");
+    let go = |p: &Path, extra: &[&str]| {
+        let mut a: Vec<String> = ["export", "--posterior", &s(p), "--out", &s(&out), "--report", &s(&report)].iter().map(|x| x.to_string()).collect();
+        a.extend(extra.iter().map(|x| x.to_string()));
+        let r = run(&a);
+        assert!(!out.exists() && !report.exists(), "something was written: {}", r.stderr);
+        r
+    };
+    let v2 = edited(&post, "v2.json", |v| v["version"] = 2.into());
+    refused(&go(&v2, &["--format", "c"]), "version");
+    let text = std::fs::read_to_string(&post).unwrap();
+    let inf = d.join("inf.json");
+    let first = text.find("\"theta\": [").unwrap() + "\"theta\": [".len();
+    std::fs::write(&inf, format!("{}1e999,{}", &text[..first], &text[first..].split_once(',').unwrap().1)).unwrap();
+    refused(&go(&inf, &["--format", "c"]), "inf.json");
+    let huge = edited(&post, "huge.json", |v| v["theta"][5] = 1e300.into());
+    refused(&go(&huge, &["--format", "c", "--float"]), "theta[5]");
+    // Small taps and a Coulomb gain far beyond them: one fixed-point scale cannot hold both.
+    // The configuration has 51 taps (tau = -20..30), then coulomb (theta[51]) and acceleration.
+    let over = edited(&post, "over.json", |v| v["theta"][51] = 1e12.into());
+    refused(&go(&over, &["--format", "c", "--fixed", "Q15"]), "theta[51]");
+    refused(&go(&post, &["--format", "rust"]), "unknown format");
+    refused(&go(&post, &["--format", "c", "--fixed", "Q7"]), "Q7");
+    refused(&go(&post, &["--format", "c", "--limit", "1e-9"]), "sample");
+    refused(&go(&post, &["--format", "c", "--limit", "1e9,1e-9"]), "|f'|");
+    let old = edited(&post, "old.json", |v| {
+        v.as_object_mut().unwrap().remove("reference");
+    });
+    refused(&go(&old, &["--format", "c"]), "--reference");
+    // The output is the posterior itself: refused, the posterior unchanged.
+    let r = run(&["export", "--posterior", &s(&post), "--out", &s(&post), "--format", "json"]);
+    refused(&r, "input");
+    assert_eq!(std::fs::read_to_string(&post).unwrap(), text);
+}
+
+#[test]
+fn json_and_csv_list_the_posterior_s_taps_and_gains() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let post = learned(d, TC_CONFIG);
+    let theta: Vec<f64> = serde_json::from_str::<Value>(&std::fs::read_to_string(&post).unwrap()).unwrap()["theta"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    export(&post, &d.join("ff.json"), &["--format", "json", "--fixed", "Q31"]);
+    let j: Value = serde_json::from_str(&std::fs::read_to_string(d.join("ff.json")).unwrap()).unwrap();
+    assert_eq!(j["format"], "kilc-export");
+    let taps: Vec<f64> = j["fir"]["taps"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert_eq!(taps, theta[..51]);
+    assert_eq!(j["nonlinear"][0]["name"], "coulomb");
+    assert_eq!(j["nonlinear"][1]["gain"].as_f64(), Some(theta[52]));
+    let lsb = j["fixed"]["lsb"].as_f64().unwrap();
+    let largest = taps.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    // The scale from the largest tap: it needs the top bit of Q31, and no smaller power of two holds it.
+    assert!(largest / lsb <= 2f64.powi(31) - 1.0 && largest / lsb > 2f64.powi(30) - 1.0, "lsb {lsb:e}, largest tap {largest:e}");
+    export(&post, &d.join("ff.csv"), &["--format", "csv"]);
+    let text = std::fs::read_to_string(d.join("ff.csv")).unwrap();
+    let fir: Vec<f64> = text.lines().filter(|l| l.starts_with("fir,")).map(|l| l.split(',').nth(3).unwrap().parse().unwrap()).collect();
+    assert_eq!(fir, theta[..51]);
+    assert!(text.lines().any(|l| l.starts_with("nonlinear,acceleration,,")));
+}
