@@ -682,6 +682,46 @@ impl PyPosterior {
         Ok(PyPosterior { file })
     }
 
+    /// Export the learned filter for a real-time controller, as ``kilc-tune export``
+    /// does: ``format`` ``"c"`` (a C99 header), ``"json"`` or ``"csv"``; ``float``,
+    /// ``fixed`` (``"Q15"``/``"Q31"``), ``physical``, ``limit`` (``"F[,DF]"``) and
+    /// ``report`` (a folder for the figure) as the CLI's options; ``references``: further
+    /// references (arrays) to validate on besides the recorded one. Writes ``path``
+    /// (all or nothing) and returns the validation (dict, ``export --json``).
+    #[pyo3(signature = (path, format="c", float=false, fixed=None, physical=false, references=None, limit=None, report=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn export<'py>(
+        &self,
+        py: Python<'py>,
+        path: PathBuf,
+        format: &str,
+        float: bool,
+        fixed: Option<String>,
+        physical: bool,
+        references: Option<Vec<Bound<'py, PyAny>>>,
+        limit: Option<String>,
+        report: Option<PathBuf>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let mut refs = Vec::new();
+        for (i, r) in references.unwrap_or_default().iter().enumerate() {
+            let name = format!("references[{i}]");
+            let arr = float_array(r, &name)?;
+            let ro = arr.readonly();
+            let r = slice(&ro, &name)?;
+            check_finite(r, &name)?;
+            refs.push(kilc::export::NamedReference { name, r: r.to_vec() });
+        }
+        let file = &self.file;
+        let doc = detached(py, || {
+            use kilc::workflow::export as job;
+            let opts = job::options(format, float, fixed.as_deref(), physical, limit.as_deref())?;
+            let ex = kilc::export::export(file, "posterior", &opts, &refs)?;
+            job::write(&ex, &path, report.as_deref(), file.sample_time)?;
+            Ok(job::summary_json(&ex, &path).to_string())
+        })?;
+        json_loads(py, &doc)
+    }
+
     /// The posterior file's JSON text.
     fn to_json(&self) -> String {
         self.file.to_json()

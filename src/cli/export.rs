@@ -3,9 +3,8 @@
 use super::emit;
 use crate::export::physical::DERIVATIVES;
 use crate::export::{Errors, Export};
-use crate::workflow::export::{export, ExportJob, FIGURE};
+use crate::workflow::export::{export, summary_json, ExportJob, FIGURE};
 use anyhow::Result;
-use serde_json::json;
 use std::path::PathBuf;
 
 /// Arguments of `export`.
@@ -72,15 +71,7 @@ pub fn run(args: ExportArgs) -> Result<()> {
     };
     let ex = export(&job)?;
     if args.json {
-        let mut doc = json!({"out": args.out.display().to_string(), "digest": ex.filter.digest, "preview": ex.filter.preview,
-            "taps": ex.filter.taps.len(), "validation": ex.checks});
-        if let Some((p, on)) = &ex.physical {
-            doc["physical"] = json!({"gains": p.total(&ex.filter), "fitted_on": on});
-        }
-        if let Some(q) = &ex.fixed {
-            doc["fixed"] = json!({"format": q.format.name(), "lsb": q.lsb});
-        }
-        return emit(&serde_json::to_string(&doc)?);
+        return emit(&serde_json::to_string(&summary_json(&ex, &args.out))?);
     }
     emit(&summary(&ex, &args))
 }

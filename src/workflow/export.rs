@@ -54,6 +54,29 @@ pub fn figure(ex: &Export, sample_time: f64) -> Result<Vec<u8>> {
     crate::report::export_check_png(crate::report::DEFAULT_SIZE, sample_time, &c.reference, &c.signals)
 }
 
+/// The validation as JSON (what `export --json` prints and Python's `Posterior.export` returns).
+pub fn summary_json(ex: &Export, out: &Path) -> serde_json::Value {
+    let mut doc = serde_json::json!({"out": out.display().to_string(), "digest": ex.filter.digest, "preview": ex.filter.preview,
+        "taps": ex.filter.taps.len(), "validation": ex.checks});
+    if let Some((p, on)) = &ex.physical {
+        doc["physical"] = serde_json::json!({"gains": p.total(&ex.filter), "fitted_on": on});
+    }
+    if let Some(q) = &ex.fixed {
+        doc["fixed"] = serde_json::json!({"format": q.format.name(), "lsb": q.lsb});
+    }
+    doc
+}
+
+/// Write an export's file and, with `report`, its figure in that folder (all or nothing).
+pub fn write(ex: &Export, out: &Path, report: Option<&Path>, sample_time: f64) -> Result<()> {
+    let mut outputs = OutputSet::new();
+    outputs.write(out, ex.text.as_bytes())?;
+    if let Some(dir) = report {
+        outputs.write(&dir.join(FIGURE), &figure(ex, sample_time)?)?;
+    }
+    outputs.commit()
+}
+
 /// Export the posterior, validate, and write the file (and the figure).
 pub fn export(job: &ExportJob) -> Result<Export> {
     check_file_destination(job.out)?;
@@ -69,11 +92,6 @@ pub fn export(job: &ExportJob) -> Result<Export> {
         refs.push(NamedReference { name: path.display().to_string(), r });
     }
     let ex = export::export(&post, &job.posterior.display().to_string(), &opts, &refs)?;
-    let mut outputs = OutputSet::new();
-    outputs.write(job.out, ex.text.as_bytes())?;
-    if let Some(dir) = job.report {
-        outputs.write(&dir.join(FIGURE), &figure(&ex, post.sample_time)?)?;
-    }
-    outputs.commit()?;
+    write(&ex, job.out, job.report, post.sample_time)?;
     Ok(ex)
 }
