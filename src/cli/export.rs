@@ -92,13 +92,14 @@ fn summary(ex: &Export, args: &ExportArgs) -> String {
         f.digest
     );
     let fixed = ex.fixed.as_ref().map_or("fixed".to_string(), |q| q.format.name().to_string());
+    let w = ex.checks.iter().map(|c| c.reference.len()).max().unwrap_or(0).max(9);
     s.push_str(&format!(
-        "{:<40} {:>8} {:>11} {:>11}  {:>23}  {:>23}  {:>23}\n",
+        "{:<w$} {:>8} {:>11} {:>11}  {:>23}  {:>23}  {:>23}\n",
         "reference", "samples", "peak |f|", "peak |f'|", "full: max / rms", format!("{fixed}: max / rms"), "physical: max / rms"
     ));
     for c in &ex.checks {
         s.push_str(&format!(
-            "{:<40} {:>8} {:>11.4e} {:>11.4e}  {:>23}  {:>23}  {:>23}\n",
+            "{:<w$} {:>8} {:>11.4e} {:>11.4e}  {:>23}  {:>23}  {:>23}\n",
             c.reference,
             c.samples,
             c.peak_f.0,
@@ -108,7 +109,7 @@ fn summary(ex: &Export, args: &ExportArgs) -> String {
             pair(&c.physical)
         ));
         if let Some(e) = c.float {
-            s.push_str(&format!("{:<40} float header against apply: {}\n", "", pair(&Some(e))));
+            s.push_str(&format!("{:<w$} float header against apply: {}\n", "", pair(&Some(e))));
         }
     }
     if let Some((p, on)) = &ex.physical {
