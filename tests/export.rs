@@ -59,8 +59,18 @@ fn learned(dir: &Path, config: &str) -> PathBuf {
     write_csv(&dir.join("trial.csv"), &[("r", &t.r), ("e", &t.e), ("f", &t.f)]);
     let post = dir.join("post.json");
     ok(&run(&[
-        "learn", "--model", &s(&dir.join("model.toml")), "--data", &s(&dir.join("trial.csv")), "--config",
-        &s(&dir.join("config.json")), "--out", &s(&dir.join("ff.csv")), "--posterior", &s(&post), "--no-plots",
+        "learn",
+        "--model",
+        &s(&dir.join("model.toml")),
+        "--data",
+        &s(&dir.join("trial.csv")),
+        "--config",
+        &s(&dir.join("config.json")),
+        "--out",
+        &s(&dir.join("ff.csv")),
+        "--posterior",
+        &s(&post),
+        "--no-plots",
     ]));
     post
 }
@@ -234,8 +244,18 @@ fn the_physical_reduction_of_a_pure_mass_is_its_mass() {
     .unwrap();
     let post = d.join("post.json");
     ok(&run(&[
-        "learn", "--model", &s(&d.join("mass.toml")), "--data", &s(&d.join("trial.csv")), "--config", &s(&d.join("config.json")),
-        "--out", &s(&d.join("ff.csv")), "--posterior", &s(&post), "--no-plots",
+        "learn",
+        "--model",
+        &s(&d.join("mass.toml")),
+        "--data",
+        &s(&d.join("trial.csv")),
+        "--config",
+        &s(&d.join("config.json")),
+        "--out",
+        &s(&d.join("ff.csv")),
+        "--posterior",
+        &s(&post),
+        "--no-plots",
     ]));
     let v = export(&post, &d.join("ff.json"), &["--format", "json", "--physical"]);
     let k: Vec<f64> = v["physical"]["gains"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
@@ -272,7 +292,8 @@ fn bad_input_is_refused_with_one_line_and_nothing_written() {
     let out = d.join("out").join("ff.h");
     let report = d.join("report");
     let go = |p: &Path, extra: &[&str]| {
-        let mut a: Vec<String> = ["export", "--posterior", &s(p), "--out", &s(&out), "--report", &s(&report)].iter().map(|x| x.to_string()).collect();
+        let mut a: Vec<String> =
+            ["export", "--posterior", &s(p), "--out", &s(&out), "--report", &s(&report)].iter().map(|x| x.to_string()).collect();
         a.extend(extra.iter().map(|x| x.to_string()));
         let r = run(&a);
         assert!(!out.exists() && !report.exists(), "something was written: {}", r.stderr);

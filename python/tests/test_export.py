@@ -10,6 +10,11 @@ import kilc
 from conftest import run_cli
 
 
+@pytest.fixture(scope="module")
+def model(printer):
+    return kilc.Model.from_file(printer["model"])
+
+
 def test_export_equals_cli(printer, model, tmp_path):
     trials = kilc.read_trials(printer["t1"], model=model)
     post = kilc.learn(model, trials, printer["config"])

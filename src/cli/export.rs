@@ -95,7 +95,13 @@ fn summary(ex: &Export, args: &ExportArgs) -> String {
     let w = ex.checks.iter().map(|c| c.reference.len()).max().unwrap_or(0).max(9);
     s.push_str(&format!(
         "{:<w$} {:>8} {:>11} {:>11}  {:>23}  {:>23}  {:>23}\n",
-        "reference", "samples", "peak |f|", "peak |f'|", "full: max / rms", format!("{fixed}: max / rms"), "physical: max / rms"
+        "reference",
+        "samples",
+        "peak |f|",
+        "peak |f'|",
+        "full: max / rms",
+        format!("{fixed}: max / rms"),
+        "physical: max / rms"
     ));
     for c in &ex.checks {
         s.push_str(&format!(

@@ -161,7 +161,13 @@ pub fn header(h: &Header) -> String {
         let _ = writeln!(s, "        + kilc_ff_gains[{k}] * {}  ({}: {})", nl.name(), nl.name(), definition(*nl));
     }
     if let Some(q) = h.fixed {
-        let _ = writeln!(s, "   all times KILC_FF_TAP_LSB: taps and gains are {} integers, {} = {:e} per step", q.format.name(), "KILC_FF_TAP_LSB", q.lsb);
+        let _ = writeln!(
+            s,
+            "   all times KILC_FF_TAP_LSB: taps and gains are {} integers, {} = {:e} per step",
+            q.format.name(),
+            "KILC_FF_TAP_LSB",
+            q.lsb
+        );
     }
     let _ = writeln!(s, "   {DIFFERENCES}.");
     let _ = writeln!(s, "   Edges: {EDGES}.");
@@ -209,7 +215,8 @@ pub fn header(h: &Header) -> String {
     }
     let tap_t = h.fixed.map_or(real, |q| q.format.c_type());
     let _ = writeln!(s, "\ntypedef {real} kilc_ff_real;\n");
-    let _ = writeln!(s, "/* The filter's state: a ring buffer over the reference (each sample stored twice, so the window is contiguous). */");
+    let _ =
+        writeln!(s, "/* The filter's state: a ring buffer over the reference (each sample stored twice, so the window is contiguous). */");
     let _ = writeln!(s, "typedef struct {{\n    kilc_ff_real buf[2 * KILC_FF_BUFFER];\n    int pos;\n    int closed;\n    long long fed;\n    long long last;\n}} kilc_ff_state;\n");
     let _ = writeln!(s, "static const kilc_ff_real kilc_ff_ts = (kilc_ff_real)KILC_FF_SAMPLE_TIME;\n");
     let names: Vec<String> = (0..f.taps.len()).map(|i| f.tap_name(i)).collect();
@@ -219,7 +226,11 @@ pub fn header(h: &Header) -> String {
     };
     let _ = write!(s, "static const {tap_t} kilc_ff_taps[KILC_FF_TAPS > 0 ? KILC_FF_TAPS : 1] = {{\n{}}};\n\n", array(&taps, &names));
     let nl_names: Vec<String> = f.nonlinear.iter().map(|(nl, _)| nl.name().to_string()).collect();
-    let _ = write!(s, "static const {tap_t} kilc_ff_gains[KILC_FF_NONLINEAR > 0 ? KILC_FF_NONLINEAR : 1] = {{\n{}}};\n", array(&gains, &nl_names));
+    let _ = write!(
+        s,
+        "static const {tap_t} kilc_ff_gains[KILC_FF_NONLINEAR > 0 ? KILC_FF_NONLINEAR : 1] = {{\n{}}};\n",
+        array(&gains, &nl_names)
+    );
     s.push_str(BODY);
     for (k, (nl, _)) in f.nonlinear.iter().enumerate() {
         let _ = writeln!(s, "    acc = acc + (kilc_ff_real)kilc_ff_gains[{k}] * {}; /* {} */", column_call(*nl), nl.name());

@@ -46,12 +46,8 @@ pub fn json(ex: &Export, opts: &Options) -> Result<String> {
         let gains: serde_json::Map<String, Value> = DERIVATIVES.iter().zip(total).map(|(d, k)| (d.name().to_string(), json!(k))).collect();
         let fir: serde_json::Map<String, Value> =
             DERIVATIVES.iter().zip(p.fir_gains).map(|(d, k)| (d.name().to_string(), json!(k))).collect();
-        let others: Vec<Value> = f
-            .nonlinear
-            .iter()
-            .filter(|(nl, _)| !DERIVATIVES.contains(nl))
-            .map(|(nl, g)| json!({"name": nl.name(), "gain": g}))
-            .collect();
+        let others: Vec<Value> =
+            f.nonlinear.iter().filter(|(nl, _)| !DERIVATIVES.contains(nl)).map(|(nl, g)| json!({"name": nl.name(), "gain": g})).collect();
         doc["physical"] = json!({"gains": gains, "fir_gains": fir, "nonlinear": others, "fitted_on": on, "dropped": p.dropped});
     }
     if let Some(l) = opts.limits.f {

@@ -130,11 +130,7 @@ pub fn quantise(filter: &Filter, format: QFormat, origin: &str) -> Result<Quanti
         Ok(q as i64)
     };
     let taps = filter.taps.iter().enumerate().map(|(i, &v)| to_int(i, filter.tap_name(i), v)).collect::<Result<Vec<_>>>()?;
-    let gains = filter
-        .nonlinear
-        .iter()
-        .enumerate()
-        .map(|(j, &(nl, g))| to_int(n_fir + j, nl.name().to_string(), g))
-        .collect::<Result<Vec<_>>>()?;
+    let gains =
+        filter.nonlinear.iter().enumerate().map(|(j, &(nl, g))| to_int(n_fir + j, nl.name().to_string(), g)).collect::<Result<Vec<_>>>()?;
     Ok(Quantised { format, lsb, taps, gains })
 }

@@ -113,11 +113,7 @@ pub fn export(post: &PosteriorFile, origin: &str, opts: &Options, references: &[
     };
     let fixed = opts.fixed.map(|q| fixed::quantise(&filter, q, origin)).transpose()?;
     let physical = if opts.physical { Some((physical::reduce(&filter, &first.r, &first.name)?, first.name.clone())) } else { None };
-    let full = filter::Coefficients {
-        taps: filter.taps.clone(),
-        gains: filter.nonlinear.iter().map(|g| g.1).collect(),
-        scale: None,
-    };
+    let full = filter::Coefficients { taps: filter.taps.clone(), gains: filter.nonlinear.iter().map(|g| g.1).collect(), scale: None };
     let coef = fixed.as_ref().map_or_else(|| full.clone(), |q| q.coefficients());
     let basis = post.config.basis();
     let mut checks = Vec::new();
@@ -130,7 +126,10 @@ pub fn export(post: &PosteriorFile, origin: &str, opts: &Options, references: &[
         let physical_f = physical.as_ref().map(|(p, _)| p.feedforward(&filter, r));
         let out = float_f.as_deref().or(fixed_f.as_deref()).unwrap_or(&full_f);
         if let Some(t) = apply.iter().chain(out).position(|v| !v.is_finite()) {
-            return Err(KilcError::numerical(format!("export of {origin} on {}", nr.name), format!("f at sample {} is not finite", t % r.len().max(1))));
+            return Err(KilcError::numerical(
+                format!("export of {origin} on {}", nr.name),
+                format!("f at sample {} is not finite", t % r.len().max(1)),
+            ));
         }
         opts.limits.check(out, post.sample_time, &nr.name)?;
         let errs = |x: &Option<Vec<f64>>| x.as_ref().map(|x| Errors::between(x, &apply));
@@ -139,7 +138,14 @@ pub fn export(post: &PosteriorFile, origin: &str, opts: &Options, references: &[
             samples: r.len(),
             peak_f: validate::peak(out),
             peak_df: validate::peak(&validate::rate(out, post.sample_time)),
-            exported: (if opts.float { "float" } else if fixed.is_some() { "fixed" } else { "full" }).to_string(),
+            exported: (if opts.float {
+                "float"
+            } else if fixed.is_some() {
+                "fixed"
+            } else {
+                "full"
+            })
+            .to_string(),
             full: Errors::between(&full_f, &apply),
             float: errs(&float_f),
             fixed: errs(&fixed_f),

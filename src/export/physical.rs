@@ -82,7 +82,10 @@ pub fn reduce(filter: &Filter, r: &[f64], origin: &str) -> Result<Physical> {
         }
     }
     if let Some(i) = fir_gains.iter().position(|v| !v.is_finite()) {
-        return Err(KilcError::numerical(format!("physical reduction on {origin}"), format!("gain of {} is not finite", DERIVATIVES[i].name())));
+        return Err(KilcError::numerical(
+            format!("physical reduction on {origin}"),
+            format!("gain of {} is not finite", DERIVATIVES[i].name()),
+        ));
     }
     Ok(Physical { fir_gains, dropped })
 }

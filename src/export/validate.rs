@@ -81,7 +81,11 @@ impl Limits {
             if let Some(t) = d.iter().position(|v| v.abs() > lim) {
                 return Err(KilcError::input(
                     name,
-                    format!("sample {t} (t = {:.6} s): |f'| = {:e} per second exceeds the limit {lim:e} (--limit)", t as f64 * ts, d[t].abs()),
+                    format!(
+                        "sample {t} (t = {:.6} s): |f'| = {:e} per second exceeds the limit {lim:e} (--limit)",
+                        t as f64 * ts,
+                        d[t].abs()
+                    ),
                 ));
             }
         }
