@@ -889,7 +889,8 @@ fn tune(
         };
         let ts = model.model.sample_time();
         let tuned = pipeline::tune_signals(&cl, ts, &model.model.plant_zeros(), &sig, &space, backend.as_ref(), seed, &report)?;
-        let file = PosteriorFile::from_posterior(&tuned.posterior, ts, identity(&views)).with_reference(views.last().map_or(&[][..], |v| v.r));
+        let file =
+            PosteriorFile::from_posterior(&tuned.posterior, ts, identity(&views)).with_reference(views.last().map_or(&[][..], |v| v.r));
         Ok((tuned, file))
     })?;
     let res = &tuned.result;

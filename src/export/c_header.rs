@@ -163,9 +163,8 @@ pub fn header(h: &Header) -> String {
     if let Some(q) = h.fixed {
         let _ = writeln!(
             s,
-            "   all times KILC_FF_TAP_LSB: taps and gains are {} integers, {} = {:e} per step",
+            "   all times KILC_FF_TAP_LSB: taps and gains are {} integers, KILC_FF_TAP_LSB = {:e} per step",
             q.format.name(),
-            "KILC_FF_TAP_LSB",
             q.lsb
         );
     }

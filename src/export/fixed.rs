@@ -117,7 +117,7 @@ pub fn quantise(filter: &Filter, format: QFormat, origin: &str) -> Result<Quanti
     let n_fir = filter.taps.len();
     let to_int = |k: usize, name: String, v: f64| -> Result<i64> {
         let q = (v / lsb).round();
-        if !(q.abs() <= format.max_int()) {
+        if q.is_nan() || q.abs() > format.max_int() {
             return Err(KilcError::input(
                 format!("{origin}: theta[{k}]"),
                 format!(
