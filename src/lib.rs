@@ -17,6 +17,7 @@
 //! * [`config`], [`data`]: the configuration JSON and the trial logs (CSV, MAT, column mapping)
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 //! * [`corpus`]: the random plant corpus (seeded closed-loop motion systems and their trials)
+//! * [`export`]: a posterior as a real-time filter (C header, JSON, CSV), validated against `apply`
 //! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
 //! * [`linalg`], [`range`], [`text`]: the lowest layer: the dot product, closed ranges
@@ -32,6 +33,7 @@ pub mod data;
 pub mod error;
 pub mod evidence;
 pub mod experiment;
+pub mod export;
 pub mod io;
 pub mod kernel;
 pub mod learning;
