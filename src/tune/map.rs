@@ -38,12 +38,18 @@ pub const CANDIDATES: usize = 8;
 const SPREAD: usize = 2;
 /// Basins screened: the answer's and the best optimum of each other kernel within this many nats.
 const BASIN_NATS: f64 = 20.0;
+/// Other distinct optima of the answer's kernel screened as basins, at most.
+const SAME_BASINS: usize = 3;
 /// Rounds of continuation at most.
 const ROUNDS: usize = 12;
 /// An improvement (nats) that moves the answer.
 const TOL: f64 = 1e-4;
 /// Structures refined to convergence at the end, at most.
 const FINAL: usize = 4;
+/// Distinct optima per kernel in the pool of starts of the final rounds.
+const POOL: usize = 6;
+/// Pooled rounds at most.
+const POOL_ROUNDS: usize = 3;
 /// Design points drawn at each of them for a fresh start.
 const FINAL_POINTS: usize = 64;
 /// ... within this many nats of the best.
@@ -240,6 +246,7 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
     // The basins: the answer, then the best optimum of every other closed-form kernel.
     let mut basins: Vec<Refinement> = vec![best.clone()];
     let mut by_kernel: BTreeMap<String, Refinement> = BTreeMap::new();
+    let mut same: Vec<Refinement> = Vec::new();
     for r in search.ranked.iter().filter(|r| r.candidate.stage != Stage::Grid) {
         let Ok(e) = &r.outcome else { continue };
         let t = &search.templates[r.candidate.template];
@@ -247,18 +254,30 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
             continue;
         }
         let label = t.kernel.label();
+        let rf = || Refinement {
+            candidate: r.candidate.clone(),
+            score: e.score,
+            gamma: e.gamma,
+            gradient: e.gradient.clone().unwrap_or_default(),
+            ..best.clone()
+        };
         if label == search.templates[best.candidate.template].kernel.label() {
+            // The answer's kernel: its other distinct optima (other basins of the hyperparameters).
+            same.push(rf());
             continue;
         }
         if by_kernel.get(&label).is_none_or(|o| e.score > o.score) {
-            let rf = Refinement {
-                candidate: r.candidate.clone(),
-                score: e.score,
-                gamma: e.gamma,
-                gradient: e.gradient.clone().unwrap_or_default(),
-                ..best.clone()
-            };
-            by_kernel.insert(label, rf);
+            by_kernel.insert(label, rf());
+        }
+    }
+    same.sort_by(|a, b| b.score.total_cmp(&a.score));
+    for r in same {
+        let n = basins.len();
+        if n > SAME_BASINS {
+            break;
+        }
+        if basins.iter().all(|b| super::state::distinct(&b.candidate.x, &r.candidate.x)) {
+            basins.push(r);
         }
     }
     basins.extend(by_kernel.into_values());
@@ -356,35 +375,7 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
             break;
         }
     }
-    // The best few structures refined to convergence (the space's iterations,
-    // restarted once), each from its own optimum and from the best one's:
-    // a short profile can stop in a lower basin of the hyperparameters.
-    let mut top: Vec<(usize, usize, f64)> = found.iter().map(|(k, r)| (k.0, k.1, r.score)).collect();
-    top.sort_by(|a, b| b.2.total_cmp(&a.2));
-    if let Some(lead) = best_of(&found).cloned() {
-        let mut jobs = Vec::new();
-        for &(a, c, v) in top.iter().take(FINAL) {
-            if v < lead.score - FINAL_NATS {
-                break;
-            }
-            let Some(r) = found.get(&(a, c)).cloned() else { continue };
-            let ti = r.candidate.template;
-            // Its own optimum and the best of fresh design points there.
-            for x in search.move_starts(ti, &r.candidate.x, FINAL_POINTS) {
-                jobs.push((ti, x));
-            }
-            if super::state::distinct(&r.candidate.x, &lead.candidate.x) {
-                jobs.push((search.template_at(lead.candidate.template, FirLayout { n_ac: a, n_c: c }), lead.candidate.x.clone()));
-            }
-        }
-        for r in search.refine_jobs_long(&jobs, Stage::Pushed) {
-            let l = search.templates[r.candidate.template].layout;
-            let key = (l.n_ac, l.n_c);
-            if found.get(&key).is_none_or(|o| r.score > o.score) {
-                found.insert(key, r);
-            }
-        }
-    }
+    pooled(search, &mut found, limit);
     for (k, r) in &found {
         let fam = search.templates[r.candidate.template].kernel.label();
         map.profiled.insert(*k, (r.score, fam));
@@ -394,4 +385,60 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
     let l = search.templates[answer.candidate.template].layout;
     map.answer = Some((l.n_ac, l.n_c));
     Some((answer, map))
+}
+
+/// The pooled rounds that end the map: the best [`FINAL`] structures within
+/// [`FINAL_NATS`] of the best are refined to convergence (the space's
+/// iterations, restarted once) from every distinct optimum of their kernel
+/// found anywhere in the map (the pool of basins), from their own, and from
+/// the best of [`FINAL_POINTS`] fresh design points there; where the best
+/// structure changed or improved, its neighbours are profiled from it and
+/// the round repeats (at most [`POOL_ROUNDS`]). A short profile can stop in
+/// a lower basin of the hyperparameters, and the basin a seed's design found
+/// first would otherwise decide which.
+fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>, limit: usize) {
+    for _ in 0..POOL_ROUNDS {
+        let Some(lead) = best_of(found).cloned() else { return };
+        if search.exhausted() {
+            return;
+        }
+        let mut ranked: Vec<&Refinement> = found.values().collect();
+        ranked.sort_by(|a, b| b.score.total_cmp(&a.score));
+        // The pool: distinct optima per kernel, best first.
+        let mut pool: Vec<(String, Vec<f64>)> = Vec::new();
+        for r in &ranked {
+            let k = search.templates[r.candidate.template].kernel.label();
+            if pool.iter().filter(|(pk, _)| *pk == k).count() < POOL && pool.iter().all(|(pk, x)| *pk != k || super::state::distinct(x, &r.candidate.x)) {
+                pool.push((k, r.candidate.x.clone()));
+            }
+        }
+        let top: Vec<Refinement> = ranked.iter().take(FINAL).filter(|r| r.score >= lead.score - FINAL_NATS).map(|r| (*r).clone()).collect();
+        let mut jobs = Vec::new();
+        for r in &top {
+            let ti = r.candidate.template;
+            let k = search.templates[ti].kernel.label();
+            for x in search.move_starts(ti, &r.candidate.x, FINAL_POINTS) {
+                jobs.push((ti, x));
+            }
+            for (_, x) in pool.iter().filter(|(pk, x)| *pk == k && super::state::distinct(x, &r.candidate.x)) {
+                jobs.push((ti, x.clone()));
+            }
+        }
+        for r in search.refine_jobs_long(&jobs, Stage::Pushed) {
+            let l = search.templates[r.candidate.template].layout;
+            let key = (l.n_ac, l.n_c);
+            if found.get(&key).is_none_or(|o| r.score > o.score) {
+                found.insert(key, r);
+            }
+        }
+        let Some(now) = best_of(found).cloned() else { return };
+        let moved = search.templates[now.candidate.template].layout != search.templates[lead.candidate.template].layout;
+        if !moved && now.score <= lead.score + TOL {
+            return;
+        }
+        // The new best's neighbours, profiled from it.
+        let l = search.templates[now.candidate.template].layout;
+        let todo: Vec<(usize, usize)> = neighbours((l.n_ac, l.n_c), limit).into_iter().filter(|n| !found.contains_key(n)).collect();
+        profile(search, &now, &todo, found);
+    }
 }
