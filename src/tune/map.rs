@@ -51,7 +51,14 @@ const POOL: usize = 6;
 /// Pooled rounds at most.
 const POOL_ROUNDS: usize = 3;
 /// Design points drawn at each of them for a fresh start.
-const FINAL_POINTS: usize = 64;
+const FINAL_POINTS: usize = 48;
+/// ... and at the best of them,
+const LEAD_POINTS: usize = 192;
+/// The seed of those points: the same for every run's seed, so that the
+/// final starts do not depend on it.
+const LEAD_DESIGN_SEED: u64 = 0x6d61_7073;
+/// ... whose best distinct points are its fresh starts.
+const LEAD_STARTS: usize = 3;
 /// ... within this many nats of the best.
 const FINAL_NATS: f64 = 3.0;
 /// L-BFGS iterations of a profile refinement.
@@ -408,17 +415,27 @@ fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>,
         let mut pool: Vec<(String, Vec<f64>)> = Vec::new();
         for r in &ranked {
             let k = search.templates[r.candidate.template].kernel.label();
-            if pool.iter().filter(|(pk, _)| *pk == k).count() < POOL && pool.iter().all(|(pk, x)| *pk != k || super::state::distinct(x, &r.candidate.x)) {
+            if pool.iter().filter(|(pk, _)| *pk == k).count() < POOL
+                && pool.iter().all(|(pk, x)| *pk != k || super::state::distinct(x, &r.candidate.x))
+            {
                 pool.push((k, r.candidate.x.clone()));
             }
         }
         let top: Vec<Refinement> = ranked.iter().take(FINAL).filter(|r| r.score >= lead.score - FINAL_NATS).map(|r| (*r).clone()).collect();
         let mut jobs = Vec::new();
-        for r in &top {
+        for (i, r) in top.iter().enumerate() {
             let ti = r.candidate.template;
             let k = search.templates[ti].kernel.label();
-            for x in search.move_starts(ti, &r.candidate.x, FINAL_POINTS) {
-                jobs.push((ti, x));
+            // More fresh points at the best structure than at the others.
+            if i == 0 {
+                jobs.push((ti, r.candidate.x.clone()));
+                for x in design_starts(search, ti, LEAD_POINTS, LEAD_STARTS) {
+                    jobs.push((ti, x));
+                }
+            } else {
+                for x in search.move_starts(ti, &r.candidate.x, FINAL_POINTS) {
+                    jobs.push((ti, x));
+                }
             }
             for (_, x) in pool.iter().filter(|(pk, x)| *pk == k && super::state::distinct(x, &r.candidate.x)) {
                 jobs.push((ti, x.clone()));
@@ -441,4 +458,37 @@ fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>,
         let todo: Vec<(usize, usize)> = neighbours((l.n_ac, l.n_c), limit).into_iter().filter(|n| !found.contains_key(n)).collect();
         profile(search, &now, &todo, found);
     }
+}
+
+/// The best `starts` distinct points of `points` design points of template
+/// `ti` (every value recorded in the ranking).
+fn design_starts(search: &mut Search, ti: usize, points: usize, starts: usize) -> Vec<Vec<f64>> {
+    let t = &search.templates[ti];
+    if search.bank.get(t.layout).is_none() {
+        return vec![];
+    }
+    let xs = super::design::points(t, &vec![None; t.params.len()], points, super::design::design_seed(LEAD_DESIGN_SEED, t));
+    let jobs: Vec<(usize, Vec<f64>)> = xs.iter().map(|x| (ti, x.clone())).collect();
+    let values = search.values(&jobs, Stage::Pushed);
+    let mut scored: Vec<(f64, Vec<f64>)> = Vec::new();
+    for (x, e) in xs.into_iter().zip(values) {
+        if let Ok(e) = &e {
+            scored.push((e.score, x.clone()));
+        }
+        search.ranked.push(super::Ranked {
+            candidate: super::candidate::Candidate { template: ti, x, stage: Stage::Pushed },
+            outcome: e.map_err(|e| e.to_string()),
+        });
+    }
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut out: Vec<Vec<f64>> = Vec::new();
+    for (_, x) in scored {
+        if out.len() >= starts {
+            break;
+        }
+        if out.iter().all(|o| super::state::distinct(o, &x)) {
+            out.push(x);
+        }
+    }
+    out
 }
