@@ -5,7 +5,6 @@
 //! The cases are chosen by a rule, not by outcome: the first six indices whose
 //! N (samples per trial) is at most 800. In the generator of this commit they
 //! are 8, 12, 16, 24, 31 and 34 (`cargo run --release --example corpus -- list`).
-#[allow(dead_code)]
 mod common;
 
 use common::corpus::{answer, tune_default, tune_space, DataSet};

@@ -174,9 +174,9 @@ fn response(ss: &StateSpace, z: c64) -> c64 {
         m.swap(k, p);
         for i in k + 1..n {
             let f = m[i][k] / m[k][k];
-            for j in k..=n {
-                let v = m[k][j];
-                m[i][j] -= f * v;
+            let pivot = m[k].clone();
+            for (mij, v) in m[i].iter_mut().zip(&pivot).skip(k) {
+                *mij -= f * *v;
             }
         }
     }

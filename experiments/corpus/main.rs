@@ -12,11 +12,10 @@
 //! ([`runs::reference_run`]), each tune in a child process of this example
 //! (`one`), and appends one JSON line per tune to the runs file
 //! (`experiments/corpus/runs.jsonl`); runs already there are skipped, so a
-//! long run resumes. `report` writes `results.md` and `seconds.png` from
+//! long run resumes. `report` writes `results.md` and `results_seconds.png` from
 //! whatever runs the file holds.
 mod args;
 #[path = "../../tests/common/corpus.rs"]
-#[allow(dead_code)]
 mod common_corpus;
 mod plot;
 mod report;
