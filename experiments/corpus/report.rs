@@ -45,6 +45,7 @@ fn judge(seeds: &[Record], reference: Option<&Record>, best: Option<&Record>) ->
             why.push(format!("seeds spread {:.3} nats", hi - lo));
         }
         let mut labels: Vec<String> = seeds.iter().filter(|r| r.error.is_none()).map(label).collect();
+        labels.sort();
         labels.dedup();
         if labels.len() > 1 {
             why.push(format!("structures differ ({})", labels.join(", ")));
@@ -111,7 +112,7 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
         let _ = writeln!(md, "Failing cases: **{}**\n\n{}\n", idx.join(", "), fails.join("\n"));
     }
     let _ = writeln!(md, "## Per case\n");
-    let _ = writeln!(md, "| case | N x trials | seed answers | log evidence | spread [nats] | same | reference | gap [nats] | evaluations | seconds | peak MB | verdict |");
+    let _ = writeln!(md, "| case | N x trials | answer per seed (family n_ac/n_c) | log evidence per seed | spread [nats] | same family and structure | reference (best of all runs) | gap of the worst seed [nats] | evaluations | seconds | peak RSS [MB] | verdict |");
     let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     let mut points = Vec::new();
     for (c, r) in &rows {
@@ -123,9 +124,10 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
         let vals: Vec<f64> = ok.iter().filter_map(|x| x.log_evidence).collect();
         let spread = vals.iter().fold(f64::MIN, |a, &b| a.max(b)) - vals.iter().fold(f64::MAX, |a, &b| a.min(b));
         let mut labels: Vec<String> = ok.iter().map(|x| label(x)).collect();
+        labels.sort();
         labels.dedup();
         let gap = r.best.as_ref().and_then(|b| b.log_evidence).map(|b| b - vals.iter().fold(f64::MAX, |a, &v| a.min(v)));
-        let join = |f: &dyn Fn(&Record) -> String| r.seeds.iter().map(f).collect::<Vec<_>>().join(" / ");
+        let join = |f: &dyn Fn(&Record) -> String| r.seeds.iter().map(f).collect::<Vec<_>>().join("; ");
         let reference = match (&r.reference, &r.best) {
             (Some(_), Some(b)) => format!("{} {:.3} ({})", label(b), b.log_evidence.unwrap_or(f64::NAN), b.run),
             _ => "pending".into(),
@@ -148,7 +150,10 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
             if labels.len() == 1 { "yes" } else { "no" },
             gap.map_or("-".into(), |g| format!("{g:.3}")),
             join(&|x| x.evaluations.to_string()),
-            join(&|x| format!("{:.1}", x.seconds)),
+            join(&|x| match x.cpu_seconds {
+                Some(cpu) => format!("{:.1} (cpu {cpu:.1})", x.seconds),
+                None => format!("{:.1}", x.seconds),
+            }),
         );
         for x in r.seeds.iter().filter(|x| x.error.is_none()) {
             points.push(((x.n * x.trials) as f64, x.seconds, 0));
@@ -157,6 +162,7 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
             points.push(((x.n * x.trials) as f64, x.seconds, 1));
         }
     }
+    let _ = writeln!(md, "\n### Seconds by record length (seed runs)\n\n{}", by_length(&points));
     let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("results");
     let png_name = format!("{stem}_seconds.png");
     let png = out.with_file_name(&png_name);
@@ -177,4 +183,21 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
     std::fs::write(&png, crate::plot::seconds_png(&points)?).map_err(|e| format!("{}: {e}", png.display()))?;
     println!("wrote {} and {}", out.display(), png.display());
     Ok(())
+}
+
+/// A table of the median and largest seconds of the seed runs per band of samples (all trials).
+fn by_length(points: &[(f64, f64, usize)]) -> String {
+    let bands = [(0.0, 1000.0), (1000.0, 2000.0), (2000.0, 4000.0), (4000.0, 8000.0), (8000.0, f64::MAX)];
+    let mut t = String::from("| samples (all trials) | seed runs | median seconds | largest seconds |\n| --- | --- | --- | --- |\n");
+    for (lo, hi) in bands {
+        let mut s: Vec<f64> = points.iter().filter(|p| p.2 == 0 && p.0 > lo && p.0 <= hi).map(|p| p.1).collect();
+        if s.is_empty() {
+            continue;
+        }
+        s.sort_by(f64::total_cmp);
+        let med = if s.len() % 2 == 1 { s[s.len() / 2] } else { 0.5 * (s[s.len() / 2 - 1] + s[s.len() / 2]) };
+        let hi_label = if hi == f64::MAX { "more".to_string() } else { format!("{hi:.0}") };
+        let _ = writeln!(t, "| {lo:.0} .. {hi_label} | {} | {med:.1} | {:.1} |", s.len(), s[s.len() - 1]);
+    }
+    t
 }

@@ -30,6 +30,9 @@ pub struct Record {
     pub seconds: f64,
     /// Peak resident set of the child process [MB] (getrusage; 0 where unavailable).
     pub peak_rss_mb: f64,
+    /// User plus system CPU seconds of the child process (getrusage; absent in older records).
+    #[serde(default)]
+    pub cpu_seconds: Option<f64>,
     /// Starts reaching the answer (the stopping rule's statistic).
     pub starts: usize,
     /// The tuner's warnings.
@@ -56,14 +59,16 @@ pub fn reference_run(c: &CorpusCase) -> kilc::Result<kilc::tune::TuneResult> {
     tune_space(&data_set(c), &reference_space(), 0)
 }
 
-/// Peak resident set of this process [MB].
-fn peak_rss_mb() -> f64 {
+/// Peak resident set [MB] and user plus system CPU seconds of this process.
+fn usage() -> (f64, Option<f64>) {
     // SAFETY: getrusage writes into the zeroed struct we own.
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
     if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
-        return 0.0;
+        return (0.0, None);
     }
-    u.ru_maxrss as f64 / 1024.0 // kilobytes on Linux
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    // ru_maxrss is in kilobytes on Linux.
+    (u.ru_maxrss as f64 / 1024.0, Some(secs(u.ru_utime) + secs(u.ru_stime)))
 }
 
 /// The child: tune case `case` for `run`, print one JSON line.
@@ -90,6 +95,7 @@ pub fn one(case: u64, run: &str) -> Result<(), String> {
         evaluations: 0,
         seconds,
         peak_rss_mb: 0.0,
+        cpu_seconds: None,
         starts: 0,
         warnings: Vec::new(),
         error: None,
@@ -108,7 +114,7 @@ pub fn one(case: u64, run: &str) -> Result<(), String> {
         }
         Err(e) => rec.error = Some(e.to_string()),
     }
-    rec.peak_rss_mb = peak_rss_mb();
+    (rec.peak_rss_mb, rec.cpu_seconds) = usage();
     println!("{}", serde_json::to_string(&rec).map_err(|e| e.to_string())?);
     Ok(())
 }
@@ -162,6 +168,7 @@ pub fn run_all(cases: &[u64], seeds: &[u64], reference: bool, path: &Path) -> Re
                         evaluations: 0,
                         seconds: 0.0,
                         peak_rss_mb: 0.0,
+                        cpu_seconds: None,
                         starts: 0,
                         warnings: Vec::new(),
                         error: Some(format!("child process failed ({})", out.status)),
