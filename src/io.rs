@@ -6,15 +6,49 @@ use crate::error::{KilcError, Result};
 pub use crate::output::{inputs_read, OutputSet};
 use std::path::Path;
 
-/// Read a UTF-8 text file; errors name the path. The file is remembered as an input.
+/// Read a UTF-8 text file of at most [`crate::limits::MAX_TEXT_BYTES`]; errors
+/// name the path. The file is remembered as an input.
 pub fn read_text(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|source| KilcError::Io { path: path.display().to_string(), source })?;
-    crate::output::record_input(path);
+    read_text_limited(path, crate::limits::MAX_TEXT_BYTES)
+}
+
+/// [`read_text`] with another size limit (trial logs: [`crate::limits::MAX_DATA_BYTES`]).
+pub fn read_text_limited(path: &Path, limit: u64) -> Result<String> {
+    let bytes = read_bytes_limited(path, limit)?;
     String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         let line = 1 + e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count();
         KilcError::input(format!("{}:{line}", path.display()), format!("not UTF-8 text (byte {at})"))
     })
+}
+
+/// Read at most `limit` bytes of `path` (a larger file, or an endless one such
+/// as `/dev/zero`, is refused naming the file and the limit). The file is
+/// remembered as an input, so that no output replaces it.
+pub fn read_bytes_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let io = |source| KilcError::Io { path: path.display().to_string(), source };
+    let file = std::fs::File::open(path).map_err(io)?;
+    crate::output::record_input(path);
+    let mut bytes = Vec::new();
+    file.take(limit.saturating_add(1)).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() as u64 > limit {
+        return Err(KilcError::input(
+            path.display().to_string(),
+            format!("is larger than the limit of {} for this input (reading stopped there)", size_text(limit)),
+        ));
+    }
+    Ok(bytes)
+}
+
+/// A byte count as a user reads it (`64 MiB`).
+pub fn size_text(bytes: u64) -> String {
+    match bytes {
+        b if b >= 1 << 30 && b % (1 << 30) == 0 => format!("{} GiB", b >> 30),
+        b if b >= 1 << 20 && b % (1 << 20) == 0 => format!("{} MiB", b >> 20),
+        b if b >= 1 << 10 && b % (1 << 10) == 0 => format!("{} KiB", b >> 10),
+        b => format!("{b} bytes"),
+    }
 }
 
 /// Parse TOML into `T`; errors become `FILE:LINE: message` (one line).

@@ -16,7 +16,8 @@
 //!   convergence of the update over a set of plants (`kilc-tune robust`)
 //! * [`config`], [`data`]: the configuration JSON and the trial logs (CSV, MAT, column mapping)
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
-//! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
+//! * [`io`], [`output`]: reading inputs (size-capped), and all-or-nothing output sets
+//! * [`limits`]: every bound on a size taken from a file or the command line
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
 //! * [`linalg`], [`range`], [`text`]: the lowest layer: the dot product, closed ranges
 //!   as files write them, number formatting and one-line messages
@@ -33,6 +34,7 @@ pub mod experiment;
 pub mod io;
 pub mod kernel;
 pub mod learning;
+pub mod limits;
 pub mod linalg;
 pub mod model;
 pub mod output;

@@ -79,6 +79,12 @@ fn read_table_noted(text: &str, origin: &str, required: &[(&str, String)]) -> Re
         if rec.len() == 1 && rec.get(0) == Some("") {
             continue; // blank line
         }
+        if lines.len() >= crate::limits::MAX_SAMPLES {
+            return Err(KilcError::input(
+                format!("{origin}:{line}"),
+                format!("more data rows than the limit of {} samples", crate::limits::MAX_SAMPLES),
+            ));
+        }
         if rec.len() != headers.len() {
             return Err(KilcError::input(
                 format!("{origin}:{line}"),

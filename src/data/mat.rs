@@ -156,13 +156,16 @@ fn matrix_header(data: &[u8], little: bool) -> Option<(u8, bool, bool, Vec<i64>,
 /// bytes it gave and, when the stream is corrupt or ends early, why.
 fn inflate(data: &[u8], limit: Option<usize>) -> (Vec<u8>, Option<String>) {
     let mut d = flate2::Decompress::new(true);
-    let mut out = Vec::with_capacity(limit.unwrap_or(data.len().saturating_mul(4)).max(256));
+    let guess = data.len().saturating_mul(4);
+    let mut out = Vec::with_capacity(limit.map_or(guess, |l| l.min(guess)).max(256));
     loop {
         if limit.is_some_and(|l| out.len() >= l) {
             return (out, None);
         }
         if out.len() == out.capacity() {
-            out.reserve(out.capacity());
+            // Never more than `limit` (a zip bomb stops there).
+            let room = limit.map_or(out.capacity(), |l| out.capacity().min(l.saturating_sub(out.len()).max(256)));
+            out.reserve(room);
         }
         let (in_before, out_before) = (d.total_in(), d.total_out());
         let at = usize::try_from(in_before).unwrap_or(usize::MAX).min(data.len());
@@ -307,13 +310,32 @@ impl Catalogue<'_> {
         if rows <= 0 || cols <= 0 {
             return Err(fail(format!("is empty ({}): no samples", var.size_text())));
         }
+        // Bounded by the declared size before anything is inflated or allocated.
+        let (rows_u, cols_u) = (rows as u64, cols as u64);
+        let values = rows_u.saturating_mul(cols_u);
+        let most = crate::limits::MAX_DATA_BYTES / 8;
+        if rows_u.max(cols_u) > crate::limits::MAX_SAMPLES as u64 || values > most {
+            return Err(fail(format!(
+                "is {}: more values than the limit of {} samples or {most} values in one variable",
+                var.size_text(),
+                crate::limits::MAX_SAMPLES
+            )));
+        }
+        let cap = (values as usize) * 8 + crate::limits::MAT_HEADER_SLACK;
         let mut file = Vec::with_capacity(128 + 8 + pad8(var.len));
         file.extend_from_slice(format!("{:<116}", "MATLAB 5.0 MAT-file, rewritten by kilc").as_bytes());
         file.extend_from_slice(&[0u8; 8]);
         file.extend_from_slice(&self.bytes[124..128]); // version and endian mark
         let body = &self.bytes[var.at + 8..var.at + 8 + var.len];
         if var.compressed {
-            let (element, err) = inflate(body, None);
+            let (element, err) = inflate(body, Some(cap + 1));
+            if element.len() > cap {
+                return Err(fail(format!(
+                    "its compressed data inflates past the {} bytes its size ({}) allows: the file is damaged or not a MAT file of kilc's kind; save it again",
+                    cap,
+                    var.size_text()
+                )));
+            }
             if let Some(e) = err {
                 return Err(fail(format!("{e}; the file is damaged, save it again")));
             }
@@ -334,7 +356,7 @@ impl Catalogue<'_> {
             _ => return Err(fail(format!("cannot decode its values as {class}"))),
         };
         let (rows, cols) = (rows as usize, cols as usize);
-        if data.len() != rows * cols {
+        if data.len() as u64 != values {
             return Err(fail(format!("holds {} values for a size of {}", data.len(), var.size_text())));
         }
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {

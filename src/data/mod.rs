@@ -61,7 +61,7 @@ impl Trial {
 
     /// Read a trial CSV file (kilc's column names).
     pub fn load(path: &Path) -> Result<Trial> {
-        let text = crate::io::read_text(path)?;
+        let text = crate::io::read_text_limited(path, crate::limits::MAX_DATA_BYTES)?;
         Self::from_csv_str(&text, &path.display().to_string())
     }
 
@@ -159,10 +159,10 @@ pub fn is_mat_path(path: &Path) -> bool {
 fn read_log(path: &Path, columns: &ColumnMap, required: &[&str], wanted: &[&'static str]) -> Result<Log> {
     let origin = path.display().to_string();
     if is_mat_path(path) {
-        let bytes = std::fs::read(path).map_err(|source| KilcError::Io { path: origin.clone(), source })?;
+        let bytes = crate::io::read_bytes_limited(path, crate::limits::MAX_DATA_BYTES)?;
         mat::read_log(&bytes, &origin, columns, required, wanted)
     } else {
-        csv::read_log(&crate::io::read_text(path)?, &origin, columns, required, wanted)
+        csv::read_log(&crate::io::read_text_limited(path, crate::limits::MAX_DATA_BYTES)?, &origin, columns, required, wanted)
     }
 }
 

@@ -1,0 +1,44 @@
+//! Every size kilc takes from a file or the command line is bounded before
+//! any work or allocation depends on it. The one table of these limits, with
+//! the message a user sees, is in `docs/formats.md` ("Limits").
+//!
+//! Limits that belong to one reader stay next to it and are re-exported here
+//! so that this module lists them all.
+
+/// Largest trial log or reference file (CSV or MAT) read, in bytes (256 MiB).
+pub const MAX_DATA_BYTES: u64 = 256 << 20;
+/// Largest model, configuration, search space, experiment, plant set,
+/// posterior or statistics file (TOML or JSON), and measured impulse
+/// response (CSV), read, in bytes (64 MiB).
+pub const MAX_TEXT_BYTES: u64 = 64 << 20;
+/// Most samples of one trial, reference or measured impulse response.
+pub const MAX_SAMPLES: usize = 10_000_000;
+/// Highest order of a transfer function (coefficients past the leading one,
+/// or zeros/poles) in a model file.
+pub const MAX_MODEL_ORDER: usize = 200;
+/// Largest FIR order (`n_ac`, `n_c`) of a configuration, posterior or statistics file.
+pub const MAX_FIR_ORDER: usize = crate::tune::space::MAX_ORDER;
+/// Most trials per method of an experiment (`simulate`'s `trials`).
+pub const MAX_TRIALS: usize = 1_000;
+/// Most trials (`--data` files and MAT columns together) of one command.
+pub const MAX_DATA_TRIALS: usize = 10_000;
+/// Most terms of a kernel sum.
+pub const MAX_SUM_TERMS: usize = crate::kernel::sum::MAX_TERMS;
+/// Most design points of a search space.
+pub const MAX_DESIGN_POINTS: usize = crate::tune::space::MAX_POINTS;
+/// Extra bytes a compressed MAT variable may inflate to beyond its declared
+/// values (its header: flags, size, name, padding).
+pub const MAT_HEADER_SLACK: usize = 64 << 10;
+/// Largest magnitude of a finite value in a trial, reference or model
+/// coefficient: beyond it the squares and products of the statistics overflow.
+pub const MAX_MAGNITUDE: f64 = 1e100;
+/// Smallest magnitude of a nonzero gain or leading coefficient in a model file.
+pub const MIN_MAGNITUDE: f64 = 1e-100;
+
+/// A count from a file checked against its limit: `Err(message)` names the limit.
+pub fn check_count(value: u64, limit: u64) -> std::result::Result<usize, String> {
+    if value > limit {
+        return Err(format!("{value} is more than the limit of {limit}"));
+    }
+    usize::try_from(value).map_err(|_| format!("{value} is more than the limit of {limit}"))
+}
