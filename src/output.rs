@@ -1,23 +1,37 @@
 //! Staged, all-or-nothing output sets: what every command writes goes through
 //! an [`OutputSet`].
 //!
-//! A command stages its files in memory ([`OutputSet::write`]) and commits
-//! them together at the end ([`OutputSet::commit`]):
+//! A command stages its files ([`OutputSet::write`], in memory, or
+//! [`OutputSet::write_spooled`], to an unnamed temporary file) and commits them
+//! together at the end ([`OutputSet::commit`]):
 //!
-//! 1. every destination is checked before anything is written: it must be a
-//!    regular file or absent (a symbolic link, FIFO, socket, device or folder is
-//!    refused), named once, not the same file as one of the command's inputs
-//!    (canonical path or same inode), and every existing folder on its way must
-//!    be a folder;
-//! 2. stale temporaries `.NAME.PID.tmp` / `.NAME.PID.old` of these outputs
-//!    left by a process that no longer runs (a `kill -9`) are removed;
-//! 3. missing folders are created (the one rule for every command: missing
+//! 1. every destination is checked before the work ([`OutputSet::for_folder`],
+//!    [`OutputSet::expect`]) and again at the commit: it must be a regular file
+//!    or absent (a symbolic link, FIFO, socket, device or folder is refused),
+//!    named once, not the same file as one of the command's inputs (canonical
+//!    path, or device and inode), and every existing folder on its way must be
+//!    a folder;
+//! 2. the folder of every destination is locked ([`FolderLock`]: `flock` on a
+//!    lock file of this user's temporary folder, keyed by the folder's canonical
+//!    path), so that a second writer is refused with a message naming the first;
+//! 3. a commit that a `kill -9` interrupted is rolled back from its journal
+//!    (`.kilc-journal` in the folder) as soon as the folder is locked again,
+//!    and stale temporaries `.NAME.PID.tmp` / `.NAME.PID.old` of a process that
+//!    no longer runs are removed;
+//! 4. missing folders are created (the one rule for every command: missing
 //!    parent folders of an output are created, like `mkdir -p`, at commit
 //!    time and removed again if the commit fails);
-//! 4. every file is written to a temporary `.NAME.PID.tmp` in its destination's
-//!    folder, existing destinations are hard-linked to `.NAME.PID.old`, and all
-//!    temporaries are renamed into place in one pass;
-//! 5. a failure at any step undoes the earlier ones: the previous files come
+//! 5. every file is written to a temporary `.NAME.PID.tmp` in its destination's
+//!    folder, existing destinations are hard-linked to `.NAME.PID.old`, the
+//!    journal is written, all temporaries are renamed into place in one pass,
+//!    and the journal is removed (the commit point);
+//! 6. a set that owns its folder ([`OutputSet::for_folder`]: `tune`, `robust`,
+//!    `simulate`, `demo`) lists its files in `DIR/.kilc-set`; the files of the
+//!    previous set that the new one does not write (the figures of a run
+//!    with plots, before a run with `--no-plots`) are removed in the same
+//!    journalled pass, so the folder holds one run's set, whole. Files the
+//!    user put there are never touched;
+//! 7. a failure at any step undoes the earlier ones: the previous files come
 //!    back from their `.old` links, new files and created folders are removed,
 //!    so the destinations hold either the complete old set or the complete new
 //!    set.
@@ -38,15 +52,45 @@ static COMMIT: Mutex<()> = Mutex::new(());
 /// Dropping an uncommitted set writes nothing.
 #[derive(Debug, Default)]
 pub struct OutputSet {
-    staged: Vec<(PathBuf, Vec<u8>)>,
+    staged: Vec<(PathBuf, Contents)>,
     fail_rename_at: Option<usize>,
+    /// The folder this set owns whole ([`OutputSet::for_folder`]).
+    owned: Option<PathBuf>,
+    /// The folders locked so far (one lock per folder).
+    locks: Vec<FolderLock>,
+}
+
+/// What a staged file holds.
+#[derive(Debug)]
+enum Contents {
+    /// Bytes in memory.
+    Memory(Vec<u8>),
+    /// An unnamed temporary file (removed by the system when the process ends).
+    Spool(fs::File),
+}
+
+/// Name of the list of an owned folder's files.
+pub const MANIFEST: &str = ".kilc-set";
+/// Name of the journal of a commit in progress.
+pub const JOURNAL: &str = ".kilc-journal";
+
+/// What a journalled step does to a destination.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Step {
+    /// Rename the temporary into place.
+    Install,
+    /// Remove a file of the previous set.
+    Remove,
 }
 
 /// A file of a commit in progress.
-struct Entry<'a> {
-    dest: &'a Path,
+struct Entry {
+    dest: PathBuf,
     tmp: PathBuf,
     old: PathBuf,
+    step: Step,
+    /// The folder whose lock and journal cover it.
+    scope: PathBuf,
     had_old: bool,
     installed: bool,
 }
@@ -174,16 +218,55 @@ impl OutputSet {
         Self::default()
     }
 
+    /// A set that owns the folder `dir` whole, prepared before any work: `dir`
+    /// is checked ([`check_folder_destination`]) and locked (a second writer is
+    /// refused), an interrupted commit into it is rolled back, and the names of
+    /// the previous set must still be regular files. At the commit, files of the
+    /// previous set that this one does not write are removed.
+    pub fn for_folder(dir: &Path) -> Result<OutputSet> {
+        check_folder_destination(dir)?;
+        let mut set = OutputSet { owned: Some(dir.to_path_buf()), ..Self::default() };
+        set.lock(dir)?;
+        for rel in read_manifest(dir) {
+            check_file_destination(&dir.join(&rel))?;
+        }
+        test_kill("locked");
+        Ok(set)
+    }
+
+    /// Check, before the work, a destination this set will write: the checks
+    /// of the commit (type, folders on the way, not an input read so far), and
+    /// the lock of its folder.
+    pub fn expect(&mut self, path: &Path) -> Result<()> {
+        check_file_destination(path)?;
+        check_not_input(path)?;
+        let scope = self.scope_of(path);
+        self.lock(&scope)
+    }
+
     /// Stage `contents` for `path`; nothing is written before [`OutputSet::commit`].
     /// The same file staged again with the same contents (`demo --results OUT/results.md`)
     /// is written once; with other contents the commit refuses it.
     pub fn write(&mut self, path: &Path, contents: &[u8]) -> Result<()> {
         check_file_destination(path)?;
         let key = normal(path);
-        if self.staged.iter().any(|(p, c)| c == contents && normal(p) == key) {
+        if self.staged.iter().any(|(p, c)| matches!(c, Contents::Memory(c) if c == contents) && normal(p) == key) {
             return Ok(());
         }
-        self.staged.push((path.to_path_buf(), contents.to_vec()));
+        self.staged.push((path.to_path_buf(), Contents::Memory(contents.to_vec())));
+        Ok(())
+    }
+
+    /// Stage `contents` for `path` in an unnamed temporary file, so that the
+    /// memory it took is free again (a long simulation writes each trial as it
+    /// is done); the file appears at `path` with the rest of the set at the
+    /// commit, and nothing is left anywhere if the process ends before.
+    pub fn write_spooled(&mut self, path: &Path, contents: &[u8]) -> Result<()> {
+        use std::io::Write;
+        check_file_destination(path)?;
+        let mut f = spool_file().map_err(|e| io_err(path, e))?;
+        f.write_all(contents).map_err(|e| io_err(path, e))?;
+        self.staged.push((path.to_path_buf(), Contents::Spool(f)));
         Ok(())
     }
 
@@ -198,9 +281,32 @@ impl OutputSet {
         self.fail_rename_at = Some(k);
     }
 
+    /// The folder whose lock and journal cover `dest`: the owned folder for the
+    /// files inside it, else the destination's own folder.
+    fn scope_of(&self, dest: &Path) -> PathBuf {
+        if let Some(dir) = &self.owned {
+            let (d, n) = (normal_dir(dir), normal(dest));
+            if n.starts_with(&d) {
+                return dir.clone();
+            }
+        }
+        folder_of(dest).to_path_buf()
+    }
+
+    /// Lock `scope` (once per set) and roll back an interrupted commit there.
+    fn lock(&mut self, scope: &Path) -> Result<()> {
+        let key = normal_dir(scope);
+        if self.locks.iter().any(|l| l.key == key) {
+            return Ok(());
+        }
+        let lock = FolderLock::acquire(scope)?;
+        recover(scope);
+        self.locks.push(lock);
+        Ok(())
+    }
+
     /// Check every destination (see the module documentation).
     fn check(&self) -> Result<()> {
-        let inputs = inputs_read();
         let mut seen: Vec<PathBuf> = Vec::new();
         for (dest, _) in &self.staged {
             check_file_destination(dest)?;
@@ -208,58 +314,99 @@ impl OutputSet {
             if seen.contains(&key) {
                 return Err(refuse(dest, "is named for two outputs of this command (give each output its own file)"));
             }
-            if let Some(input) = inputs.iter().find(|i| i.is(dest)) {
-                return Err(refuse(
-                    dest,
-                    format!("is also an input of this command ({}); name another file for the output", input.shown.display()),
-                ));
-            }
+            check_not_input(dest)?;
             seen.push(key);
         }
         Ok(())
     }
 
     /// Write every staged file, all or nothing (see the module documentation).
-    pub fn commit(self) -> Result<()> {
+    pub fn commit(mut self) -> Result<()> {
         self.check()?;
+        let scopes: Vec<PathBuf> = {
+            let mut v: Vec<PathBuf> = self.staged.iter().map(|(d, _)| self.scope_of(d)).collect();
+            v.extend(self.owned.clone());
+            v.sort_by_key(|d| normal_dir(d));
+            v.dedup_by_key(|d| normal_dir(d));
+            v
+        };
+        for scope in &scopes {
+            self.lock(scope)?;
+        }
         for (dest, _) in &self.staged {
             sweep_stale(dest);
         }
+        let pid = std::process::id();
+        let entry = |dest: &Path, step: Step| Entry {
+            scope: self.scope_of(dest),
+            dest: dest.to_path_buf(),
+            tmp: sibling(dest, pid, "tmp"),
+            old: sibling(dest, pid, "old"),
+            step,
+            had_old: false,
+            installed: false,
+        };
+        let mut entries: Vec<Entry> = self.staged.iter().map(|(dest, _)| entry(dest, Step::Install)).collect();
+        let mut manifest = None;
+        if let Some(dir) = &self.owned {
+            // The manifest right after the staged files, then the stale files of the previous set.
+            let written: Vec<PathBuf> = self.staged.iter().filter_map(|(d, _)| relative_to(dir, d)).collect();
+            let mut text: String = written.iter().map(|r| format!("{}\n", r.display())).collect();
+            if text.is_empty() {
+                text.push('\n');
+            }
+            let m = dir.join(MANIFEST);
+            check_file_destination(&m)?;
+            entries.push(entry(&m, Step::Install));
+            manifest = Some(text.into_bytes());
+            for rel in read_manifest(dir) {
+                let p = dir.join(&rel);
+                if !written.contains(&rel) && fs::symlink_metadata(&p).is_ok_and(|m| m.is_file()) {
+                    entries.push(entry(&p, Step::Remove));
+                }
+            }
+        }
         let _guard = COMMIT.lock().unwrap_or_else(|e| e.into_inner());
         let mut created: Vec<PathBuf> = Vec::new();
-        let pid = std::process::id();
-        let mut entries: Vec<Entry> = self
-            .staged
-            .iter()
-            .map(|(dest, _)| Entry {
-                dest,
-                tmp: sibling(dest, pid, "tmp"),
-                old: sibling(dest, pid, "old"),
-                had_old: false,
-                installed: false,
-            })
-            .collect();
-        let result = self.stage_all(&mut entries, &mut created);
+        let result = self.stage_all(&mut entries, manifest.as_deref(), &mut created);
+        let result = result.and_then(|()| write_journals(&scopes, &entries, &created, pid));
         let result = result.and_then(|()| self.rename_all(&mut entries));
         if result.is_err() {
-            roll_back(&mut entries, &created);
+            roll_back(&mut entries);
+            remove_journals(&scopes);
+            for dir in created.iter().rev() {
+                let _ = fs::remove_dir(dir);
+            }
         } else {
+            // The commit point: from here on the new set stands.
+            remove_journals(&scopes);
             for e in &entries {
                 let _ = fs::remove_file(&e.old);
+            }
+            if let Some(dir) = &self.owned {
+                remove_empty_folders(dir, &entries);
             }
         }
         result
     }
 
     /// Create missing folders, write the temporaries and link the old files.
-    fn stage_all(&self, entries: &mut [Entry], created: &mut Vec<PathBuf>) -> Result<()> {
-        for ((_, contents), e) in self.staged.iter().zip(entries.iter_mut()) {
-            create_folders(folder_of(e.dest), created)?;
-            write_new(&e.tmp, contents).map_err(|err| io_err(e.dest, err))?;
-            if fs::symlink_metadata(e.dest).is_ok_and(|m| m.is_file()) {
+    fn stage_all(&mut self, entries: &mut [Entry], manifest: Option<&[u8]>, created: &mut Vec<PathBuf>) -> Result<()> {
+        let n = self.staged.len();
+        for (k, e) in entries.iter_mut().enumerate() {
+            if e.step == Step::Install {
+                create_folders(folder_of(&e.dest), created)?;
+                let written = match self.staged.get_mut(k) {
+                    Some((_, contents)) => write_new(&e.tmp, contents),
+                    None if k == n => write_new(&e.tmp, &mut Contents::Memory(manifest.unwrap_or_default().to_vec())),
+                    None => Ok(()),
+                };
+                written.map_err(|err| io_err(&e.dest, err))?;
+            }
+            if fs::symlink_metadata(&e.dest).is_ok_and(|m| m.is_file()) {
                 let _ = fs::remove_file(&e.old);
-                if fs::hard_link(e.dest, &e.old).is_err() {
-                    fs::copy(e.dest, &e.old).map_err(|err| io_err(e.dest, err))?;
+                if fs::hard_link(&e.dest, &e.old).is_err() {
+                    fs::copy(&e.dest, &e.old).map_err(|err| io_err(&e.dest, err))?;
                 }
                 e.had_old = true;
             }
@@ -267,36 +414,314 @@ impl OutputSet {
         Ok(())
     }
 
-    /// Rename every temporary into place, in one pass.
+    /// Rename every temporary into place (and remove the stale files), in one pass.
     fn rename_all(&self, entries: &mut [Entry]) -> Result<()> {
+        test_kill("rename:0");
         for (k, e) in entries.iter_mut().enumerate() {
             // A destination replaced meanwhile by something that is not a file is not overwritten.
-            check_file_destination(e.dest)?;
+            check_file_destination(&e.dest)?;
             if self.fail_rename_at == Some(k) {
-                return Err(io_err(e.dest, std::io::Error::other("injected rename failure")));
+                return Err(io_err(&e.dest, std::io::Error::other("injected rename failure")));
             }
-            fs::rename(&e.tmp, e.dest).map_err(|err| io_err(e.dest, err))?;
+            match e.step {
+                Step::Install => fs::rename(&e.tmp, &e.dest).map_err(|err| io_err(&e.dest, err))?,
+                Step::Remove => {
+                    if e.had_old {
+                        fs::remove_file(&e.dest).map_err(|err| io_err(&e.dest, err))?;
+                    }
+                }
+            }
             e.installed = true;
+            test_kill(&format!("rename:{}", k + 1));
         }
         Ok(())
     }
 }
 
-/// Undo a failed commit: restore old files, remove new ones, temporaries and created folders.
-fn roll_back(entries: &mut [Entry], created: &[PathBuf]) {
+/// Refuse `dest` when it is one of the files this process has read.
+fn check_not_input(dest: &Path) -> Result<()> {
+    if let Some(input) = inputs_read().iter().find(|i| i.is(dest)) {
+        return Err(refuse(
+            dest,
+            format!("is also an input of this command ({}); name another file for the output", input.shown.display()),
+        ));
+    }
+    Ok(())
+}
+
+/// End the process at once (as `kill -9` would) where the test hook
+/// `KILC_TEST_KILL_AT` names this point (`locked`, `rename:K`): the tests of
+/// the recovery stop a commit at each of its renames this way.
+fn test_kill(point: &str) {
+    if std::env::var("KILC_TEST_KILL_AT").is_ok_and(|v| v == point) {
+        #[cfg(unix)]
+        // SAFETY: sends SIGKILL to this process; nothing runs after it.
+        unsafe {
+            libc::kill(libc::getpid(), libc::SIGKILL);
+        }
+        std::process::abort();
+    }
+}
+
+/// An unnamed temporary file (created in the temporary folder and unlinked at once).
+fn spool_file() -> std::io::Result<fs::File> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let dir = std::env::temp_dir();
+    loop {
+        let p = dir.join(format!(".kilc-spool.{}.{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed)));
+        match fs::OpenOptions::new().read(true).write(true).create_new(true).open(&p) {
+            Ok(f) => {
+                let _ = fs::remove_file(&p);
+                return Ok(f);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// `dest` relative to `dir` (both normalised), when it lies inside it.
+fn relative_to(dir: &Path, dest: &Path) -> Option<PathBuf> {
+    normal(dest).strip_prefix(normal_dir(dir)).ok().map(Path::to_path_buf)
+}
+
+/// The files of the previous set of an owned folder (its manifest); names that
+/// would leave the folder are ignored.
+fn read_manifest(dir: &Path) -> Vec<PathBuf> {
+    let Ok(text) = read_small(&dir.join(MANIFEST)) else { return vec![] };
+    text.lines()
+        .map(PathBuf::from)
+        .filter(|p| !p.as_os_str().is_empty() && p.components().all(|c| matches!(c, Component::Normal(_))))
+        .collect()
+}
+
+/// A small bookkeeping file of kilc's (manifest, journal), read with a size cap.
+fn read_small(path: &Path) -> std::io::Result<String> {
+    use std::io::Read;
+    let mut text = String::new();
+    fs::File::open(path)?.take(16 << 20).read_to_string(&mut text)?;
+    Ok(text)
+}
+
+/// Write the journal of each scope folder: the process, the created folders
+/// and each destination in that folder with what its rename does.
+fn write_journals(scopes: &[PathBuf], entries: &[Entry], created: &[PathBuf], pid: u32) -> Result<()> {
+    for scope in scopes {
+        let base = normal_dir(scope);
+        let mut text = format!("pid\t{pid}\n");
+        for d in created {
+            if let Ok(rel) = normal_dir(d).strip_prefix(&base) {
+                text.push_str(&format!("mkdir\t{}\n", rel.display()));
+            }
+        }
+        for e in entries.iter().filter(|e| normal_dir(&e.scope) == base) {
+            let Ok(rel) = normal(&e.dest).strip_prefix(&base).map(Path::to_path_buf) else { continue };
+            let step = match e.step {
+                Step::Install => "install",
+                Step::Remove => "remove",
+            };
+            text.push_str(&format!("{step}\t{}\t{}\n", u8::from(e.had_old), rel.display()));
+        }
+        if !text.contains("\ninstall\t") && !text.contains("\nremove\t") {
+            continue;
+        }
+        let tmp = scope.join(format!("{JOURNAL}.{pid}.tmp"));
+        write_new(&tmp, &mut Contents::Memory(text.into_bytes())).map_err(|e| io_err(&tmp, e))?;
+        fs::rename(&tmp, scope.join(JOURNAL)).map_err(|e| io_err(&tmp, e))?;
+    }
+    Ok(())
+}
+
+fn remove_journals(scopes: &[PathBuf]) {
+    for scope in scopes {
+        let _ = fs::remove_file(scope.join(JOURNAL));
+    }
+}
+
+/// Roll back the commit that a killed process left in `scope` (its journal),
+/// restoring the previous set; the journal is then removed. Called with the
+/// folder's lock held, so no live process owns the journal.
+pub fn recover(scope: &Path) {
+    let Ok(rd) = fs::read_dir(scope) else { return };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        if name.starts_with(&format!("{JOURNAL}.")) && name.ends_with(".tmp") {
+            let _ = fs::remove_file(e.path());
+        }
+    }
+    let path = scope.join(JOURNAL);
+    let Ok(text) = read_small(&path) else { return };
+    let mut pid = None;
+    let mut dirs = Vec::new();
+    for line in text.lines() {
+        let f: Vec<&str> = line.split('\t').collect();
+        match f.as_slice() {
+            ["pid", p] => pid = p.parse::<u32>().ok(),
+            ["mkdir", rel] => dirs.push(scope.join(rel)),
+            [step @ ("install" | "remove"), had_old, rel] if pid.is_some() && safe_relative(rel) => {
+                let Some(pid) = pid else { continue };
+                let dest = scope.join(rel);
+                let (tmp, old) = (sibling(&dest, pid, "tmp"), sibling(&dest, pid, "old"));
+                let had_old = *had_old == "1";
+                let done = if *step == "install" { !tmp.exists() } else { had_old && !dest.exists() };
+                let _ = fs::remove_file(&tmp);
+                if done {
+                    if had_old {
+                        let _ = fs::rename(&old, &dest);
+                    } else {
+                        let _ = fs::remove_file(&dest);
+                    }
+                }
+                let _ = fs::remove_file(&old);
+            }
+            _ => {}
+        }
+    }
+    for d in dirs.iter().rev() {
+        let _ = fs::remove_dir(d);
+    }
+    let _ = fs::remove_file(&path);
+}
+
+/// A journal's name of a file inside its folder (no `..`, not absolute).
+fn safe_relative(rel: &str) -> bool {
+    let p = Path::new(rel);
+    !rel.is_empty() && p.components().all(|c| matches!(c, Component::Normal(_)))
+}
+
+/// Remove the folders inside `dir` that the removed files of the previous set leave empty.
+fn remove_empty_folders(dir: &Path, entries: &[Entry]) {
+    let top = normal_dir(dir);
+    for e in entries.iter().filter(|e| e.step == Step::Remove) {
+        let mut cur = e.dest.parent().map(Path::to_path_buf);
+        while let Some(d) = cur {
+            if normal_dir(&d) == top || !normal_dir(&d).starts_with(&top) || fs::remove_dir(&d).is_err() {
+                break;
+            }
+            cur = d.parent().map(Path::to_path_buf);
+        }
+    }
+}
+
+/// A lock on an output folder, held until dropped: `flock` on a lock file in
+/// this user's temporary folder, named by a digest of the folder's canonical
+/// path (so that the folder itself need not exist yet, and nothing is added to it).
+#[derive(Debug)]
+pub struct FolderLock {
+    key: PathBuf,
+    #[allow(dead_code)]
+    file: fs::File,
+}
+
+/// The canonical paths this process holds locks on (a second set of this
+/// process may write into the same folder: `demo --results OUT/results.md`).
+static HELD: Mutex<Vec<(PathBuf, usize)>> = Mutex::new(Vec::new());
+
+impl FolderLock {
+    /// Lock `dir`; a folder another process holds is refused, naming that process.
+    pub fn acquire(dir: &Path) -> Result<FolderLock> {
+        let key = normal_dir(dir);
+        let file = {
+            let mut held = HELD.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(h) = held.iter_mut().find(|(k, _)| *k == key) {
+                h.1 += 1;
+                None
+            } else {
+                held.push((key.clone(), 1));
+                Some(())
+            }
+        };
+        let path = lock_file_of(&key);
+        let release = |key: &Path| {
+            let mut held = HELD.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(i) = held.iter().position(|(k, _)| k == key) {
+                held[i].1 -= 1;
+                if held[i].1 == 0 {
+                    held.remove(i);
+                }
+            }
+        };
+        let open = || -> std::io::Result<fs::File> {
+            if let Some(parent) = path.parent() {
+                fs::create_dir_all(parent)?;
+            }
+            fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path)
+        };
+        let f = match open() {
+            Ok(f) => f,
+            Err(e) => {
+                release(&key);
+                return Err(io_err(&path, e));
+            }
+        };
+        if file.is_none() {
+            return Ok(FolderLock { key, file: f });
+        }
+        #[cfg(unix)]
+        {
+            use std::io::{Read, Seek, Write};
+            use std::os::unix::io::AsRawFd;
+            // SAFETY: flock on a file descriptor this function owns.
+            let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+            if r != 0 {
+                release(&key);
+                let mut who = String::new();
+                let _ = (&f).take(64).read_to_string(&mut who);
+                let who = who.trim().parse::<u32>().map_or(String::new(), |p| format!(" (process {p})"));
+                return Err(refuse(
+                    dir,
+                    format!("another kilc-tune run{who} is writing this output folder; wait for it to finish, or name another output"),
+                ));
+            }
+            let mut g = &f;
+            let _ = g.set_len(0).and_then(|()| g.seek(std::io::SeekFrom::Start(0))).and_then(|_| write!(g, "{}", std::process::id()));
+        }
+        Ok(FolderLock { key, file: f })
+    }
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        let mut held = HELD.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(i) = held.iter().position(|(k, _)| *k == self.key) {
+            held[i].1 -= 1;
+            if held[i].1 == 0 {
+                held.remove(i);
+            }
+        }
+        // Closing the file releases the flock.
+    }
+}
+
+/// The lock file of a folder's canonical path.
+fn lock_file_of(key: &Path) -> PathBuf {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in key.as_os_str().as_encoded_bytes() {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    #[cfg(unix)]
+    // SAFETY: getuid has no preconditions.
+    let user = unsafe { libc::getuid() }.to_string();
+    #[cfg(not(unix))]
+    let user = "user".to_string();
+    std::env::temp_dir().join(format!("kilc-locks-{user}")).join(format!("{h:016x}.lock"))
+}
+
+/// Undo a failed commit: restore old files, remove new ones and temporaries
+/// (the caller then removes the journals and the created folders).
+fn roll_back(entries: &mut [Entry]) {
     for e in entries.iter_mut() {
         if e.installed {
             if e.had_old {
-                let _ = fs::rename(&e.old, e.dest);
-            } else {
-                let _ = fs::remove_file(e.dest);
+                let _ = fs::rename(&e.old, &e.dest);
+            } else if e.step == Step::Install {
+                let _ = fs::remove_file(&e.dest);
             }
         }
         let _ = fs::remove_file(&e.tmp);
         let _ = fs::remove_file(&e.old);
-    }
-    for dir in created.iter().rev() {
-        let _ = fs::remove_dir(dir);
     }
 }
 
@@ -322,12 +747,25 @@ fn create_folders(dir: &Path, created: &mut Vec<PathBuf>) -> Result<()> {
 }
 
 /// Create `path` (it must not exist) with `contents`.
-fn write_new(path: &Path, contents: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
+fn write_new(path: &Path, contents: &mut Contents) -> std::io::Result<()> {
+    use std::io::{Seek, Write};
     let _ = fs::remove_file(path);
     let mut f = fs::OpenOptions::new().write(true).create_new(true).open(path)?;
-    f.write_all(contents)?;
+    match contents {
+        Contents::Memory(bytes) => f.write_all(bytes)?,
+        Contents::Spool(src) => {
+            src.seek(std::io::SeekFrom::Start(0))?;
+            std::io::copy(src, &mut f)?;
+        }
+    }
     f.flush()
+}
+
+/// A folder made absolute and normalised, symbolic links resolved where it exists
+/// (the nearest existing ancestor is resolved, the rest kept as named).
+fn normal_dir(dir: &Path) -> PathBuf {
+    let abs = normal(&dir.join("x"));
+    abs.parent().map(Path::to_path_buf).unwrap_or(abs)
 }
 
 /// `path` made absolute and lexically normalised (`a/./b/../c` is `a/c`), for comparing names.
@@ -343,11 +781,27 @@ fn normal(path: &Path) -> PathBuf {
             other => out.push(other),
         }
     }
-    // Resolve the folder (symbolic links included) where it exists.
-    match (out.parent().and_then(|p| fs::canonicalize(p).ok()), out.file_name()) {
-        (Some(dir), Some(name)) => dir.join(name),
-        _ => out,
+    // Resolve the nearest existing ancestor (symbolic links included); the rest is kept as named.
+    let mut rest = Vec::new();
+    let mut cur = out.parent().map(Path::to_path_buf);
+    if let Some(name) = out.file_name() {
+        rest.push(name.to_os_string());
     }
+    while let Some(dir) = cur {
+        if let Ok(c) = fs::canonicalize(&dir) {
+            let mut p = c;
+            for r in rest.iter().rev() {
+                p.push(r);
+            }
+            return p;
+        }
+        match dir.file_name() {
+            Some(n) => rest.push(n.to_os_string()),
+            None => break,
+        }
+        cur = dir.parent().map(Path::to_path_buf);
+    }
+    out
 }
 
 /// Every file read in this process ([`record_input`], called by `io::read_text`).

@@ -39,6 +39,8 @@ pub fn apply(job: &ApplyJob) -> Result<Applied> {
     let post = PosteriorFile::load(job.posterior)?;
     let map = job.columns.map(ColumnMap::parse_cli).transpose()?.unwrap_or_default();
     let r = crate::data::read_reference(job.reference, &ReadOptions { columns: map, sample_time: Some(post.sample_time) })?;
+    let mut outputs = OutputSet::new();
+    outputs.expect(job.out)?;
     let (f, f_std) = post.feedforward(&r);
     if let Some(i) = f.iter().chain(&f_std).position(|v| !v.is_finite()) {
         return Err(KilcError::numerical(
@@ -46,7 +48,6 @@ pub fn apply(job: &ApplyJob) -> Result<Applied> {
             format!("sample {} is not finite", i % r.len().max(1)),
         ));
     }
-    let mut outputs = OutputSet::new();
     outputs.write(job.out, inputs::reference_feedforward_csv(&r, &f, &f_std).as_bytes())?;
     outputs.commit()?;
     Ok(Applied {

@@ -46,13 +46,18 @@ pub fn learn(job: &LearnJob) -> Result<Learned> {
     let (model, cl) = inputs::load_stable(job.model)?;
     let cfg = KilcConfig::load(job.config)?;
     let trials = inputs::load_trials(&job.data, job.model, &model, &cl, &cfg, job.config)?;
+    // Every input is read: the outputs are checked against them (and locked) before the work.
+    let mut outputs = OutputSet::new();
+    outputs.expect(job.out)?;
+    if let Some(p) = job.posterior {
+        outputs.expect(p)?;
+    }
     let stats = inputs::statistics(&model, &cl, &cfg, &trials)?;
     let post = posterior(&stats, &cfg)?;
     let ts = model.sample_time();
     let (trial, sig) = inputs::last_trial(&trials)?;
     let last_r = &sig.r;
     let (f, f_std) = post.feedforward(last_r, ts);
-    let mut outputs = OutputSet::new();
     let ff = if crate::data::is_mat_path(job.out) {
         crate::data::mat_write::column_vectors(&[("r", last_r), ("f", &f), ("f_std", &f_std)])
     } else {

@@ -4,7 +4,6 @@ use crate::config::KilcConfig;
 use crate::error::Result;
 use crate::io::OutputSet;
 use crate::model::{ClosedLoop, LoopModel};
-use crate::output::check_folder_destination;
 use crate::robust::{MemberReport, PlantSet, RecordedTrial, RobustReport, Update};
 use std::path::Path;
 
@@ -48,19 +47,25 @@ pub fn robust(job: &RobustJob) -> Result<RobustReport> {
     set.check_delays(trials.iter().map(|(t, _)| t.len()).min().unwrap_or(0))?;
     let recorded: Vec<RecordedTrial> =
         trials.iter().map(|(t, _)| RecordedTrial { r: t.r.clone(), e: t.e.clone(), f: t.f.clone() }).collect();
-    if let Some(dir) = job.out {
-        check_folder_destination(dir)?;
-    }
+    // Checked, locked and its names checked before the work.
+    let outputs = match job.out {
+        Some(dir) => {
+            let mut set = OutputSet::for_folder(dir)?;
+            set.expect(&dir.join("robust.json"))?;
+            set.expect(&dir.join("robust.png"))?;
+            Some(set)
+        }
+        None => None,
+    };
     let rep = assess(&model, &cl, &cfg, &recorded, &set, &job.model.display().to_string())?;
-    if let Some(dir) = job.out {
-        write_outputs(dir, &rep)?;
+    if let (Some(dir), Some(outputs)) = (job.out, outputs) {
+        write_outputs(outputs, dir, &rep)?;
     }
     Ok(rep)
 }
 
 /// `robust.json` and, when some member has a stable closed loop, `robust.png` in `dir`.
-fn write_outputs(dir: &Path, rep: &RobustReport) -> Result<()> {
-    let mut outputs = OutputSet::new();
+fn write_outputs(mut outputs: OutputSet, dir: &Path, rep: &RobustReport) -> Result<()> {
     outputs.write(&dir.join("robust.json"), inputs::json_text(rep, true)?.as_bytes())?;
     let stable: Vec<&MemberReport> = rep.members.iter().filter(|m| m.spectral_radius.is_some() && m.sigma_max.is_some()).collect();
     // x: the plant gain, one series per (delay, model), when that names every member once; else the member's place in the set.

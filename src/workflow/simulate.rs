@@ -17,7 +17,6 @@ use crate::experiment::{report, run_methods_reporting, Experiment, Method, Metho
 use crate::io::OutputSet;
 use crate::learning::SELF_MODEL_NOTE;
 use crate::model::Model;
-use crate::output::{check_file_destination, check_folder_destination};
 use crate::robust::RobustReport;
 use crate::tune::TuneResult;
 use serde_json::json;
@@ -95,9 +94,12 @@ struct Study {
 /// Run the experiment's parts and write the outputs, all or nothing.
 pub fn simulate(job: &SimulateJob) -> Result<Simulated> {
     // Checked before the work; created only when the outputs are committed.
-    check_folder_destination(job.out)?;
+    let mut outputs = OutputSet::for_folder(job.out)?;
     if let Some(r) = job.results {
-        check_file_destination(r)?;
+        outputs.expect(r)?;
+    }
+    for name in ["summary.json", "results.md", "index.md"] {
+        outputs.expect(&job.out.join(name))?;
     }
     let say = job.say;
     let mut phases = PhaseTimes::default();
@@ -141,7 +143,7 @@ pub fn simulate(job: &SimulateJob) -> Result<Simulated> {
         "writing trial logs, summaries and the results page"
     });
     let study = Study { exp, tuned_result, nominal, mismatch_runs, robust, transfer };
-    phases.time("outputs", || write_outputs(job, &study))?;
+    phases.time("outputs", || write_outputs(outputs, job, &study))?;
     Ok(Simulated { nominal: study.nominal, transfer: study.transfer, phases })
 }
 
@@ -201,10 +203,9 @@ fn run_with_progress(exp: &Experiment, truth: &Model, mismatch: Option<&Mismatch
 }
 
 /// Stage every output of the study and commit them.
-fn write_outputs(job: &SimulateJob, study: &Study) -> Result<()> {
+fn write_outputs(mut outputs: OutputSet, job: &SimulateJob, study: &Study) -> Result<()> {
     let (out, exp) = (job.out, &study.exp);
     let (nominal, transfer) = (&study.nominal, &study.transfer);
-    let mut outputs = OutputSet::new();
     let mut write_logs = |group: &str, runs: &[MethodRun]| -> Result<()> {
         for run in runs {
             for (j, log) in run.logs.iter().enumerate() {

@@ -9,7 +9,6 @@ use crate::config::KilcConfig;
 use crate::error::Result;
 use crate::evidence::source::StatisticsSource;
 use crate::io::OutputSet;
-use crate::output::check_folder_destination;
 use crate::pipeline::BackendChoice;
 use crate::posterior_file::PosteriorFile;
 use crate::stats_file::StatisticsFile;
@@ -71,6 +70,19 @@ impl TuneOutcome {
     }
 }
 
+/// The files `tune` writes whatever it finds (figures depend on the answer).
+const PLANNED: [&str; 9] = [
+    "best.json",
+    "posterior.json",
+    "statistics.json",
+    "candidates.csv",
+    "feedforward.csv",
+    "region.json",
+    "index.md",
+    "impulse_response.png",
+    "prediction_check.png",
+];
+
 /// Read the search space file, or the default space.
 pub fn load_space(path: Option<&Path>) -> Result<SearchSpace> {
     match path {
@@ -105,7 +117,11 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     }
     let stored = job.accumulate.map(|p| warm::load_accumulated(p, &cl, ts, &full, &space, &trials, say)).transpose()?;
     warm::warn_repeated_trials(&trials, say);
-    check_folder_destination(job.out)?;
+    // The folder checked and locked, its names checked, before the work.
+    let mut outputs = OutputSet::for_folder(job.out)?;
+    for name in PLANNED {
+        outputs.expect(&job.out.join(name))?;
+    }
     // Chosen (and announced) only once the inputs are known to be valid.
     let backend = crate::pipeline::choose_backend(job.backend, quiet)?;
     // With `--backend gpu` the device builds the statistics (the CPU where it cannot, saying why).
@@ -151,7 +167,6 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     let (trial, sig) = inputs::last_trial(&trials)?;
     let (f, f_std) = post.feedforward(&sig.r, ts);
     let out = job.out;
-    let mut outputs = OutputSet::new();
     let best_json = best.to_json();
     outputs.write(&out.join("best.json"), best_json.as_bytes())?;
     let post_file = PosteriorFile::from_posterior(&post, ts, identity.clone());
