@@ -194,6 +194,12 @@ impl KilcConfig {
         if self.n_ac.is_some() != self.n_c.is_some() {
             return Err(KilcError::input("n_ac", "n_ac and n_c must be given together (or both omitted for no FIR block)"));
         }
+        // Bounded before any count is added or allocated (n_ac + n_c + 1 must not wrap).
+        for (name, v) in [("n_ac", self.n_ac), ("n_c", self.n_c)] {
+            if let Some(v) = v.filter(|&v| v > crate::limits::MAX_FIR_ORDER) {
+                return Err(KilcError::input(name, format!("{v} is more than the limit of {} FIR taps", crate::limits::MAX_FIR_ORDER)));
+            }
+        }
         if !(self.gamma.is_finite() && self.gamma >= 0.0) {
             return Err(KilcError::input("gamma", format!("must be finite and >= 0, got {}", self.gamma)));
         }

@@ -128,7 +128,11 @@ pub(crate) fn read_log(text: &str, origin: &str, map: &ColumnMap, required: &[&s
         if let Some(i) = super::apply_scale(&mut data, src.scale) {
             return Err(KilcError::input(
                 format!("{origin}:{}", table.lines[i]),
-                format!("{label}: {} is not finite after scaling", fmt_scaled(&table, &src.name, i)),
+                format!(
+                    "{label}: {} is not finite, or beyond {:e}, after scaling",
+                    fmt_scaled(&table, &src.name, i),
+                    crate::limits::MAX_MAGNITUDE
+                ),
             ));
         }
         log.signals.insert(name, Signal { label, n: data.len(), k: 1, data });
@@ -186,6 +190,10 @@ fn parse_cell(cell: &str) -> std::result::Result<f64, String> {
         return Err("empty cell".into());
     }
     match cell.parse::<f64>() {
+        Ok(v) if v.is_finite() && v.abs() > crate::limits::MAX_MAGNITUDE => Err(format!(
+            "{shown} is beyond the largest magnitude kilc computes with ({:e}): its square overflows; rescale the column (--columns NAME*1e-6)",
+            crate::limits::MAX_MAGNITUDE
+        )),
         Ok(v) if v.is_finite() => Ok(v),
         Ok(v) => Err(format!("{shown} is {} (not a finite number)", if v.is_nan() { "NaN" } else { "infinite" })),
         Err(_) if cell.contains(',') && cell.replace(',', ".").parse::<f64>().is_ok() => {

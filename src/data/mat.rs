@@ -359,8 +359,18 @@ impl Catalogue<'_> {
         if data.len() as u64 != values {
             return Err(fail(format!("holds {} values for a size of {}", data.len(), var.size_text())));
         }
-        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-            let what = if data[i].is_nan() { "NaN" } else { "infinite" };
+        if let Some(i) = data.iter().position(|v| !v.is_finite() || v.abs() > crate::limits::MAX_MAGNITUDE) {
+            let what = if data[i].is_nan() {
+                "NaN".to_string()
+            } else if data[i].is_infinite() {
+                "infinite".to_string()
+            } else {
+                format!(
+                    "{:e}, beyond the largest magnitude kilc computes with ({:e}): its square overflows; rescale it",
+                    data[i],
+                    crate::limits::MAX_MAGNITUDE
+                )
+            };
             return Err(fail(format!("{}({},{}) is {what} (not a finite number)", var.name, i % rows + 1, i / rows + 1)));
         }
         Ok(Matrix { rows, cols, data })
@@ -403,7 +413,10 @@ pub(crate) fn read_log(bytes: &[u8], origin: &str, map: &ColumnMap, required: &[
         }
         let mut data = m.data;
         if let Some(i) = super::apply_scale(&mut data, src.scale) {
-            return Err(KilcError::input(format!("{origin}: {label}"), format!("sample {} is not finite after scaling", i % n + 1)));
+            return Err(KilcError::input(
+                format!("{origin}: {label}"),
+                format!("sample {} is not finite, or beyond {:e}, after scaling", i % n + 1, crate::limits::MAX_MAGNITUDE),
+            ));
         }
         log.signals.insert(name, Signal { label, n, k, data });
     }

@@ -148,7 +148,7 @@ pub(crate) fn apply_scale(data: &mut [f64], scale: columns::Scale) -> Option<usi
     for v in data.iter_mut() {
         *v = scale.apply(*v);
     }
-    data.iter().position(|v| !v.is_finite())
+    data.iter().position(|v| !v.is_finite() || v.abs() > crate::limits::MAX_MAGNITUDE)
 }
 
 /// True for a path that names a MAT file (extension `.mat`, any case).

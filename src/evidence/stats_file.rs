@@ -130,11 +130,17 @@ impl StatisticsFile {
         if !(self.sample_time.is_finite() && self.sample_time > 0.0) {
             return bad("sample_time", format!("must be finite and > 0, got {}", self.sample_time));
         }
+        for (name, v) in [("n_ac", self.n_ac), ("n_c", self.n_c)] {
+            if v > crate::limits::MAX_FIR_ORDER {
+                return bad(name, format!("{v} is more than the limit of {} FIR taps", crate::limits::MAX_FIR_ORDER));
+            }
+        }
         let p = self.basis().n_theta();
         if self.col_scale.len() != p {
             return bad("col_scale", format!("has {} entries, the structure has {p} columns", self.col_scale.len()));
         }
-        if self.samples_per_trial.is_empty() || self.samples_per_trial.iter().sum::<usize>() != self.n_samples {
+        let total = self.samples_per_trial.iter().try_fold(0usize, |a, &n| a.checked_add(n));
+        if self.samples_per_trial.is_empty() || total != Some(self.n_samples) {
             return bad("samples_per_trial", format!("must be non-empty and sum to n_samples = {}", self.n_samples));
         }
         if !self.trial_digests.is_empty() && self.trial_digests.len() != self.samples_per_trial.len() {

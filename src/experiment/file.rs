@@ -235,6 +235,22 @@ pub struct Experiment {
     pub robust_full: bool,
 }
 
+/// Longest name of a method or mismatch run (it names a folder of the output).
+pub const MAX_NAME_CHARS: usize = 64;
+
+/// A method, tuned method or mismatch name: one path component of letters,
+/// digits, `-`, `_` and `.`, not starting with `.` (so it stays inside `--out`).
+pub fn check_name(name: &str) -> std::result::Result<(), String> {
+    let ok = |c: char| c.is_ascii_alphanumeric() || "-_.".contains(c);
+    if name.is_empty() || name.chars().count() > MAX_NAME_CHARS || !name.chars().all(ok) || name.starts_with('.') {
+        let shown = if name.chars().count() <= MAX_NAME_CHARS { format!("'{}'", crate::text::one_line(name)) } else { "the name".into() };
+        return Err(format!(
+            "{shown} is not a plain name: it names a folder of the output, so use 1 to {MAX_NAME_CHARS} letters, digits, '-', '_' or '.' (not first), no '/'"
+        ));
+    }
+    Ok(())
+}
+
 impl Experiment {
     /// Read an experiment file; the model and reference CSV paths are relative to it.
     pub fn load(path: &Path) -> Result<Experiment> {
@@ -257,6 +273,22 @@ impl Experiment {
         let at = |field: &str, msg: String| KilcError::input(format!("{origin}: {field}"), msg);
         if raw.trials == 0 {
             return Err(at("trials", "must be at least 1".into()));
+        }
+        if raw.trials > crate::limits::MAX_TRIALS {
+            return Err(at("trials", format!("{} is more than the limit of {} trials", raw.trials, crate::limits::MAX_TRIALS)));
+        }
+        // Names become folders of the output: one plain path component each, checked before anything is written.
+        for (i, m) in raw.methods.iter().enumerate() {
+            check_name(&m.name).map_err(|e| at(&format!("method[{i}].name"), e))?;
+        }
+        for (i, m) in raw.mismatches.iter().enumerate() {
+            check_name(&m.name).map_err(|e| at(&format!("mismatch[{i}].name"), e))?;
+        }
+        if let Some(OneOrMany(list)) = &raw.tuned {
+            for (i, t) in list.iter().enumerate() {
+                let loc = if list.len() == 1 { "tuned.name".to_string() } else { format!("tuned[{i}].name") };
+                check_name(&t.name).map_err(|e| at(&loc, e))?;
+            }
         }
         let reference = match (&raw.reference.csv, raw.reference.segments.is_empty()) {
             (Some(csv), true) => {
@@ -297,8 +329,13 @@ impl Experiment {
         nonneg("simulation.coulomb", s.coulomb)?;
         nonneg("simulation.noise_std", s.noise_std)?;
         let quantisation = match s.counts_per_inch {
-            Some(c) if c.is_finite() && c > 0.0 => Some(METRES_PER_INCH / c),
-            Some(c) => return Err(at("simulation.counts_per_inch", format!("must be > 0, got {c}"))),
+            Some(c) if (1.0..=1e12).contains(&c) => Some(METRES_PER_INCH / c),
+            Some(c) => {
+                return Err(at(
+                    "simulation.counts_per_inch",
+                    format!("must be between 1 and 1e12 (a quantisation step of at most one inch), got {c:e}"),
+                ))
+            }
             None => None,
         };
         if let Some(v) = s.saturation {

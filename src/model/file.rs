@@ -277,11 +277,30 @@ fn number(v: &Value, path: &str) -> Result<f64> {
     if !x.is_finite() {
         return Err(KilcError::input(path, format!("{x} is not finite")));
     }
+    let (lo, hi) = (crate::limits::MIN_MAGNITUDE, crate::limits::MAX_MAGNITUDE);
+    if x != 0.0 && !(lo..=hi).contains(&x.abs()) {
+        return Err(KilcError::input(
+            path,
+            format!("{x:e} is outside the magnitudes kilc computes with ({lo:e} to {hi:e}, or 0): rescale the model's units"),
+        ));
+    }
     Ok(x)
 }
 
 fn array<'a>(v: &'a Value, path: &str) -> Result<&'a Vec<Value>> {
-    v.as_array().ok_or_else(|| KilcError::input(path, format!("expected an array, found {}", v.type_str())))
+    let items = v.as_array().ok_or_else(|| KilcError::input(path, format!("expected an array, found {}", v.type_str())))?;
+    let most = crate::limits::MAX_MODEL_ORDER + 1;
+    if items.len() > most {
+        return Err(KilcError::input(
+            path,
+            format!(
+                "has {} entries, more than the limit of {most} (a transfer function of order at most {})",
+                items.len(),
+                crate::limits::MAX_MODEL_ORDER
+            ),
+        ));
+    }
+    Ok(items)
 }
 
 fn numbers(v: &Value, path: &str) -> Result<Vec<f64>> {
