@@ -111,6 +111,11 @@ impl ColumnMap {
         self.entries.get(name).cloned().unwrap_or_else(|| Source { name: name.to_string(), scale: Scale::None, given_by: String::new() })
     }
 
+    /// kilc's names that this mapping renames or scales.
+    pub fn mapped(&self) -> impl Iterator<Item = &str> {
+        self.entries.keys().map(String::as_str)
+    }
+
     /// True when no column is renamed or scaled.
     pub fn is_identity(&self) -> bool {
         self.entries.is_empty()

@@ -71,6 +71,10 @@ pub struct PosteriorFile {
     pub log_evidence: Option<f64>,
     /// The data it was learned from.
     pub data: DataIdentity,
+    /// A digest of the rest of the file, written by kilc: a file whose content
+    /// no longer matches it (edited or damaged) is refused; absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub digest: Option<String>,
 }
 
 impl PosteriorFile {
@@ -88,6 +92,7 @@ impl PosteriorFile {
             cov_factor: (0..v.nrows()).map(|i| (0..v.ncols()).map(|j| v[(i, j)]).collect()).collect(),
             log_evidence: post.log_evidence,
             data,
+            digest: None,
         }
     }
 
@@ -106,13 +111,26 @@ impl PosteriorFile {
 
     /// Pretty JSON text (floats round-trip exactly).
     pub fn to_json(&self) -> String {
-        serde_json::to_string_pretty(self).unwrap_or_default()
+        let file = Self { digest: Some(self.content_digest()), ..self.clone() };
+        serde_json::to_string_pretty(&file).unwrap_or_default()
+    }
+
+    /// The digest of everything but the `digest` field (FNV-1a of its compact JSON).
+    pub fn content_digest(&self) -> String {
+        let text = serde_json::to_string(&Self { digest: None, ..self.clone() }).unwrap_or_default();
+        crate::text::digest(text.as_bytes())
     }
 
     /// Parse and validate JSON text; `origin` names the file in errors.
     pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
         let file: PosteriorFile = crate::io::parse_json(text, origin)?;
         file.validate().map_err(|e| e.at(origin))?;
+        if file.digest.as_ref().is_some_and(|d| *d != file.content_digest()) {
+            return Err(KilcError::input(
+                format!("{origin}: digest"),
+                "does not match the file's content (it was edited or damaged after kilc wrote it); write it again with kilc, or delete the digest field to accept the edit",
+            ));
+        }
         Ok(file)
     }
 

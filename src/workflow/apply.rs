@@ -16,7 +16,7 @@ pub struct ApplyJob<'a> {
     pub reference: &'a Path,
     /// The `--columns` mapping for `r` (and `t`), if given.
     pub columns: Option<&'a str>,
-    /// Output CSV (`r, f, f_std`).
+    /// Output: CSV or MAT (`r, f, f_std`) by its extension.
     pub out: &'a Path,
 }
 
@@ -38,6 +38,12 @@ pub fn apply(job: &ApplyJob) -> Result<Applied> {
     check_file_destination(job.out)?;
     let post = PosteriorFile::load(job.posterior)?;
     let map = job.columns.map(ColumnMap::parse_cli).transpose()?.unwrap_or_default();
+    if let Some(k) = map.mapped().find(|k| !["r", "t"].contains(k)) {
+        return Err(KilcError::input(
+            "--columns",
+            format!("maps '{k}', which apply does not read (it reads the reference r, and t where present); remove it"),
+        ));
+    }
     let r = crate::data::read_reference(job.reference, &ReadOptions { columns: map, sample_time: Some(post.sample_time) })?;
     let mut outputs = OutputSet::new();
     outputs.expect(job.out)?;
@@ -48,7 +54,13 @@ pub fn apply(job: &ApplyJob) -> Result<Applied> {
             format!("sample {} is not finite", i % r.len().max(1)),
         ));
     }
-    outputs.write(job.out, inputs::reference_feedforward_csv(&r, &f, &f_std).as_bytes())?;
+    // By the output's extension, as learn: MAT (r, f, f_std) or CSV.
+    let bytes = if crate::data::is_mat_path(job.out) {
+        crate::data::mat_write::column_vectors(&[("r", &r), ("f", &f), ("f_std", &f_std)])
+    } else {
+        inputs::reference_feedforward_csv(&r, &f, &f_std).into_bytes()
+    };
+    outputs.write(job.out, &bytes)?;
     outputs.commit()?;
     Ok(Applied {
         samples: r.len(),

@@ -52,9 +52,40 @@ pub fn load_trials(
 ) -> Result<Vec<LoadedTrial>> {
     let opts = read_options(model_path, model.sample_time(), data.columns)?;
     let paths = data.paths;
+    // The same file twice doubles the evidence and makes two identical folds: refused.
+    let ids: Vec<crate::output::InputFile> = paths.iter().map(|p| crate::output::InputFile::new(p)).collect();
+    for (i, p) in paths.iter().enumerate() {
+        if let Some(j) = ids[..i].iter().position(|id| id.is(p)) {
+            return Err(KilcError::input(
+                p.display().to_string(),
+                format!("is given twice with --data (also as {}); give each trial once", paths[j].display()),
+            ));
+        }
+    }
     let mut trials = Vec::with_capacity(paths.len());
     for p in paths {
         trials.extend(crate::data::read_trials(p, &opts)?);
+        if trials.len() > crate::limits::MAX_DATA_TRIALS {
+            return Err(KilcError::input(
+                p.display().to_string(),
+                format!("more than the limit of {} trials in all --data files", crate::limits::MAX_DATA_TRIALS),
+            ));
+        }
+    }
+    // A delay of the loop at least as long as a trial leaves J = 0 there: nothing to learn.
+    let longest = trials.iter().map(Trial::len).max().unwrap_or(0);
+    let first = cl.impulse_sp(longest).iter().position(|v| *v != 0.0);
+    for t in &trials {
+        if first.is_none_or(|k| k >= t.len()) {
+            return Err(KilcError::input(
+                &t.origin,
+                format!(
+                    "the loop's impulse response (S P of {}) is zero over this trial's {} samples (its delay is at least the record), so J = 0 and nothing can be learned",
+                    model_path.display(),
+                    t.len()
+                ),
+            ));
+        }
     }
     let mut out = Vec::with_capacity(trials.len());
     for trial in trials {
@@ -68,6 +99,7 @@ pub fn load_trials(
         let sig = crate::pipeline::trial_signals(cl, &trial.r, &trial.e, &trial.f);
         out.push((trial, sig));
     }
+    super::warm::warn_repeated_trials(&out, super::say::Say::ALL);
     let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
     crate::pipeline::check_excitation(out.iter().map(|(t, _)| &t.r[..]), &names)?;
     Ok(out)

@@ -25,6 +25,12 @@ pub struct Inspection {
 
 /// Inspect the model file at `path` with `samples` impulse-response samples.
 pub fn inspect(path: &Path, samples: usize) -> Result<Inspection> {
+    if samples > crate::limits::MAX_SAMPLES {
+        return Err(crate::KilcError::input(
+            "--samples",
+            format!("{samples} is more than the limit of {} samples", crate::limits::MAX_SAMPLES),
+        ));
+    }
     let model = LoopModel::load(path)?;
     let cl = model.closed_loop().map_err(|e| e.at(&path.display().to_string()))?;
     Ok(Inspection {

@@ -51,7 +51,14 @@ pub(super) fn enumerate(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
 
 /// Every adapter wgpu finds on this machine (empty when there is none).
 pub fn list_adapters() -> Vec<AdapterInfo> {
-    enumerate(&instance()).iter().map(describe).collect()
+    // An adapter that two loaders (ICD files) both report is one device: listed once.
+    let mut out: Vec<AdapterInfo> = Vec::new();
+    for a in enumerate(&instance()).iter().map(describe) {
+        if !out.iter().any(|b| b.name == a.name && b.backend == a.backend && b.device_type == a.device_type && b.f64 == a.f64) {
+            out.push(a);
+        }
+    }
+    out
 }
 
 /// The adapter-name filter from the environment: `KILC_ADAPTER`, else `WGPU_ADAPTER_NAME`.
