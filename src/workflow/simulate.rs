@@ -210,7 +210,8 @@ fn write_outputs(mut outputs: OutputSet, job: &SimulateJob, study: &Study) -> Re
         for run in runs {
             for (j, log) in run.logs.iter().enumerate() {
                 let path = out.join(group).join(&run.name).join(format!("trial_{:02}.csv", j + 1));
-                outputs.write(&path, log.to_csv().as_bytes())?;
+                // Spooled: the CSV text of every trial is not held in memory until the commit.
+                outputs.write_spooled(&path, log.to_csv().as_bytes())?;
             }
         }
         Ok(())
