@@ -14,6 +14,9 @@ use common::runner::{check_all, command, s, Run};
 /// The most memory a run on hostile input may take (KiB of peak RSS).
 const MAX_RSS_KIB: i64 = 1 << 20;
 
+/// The longest a refused run may take (the refusals take milliseconds).
+const LIMIT: std::time::Duration = std::time::Duration::from_secs(60);
+
 /// Run the binary to its end; the run and its peak resident set in KiB.
 fn run_measured(args: &[String]) -> (Run, i64) {
     let mut child = command().args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn kilc-tune");
@@ -32,14 +35,28 @@ fn run_measured(args: &[String]) -> (Run, i64) {
     let mut status: libc::c_int = 0;
     // SAFETY: a zeroed rusage is a valid out-parameter; wait4 reaps this child only.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
-    assert_eq!(r, pid, "wait4");
+    let t0 = std::time::Instant::now();
+    let mut timed_out = false;
+    loop {
+        // SAFETY: as above; WNOHANG returns 0 while the child runs.
+        let r = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut usage) };
+        if r == pid {
+            break;
+        }
+        assert_eq!(r, 0, "wait4");
+        // A build without the bounds runs for minutes: end it (a failure, not a hang).
+        if !timed_out && t0.elapsed() > LIMIT {
+            timed_out = true;
+            let _ = child.kill();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
     let code = if libc::WIFEXITED(status) { Some(libc::WEXITSTATUS(status)) } else { None };
     let run = Run {
         code,
         stdout: String::from_utf8_lossy(&o.join().unwrap()).into_owned(),
         stderr: String::from_utf8_lossy(&e.join().unwrap()).into_owned(),
-        timed_out: false,
+        timed_out,
     };
     (run, usage.ru_maxrss)
 }
@@ -50,6 +67,10 @@ fn refused(case: &str, args: &[String], want: &[&str], failures: &mut Vec<String
     let lines: Vec<&str> = r.stderr.lines().filter(|l| l.starts_with("error:")).collect();
     if r.code != Some(2) || lines.len() != 1 || !want.iter().all(|w| lines[0].contains(w)) || r.stderr.contains("panicked") {
         failures.push(format!("[{case}] want exit 2 and one error naming {want:?}; got {:?}: {}", r.code, r.stderr.trim()));
+    }
+    eprintln!("[{case}] peak RSS {:.1} MiB", rss as f64 / 1024.0);
+    if r.timed_out {
+        failures.push(format!("[{case}] still running after {LIMIT:?}: ended"));
     }
     if rss > MAX_RSS_KIB {
         failures.push(format!("[{case}] took {} MiB of memory (bound 1024 MiB)", rss / 1024));
@@ -99,7 +120,12 @@ fn simulate_names_stay_inside_the_output_folder() {
         let exp = fx.file(&format!("e{i}.toml"), text);
         let before = files(fx.dir.path());
         let out = fx.path(&format!("out{i}/run"));
-        refused(&format!("method name {name:?}"), &args(&["simulate", "--experiment", &s(&exp), "--out", &s(&out), "--no-plots"]), &["method[0].name"], &mut failures);
+        refused(
+            &format!("method name {name:?}"),
+            &args(&["simulate", "--experiment", &s(&exp), "--out", &s(&out), "--no-plots"]),
+            &["method[0].name"],
+            &mut failures,
+        );
         if files(fx.dir.path()) != before {
             failures.push(format!("[method name {name:?}] something was written"));
         }
@@ -107,7 +133,12 @@ fn simulate_names_stay_inside_the_output_folder() {
     // A mismatch name the same way.
     let text = experiment_toml("model.toml", "[[mismatch]]\nname = \"../../victim\"\nplant_gain = 1.1\n");
     let exp = fx.file("m.toml", text);
-    refused("mismatch name", &args(&["simulate", "--experiment", &s(&exp), "--out", &s(&fx.path("outm")), "--no-plots"]), &["mismatch[0].name"], &mut failures);
+    refused(
+        "mismatch name",
+        &args(&["simulate", "--experiment", &s(&exp), "--out", &s(&fx.path("outm")), "--no-plots"]),
+        &["mismatch[0].name"],
+        &mut failures,
+    );
     assert_eq!(std::fs::read_to_string(fx.path("victim/nominal/x/trial_01.csv")).unwrap(), "the user's file");
     check_all(failures);
 }
@@ -118,20 +149,38 @@ fn counts_from_files_are_bounded_before_any_arithmetic() {
     let mut failures = Vec::new();
     let huge = r#"{"n_ac": 18446744073709551615, "n_c": 1, "nonlinear": [], "kernel": {"family": "identity", "lambda": 1.0}, "alpha": 1.0, "gamma": 1e-8}"#;
     let cfg = fx.file("huge.json", huge);
-    refused("n_ac = u64::MAX", &evidence(&fx, &fx.path("model.toml"), &cfg, &fx.path("trial.csv")), &["huge.json", "n_ac", "limit"], &mut failures);
+    refused(
+        "n_ac = u64::MAX",
+        &evidence(&fx, &fx.path("model.toml"), &cfg, &fx.path("trial.csv")),
+        &["huge.json", "n_ac", "limit"],
+        &mut failures,
+    );
     let cfg = fx.file("huge_c.json", huge.replace("18446744073709551615, \"n_c\": 1", "1, \"n_c\": 18446744073709551615"));
     refused("n_c = u64::MAX", &evidence(&fx, &fx.path("model.toml"), &cfg, &fx.path("trial.csv")), &["huge_c.json", "n_c"], &mut failures);
     // A model of order 1e5 (300 kB), refused before anything is built.
     let den: Vec<String> = (0..100_000).map(|i| if i == 0 { "1.0".into() } else { "0.0".into() }).collect();
-    let model = fx.file("big.toml", format!("sample_time = 0.001\n[plant]\nnum = [1.0]\nden = [{}]\n[controller]\nnum = [1.0]\nden = [1.0]\n", den.join(", ")));
+    let model = fx.file(
+        "big.toml",
+        format!("sample_time = 0.001\n[plant]\nnum = [1.0]\nden = [{}]\n[controller]\nnum = [1.0]\nden = [1.0]\n", den.join(", ")),
+    );
     refused("model order 1e5", &args(&["inspect", "--model", &s(&model)]), &["big.toml", "plant.den", "limit"], &mut failures);
     // inspect --samples past the bound.
     for n in ["18446744073709551615", "1000000000"] {
-        refused(&format!("inspect --samples {n}"), &args(&["inspect", "--model", &s(&fx.path("model.toml")), "--samples", n]), &["--samples", "limit"], &mut failures);
+        refused(
+            &format!("inspect --samples {n}"),
+            &args(&["inspect", "--model", &s(&fx.path("model.toml")), "--samples", n]),
+            &["--samples", "limit"],
+            &mut failures,
+        );
     }
     // simulate trials past the bound.
     let exp = fx.file("trials.toml", experiment_toml("model.toml", "").replace("trials = 2", "trials = 100000000"));
-    refused("trials = 1e8", &args(&["simulate", "--experiment", &s(&exp), "--out", &s(&fx.path("o")), "--no-plots"]), &["trials.toml", "trials", "limit"], &mut failures);
+    refused(
+        "trials = 1e8",
+        &args(&["simulate", "--experiment", &s(&exp), "--out", &s(&fx.path("o")), "--no-plots"]),
+        &["trials.toml", "trials", "limit"],
+        &mut failures,
+    );
     assert!(!fx.path("o").exists());
     check_all(failures);
 }
@@ -175,14 +224,39 @@ fn inputs_are_read_within_their_size_limits() {
     // A 220 x 1 variable whose compressed data inflates to 1.5 GB.
     let bomb = fx.file("bomb.mat", mat_bomb(1500));
     assert!(std::fs::metadata(&bomb).unwrap().len() < 8 << 20, "the bomb is small");
-    refused("MAT zip bomb", &evidence(&fx, &fx.path("model.toml"), &fx.path("a.json"), &bomb), &["bomb.mat", "variable 'r'", "inflates past"], &mut failures);
+    refused(
+        "MAT zip bomb",
+        &evidence(&fx, &fx.path("model.toml"), &fx.path("a.json"), &bomb),
+        &["bomb.mat", "variable 'r'", "inflates past"],
+        &mut failures,
+    );
     // Endless inputs: the model, a closed-loop response, the configuration, the data.
     let zero = Path::new("/dev/zero");
-    refused("/dev/zero as the model", &evidence(&fx, zero, &fx.path("a.json"), &fx.path("trial.csv")), &["/dev/zero", "limit"], &mut failures);
-    refused("/dev/zero as the config", &evidence(&fx, &fx.path("model.toml"), zero, &fx.path("trial.csv")), &["/dev/zero", "limit"], &mut failures);
-    refused("/dev/zero as the data", &evidence(&fx, &fx.path("model.toml"), &fx.path("a.json"), zero), &["/dev/zero", "limit"], &mut failures);
+    refused(
+        "/dev/zero as the model",
+        &evidence(&fx, zero, &fx.path("a.json"), &fx.path("trial.csv")),
+        &["/dev/zero", "limit"],
+        &mut failures,
+    );
+    refused(
+        "/dev/zero as the config",
+        &evidence(&fx, &fx.path("model.toml"), zero, &fx.path("trial.csv")),
+        &["/dev/zero", "limit"],
+        &mut failures,
+    );
+    refused(
+        "/dev/zero as the data",
+        &evidence(&fx, &fx.path("model.toml"), &fx.path("a.json"), zero),
+        &["/dev/zero", "limit"],
+        &mut failures,
+    );
     let measured = fx.file("measured.toml", "sample_time = 0.001\n[closed_loop]\nsp = \"/dev/zero\"\n");
-    refused("/dev/zero as closed_loop.sp", &evidence(&fx, &measured, &fx.path("a.json"), &fx.path("trial.csv")), &["/dev/zero", "limit"], &mut failures);
+    refused(
+        "/dev/zero as closed_loop.sp",
+        &evidence(&fx, &measured, &fx.path("a.json"), &fx.path("trial.csv")),
+        &["/dev/zero", "limit"],
+        &mut failures,
+    );
     check_all(failures);
 }
 
@@ -195,7 +269,12 @@ fn extreme_finite_values_name_the_input_and_the_quantity() {
     let cells: Vec<&str> = lines[5].split(',').collect();
     lines[5] = format!("{},1e300,{}", cells[0], cells[2..].join(","));
     let big = fx.file("big.csv", lines.join("\n") + "\n");
-    refused("1e300 in a trial", &evidence(&fx, &fx.path("model.toml"), &fx.path("a.json"), &big), &["big.csv:6", "column 'e'", "1e300"], &mut failures);
+    refused(
+        "1e300 in a trial",
+        &evidence(&fx, &fx.path("model.toml"), &fx.path("a.json"), &big),
+        &["big.csv:6", "column 'e'", "1e300"],
+        &mut failures,
+    );
     let model = std::fs::read_to_string(fx.path("model.toml")).unwrap();
     let gain_line = model.lines().find(|l| l.trim_start().starts_with("gain")).expect("the printer model has a gain").to_string();
     let tiny = fx.file("tiny.toml", model.replace(&gain_line, "gain = 1e-300"));
@@ -234,7 +313,20 @@ fn nonsense_is_refused() {
     refused("OBF without poles", &evidence(&fx, &model, &obf, &trial), &["obf.json", "kernel", "pole"], &mut failures);
     // A posterior edited after kilc wrote it (a valid value changed).
     let post = fx.path("P.json");
-    let learn = args(&["learn", "--model", &s(&model), "--data", &s(&trial), "--config", &s(&cfg), "--out", &s(&fx.path("F.csv")), "--posterior", &s(&post), "--no-plots"]);
+    let learn = args(&[
+        "learn",
+        "--model",
+        &s(&model),
+        "--data",
+        &s(&trial),
+        "--config",
+        &s(&cfg),
+        "--out",
+        &s(&fx.path("F.csv")),
+        "--posterior",
+        &s(&post),
+        "--no-plots",
+    ]);
     let (r, _) = run_measured(&learn);
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let text = std::fs::read_to_string(&post).unwrap();
@@ -255,7 +347,21 @@ fn nonsense_is_refused() {
     fx.file("space.toml", "families = [\"tc\"]\nn_ac = [2]\nn_c = [2]\npoints = 4\nrefine = 1\niterations = 2\nexpand = false\n");
     let tdir = fx.path("T");
     let tune = |acc: Option<&Path>, out: &Path| {
-        let mut a = args(&["tune", "--model", &s(&model), "--data", &s(&trial), "--space", &s(&fx.path("space.toml")), "--backend", "cpu", "--quiet", "--no-plots", "--out", &s(out)]);
+        let mut a = args(&[
+            "tune",
+            "--model",
+            &s(&model),
+            "--data",
+            &s(&trial),
+            "--space",
+            &s(&fx.path("space.toml")),
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--no-plots",
+            "--out",
+            &s(out),
+        ]);
         if let Some(p) = acc {
             a.extend(["--accumulate".into(), s(p)]);
         }
@@ -271,10 +377,21 @@ fn nonsense_is_refused() {
     let edited_stats = fx.file("stats-edited.json", edited);
     refused("edited statistics", &tune(Some(&edited_stats), &fx.path("T2")), &["stats-edited.json", "digest"], &mut failures);
     // An encoder of 1e-300 counts per inch.
-    let exp = fx.file("cpi.toml", experiment_toml("model.toml", "").replace("noise_std = 1e-6", "noise_std = 1e-6\ncounts_per_inch = 1e-300"));
-    refused("counts_per_inch = 1e-300", &args(&["simulate", "--experiment", &s(&exp), "--out", &s(&fx.path("S")), "--no-plots"]), &["cpi.toml", "counts_per_inch"], &mut failures);
+    let exp =
+        fx.file("cpi.toml", experiment_toml("model.toml", "").replace("noise_std = 1e-6", "noise_std = 1e-6\ncounts_per_inch = 1e-300"));
+    refused(
+        "counts_per_inch = 1e-300",
+        &args(&["simulate", "--experiment", &s(&exp), "--out", &s(&fx.path("S")), "--no-plots"]),
+        &["cpi.toml", "counts_per_inch"],
+        &mut failures,
+    );
     // apply --columns naming a column apply does not read.
-    refused("apply --columns e=nonexistent", &apply(&post, &fx.path("H.csv"), &["--columns", "e=nonexistent"]), &["--columns", "'e'"], &mut failures);
+    refused(
+        "apply --columns e=nonexistent",
+        &apply(&post, &fx.path("H.csv"), &["--columns", "e=nonexistent"]),
+        &["--columns", "'e'"],
+        &mut failures,
+    );
     check_all(failures);
     // apply --out F.mat writes a MAT file (r, f, f_std), not CSV text.
     let (r, _) = run_measured(&apply(&post, &fx.path("F.mat"), &[]));

@@ -104,7 +104,9 @@ impl ObfKernel {
                 "an obf kernel with empty pole lists on both sides is zero (nothing can be learned): list causal_poles or anticausal_poles",
             ));
         }
-        for (field, poles, count) in [("kernel.functions_c", causal_poles, functions_c), ("kernel.functions_ac", anticausal_poles, functions_ac)] {
+        for (field, poles, count) in
+            [("kernel.functions_c", causal_poles, functions_c), ("kernel.functions_ac", anticausal_poles, functions_ac)]
+        {
             if poles.is_empty() && count.is_some_and(|c| c > 0) {
                 return Err(KilcError::input(field, "asks for functions on a side whose pole list is empty"));
             }
