@@ -18,6 +18,8 @@ const MAX_RSS_KIB: i64 = 1 << 20;
 const LIMIT: std::time::Duration = std::time::Duration::from_secs(60);
 
 /// Run the binary to its end; the run and its peak resident set in KiB.
+// The child is reaped by `wait4` (which gives its resource usage), not by `Child::wait`.
+#[allow(clippy::zombie_processes)]
 fn run_measured(args: &[String]) -> (Run, i64) {
     let mut child = command().args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn kilc-tune");
     let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());

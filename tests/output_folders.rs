@@ -37,6 +37,9 @@ fn tune_args(fx: &Folder, out: &Path, seed: u64, plots: bool) -> Vec<String> {
     a
 }
 
+/// A folder's files: relative path -> contents.
+type Set = BTreeMap<PathBuf, Vec<u8>>;
+
 /// Every entry below `dir`: relative path -> contents (`<dir>` for folders).
 fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     fn walk(base: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
@@ -107,7 +110,7 @@ fn copy_set(from: &Path, to: &Path) {
 }
 
 /// Two seeds whose answers differ (so that a mixed folder shows): every output differs.
-fn two_sets(fx: &Folder, plots: bool) -> (BTreeMap<PathBuf, Vec<u8>>, BTreeMap<PathBuf, Vec<u8>>, u64) {
+fn two_sets(fx: &Folder, plots: bool) -> (Set, Set, u64) {
     let a = fx.path("ref-a");
     assert!(run(&tune_args(fx, &a, 1, plots)).success());
     let a_set = snapshot(&a);
