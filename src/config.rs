@@ -216,6 +216,21 @@ impl KilcConfig {
         if self.fir().is_none() && self.nonlinear.is_empty() {
             return Err(KilcError::input("nonlinear", "the basis is empty: give n_ac/n_c or nonlinear columns"));
         }
+        // An OBF kernel (or sum term) without poles on either side is zero: nothing can be learned.
+        let terms: Vec<&crate::kernel::KernelSpec> = match &self.kernel {
+            crate::kernel::KernelSpec::Sum(s) => s.terms.iter().collect(),
+            k => vec![k],
+        };
+        for t in terms {
+            if let crate::kernel::KernelSpec::Obf(p) = t {
+                if p.causal_poles.is_empty() && p.anticausal_poles.is_empty() {
+                    return Err(KilcError::input(
+                        "kernel",
+                        "an obf kernel with empty pole lists on both sides is zero (nothing can be learned): list causal_poles or anticausal_poles",
+                    ));
+                }
+            }
+        }
         if let Some(layout) = self.fir() {
             crate::kernel::build(&self.kernel, layout)?;
         } else {

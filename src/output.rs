@@ -610,8 +610,10 @@ fn remove_empty_folders(dir: &Path, entries: &[Entry]) {
 #[derive(Debug)]
 pub struct FolderLock {
     key: PathBuf,
+    /// The open lock file (`None` where no lock file can be made: a read-only
+    /// temporary folder; the run then goes on unlocked rather than refusing).
     #[allow(dead_code)]
-    file: fs::File,
+    file: Option<fs::File>,
 }
 
 /// The canonical paths this process holds locks on (a second set of this
@@ -648,15 +650,9 @@ impl FolderLock {
             }
             fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path)
         };
-        let f = match open() {
-            Ok(f) => f,
-            Err(e) => {
-                release(&key);
-                return Err(io_err(&path, e));
-            }
-        };
+        let Ok(f) = open() else { return Ok(FolderLock { key, file: None }) };
         if file.is_none() {
-            return Ok(FolderLock { key, file: f });
+            return Ok(FolderLock { key, file: Some(f) });
         }
         #[cfg(unix)]
         {
@@ -677,7 +673,7 @@ impl FolderLock {
             let mut g = &f;
             let _ = g.set_len(0).and_then(|()| g.seek(std::io::SeekFrom::Start(0))).and_then(|_| write!(g, "{}", std::process::id()));
         }
-        Ok(FolderLock { key, file: f })
+        Ok(FolderLock { key, file: Some(f) })
     }
 }
 

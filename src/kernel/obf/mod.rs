@@ -98,19 +98,6 @@ impl ObfKernel {
         if !(decay > 0.0 && decay <= 1.0) {
             return Err(KilcError::input("kernel.decay", format!("must lie in (0, 1], got {decay}")));
         }
-        if causal_poles.is_empty() && anticausal_poles.is_empty() {
-            return Err(KilcError::input(
-                "kernel",
-                "an obf kernel with empty pole lists on both sides is zero (nothing can be learned): list causal_poles or anticausal_poles",
-            ));
-        }
-        for (field, poles, count) in
-            [("kernel.functions_c", causal_poles, functions_c), ("kernel.functions_ac", anticausal_poles, functions_ac)]
-        {
-            if poles.is_empty() && count.is_some_and(|c| c > 0) {
-                return Err(KilcError::input(field, "asks for functions on a side whose pole list is empty"));
-            }
-        }
         let groups_c = group_poles("kernel.causal_poles", causal_poles)?;
         let groups_ac = group_poles("kernel.anticausal_poles", anticausal_poles)?;
         let count_c = if groups_c.is_empty() { 0 } else { functions_c.unwrap_or(causal_poles.len()) };
