@@ -487,9 +487,17 @@ fn several_trials_in_one_file_equal_several_csv_files() {
     // And a MAT file of two trials with one more CSV: three trials.
     let mat =
         fx.file("two.mat", mat_file(&[matrix("r", &[&a.r, &b.r]), matrix("e", &[&a.e, &b.e]), matrix("f", &[&a.f, &b.f])], false, false));
+    // Its first trial is t1.csv again: counted twice, with a warning naming both (issue 32).
     let three = fx.evidence(&[&mat, &c1], &[]);
-    ok(&three, "mat + csv");
-    assert_eq!(three.stdout, fx.evidence(&[&c1, &c2, &c1], &[]).stdout);
+    assert_eq!(three.code, Some(0), "[mat + csv] {}", three.stderr);
+    assert!(
+        three.stderr.contains("t1.csv: its samples equal those of") && three.stderr.contains("two.mat (trial 1 of 2)"),
+        "[mat + csv] the repeated recording is not named: {}",
+        three.stderr
+    );
+    // The same file twice is refused; a copy under another name is the same three trials.
+    let c1_again = fx.file("t1-again.csv", a.to_csv());
+    assert_eq!(three.stdout, fx.evidence(&[&c1, &c2, &c1_again], &[]).stdout);
     // tune on the two-trial file equals tune on the two CSVs.
     let (r1, w) = fx.tune(&[&c1, &c2], "tune_csv", &[]);
     ok(&r1, "tune csv");

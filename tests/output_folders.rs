@@ -63,10 +63,13 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     out
 }
 
-/// File contents with the wall time of the search (`"elapsed_s": 0.03`) blanked:
-/// the one value that differs between two runs of the same tune.
+/// File contents with the wall time of the search (`"elapsed_s": 0.03`) blanked,
+/// and the digest line of a pretty-printed file that holds it dropped: what
+/// differs between two runs of the same tune.
 fn without_elapsed(bytes: Vec<u8>) -> Vec<u8> {
     let Ok(text) = String::from_utf8(bytes.clone()) else { return bytes };
+    // The digest of a file holding the time changes with it.
+    let text: String = text.lines().filter(|l| !l.trim_start().starts_with("\"digest\":")).collect::<Vec<_>>().join("\n");
     let mut out = String::new();
     let mut rest = text.as_str();
     while let Some(i) = rest.find("\"elapsed_s\":") {

@@ -34,6 +34,8 @@ pub fn evidence(model_path: &Path, data: &DataFiles, config: &Path, noise_varian
         return Err(KilcError::input(format!("{}: gamma", config.display()), "the evidence needs gamma > 0 (gamma = 0 is least squares)"));
     }
     let trials = inputs::load_trials(data, model_path, &model, &cl, &cfg, config)?;
+    // The same recording twice doubles its weight: said (the same file twice is refused).
+    super::warm::warn_repeated_trials(&trials, super::say::Say::ALL);
     let stats = inputs::statistics(&model, &cl, &cfg, &trials)?;
     let signals = inputs::signals(&trials);
     let lp = crate::evidence::refined::log_evidence(&stats, &cl, model.sample_time(), &cfg, &signals)?;

@@ -99,7 +99,6 @@ pub fn load_trials(
         let sig = crate::pipeline::trial_signals(cl, &trial.r, &trial.e, &trial.f);
         out.push((trial, sig));
     }
-    super::warm::warn_repeated_trials(&out, super::say::Say::ALL);
     let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
     crate::pipeline::check_excitation(out.iter().map(|(t, _)| &t.r[..]), &names)?;
     Ok(out)

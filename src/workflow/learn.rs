@@ -46,6 +46,8 @@ pub fn learn(job: &LearnJob) -> Result<Learned> {
     let (model, cl) = inputs::load_stable(job.model)?;
     let cfg = KilcConfig::load(job.config)?;
     let trials = inputs::load_trials(&job.data, job.model, &model, &cl, &cfg, job.config)?;
+    // The same recording twice doubles its weight: said (the same file twice is refused).
+    super::warm::warn_repeated_trials(&trials, super::say::Say::ALL);
     // Every input is read: the outputs are checked against them (and locked) before the work.
     let mut outputs = OutputSet::new();
     outputs.expect(job.out)?;

@@ -44,6 +44,8 @@ pub fn robust(job: &RobustJob) -> Result<RobustReport> {
     let cfg = KilcConfig::load(job.config)?;
     let set = PlantSet::load(job.set)?;
     let trials = inputs::load_trials(&job.data, job.model, &model, &cl, &cfg, job.config)?;
+    // The same recording twice doubles its weight: said (the same file twice is refused).
+    super::warm::warn_repeated_trials(&trials, super::say::Say::ALL);
     set.check_delays(trials.iter().map(|(t, _)| t.len()).min().unwrap_or(0))?;
     let recorded: Vec<RecordedTrial> =
         trials.iter().map(|(t, _)| RecordedTrial { r: t.r.clone(), e: t.e.clone(), f: t.f.clone() }).collect();

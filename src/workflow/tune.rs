@@ -115,6 +115,7 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     if let (Some(cfg), Some(path)) = (&start, job.start) {
         warm::check_start_structure(cfg, path, &space, say);
     }
+    warm::warn_repeated_trials(&trials, say);
     let stored = job.accumulate.map(|p| warm::load_accumulated(p, &cl, ts, &full, &space, &trials, say)).transpose()?;
     // The folder checked and locked, its names checked, before the work.
     let mut outputs = OutputSet::for_folder(job.out)?;
