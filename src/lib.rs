@@ -16,6 +16,8 @@
 //!   convergence of the update over a set of plants (`kilc-tune robust`)
 //! * [`config`], [`data`]: the configuration JSON and the trial logs (CSV, MAT, column mapping)
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
+//! * [`corpus`]: the random plant corpus (seeded closed-loop motion systems and their trials)
+//! * [`export`]: a posterior as a real-time filter (C header, JSON, CSV), validated against `apply`
 //! * [`io`], [`output`]: reading inputs (size-capped), and all-or-nothing output sets
 //! * [`limits`]: every bound on a size taken from a file or the command line
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
@@ -27,10 +29,12 @@ pub mod backend;
 pub mod basis;
 pub mod cli;
 pub mod config;
+pub mod corpus;
 pub mod data;
 pub mod error;
 pub mod evidence;
 pub mod experiment;
+pub mod export;
 pub mod io;
 pub mod kernel;
 pub mod learning;

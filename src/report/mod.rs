@@ -20,26 +20,30 @@
 //!
 //! Figures: [`time_domain`], [`convergence`], [`impulse_response`],
 //! [`evidence_landscape`], [`family_ranking`], [`prediction_check`],
-//! [`spectra`], [`robust`]; the page [`index_md`]; the spectrum [`amplitude_spectrum`].
+//! [`spectra`], [`robust`], [`export_check_png`]; the page [`index_md`]; the spectrum [`amplitude_spectrum`].
 
 mod common;
 mod convergence;
+mod export;
 mod impulse;
 mod index;
 mod landscape;
 mod ranking;
 mod robust;
 mod spectrum;
+mod structure_map;
 mod time;
 
 pub use common::{fonts_ready, PALETTE, SANS};
 pub use convergence::{convergence, convergence_png};
+pub use export::export_check_png;
 pub use impulse::{impulse_response, impulse_response_png};
 pub use index::index_md;
 pub use landscape::{evidence_landscape, evidence_landscape_png, Landscape};
 pub use ranking::{family_ranking, family_ranking_png};
 pub use robust::{robust, robust_png, RobustSeries};
 pub use spectrum::{amplitude_spectrum, spectra, spectra_png};
+pub use structure_map::{structure_map, structure_map_png, MapPoint};
 pub use time::{prediction_check, prediction_check_png, time_domain, time_domain_png, Series};
 
 /// Default figure size in pixels, `(width, height)`.
