@@ -279,6 +279,10 @@ fn the_physical_reduction_of_a_pure_mass_is_its_mass() {
 fn edited(post: &Path, name: &str, edit: impl Fn(&mut Value)) -> PathBuf {
     let mut v: Value = serde_json::from_str(&std::fs::read_to_string(post).unwrap()).unwrap();
     edit(&mut v);
+    // A hand edit drops kilc's digest (which would refuse the edited file before the check under test).
+    if let Some(o) = v.as_object_mut() {
+        o.remove("digest");
+    }
     let p = post.with_file_name(name);
     std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
     p
