@@ -251,9 +251,13 @@ fn an_obstacle_at_a_destination_is_refused_before_the_work() {
             assert!(std::process::Command::new("mkfifo").arg(dir.join(name)).status().unwrap().success());
         }
         let before = snapshot(&dir);
-        // Not quiet: the backend line comes after the checks, so a refusal before the work is the only line.
+        // Not quiet, backend auto: its line ("backend auto: ...") comes after the checks and before
+        // the work, so a refusal before the work is the only line on stderr.
         let mut a = tune_args(&fx, &dir, 2, true);
         a.retain(|x| x != "--quiet");
+        for x in a.iter_mut().filter(|x| *x == "cpu") {
+            *x = "auto".into();
+        }
         let r = run(&a);
         let lines: Vec<&str> = r.stderr.lines().filter(|l| !l.trim().is_empty()).collect();
         if r.code != Some(2) || lines.len() != 1 || !lines[0].contains(name) {
