@@ -91,7 +91,14 @@ pub fn export(job: &ExportJob) -> Result<Export> {
         let r = crate::data::read_reference(path, &ReadOptions { columns: map.clone(), sample_time: Some(post.sample_time) })?;
         refs.push(NamedReference { name: path.display().to_string(), r });
     }
+    // Every input is read: the outputs are checked against them, and their folders locked, before the work.
+    let mut checked = OutputSet::new();
+    checked.expect(job.out)?;
+    if let Some(dir) = job.report {
+        checked.expect(&dir.join(FIGURE))?;
+    }
     let ex = export::export(&post, &job.posterior.display().to_string(), &opts, &refs)?;
     write(&ex, job.out, job.report, post.sample_time)?;
+    drop(checked);
     Ok(ex)
 }
