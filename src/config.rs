@@ -216,6 +216,12 @@ impl KilcConfig {
         if self.n_ac.is_some() != self.n_c.is_some() {
             return Err(KilcError::input("n_ac", "n_ac and n_c must be given together (or both omitted for no FIR block)"));
         }
+        // Bounded before any count is added or allocated (n_ac + n_c + 1 must not wrap).
+        for (name, v) in [("n_ac", self.n_ac), ("n_c", self.n_c)] {
+            if let Some(v) = v.filter(|&v| v > crate::limits::MAX_FIR_ORDER) {
+                return Err(KilcError::input(name, format!("{v} is more than the limit of {} FIR taps", crate::limits::MAX_FIR_ORDER)));
+            }
+        }
         if !(self.gamma.is_finite() && self.gamma >= 0.0) {
             return Err(KilcError::input("gamma", format!("must be finite and >= 0, got {}", self.gamma)));
         }
@@ -231,6 +237,21 @@ impl KilcConfig {
         }
         if self.fir().is_none() && self.nonlinear.is_empty() {
             return Err(KilcError::input("nonlinear", "the basis is empty: give n_ac/n_c or nonlinear columns"));
+        }
+        // An OBF kernel (or sum term) without poles on either side is zero: nothing can be learned.
+        let terms: Vec<&crate::kernel::KernelSpec> = match &self.kernel {
+            crate::kernel::KernelSpec::Sum(s) => s.terms.iter().collect(),
+            k => vec![k],
+        };
+        for t in terms {
+            if let crate::kernel::KernelSpec::Obf(p) = t {
+                if p.causal_poles.is_empty() && p.anticausal_poles.is_empty() {
+                    return Err(KilcError::input(
+                        "kernel",
+                        "an obf kernel with empty pole lists on both sides is zero (nothing can be learned): list causal_poles or anticausal_poles",
+                    ));
+                }
+            }
         }
         if let Some(layout) = self.fir() {
             crate::kernel::build(&self.kernel, layout)?;

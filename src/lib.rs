@@ -18,7 +18,8 @@
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 //! * [`corpus`]: the random plant corpus (seeded closed-loop motion systems and their trials)
 //! * [`export`]: a posterior as a real-time filter (C header, JSON, CSV), validated against `apply`
-//! * [`io`], [`output`]: reading inputs, and all-or-nothing output sets
+//! * [`io`], [`output`]: reading inputs (size-capped), and all-or-nothing output sets
+//! * [`limits`]: every bound on a size taken from a file or the command line
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
 //! * [`linalg`], [`range`], [`text`]: the lowest layer: the dot product, closed ranges
 //!   as files write them, number formatting and one-line messages
@@ -37,6 +38,7 @@ pub mod export;
 pub mod io;
 pub mod kernel;
 pub mod learning;
+pub mod limits;
 pub mod linalg;
 pub mod model;
 pub mod output;

@@ -79,6 +79,10 @@ pub struct PosteriorFile {
     /// The reference `r` of the last trial learned from (optional; `export` validates on it).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub reference: Vec<f64>,
+    /// A digest of the rest of the file, written by kilc: a file whose content
+    /// no longer matches it (edited or damaged) is refused; absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub digest: Option<String>,
 }
 
 impl PosteriorFile {
@@ -97,6 +101,7 @@ impl PosteriorFile {
             log_evidence: post.log_evidence,
             data,
             reference: Vec::new(),
+            digest: None,
         }
     }
 
@@ -121,13 +126,26 @@ impl PosteriorFile {
 
     /// Pretty JSON text (floats round-trip exactly).
     pub fn to_json(&self) -> String {
-        serde_json::to_string_pretty(self).unwrap_or_default()
+        let file = Self { digest: Some(self.content_digest()), ..self.clone() };
+        serde_json::to_string_pretty(&file).unwrap_or_default()
+    }
+
+    /// The digest of everything but the `digest` field (FNV-1a of its compact JSON).
+    pub fn content_digest(&self) -> String {
+        let text = serde_json::to_string(&Self { digest: None, ..self.clone() }).unwrap_or_default();
+        crate::text::digest(text.as_bytes())
     }
 
     /// Parse and validate JSON text; `origin` names the file in errors.
     pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
         let file: PosteriorFile = crate::io::parse_json(text, origin)?;
         file.validate().map_err(|e| e.at(origin))?;
+        if file.digest.as_ref().is_some_and(|d| *d != file.content_digest()) {
+            return Err(KilcError::input(
+                format!("{origin}: digest"),
+                "does not match the file's content (it was edited or damaged after kilc wrote it); write it again with kilc, or delete the digest field to accept the edit",
+            ));
+        }
         Ok(file)
     }
 

@@ -9,7 +9,6 @@ use crate::config::KilcConfig;
 use crate::error::Result;
 use crate::evidence::source::StatisticsSource;
 use crate::io::OutputSet;
-use crate::output::check_folder_destination;
 use crate::pipeline::BackendChoice;
 use crate::posterior_file::PosteriorFile;
 use crate::stats_file::StatisticsFile;
@@ -71,6 +70,19 @@ impl TuneOutcome {
     }
 }
 
+/// The files `tune` writes whatever it finds (figures depend on the answer).
+const PLANNED: [&str; 9] = [
+    "best.json",
+    "posterior.json",
+    "statistics.json",
+    "candidates.csv",
+    "feedforward.csv",
+    "region.json",
+    "index.md",
+    "impulse_response.png",
+    "prediction_check.png",
+];
+
 /// Read the search space file, or the default space.
 pub fn load_space(path: Option<&Path>) -> Result<SearchSpace> {
     match path {
@@ -103,9 +115,13 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     if let (Some(cfg), Some(path)) = (&start, job.start) {
         warm::check_start_structure(cfg, path, &space, say);
     }
-    let stored = job.accumulate.map(|p| warm::load_accumulated(p, &cl, ts, &full, &space, &trials, say)).transpose()?;
     warm::warn_repeated_trials(&trials, say);
-    check_folder_destination(job.out)?;
+    let stored = job.accumulate.map(|p| warm::load_accumulated(p, &cl, ts, &full, &space, &trials, say)).transpose()?;
+    // The folder checked and locked, its names checked, before the work.
+    let mut outputs = OutputSet::for_folder(job.out)?;
+    for name in PLANNED {
+        outputs.expect(&job.out.join(name))?;
+    }
     // Chosen (and announced) only once the inputs are known to be valid.
     let backend = crate::pipeline::choose_backend(job.backend, quiet)?;
     // With `--backend gpu` the device builds the statistics (the CPU where it cannot, saying why).
@@ -125,7 +141,7 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     // Stored statistics have no signals to rebuild from: with --accumulate the FIR orders cannot grow past them.
     let source: Option<&dyn StatisticsSource> = if stored.is_some() { None } else { Some(&source) };
     let opts = crate::tune::warm::TuneOptions { start: start.clone() };
-    let result = crate::tune::tune_with(&stats, source, &space, &model.plant_zeros(), backend.as_ref(), job.seed, &report, &opts)?;
+    let mut result = crate::tune::tune_with(&stats, source, &space, &model.plant_zeros(), backend.as_ref(), job.seed, &report, &opts)?;
     progress.finish();
     if start.is_some() && !result.ranked.iter().any(|r| r.candidate.stage == Stage::Start) {
         say.warn(
@@ -146,12 +162,12 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
             }
         }
     }
+    one_evidence(&mut best, &mut result);
     // The best structure may have grown beyond the statistics the search started from.
     let post = crate::pipeline::posterior_of_best(&stats, &best, backend.as_ref(), &cl, ts, &signals)?;
     let (trial, sig) = inputs::last_trial(&trials)?;
     let (f, f_std) = post.feedforward(&sig.r, ts);
     let out = job.out;
-    let mut outputs = OutputSet::new();
     let best_json = best.to_json();
     outputs.write(&out.join("best.json"), best_json.as_bytes())?;
     let post_file = PosteriorFile::from_posterior(&post, ts, identity.clone()).with_reference(&sig.r);
@@ -174,6 +190,35 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     }
     outputs.commit()?;
     Ok(TuneOutcome { result, best, best_json })
+}
+
+/// Report one log evidence for the answer everywhere (best.json's `log_evidence`
+/// and `criterion_value`, its diagnostics, index.md, the summary line and the
+/// answer's row of candidates.csv): the value re-evaluated on the data replaces
+/// the search's own value (which agrees to about 1e-9 relative) wherever that appears.
+fn one_evidence(best: &mut KilcConfig, result: &mut TuneResult) {
+    let (Some(lp), Some(old)) = (best.log_evidence, result.best.log_evidence) else { return };
+    if lp == old || result.objective.noise().is_none() {
+        return;
+    }
+    let swap = |v: &mut f64| {
+        if *v == old {
+            *v = lp;
+        }
+    };
+    if let Some(c) = best.criterion_value.as_mut() {
+        swap(c);
+    }
+    if let Some(d) = best.diagnostics.as_mut() {
+        d.local_optima.iter_mut().chain(d.families_at_answer.iter_mut()).for_each(|o| swap(&mut o.score));
+    }
+    swap(&mut result.score);
+    for r in &mut result.ranked {
+        if let Ok(e) = r.outcome.as_mut() {
+            swap(&mut e.score);
+        }
+    }
+    result.best = best.clone();
 }
 
 /// `region.json`: the Laplace region of the optimum in the search coordinates.
