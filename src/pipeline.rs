@@ -193,7 +193,10 @@ pub fn tune_signals(
     let source = BackendTrials { backend, closed_loop: cl, sample_time, trials: signals };
     let opts = crate::tune::warm::TuneOptions { start: None };
     let mut result = crate::tune::tune_with(&stats, Some(&source), space, zeros, backend, seed, progress, &opts)?;
-    result.best.log_evidence = Some(reported_evidence(cl, sample_time, &result.best, signals)?);
+    let mut best = result.best.clone();
+    best.log_evidence = Some(reported_evidence(cl, sample_time, &result.best, signals)?);
+    one_evidence(&mut best, &mut result);
+    result.best = best;
     let posterior = posterior_of_best(&stats, &result.best, backend, cl, sample_time, signals)?;
     Ok(Tuned { result, posterior, statistics: stats, statistics_device: built.device })
 }
@@ -201,4 +204,33 @@ pub fn tune_signals(
 /// `Y` of library trials (see [`trial_signals`]).
 pub fn signals_of(cl: &ClosedLoop, trials: &[Trial]) -> Vec<TrialSignals> {
     trials.iter().map(|t| trial_signals(cl, &t.r, &t.e, &t.f)).collect()
+}
+
+/// Report one log evidence for the answer everywhere (best.json's `log_evidence`
+/// and `criterion_value`, its diagnostics, index.md, the summary line and the
+/// answer's row of candidates.csv): the value re-evaluated on the data replaces
+/// the search's own value (which agrees to about 1e-9 relative) wherever that appears.
+pub fn one_evidence(best: &mut KilcConfig, result: &mut crate::tune::TuneResult) {
+    let (Some(lp), Some(old)) = (best.log_evidence, result.best.log_evidence) else { return };
+    if lp == old || result.objective.noise().is_none() {
+        return;
+    }
+    let swap = |v: &mut f64| {
+        if *v == old {
+            *v = lp;
+        }
+    };
+    if let Some(c) = best.criterion_value.as_mut() {
+        swap(c);
+    }
+    if let Some(d) = best.diagnostics.as_mut() {
+        d.local_optima.iter_mut().chain(d.families_at_answer.iter_mut()).for_each(|o| swap(&mut o.score));
+    }
+    swap(&mut result.score);
+    for r in &mut result.ranked {
+        if let Ok(e) = r.outcome.as_mut() {
+            swap(&mut e.score);
+        }
+    }
+    result.best = best.clone();
 }

@@ -162,7 +162,7 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
             }
         }
     }
-    one_evidence(&mut best, &mut result);
+    crate::pipeline::one_evidence(&mut best, &mut result);
     // The best structure may have grown beyond the statistics the search started from.
     let post = crate::pipeline::posterior_of_best(&stats, &best, backend.as_ref(), &cl, ts, &signals)?;
     let (trial, sig) = inputs::last_trial(&trials)?;
@@ -190,35 +190,6 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     }
     outputs.commit()?;
     Ok(TuneOutcome { result, best, best_json })
-}
-
-/// Report one log evidence for the answer everywhere (best.json's `log_evidence`
-/// and `criterion_value`, its diagnostics, index.md, the summary line and the
-/// answer's row of candidates.csv): the value re-evaluated on the data replaces
-/// the search's own value (which agrees to about 1e-9 relative) wherever that appears.
-fn one_evidence(best: &mut KilcConfig, result: &mut TuneResult) {
-    let (Some(lp), Some(old)) = (best.log_evidence, result.best.log_evidence) else { return };
-    if lp == old || result.objective.noise().is_none() {
-        return;
-    }
-    let swap = |v: &mut f64| {
-        if *v == old {
-            *v = lp;
-        }
-    };
-    if let Some(c) = best.criterion_value.as_mut() {
-        swap(c);
-    }
-    if let Some(d) = best.diagnostics.as_mut() {
-        d.local_optima.iter_mut().chain(d.families_at_answer.iter_mut()).for_each(|o| swap(&mut o.score));
-    }
-    swap(&mut result.score);
-    for r in &mut result.ranked {
-        if let Ok(e) = r.outcome.as_mut() {
-            swap(&mut e.score);
-        }
-    }
-    result.best = best.clone();
 }
 
 /// `region.json`: the Laplace region of the optimum in the search coordinates.
