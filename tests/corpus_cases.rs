@@ -34,9 +34,11 @@ fn the_subset_rule_picks_six_small_cases() {
     }
 }
 
-// enabled when the structure map lands
+// Issue 31's bar, not met yet: with the first structure map the seeds agree
+// on cases 12 and 16 of the six and not on 8, 24, 31 and 34
+// (docs/tuner.md#the-structure-map). Enable it when they all do.
 #[test]
-#[ignore]
+#[ignore = "the structure map does not yet make the seeds agree on cases 8, 24, 31 and 34 (docs/tuner.md)"]
 fn seeds_agree_with_each_other_and_the_reference_on_the_subset() {
     let mut failures = Vec::new();
     for i in subset(6, 800) {
