@@ -196,7 +196,6 @@ pub fn tune_signals(
     let mut best = result.best.clone();
     best.log_evidence = Some(reported_evidence(cl, sample_time, &result.best, signals)?);
     one_evidence(&mut best, &mut result);
-    result.best = best;
     let posterior = posterior_of_best(&stats, &result.best, backend, cl, sample_time, signals)?;
     Ok(Tuned { result, posterior, statistics: stats, statistics_device: built.device })
 }
@@ -210,11 +209,16 @@ pub fn signals_of(cl: &ClosedLoop, trials: &[Trial]) -> Vec<TrialSignals> {
 /// and `criterion_value`, its diagnostics, index.md, the summary line and the
 /// answer's row of candidates.csv): the value re-evaluated on the data replaces
 /// the search's own value (which agrees to about 1e-9 relative) wherever that appears.
+/// `result.best` becomes `best` in every case.
 pub fn one_evidence(best: &mut KilcConfig, result: &mut crate::tune::TuneResult) {
-    let (Some(lp), Some(old)) = (best.log_evidence, result.best.log_evidence) else { return };
-    if lp == old || result.objective.noise().is_none() {
+    let replaced = match (best.log_evidence, result.best.log_evidence) {
+        (Some(lp), Some(old)) => (lp != old && result.objective.noise().is_some()).then_some((lp, old)),
+        _ => None,
+    };
+    let Some((lp, old)) = replaced else {
+        result.best = best.clone();
         return;
-    }
+    };
     let swap = |v: &mut f64| {
         if *v == old {
             *v = lp;

@@ -35,8 +35,7 @@ fn check(kernel: KernelSpec, alpha: f64, nonlinear: &[Nonlinear], line: ScreenLi
     let s = stats(full, nonlinear);
     let cfg = KilcConfig::new(Some(full), nonlinear.to_vec(), kernel.clone(), alpha, 1.0);
     let screened = screen_line(&s, &cfg, line).expect("screen");
-    let first = if line.grow == Grow::Anticausal { 0 } else { 0 };
-    assert_eq!(screened.len(), line.max + 1 - first, "one value per order");
+    assert_eq!(screened.len(), line.max + 1, "one value per order, 0 to max");
     for (k, lp) in screened {
         let want = fresh(&s, &kernel, alpha, line.layout(k));
         assert!((lp - want).abs() <= 1e-8 * want.abs().max(1.0), "{:?} at order {k}: screened {lp}, fresh {want}", line);

@@ -114,6 +114,21 @@ fn plane_statistics<'s>(search: &'s mut Search) -> Option<&'s Statistics> {
     search.larger.as_ref().filter(|s| covers(s))
 }
 
+/// `v` into `out` at `k` where it is larger than what is there.
+fn merge_max(out: &mut BTreeMap<(usize, usize), f64>, k: (usize, usize), v: f64) {
+    let e = out.entry(k).or_insert(f64::NEG_INFINITY);
+    *e = e.max(v);
+}
+
+/// `r` into `found` at its structure where it is better than what is there.
+fn keep_better(search: &Search, found: &mut BTreeMap<(usize, usize), Refinement>, r: &Refinement) {
+    let l = search.templates[r.candidate.template].layout;
+    let key = (l.n_ac, l.n_c);
+    if found.get(&key).is_none_or(|o| r.score > o.score) {
+        found.insert(key, r.clone());
+    }
+}
+
 /// The screen of one line at `r`'s hyperparameters into `out` (the best value per structure).
 fn screen(search: &Search, stats: &Statistics, r: &Refinement, line: ScreenLine, out: &mut BTreeMap<(usize, usize), f64>) {
     let ratio = search.templates[r.candidate.template].ratio_config(&r.candidate.x);
@@ -124,8 +139,7 @@ fn screen(search: &Search, stats: &Statistics, r: &Refinement, line: ScreenLine,
             if l.n_ac == 0 || l.n_c == 0 {
                 continue;
             }
-            let e = out.entry((l.n_ac, l.n_c)).or_insert(f64::NEG_INFINITY);
-            *e = e.max(lp);
+            merge_max(out, (l.n_ac, l.n_c), lp);
         }
     }
 }
@@ -179,7 +193,6 @@ pub fn coarse(limit: usize) -> Vec<(usize, usize)> {
         .map(|&a| (a.max(1), limit - a.max(1)))
         .collect();
     out.push((limit / 4, limit / 4));
-    out.retain(|s| s.0 >= 1 && s.1 >= 1);
     out.sort_unstable();
     out.dedup();
     out
@@ -187,12 +200,7 @@ pub fn coarse(limit: usize) -> Vec<(usize, usize)> {
 
 /// Profile `structures` from the basin `from` (and from the nearest profiled
 /// optimum of the same kernel): the best refinement per structure.
-fn profile(
-    search: &mut Search,
-    from: &Refinement,
-    structures: &[(usize, usize)],
-    found: &mut BTreeMap<(usize, usize), Refinement>,
-) -> Vec<Refinement> {
+fn profile(search: &mut Search, from: &Refinement, structures: &[(usize, usize)], found: &mut BTreeMap<(usize, usize), Refinement>) {
     let kernel = search.templates[from.candidate.template].kernel.label();
     let mut jobs = Vec::new();
     for &(a, c) in structures {
@@ -211,19 +219,13 @@ fn profile(
             jobs.push((ti, x));
         }
     }
-    let done = search.refine_jobs_runs(&jobs, Stage::Pushed, search.space.iterations.min(PROFILE_ITERATIONS), 1);
-    for r in &done {
-        let l = search.templates[r.candidate.template].layout;
-        let key = (l.n_ac, l.n_c);
-        if found.get(&key).is_none_or(|o| r.score > o.score) {
-            found.insert(key, r.clone());
-        }
+    for r in search.refine_jobs_runs(&jobs, Stage::Pushed, search.space.iterations.min(PROFILE_ITERATIONS), 1) {
+        keep_better(search, found, &r);
     }
-    done
 }
 
 /// The neighbours of `s` within two taps along each order, and along the
-/// order limit where `s` is on it (each order at least 0, within the limit).
+/// order limit (each order at least 1, within the limit).
 fn neighbours(s: (usize, usize), limit: usize) -> Vec<(usize, usize)> {
     let mut out = Vec::new();
     for d in [-2i64, -1, 1, 2] {
@@ -307,15 +309,11 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
                 })
                 .collect()
         };
-        for m in values {
-            for (k, v) in m {
-                let e = screened.entry(k).or_insert(f64::NEG_INFINITY);
-                *e = f64::max(*e, v);
-            }
+        for (k, v) in values.into_iter().flatten() {
+            merge_max(&mut screened, k, v);
         }
         for (&k, &v) in &screened {
-            let e = map.screened.entry(k).or_insert(f64::NEG_INFINITY);
-            *e = e.max(v);
+            merge_max(&mut map.screened, k, v);
         }
         let mut cands = candidates(&screened);
         // A coarse profile of the plane as well, from the first basin: the
@@ -332,9 +330,7 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
         if !cands.contains(&own) {
             cands.push(own);
         }
-        if found.get(&own).is_none_or(|o| b.score > o.score) {
-            found.insert(own, b.clone());
-        }
+        keep_better(search, &mut found, b);
         profile(search, b, &cands, &mut found);
         search.trace(&format!("structure map: basin {} screened {} structures, profiled {}", b.score, screened.len(), cands.len()));
     }
@@ -359,9 +355,8 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
                 screen(search, &stats, &top, line, &mut screened);
                 map.lines += 1;
             }
-            for (k, v) in &screened {
-                let e = map.screened.entry(*k).or_insert(f64::NEG_INFINITY);
-                *e = e.max(*v);
+            for (&k, &v) in &screened {
+                merge_max(&mut map.screened, k, v);
             }
             // The best of the lines within the margin, spread apart (a flat
             // line would otherwise send every structure on it to a profile).
@@ -378,7 +373,7 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
         let before = top.score;
         profile(search, &top, &todo, &mut found);
         let after = best_of(&found).map_or(before, |r| r.score);
-        if after <= before + TOL && checked.contains(&s) && neighbours(s, limit).iter().all(|n| found.contains_key(n)) {
+        if after <= before + TOL && neighbours(s, limit).iter().all(|n| found.contains_key(n)) {
             break;
         }
     }
@@ -429,7 +424,8 @@ fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>,
             // More fresh points at the best structure than at the others.
             if i == 0 {
                 jobs.push((ti, r.candidate.x.clone()));
-                for x in design_starts(search, ti, LEAD_POINTS, LEAD_STARTS) {
+                let seed = super::design::design_seed(LEAD_DESIGN_SEED, &search.templates[ti]);
+                for x in search.best_design_points(ti, LEAD_POINTS, seed, LEAD_STARTS) {
                     jobs.push((ti, x));
                 }
             } else {
@@ -442,11 +438,7 @@ fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>,
             }
         }
         for r in search.refine_jobs_long(&jobs, Stage::Pushed) {
-            let l = search.templates[r.candidate.template].layout;
-            let key = (l.n_ac, l.n_c);
-            if found.get(&key).is_none_or(|o| r.score > o.score) {
-                found.insert(key, r);
-            }
+            keep_better(search, found, &r);
         }
         let Some(now) = best_of(found).cloned() else { return };
         let moved = search.templates[now.candidate.template].layout != search.templates[lead.candidate.template].layout;
@@ -458,37 +450,4 @@ fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>,
         let todo: Vec<(usize, usize)> = neighbours((l.n_ac, l.n_c), limit).into_iter().filter(|n| !found.contains_key(n)).collect();
         profile(search, &now, &todo, found);
     }
-}
-
-/// The best `starts` distinct points of `points` design points of template
-/// `ti` (every value recorded in the ranking).
-fn design_starts(search: &mut Search, ti: usize, points: usize, starts: usize) -> Vec<Vec<f64>> {
-    let t = &search.templates[ti];
-    if search.bank.get(t.layout).is_none() {
-        return vec![];
-    }
-    let xs = super::design::points(t, &vec![None; t.params.len()], points, super::design::design_seed(LEAD_DESIGN_SEED, t));
-    let jobs: Vec<(usize, Vec<f64>)> = xs.iter().map(|x| (ti, x.clone())).collect();
-    let values = search.values(&jobs, Stage::Pushed);
-    let mut scored: Vec<(f64, Vec<f64>)> = Vec::new();
-    for (x, e) in xs.into_iter().zip(values) {
-        if let Ok(e) = &e {
-            scored.push((e.score, x.clone()));
-        }
-        search.ranked.push(super::Ranked {
-            candidate: super::candidate::Candidate { template: ti, x, stage: Stage::Pushed },
-            outcome: e.map_err(|e| e.to_string()),
-        });
-    }
-    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let mut out: Vec<Vec<f64>> = Vec::new();
-    for (_, x) in scored {
-        if out.len() >= starts {
-            break;
-        }
-        if out.iter().all(|o| super::state::distinct(o, &x)) {
-            out.push(x);
-        }
-    }
-    out
 }

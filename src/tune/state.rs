@@ -174,26 +174,43 @@ impl Search<'_> {
     /// `ti` where it lies elsewhere (all recorded): the starts of a move.
     pub fn move_starts(&mut self, ti: usize, x: &[f64], points: usize) -> Vec<Vec<f64>> {
         let x0 = self.templates[ti].clamp(x);
+        let seed = super::design::design_seed(self.seed, &self.templates[ti]);
+        let mut out = vec![x0];
+        for p in self.best_design_points(ti, points, seed, 1) {
+            if distinct(&p, &out[0]) {
+                out.push(p);
+            }
+        }
+        out
+    }
+
+    /// The best `keep` distinct points of `points` design points of
+    /// template `ti` drawn with `seed`, best first (every value recorded in
+    /// the ranking; none where the template has no statistics).
+    pub fn best_design_points(&mut self, ti: usize, points: usize, seed: u64, keep: usize) -> Vec<Vec<f64>> {
         let t = &self.templates[ti];
         if self.bank.get(t.layout).is_none() {
-            return vec![x0];
+            return vec![];
         }
-        let points = super::design::points(t, &vec![None; t.params.len()], points, super::design::design_seed(self.seed, t));
+        let points = super::design::points(t, &vec![None; t.params.len()], points, seed);
         let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|p| (ti, p.clone())).collect();
         let results = self.values(&jobs, Stage::Pushed);
-        let mut best: Option<(Vec<f64>, f64)> = None;
+        let mut scored: Vec<(f64, Vec<f64>)> = Vec::new();
         for (p, e) in points.into_iter().zip(results) {
             if let Ok(e) = &e {
-                if best.as_ref().is_none_or(|b| e.score > b.1) {
-                    best = Some((p.clone(), e.score));
-                }
+                scored.push((e.score, p.clone()));
             }
             self.ranked
                 .push(Ranked { candidate: Candidate { template: ti, x: p, stage: Stage::Pushed }, outcome: e.map_err(|e| e.to_string()) });
         }
-        let mut out = vec![x0];
-        if let Some((p, _)) = best {
-            if distinct(&p, &out[0]) {
+        // Stable: among equal values the earlier point first.
+        scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut out: Vec<Vec<f64>> = Vec::new();
+        for (_, p) in scored {
+            if out.len() >= keep {
+                break;
+            }
+            if out.iter().all(|o| distinct(o, &p)) {
                 out.push(p);
             }
         }

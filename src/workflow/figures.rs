@@ -119,11 +119,9 @@ pub fn tuning(index: &mut Index, outputs: &mut OutputSet, dir: &Path, res: &Tune
         report::family_ranking_png(DEFAULT_SIZE, &bars),
     )?;
     if let Some(m) = &res.structure_map {
-        let pts = |it: &mut dyn Iterator<Item = ((usize, usize), f64)>| -> Vec<report::MapPoint> {
-            it.filter(|(_, v)| v.is_finite()).map(|((a, c), value)| report::MapPoint { n_ac: a, n_c: c, value }).collect()
-        };
-        let screened = pts(&mut m.screened.iter().map(|(k, v)| (*k, *v)));
-        let profiled = pts(&mut m.profiled.iter().map(|(k, v)| (*k, v.0)));
+        let point = |&(n_ac, n_c): &(usize, usize), value: f64| value.is_finite().then_some(report::MapPoint { n_ac, n_c, value });
+        let screened: Vec<report::MapPoint> = m.screened.iter().filter_map(|(k, &v)| point(k, v)).collect();
+        let profiled: Vec<report::MapPoint> = m.profiled.iter().filter_map(|(k, v)| point(k, v.0)).collect();
         let limit = m.screened.keys().chain(m.profiled.keys()).map(|(a, c)| a + c).max().unwrap_or(1);
         if let (Some(answer), false) = (m.answer, profiled.is_empty()) {
             let line = format!(
