@@ -204,6 +204,12 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, started, map: structure_map, .. } = search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
+    // The map's figure marks the tune's answer (the answer phase can move on
+    // from the structure the map ended at).
+    let structure_map = structure_map.map(|mut m| {
+        m.answer = Some((t.layout.n_ac, t.layout.n_c));
+        m
+    });
     let ratio = t.ratio_config(&best.candidate.x);
     // Trial CV's evaluations carry gamma = CV / N; the answer takes the
     // profiled gamma* at its ratios, as GCV's and SURE's do.
