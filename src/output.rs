@@ -692,17 +692,13 @@ impl Drop for FolderLock {
 
 /// The lock file of a folder's canonical path.
 fn lock_file_of(key: &Path) -> PathBuf {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in key.as_os_str().as_encoded_bytes() {
-        h ^= u64::from(*b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
+    let h = crate::text::digest(key.as_os_str().as_encoded_bytes());
     #[cfg(unix)]
     // SAFETY: getuid has no preconditions.
     let user = unsafe { libc::getuid() }.to_string();
     #[cfg(not(unix))]
     let user = "user".to_string();
-    std::env::temp_dir().join(format!("kilc-locks-{user}")).join(format!("{h:016x}.lock"))
+    std::env::temp_dir().join(format!("kilc-locks-{user}")).join(format!("{h}.lock"))
 }
 
 /// Undo a failed commit: restore old files, remove new ones and temporaries

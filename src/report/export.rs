@@ -30,9 +30,8 @@ pub fn export_check_png(size: (u32, u32), ts: f64, reference: &str, s: &Signals)
         check_len(EC, name, x, n, "apply")?;
         check_finite(EC, name, x)?;
     }
-    check_finite(EC, "apply", &s.apply)?;
     let t: Vec<f64> = (0..n).map(|k| k as f64 * ts).collect();
-    let peak = s.apply.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let peak = crate::export::validate::peak(&s.apply).0;
     let floor = if peak > 0.0 { peak * 1e-18 } else { 1e-300 };
     let logs: Vec<Vec<f64>> =
         forms.iter().map(|(_, x)| x.iter().zip(&s.apply).map(|(a, b)| (a - b).abs().max(floor).log10()).collect()).collect();
