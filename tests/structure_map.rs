@@ -16,7 +16,7 @@ use kilc::kernel::KernelSpec;
 use kilc::tune::space::SearchSpace;
 use kilc::tune::{tune_with, TuneResult};
 
-const SPACE: &str = "families = [\"dc\"]\n";
+const SPACE: &str = "families = [\"dc\"]\nstructure = \"map\"\n";
 
 fn tune(trials: &[TrialSignals], seed: u64) -> TuneResult {
     let space = SearchSpace::from_toml_str(SPACE, "test space").expect("space");

@@ -90,11 +90,12 @@ pub fn held_orders(limit: usize) -> Vec<usize> {
     out
 }
 
-/// Whether the map applies: the evidence, both orders free and growing, and
+/// Whether the map applies: asked for (`structure = "map"`), the evidence, both orders free and growing, and
 /// a kernel whose prior has a closed-form precision.
 pub fn applies(search: &Search, best: &Refinement) -> bool {
     let t = &search.templates[best.candidate.template];
-    search.space.expand
+    search.space.structure == super::space::StructureSearch::Map
+        && search.space.expand
         && search.space.n_ac_given.is_none()
         && search.space.n_c_given.is_none()
         && search.objective.noise().is_some()

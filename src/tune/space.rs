@@ -166,6 +166,11 @@ pub struct SearchSpace {
     /// the default lists) outwards while the evidence improves (default true).
     #[serde(default = "yes")]
     pub expand: bool,
+    /// How the FIR structure is chosen where the orders are free: the order
+    /// line searches (`lines`, the default) or the structure map (`map`,
+    /// [`super::map`]; TC, DC and the ridge, the evidence only).
+    #[serde(default)]
+    pub structure: StructureSearch,
     /// Most evidence evaluations of the whole search (default 400,000: a safety
     /// net, the search normally ends by its own rules far below it). A budget
     /// counts evaluations, never seconds, so the answer does not depend on the
@@ -330,6 +335,17 @@ fn default_refine() -> usize {
 fn default_iterations() -> u64 {
     40
 }
+/// How the structure search chooses the FIR orders (the space key `structure`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StructureSearch {
+    /// Integer line searches along `n_ac`, `n_c` and the order limit ([`super::orders`]).
+    #[default]
+    Lines,
+    /// The structure map ([`super::map`]): screened lattice, profiles, continuation, pooled rounds.
+    Map,
+}
+
 impl Default for SearchSpace {
     fn default() -> Self {
         toml::from_str("").unwrap_or_else(|_| unreachable!("all fields have defaults"))
