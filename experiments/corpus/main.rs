@@ -33,7 +33,15 @@ fn main() {
     }
 }
 
+/// The commands and their options.
+const USAGE: &str = "usage: corpus list|write|run|report|one [--cases A..B] [--seeds 0,1,2] [--runs FILE] [--out PATH] [--no-reference]";
+
 fn dispatch(argv: &[String]) -> Result<(), String> {
+    // Help before anything runs (`run --help` once started the whole corpus).
+    if argv.iter().any(|a| a == "--help" || a == "-h") || argv.is_empty() {
+        println!("{USAGE}");
+        return Ok(());
+    }
     let cases = args::indices(argv, "--cases", 0..40)?;
     let runs_file = PathBuf::from(args::value(argv, "--runs").unwrap_or(DEFAULT_RUNS));
     match argv.first().map(|s| s.as_str()) {
@@ -70,6 +78,6 @@ fn dispatch(argv: &[String]) -> Result<(), String> {
             let out = PathBuf::from(args::value(argv, "--out").unwrap_or("experiments/corpus/results.md"));
             report::write(&cases, &runs_file, &out)
         }
-        _ => Err("usage: corpus list|write|run|report|one [--cases A..B] [--seeds 0,1,2] [--runs FILE] [--out PATH]".into()),
+        _ => Err(USAGE.into()),
     }
 }

@@ -113,6 +113,11 @@ pub struct Request {
 }
 
 impl StatsBank {
+    /// Bytes the prepared statistics hold (their factors; the folds not counted).
+    pub fn bytes(&self) -> usize {
+        self.by_layout.values().map(Prepared::bytes).sum()
+    }
+
     /// The statistics of a layout.
     pub fn get(&self, layout: FirLayout) -> Option<&Prepared> {
         self.by_layout.get(&(layout.n_ac, layout.n_c))

@@ -44,6 +44,11 @@ impl Prepared {
         Prepared { k, p, r, row_scale, y_scale: stats.y_scale, n_samples: stats.n_samples, folds: None }
     }
 
+    /// Bytes of the factor and scales.
+    pub fn bytes(&self) -> usize {
+        8 * (self.r.len() + self.row_scale.len())
+    }
+
     /// `[B, r_y]` column-major (`k x (m+1)`) with `B = R_Phi D W / s`.
     pub fn form_b(&self, w: &Mat<f64>, upper: bool) -> Vec<f64> {
         self.form_b_scaled(w, upper_prefix(w, upper), 1.0)

@@ -5,8 +5,9 @@
 //! own structure search and one more round.
 use super::push::PushLog;
 use super::refine::Refinement;
+use super::candidate::Stage;
 use super::state::Search;
-use super::{families, nesting, orders, stopping};
+use super::{families, neighbourhood, nesting, orders, stopping};
 use crate::config::LocalOptimum;
 
 /// Rounds of comparing the kernels at the answer's structure (each new winner
@@ -71,6 +72,70 @@ pub fn settle_answer(
         log.order_moves.extend(moves);
         best = orders::basin_check(search, b);
     }
+    // The neighbourhood from fixed starts; a new structure gets the families
+    // and the stopping rule again, so that the table and the statistic describe the answer.
+    let before = search.templates[best.candidate.template].clone();
+    best = neighbourhood::settle(search, best);
+    let t = &search.templates[best.candidate.template];
+    if !(nesting::same_kernel(&before, t) && before.layout == t.layout) {
+        let (winner, table) = families::compare(search, kernels, best);
+        families_at_answer = table;
+        let (winner, hits, unseen) = stopping::agree(search, winner, independent);
+        (starts_reaching_answer, unseen_basin_chance) = (hits, unseen);
+        trace_best(search, "neighbourhood", &winner);
+        best = winner;
+    }
+    let best = simplest_tie(search, best);
     search.trace("families at the answer");
     Answer { best, families_at_answer, starts_reaching_answer, unseen_basin_chance }
+}
+
+/// The refined optimum with the fewest hyperparameters at the answer's
+/// structure whose score lies within [`stopping::HIT_NATS`] of the answer
+/// (the answer where none has fewer): a family that contains another (a
+/// sum, DC around TC) reaches the other's evidence plus a hair where its
+/// extra hyperparameters do nothing, and which of the two a run names would
+/// otherwise depend on which refinement ended a few 1e-4 nats higher.
+pub fn simplest_tie(search: &Search, best: Refinement) -> Refinement {
+    let t = &search.templates[best.candidate.template];
+    let mut chosen: Option<(usize, f64, &crate::tune::Ranked)> = None;
+    for r in &search.ranked {
+        if !matches!(r.candidate.stage, Stage::Refined | Stage::Nested | Stage::Pushed | Stage::Answer | Stage::Start) {
+            continue;
+        }
+        let Ok(e) = &r.outcome else { continue };
+        let u = &search.templates[r.candidate.template];
+        if e.gradient.is_none() || u.layout != t.layout || u.nonlinear != t.nonlinear || u.params.len() >= t.params.len() {
+            continue;
+        }
+        if e.score < best.score - stopping::HIT_NATS {
+            continue;
+        }
+        let better = chosen.as_ref().is_none_or(|&(n, s, _)| u.params.len() < n || (u.params.len() == n && e.score > s));
+        if better {
+            chosen = Some((u.params.len(), e.score, r));
+        }
+    }
+    let Some((_, _, r)) = chosen else { return best };
+    let Ok(e) = &r.outcome else { return best };
+    search.trace(&format!(
+        "  simplest within {} nats -> {} {:.5} (was {} {:.5})",
+        stopping::HIT_NATS,
+        search.templates[r.candidate.template].family,
+        e.score,
+        t.family,
+        best.score
+    ));
+    let gradient = e.gradient.clone().unwrap_or_default();
+    let u = &search.templates[r.candidate.template];
+    let free_gradient_norm = super::refine::free_coords(u, &r.candidate.x, &gradient).iter().map(|&i| gradient[i] * gradient[i]).sum::<f64>().sqrt();
+    Refinement {
+        candidate: r.candidate.clone(),
+        score: e.score,
+        gamma: e.gamma,
+        gradient,
+        free_gradient_norm,
+        hessian_pd: None,
+        evaluations: 0,
+    }
 }

@@ -20,6 +20,8 @@ pub fn polish(search: &mut Search, mut best: Refinement, log: &mut PushLog) -> R
     let best = limits::reach(search, best);
     // Where pushing moved the answer (its short refinements are not polished),
     // Newton steps finish it.
+    // The answer's statistics stay in the bank from here on (nothing else is prepared after the polish).
+    let _ = search.ensure_layout(search.templates[best.candidate.template].layout);
     let has_stats = |search: &Search, r: &Refinement| search.bank.get(search.templates[r.candidate.template].layout).is_some();
     let best = if has_stats(search, &best) && best.hessian_pd != Some(true) {
         // The final polish through the backend (Hessians: one batch of 2 d gradients each).

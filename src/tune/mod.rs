@@ -22,6 +22,7 @@ pub mod landscape;
 pub mod limits;
 pub mod local;
 pub mod map;
+pub mod neighbourhood;
 pub mod nesting;
 pub mod orders;
 pub mod output;

@@ -64,7 +64,7 @@ pub enum Line {
     Anticausal,
     /// `n_c` varies, `n_ac` is held.
     Causal,
-    /// `n_ac` varies along `n_ac + n_c = limit`.
+    /// `n_ac` varies along `n_ac + n_c` held (one tap traded for the other).
     Trade,
 }
 
@@ -74,7 +74,7 @@ impl Line {
         match self {
             Line::Anticausal => FirLayout { n_ac: k, n_c: here.n_c },
             Line::Causal => FirLayout { n_ac: here.n_ac, n_c: k },
-            Line::Trade => FirLayout { n_ac: k, n_c: limit.saturating_sub(k) },
+            Line::Trade => FirLayout { n_ac: k, n_c: (here.n_ac + here.n_c).min(limit).saturating_sub(k) },
         }
     }
 
@@ -91,7 +91,7 @@ impl Line {
         match self {
             Line::Anticausal => (1, limit.saturating_sub(here.n_c)),
             Line::Causal => (1, limit.saturating_sub(here.n_ac)),
-            Line::Trade => (1, limit.saturating_sub(1)),
+            Line::Trade => (1, (here.n_ac + here.n_c).min(limit).saturating_sub(1)),
         }
     }
 
@@ -100,18 +100,23 @@ impl Line {
         match self {
             Line::Anticausal => "n_ac",
             Line::Causal => "n_c",
-            Line::Trade => "n_ac along n_ac + n_c = limit",
+            Line::Trade => "n_ac along n_ac + n_c held",
         }
     }
 }
 
 /// The lines open at `here`: orders the user did not list, and the trade
-/// line when both are free and the answer is on the order limit.
+/// line when both are free and the answer lies within a tenth of the order
+/// limit below it (where growing either order is nearly blocked, so a
+/// structure a few taps along the trade is reached only by one-tap moves
+/// that must each improve: corpus case 31 ended at 24/185 and 28/181, 0.23
+/// nats apart, one tap below the limit 210).
 fn lines(search: &Search, here: FirLayout) -> Vec<Line> {
     let free_ac = search.space.n_ac_given.is_none();
     let free_c = search.space.n_c_given.is_none();
+    let limit = search.order_limit;
     let mut out = Vec::new();
-    if free_ac && free_c && here.n_ac + here.n_c == search.order_limit {
+    if free_ac && free_c && here.n_ac + here.n_c + (limit / 10).max(1) > limit {
         out.push(Line::Trade);
     }
     if free_ac {
@@ -213,10 +218,10 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line) -> Refinement
     let (lo, hi) = line.range(here, limit);
     let k0 = line.position(here);
     // The starting metric of the refinements: the Hessian at `best`, reused along the line.
-    let t = &search.templates[best.candidate.template];
-    if search.bank.get(t.layout).is_none() {
+    if search.ensure_layout(search.templates[best.candidate.template].layout).is_err() {
         return best.clone();
     }
+    let t = &search.templates[best.candidate.template];
     let free = free_coords(t, &best.candidate.x, &best.gradient);
     let h =
         hessian_on(search.backend, &search.bank, &search.templates, best.candidate.template, &best.candidate.x, &free, search.objective);
@@ -433,18 +438,20 @@ fn evaluate(
 /// One L-BFGS run of [`LINE_ITERATIONS`] iterations per job `(template, x)`
 /// (`x` clamped into the template's box), all at once through the search's
 /// backend ([`super::batch::refine_all`]); the runs that gave a result.
-fn lbfgs_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
+fn lbfgs_at(search: &mut Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
     lbfgs_runs_at(search, jobs, search.space.iterations.min(LINE_ITERATIONS), 1)
 }
 
 /// The space's iterations and two runs (the second from where the first
 /// stopped): the re-run of an unfinished refinement.
-fn lbfgs_long_at(search: &Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
+fn lbfgs_long_at(search: &mut Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
     lbfgs_runs_at(search, jobs, search.space.iterations, 2)
 }
 
 /// At most `runs` L-BFGS runs of `iterations` iterations per job, as [`lbfgs_at`].
-fn lbfgs_runs_at(search: &Search, jobs: &[(usize, Vec<f64>)], iterations: u64, runs: usize) -> Vec<Refinement> {
+fn lbfgs_runs_at(search: &mut Search, jobs: &[(usize, Vec<f64>)], iterations: u64, runs: usize) -> Vec<Refinement> {
+    search.ready_jobs(jobs);
+    let search: &Search = search;
     super::batch::refine_all(
         search.backend,
         &search.bank,

@@ -146,6 +146,9 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
         started,
         trials,
         map: None,
+        bank_use: HashMap::new(),
+        bank_clock: 0,
+        bank_pins: Default::default(),
     };
     search.trace("stage 1");
     Ok(Designed { search, warm_starts: warm.starts })

@@ -63,7 +63,19 @@ pub struct Search<'a> {
     pub trials: Option<Vec<Statistics>>,
     /// The structure map of the answer's last structure search ([`super::map`]), where it applied.
     pub map: Option<super::map::StructureMap>,
+    /// When each structure of the bank was last asked for ([`Self::ensure_layout`]'s clock).
+    pub bank_use: HashMap<(usize, usize), u64>,
+    /// The clock of [`Self::bank_use`].
+    pub bank_clock: u64,
+    /// Structures asked for since the last batch ran: never evicted before it runs.
+    pub bank_pins: BTreeSet<(usize, usize)>,
 }
+
+/// Bytes of prepared statistics the bank keeps at most (beyond the
+/// structures a batch about to run needs): the least recently used are
+/// dropped and prepared again when asked for, which gives the same bits, so
+/// the cap bounds memory without changing any answer.
+pub const BANK_BYTES: usize = 192 << 20;
 
 /// The FIR structure of statistics (none: `0/0`).
 fn fir_of(s: &Statistics) -> FirLayout {
@@ -126,9 +138,13 @@ impl Search<'_> {
     /// given or the larger statistics, [`Self::ensure_cover`]).
     pub fn ensure_layout(&mut self, layout: FirLayout) -> Result<()> {
         let key = (layout.n_ac, layout.n_c);
+        self.bank_clock += 1;
+        self.bank_use.insert(key, self.bank_clock);
+        self.bank_pins.insert(key);
         if self.bank.by_layout.contains_key(&key) {
             return Ok(());
         }
+        self.evict_for(key);
         self.ensure_cover(&[layout])?;
         let sub = Basis { fir: Some(layout), nonlinear: self.space.nonlinear.union() };
         let from = if covers(self.stats, layout) { Some(self.stats) } else { self.larger.as_ref().filter(|s| covers(s, layout)) };
@@ -142,6 +158,45 @@ impl Search<'_> {
         }
         self.bank.by_layout.insert(key, prepared);
         Ok(())
+    }
+
+    /// Drop the least recently used structures of the bank (never one pinned
+    /// by a batch about to run, nor `keep`) while it holds more than [`BANK_BYTES`].
+    fn evict_for(&mut self, keep: (usize, usize)) {
+        let mut bytes = self.bank.bytes();
+        if bytes <= BANK_BYTES {
+            return;
+        }
+        let mut order: Vec<((usize, usize), u64)> = self
+            .bank
+            .by_layout
+            .keys()
+            .filter(|k| **k != keep && !self.bank_pins.contains(k))
+            .map(|k| (*k, self.bank_use.get(k).copied().unwrap_or(0)))
+            .collect();
+        order.sort_by_key(|&(k, t)| (t, k));
+        for (k, _) in order {
+            if bytes <= BANK_BYTES {
+                break;
+            }
+            if let Some(p) = self.bank.by_layout.remove(&k) {
+                bytes -= p.bytes();
+            }
+        }
+    }
+
+    /// Prepare the structures of `jobs` (again, where the bank dropped them) before a batch runs.
+    pub(crate) fn ready_jobs(&mut self, jobs: &[(usize, Vec<f64>)]) {
+        let layouts: BTreeSet<(usize, usize)> = jobs.iter().map(|(ti, _)| (self.templates[*ti].layout.n_ac, self.templates[*ti].layout.n_c)).collect();
+        for (n_ac, n_c) in layouts {
+            // A structure that cannot be prepared has its jobs left out below.
+            let _ = self.ensure_layout(FirLayout { n_ac, n_c });
+        }
+    }
+
+    /// The batch ran: its structures may be dropped again.
+    fn batch_done(&mut self) {
+        self.bank_pins.clear();
     }
 
     /// Where the objective is trial CV, make sure each trial's statistics
@@ -163,10 +218,12 @@ impl Search<'_> {
     /// Log evidences (values only, the search's noise model) of `points`
     /// `(template, x)` as one batch through the backend; counted, not recorded.
     pub fn values(&mut self, points: &[(usize, Vec<f64>)], stage: Stage) -> Vec<crate::error::Result<Evaluation>> {
+        self.ready_jobs(points);
         let batch: Vec<Candidate> = points.iter().map(|(ti, x)| Candidate { template: *ti, x: x.clone(), stage }).collect();
         let request = crate::backend::Request { gradients: false, objective: self.objective };
         let results = CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
         self.evaluations += results.len();
+        self.batch_done();
         results
     }
 
@@ -188,10 +245,10 @@ impl Search<'_> {
     /// template `ti` drawn with `seed`, best first (every value recorded in
     /// the ranking; none where the template has no statistics).
     pub fn best_design_points(&mut self, ti: usize, points: usize, seed: u64, keep: usize) -> Vec<Vec<f64>> {
-        let t = &self.templates[ti];
-        if self.bank.get(t.layout).is_none() {
+        if self.ensure_layout(self.templates[ti].layout).is_err() {
             return vec![];
         }
+        let t = &self.templates[ti];
         let points = super::design::points(t, &vec![None; t.params.len()], points, seed);
         let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|p| (ti, p.clone())).collect();
         let results = self.values(&jobs, Stage::Pushed);
@@ -258,8 +315,8 @@ impl Search<'_> {
     /// Refine from each of `xs` in template `ti` at once (through the
     /// backend); all recorded in the ranking, the best returned.
     pub fn refine_many_in(&mut self, ti: usize, xs: &[Vec<f64>], stage: Stage) -> Option<Refinement> {
+        self.ensure_layout(self.templates[ti].layout).ok()?;
         let t = &self.templates[ti];
-        self.bank.get(t.layout)?;
         self.structures.insert((t.layout.n_ac, t.layout.n_c));
         let starts: Vec<Candidate> = xs.iter().map(|x| Candidate { template: ti, x: t.clamp(x), stage }).collect();
         // One L-BFGS run of at most 20 iterations per start: pushed structures
@@ -274,6 +331,7 @@ impl Search<'_> {
             |s| s.template,
             |s, point| refine_runs_with(point, &self.templates, s, iterations, 1, stage),
         );
+        self.batch_done();
         let mut best: Option<Refinement> = None;
         for r in found.into_iter().flatten() {
             self.keep(&r);
@@ -305,6 +363,7 @@ impl Search<'_> {
     /// Refine every job with at most `iterations` L-BFGS iterations per run
     /// and `runs` runs (restarts from where the last ended).
     pub fn refine_jobs_runs(&mut self, jobs: &[(usize, Vec<f64>)], stage: Stage, iterations: u64, runs: usize) -> Vec<Refinement> {
+        self.ready_jobs(jobs);
         let jobs: Vec<(usize, Vec<f64>)> =
             jobs.iter().filter(|(ti, _)| self.bank.get(self.templates[*ti].layout).is_some()).cloned().collect();
         let found = super::batch::refine_all(
@@ -319,6 +378,7 @@ impl Search<'_> {
                 refine_runs_with(point, &self.templates, &start, iterations, runs, stage)
             },
         );
+        self.batch_done();
         let out: Vec<Refinement> = found.into_iter().flatten().collect();
         for r in &out {
             self.keep(r);
