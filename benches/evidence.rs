@@ -1,6 +1,7 @@
 //! Evidence throughput at the printer size (N = 1200, n_ac = n_c = 100, one
 //! `coulomb` column: n_theta = 202), against the plain N-space formula, and a
-//! whole default `tune` on one printer trial.
+//! whole default `tune` on one printer trial, and on random corpus cases of
+//! about 1,200, 2,500 and 5,000 samples per trial.
 //!
 //! Run with `cargo bench --bench evidence`; docs/speed.md's table comes from it.
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
@@ -176,5 +177,36 @@ fn bench_tune(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_evidence, bench_batch, bench_gradient, bench_tune);
+/// The default tune of a random corpus case (issue 31's cost against N):
+/// the case nearest 1,200, 2,500 and 5,000 samples per trial among cases
+/// 0..40 (`cargo run --release --example corpus -- list`). README's table
+/// gives the median over the corpus cases near each N from the corpus
+/// runner; these rows time one case each, in the library.
+fn bench_tune_corpus(c: &mut Criterion) {
+    let space = SearchSpace::default();
+    let mut g = c.benchmark_group("tune_corpus_default");
+    g.sample_size(10);
+    for (label, index) in [("N 1276 x 3 (case 21)", 21u64), ("N 2541 x 3 (case 15)", 15), ("N 4652 x 2 (case 13)", 13)] {
+        let case = kilc::corpus::case(index).unwrap();
+        let cl = case.model.closed_loop();
+        let ts = case.model.sample_time;
+        let basis = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.union() };
+        let stats = Statistics::from_trials(&cl, ts, &basis, &case.signals).unwrap();
+        let source = kilc::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: &case.signals };
+        let zeros = case.model.plant.zeros();
+        g.bench_function(label, |b| {
+            b.iter(|| {
+                black_box(
+                    kilc::tune::tune_with(&stats, Some(&source), &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &Default::default())
+                        .unwrap()
+                        .best
+                        .log_evidence,
+                )
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_evidence, bench_batch, bench_gradient, bench_tune, bench_tune_corpus);
 criterion_main!(benches);

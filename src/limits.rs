@@ -42,3 +42,21 @@ pub fn check_count(value: u64, limit: u64) -> std::result::Result<usize, String>
     }
     usize::try_from(value).map_err(|_| format!("{value} is more than the limit of {limit}"))
 }
+
+/// Allocations from this size up get their own memory map, returned to the
+/// system when freed (4 MiB; glibc's default threshold grows to 32 MiB, and
+/// the per-thread heaps then keep every freed factor of a large structure).
+pub const MMAP_THRESHOLD_BYTES: usize = 4 << 20;
+
+/// Make freed large blocks go back to the system ([`MMAP_THRESHOLD_BYTES`]):
+/// for a program's `main`, before its threads start (glibc only; elsewhere
+/// nothing). Measured on corpus case 33 (N = 4586 x 2), 2 cores: peak
+/// resident memory 1.46 GB without, 1.0 GB with; the printer tune's time
+/// unchanged within its spread.
+pub fn return_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets an allocator parameter; called before other threads allocate.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES as libc::c_int);
+    }
+}

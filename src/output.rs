@@ -659,12 +659,28 @@ impl FolderLock {
             use std::io::{Read, Seek, Write};
             use std::os::unix::io::AsRawFd;
             // SAFETY: flock on a file descriptor this function owns.
-            let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-            if r != 0 {
-                release(&key);
+            let try_lock = || unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+            let holder = || {
                 let mut who = String::new();
                 let _ = (&f).take(64).read_to_string(&mut who);
-                let who = who.trim().parse::<u32>().map_or(String::new(), |p| format!(" (process {p})"));
+                who.trim().parse::<u32>().ok()
+            };
+            let mut r = try_lock();
+            // This process does not hold the folder (HELD said so), yet the
+            // lock names it: a child being started by another thread of this
+            // process inherited the descriptor of a lock just released, and
+            // keeps it until its exec closes it. Wait for that (at most 2 s).
+            let mut waits = 0;
+            while r != 0 && waits < 400 && holder() == Some(std::process::id()) {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+                let _ = (&f).seek(std::io::SeekFrom::Start(0));
+                r = try_lock();
+                waits += 1;
+            }
+            if r != 0 {
+                release(&key);
+                let _ = (&f).seek(std::io::SeekFrom::Start(0));
+                let who = holder().map_or(String::new(), |p| format!(" (process {p})"));
                 return Err(refuse(
                     dir,
                     format!("another kilc-tune run{who} is writing this output folder; wait for it to finish, or name another output"),

@@ -37,6 +37,8 @@ fn main() {
 const USAGE: &str = "usage: corpus list|write|run|report|one [--cases A..B] [--seeds 0,1,2] [--runs FILE] [--out PATH] [--no-reference]";
 
 fn dispatch(argv: &[String]) -> Result<(), String> {
+    // As kilc-tune does: the peak memory recorded is the command line's.
+    kilc::limits::return_freed_memory();
     // Help before anything runs (`run --help` once started the whole corpus).
     if argv.iter().any(|a| a == "--help" || a == "-h") || argv.is_empty() {
         println!("{USAGE}");

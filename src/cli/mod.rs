@@ -76,6 +76,7 @@ fn dispatch(cmd: Command) -> anyhow::Result<()> {
 pub fn main_entry() -> ExitCode {
     // Before any other thread starts: interrupts wait for an output commit in progress.
     crate::output::install_signal_handling();
+    crate::limits::return_freed_memory();
     let cli = Cli::parse();
     match dispatch(cli.command) {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,7 +4,8 @@
 //! distinct points of a quasi-random design whose seed is a function of the
 //! family and the structure only, and the answer's own point, each refined
 //! by L-BFGS. Where a neighbour ends higher the answer moves there and its
-//! neighbourhood is refined in turn.
+//! neighbourhood is refined in turn. Of structures within 0.01 nats of the
+//! best the smallest is the answer ([`choose`]).
 //!
 //! Why: the refined evidence of neighbouring structures can lie in different
 //! basins of the hyperparameters (corpus case 16: from DC 2/204's optimum,
@@ -16,7 +17,7 @@ use super::candidate::Stage;
 use super::refine::Refinement;
 use super::state::Search;
 use crate::kernel::FirLayout;
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// Design points drawn at each structure of the neighbourhood.
 pub const POINTS: usize = 48;
@@ -24,8 +25,6 @@ pub const POINTS: usize = 48;
 pub const STARTS: usize = 2;
 /// Moves of the answer at most.
 const ROUNDS: usize = 6;
-/// An improvement (nats) that moves the answer.
-const TOL: f64 = 1e-4;
 
 /// The seed of the design at `layout` for `family`: FNV-1a over the family
 /// label and the two orders (not the run's seed, nor the template's origin,
@@ -61,29 +60,49 @@ pub fn neighbourhood(here: FirLayout, limit: usize, free_ac: bool, free_c: bool)
         .collect()
 }
 
+/// The answer among refined structures: the smallest (`n_ac + n_c`, then
+/// the higher score) within [`super::stopping::HIT_NATS`] of the best score.
+/// On a flat ridge of the structure (corpus case 39: DC 4/187 and 4/188 at
+/// 1e-4 nats apart) the best score alone would name whichever a run's last
+/// refinement favoured.
+fn choose(refined: &BTreeMap<(usize, usize), Refinement>) -> Option<&Refinement> {
+    let top = refined.values().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
+    refined
+        .iter()
+        .filter(|(_, r)| r.score >= top - super::stopping::HIT_NATS)
+        .min_by(|(a, ra), (b, rb)| (a.0 + a.1).cmp(&(b.0 + b.1)).then(rb.score.total_cmp(&ra.score)).then(a.cmp(b)))
+        .map(|(_, r)| r)
+}
+
 /// Refine the neighbourhood of `best` (see the module documentation) until
-/// no structure of the answer's neighbourhood ends higher; the best found.
+/// the answer's neighbourhood ([`choose`]) is refined; the answer.
 pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
     if !search.space.expand {
         return best;
     }
     let free_ac = search.space.n_ac_given.is_none();
     let free_c = search.space.n_c_given.is_none();
-    let mut best = best;
+    let key = |search: &Search, r: &Refinement| {
+        let l = search.templates[r.candidate.template].layout;
+        (l.n_ac, l.n_c)
+    };
+    let mut refined: BTreeMap<(usize, usize), Refinement> = BTreeMap::new();
+    refined.insert(key(search, &best), best.clone());
     let mut done: BTreeSet<(usize, usize)> = BTreeSet::new();
     for _ in 0..ROUNDS {
         if search.exhausted() {
             break;
         }
-        let here = search.templates[best.candidate.template].layout;
-        let family = search.templates[best.candidate.template].kernel.label();
+        let Some(answer) = choose(&refined).cloned() else { break };
+        let here = search.templates[answer.candidate.template].layout;
+        let family = search.templates[answer.candidate.template].kernel.label();
         let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
         for layout in neighbourhood(here, search.order_limit, free_ac, free_c) {
             if !done.insert((layout.n_ac, layout.n_c)) || search.ensure_layout(layout).is_err() {
                 continue;
             }
-            let ti = search.template_at(best.candidate.template, layout);
-            let x0 = search.templates[ti].clamp(&best.candidate.x);
+            let ti = search.template_at(answer.candidate.template, layout);
+            let x0 = search.templates[ti].clamp(&answer.candidate.x);
             let mut starts = search.best_design_points(ti, POINTS, seed(&family, layout), STARTS);
             if layout != here && starts.iter().all(|s| super::state::distinct(s, &x0)) {
                 starts.push(x0);
@@ -94,27 +113,18 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
             break;
         }
         let iterations = search.space.iterations;
-        let found = search.refine_jobs_runs(&jobs, Stage::Answer, iterations, 1);
-        let Some(top) = found.into_iter().max_by(|a, b| a.score.total_cmp(&b.score)) else { break };
-        search.trace(&format!(
-            "  neighbourhood of {}/{}: best {}/{} {:.5} (answer {:.5})",
-            here.n_ac,
-            here.n_c,
-            search.templates[top.candidate.template].layout.n_ac,
-            search.templates[top.candidate.template].layout.n_c,
-            top.score,
-            best.score
-        ));
-        if top.score <= best.score + TOL {
-            break;
+        for r in search.refine_jobs_runs(&jobs, Stage::Answer, iterations, 1) {
+            let k = key(search, &r);
+            if refined.get(&k).is_none_or(|o| r.score > o.score) {
+                refined.insert(k, r);
+            }
         }
-        let moved = search.templates[top.candidate.template].layout != here;
-        best = top;
-        if !moved {
-            break;
+        if let Some(now) = choose(&refined) {
+            let l = search.templates[now.candidate.template].layout;
+            search.trace(&format!("  neighbourhood of {}/{}: answer {}/{} {:.5}", here.n_ac, here.n_c, l.n_ac, l.n_c, now.score));
         }
     }
-    best
+    choose(&refined).cloned().unwrap_or(best)
 }
 
 #[cfg(test)]
@@ -134,6 +144,35 @@ mod tests {
         // A given n_c: only n_ac moves.
         let fixed: Vec<(usize, usize)> = neighbourhood(l(5, 5), 100, true, false).iter().map(|f| (f.n_ac, f.n_c)).collect();
         assert_eq!(fixed, vec![(5, 5), (4, 5), (6, 5)]);
+    }
+
+    fn refined(score: f64) -> Refinement {
+        Refinement {
+            candidate: super::super::candidate::Candidate { template: 0, x: vec![], stage: Stage::Answer },
+            score,
+            gamma: 1.0,
+            gradient: vec![],
+            free_gradient_norm: 0.0,
+            hessian_pd: None,
+            evaluations: 0,
+        }
+    }
+
+    #[test]
+    fn the_answer_is_the_smallest_structure_within_the_tolerance_of_the_best() {
+        let mut m = BTreeMap::new();
+        m.insert((4, 188), refined(100.0));
+        m.insert((4, 187), refined(100.0 - 1e-4));
+        m.insert((3, 100), refined(99.0));
+        // 4/187 is 1e-4 nats below the best and smaller: it is the answer.
+        assert_eq!(choose(&m).map(|r| r.score), Some(100.0 - 1e-4));
+        // Beyond the tolerance the best wins.
+        m.insert((4, 187), refined(100.0 - 0.02));
+        assert_eq!(choose(&m).map(|r| r.score), Some(100.0));
+        // Of two equally small structures within it, the higher.
+        m.insert((5, 186), refined(100.0 - 0.005));
+        m.insert((6, 185), refined(100.0 - 0.001));
+        assert_eq!(choose(&m).map(|r| r.score), Some(100.0 - 0.001));
     }
 
     #[test]

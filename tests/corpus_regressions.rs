@@ -1,0 +1,44 @@
+//! Two corpus cases whose seeds disagreed before the answer's neighbourhood
+//! was refined from fixed starts (src/tune/neighbourhood.rs), kept as
+//! regression tests of that change (issue 31). They are picked by that
+//! outcome, so they show the fix, not the corpus: the corpus report
+//! (experiments/corpus/results.md) and `tests/corpus_cases.rs` (a subset
+//! picked by a rule) are the measure.
+//!
+//! * Case 16 (N 620): seeds 0 and 2 ended at DC 2/204, 1.30 nats below
+//!   seed 1's 3/203; from 2/204's optimum, 3/203 refines into a basin 15
+//!   nats lower, so a line search never saw its own basin.
+//! * Case 39 (N 580): after the trade line opened near the order limit, the
+//!   seeds ended at DC 4/187 and 4/188, 1e-4 nats apart (a flat ridge of the
+//!   structure); the smallest structure within 0.01 nats is now the answer.
+mod common;
+
+use common::corpus::{answer, tune_default, tune_space, DataSet};
+use kilc::tune::space::SearchSpace;
+
+/// Agreement tolerance [nats] (issue 31).
+const TOL: f64 = 0.01;
+
+fn check(index: u64) {
+    let c = kilc::corpus::case(index).expect("case");
+    let ds = DataSet { name: "corpus case", model: c.model.clone(), signals: c.signals.clone() };
+    let answers: Vec<_> = (0..3).map(|seed| answer(&tune_default(&ds, seed).expect("tune"))).collect();
+    // The reference: ten times the stage-1 design (experiments/corpus/runs.rs::reference_run).
+    let d = SearchSpace::default();
+    let reference = answer(&tune_space(&ds, &SearchSpace { points: 10 * d.points, ..d }, 0).expect("reference tune"));
+    for a in &answers {
+        assert_eq!((&a.0, a.1), (&answers[0].0, answers[0].1), "case {index}: seeds {answers:?}");
+        assert!((a.2 - answers[0].2).abs() <= TOL, "case {index}: seeds {answers:?}");
+    }
+    assert!(reference.2 <= answers[0].2 + TOL, "case {index}: the reference {reference:?} is above the seeds {answers:?}");
+}
+
+#[test]
+fn case_16_seeds_agree_with_each_other_and_the_reference() {
+    check(16);
+}
+
+#[test]
+fn case_39_seeds_agree_with_each_other_and_the_reference() {
+    check(39);
+}
