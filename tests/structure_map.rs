@@ -133,11 +133,14 @@ fn the_answer_is_the_best_structure_of_the_plane() {
     assert!(m.screened > 100 && m.profiled >= 3, "map too small: {m:?}");
     // The answer is at least every structure the map refined.
     let map = res.structure_map.as_ref().expect("the map");
+    // The answer is the smallest structure within 0.01 nats of the best
+    // (tune::neighbourhood), so nothing refined lies further above it.
+    let tie = kilc::tune::stopping::HIT_NATS;
     for (s, (v, fam)) in &map.profiled {
-        assert!(*v <= lp + 1e-6, "the map refined {fam} {s:?} to {v}, above the answer ({a}, {c}) {lp}");
+        assert!(*v <= lp + tie, "the map refined {fam} {s:?} to {v}, above the answer ({a}, {c}) {lp}");
     }
     for r in &d.runners_up {
-        assert!(r.score <= lp + 1e-9 && r.score >= lp - 2.0, "runner-up outside 2 nats: {r:?} vs {lp}");
+        assert!(r.score <= lp + tie && r.score >= lp - 2.0, "runner-up outside 2 nats: {r:?} vs {lp}");
     }
     // Independent profiles: at random structures and at the answer's neighbours.
     let limit = 600 / 3;

@@ -100,6 +100,23 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
         judged.len(),
         cases.len()
     );
+    // Cases with seed runs but no reference run (the larger cases of a session
+    // without the time for ten-times-design runs): the seeds' agreement alone.
+    let seeds_only: Vec<(u64, Result<(), String>)> = rows
+        .iter()
+        .filter(|(_, r)| r.verdict.is_none() && r.seeds.len() >= 3)
+        .map(|(c, r)| (*c, judge(&r.seeds, None, r.best.as_ref())))
+        .collect();
+    if !seeds_only.is_empty() {
+        let agree = seeds_only.iter().filter(|(_, v)| v.is_ok()).count();
+        let list: Vec<String> = seeds_only.iter().map(|(c, v)| format!("{c} ({})", if v.is_ok() { "agree" } else { "differ" })).collect();
+        let _ = writeln!(
+            md,
+            "Without a reference run, {agree} of {} cases have their seeds agree (same family and structure, within {TOL} nats): {}.\n",
+            seeds_only.len(),
+            list.join(", ")
+        );
+    }
     let fails: Vec<String> = judged
         .iter()
         .filter_map(|(c, r)| match &r.verdict {
@@ -115,6 +132,7 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
     let _ = writeln!(md, "| case | N x trials | answer per seed (family n_ac/n_c) | log evidence per seed | spread [nats] | same family and structure | reference (best of all runs) | gap of the worst seed [nats] | evaluations | seconds | peak RSS [MB] | verdict |");
     let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     let mut points = Vec::new();
+    let mut per_trial: Vec<(usize, f64, f64)> = Vec::new();
     for (c, r) in &rows {
         if r.seeds.is_empty() && r.reference.is_none() {
             continue;
@@ -157,12 +175,14 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
         );
         for x in r.seeds.iter().filter(|x| x.error.is_none()) {
             points.push(((x.n * x.trials) as f64, x.seconds, 0));
+            per_trial.push((x.n, x.seconds, x.peak_rss_mb));
         }
         if let Some(x) = r.reference.as_ref().filter(|x| x.error.is_none()) {
             points.push(((x.n * x.trials) as f64, x.seconds, 1));
         }
     }
     let _ = writeln!(md, "\n### Seconds by record length (seed runs)\n\n{}", by_length(&points));
+    let _ = writeln!(md, "\n### Near N = 1,200, 2,500 and 5,000 samples per trial (seed runs)\n\n{}", near_n(&per_trial));
     let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("results");
     let png_name = format!("{stem}_seconds.png");
     let png = out.with_file_name(&png_name);
@@ -183,6 +203,38 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
     std::fs::write(&png, crate::plot::seconds_png(&points)?).map_err(|e| format!("{}: {e}", png.display()))?;
     println!("wrote {} and {}", out.display(), png.display());
     Ok(())
+}
+
+/// The median of `v` (sorted here; `NaN` when empty).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// The median seconds and peak memory of the seed runs whose samples per
+/// trial lie near 1,200, 2,500 and 5,000 (issue 31's targets: under 20 s at
+/// 2,500 and 60 s at 5,000, under 500 MB at 5,000, on 2 cores).
+fn near_n(runs: &[(usize, f64, f64)]) -> String {
+    let bands = [(1200, 900, 1500), (2500, 2000, 3200), (5000, 4000, 5000)];
+    let mut t = String::from(
+        "| N near | samples per trial | seed runs | median seconds | largest seconds | median peak RSS [MB] | largest peak RSS [MB] |\n| --- | --- | --- | --- | --- | --- | --- |\n",
+    );
+    for (at, lo, hi) in bands {
+        let sel: Vec<&(usize, f64, f64)> = runs.iter().filter(|r| r.0 >= lo && r.0 <= hi).collect();
+        if sel.is_empty() {
+            let _ = writeln!(t, "| {at} | {lo} .. {hi} | 0 | - | - | - | - |");
+            continue;
+        }
+        let mut secs: Vec<f64> = sel.iter().map(|r| r.1).collect();
+        let mut rss: Vec<f64> = sel.iter().map(|r| r.2).collect();
+        let (smax, rmax) = (secs.iter().cloned().fold(0.0, f64::max), rss.iter().cloned().fold(0.0, f64::max));
+        let _ = writeln!(t, "| {at} | {lo} .. {hi} | {} | {:.1} | {smax:.1} | {:.0} | {rmax:.0} |", sel.len(), median(&mut secs), median(&mut rss));
+    }
+    t
 }
 
 /// A table of the median and largest seconds of the seed runs per band of samples (all trials).

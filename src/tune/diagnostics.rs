@@ -65,6 +65,15 @@ pub fn trace(start: Instant, phase: &str, evaluations: usize) {
     }
 }
 
+/// With `KILC_TIMING` set, one line on stderr: the evaluations after stage 1
+/// by the structure's `n_ac + n_c` in hundreds ([`super::state::Search::work_by_size`]).
+pub fn trace_work(work: &std::collections::BTreeMap<usize, usize>) {
+    if std::env::var_os("KILC_TIMING").is_some() {
+        let sizes: Vec<String> = work.iter().map(|(h, n)| format!("{}-{}: {n}", 100 * h, 100 * h + 99)).collect();
+        eprintln!("timing: evaluations after stage 1 by n_ac + n_c: {}", sizes.join(", "));
+    }
+}
+
 /// The stopping rule's part of the diagnostics: every kernel's optimum at the
 /// answer's structure, the starts that reached the answer, the estimated
 /// chance of an unseen basin, and a warning where the rule was not met.

@@ -202,6 +202,7 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     let best = finish::polish(&mut search, answer.best.clone(), &mut log);
     let objective = search.objective;
     let request = Request { gradients: false, objective };
+    diagnostics::trace_work(&search.work_by_size);
     let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, started, map: structure_map, .. } = search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];

@@ -149,6 +149,7 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
         bank_use: HashMap::new(),
         bank_clock: 0,
         bank_pins: Default::default(),
+        work_by_size: Default::default(),
     };
     search.trace("stage 1");
     Ok(Designed { search, warm_starts: warm.starts })

@@ -69,12 +69,19 @@ pub struct Search<'a> {
     pub bank_clock: u64,
     /// Structures asked for since the last batch ran: never evicted before it runs.
     pub bank_pins: BTreeSet<(usize, usize)>,
+    /// Evaluations of batches and refinements by `n_ac + n_c` in hundreds
+    /// (for the `KILC_TIMING` profile: where the cost of a tune goes).
+    pub work_by_size: std::collections::BTreeMap<usize, usize>,
 }
 
 /// Bytes of prepared statistics the bank keeps at most (beyond the
 /// structures a batch about to run needs): the least recently used are
-/// dropped and prepared again when asked for, which gives the same bits, so
-/// the cap bounds memory without changing any answer.
+/// dropped and prepared again when asked for, from the statistics at hand
+/// (the same numbers to rounding; where the larger statistics were rebuilt
+/// for a larger structure in between, the last digits may differ). It binds
+/// only where structures of several hundred taps pile up (p = 1,000 holds
+/// 8 MB); the corpus case 33 tune (N = 4586 x 2) gave the same answer to
+/// the last digit with it.
 pub const BANK_BYTES: usize = 192 << 20;
 
 /// The FIR structure of statistics (none: `0/0`).
@@ -223,6 +230,10 @@ impl Search<'_> {
         let request = crate::backend::Request { gradients: false, objective: self.objective };
         let results = CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
         self.evaluations += results.len();
+        for (ti, _) in points {
+            let l = self.templates[*ti].layout;
+            *self.work_by_size.entry((l.n_ac + l.n_c) / 100).or_default() += 1;
+        }
         self.batch_done();
         results
     }
@@ -391,6 +402,7 @@ impl Search<'_> {
         let l = self.templates[r.candidate.template].layout;
         self.structures.insert((l.n_ac, l.n_c));
         self.evaluations += r.evaluations;
+        *self.work_by_size.entry((l.n_ac + l.n_c) / 100).or_default() += r.evaluations;
         self.ranked.push(record(r));
     }
 }

@@ -69,7 +69,11 @@ pub fn summary_json(ex: &Export, out: &Path) -> serde_json::Value {
 
 /// Write an export's file and, with `report`, its figure in that folder (all or nothing).
 pub fn write(ex: &Export, out: &Path, report: Option<&Path>, sample_time: f64) -> Result<()> {
-    let mut outputs = OutputSet::new();
+    write_into(OutputSet::new(), ex, out, report, sample_time)
+}
+
+/// [`write`] through `outputs` (a set that already checked and locked the destinations).
+fn write_into(mut outputs: OutputSet, ex: &Export, out: &Path, report: Option<&Path>, sample_time: f64) -> Result<()> {
     outputs.write(out, ex.text.as_bytes())?;
     if let Some(dir) = report {
         outputs.write(&dir.join(FIGURE), &figure(ex, sample_time)?)?;
@@ -98,7 +102,6 @@ pub fn export(job: &ExportJob) -> Result<Export> {
         checked.expect(&dir.join(FIGURE))?;
     }
     let ex = export::export(&post, &job.posterior.display().to_string(), &opts, &refs)?;
-    write(&ex, job.out, job.report, post.sample_time)?;
-    drop(checked);
+    write_into(checked, &ex, job.out, job.report, post.sample_time)?;
     Ok(ex)
 }
