@@ -320,6 +320,8 @@ fn bad_input_is_refused_with_one_line_and_nothing_written() {
     refused(&go(&post, &["--format", "c", "--fixed", "Q7"]), "Q7");
     refused(&go(&post, &["--format", "c", "--limit", "1e-9"]), "sample");
     refused(&go(&post, &["--format", "c", "--limit", "1e9,1e-9"]), "|f'|");
+    // A column mapping with no reference file to map would be silently ignored.
+    refused(&go(&post, &["--format", "c", "--columns", "r=pos"]), "--columns");
     let old = edited(&post, "old.json", |v| {
         v.as_object_mut().unwrap().remove("reference");
     });

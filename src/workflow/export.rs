@@ -90,6 +90,12 @@ pub fn export(job: &ExportJob) -> Result<Export> {
     let opts = options(job.format, job.float, job.fixed, job.physical, job.limit)?;
     let post = PosteriorFile::load(job.posterior)?;
     let map = job.columns.map(ColumnMap::parse_cli).transpose()?.unwrap_or_default();
+    if job.columns.is_some() && job.references.is_empty() {
+        return Err(crate::error::KilcError::input(
+            "--columns",
+            "maps the columns of --reference files, and none is given (the recorded reference needs no mapping)",
+        ));
+    }
     let mut refs = Vec::new();
     for path in job.references {
         let r = crate::data::read_reference(path, &ReadOptions { columns: map.clone(), sample_time: Some(post.sample_time) })?;
