@@ -28,6 +28,7 @@ pub fn read_text_limited(path: &Path, limit: u64) -> Result<String> {
 pub fn read_bytes_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
     use std::io::Read;
     let io = |source| KilcError::Io { path: path.display().to_string(), source };
+    crate::output::settle_before_read(path)?;
     let file = std::fs::File::open(path).map_err(io)?;
     crate::output::record_input(path);
     let mut bytes = Vec::new();

@@ -539,6 +539,37 @@ fn remove_journals(scopes: &[PathBuf]) {
     }
 }
 
+/// Before a file is read: where its folder (or one of the two above it)
+/// holds the journal of an unfinished commit, a killed run's commit is
+/// rolled back there first (under the folder's lock), so that no reader sees
+/// a half-replaced set; a folder another run is writing now is refused.
+pub fn settle_before_read(path: &Path) -> Result<()> {
+    let mut dir = path.parent();
+    for _ in 0..3 {
+        let Some(d) = dir else { break };
+        let d = if d.as_os_str().is_empty() { Path::new(".") } else { d };
+        if d.join(JOURNAL).exists() {
+            let busy = || {
+                KilcError::input(
+                    path.display().to_string(),
+                    format!("{} is being written by another kilc-tune run (its commit is not finished); read it once that run ends", d.display()),
+                )
+            };
+            // A commit of this very process (another thread) is not a killed one.
+            let key = normal_dir(d);
+            if HELD.lock().unwrap_or_else(|e| e.into_inner()).iter().any(|(k, _)| *k == key) {
+                return Err(busy());
+            }
+            let lock = FolderLock::acquire(d).map_err(|_| busy())?;
+            recover(d);
+            drop(lock);
+            return Ok(());
+        }
+        dir = d.parent();
+    }
+    Ok(())
+}
+
 /// Roll back the commit that a killed process left in `scope` (its journal),
 /// restoring the previous set; the journal is then removed. Called with the
 /// folder's lock held, so no live process owns the journal.

@@ -4,7 +4,8 @@
 //!   locked), and the folder never holds a mix of both runs (50 pairs);
 //! * a `kill -9` at each rename of a commit (the test hook `KILC_TEST_KILL_AT`
 //!   makes the binary kill itself there): the next run restores the previous
-//!   set, whole, with no temporaries; a full rerun then leaves the new set;
+//!   set, whole, with no temporaries, whether it writes into the folder or
+//!   only reads from it; a full rerun then leaves the new set;
 //! * `tune --no-plots` after a tune with plots leaves no `index.md` or PNG of
 //!   the earlier run; a file the user put into the folder stays;
 //! * an obstacle at a destination name is refused before any work;
@@ -195,10 +196,21 @@ fn a_kill_at_each_rename_is_rolled_back_by_the_next_run() {
             failures.push(format!("[rename {k}] not killed there: {st:?}"));
             continue;
         }
-        // The next run into the folder (here one stopped right after taking the lock) restores the old set.
-        let mut c = command();
-        c.args(tune_args(&fx, &dir, 2, false)).env("KILC_TEST_KILL_AT", "locked");
-        let _ = c.stdout(Stdio::null()).stderr(Stdio::null()).status().unwrap();
+        // The next run into the folder (here one stopped right after taking
+        // the lock) restores the old set; on every other k, a run that only
+        // reads from the folder does (and reads the old set).
+        if k % 2 == 0 {
+            let f = fx.path(&format!("f{k}.csv"));
+            let post = dir.join("posterior.json");
+            let r = run(&["apply", "--posterior", &s(&post), "--reference", &s(&fx.path("trial.csv")), "--out", &s(&f)].map(String::from));
+            if !r.success() {
+                failures.push(format!("[rename {k}] a reader of the killed folder failed: {}", r.stderr.trim()));
+            }
+        } else {
+            let mut c = command();
+            c.args(tune_args(&fx, &dir, 2, false)).env("KILC_TEST_KILL_AT", "locked");
+            let _ = c.stdout(Stdio::null()).stderr(Stdio::null()).status().unwrap();
+        }
         if snapshot(&dir) != old {
             let diff: Vec<_> = snapshot(&dir).into_iter().filter(|(p, v)| old.get(p) != Some(v)).map(|(p, _)| p).collect();
             let gone: Vec<_> = old.keys().filter(|p| !dir.join(p).exists()).collect();
