@@ -34,11 +34,12 @@ fn the_subset_rule_picks_six_small_cases() {
     }
 }
 
-// Issue 31's bar, not met yet: with the first structure map the seeds agree
-// on cases 12 and 16 of the six and not on 8, 24, 31 and 34
-// (docs/tuner.md#the-structure-map). Enable it when they all do.
+// Issue 31's bar, not met yet: with the line searches and the answer's
+// neighbourhood (the default) the seeds agree on case 16 of the six and not
+// on 8, 12, 24, 31 and 34 (docs/tuner.md#the-random-corpus-where-the-answer-still-depends-on-the-seed).
+// Enable it when they all do.
 #[test]
-#[ignore = "the structure map does not yet make the seeds agree on cases 8, 24, 31 and 34 (docs/tuner.md)"]
+#[ignore = "the seeds do not yet agree on cases 8, 12, 24, 31 and 34 (docs/tuner.md)"]
 fn seeds_agree_with_each_other_and_the_reference_on_the_subset() {
     let mut failures = Vec::new();
     for i in subset(6, 800) {
