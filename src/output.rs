@@ -552,7 +552,10 @@ pub fn settle_before_read(path: &Path) -> Result<()> {
             let busy = || {
                 KilcError::input(
                     path.display().to_string(),
-                    format!("{} is being written by another kilc-tune run (its commit is not finished); read it once that run ends", d.display()),
+                    format!(
+                        "{} is being written by another kilc-tune run (its commit is not finished); read it once that run ends",
+                        d.display()
+                    ),
                 )
             };
             // A commit of this very process (another thread) is not a killed one.

@@ -232,7 +232,13 @@ fn near_n(runs: &[(usize, f64, f64)]) -> String {
         let mut secs: Vec<f64> = sel.iter().map(|r| r.1).collect();
         let mut rss: Vec<f64> = sel.iter().map(|r| r.2).collect();
         let (smax, rmax) = (secs.iter().cloned().fold(0.0, f64::max), rss.iter().cloned().fold(0.0, f64::max));
-        let _ = writeln!(t, "| {at} | {lo} .. {hi} | {} | {:.1} | {smax:.1} | {:.0} | {rmax:.0} |", sel.len(), median(&mut secs), median(&mut rss));
+        let _ = writeln!(
+            t,
+            "| {at} | {lo} .. {hi} | {} | {:.1} | {smax:.1} | {:.0} | {rmax:.0} |",
+            sel.len(),
+            median(&mut secs),
+            median(&mut rss)
+        );
     }
     t
 }

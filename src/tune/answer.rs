@@ -2,10 +2,12 @@
 //! every kernel compared at the answer's structure with nested families inside
 //! the families that contain them ([`super::families`]), and the stopping rule
 //! ([`super::stopping`]). A new winner (another kernel or structure) gets its
-//! own structure search and one more round.
+//! own structure search and one more round. Then the answer's neighbourhood
+//! from fixed starts ([`super::neighbourhood`]) and the tie of families at
+//! 0.01 nats ([`simplest_tie`]).
+use super::candidate::Stage;
 use super::push::PushLog;
 use super::refine::Refinement;
-use super::candidate::Stage;
 use super::state::Search;
 use super::{families, neighbourhood, nesting, orders, stopping};
 use crate::config::LocalOptimum;
@@ -128,7 +130,8 @@ pub fn simplest_tie(search: &Search, best: Refinement) -> Refinement {
     ));
     let gradient = e.gradient.clone().unwrap_or_default();
     let u = &search.templates[r.candidate.template];
-    let free_gradient_norm = super::refine::free_coords(u, &r.candidate.x, &gradient).iter().map(|&i| gradient[i] * gradient[i]).sum::<f64>().sqrt();
+    let free_gradient_norm =
+        super::refine::free_coords(u, &r.candidate.x, &gradient).iter().map(|&i| gradient[i] * gradient[i]).sum::<f64>().sqrt();
     Refinement {
         candidate: r.candidate.clone(),
         score: e.score,

@@ -194,7 +194,8 @@ impl Search<'_> {
 
     /// Prepare the structures of `jobs` (again, where the bank dropped them) before a batch runs.
     pub(crate) fn ready_jobs(&mut self, jobs: &[(usize, Vec<f64>)]) {
-        let layouts: BTreeSet<(usize, usize)> = jobs.iter().map(|(ti, _)| (self.templates[*ti].layout.n_ac, self.templates[*ti].layout.n_c)).collect();
+        let layouts: BTreeSet<(usize, usize)> =
+            jobs.iter().map(|(ti, _)| (self.templates[*ti].layout.n_ac, self.templates[*ti].layout.n_c)).collect();
         for (n_ac, n_c) in layouts {
             // A structure that cannot be prepared has its jobs left out below.
             let _ = self.ensure_layout(FirLayout { n_ac, n_c });
