@@ -25,6 +25,9 @@ pub fn seconds_png(points: &[(f64, f64, usize)]) -> Result<Vec<u8>, String> {
             .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
             .map_err(|x| e(&x))?;
         c.configure_mesh()
+            .x_labels(8)
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{v:.0}"))
             .x_desc("samples N (sum over trials)")
             .y_desc("seconds (CPU backend)")
             .label_style((kilc::report::SANS, 15))
@@ -40,6 +43,7 @@ pub fn seconds_png(points: &[(f64, f64, usize)]) -> Result<Vec<u8>, String> {
                 .legend(move |(x, y)| Circle::new((x, y), 5, col.filled()));
         }
         c.configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE)
             .border_style(BLACK)
             .label_font((kilc::report::SANS, 15))
