@@ -41,27 +41,10 @@ fn tune_args(fx: &Folder, out: &Path, seed: u64, plots: bool) -> Vec<String> {
 /// A folder's files: relative path -> contents.
 type Set = BTreeMap<PathBuf, Vec<u8>>;
 
-/// Every entry below `dir`: relative path -> contents (`<dir>` for folders).
+/// Every entry below `dir` ([`common::folder::snapshot_with`]), with the
+/// search's wall time blanked ([`without_elapsed`]).
 fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(base: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        let Ok(rd) = std::fs::read_dir(dir) else { return };
-        for e in rd.flatten() {
-            let p = e.path();
-            let rel = p.strip_prefix(base).unwrap().to_path_buf();
-            let t = e.file_type().unwrap();
-            if t.is_dir() {
-                out.insert(rel, b"<dir>".to_vec());
-                walk(base, &p, out);
-            } else if !t.is_file() {
-                out.insert(rel, b"<special>".to_vec());
-            } else {
-                out.insert(rel, without_elapsed(std::fs::read(&p).unwrap_or_default()));
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
+    common::folder::snapshot_with(dir, &without_elapsed)
 }
 
 /// File contents with the wall time of the search (`"elapsed_s": 0.03`) blanked,
@@ -92,13 +75,7 @@ fn names_of(set: &BTreeMap<PathBuf, Vec<u8>>) -> Vec<String> {
 
 /// The hidden entries (temporaries, journals) other than the set's list of files.
 fn temporaries(dir: &Path) -> Vec<PathBuf> {
-    snapshot(dir)
-        .into_keys()
-        .filter(|p| {
-            let n = p.file_name().unwrap().to_string_lossy().to_string();
-            n.starts_with('.') && n != ".kilc-set"
-        })
-        .collect()
+    common::folder::hidden(dir).into_iter().filter(|p| p.file_name().is_some_and(|n| n != ".kilc-set")).collect()
 }
 
 fn copy_set(from: &Path, to: &Path) {

@@ -19,7 +19,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::folder::Folder;
+use common::folder::{hidden as temporaries, snapshot, Folder};
 use common::printer::{self, SMALL_SPACE, TC_CONFIG as CONFIG_A};
 use common::runner::{check_all, command, run, s, Run};
 
@@ -83,35 +83,6 @@ impl Folder {
             s(out),
         ]
     }
-}
-
-/// Every entry below `dir`: relative path -> contents (`<dir>`, `<link -> target>`, `<special>` for the others).
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(base: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
-        let Ok(rd) = std::fs::read_dir(dir) else { return };
-        for e in rd.flatten() {
-            let p = e.path();
-            let rel = p.strip_prefix(base).unwrap().to_path_buf();
-            let t = e.file_type().unwrap();
-            if t.is_symlink() {
-                out.insert(rel, format!("<link -> {}>", std::fs::read_link(&p).unwrap().display()).into_bytes());
-            } else if t.is_dir() {
-                out.insert(rel, b"<dir>".to_vec());
-                walk(base, &p, out);
-            } else if t.is_file() {
-                out.insert(rel, std::fs::read(&p).unwrap());
-            } else {
-                out.insert(rel, b"<special>".to_vec());
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
-}
-
-fn temporaries(dir: &Path) -> Vec<PathBuf> {
-    snapshot(dir).into_keys().filter(|p| p.file_name().unwrap().to_string_lossy().starts_with('.')).collect()
 }
 
 /// A refused command: exit 2, one `error:` line containing `want`, no panic.
