@@ -9,7 +9,7 @@ mod common;
 use common::fixtures::experiment_toml;
 use common::folder::Folder;
 use common::printer;
-use common::runner::{check_all, command, s, Run};
+use common::runner::{check_all, command, drain, s, Run};
 
 /// The most memory a run on hostile input may take (KiB of peak RSS).
 const MAX_RSS_KIB: i64 = 1 << 20;
@@ -22,17 +22,7 @@ const LIMIT: std::time::Duration = std::time::Duration::from_secs(60);
 #[allow(clippy::zombie_processes)]
 fn run_measured(args: &[String]) -> (Run, i64) {
     let mut child = command().args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn kilc-tune");
-    let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
-    let o = std::thread::spawn(move || {
-        let mut v = Vec::new();
-        std::io::Read::read_to_end(&mut out, &mut v).ok();
-        v
-    });
-    let e = std::thread::spawn(move || {
-        let mut v = Vec::new();
-        std::io::Read::read_to_end(&mut err, &mut v).ok();
-        v
-    });
+    let (o, e) = drain(&mut child);
     let pid = child.id() as libc::pid_t;
     let mut status: libc::c_int = 0;
     // SAFETY: a zeroed rusage is a valid out-parameter; wait4 reaps this child only.

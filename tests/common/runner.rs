@@ -70,17 +70,7 @@ pub fn run_limited(args: &[String], limit: Duration, mem_mib: u64) -> Run {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn sh");
-    let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
-    let o = std::thread::spawn(move || {
-        let mut s = String::new();
-        std::io::Read::read_to_string(&mut out, &mut s).ok();
-        s
-    });
-    let e = std::thread::spawn(move || {
-        let mut s = String::new();
-        std::io::Read::read_to_string(&mut err, &mut s).ok();
-        s
-    });
+    let (o, e) = drain(&mut child);
     let t0 = Instant::now();
     let mut timed_out = false;
     let status = loop {
@@ -94,7 +84,24 @@ pub fn run_limited(args: &[String], limit: Duration, mem_mib: u64) -> Run {
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    Run { code: status.code(), stdout: o.join().unwrap(), stderr: e.join().unwrap(), timed_out }
+    // Text that is not UTF-8 reads as empty, as `read_to_string` leaves it.
+    let text = |h: std::thread::JoinHandle<Vec<u8>>| String::from_utf8(h.join().unwrap()).unwrap_or_default();
+    Run { code: status.code(), stdout: text(o), stderr: text(e), timed_out }
+}
+
+/// Read a spawned child's piped stdout and stderr to their ends on two threads
+/// (so that neither pipe fills while the caller waits for the child).
+pub fn drain(child: &mut std::process::Child) -> (std::thread::JoinHandle<Vec<u8>>, std::thread::JoinHandle<Vec<u8>>) {
+    let read = |mut r: Box<dyn std::io::Read + Send>| {
+        std::thread::spawn(move || {
+            let mut v = Vec::new();
+            r.read_to_end(&mut v).ok();
+            v
+        })
+    };
+    let out: Box<dyn std::io::Read + Send> = Box::new(child.stdout.take().expect("piped stdout"));
+    let err: Box<dyn std::io::Read + Send> = Box::new(child.stderr.take().expect("piped stderr"));
+    (read(out), read(err))
 }
 
 /// A path as an argument string.
