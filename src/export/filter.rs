@@ -59,12 +59,7 @@ record) and, once the end of the record is marked, reads 0 for every later input
 
 /// FNV-1a 64 of `text`, as `fnv1a64:` and 16 hex digits.
 pub fn digest(text: &str) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("fnv1a64:{h:016x}")
+    format!("fnv1a64:{:016x}", crate::text::fnv1a(text.bytes()))
 }
 
 impl Filter {

@@ -44,10 +44,6 @@ pub fn points(t: &Template, fixed: &[Option<f64>], n: usize, seed: u64) -> Vec<V
 /// change when other families or sums join the search.
 pub fn design_seed(seed: u64, t: &Template) -> u64 {
     // FNV-1a over the template's identity.
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     let id = format!("{}|{}|{}|{}", t.family, t.layout.n_ac, t.layout.n_c, t.origin);
-    for b in id.bytes() {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-    }
-    seed ^ h
+    seed ^ crate::text::fnv1a(id.bytes())
 }

@@ -30,11 +30,7 @@ const ROUNDS: usize = 6;
 /// label and the two orders (not the run's seed, nor the template's origin,
 /// which records the path).
 fn seed(family: &str, layout: FirLayout) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in format!("neighbourhood|{family}|{}|{}", layout.n_ac, layout.n_c).bytes() {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-    }
-    h
+    crate::text::fnv1a(format!("neighbourhood|{family}|{}|{}", layout.n_ac, layout.n_c).bytes())
 }
 
 /// `here` and its neighbours that the space lets the search try: each free

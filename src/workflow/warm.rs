@@ -41,14 +41,9 @@ pub fn check_start_structure(start: &KilcConfig, path: &Path, space: &SearchSpac
 
 /// A digest of a trial's samples (`r`, `e`, `f`, exact bits): equal digests are the same recording.
 pub fn trial_digest(t: &Trial) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in t.r.iter().chain(&t.e).chain(&t.f).chain([&(t.len() as f64)]) {
-        for b in v.to_bits().to_le_bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-    format!("{h:016x}")
+    let len = t.len() as f64;
+    let bytes = t.r.iter().chain(&t.e).chain(&t.f).chain([&len]).flat_map(|v| v.to_bits().to_le_bytes());
+    format!("{:016x}", crate::text::fnv1a(bytes))
 }
 
 /// The first samples of the impulse response of `SP` (identifies the model in a statistics file).

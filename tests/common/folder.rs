@@ -30,7 +30,12 @@ impl Folder {
 /// others; each file's contents passed through `file` (to blank what differs
 /// between two runs of one command).
 pub fn snapshot_with(dir: &std::path::Path, file: &dyn Fn(Vec<u8>) -> Vec<u8>) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
-    fn walk(base: &std::path::Path, dir: &std::path::Path, file: &dyn Fn(Vec<u8>) -> Vec<u8>, out: &mut std::collections::BTreeMap<PathBuf, Vec<u8>>) {
+    fn walk(
+        base: &std::path::Path,
+        dir: &std::path::Path,
+        file: &dyn Fn(Vec<u8>) -> Vec<u8>,
+        out: &mut std::collections::BTreeMap<PathBuf, Vec<u8>>,
+    ) {
         let Ok(rd) = std::fs::read_dir(dir) else { return };
         for e in rd.flatten() {
             let p = e.path();
