@@ -202,6 +202,11 @@ impl Search<'_> {
         }
     }
 
+    /// Count `n` evaluations at structure `l` in [`Self::work_by_size`].
+    fn count_work(&mut self, l: FirLayout, n: usize) {
+        *self.work_by_size.entry((l.n_ac + l.n_c) / 100).or_default() += n;
+    }
+
     /// The batch ran: its structures may be dropped again.
     fn batch_done(&mut self) {
         self.bank_pins.clear();
@@ -232,8 +237,7 @@ impl Search<'_> {
         let results = CandidateEvaluation::evaluate_with(self.backend, &self.bank, &self.templates, &batch, request);
         self.evaluations += results.len();
         for (ti, _) in points {
-            let l = self.templates[*ti].layout;
-            *self.work_by_size.entry((l.n_ac + l.n_c) / 100).or_default() += 1;
+            self.count_work(self.templates[*ti].layout, 1);
         }
         self.batch_done();
         results
@@ -403,7 +407,7 @@ impl Search<'_> {
         let l = self.templates[r.candidate.template].layout;
         self.structures.insert((l.n_ac, l.n_c));
         self.evaluations += r.evaluations;
-        *self.work_by_size.entry((l.n_ac + l.n_c) / 100).or_default() += r.evaluations;
+        self.count_work(l, r.evaluations);
         self.ranked.push(record(r));
     }
 }
