@@ -100,6 +100,15 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
         judged.len(),
         cases.len()
     );
+    // How often the evaluation budget, not a rule, ended a tune (issue 31: a
+    // rule that is not met never ends the search while the budget lasts).
+    let tunes: Vec<&Record> = rows.iter().flat_map(|(_, r)| r.seeds.iter()).filter(|r| r.error.is_none()).collect();
+    let budget = tunes.iter().filter(|r| r.warnings.iter().any(|w| w.contains("budget"))).count();
+    let _ = writeln!(
+        md,
+        "The evaluation budget (default `max_evaluations`) ended {budget} of {} seed runs before the search's own rules did.\n",
+        tunes.len()
+    );
     // Cases with seed runs but no reference run (the larger cases of a session
     // without the time for ten-times-design runs): the seeds' agreement alone.
     let seeds_only: Vec<(u64, Result<(), String>)> = rows

@@ -9,7 +9,7 @@ use super::candidate::Stage;
 use super::push::PushLog;
 use super::refine::Refinement;
 use super::state::Search;
-use super::{families, neighbourhood, nesting, orders, stopping};
+use super::{families, lattice, nesting, orders, stopping};
 use crate::config::LocalOptimum;
 
 /// Rounds of comparing the kernels at the answer's structure (each new winner
@@ -77,7 +77,7 @@ pub fn settle_answer(
     // The neighbourhood from fixed starts; a new structure gets the families
     // and the stopping rule again, so that the table and the statistic describe the answer.
     let before = search.templates[best.candidate.template].clone();
-    best = neighbourhood::settle(search, best);
+    best = lattice::settle(search, best);
     let t = &search.templates[best.candidate.template];
     if !(nesting::same_kernel(&before, t) && before.layout == t.layout) {
         let (winner, table) = families::compare(search, kernels, best);

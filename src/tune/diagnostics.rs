@@ -83,7 +83,7 @@ pub fn stopping_rule(d: &mut Diagnostics, families_at_answer: Vec<LocalOptimum>,
     d.unseen_basin_chance = unseen;
     if starts < stopping::AGREEING_STARTS && unseen >= stopping::UNSEEN_MASS {
         d.warnings.push(format!(
-            "the answer was reached from {starts} independent start(s), fewer than the {} the stopping rule asks for, and the estimated chance that one more start finds a basin no start reached is {unseen:.2} (the rule accepts below {}): another basin may be better",
+            "the answer was reached from {starts} independent start(s), fewer than the {} the stopping rule asks for, and the estimated chance that one more start finds a basin no start reached is {unseen:.2} (the rule accepts below {}): another basin may be better; the evaluation budget (max_evaluations) ran out before the rule was met, so raise it",
             stopping::AGREEING_STARTS,
             stopping::UNSEEN_MASS
         ));

@@ -19,6 +19,7 @@ pub mod families;
 pub mod finish;
 pub mod gradient;
 pub mod landscape;
+pub mod lattice;
 pub mod limits;
 pub mod local;
 pub mod map;

@@ -3,9 +3,16 @@
 //! tap more or less of either order, and one traded for the other), the best
 //! distinct points of a quasi-random design whose seed is a function of the
 //! family and the structure only, and the answer's own point, each refined
-//! by L-BFGS. Where a neighbour ends higher the answer moves there and its
-//! neighbourhood is refined in turn. Of structures within 0.01 nats of the
-//! best the smallest is the answer ([`choose`]).
+//! by L-BFGS. Where a neighbour ends higher the walk moves there and its
+//! neighbourhood is refined in turn, until the walk's answer has its whole
+//! neighbourhood refined (or the budget ends). After a move, probes further
+//! along the same direction (2, 4, 8, ... steps, each refined from the
+//! answer's point) let a long climb take few rounds. Of structures within
+//! 0.01 nats of the best the smallest is the answer ([`choose`]).
+//!
+//! Several walks can start from several structures ([`settle_from`]: the
+//! answer and the best points of the lattice, [`super::lattice`]); they
+//! share what each refined, and the answer is the best of their ends.
 //!
 //! Why: the refined evidence of neighbouring structures can lie in different
 //! basins of the hyperparameters (corpus case 16: from DC 2/204's optimum,
@@ -23,22 +30,26 @@ use std::collections::{BTreeMap, BTreeSet};
 pub const POINTS: usize = 48;
 /// Of which the best distinct ones start a refinement.
 pub const STARTS: usize = 2;
-/// Moves of the answer at most.
-const ROUNDS: usize = 6;
+/// Rounds of one walk at most (a safety net: a walk ends when its answer's
+/// neighbourhood is refined, and the probes make a long climb short).
+const ROUNDS: usize = 40;
+/// Probes along the direction of the last move: this many steps at most,
+/// doubling from 2.
+const PROBE_STEPS: i64 = 64;
 
 /// The seed of the design at `layout` for `family`: FNV-1a over the family
 /// label and the two orders (not the run's seed, nor the template's origin,
 /// which records the path).
-fn seed(family: &str, layout: FirLayout) -> u64 {
+pub fn seed(family: &str, layout: FirLayout) -> u64 {
     crate::text::fnv1a(format!("neighbourhood|{family}|{}|{}", layout.n_ac, layout.n_c).bytes())
 }
 
-/// `here` and its neighbours that the space lets the search try: each free
-/// order one tap up or down, and one tap traded between them (orders at
-/// least 1, their sum within `limit`).
-pub fn neighbourhood(here: FirLayout, limit: usize, free_ac: bool, free_c: bool) -> Vec<FirLayout> {
-    let (a, c) = (here.n_ac as i64, here.n_c as i64);
-    let mut steps: Vec<(i64, i64)> = vec![(0, 0)];
+/// Longer steps probed in every direction each round (from the answer's point).
+const WIDE_STEPS: [i64; 2] = [3, 8];
+
+/// The unit steps of the neighbourhood: either free order up or down, and one tap traded.
+fn directions(free_ac: bool, free_c: bool) -> Vec<(i64, i64)> {
+    let mut steps: Vec<(i64, i64)> = Vec::new();
     if free_ac {
         steps.extend([(-1, 0), (1, 0)]);
     }
@@ -49,9 +60,22 @@ pub fn neighbourhood(here: FirLayout, limit: usize, free_ac: bool, free_c: bool)
         steps.extend([(1, -1), (-1, 1)]);
     }
     steps
-        .into_iter()
+}
+
+/// Whether `(a, c)` is a structure the space allows (orders at least 1, sum within `limit`).
+fn allowed(a: i64, c: i64, limit: usize) -> bool {
+    a >= 1 && c >= 1 && (a + c) as usize <= limit
+}
+
+/// `here` and its neighbours that the space lets the search try: each free
+/// order one tap up or down, and one tap traded between them (orders at
+/// least 1, their sum within `limit`).
+pub fn neighbourhood(here: FirLayout, limit: usize, free_ac: bool, free_c: bool) -> Vec<FirLayout> {
+    let (a, c) = (here.n_ac as i64, here.n_c as i64);
+    std::iter::once((0, 0))
+        .chain(directions(free_ac, free_c))
         .map(|(da, dc)| (a + da, c + dc))
-        .filter(|&(a, c)| a >= 1 && c >= 1 && (a + c) as usize <= limit)
+        .filter(|&(a, c)| allowed(a, c, limit))
         .map(|(a, c)| FirLayout { n_ac: a as usize, n_c: c as usize })
         .collect()
 }
@@ -70,57 +94,150 @@ fn choose(refined: &BTreeMap<(usize, usize), Refinement>) -> Option<&Refinement>
         .map(|(_, r)| r)
 }
 
-/// Refine the neighbourhood of `best` (see the module documentation) until
-/// the answer's neighbourhood ([`choose`]) is refined; the answer.
-pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
-    if !search.space.expand {
-        return best;
+/// What the walks have refined: the best refinement per structure, and the
+/// structures whose fixed design starts have been refined.
+#[derive(Default)]
+pub struct Refined {
+    /// The best refinement at each structure `(n_ac, n_c)`.
+    pub best: BTreeMap<(usize, usize), Refinement>,
+    /// Structures refined from their fixed design starts.
+    pub designed: BTreeSet<(usize, usize)>,
+}
+
+impl Refined {
+    /// Record `r` at structure `k` where it is the best there.
+    pub fn offer(&mut self, k: (usize, usize), r: Refinement) {
+        if self.best.get(&k).is_none_or(|o| r.score > o.score) {
+            self.best.insert(k, r);
+        }
     }
+}
+
+fn key(search: &Search, r: &Refinement) -> (usize, usize) {
+    let l = search.templates[r.candidate.template].layout;
+    (l.n_ac, l.n_c)
+}
+
+/// The starts at `layout` for a walk standing at `answer`: the best `design`
+/// distinct points of the fixed design there, and the answer's own point clamped into it.
+pub fn starts_at(search: &mut Search, answer: &Refinement, layout: FirLayout, design: usize) -> Vec<(usize, Vec<f64>)> {
+    if search.ensure_layout(layout).is_err() {
+        return vec![];
+    }
+    let family = search.templates[answer.candidate.template].kernel.label();
+    let ti = search.template_at(answer.candidate.template, layout);
+    let x0 = search.templates[ti].clamp(&answer.candidate.x);
+    let here = search.templates[answer.candidate.template].layout;
+    let mut starts = if design > 0 { search.best_design_points(ti, POINTS, seed(&family, layout), design) } else { vec![] };
+    if layout != here && starts.iter().all(|s| super::state::distinct(s, &x0)) {
+        starts.push(x0);
+    }
+    starts.into_iter().map(|x| (ti, x)).collect()
+}
+
+/// One walk from `start` (see the module documentation); its answer.
+fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refinement {
     let free_ac = search.space.n_ac_given.is_none();
     let free_c = search.space.n_c_given.is_none();
-    let key = |search: &Search, r: &Refinement| {
-        let l = search.templates[r.candidate.template].layout;
-        (l.n_ac, l.n_c)
-    };
-    let mut refined: BTreeMap<(usize, usize), Refinement> = BTreeMap::new();
-    refined.insert(key(search, &best), best.clone());
-    let mut done: BTreeSet<(usize, usize)> = BTreeSet::new();
+    let limit = search.order_limit;
+    let mut local: BTreeMap<(usize, usize), Refinement> = BTreeMap::new();
+    let k0 = key(search, &start);
+    local.insert(k0, start.clone());
+    refined.offer(k0, start.clone());
+    let mut probed: BTreeSet<(usize, usize)> = BTreeSet::new();
+    let mut last: Option<FirLayout> = None;
     for _ in 0..ROUNDS {
         if search.exhausted() {
             break;
         }
-        let Some(answer) = choose(&refined).cloned() else { break };
+        let Some(answer) = choose(&local).cloned() else { break };
         let here = search.templates[answer.candidate.template].layout;
-        let family = search.templates[answer.candidate.template].kernel.label();
         let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
-        for layout in neighbourhood(here, search.order_limit, free_ac, free_c) {
-            if !done.insert((layout.n_ac, layout.n_c)) || search.ensure_layout(layout).is_err() {
+        for layout in neighbourhood(here, limit, free_ac, free_c) {
+            let k = (layout.n_ac, layout.n_c);
+            if refined.designed.contains(&k) {
+                // Refined by another walk or an earlier round: take its result.
+                if let Some(r) = refined.best.get(&k) {
+                    if local.get(&k).is_none_or(|o| r.score > o.score) {
+                        local.insert(k, r.clone());
+                    }
+                }
                 continue;
             }
-            let ti = search.template_at(answer.candidate.template, layout);
-            let x0 = search.templates[ti].clamp(&answer.candidate.x);
-            let mut starts = search.best_design_points(ti, POINTS, seed(&family, layout), STARTS);
-            if layout != here && starts.iter().all(|s| super::state::distinct(s, &x0)) {
-                starts.push(x0);
-            }
-            jobs.extend(starts.into_iter().map(|x| (ti, x)));
+            refined.designed.insert(k);
+            jobs.extend(starts_at(search, &answer, layout, STARTS));
         }
+        // Longer steps in every direction of the neighbourhood, from the
+        // answer's point: a walk steps over a maximum one tap wide.
+        for (da, dc) in directions(free_ac, free_c) {
+            for k in WIDE_STEPS {
+                let (a, c) = (here.n_ac as i64 + k * da, here.n_c as i64 + k * dc);
+                let key = (a.max(0) as usize, c.max(0) as usize);
+                if allowed(a, c, limit) && !refined.best.contains_key(&key) && probed.insert(key) {
+                    jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0));
+                }
+            }
+        }
+        // Probes along the last move's direction, from the answer's point.
+        if let Some(prev) = last.filter(|p| *p != here) {
+            let (da, dc) = (here.n_ac as i64 - prev.n_ac as i64, here.n_c as i64 - prev.n_c as i64);
+            let mut k = 2;
+            while k <= PROBE_STEPS {
+                let (a, c) = (here.n_ac as i64 + k * da, here.n_c as i64 + k * dc);
+                if !allowed(a, c, limit) {
+                    break;
+                }
+                let key = (a as usize, c as usize);
+                if !refined.best.contains_key(&key) && probed.insert(key) {
+                    jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0));
+                }
+                k *= 2;
+            }
+        }
+        last = Some(here);
         if jobs.is_empty() {
             break;
         }
         let iterations = search.space.iterations;
         for r in search.refine_jobs_runs(&jobs, Stage::Answer, iterations, 1) {
             let k = key(search, &r);
-            if refined.get(&k).is_none_or(|o| r.score > o.score) {
-                refined.insert(k, r);
+            if local.get(&k).is_none_or(|o| r.score > o.score) {
+                local.insert(k, r.clone());
             }
+            refined.offer(k, r);
         }
-        if let Some(now) = choose(&refined) {
+        if let Some(now) = choose(&local) {
             let l = search.templates[now.candidate.template].layout;
             search.trace(&format!("  neighbourhood of {}/{}: answer {}/{} {:.5}", here.n_ac, here.n_c, l.n_ac, l.n_c, now.score));
         }
     }
-    choose(&refined).cloned().unwrap_or(best)
+    choose(&local).cloned().unwrap_or(start)
+}
+
+/// Refine the neighbourhood of `best` (see the module documentation) until
+/// the answer's neighbourhood ([`choose`]) is refined; the answer.
+pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
+    settle_from(search, best, Vec::new(), &mut Refined::default())
+}
+
+/// Walks from `best` and from each of `others` (best first), sharing
+/// `refined`; the answer is [`choose`] over the walks' ends.
+pub fn settle_from(search: &mut Search, best: Refinement, others: Vec<Refinement>, refined: &mut Refined) -> Refinement {
+    if !search.space.expand {
+        return best;
+    }
+    let mut ends: BTreeMap<(usize, usize), Refinement> = BTreeMap::new();
+    for start in std::iter::once(best.clone()).chain(others) {
+        if search.exhausted() {
+            break;
+        }
+        let end = walk(search, start, refined);
+        let k = key(search, &end);
+        if ends.get(&k).is_none_or(|o| end.score > o.score) {
+            ends.insert(k, end);
+        }
+    }
+    choose(&ends).cloned().unwrap_or(best)
 }
 
 #[cfg(test)]

@@ -10,7 +10,8 @@
 //! quasi-random designs of its template (seeded by the run's seed and the
 //! round). Each round refines a few starts at once; a start that ends within
 //! [`HIT_NATS`] of the best agrees; one that ends higher becomes the answer
-//! and the count starts again. The rule spends evaluations only where the
+//! and the count starts again. Rounds go on until the rule is met or the
+//! evaluation budget is spent (then a warning says so). The rule spends evaluations only where the
 //! answer can still change, and the result does not depend on which start
 //! happened to come first, so not on the seed.
 use super::candidate::Stage;
@@ -22,8 +23,6 @@ use super::state::{distinct, Search};
 pub const AGREEING_STARTS: usize = 3;
 /// Distance (nats) within which a refinement has reached the answer.
 pub const HIT_NATS: f64 = 0.01;
-/// Rounds of new starts at most.
-const ROUNDS: usize = 3;
 /// Starts per round (one per core of the 2-core reference machine).
 const STARTS_PER_ROUND: usize = 2;
 /// Design points per round, of which the best distinct ones start.
@@ -88,7 +87,9 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
     }
     tried.extend(made.iter().map(|r| r.candidate.x.clone()));
     let mut earlier = earlier_optima(search, &best);
-    for round in 0..ROUNDS {
+    // No cap on the rounds: a rule that is not met never ends the search
+    // while the evaluation budget lasts.
+    for round in 0.. {
         if hits >= AGREEING_STARTS || search.exhausted() || (round >= MIN_ROUNDS && unseen_mass(&ends) < UNSEEN_MASS) {
             break;
         }

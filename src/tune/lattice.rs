@@ -1,0 +1,188 @@
+//! The profile lattice: the answer's kernel refined on a coarse lattice of
+//! the whole `(n_ac, n_c)` plane, so that the structure walk
+//! ([`super::neighbourhood`]) starts from every region that can win, not
+//! only from the one the path led to.
+//!
+//! The lattice holds the orders `1, 1 + s, 1 + 2 s, ...` for each order,
+//! every pair within the order limit, and the points of the limit line
+//! `n_ac + n_c = limit` at the same `n_ac` (answers often lie on it), with
+//! the spacing `s` the limit over [`DIVISIONS`]. Each point is refined by
+//! L-BFGS from the best point of a fixed design there (seeded by the family
+//! and the structure, not the run) and from the answer's point clamped into
+//! it (continuation from the answer's hyperparameters). The best [`WALKS`] points that lie at least
+//! one spacing apart, within [`MARGIN`] nats of the best, each start a
+//! walk; the answer is the best of the walks' ends.
+//!
+//! Why: the refined evidence over the structure plane has local maxima at
+//! the scale of one tap (corpus case 12: DC 40/126 has no better
+//! neighbour, while 18/123 lies 0.70 nats above it), so a walk ends where it
+//! starts, and where it starts depended on the seed.
+//!
+//! The lattice is refined only where its cost is small: the sum over its
+//! points of `(n_ac + n_c)^3` (an evaluation costs about `p^3`) at most
+//! [`COST`]. Above it (records longer than about 1,300 samples per trial)
+//! the walk starts from the answer alone.
+use super::candidate::Stage;
+use super::neighbourhood::{self, Refined};
+use super::refine::Refinement;
+use super::state::Search;
+use crate::kernel::FirLayout;
+
+/// The order limit over this is the lattice's spacing.
+pub const DIVISIONS: usize = 8;
+/// Walks started from the lattice at most (besides the answer's own).
+pub const WALKS: usize = 3;
+/// Lattice points further than this (nats) below the best start no walk.
+pub const MARGIN: f64 = 3.0;
+/// The lattice is refined where the sum of `(n_ac + n_c)^3` over its points is at most this.
+pub const COST: f64 = 1.0e9;
+/// Design starts refined at each lattice point besides the answer's point:
+/// the best of its fixed design ([`neighbourhood::seed`], the same for every run).
+const LATTICE_DESIGN: usize = 1;
+/// L-BFGS iterations of one lattice point's refinement.
+const ITERATIONS: u64 = 30;
+
+/// The lattice's spacing for the order limit `limit`.
+pub fn spacing(limit: usize) -> usize {
+    limit.div_ceil(DIVISIONS).max(1)
+}
+
+/// The lattice's structures under the order limit `limit` (see the module documentation).
+pub fn points(limit: usize) -> Vec<FirLayout> {
+    let s = spacing(limit);
+    let orders: Vec<usize> = (0..).map(|i| 1 + i * s).take_while(|&v| v < limit).collect();
+    let mut out: Vec<FirLayout> = Vec::new();
+    for &a in &orders {
+        for &c in &orders {
+            if a + c <= limit {
+                out.push(FirLayout { n_ac: a, n_c: c });
+            }
+        }
+        let on_limit = FirLayout { n_ac: a, n_c: limit - a };
+        if !out.contains(&on_limit) {
+            out.push(on_limit);
+        }
+    }
+    out
+}
+
+/// The lattice's cost measure: the sum over its points of `(n_ac + n_c)^3`.
+pub fn cost(points: &[FirLayout]) -> f64 {
+    points.iter().map(|l| ((l.n_ac + l.n_c) as f64).powi(3)).sum()
+}
+
+/// The lattice's starts for the walks: the best points at least a spacing
+/// apart (Chebyshev distance in taps) within [`MARGIN`] of the best, best first.
+pub fn walk_starts(mut scored: Vec<(FirLayout, Refinement)>, spacing: usize, floor: f64) -> Vec<Refinement> {
+    scored.sort_by(|a, b| b.1.score.total_cmp(&a.1.score).then((a.0.n_ac, a.0.n_c).cmp(&(b.0.n_ac, b.0.n_c))));
+    let top = scored.first().map_or(f64::NEG_INFINITY, |p| p.1.score).max(floor);
+    let mut chosen: Vec<(FirLayout, Refinement)> = Vec::new();
+    for (l, r) in scored {
+        if chosen.len() >= WALKS || r.score < top - MARGIN {
+            break;
+        }
+        let apart = |o: &FirLayout| o.n_ac.abs_diff(l.n_ac).max(o.n_c.abs_diff(l.n_c)) >= spacing;
+        if chosen.iter().all(|(o, _)| apart(o)) {
+            chosen.push((l, r));
+        }
+    }
+    chosen.into_iter().map(|(_, r)| r).collect()
+}
+
+/// Refine the lattice (where it applies), then walk from the answer and from
+/// the lattice's best points; the answer.
+pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
+    let mut refined = Refined::default();
+    let free = search.space.n_ac_given.is_none() && search.space.n_c_given.is_none();
+    let lattice = points(search.order_limit);
+    if !search.space.expand || !free || cost(&lattice) > COST || search.exhausted() {
+        return neighbourhood::settle_from(search, best, Vec::new(), &mut refined);
+    }
+    let here = search.templates[best.candidate.template].layout;
+    let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
+    for &layout in lattice.iter().filter(|&&l| l != here) {
+        jobs.extend(neighbourhood::starts_at(search, &best, layout, LATTICE_DESIGN));
+    }
+    let found = search.refine_jobs_runs(&jobs, Stage::Answer, ITERATIONS, 1);
+    let mut scored: Vec<(FirLayout, Refinement)> = Vec::new();
+    for r in found {
+        let l = search.templates[r.candidate.template].layout;
+        refined.offer((l.n_ac, l.n_c), r.clone());
+        scored.push((l, r));
+    }
+    let starts = walk_starts(scored, spacing(search.order_limit), best.score);
+    search.trace(&format!(
+        "  lattice: {} points, walks from {}",
+        lattice.len(),
+        starts
+            .iter()
+            .map(|r| {
+                let l = search.templates[r.candidate.template].layout;
+                format!("{}/{} {:.3}", l.n_ac, l.n_c, r.score)
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
+    neighbourhood::settle_from(search, best, starts, &mut refined)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_lattice_covers_the_plane_within_the_limit() {
+        let pts = points(100);
+        let s = spacing(100);
+        assert_eq!(s, 13);
+        // Every structure of the plane lies within one spacing of a lattice point.
+        for a in 1..100 {
+            for c in 1..=(100 - a) {
+                let near = pts.iter().any(|l| l.n_ac.abs_diff(a) < s && l.n_c.abs_diff(c) < s);
+                assert!(near, "{a}/{c} has no lattice point within {s}");
+            }
+        }
+        // Within the limit, no duplicates, and the limit line is there.
+        assert!(pts.iter().all(|l| l.n_ac >= 1 && l.n_c >= 1 && l.n_ac + l.n_c <= 100));
+        let mut keys: Vec<(usize, usize)> = pts.iter().map(|l| (l.n_ac, l.n_c)).collect();
+        keys.sort_unstable();
+        keys.dedup();
+        assert_eq!(keys.len(), pts.len());
+        assert!(keys.contains(&(1, 99)) && keys.contains(&(92, 8)));
+    }
+
+    #[test]
+    fn the_cost_is_the_sum_of_cubed_sizes() {
+        let l = |n_ac, n_c| FirLayout { n_ac, n_c };
+        assert_eq!(cost(&[l(1, 1), l(2, 1)]), 8.0 + 27.0);
+    }
+
+    fn refined(score: f64) -> Refinement {
+        Refinement {
+            candidate: super::super::candidate::Candidate { template: 0, x: vec![], stage: Stage::Answer },
+            score,
+            gamma: 1.0,
+            gradient: vec![],
+            free_gradient_norm: 0.0,
+            hessian_pd: None,
+            evaluations: 0,
+        }
+    }
+
+    #[test]
+    fn walks_start_from_the_best_points_apart_within_the_margin() {
+        let l = |n_ac, n_c| FirLayout { n_ac, n_c };
+        let scored = vec![
+            (l(1, 1), refined(10.0)),
+            (l(1, 11), refined(9.5)),
+            (l(5, 1), refined(9.9)),  // too close to 1/1
+            (l(21, 1), refined(8.0)), // apart, within 3 nats
+            (l(31, 1), refined(6.5)), // beyond the margin
+        ];
+        let got: Vec<f64> = walk_starts(scored.clone(), 10, f64::NEG_INFINITY).iter().map(|r| r.score).collect();
+        assert_eq!(got, vec![10.0, 9.5, 8.0]);
+        // The answer's own score raises the floor of the margin.
+        let got: Vec<f64> = walk_starts(scored, 10, 12.0).iter().map(|r| r.score).collect();
+        assert_eq!(got, vec![10.0, 9.5]);
+    }
+}
