@@ -1,7 +1,6 @@
-//! Two corpus cases whose seeds disagreed before the answer's neighbourhood
-//! was refined from fixed starts (src/tune/neighbourhood.rs), kept as
-//! regression tests of that change (issue 31). They are picked by that
-//! outcome, so they show the fix, not the corpus: the corpus report
+//! Corpus cases whose seeds disagreed before a change of the structure
+//! search, kept as regression tests of that change (issue 31). They are
+//! picked by that outcome, so they show the fix, not the corpus: the corpus report
 //! (experiments/corpus/results.md) and `tests/corpus_cases.rs` (a subset
 //! picked by a rule) are the measure.
 //!
@@ -11,6 +10,14 @@
 //! * Case 39 (N 580): after the trade line opened near the order limit, the
 //!   seeds ended at DC 4/187 and 4/188, 1e-4 nats apart (a flat ridge of the
 //!   structure); the smallest structure within 0.01 nats is now the answer.
+//! * Case 8 (N 706 x 2): seeds ended at DC 15/26 and 20/34, 0.39 nats
+//!   apart, each a local maximum of the refined evidence over the plane;
+//!   the profile lattice (src/tune/lattice.rs) and the walks from its best
+//!   points now bring every seed and the reference to 22/23, 0.79 nats
+//!   above the best earlier answer.
+//! * Case 27 (N 878): seeds ended at DC 225/67 and 227/65, two taps apart
+//!   along the trade line (0.32 nats); the walks' probes 3 taps away reach
+//!   223/69 from both, 0.001 nats above 225/67.
 mod common;
 
 use common::corpus::{answer, tune_default, tune_space, DataSet};
@@ -41,4 +48,14 @@ fn case_16_seeds_agree_with_each_other_and_the_reference() {
 #[test]
 fn case_39_seeds_agree_with_each_other_and_the_reference() {
     check(39);
+}
+
+#[test]
+fn case_8_seeds_agree_with_each_other_and_the_reference() {
+    check(8);
+}
+
+#[test]
+fn case_27_seeds_agree_with_each_other_and_the_reference() {
+    check(27);
 }

@@ -2,9 +2,10 @@
 //! every kernel compared at the answer's structure with nested families inside
 //! the families that contain them ([`super::families`]), and the stopping rule
 //! ([`super::stopping`]). A new winner (another kernel or structure) gets its
-//! own structure search and one more round. Then the answer's neighbourhood
-//! from fixed starts ([`super::neighbourhood`]) and the tie of families at
-//! 0.01 nats ([`simplest_tie`]).
+//! own structure search and one more round. Then the profile lattice
+//! ([`super::lattice`]) and the structure walks from fixed starts
+//! ([`super::neighbourhood`]), and the tie of families at 0.01 nats
+//! ([`simplest_tie`]).
 use super::candidate::Stage;
 use super::push::PushLog;
 use super::refine::Refinement;
@@ -74,7 +75,7 @@ pub fn settle_answer(
         log.order_moves.extend(moves);
         best = orders::basin_check(search, b);
     }
-    // The neighbourhood from fixed starts; a new structure gets the families
+    // The lattice and the walks from fixed starts; a new structure gets the families
     // and the stopping rule again, so that the table and the statistic describe the answer.
     let before = search.templates[best.candidate.template].clone();
     best = lattice::settle(search, best);

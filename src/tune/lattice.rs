@@ -15,13 +15,14 @@
 //!
 //! Why: the refined evidence over the structure plane has local maxima at
 //! the scale of one tap (corpus case 12: DC 40/126 has no better
-//! neighbour, while 18/123 lies 0.70 nats above it), so a walk ends where it
+//! neighbour, while 8/125 lies 0.95 nats above it), so a walk ends where it
 //! starts, and where it starts depended on the seed.
 //!
 //! The lattice is refined only where its cost is small: the sum over its
 //! points of `(n_ac + n_c)^3` (an evaluation costs about `p^3`) at most
-//! [`COST`]. Above it (records longer than about 1,300 samples per trial)
-//! the walk starts from the answer alone.
+//! [`COST`]. Above it (order limits above about 380: records longer than
+//! about 1,150 samples per trial) the walk starts from the answer alone and
+//! does not probe wide.
 use super::candidate::Stage;
 use super::neighbourhood::{self, Refined};
 use super::refine::Refinement;
@@ -95,7 +96,8 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
     let mut refined = Refined::default();
     let free = search.space.n_ac_given.is_none() && search.space.n_c_given.is_none();
     let lattice = points(search.order_limit);
-    if !search.space.expand || !free || cost(&lattice) > COST || search.exhausted() {
+    refined.wide = cost(&lattice) <= COST;
+    if !search.space.expand || !free || !refined.wide || search.exhausted() {
         return neighbourhood::settle_from(search, best, Vec::new(), &mut refined);
     }
     let here = search.templates[best.candidate.template].layout;

@@ -7,7 +7,9 @@
 //! neighbourhood is refined in turn, until the walk's answer has its whole
 //! neighbourhood refined (or the budget ends). After a move, probes further
 //! along the same direction (2, 4, 8, ... steps, each refined from the
-//! answer's point) let a long climb take few rounds. Of structures within
+//! answer's point) let a long climb take few rounds; where the structures are
+//! small enough for the lattice, probes 3 and 8 taps away in every direction
+//! step over maxima one tap wide. Of structures within
 //! 0.01 nats of the best the smallest is the answer ([`choose`]).
 //!
 //! Several walks can start from several structures ([`settle_from`]: the
@@ -44,7 +46,8 @@ pub fn seed(family: &str, layout: FirLayout) -> u64 {
     crate::text::fnv1a(format!("neighbourhood|{family}|{}|{}", layout.n_ac, layout.n_c).bytes())
 }
 
-/// Longer steps probed in every direction each round (from the answer's point).
+/// Longer steps probed in every direction each round (from the answer's
+/// point), where [`Refined::wide`] is set.
 const WIDE_STEPS: [i64; 2] = [3, 8];
 
 /// The unit steps of the neighbourhood: either free order up or down, and one tap traded.
@@ -102,6 +105,9 @@ pub struct Refined {
     pub best: BTreeMap<(usize, usize), Refinement>,
     /// Structures refined from their fixed design starts.
     pub designed: BTreeSet<(usize, usize)>,
+    /// Whether the walks probe [`WIDE_STEPS`] away (where the structures are
+    /// small enough for the lattice, [`super::lattice::COST`]).
+    pub wide: bool,
 }
 
 impl Refined {
@@ -169,7 +175,7 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
         }
         // Longer steps in every direction of the neighbourhood, from the
         // answer's point: a walk steps over a maximum one tap wide.
-        for (da, dc) in directions(free_ac, free_c) {
+        for (da, dc) in directions(free_ac, free_c).into_iter().filter(|_| refined.wide) {
             for k in WIDE_STEPS {
                 let (a, c) = (here.n_ac as i64 + k * da, here.n_c as i64 + k * dc);
                 let key = (a.max(0) as usize, c.max(0) as usize);
