@@ -29,8 +29,9 @@ use super::refine::Refinement;
 use super::state::Search;
 use crate::kernel::FirLayout;
 
-/// The order limit over this is the lattice's spacing.
-pub const DIVISIONS: usize = 8;
+/// The order limit over one of these is the lattice's spacing: the finest
+/// whose lattice costs at most [`COST`].
+pub const DIVISIONS: [usize; 3] = [16, 12, 8];
 /// Walks started from the lattice at most (besides the answer's own).
 pub const WALKS: usize = 3;
 /// Lattice points further than this (nats) below the best start no walk.
@@ -43,14 +44,19 @@ const LATTICE_DESIGN: usize = 1;
 /// L-BFGS iterations of one lattice point's refinement.
 const ITERATIONS: u64 = 30;
 
-/// The lattice's spacing for the order limit `limit`.
-pub fn spacing(limit: usize) -> usize {
-    limit.div_ceil(DIVISIONS).max(1)
+/// The lattice's spacing for the order limit `limit` in `divisions`.
+pub fn spacing(limit: usize, divisions: usize) -> usize {
+    limit.div_ceil(divisions).max(1)
+}
+
+/// The finest lattice within [`COST`] and its spacing, if any.
+pub fn finest(limit: usize) -> Option<(Vec<FirLayout>, usize)> {
+    DIVISIONS.iter().map(|&d| (points(limit, d), spacing(limit, d))).find(|(p, _)| cost(p) <= COST)
 }
 
 /// The lattice's structures under the order limit `limit` (see the module documentation).
-pub fn points(limit: usize) -> Vec<FirLayout> {
-    let s = spacing(limit);
+pub fn points(limit: usize, divisions: usize) -> Vec<FirLayout> {
+    let s = spacing(limit, divisions);
     let orders: Vec<usize> = (0..).map(|i| 1 + i * s).take_while(|&v| v < limit).collect();
     let mut out: Vec<FirLayout> = Vec::new();
     for &a in &orders {
@@ -95,11 +101,11 @@ pub fn walk_starts(mut scored: Vec<(FirLayout, Refinement)>, spacing: usize, flo
 pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
     let mut refined = Refined::default();
     let free = search.space.n_ac_given.is_none() && search.space.n_c_given.is_none();
-    let lattice = points(search.order_limit);
-    refined.wide = cost(&lattice) <= COST;
-    if !search.space.expand || !free || !refined.wide || search.exhausted() {
+    let finest = finest(search.order_limit);
+    refined.wide = finest.is_some();
+    let Some((lattice, spacing)) = finest.filter(|_| search.space.expand && free && !search.exhausted()) else {
         return neighbourhood::settle_from(search, best, Vec::new(), &mut refined);
-    }
+    };
     let here = search.templates[best.candidate.template].layout;
     let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
     for &layout in lattice.iter().filter(|&&l| l != here) {
@@ -112,7 +118,7 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
         refined.offer((l.n_ac, l.n_c), r.clone());
         scored.push((l, r));
     }
-    let starts = walk_starts(scored, spacing(search.order_limit), best.score);
+    let starts = walk_starts(scored, spacing, best.score);
     search.trace(&format!(
         "  lattice: {} points, walks from {}",
         lattice.len(),
@@ -134,8 +140,8 @@ mod tests {
 
     #[test]
     fn the_lattice_covers_the_plane_within_the_limit() {
-        let pts = points(100);
-        let s = spacing(100);
+        let pts = points(100, 8);
+        let s = spacing(100, 8);
         assert_eq!(s, 13);
         // Every structure of the plane lies within one spacing of a lattice point.
         for a in 1..100 {

@@ -46,6 +46,9 @@ pub fn seed(family: &str, layout: FirLayout) -> u64 {
     crate::text::fnv1a(format!("neighbourhood|{family}|{}|{}", layout.n_ac, layout.n_c).bytes())
 }
 
+/// Where a walk would end (with [`Refined::wide`]), every structure within
+/// this many taps of its answer in both orders is refined from its point.
+const BOX: i64 = 4;
 /// Longer steps probed in every direction each round (from the answer's
 /// point), where [`Refined::wide`] is set.
 const WIDE_STEPS: [i64; 2] = [3, 8];
@@ -151,6 +154,7 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
     local.insert(k0, start.clone());
     refined.offer(k0, start.clone());
     let mut probed: BTreeSet<(usize, usize)> = BTreeSet::new();
+    let mut boxed: BTreeSet<(usize, usize)> = BTreeSet::new();
     let mut last: Option<FirLayout> = None;
     for _ in 0..ROUNDS {
         if search.exhausted() {
@@ -201,6 +205,21 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
             }
         }
         last = Some(here);
+        // Where the walk would end, every structure within BOX taps (in
+        // both orders) of its answer, from the answer's point: the refined
+        // evidence has maxima a few taps apart off the six directions.
+        if jobs.is_empty() && refined.wide && boxed.insert((here.n_ac, here.n_c)) {
+            for da in -BOX..=BOX {
+                for dc in -BOX..=BOX {
+                    let (a, c) = (here.n_ac as i64 + da, here.n_c as i64 + dc);
+                    let free = (da == 0 || free_ac) && (dc == 0 || free_c);
+                    let key = (a.max(0) as usize, c.max(0) as usize);
+                    if free && allowed(a, c, limit) && !refined.best.contains_key(&key) && probed.insert(key) {
+                        jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0));
+                    }
+                }
+            }
+        }
         if jobs.is_empty() {
             break;
         }
