@@ -88,9 +88,56 @@ pub fn settle_answer(
         trace_best(search, "neighbourhood", &winner);
         best = winner;
     }
+    project_simpler(search, kernels, &best);
     let best = simplest_tie(search, best);
     search.trace("families at the answer");
     Answer { best, families_at_answer, starts_reaching_answer, unseen_basin_chance }
+}
+
+/// Each kernel of `kernels` with fewer hyperparameters than the answer's
+/// whose every hyperparameter the answer's template names (a term of a sum:
+/// `pole_ac0` as `obf.pole_ac0`, and `alpha`) refined at the answer's
+/// structure from the answer's values of them: the sum's optimum with its
+/// other terms dropped. Where those terms do nothing, the term alone
+/// reaches the sum's evidence, and [`simplest_tie`] can name it whatever
+/// basin the term's own search found (corpus case 17: obf and obf+tc at
+/// 4908.279 at one structure, named by seed).
+pub fn project_simpler(search: &mut Search, kernels: &[usize], best: &Refinement) {
+    if search.exhausted() {
+        return;
+    }
+    let t = search.templates[best.candidate.template].clone();
+    let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
+    for &k in kernels {
+        let u = &search.templates[k];
+        if u.params.len() >= t.params.len() || u.nonlinear != t.nonlinear || nesting::same_kernel(u, &t) {
+            continue;
+        }
+        let family = u.kernel.family();
+        let values: Option<Vec<f64>> = u
+            .params
+            .iter()
+            .map(|p| {
+                t.value(&best.candidate.x, &format!("{family}.{}", p.name))
+                    .or_else(|| (p.name == "alpha").then(|| t.value(&best.candidate.x, "alpha")).flatten())
+            })
+            .collect();
+        let Some(values) = values else { continue };
+        let ti = search.template_at(k, t.layout);
+        let u = &search.templates[ti];
+        let x: Vec<f64> = u.params.iter().zip(&values).map(|(p, &v)| p.transform.coord(v)).collect();
+        let x = u.clamp(&x);
+        if x.iter().all(|v| v.is_finite()) && !jobs.iter().any(|(j, y)| *j == ti && *y == x) {
+            jobs.push((ti, x));
+        }
+    }
+    if !jobs.is_empty() {
+        let found = search.refine_jobs_long(&jobs, Stage::Answer);
+        for r in &found {
+            let u = &search.templates[r.candidate.template];
+            search.trace(&format!("  projected onto {}: {:.5} (answer {:.5})", u.family, r.score, best.score));
+        }
+    }
 }
 
 /// The refined optimum with the fewest hyperparameters at the answer's

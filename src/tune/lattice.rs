@@ -6,23 +6,26 @@
 //! The lattice holds the orders `1, 1 + s, 1 + 2 s, ...` for each order,
 //! every pair within the order limit, and the points of the limit line
 //! `n_ac + n_c = limit` at the same `n_ac` (answers often lie on it), with
-//! the spacing `s` the limit over [`DIVISIONS`]. Each point is refined by
+//! the spacing `s` the limit over 16, 12 or 8 ([`DIVISIONS`]: the finest
+//! lattice within the cost rule below). Each point is refined by
 //! L-BFGS from the best point of a fixed design there (seeded by the family
 //! and the structure, not the run) and from the answer's point clamped into
-//! it (continuation from the answer's hyperparameters). The best [`WALKS`] points that lie at least
-//! one spacing apart, within [`MARGIN`] nats of the best, each start a
-//! walk; the answer is the best of the walks' ends.
+//! it (continuation from the answer's hyperparameters). The best [`WALKS`]
+//! points that lie at least one spacing apart, within [`MARGIN`] nats of the
+//! best, each start a walk; the answer is the best of the walks' ends.
 //!
-//! Why: the refined evidence over the structure plane has local maxima at
-//! the scale of one tap (corpus case 12: DC 40/126 has no better
-//! neighbour, while 8/125 lies 0.95 nats above it), so a walk ends where it
-//! starts, and where it starts depended on the seed.
+//! Why: the refined evidence over the structure plane has local maxima a
+//! few taps apart (corpus case 12: DC 40/126 has no better neighbour, 6/126
+//! none within one tap or along the six directions, while 2/128 lies 1.19
+//! and 0.16 nats above them), so a walk ends near where it starts, and
+//! where it starts depended on the seed.
 //!
 //! The lattice is refined only where its cost is small: the sum over its
 //! points of `(n_ac + n_c)^3` (an evaluation costs about `p^3`) at most
-//! [`COST`]. Above it (order limits above about 380: records longer than
-//! about 1,150 samples per trial) the walk starts from the answer alone and
-//! does not probe wide.
+//! [`COST`]: 16 divisions up to order limits of about 255, 12 up to about
+//! 290, 8 up to about 375 (records of about 1,120 samples per trial).
+//! Above it the walk starts from the answer alone and probes neither wide
+//! nor in a box.
 use super::candidate::Stage;
 use super::neighbourhood::{self, Refined};
 use super::refine::Refinement;
@@ -109,7 +112,7 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
     let here = search.templates[best.candidate.template].layout;
     let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
     for &layout in lattice.iter().filter(|&&l| l != here) {
-        jobs.extend(neighbourhood::starts_at(search, &best, layout, LATTICE_DESIGN));
+        jobs.extend(neighbourhood::starts_at(search, &best, layout, LATTICE_DESIGN, true));
     }
     let found = search.refine_jobs_runs(&jobs, Stage::Answer, ITERATIONS, 1);
     let mut scored: Vec<(FirLayout, Refinement)> = Vec::new();
@@ -157,6 +160,17 @@ mod tests {
         keys.dedup();
         assert_eq!(keys.len(), pts.len());
         assert!(keys.contains(&(1, 99)) && keys.contains(&(92, 8)));
+    }
+
+    #[test]
+    fn the_finest_lattice_within_the_cost_rule_is_taken() {
+        // A small limit takes 16 divisions, a larger one fewer, the printer's 400 none.
+        let (p, s) = finest(200).expect("a lattice at 200");
+        assert_eq!((s, p.len()), (spacing(200, 16), points(200, 16).len()));
+        let (_, s) = finest(300).expect("a lattice at 300");
+        assert_eq!(s, spacing(300, 8));
+        assert!(cost(&points(300, 12)) > COST && cost(&points(300, 8)) <= COST);
+        assert!(finest(400).is_none());
     }
 
     #[test]

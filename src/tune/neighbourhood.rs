@@ -46,8 +46,9 @@ pub fn seed(family: &str, layout: FirLayout) -> u64 {
     crate::text::fnv1a(format!("neighbourhood|{family}|{}|{}", layout.n_ac, layout.n_c).bytes())
 }
 
-/// Where a walk would end (with [`Refined::wide`]), every structure within
-/// this many taps of its answer in both orders is refined from its point.
+/// Where a walk would end with the best answer so far (with
+/// [`Refined::wide`]), every structure within this many taps of it in both
+/// orders is refined from its point.
 const BOX: i64 = 4;
 /// Longer steps probed in every direction each round (from the answer's
 /// point), where [`Refined::wide`] is set.
@@ -128,8 +129,9 @@ fn key(search: &Search, r: &Refinement) -> (usize, usize) {
 }
 
 /// The starts at `layout` for a walk standing at `answer`: the best `design`
-/// distinct points of the fixed design there, and the answer's own point clamped into it.
-pub fn starts_at(search: &mut Search, answer: &Refinement, layout: FirLayout, design: usize) -> Vec<(usize, Vec<f64>)> {
+/// distinct points of the fixed design there, and (with `with_point`) the
+/// answer's own point clamped into it where `layout` is another structure.
+pub fn starts_at(search: &mut Search, answer: &Refinement, layout: FirLayout, design: usize, with_point: bool) -> Vec<(usize, Vec<f64>)> {
     if search.ensure_layout(layout).is_err() {
         return vec![];
     }
@@ -138,7 +140,7 @@ pub fn starts_at(search: &mut Search, answer: &Refinement, layout: FirLayout, de
     let x0 = search.templates[ti].clamp(&answer.candidate.x);
     let here = search.templates[answer.candidate.template].layout;
     let mut starts = if design > 0 { search.best_design_points(ti, POINTS, seed(&family, layout), design) } else { vec![] };
-    if layout != here && starts.iter().all(|s| super::state::distinct(s, &x0)) {
+    if with_point && layout != here && starts.iter().all(|s| super::state::distinct(s, &x0)) {
         starts.push(x0);
     }
     starts.into_iter().map(|x| (ti, x)).collect()
@@ -175,7 +177,7 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
                 continue;
             }
             refined.designed.insert(k);
-            jobs.extend(starts_at(search, &answer, layout, STARTS));
+            jobs.extend(starts_at(search, &answer, layout, STARTS, true));
         }
         // Longer steps in every direction of the neighbourhood, from the
         // answer's point: a walk steps over a maximum one tap wide.
@@ -184,7 +186,7 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
                 let (a, c) = (here.n_ac as i64 + k * da, here.n_c as i64 + k * dc);
                 let key = (a.max(0) as usize, c.max(0) as usize);
                 if allowed(a, c, limit) && !refined.best.contains_key(&key) && probed.insert(key) {
-                    jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0));
+                    jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0, true));
                 }
             }
         }
@@ -199,23 +201,26 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
                 }
                 let key = (a as usize, c as usize);
                 if !refined.best.contains_key(&key) && probed.insert(key) {
-                    jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0));
+                    jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0, true));
                 }
                 k *= 2;
             }
         }
         last = Some(here);
-        // Where the walk would end, every structure within BOX taps (in
-        // both orders) of its answer, from the answer's point: the refined
-        // evidence has maxima a few taps apart off the six directions.
-        if jobs.is_empty() && refined.wide && boxed.insert((here.n_ac, here.n_c)) {
+        // Where the walk would end with the best answer so far, every
+        // structure within BOX taps (in both orders) of it, from its point:
+        // the refined evidence has maxima a few taps apart off the six directions.
+        // Only the best walk so far pays for it.
+        let top = refined.best.values().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
+        let leads = answer.score >= top - super::stopping::HIT_NATS;
+        if jobs.is_empty() && refined.wide && leads && boxed.insert((here.n_ac, here.n_c)) {
             for da in -BOX..=BOX {
                 for dc in -BOX..=BOX {
                     let (a, c) = (here.n_ac as i64 + da, here.n_c as i64 + dc);
                     let free = (da == 0 || free_ac) && (dc == 0 || free_c);
                     let key = (a.max(0) as usize, c.max(0) as usize);
                     if free && allowed(a, c, limit) && !refined.best.contains_key(&key) && probed.insert(key) {
-                        jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0));
+                        jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0, true));
                     }
                 }
             }
