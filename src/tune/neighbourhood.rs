@@ -47,9 +47,18 @@ pub fn seed(family: &str, layout: FirLayout) -> u64 {
 }
 
 /// Where a walk would end with the best answer so far (with
-/// [`Refined::wide`]), every structure within this many taps of it in both
-/// orders is refined from its point.
-const BOX: i64 = 4;
+/// [`Refined::wide`]), every structure within `R` taps of it in both orders
+/// is refined from its point: `R` the largest up to this whose box costs at
+/// most [`BOX_COST`] ...
+const BOX: i64 = 8;
+/// ... (the box's `(2 R + 1)^2` structures times `p^3` at the answer's `p`).
+const BOX_COST: f64 = 4.0e8;
+
+/// The box's radius at structure size `p` ([`BOX`], [`BOX_COST`]; at least 1).
+pub fn box_radius(p: usize) -> i64 {
+    let p3 = (p as f64).powi(3);
+    (1..=BOX).rev().find(|&r| ((2 * r + 1) as f64).powi(2) * p3 <= BOX_COST).unwrap_or(1)
+}
 /// Longer steps probed in every direction each round (from the answer's
 /// point), where [`Refined::wide`] is set.
 const WIDE_STEPS: [i64; 2] = [3, 8];
@@ -88,16 +97,16 @@ pub fn neighbourhood(here: FirLayout, limit: usize, free_ac: bool, free_c: bool)
 }
 
 /// The answer among refined structures: the smallest (`n_ac + n_c`, then
-/// the higher score) within [`super::stopping::HIT_NATS`] of the best score.
+/// the smaller `n_ac`) within [`super::stopping::HIT_NATS`] of the best score.
 /// On a flat ridge of the structure (corpus case 39: DC 4/187 and 4/188 at
-/// 1e-4 nats apart) the best score alone would name whichever a run's last
-/// refinement favoured.
+/// 1e-4 nats apart; case 27: 223/69 and 225/67 at 1e-3) the best score
+/// alone would name whichever a run's last refinement favoured.
 fn choose(refined: &BTreeMap<(usize, usize), Refinement>) -> Option<&Refinement> {
     let top = refined.values().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
     refined
         .iter()
         .filter(|(_, r)| r.score >= top - super::stopping::HIT_NATS)
-        .min_by(|(a, ra), (b, rb)| (a.0 + a.1).cmp(&(b.0 + b.1)).then(rb.score.total_cmp(&ra.score)).then(a.cmp(b)))
+        .min_by(|(a, _), (b, _)| (a.0 + a.1).cmp(&(b.0 + b.1)).then(a.cmp(b)))
         .map(|(_, r)| r)
 }
 
@@ -112,6 +121,10 @@ pub struct Refined {
     /// Whether the walks probe [`WIDE_STEPS`] away (where the structures are
     /// small enough for the lattice, [`super::lattice::COST`]).
     pub wide: bool,
+    /// Answers whose box has been refined.
+    pub boxed: BTreeSet<(usize, usize)>,
+    /// (structure, answer) pairs refined in a box.
+    pub boxed_from: BTreeSet<((usize, usize), (usize, usize))>,
 }
 
 impl Refined {
@@ -156,7 +169,6 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
     local.insert(k0, start.clone());
     refined.offer(k0, start.clone());
     let mut probed: BTreeSet<(usize, usize)> = BTreeSet::new();
-    let mut boxed: BTreeSet<(usize, usize)> = BTreeSet::new();
     let mut last: Option<FirLayout> = None;
     for _ in 0..ROUNDS {
         if search.exhausted() {
@@ -208,18 +220,23 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
         }
         last = Some(here);
         // Where the walk would end with the best answer so far, every
-        // structure within BOX taps (in both orders) of it, from its point:
+        // structure within box_radius taps (in both orders) of it, from its point:
         // the refined evidence has maxima a few taps apart off the six directions.
         // Only the best walk so far pays for it.
         let top = refined.best.values().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
         let leads = answer.score >= top - super::stopping::HIT_NATS;
-        if jobs.is_empty() && refined.wide && leads && boxed.insert((here.n_ac, here.n_c)) {
-            for da in -BOX..=BOX {
-                for dc in -BOX..=BOX {
+        if jobs.is_empty() && refined.wide && leads && refined.boxed.insert((here.n_ac, here.n_c)) {
+            let k0 = (here.n_ac, here.n_c);
+            let boxed_from = &mut refined.boxed_from;
+            let r = box_radius(here.n_ac + here.n_c);
+            for da in -r..=r {
+                for dc in -r..=r {
                     let (a, c) = (here.n_ac as i64 + da, here.n_c as i64 + dc);
                     let free = (da == 0 || free_ac) && (dc == 0 || free_c);
                     let key = (a.max(0) as usize, c.max(0) as usize);
-                    if free && allowed(a, c, limit) && !refined.best.contains_key(&key) && probed.insert(key) {
+                    // Also where another start refined it: from this answer's
+                    // point it can end in another basin of the hyperparameters.
+                    if free && allowed(a, c, limit) && (da, dc) != (0, 0) && boxed_from.insert((key, k0)) {
                         jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0, true));
                     }
                 }
@@ -312,10 +329,21 @@ mod tests {
         // Beyond the tolerance the best wins.
         m.insert((4, 187), refined(100.0 - 0.02));
         assert_eq!(choose(&m).map(|r| r.score), Some(100.0));
-        // Of two equally small structures within it, the higher.
+        // Of two equally small structures within it, the smaller n_ac, whichever is higher.
         m.insert((5, 186), refined(100.0 - 0.005));
         m.insert((6, 185), refined(100.0 - 0.001));
-        assert_eq!(choose(&m).map(|r| r.score), Some(100.0 - 0.001));
+        assert_eq!(choose(&m).map(|r| r.score), Some(100.0 - 0.005));
+    }
+
+    #[test]
+    fn the_box_shrinks_as_the_structure_grows() {
+        // 17^2 * 45^3 = 2.6e7: the whole radius; 13^2 * 130^3 = 3.7e8 <= 4e8 < 15^2 * 130^3.
+        assert_eq!(box_radius(45), 8);
+        assert_eq!(box_radius(130), 6);
+        // 7^2 * 200^3 = 3.9e8; at 300 even 3^2 * 300^3 = 2.4e8 fits, 5^2 * 300^3 does not.
+        assert_eq!(box_radius(200), 3);
+        assert_eq!(box_radius(300), 1);
+        assert_eq!(box_radius(2000), 1);
     }
 
     #[test]
