@@ -78,7 +78,18 @@ pub fn settle_answer(
     // The lattice and the walks from fixed starts; a new structure gets the families
     // and the stopping rule again, so that the table and the statistic describe the answer.
     let before = search.templates[best.candidate.template].clone();
+    // Where the lattice is cheap, other families close below get theirs too.
+    let others = if lattice::finest(search.order_limit).is_some() { rivals(search, &best) } else { Vec::new() };
     best = lattice::settle(search, best);
+    for r in others {
+        if search.exhausted() {
+            break;
+        }
+        let end = lattice::settle(search, r);
+        if end.score > best.score {
+            best = end;
+        }
+    }
     let t = &search.templates[best.candidate.template];
     if !(nesting::same_kernel(&before, t) && before.layout == t.layout) {
         let (winner, table) = families::compare(search, kernels, best);
@@ -166,21 +177,26 @@ pub fn simplest_tie(search: &Search, best: Refinement) -> Refinement {
             chosen = Some((u.params.len(), e.score, r));
         }
     }
-    let Some((_, _, r)) = chosen else { return best };
-    let Ok(e) = &r.outcome else { return best };
+    let Some((_, score, r)) = chosen else { return best };
     search.trace(&format!(
         "  simplest within {} nats -> {} {:.5} (was {} {:.5})",
         stopping::HIT_NATS,
         search.templates[r.candidate.template].family,
-        e.score,
+        score,
         t.family,
         best.score
     ));
+    as_refinement(search, r).unwrap_or(best)
+}
+
+/// A refined point of the ranking as a [`Refinement`] (`None` for a failed one).
+fn as_refinement(search: &Search, r: &crate::tune::Ranked) -> Option<Refinement> {
+    let e = r.outcome.as_ref().ok()?;
     let gradient = e.gradient.clone().unwrap_or_default();
     let u = &search.templates[r.candidate.template];
     let free_gradient_norm =
         super::refine::free_coords(u, &r.candidate.x, &gradient).iter().map(|&i| gradient[i] * gradient[i]).sum::<f64>().sqrt();
-    Refinement {
+    Some(Refinement {
         candidate: r.candidate.clone(),
         score: e.score,
         gamma: e.gamma,
@@ -188,5 +204,41 @@ pub fn simplest_tie(search: &Search, best: Refinement) -> Refinement {
         free_gradient_norm,
         hessian_pd: None,
         evaluations: 0,
+    })
+}
+
+/// Other kernels whose best refined point at the answer's structure lies within this many nats of the answer ...
+const RIVAL_NATS: f64 = 2.0;
+/// ... get their own lattice and walks ([`rivals`], where the lattice runs), at most this many.
+const RIVALS: usize = 2;
+
+/// The best refined point at the answer's structure of each other kernel
+/// within [`RIVAL_NATS`] of the answer, best first (at most [`RIVALS`]):
+/// the structure landscape differs by family, and a family a little below
+/// at the answer's structure can lead at its own (corpus case 24: obf+tc
+/// 39/96 led DC at that structure on one seed, DC 50/112 lies 0.27 nats
+/// above it).
+fn rivals(search: &Search, best: &Refinement) -> Vec<Refinement> {
+    let t = &search.templates[best.candidate.template];
+    let mut per_kernel: Vec<(f64, &crate::tune::Ranked)> = Vec::new();
+    for r in &search.ranked {
+        if !matches!(r.candidate.stage, Stage::Refined | Stage::Nested | Stage::Pushed | Stage::Answer | Stage::Start) {
+            continue;
+        }
+        let Ok(e) = &r.outcome else { continue };
+        let u = &search.templates[r.candidate.template];
+        if e.gradient.is_none() || u.layout != t.layout || u.nonlinear != t.nonlinear || nesting::same_kernel(u, t) {
+            continue;
+        }
+        if e.score < best.score - RIVAL_NATS {
+            continue;
+        }
+        match per_kernel.iter_mut().find(|(_, o)| nesting::same_kernel(&search.templates[o.candidate.template], u)) {
+            Some(p) if e.score > p.0 => *p = (e.score, r),
+            Some(_) => {}
+            None => per_kernel.push((e.score, r)),
+        }
     }
+    per_kernel.sort_by(|a, b| b.0.total_cmp(&a.0));
+    per_kernel.into_iter().take(RIVALS).filter_map(|(_, r)| as_refinement(search, r)).collect()
 }

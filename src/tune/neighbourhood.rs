@@ -9,8 +9,10 @@
 //! along the same direction (2, 4, 8, ... steps, each refined from the
 //! answer's point) let a long climb take few rounds; where the structures are
 //! small enough for the lattice, probes 3 and 8 taps away in every direction
-//! step over maxima one tap wide. Of structures within
-//! 0.01 nats of the best the smallest is the answer ([`choose`]).
+//! step over maxima one tap wide, and where the leading walk would end,
+//! every structure within a few taps of it is refined from its point
+//! ([`box_jobs`]). Of structures within 0.01 nats of the best the smallest
+//! is the answer ([`choose`]).
 //!
 //! Several walks can start from several structures ([`settle_from`]: the
 //! answer and the best points of the lattice, [`super::lattice`]); they
@@ -123,8 +125,6 @@ pub struct Refined {
     pub wide: bool,
     /// Answers whose box has been refined.
     pub boxed: BTreeSet<(usize, usize)>,
-    /// (structure, answer) pairs refined in a box.
-    pub boxed_from: BTreeSet<((usize, usize), (usize, usize))>,
 }
 
 impl Refined {
@@ -157,6 +157,27 @@ pub fn starts_at(search: &mut Search, answer: &Refinement, layout: FirLayout, de
         starts.push(x0);
     }
     starts.into_iter().map(|x| (ti, x)).collect()
+}
+
+/// Every structure within [`box_radius`] taps of `answer`'s in both (free)
+/// orders, from `answer`'s point: also where another start refined it,
+/// since from this point it can end in another basin of the hyperparameters
+/// (corpus case 8: DC 22/23 refined from 20/23's optimum ends 0.1 nats above
+/// what a walk from elsewhere had found there).
+fn box_jobs(search: &mut Search, answer: &Refinement, limit: usize, free_ac: bool, free_c: bool) -> Vec<(usize, Vec<f64>)> {
+    let here = search.templates[answer.candidate.template].layout;
+    let r = box_radius(here.n_ac + here.n_c);
+    let mut jobs = Vec::new();
+    for da in -r..=r {
+        for dc in -r..=r {
+            let (a, c) = (here.n_ac as i64 + da, here.n_c as i64 + dc);
+            let free = (da == 0 || free_ac) && (dc == 0 || free_c);
+            if free && (da, dc) != (0, 0) && allowed(a, c, limit) {
+                jobs.extend(starts_at(search, answer, FirLayout { n_ac: a as usize, n_c: c as usize }, 0, true));
+            }
+        }
+    }
+    jobs
 }
 
 /// One walk from `start` (see the module documentation); its answer.
@@ -226,21 +247,7 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
         let top = refined.best.values().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
         let leads = answer.score >= top - super::stopping::HIT_NATS;
         if jobs.is_empty() && refined.wide && leads && refined.boxed.insert((here.n_ac, here.n_c)) {
-            let k0 = (here.n_ac, here.n_c);
-            let boxed_from = &mut refined.boxed_from;
-            let r = box_radius(here.n_ac + here.n_c);
-            for da in -r..=r {
-                for dc in -r..=r {
-                    let (a, c) = (here.n_ac as i64 + da, here.n_c as i64 + dc);
-                    let free = (da == 0 || free_ac) && (dc == 0 || free_c);
-                    let key = (a.max(0) as usize, c.max(0) as usize);
-                    // Also where another start refined it: from this answer's
-                    // point it can end in another basin of the hyperparameters.
-                    if free && allowed(a, c, limit) && (da, dc) != (0, 0) && boxed_from.insert((key, k0)) {
-                        jobs.extend(starts_at(search, &answer, FirLayout { n_ac: key.0, n_c: key.1 }, 0, true));
-                    }
-                }
-            }
+            jobs = box_jobs(search, &answer, limit, free_ac, free_c);
         }
         if jobs.is_empty() {
             break;
