@@ -34,12 +34,13 @@ fn the_subset_rule_picks_six_small_cases() {
     }
 }
 
-// Issue 31's bar, not met yet: with the line searches and the answer's
-// neighbourhood (the default) the seeds agree on case 16 of the six and not
-// on 8, 12, 24, 31 and 34 (docs/tuner.md#the-random-corpus-where-the-answer-still-depends-on-the-seed).
+// Issue 31's bar, not met yet: with the profile lattice and the walks (the
+// default) the seeds agree with each other and the reference on cases 8, 16
+// and 24 of the six and not on 12, 31 and 34
+// (docs/tuner.md#the-random-corpus-where-the-answer-still-depends-on-the-seed).
 // Enable it when they all do.
 #[test]
-#[ignore = "the seeds do not yet agree on cases 8, 12, 24, 31 and 34 (docs/tuner.md)"]
+#[ignore = "the seeds do not yet agree on cases 12, 31 and 34 (docs/tuner.md)"]
 fn seeds_agree_with_each_other_and_the_reference_on_the_subset() {
     let mut failures = Vec::new();
     for i in subset(6, 800) {

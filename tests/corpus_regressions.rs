@@ -1,6 +1,6 @@
 //! Corpus cases whose seeds disagreed before a change of the structure
 //! search, kept as regression tests of that change (issue 31). They are
-//! picked by that outcome, so they show the fix, not the corpus: the corpus report
+//! picked by that outcome (case 28 aside), so they show the fix, not the corpus: the corpus report
 //! (experiments/corpus/results.md) and `tests/corpus_cases.rs` (a subset
 //! picked by a rule) are the measure.
 //!
@@ -9,7 +9,8 @@
 //!   nats lower, so a line search never saw its own basin.
 //! * Case 39 (N 580): after the trade line opened near the order limit, the
 //!   seeds ended at DC 4/187 and 4/188, 1e-4 nats apart (a flat ridge of the
-//!   structure); the smallest structure within 0.01 nats is now the answer.
+//!   structure); the smallest structure within 0.01 nats is now the answer
+//!   (with the walks' box, DC 2/187, 0.009 nats below 4/187).
 //! * Case 8 (N 706 x 2): seeds ended at DC 15/26 and 20/34, 0.39 nats
 //!   apart, each a local maximum of the refined evidence over the plane;
 //!   the profile lattice (src/tune/lattice.rs) and the walks from its best
@@ -17,7 +18,14 @@
 //!   above the best earlier answer.
 //! * Case 27 (N 878): seeds ended at DC 225/67 and 227/65, two taps apart
 //!   along the trade line (0.32 nats); the walks' probes 3 taps away reach
-//!   223/69 from both, 0.001 nats above 225/67.
+//!   223/69 from both, 0.001 nats above 225/67, and the tie rule takes the
+//!   smaller `n_ac` of the two.
+//! * Case 24 (N 784): seeds ended at DC 36/110, DC 50/112 and obf+tc 39/100
+//!   (0.87 nats); with the finer lattice, the box where the leading walk
+//!   ends, and DC's own lattice where obf+tc led by less than 2 nats, every
+//!   seed ends at DC 50/112.
+//! * Case 28 (N 970 x 2): agreed before and after (DC 50/273); kept so that
+//!   the six cases here include one that no change of this kind fixed.
 mod common;
 
 use common::corpus::{answer, tune_default, tune_space, DataSet};
@@ -58,4 +66,14 @@ fn case_8_seeds_agree_with_each_other_and_the_reference() {
 #[test]
 fn case_27_seeds_agree_with_each_other_and_the_reference() {
     check(27);
+}
+
+#[test]
+fn case_24_seeds_agree_with_each_other_and_the_reference() {
+    check(24);
+}
+
+#[test]
+fn case_28_seeds_agree_with_each_other_and_the_reference() {
+    check(28);
 }
