@@ -114,6 +114,8 @@ pub fn settle_answer(
 /// basin the term's own search found (corpus case 17: obf and obf+tc at
 /// 4908.279 at one structure, named by seed).
 pub fn project_simpler(search: &mut Search, kernels: &[usize], best: &Refinement) {
+    /// Projections starting further below the answer than this are not refined.
+    const PROJECT_NATS: f64 = 1.0;
     if search.exhausted() {
         return;
     }
@@ -142,6 +144,14 @@ pub fn project_simpler(search: &mut Search, kernels: &[usize], best: &Refinement
             jobs.push((ti, x));
         }
     }
+    // Only projections that start within a nat of the answer can tie with it.
+    let values = search.values(&jobs, Stage::Answer);
+    let jobs: Vec<(usize, Vec<f64>)> = jobs
+        .into_iter()
+        .zip(values)
+        .filter(|(_, v)| v.as_ref().is_ok_and(|e| e.score > best.score - PROJECT_NATS))
+        .map(|(j, _)| j)
+        .collect();
     if !jobs.is_empty() {
         let found = search.refine_jobs_long(&jobs, Stage::Answer);
         for r in &found {

@@ -10,8 +10,10 @@
 //! quasi-random designs of its template (seeded by the run's seed and the
 //! round). Each round refines a few starts at once; a start that ends within
 //! [`HIT_NATS`] of the best agrees; one that ends higher becomes the answer
-//! and the count starts again. Rounds go on until the rule is met or the
-//! evaluation budget is spent (then a warning says so). The rule spends evaluations only where the
+//! and the count starts again. Where the structures are small enough for the
+//! profile lattice ([`super::lattice::finest`]), rounds go on until the rule
+//! is met or the evaluation budget is spent (then a warning says so); above
+//! it, after [`ROUNDS`] rounds. The rule spends evaluations only where the
 //! answer can still change, and the result does not depend on which start
 //! happened to come first, so not on the seed.
 use super::candidate::Stage;
@@ -23,6 +25,8 @@ use super::state::{distinct, Search};
 pub const AGREEING_STARTS: usize = 3;
 /// Distance (nats) within which a refinement has reached the answer.
 pub const HIT_NATS: f64 = 0.01;
+/// Rounds of new starts at most where the lattice does not run (large structures).
+const ROUNDS: usize = 3;
 /// Starts per round (one per core of the 2-core reference machine).
 const STARTS_PER_ROUND: usize = 2;
 /// Design points per round, of which the best distinct ones start.
@@ -87,10 +91,16 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
     }
     tried.extend(made.iter().map(|r| r.candidate.x.clone()));
     let mut earlier = earlier_optima(search, &best);
-    // No cap on the rounds: a rule that is not met never ends the search
-    // while the evaluation budget lasts.
+    // Where structures are small enough for the lattice, no cap on the
+    // rounds: a rule that is not met never ends the search while the
+    // evaluation budget lasts. Above it, each round costs seconds to
+    // minutes and the budget would take hours: [`ROUNDS`] at most.
+    let capped = super::lattice::finest(search.order_limit).is_none();
     for round in 0.. {
         if hits >= AGREEING_STARTS || search.exhausted() || (round >= MIN_ROUNDS && unseen_mass(&ends) < UNSEEN_MASS) {
+            break;
+        }
+        if capped && round >= ROUNDS {
             break;
         }
         // Earlier optima of the kernel first, then design points.
