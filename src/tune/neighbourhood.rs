@@ -314,15 +314,7 @@ mod tests {
     }
 
     fn refined(score: f64) -> Refinement {
-        Refinement {
-            candidate: super::super::candidate::Candidate { template: 0, x: vec![], stage: Stage::Answer },
-            score,
-            gamma: 1.0,
-            gradient: vec![],
-            free_gradient_norm: 0.0,
-            hessian_pd: None,
-            evaluations: 0,
-        }
+        Refinement::scored(score)
     }
 
     #[test]

@@ -66,6 +66,22 @@ pub struct Refinement {
     pub evaluations: usize,
 }
 
+#[cfg(test)]
+impl Refinement {
+    /// A refinement of template 0 at no point with only a score (unit tests of rules over scores).
+    pub(crate) fn scored(score: f64) -> Self {
+        Refinement {
+            candidate: Candidate { template: 0, x: vec![], stage: Stage::Answer },
+            score,
+            gamma: 1.0,
+            gradient: vec![],
+            free_gradient_norm: 0.0,
+            hessian_pd: None,
+            evaluations: 0,
+        }
+    }
+}
+
 /// A point with its value and gradient: (x, value, gradient).
 type Point = (Vec<f64>, f64, Vec<f64>);
 /// The best point of a run: (x, log evidence, gradient, noise variance in user units).
