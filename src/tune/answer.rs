@@ -170,16 +170,9 @@ pub fn project_simpler(search: &mut Search, kernels: &[usize], best: &Refinement
 pub fn simplest_tie(search: &Search, best: Refinement) -> Refinement {
     let t = &search.templates[best.candidate.template];
     let mut chosen: Option<(usize, f64, &crate::tune::Ranked)> = None;
-    for r in &search.ranked {
-        if !matches!(r.candidate.stage, Stage::Refined | Stage::Nested | Stage::Pushed | Stage::Answer | Stage::Start) {
-            continue;
-        }
-        let Ok(e) = &r.outcome else { continue };
+    for (r, e) in refined_at(search, t) {
         let u = &search.templates[r.candidate.template];
-        if e.gradient.is_none() || u.layout != t.layout || u.nonlinear != t.nonlinear || u.params.len() >= t.params.len() {
-            continue;
-        }
-        if e.score < best.score - stopping::HIT_NATS {
+        if u.params.len() >= t.params.len() || e.score < best.score - stopping::HIT_NATS {
             continue;
         }
         let better = chosen.as_ref().is_none_or(|&(n, s, _)| u.params.len() < n || (u.params.len() == n && e.score > s));
@@ -197,6 +190,22 @@ pub fn simplest_tie(search: &Search, best: Refinement) -> Refinement {
         best.score
     ));
     as_refinement(search, r).unwrap_or(best)
+}
+
+/// The refined points of the ranking (refinements of any phase, with their
+/// gradient; not design values) at `t`'s structure and nonlinear columns.
+fn refined_at<'s>(
+    search: &'s Search,
+    t: &'s super::candidate::Template,
+) -> impl Iterator<Item = (&'s crate::tune::Ranked, &'s crate::backend::Evaluation)> + 's {
+    search.ranked.iter().filter_map(move |r| {
+        if !matches!(r.candidate.stage, Stage::Refined | Stage::Nested | Stage::Pushed | Stage::Answer | Stage::Start) {
+            return None;
+        }
+        let e = r.outcome.as_ref().ok()?;
+        let u = &search.templates[r.candidate.template];
+        (e.gradient.is_some() && u.layout == t.layout && u.nonlinear == t.nonlinear).then_some((r, e))
+    })
 }
 
 /// A refined point of the ranking as a [`Refinement`] (`None` for a failed one).
@@ -231,16 +240,9 @@ const RIVALS: usize = 2;
 fn rivals(search: &Search, best: &Refinement) -> Vec<Refinement> {
     let t = &search.templates[best.candidate.template];
     let mut per_kernel: Vec<(f64, &crate::tune::Ranked)> = Vec::new();
-    for r in &search.ranked {
-        if !matches!(r.candidate.stage, Stage::Refined | Stage::Nested | Stage::Pushed | Stage::Answer | Stage::Start) {
-            continue;
-        }
-        let Ok(e) = &r.outcome else { continue };
+    for (r, e) in refined_at(search, t) {
         let u = &search.templates[r.candidate.template];
-        if e.gradient.is_none() || u.layout != t.layout || u.nonlinear != t.nonlinear || nesting::same_kernel(u, t) {
-            continue;
-        }
-        if e.score < best.score - RIVAL_NATS {
+        if nesting::same_kernel(u, t) || e.score < best.score - RIVAL_NATS {
             continue;
         }
         match per_kernel.iter_mut().find(|(_, o)| nesting::same_kernel(&search.templates[o.candidate.template], u)) {
