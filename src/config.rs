@@ -85,6 +85,11 @@ pub struct Diagnostics {
     /// start would end in a basin no start reached.
     #[serde(default)]
     pub unseen_basin_chance: f64,
+    /// Independent starts made since the answer last improved, none of which
+    /// ended above it: with exchangeable starts the chance that one more
+    /// would is `1 / (n + 1)`; the rule accepts below 0.05.
+    #[serde(default)]
+    pub starts_since_answer: usize,
     /// The FIR structures `[n_ac, n_c]` evaluated.
     pub structures: Vec<[usize; 2]>,
     /// Every other family and structure whose refined optimum lies within

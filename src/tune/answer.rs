@@ -10,7 +10,7 @@ use super::candidate::Stage;
 use super::push::PushLog;
 use super::refine::Refinement;
 use super::state::Search;
-use super::{families, lattice, nesting, orders, stopping};
+use super::{families, lattice, multistart, nesting, orders, stopping};
 use crate::config::LocalOptimum;
 
 /// Rounds of comparing the kernels at the answer's structure (each new winner
@@ -27,6 +27,8 @@ pub struct Answer {
     pub starts_reaching_answer: usize,
     /// The stopping rule's estimate of the chance that a further start finds an unseen basin.
     pub unseen_basin_chance: f64,
+    /// Starts made since the answer last improved ([`stopping::record_chance`]).
+    pub starts_since_answer: usize,
 }
 
 fn trace_best(search: &Search, phase: &str, r: &Refinement) {
@@ -47,6 +49,7 @@ pub fn settle_answer(
     let mut families_at_answer = Vec::new();
     let mut starts_reaching_answer = 0;
     let mut unseen_basin_chance = 1.0;
+    let mut starts_since_answer = 0;
     let expand = search.space.expand;
     for round in 0..COMPARE_ROUNDS {
         let before = search.templates[best.candidate.template].clone();
@@ -58,9 +61,8 @@ pub fn settle_answer(
         let (winner, table) = families::compare(search, kernels, best);
         families_at_answer = table;
         trace_best(search, "compare", &winner);
-        let (winner, hits, unseen) = stopping::agree(search, winner, independent);
-        starts_reaching_answer = hits;
-        unseen_basin_chance = unseen;
+        let (winner, hits, unseen, since) = stopping::agree(search, winner, independent);
+        (starts_reaching_answer, unseen_basin_chance, starts_since_answer) = (hits, unseen, since);
         trace_best(search, "agree", &winner);
         best = winner;
         let t = &search.templates[best.candidate.template];
@@ -78,8 +80,29 @@ pub fn settle_answer(
     // The lattice and the walks from fixed starts; a new structure gets the families
     // and the stopping rule again, so that the table and the statistic describe the answer.
     let before = search.templates[best.candidate.template].clone();
-    // Where the lattice is cheap, other families close below get theirs too.
-    let others = if lattice::finest(search.order_limit).is_some() { rivals(search, &best) } else { Vec::new() };
+    // Where the lattice is cheap, every kernel's own multistart at the answer's
+    // structure first: one above the answer is the answer.
+    let others = if lattice::finest(search.order_limit).is_some() {
+        let layout = search.templates[best.candidate.template].layout;
+        let found = multistart::at(search, kernels, independent, layout);
+        let mut replaced = None;
+        if let Some(top) = found.into_iter().next().filter(|r| r.score > best.score + stopping::HIT_NATS) {
+            trace_best(search, "multistart", &top);
+            replaced = Some(std::mem::replace(&mut best, top));
+        }
+        // The answer the multistart replaced keeps its own lattice (its
+        // family can lead at its own structures: corpus case 24).
+        let mut others = rivals(search, &best);
+        if let Some(old) = replaced {
+            let kept =
+                |r: &Refinement| nesting::same_kernel(&search.templates[r.candidate.template], &search.templates[old.candidate.template]);
+            others.retain(|r| !kept(r));
+            others.insert(0, old);
+        }
+        others
+    } else {
+        Vec::new()
+    };
     best = lattice::settle(search, best);
     for r in others {
         if search.exhausted() {
@@ -94,15 +117,15 @@ pub fn settle_answer(
     if !(nesting::same_kernel(&before, t) && before.layout == t.layout) {
         let (winner, table) = families::compare(search, kernels, best);
         families_at_answer = table;
-        let (winner, hits, unseen) = stopping::agree(search, winner, independent);
-        (starts_reaching_answer, unseen_basin_chance) = (hits, unseen);
+        let (winner, hits, unseen, since) = stopping::agree(search, winner, independent);
+        (starts_reaching_answer, unseen_basin_chance, starts_since_answer) = (hits, unseen, since);
         trace_best(search, "neighbourhood", &winner);
         best = winner;
     }
     project_simpler(search, kernels, &best);
     let best = simplest_tie(search, best);
     search.trace("families at the answer");
-    Answer { best, families_at_answer, starts_reaching_answer, unseen_basin_chance }
+    Answer { best, families_at_answer, starts_reaching_answer, unseen_basin_chance, starts_since_answer }
 }
 
 /// Each kernel of `kernels` with fewer hyperparameters than the answer's
@@ -232,25 +255,26 @@ const RIVAL_NATS: f64 = 2.0;
 const RIVALS: usize = 2;
 
 /// The best refined point at the answer's structure of each other kernel
-/// within [`RIVAL_NATS`] of the answer, best first (at most [`RIVALS`]):
-/// the structure landscape differs by family, and a family a little below
-/// at the answer's structure can lead at its own (corpus case 24: obf+tc
-/// 39/96 led DC at that structure on one seed, DC 50/112 lies 0.27 nats
-/// above it).
+/// within [`RIVAL_NATS`] of the answer, one per family label (the nine OBF
+/// kernels of the default space, by pole start and function count, would
+/// otherwise take every place), best first (at most [`RIVALS`]): the
+/// structure landscape differs by family, and a family a little below at
+/// the answer's structure can lead at its own (corpus case 24: obf+tc 39/96
+/// led DC at that structure on one seed, DC 50/112 lies 0.27 nats above it).
 fn rivals(search: &Search, best: &Refinement) -> Vec<Refinement> {
     let t = &search.templates[best.candidate.template];
-    let mut per_kernel: Vec<(f64, &crate::tune::Ranked)> = Vec::new();
+    let mut per_family: Vec<(f64, &crate::tune::Ranked)> = Vec::new();
     for (r, e) in refined_at(search, t) {
         let u = &search.templates[r.candidate.template];
         if nesting::same_kernel(u, t) || e.score < best.score - RIVAL_NATS {
             continue;
         }
-        match per_kernel.iter_mut().find(|(_, o)| nesting::same_kernel(&search.templates[o.candidate.template], u)) {
+        match per_family.iter_mut().find(|(_, o)| search.templates[o.candidate.template].family == u.family) {
             Some(p) if e.score > p.0 => *p = (e.score, r),
             Some(_) => {}
-            None => per_kernel.push((e.score, r)),
+            None => per_family.push((e.score, r)),
         }
     }
-    per_kernel.sort_by(|a, b| b.0.total_cmp(&a.0));
-    per_kernel.into_iter().take(RIVALS).filter_map(|(_, r)| as_refinement(search, r)).collect()
+    per_family.sort_by(|a, b| b.0.total_cmp(&a.0));
+    per_family.into_iter().take(RIVALS).filter_map(|(_, r)| as_refinement(search, r)).collect()
 }

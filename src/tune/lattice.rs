@@ -27,6 +27,7 @@
 //! Above it the walk starts from the answer alone and probes neither wide
 //! nor in a box.
 use super::candidate::Stage;
+use super::edges;
 use super::neighbourhood::{self, Refined};
 use super::refine::Refinement;
 use super::state::Search;
@@ -47,9 +48,16 @@ const LATTICE_DESIGN: usize = 1;
 /// L-BFGS iterations of one lattice point's refinement.
 const ITERATIONS: u64 = 30;
 
-/// The lattice's spacing for the order limit `limit` in `divisions`.
+/// The lattice's spacing for the order limit `limit` in `divisions`: odd,
+/// so that the lattice's orders alternate in parity.
+///
+/// Why odd: where a correlation sits at `-1` (a sampling zero), the evidence
+/// at fixed hyperparameters depends on the parity of the order (corpus case
+/// 31, DC with `rho_ac = -1`: 605.9 at 28/181, 605.7 at 26/181 and 30/181,
+/// but 205.8 at 27/181 and 208.1 at 29/181), and a lattice of odd orders
+/// only (spacing 14 from 1) never sees the even ones' basin.
 pub fn spacing(limit: usize, divisions: usize) -> usize {
-    limit.div_ceil(divisions).max(1)
+    limit.div_ceil(divisions).max(1) | 1
 }
 
 /// The finest lattice within [`COST`] and its spacing, if any.
@@ -111,9 +119,14 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
     };
     let here = search.templates[best.candidate.template].layout;
     let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
+    let mut moved: Vec<(usize, Vec<f64>)> = Vec::new();
     for &layout in lattice.iter().filter(|&&l| l != here) {
-        jobs.extend(neighbourhood::starts_at(search, &best, layout, LATTICE_DESIGN, true));
+        jobs.extend(neighbourhood::starts_at(search, &best, layout, LATTICE_DESIGN, false));
+        moved.extend(neighbourhood::starts_at(search, &best, layout, 0, true));
     }
+    // The answer's point at each lattice point, and the best of its edge singles there.
+    jobs.extend(edges::best_singles(search, &moved));
+    jobs.extend(moved);
     let found = search.refine_jobs_runs(&jobs, Stage::Answer, ITERATIONS, 1);
     let mut scored: Vec<(FirLayout, Refinement)> = Vec::new();
     for r in found {
@@ -134,7 +147,18 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
             .collect::<Vec<_>>()
             .join(", ")
     ));
-    neighbourhood::settle_from(search, best, starts, &mut refined)
+    let mut answer = neighbourhood::settle_from(search, best, starts, &mut refined);
+    // Edge starts at the answer; a higher basin walks again, with its own record.
+    for _ in 0..edges::ROUNDS {
+        let Some(e) = edges::refine_from_edges(search, &answer) else { break };
+        search.trace(&format!("  edge starts: {:.5} (answer {:.5})", e.score, answer.score));
+        if e.score <= answer.score + super::stopping::HIT_NATS {
+            break;
+        }
+        let mut fresh = Refined { wide: true, ..Refined::default() };
+        answer = neighbourhood::settle_from(search, e, Vec::new(), &mut fresh);
+    }
+    super::plane::settle(search, answer)
 }
 
 #[cfg(test)]
@@ -146,6 +170,10 @@ mod tests {
         let pts = points(100, 8);
         let s = spacing(100, 8);
         assert_eq!(s, 13);
+        // An even quotient is made odd: both parities of each order appear.
+        assert_eq!(spacing(210, 16), 15);
+        let orders: Vec<usize> = points(210, 16).iter().map(|l| l.n_ac).collect();
+        assert!(orders.contains(&16) && orders.contains(&31));
         // Every structure of the plane lies within one spacing of a lattice point.
         for a in 1..100 {
             for c in 1..=(100 - a) {

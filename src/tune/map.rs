@@ -104,7 +104,7 @@ pub fn applies(search: &Search, best: &Refinement) -> bool {
 }
 
 /// The statistics covering the whole plane up to the order limit (built once).
-fn plane_statistics<'s>(search: &'s mut Search) -> Option<&'s Statistics> {
+pub(crate) fn plane_statistics<'s>(search: &'s mut Search) -> Option<&'s Statistics> {
     let l = search.order_limit;
     let need = FirLayout { n_ac: l, n_c: l };
     search.ensure_cover(&[need]).ok()?;
@@ -131,7 +131,7 @@ fn keep_better(search: &Search, found: &mut BTreeMap<(usize, usize), Refinement>
 }
 
 /// The screen of one line at `r`'s hyperparameters into `out` (the best value per structure).
-fn screen(search: &Search, stats: &Statistics, r: &Refinement, line: ScreenLine, out: &mut BTreeMap<(usize, usize), f64>) {
+pub(crate) fn screen(search: &Search, stats: &Statistics, r: &Refinement, line: ScreenLine, out: &mut BTreeMap<(usize, usize), f64>) {
     let ratio = search.templates[r.candidate.template].ratio_config(&r.candidate.x);
     if let Ok(values) = screen_line(stats, &ratio, line) {
         for (k, lp) in values {
@@ -166,7 +166,7 @@ fn lattice(limit: usize, here: FirLayout) -> Vec<ScreenLine> {
 
 /// The best screened structures of one basin's screen: within [`MARGIN`] of
 /// its best, at most [`CANDIDATES`], at least [`SPREAD`] taps apart.
-fn candidates(screened: &BTreeMap<(usize, usize), f64>) -> Vec<(usize, usize)> {
+pub(crate) fn candidates(screened: &BTreeMap<(usize, usize), f64>) -> Vec<(usize, usize)> {
     let mut all: Vec<((usize, usize), f64)> = screened.iter().map(|(&k, &v)| (k, v)).collect();
     all.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let Some(&(_, top)) = all.first() else { return vec![] };
@@ -201,7 +201,12 @@ pub fn coarse(limit: usize) -> Vec<(usize, usize)> {
 
 /// Profile `structures` from the basin `from` (and from the nearest profiled
 /// optimum of the same kernel): the best refinement per structure.
-fn profile(search: &mut Search, from: &Refinement, structures: &[(usize, usize)], found: &mut BTreeMap<(usize, usize), Refinement>) {
+pub(crate) fn profile(
+    search: &mut Search,
+    from: &Refinement,
+    structures: &[(usize, usize)],
+    found: &mut BTreeMap<(usize, usize), Refinement>,
+) {
     let kernel = search.templates[from.candidate.template].kernel.label();
     let mut jobs = Vec::new();
     for &(a, c) in structures {
@@ -240,7 +245,7 @@ fn neighbours(s: (usize, usize), limit: usize) -> Vec<(usize, usize)> {
 }
 
 /// The best profiled refinement.
-fn best_of(found: &BTreeMap<(usize, usize), Refinement>) -> Option<&Refinement> {
+pub(crate) fn best_of(found: &BTreeMap<(usize, usize), Refinement>) -> Option<&Refinement> {
     found.values().max_by(|a, b| a.score.total_cmp(&b.score))
 }
 

@@ -14,6 +14,7 @@ pub mod batch;
 pub mod candidate;
 pub mod design;
 pub mod diagnostics;
+pub mod edges;
 pub mod evaluate;
 pub mod families;
 pub mod finish;
@@ -23,10 +24,12 @@ pub mod lattice;
 pub mod limits;
 pub mod local;
 pub mod map;
+pub mod multistart;
 pub mod neighbourhood;
 pub mod nesting;
 pub mod orders;
 pub mod output;
+pub mod plane;
 pub mod push;
 pub mod refine;
 pub mod region;
@@ -244,7 +247,13 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     diagnostics::trace(started, "landscape", evaluations);
     let limits = diagnostics::limit_gaps(backend, &bank, &templates, &best, objective);
     let mut diagnostics = diagnostics::diagnose(space, t, &best, &log, region_pd, local.optima, &structures, &limits, order_limit);
-    diagnostics::stopping_rule(&mut diagnostics, answer.families_at_answer, answer.starts_reaching_answer, answer.unseen_basin_chance);
+    diagnostics::stopping_rule(
+        &mut diagnostics,
+        answer.families_at_answer,
+        answer.starts_reaching_answer,
+        answer.unseen_basin_chance,
+        answer.starts_since_answer,
+    );
     diagnostics.runners_up = diagnostics::runners_up(&templates, &ranked, &best, RUNNER_UP_NATS);
     diagnostics.structure_map = structure_map.as_ref().map(|m| crate::config::MapSummary {
         screened: m.screened.len(),

@@ -62,8 +62,11 @@ pub fn box_radius(p: usize) -> i64 {
     (1..=BOX).rev().find(|&r| ((2 * r + 1) as f64).powi(2) * p3 <= BOX_COST).unwrap_or(1)
 }
 /// Longer steps probed in every direction each round (from the answer's
-/// point), where [`Refined::wide`] is set.
-const WIDE_STEPS: [i64; 2] = [3, 8];
+/// point), where [`Refined::wide`] is set: 2 keeps both orders' parity,
+/// which a correlation at `-1` makes matter (see [`super::lattice::spacing`]:
+/// there a one-tap step loses hundreds of nats and a walk of one-tap steps
+/// cannot move).
+const WIDE_STEPS: [i64; 3] = [2, 3, 8];
 
 /// The unit steps of the neighbourhood: either free order up or down, and one tap traded.
 fn directions(free_ac: bool, free_c: bool) -> Vec<(i64, i64)> {

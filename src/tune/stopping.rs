@@ -2,7 +2,13 @@
 //! least [`AGREEING_STARTS`] independent starts at its structure, or once the
 //! estimated chance that one more start ends in a basin no start reached
 //! (the Good–Turing estimate [`unseen_mass`]: the share of starts that were
-//! alone in their basin) is below [`UNSEEN_MASS`].
+//! alone in their basin) is below [`UNSEEN_MASS`], or once so many starts
+//! since the answer last improved ended no higher that, starts being
+//! exchangeable, the chance that the next one ends higher (`1 / (n + 1)`,
+//! [`record_chance`]) is below [`RECORD_CHANCE`]. The last bounds the rounds
+//! on a rugged landscape, where every start ends in a basin of its own and
+//! the first two never hold (corpus case 16: obf+tc at 2/204, starts ending
+//! anywhere from 2745 to 3196 below an answer at 3199).
 //!
 //! Starts are the answer's own path, the stage-2 refinements of its kernel
 //! and structure (each from a distinct basin of the design), the best distinct optima of its kernel
@@ -38,6 +44,16 @@ const BASIN_NATS: f64 = 0.05;
 pub const UNSEEN_MASS: f64 = 0.25;
 /// Rounds of new starts before [`UNSEEN_MASS`] may stop the rule.
 const MIN_ROUNDS: usize = 2;
+/// The rule stops once the chance that the next start ends above the answer
+/// ([`record_chance`]) is below this.
+pub const RECORD_CHANCE: f64 = 0.05;
+
+/// The chance that the next of exchangeable starts ends above the best of
+/// the `n` made since the answer last improved, none above it: the next is
+/// the highest of `n + 1` with probability `1 / (n + 1)`.
+pub fn record_chance(n: usize) -> f64 {
+    1.0 / (n as f64 + 1.0)
+}
 
 /// The Good–Turing estimate of the probability that one more start ends in a
 /// basin no start has reached yet: the share of starts whose basin (ends
@@ -64,14 +80,15 @@ pub fn unseen_mass(ends: &[f64]) -> f64 {
 /// Refine the answer's template from new independent starts until
 /// [`AGREEING_STARTS`] of them agree on its best optimum, or until the chance
 /// that a further start finds a basin not yet seen ([`unseen_mass`]) is below
-/// [`UNSEEN_MASS`]. Returns the answer, the number of starts that reached it
-/// and that chance.
+/// [`UNSEEN_MASS`]. Returns the answer, the number of starts that
+/// reached it, that chance and the starts made since the answer last
+/// improved ([`record_chance`]).
 ///
 /// `independent` are refinements from distinct basins of the design (stage
 /// 2): those of the answer's kernel and structure count as starts already
 /// made. When the answer is one of them it is counted once, by them; so the
 /// count never exceeds the starts that reached it.
-pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinement]) -> (Refinement, usize, f64) {
+pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinement]) -> (Refinement, usize, f64, usize) {
     let ti = best.candidate.template;
     let mut tried: Vec<Vec<f64>> = vec![best.candidate.x.clone()];
     let t = &search.templates[ti];
@@ -84,6 +101,8 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
         .collect();
     let reached = made.iter().filter(|r| r.score >= best.score - HIT_NATS).count();
     let mut hits = reached.max(1);
+    // Starts since the answer last improved: the stage-2 ones but the answer's own.
+    let mut since = made.len().saturating_sub(1);
     // Where every start ended (the answer's own path, or the stage-2 starts that reached it).
     let mut ends: Vec<f64> = made.iter().map(|r| r.score).collect();
     if reached == 0 {
@@ -97,7 +116,8 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
     // minutes and the budget would take hours: [`ROUNDS`] at most.
     let capped = super::lattice::finest(search.order_limit).is_none();
     for round in 0.. {
-        if hits >= AGREEING_STARTS || search.exhausted() || (round >= MIN_ROUNDS && unseen_mass(&ends) < UNSEEN_MASS) {
+        let settled = unseen_mass(&ends) < UNSEEN_MASS || record_chance(since) < RECORD_CHANCE;
+        if hits >= AGREEING_STARTS || search.exhausted() || (round >= MIN_ROUNDS && settled) {
             break;
         }
         if capped && round >= ROUNDS {
@@ -142,9 +162,11 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
                 "  stopping-rule start (round {round}): {:.5} ({} evaluations) vs best {:.5}",
                 r.score, r.evaluations, best.score
             ));
+            since += 1;
             if r.score > best.score + HIT_NATS {
                 best = r;
                 hits = 1;
+                since = 0;
             } else if r.score >= best.score - HIT_NATS {
                 hits += 1;
                 if r.score > best.score {
@@ -153,7 +175,7 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
             }
         }
     }
-    (best, hits, unseen_mass(&ends))
+    (best, hits, unseen_mass(&ends), since)
 }
 
 /// Other structures whose best refined point of the answer's kernel lies within this many nats of the answer are refined again.
@@ -237,7 +259,32 @@ fn earlier_optima(search: &Search, best: &Refinement) -> Vec<Vec<f64>> {
 
 #[cfg(test)]
 mod tests {
-    use super::unseen_mass;
+    use super::{record_chance, unseen_mass, RECORD_CHANCE};
+
+    #[test]
+    fn the_record_chance_is_that_of_the_next_of_exchangeable_draws_being_the_highest() {
+        // Brute force: of every ordering of n + 1 distinct values, the share
+        // in which the last is the highest.
+        fn share(m: usize) -> f64 {
+            let mut perm: Vec<usize> = (0..m).collect();
+            let (mut last_highest, mut all) = (0usize, 0usize);
+            loop {
+                all += 1;
+                last_highest += usize::from(perm[m - 1] == m - 1);
+                // Next permutation (lexicographic).
+                let Some(i) = (0..m - 1).rev().find(|&i| perm[i] < perm[i + 1]) else { break };
+                let j = (i + 1..m).rev().find(|&j| perm[j] > perm[i]).unwrap_or(i + 1);
+                perm.swap(i, j);
+                perm[i + 1..].reverse();
+            }
+            last_highest as f64 / all as f64
+        }
+        for n in 0..6 {
+            assert!((record_chance(n) - share(n + 1)).abs() < 1e-12, "n = {n}");
+        }
+        // The rule needs 20 starts without a higher one.
+        assert!(record_chance(20) < RECORD_CHANCE && record_chance(19) >= RECORD_CHANCE);
+    }
 
     #[test]
     fn unseen_mass_is_the_share_of_singleton_basins() {
