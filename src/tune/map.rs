@@ -167,15 +167,21 @@ fn lattice(limit: usize, here: FirLayout) -> Vec<ScreenLine> {
 /// The best screened structures of one basin's screen: within [`MARGIN`] of
 /// its best, at most [`CANDIDATES`], at least [`SPREAD`] taps apart.
 pub(crate) fn candidates(screened: &BTreeMap<(usize, usize), f64>) -> Vec<(usize, usize)> {
+    spread_candidates(screened, CANDIDATES, SPREAD)
+}
+
+/// The best screened structures within [`MARGIN`] of the best, at most
+/// `most`, more than `spread` taps apart (Chebyshev distance), best first.
+pub(crate) fn spread_candidates(screened: &BTreeMap<(usize, usize), f64>, most: usize, spread: usize) -> Vec<(usize, usize)> {
     let mut all: Vec<((usize, usize), f64)> = screened.iter().map(|(&k, &v)| (k, v)).collect();
     all.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let Some(&(_, top)) = all.first() else { return vec![] };
     let mut out: Vec<(usize, usize)> = Vec::new();
     for (s, v) in all {
-        if v < top - MARGIN || out.len() >= CANDIDATES {
+        if v < top - MARGIN || out.len() >= most {
             break;
         }
-        if out.iter().all(|o| o.0.abs_diff(s.0).max(o.1.abs_diff(s.1)) > SPREAD) {
+        if out.iter().all(|o| o.0.abs_diff(s.0).max(o.1.abs_diff(s.1)) > spread) {
             out.push(s);
         }
     }

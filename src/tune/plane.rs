@@ -34,19 +34,7 @@ pub const SPREAD: usize = 6;
 /// The best screened structures: within [`super::map::MARGIN`] of the best,
 /// more than [`SPREAD`] taps apart, at most [`CANDIDATES`], best first.
 pub fn candidates(screened: &BTreeMap<(usize, usize), f64>) -> Vec<(usize, usize)> {
-    let mut all: Vec<((usize, usize), f64)> = screened.iter().map(|(&k, &v)| (k, v)).collect();
-    all.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    let Some(&(_, top)) = all.first() else { return vec![] };
-    let mut out: Vec<(usize, usize)> = Vec::new();
-    for (s, v) in all {
-        if v < top - map::MARGIN || out.len() >= CANDIDATES {
-            break;
-        }
-        if out.iter().all(|o| o.0.abs_diff(s.0).max(o.1.abs_diff(s.1)) > SPREAD) {
-            out.push(s);
-        }
-    }
-    out
+    map::spread_candidates(screened, CANDIDATES, SPREAD)
 }
 
 /// Screen the plane at `answer`'s hyperparameters and its corners, profile
