@@ -9,8 +9,10 @@
 //! the spacing `s` the limit over 16, 12 or 8 ([`DIVISIONS`]: the finest
 //! lattice within the cost rule below). Each point is refined by
 //! L-BFGS from the best point of a fixed design there (seeded by the family
-//! and the structure, not the run) and from the answer's point clamped into
-//! it (continuation from the answer's hyperparameters). The best [`WALKS`]
+//! and the structure, not the run), from the answer's point clamped into
+//! it (continuation from the answer's hyperparameters), and from the best
+//! by value of that point's edge singles and physical corners
+//! ([`super::edges::best_singles`]) where it is higher. The best [`WALKS`]
 //! points that lie at least one spacing apart, within [`MARGIN`] nats of the
 //! best, each start a walk; the answer is the best of the walks' ends.
 //!
@@ -25,7 +27,9 @@
 //! [`COST`]: 16 divisions up to order limits of about 255, 12 up to about
 //! 290, 8 up to about 375 (records of about 1,120 samples per trial).
 //! Above it the walk starts from the answer alone and probes neither wide
-//! nor in a box.
+//! nor in a box. Where it runs, the walks' answer then gets edge starts
+//! ([`super::edges`]) and the plane screen ([`super::plane`]), each of
+//! which walks again from a higher point.
 use super::candidate::Stage;
 use super::edges;
 use super::neighbourhood::{self, Refined};

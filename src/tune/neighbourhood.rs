@@ -8,7 +8,7 @@
 //! neighbourhood refined (or the budget ends). After a move, probes further
 //! along the same direction (2, 4, 8, ... steps, each refined from the
 //! answer's point) let a long climb take few rounds; where the structures are
-//! small enough for the lattice, probes 3 and 8 taps away in every direction
+//! small enough for the lattice, probes 2, 3 and 8 taps away in every direction
 //! step over maxima one tap wide, and where the leading walk would end,
 //! every structure within a few taps of it is refined from its point
 //! ([`box_jobs`]). Of structures within 0.01 nats of the best the smallest
