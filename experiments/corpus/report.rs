@@ -54,7 +54,7 @@ fn judge(seeds: &[Record], reference: Option<&Record>, best: Option<&Record>) ->
         if gap > TOL {
             why.push(format!("{:.3} nats below the reference ({} by {})", gap, label(best), best.run));
         }
-        if seeds.iter().any(|r| r.warnings.iter().any(|w| w.contains("budget"))) {
+        if seeds.iter().any(|r| budget_ended(r)) {
             why.push("evaluation budget reached".into());
         }
     }
@@ -103,7 +103,7 @@ pub fn write(cases: &[u64], runs: &Path, out: &Path) -> Result<(), String> {
     // How often the evaluation budget, not a rule, ended a tune (issue 31: a
     // rule that is not met never ends the search while the budget lasts).
     let tunes: Vec<&Record> = rows.iter().flat_map(|(_, r)| r.seeds.iter()).filter(|r| r.error.is_none()).collect();
-    let budget = tunes.iter().filter(|r| r.warnings.iter().any(|w| w.contains("budget"))).count();
+    let budget = tunes.iter().filter(|r| budget_ended(r)).count();
     let _ = writeln!(
         md,
         "The evaluation budget (default `max_evaluations`) ended {budget} of {} seed runs before the search's own rules did.\n",
@@ -267,4 +267,11 @@ fn by_length(points: &[(f64, f64, usize)]) -> String {
         let _ = writeln!(t, "| {lo:.0} .. {hi_label} | {} | {med:.1} | {:.1} |", s.len(), s[s.len() - 1]);
     }
     t
+}
+
+/// Whether the evaluation budget ended a tune: it spent at least the default
+/// `max_evaluations` (the search stops on `evaluations >= budget`; a warning's
+/// words name the budget whether or not it was the cause).
+fn budget_ended(r: &Record) -> bool {
+    r.evaluations >= kilc::tune::space::SearchSpace::default().max_evaluations
 }

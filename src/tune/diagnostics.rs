@@ -77,7 +77,14 @@ pub fn trace_work(work: &std::collections::BTreeMap<usize, usize>) {
 /// The stopping rule's part of the diagnostics: every kernel's optimum at the
 /// answer's structure, the starts that reached the answer, the estimated
 /// chance of an unseen basin, and a warning where the rule was not met.
-pub fn stopping_rule(d: &mut Diagnostics, families_at_answer: Vec<LocalOptimum>, starts: usize, unseen: f64, since: usize) {
+pub fn stopping_rule(
+    d: &mut Diagnostics,
+    families_at_answer: Vec<LocalOptimum>,
+    starts: usize,
+    unseen: f64,
+    since: usize,
+    budget_spent: bool,
+) {
     d.families_at_answer = families_at_answer;
     d.starts_reaching_answer = starts;
     d.unseen_basin_chance = unseen;
@@ -86,11 +93,16 @@ pub fn stopping_rule(d: &mut Diagnostics, families_at_answer: Vec<LocalOptimum>,
         starts >= stopping::AGREEING_STARTS || unseen < stopping::UNSEEN_MASS || stopping::record_chance(since) < stopping::RECORD_CHANCE;
     if !met {
         d.warnings.push(format!(
-            "the answer was reached from {starts} independent start(s), fewer than the {} the stopping rule asks for; the estimated chance that one more start finds a basin no start reached is {unseen:.2} (the rule accepts below {}); and after {since} start(s) since the answer last improved, the chance that the next ends higher is {:.2} (the rule accepts below {}): another basin may be better. The search ended before the rule was met: the evaluation budget (max_evaluations) ran out, so raise it, or, for structures above the profile lattice's size, the stopping rule's round cap",
+            "the answer was reached from {starts} independent start(s), fewer than the {} the stopping rule asks for; the estimated chance that one more start finds a basin no start reached is {unseen:.2} (the rule accepts below {}); and after {since} start(s) since the answer last improved, the chance that the next ends higher is {:.2} (the rule accepts below {}): another basin may be better. {}",
             stopping::AGREEING_STARTS,
             stopping::UNSEEN_MASS,
             stopping::record_chance(since),
-            stopping::RECORD_CHANCE
+            stopping::RECORD_CHANCE,
+            if budget_spent {
+                "The evaluation budget (max_evaluations) ran out before the rule was met: raise it"
+            } else {
+                "The stopping rule's round cap for structures above the profile lattice's size ended it"
+            }
         ));
     }
 }

@@ -207,7 +207,8 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     let objective = search.objective;
     let request = Request { gradients: false, objective };
     diagnostics::trace_work(&search.work_by_size);
-    let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, started, map: structure_map, .. } = search;
+    let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, started, map: structure_map, budget, .. } =
+        search;
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
     // The map's figure marks the tune's answer (the answer phase can move on
@@ -253,6 +254,7 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
         answer.starts_reaching_answer,
         answer.unseen_basin_chance,
         answer.starts_since_answer,
+        evaluations >= budget,
     );
     diagnostics.runners_up = diagnostics::runners_up(&templates, &ranked, &best, RUNNER_UP_NATS);
     diagnostics.structure_map = structure_map.as_ref().map(|m| crate::config::MapSummary {
