@@ -128,19 +128,8 @@ pub fn refine_from_edges(search: &mut Search, best: &Refinement) -> Option<Refin
         return None;
     }
     let values = search.values(&jobs, Stage::Answer);
-    let mut scored: Vec<(f64, usize, Vec<f64>)> =
-        jobs.into_iter().zip(values).filter_map(|((t, x), v)| v.ok().map(|e| (e.score, t, x))).collect();
-    // Stable: among equal values the earlier start first.
-    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let mut chosen: Vec<(usize, Vec<f64>)> = Vec::new();
-    for (_, t, x) in scored {
-        if chosen.len() >= STARTS {
-            break;
-        }
-        if chosen.iter().all(|(_, y)| super::state::distinct(y, &x)) {
-            chosen.push((t, x));
-        }
-    }
+    let scored: Vec<(f64, (usize, Vec<f64>))> = jobs.into_iter().zip(values).filter_map(|(j, v)| v.ok().map(|e| (e.score, j))).collect();
+    let chosen = super::state::best_distinct(scored, STARTS, |(_, x)| x);
     let iterations = search.space.iterations;
     let found = search.refine_jobs_runs(&chosen, Stage::Answer, iterations, 2);
     found.into_iter().max_by(|a, b| a.score.total_cmp(&b.score))

@@ -13,7 +13,7 @@
 //! close to the answer gets its own lattice and walks ([`super::answer`]).
 use super::candidate::Stage;
 use super::refine::Refinement;
-use super::state::{distinct, Search};
+use super::state::{best_distinct, Search};
 use crate::kernel::FirLayout;
 
 /// Design points per kernel.
@@ -44,20 +44,9 @@ pub fn at(search: &mut Search, kernels: &[usize], pooled: &[Refinement], layout:
     let mut starts: Vec<(usize, Vec<f64>)> = Vec::new();
     let mut values = values.into_iter();
     for (ti, points) in designs {
-        let mut scored: Vec<(f64, Vec<f64>)> =
+        let scored: Vec<(f64, Vec<f64>)> =
             points.into_iter().zip(values.by_ref()).filter_map(|(p, v)| v.ok().map(|e| (e.score, p))).collect();
-        // Stable: among equal values the earlier point first.
-        scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let mut chosen: Vec<Vec<f64>> = Vec::new();
-        for (_, p) in scored {
-            if chosen.len() >= STARTS {
-                break;
-            }
-            if chosen.iter().all(|c| distinct(c, &p)) {
-                chosen.push(p);
-            }
-        }
-        starts.extend(chosen.into_iter().map(|p| (ti, p)));
+        starts.extend(best_distinct(scored, STARTS, |p| p).into_iter().map(|p| (ti, p)));
     }
     // The search's own independent optima, each moved to the structure.
     for r in pooled {

@@ -276,18 +276,7 @@ impl Search<'_> {
             self.ranked
                 .push(Ranked { candidate: Candidate { template: ti, x: p, stage: Stage::Pushed }, outcome: e.map_err(|e| e.to_string()) });
         }
-        // Stable: among equal values the earlier point first.
-        scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let mut out: Vec<Vec<f64>> = Vec::new();
-        for (_, p) in scored {
-            if out.len() >= keep {
-                break;
-            }
-            if out.iter().all(|o| distinct(o, &p)) {
-                out.push(p);
-            }
-        }
-        out
+        best_distinct(scored, keep, |p| p)
     }
 
     /// A template like `ti` at structure `layout`: an existing one with the same
@@ -418,6 +407,22 @@ pub fn record(r: &Refinement) -> Ranked {
         candidate: r.candidate.clone(),
         outcome: Ok(Evaluation { score: r.score, gamma: r.gamma, gradient: Some(r.gradient.clone()), precision: "f64" }),
     }
+}
+
+/// Of `scored` items, the best `keep` whose points (`point`) are pairwise
+/// [`distinct`], best first; stable: among equal values the earlier first.
+pub(crate) fn best_distinct<T>(mut scored: Vec<(f64, T)>, keep: usize, point: impl Fn(&T) -> &[f64]) -> Vec<T> {
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut out: Vec<T> = Vec::new();
+    for (_, item) in scored {
+        if out.len() >= keep {
+            break;
+        }
+        if out.iter().all(|o| distinct(point(o), point(&item))) {
+            out.push(item);
+        }
+    }
+    out
 }
 
 /// Whether two points lie in different places (max-norm distance in coordinates above 0.25).
