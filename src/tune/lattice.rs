@@ -159,8 +159,7 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
         if e.score <= answer.score + super::stopping::HIT_NATS {
             break;
         }
-        let mut fresh = Refined { wide: true, ..Refined::default() };
-        answer = neighbourhood::settle_from(search, e, Vec::new(), &mut fresh);
+        answer = neighbourhood::settle_afresh(search, e);
     }
     super::plane::settle(search, answer)
 }

@@ -93,14 +93,18 @@ pub fn held_orders(limit: usize) -> Vec<usize> {
 /// Whether the map applies: asked for (`structure = "map"`), the evidence, both orders free and growing, and
 /// a kernel whose prior has a closed-form precision.
 pub fn applies(search: &Search, best: &Refinement) -> bool {
-    let t = &search.templates[best.candidate.template];
-    search.space.structure == super::space::StructureSearch::Map
-        && search.space.expand
+    search.space.structure == super::space::StructureSearch::Map && screenable(search, best) && search.source.is_some()
+}
+
+/// Whether the structure plane can be screened from `best`: the evidence,
+/// both orders free and growing, and a kernel whose prior has a closed-form
+/// precision (the map's and the plane screen's condition, [`super::plane`]).
+pub(crate) fn screenable(search: &Search, best: &Refinement) -> bool {
+    search.space.expand
         && search.space.n_ac_given.is_none()
         && search.space.n_c_given.is_none()
         && search.objective.noise().is_some()
-        && SidePrecision::supports(&t.kernel)
-        && search.source.is_some()
+        && SidePrecision::supports(&search.templates[best.candidate.template].kernel)
 }
 
 /// The statistics covering the whole plane up to the order limit (built once).

@@ -277,6 +277,13 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
     settle_from(search, best, Vec::new(), &mut Refined::default())
 }
 
+/// A wide walk from `start` with a record of its own: a point in another
+/// basin of the hyperparameters (an edge start, a screened structure)
+/// refines the structures earlier walks refined from their own points.
+pub fn settle_afresh(search: &mut Search, start: Refinement) -> Refinement {
+    settle_from(search, start, Vec::new(), &mut Refined { wide: true, ..Refined::default() })
+}
+
 /// Walks from `best` and from each of `others` (best first), sharing
 /// `refined`; the answer is [`choose`] over the walks' ends.
 pub fn settle_from(search: &mut Search, best: Refinement, others: Vec<Refinement>, refined: &mut Refined) -> Refinement {

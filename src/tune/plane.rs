@@ -15,11 +15,11 @@
 //! 600), which neither the lattice nor a walk from elsewhere can see, and a
 //! screen at those hyperparameters does, for about one evaluation per line.
 use super::candidate::{Candidate, Stage};
-use super::neighbourhood::{self, Refined};
+use super::neighbourhood;
 use super::refine::Refinement;
 use super::state::Search;
 use super::{edges, map};
-use crate::evidence::screen::{Grow, ScreenLine, SidePrecision};
+use crate::evidence::screen::{Grow, ScreenLine};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 
@@ -41,13 +41,7 @@ pub fn candidates(screened: &BTreeMap<(usize, usize), f64>) -> Vec<(usize, usize
 /// the best screened structures, and walk from a higher one; the answer.
 pub fn settle(search: &mut Search, answer: Refinement) -> Refinement {
     let ti = answer.candidate.template;
-    let applies = SidePrecision::supports(&search.templates[ti].kernel)
-        && search.space.expand
-        && search.space.n_ac_given.is_none()
-        && search.space.n_c_given.is_none()
-        && search.objective.noise().is_some()
-        && !search.exhausted();
-    if !applies {
+    if !map::screenable(search, &answer) || search.exhausted() {
         return answer;
     }
     let limit = search.order_limit;
@@ -85,8 +79,7 @@ pub fn settle(search: &mut Search, answer: Refinement) -> Refinement {
     if top.score <= answer.score + super::stopping::HIT_NATS {
         return answer;
     }
-    let mut fresh = Refined { wide: true, ..Refined::default() };
-    neighbourhood::settle_from(search, top, Vec::new(), &mut fresh)
+    neighbourhood::settle_afresh(search, top)
 }
 
 #[cfg(test)]
