@@ -111,6 +111,23 @@ fn whole_pairs(poles: &[[f64; 2]], functions: usize) -> usize {
     f
 }
 
+/// The leading entries of `poles` that the first `functions` functions use
+/// (cycling through the groups: a real pole gives one function, a conjugate
+/// pair two); all of them where the functions go round the list. The
+/// groups after the cut would only add hyperparameters that move nothing.
+fn used_poles(poles: &[[f64; 2]], functions: usize) -> &[[f64; 2]] {
+    let (mut i, mut count) = (0, 0);
+    while i < poles.len() && count < functions {
+        if poles[i][1].abs() < 1e-12 {
+            (i, count) = (i + 1, count + 1);
+        } else {
+            let conjugate_next = i + 1 < poles.len() && (poles[i + 1][1] + poles[i][1]).abs() < 1e-9;
+            (i, count) = (i + if conjugate_next { 2 } else { 1 }, count + 2);
+        }
+    }
+    &poles[..i]
+}
+
 /// A side's seed poles in canonical order, with the seeds clamped inside the
 /// search boxes, and their stage-1 coordinates.
 /// Seeded poles: the poles, their stage-1 coordinates, and each coordinate's box and transform.
@@ -205,9 +222,9 @@ pub(crate) fn search_templates(ctx: &SearchContext) -> Vec<SearchTemplate> {
     let mut out = Vec::new();
     let (dlo, dhi) = (ctx.obf.decay.min.max(1e-3), ctx.obf.decay.max.min(0.999));
     for (origin, c, a) in pole_sets(ctx) {
-        let (pc, xc, bc) = seed_poles(&c);
-        let (pa, xa, ba) = seed_poles(&a);
         for &functions in &ctx.obf.functions {
+            let (pc, xc, bc) = seed_poles(used_poles(&c, functions));
+            let (pa, xa, ba) = seed_poles(used_poles(&a, functions));
             let kernel = ObfParams {
                 functions_c: Some(whole_pairs(&pc, functions)),
                 functions_ac: Some(whole_pairs(&pa, functions)),
@@ -239,4 +256,52 @@ pub(crate) fn search_templates(ctx: &SearchContext) -> Vec<SearchTemplate> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_poles_after_the_last_function_are_dropped() {
+        let (pair, real) = ([0.9, 0.2], [-0.5, 0.0]);
+        let conj = [0.9, -0.2];
+        let poles = [real, pair, conj, [0.3, 0.0]];
+        assert_eq!(used_poles(&poles, 1), &poles[..1]);
+        // A cut inside the pair keeps the whole pair.
+        assert_eq!(used_poles(&poles, 2), &poles[..3]);
+        assert_eq!(used_poles(&poles, 3), &poles[..3]);
+        assert_eq!(used_poles(&poles, 4), &poles[..]);
+        assert_eq!(used_poles(&poles, 9), &poles[..]);
+        assert!(used_poles(&[], 4).is_empty());
+    }
+
+    #[test]
+    fn dropping_the_unused_poles_leaves_the_kernel_as_it_was() {
+        use crate::kernel::{build, FamilyParams, FirLayout};
+        let causal = vec![[-0.5, 0.0], [0.9, 0.2], [0.9, -0.2], [0.3, 0.0], [-0.2, 0.6], [-0.2, -0.6]];
+        let anti = vec![[0.4, 0.0], [-0.7, 0.0]];
+        let layout = FirLayout { n_ac: 30, n_c: 40 };
+        for functions in [1, 2, 3, 4, 5] {
+            let spec = |c: &[[f64; 2]], a: &[[f64; 2]]| {
+                ObfParams {
+                    causal_poles: c.to_vec(),
+                    anticausal_poles: a.to_vec(),
+                    lambda: 2.0,
+                    functions_c: Some(whole_pairs(c, functions)),
+                    functions_ac: Some(functions),
+                    decay: Some(0.7),
+                }
+                .into_spec()
+            };
+            let full = build(&spec(&causal, &anti), layout).unwrap().factor().unwrap().w;
+            let cut = build(&spec(used_poles(&causal, functions), used_poles(&anti, functions)), layout).unwrap().factor().unwrap().w;
+            assert_eq!((full.nrows(), full.ncols()), (cut.nrows(), cut.ncols()), "functions {functions}");
+            for j in 0..full.ncols() {
+                for i in 0..full.nrows() {
+                    assert!((full[(i, j)] - cut[(i, j)]).abs() <= 1e-14 * (1.0 + full[(i, j)].abs()), "functions {functions}: W[{i}, {j}]");
+                }
+            }
+        }
+    }
 }
