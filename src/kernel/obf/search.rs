@@ -111,41 +111,27 @@ fn whole_pairs(poles: &[[f64; 2]], functions: usize) -> usize {
     f
 }
 
-/// The leading entries of `poles` that the first `functions` functions use
-/// (cycling through the groups: a real pole gives one function, a conjugate
-/// pair two); all of them where the functions go round the list. The
-/// groups after the cut would only add hyperparameters that move nothing.
-fn used_poles(poles: &[[f64; 2]], functions: usize) -> &[[f64; 2]] {
-    let (mut i, mut count) = (0, 0);
-    while i < poles.len() && count < functions {
-        if poles[i][1].abs() < 1e-12 {
-            (i, count) = (i + 1, count + 1);
-        } else {
-            let conjugate_next = i + 1 < poles.len() && (poles[i + 1][1] + poles[i][1]).abs() < 1e-9;
-            (i, count) = (i + if conjugate_next { 2 } else { 1 }, count + 2);
-        }
-    }
-    &poles[..i]
-}
-
 /// A side's seed poles in canonical order, with the seeds clamped inside the
-/// search boxes, and their stage-1 coordinates.
+/// search boxes, and their stage-1 coordinates: the leading groups that the
+/// first `functions` functions use (a real pole gives one function, a
+/// conjugate pair two; all of them where the functions go round the list),
+/// since the groups after the cut would only add hyperparameters that move nothing.
 /// Seeded poles: the poles, their stage-1 coordinates, and each coordinate's box and transform.
 type SeedPoles = (Vec<[f64; 2]>, Vec<f64>, Vec<(f64, f64, Transform)>);
 /// A pole set of a search: origin, causal poles, anti-causal poles.
 type PoleSet = (String, Vec<[f64; 2]>, Vec<[f64; 2]>);
 
-fn seed_poles(poles: &[[f64; 2]]) -> SeedPoles {
+fn seed_poles(poles: &[[f64; 2]], functions: usize) -> SeedPoles {
     let (mut out, mut coords, mut boxes) = (Vec::new(), Vec::new(), Vec::new());
-    let mut i = 0;
-    while i < poles.len() {
+    let (mut i, mut count) = (0, 0);
+    while i < poles.len() && count < functions {
         let p = poles[i];
         if p[1].abs() < 1e-12 {
             let re = Transform::Atanh.value(Transform::Atanh.coord(p[0].clamp(-0.98, 0.98)));
             coords.push(Transform::Atanh.coord(p[0].clamp(-0.98, 0.98)));
             boxes.push((-0.99, 0.99, Transform::Atanh));
             out.push([re, 0.0]);
-            i += 1;
+            (i, count) = (i + 1, count + 1);
         } else {
             let r = p[0].hypot(p[1]).clamp(0.01, 0.98);
             let a = p[1].abs().atan2(p[0]).clamp(0.01, PI - 0.01);
@@ -159,6 +145,7 @@ fn seed_poles(poles: &[[f64; 2]]) -> SeedPoles {
             out.push([r * a.cos(), -r * a.sin()]);
             // Skip the conjugate (listed next to it).
             i += if i + 1 < poles.len() && (poles[i + 1][1] + p[1]).abs() < 1e-9 { 2 } else { 1 };
+            count += 2;
         }
     }
     (out, coords, boxes)
@@ -223,8 +210,8 @@ pub(crate) fn search_templates(ctx: &SearchContext) -> Vec<SearchTemplate> {
     let (dlo, dhi) = (ctx.obf.decay.min.max(1e-3), ctx.obf.decay.max.min(0.999));
     for (origin, c, a) in pole_sets(ctx) {
         for &functions in &ctx.obf.functions {
-            let (pc, xc, bc) = seed_poles(used_poles(&c, functions));
-            let (pa, xa, ba) = seed_poles(used_poles(&a, functions));
+            let (pc, xc, bc) = seed_poles(&c, functions);
+            let (pa, xa, ba) = seed_poles(&a, functions);
             let kernel = ObfParams {
                 functions_c: Some(whole_pairs(&pc, functions)),
                 functions_ac: Some(whole_pairs(&pa, functions)),
@@ -267,13 +254,18 @@ mod tests {
         let (pair, real) = ([0.9, 0.2], [-0.5, 0.0]);
         let conj = [0.9, -0.2];
         let poles = [real, pair, conj, [0.3, 0.0]];
-        assert_eq!(used_poles(&poles, 1), &poles[..1]);
+        let kept = |functions: usize| {
+            let (p, x, b) = seed_poles(&poles, functions);
+            assert_eq!((x.len(), b.len()), (p.len(), p.len()), "one coordinate per real pole and per pair member");
+            p.len()
+        };
+        assert_eq!(kept(1), 1);
         // A cut inside the pair keeps the whole pair.
-        assert_eq!(used_poles(&poles, 2), &poles[..3]);
-        assert_eq!(used_poles(&poles, 3), &poles[..3]);
-        assert_eq!(used_poles(&poles, 4), &poles[..]);
-        assert_eq!(used_poles(&poles, 9), &poles[..]);
-        assert!(used_poles(&[], 4).is_empty());
+        assert_eq!(kept(2), 3);
+        assert_eq!(kept(3), 3);
+        assert_eq!(kept(4), 4);
+        assert_eq!(kept(9), 4);
+        assert!(seed_poles(&[], 4).0.is_empty());
     }
 
     #[test]
@@ -294,8 +286,9 @@ mod tests {
                 }
                 .into_spec()
             };
-            let full = build(&spec(&causal, &anti), layout).unwrap().factor().unwrap().w;
-            let cut = build(&spec(used_poles(&causal, functions), used_poles(&anti, functions)), layout).unwrap().factor().unwrap().w;
+            let (all_c, all_a) = (seed_poles(&causal, usize::MAX).0, seed_poles(&anti, usize::MAX).0);
+            let full = build(&spec(&all_c, &all_a), layout).unwrap().factor().unwrap().w;
+            let cut = build(&spec(&seed_poles(&causal, functions).0, &seed_poles(&anti, functions).0), layout).unwrap().factor().unwrap().w;
             assert_eq!((full.nrows(), full.ncols()), (cut.nrows(), cut.ncols()), "functions {functions}");
             for j in 0..full.ncols() {
                 for i in 0..full.nrows() {
