@@ -23,11 +23,15 @@
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
 //! * [`linalg`], [`range`], [`text`]: the lowest layer: the dot product, closed ranges
 //!   as files write them, number formatting and one-line messages
-//! * [`workflow`]: the jobs behind the commands (tune, simulate, demo, ...), one file per job; [`cli`] parses arguments and calls them
+//! * [`workflow`]: the jobs behind the commands (tune, simulate, demo, ...), one file per job; the
+//!   `kilc-tune` binary (crate `kilc-cli`, folder `cli/`) parses arguments and calls them
+//!
+//! Cargo features: `gpu` (default; the wgpu backend, [`backend::gpu`]) and `plots`
+//! (default; the PNG figures of [`report`]). Without them the library builds with
+//! neither wgpu nor plotters: `--backend auto` is the CPU and jobs say that no figures were drawn.
 
 pub mod backend;
 pub mod basis;
-pub mod cli;
 pub mod config;
 pub mod corpus;
 pub mod data;

@@ -2,7 +2,7 @@
 //!
 //! A command reads a model and trial logs, forms the data `Y = e + J f` of
 //! each trial, picks an evidence backend and tunes or learns. The CLI
-//! (`src/cli/`) and the Python bindings (`python/`) call these
+//! (`cli/`, crate `kilc-cli`) and the Python bindings (`python/`) call these
 //! functions (the commands through [`crate::workflow`]), so that both reach
 //! the same numbers from the same inputs.
 use crate::backend::{cpu::CpuBackend, BackendTrials, EvidenceBackend};
@@ -16,7 +16,7 @@ use crate::tune::space::SearchSpace;
 use crate::tune::{Progress, TuneResult};
 
 /// Which evidence backend evaluates the candidates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BackendChoice {
     /// A hardware GPU adapter when one is found (not a software rasteriser), else the CPU; says which on stderr.
     Auto,
@@ -24,6 +24,19 @@ pub enum BackendChoice {
     Cpu,
     /// A GPU adapter (wgpu); an error when none is found.
     Gpu,
+}
+
+impl std::str::FromStr for BackendChoice {
+    type Err = KilcError;
+    /// `auto`, `cpu` or `gpu`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "auto" => Ok(BackendChoice::Auto),
+            "cpu" => Ok(BackendChoice::Cpu),
+            "gpu" => Ok(BackendChoice::Gpu),
+            _ => Err(KilcError::input("backend", format!("'{s}' is not one of auto, cpu, gpu"))),
+        }
+    }
 }
 
 /// The data of one trial for the evidence: its reference and `Y = e + J f`.
@@ -53,6 +66,7 @@ pub fn check_excitation<'a>(references: impl IntoIterator<Item = &'a [f64]>, nam
 /// takes a hardware adapter when there is one (a software rasteriser such as
 /// lavapipe is slower than the CPU backend) and says which unless `quiet`;
 /// `cpu` is the CPU.
+#[cfg(feature = "gpu")]
 pub fn choose_backend(choice: BackendChoice, quiet: bool) -> Result<Box<dyn EvidenceBackend>> {
     use crate::backend::gpu::{list_adapters, GpuBackend};
     Ok(match choice {
@@ -84,6 +98,21 @@ pub fn choose_backend(choice: BackendChoice, quiet: bool) -> Result<Box<dyn Evid
             }
         }
     })
+}
+
+/// The evidence backend for `--backend` in a build without the `gpu`
+/// feature: `gpu` is an error, `auto` is the CPU (and says why unless `quiet`).
+#[cfg(not(feature = "gpu"))]
+pub fn choose_backend(choice: BackendChoice, quiet: bool) -> Result<Box<dyn EvidenceBackend>> {
+    match choice {
+        BackendChoice::Gpu => Err(KilcError::input("--backend gpu", "kilc was built without its `gpu` feature: no GPU backend")),
+        BackendChoice::Auto | BackendChoice::Cpu => {
+            if choice == BackendChoice::Auto && !quiet {
+                eprintln!("backend auto: built without the gpu feature, using the CPU backend");
+            }
+            Ok(Box::new(CpuBackend))
+        }
+    }
 }
 
 /// Whether this machine may have a hardware GPU: on Linux, a DRM render

@@ -4,6 +4,7 @@
 //! GPU). Without one the tests print `SKIPPED: ...` with the reason and pass,
 //! unless `KILC_REQUIRE_GPU=1`, where a missing adapter or a missing f64
 //! feature fails them.
+#![cfg(feature = "gpu")]
 
 use kilc::backend::cpu::CpuBackend;
 use kilc::backend::gpu::{list_adapters, precision, GpuBackend, GpuOptions};

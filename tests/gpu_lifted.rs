@@ -3,6 +3,7 @@
 //! Needs a wgpu adapter with `SHADER_F64` (lavapipe on machines without a
 //! GPU). Without an adapter the tests print `SKIPPED: no GPU adapter` and
 //! pass, unless `KILC_REQUIRE_GPU=1`.
+#![cfg(feature = "gpu")]
 
 use kilc::backend::gpu::lifted::{filter_columns, MAX_STATE};
 use kilc::backend::gpu::GpuOptions;

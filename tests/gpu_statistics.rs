@@ -5,6 +5,7 @@
 //!
 //! Needs a wgpu adapter with `SHADER_F64` (lavapipe on machines without a
 //! GPU); skips visibly without one, fails under `KILC_REQUIRE_GPU=1`.
+#![cfg(feature = "gpu")]
 
 use kilc::backend::cpu::CpuBackend;
 use kilc::backend::gpu::statistics::{Outcome, Unsupported};

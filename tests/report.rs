@@ -1,6 +1,7 @@
 //! Tests of the PNG figure module: files exist, are PNGs of the requested
 //! size, are not blank and carry rendered text; bad input is an error, not a
 //! panic; the amplitude spectrum matches closed forms.
+#![cfg(feature = "plots")]
 
 use kilc::report::{self, Landscape, Series};
 use kilc::KilcError;

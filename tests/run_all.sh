@@ -3,20 +3,36 @@
 #
 #   bash tests/run_all.sh
 #
-# Step 1 is `cargo test --release --workspace`: the library's tests (python/
-# has none in Rust); it also builds target/release/kilc-tune, which the Python
-# tests compare against. `--workspace` resolves the dependencies' features
-# together with python/'s, so step 2 reuses what step 1 compiled. Step 2 builds
-# the extension with `pip install ./python` into a virtual environment
+# Step 1 builds the library alone without its default features (no wgpu, no
+# plotters: `cargo tree` must list neither) and runs its unit tests and its
+# integration tests but the corpus regressions (the longest, run in step 2).
+# Step 2 is `cargo test --release --workspace`: the library's tests with its
+# features, the CLI's (cli/tests/, which run the binary), and python/ (no
+# Rust tests); it also builds target/release/kilc-tune, which the Python
+# tests compare against (step 2 after step 1, so that this binary has every
+# feature). `--workspace` resolves the dependencies' features together with
+# python/'s, so step 3 reuses what step 2 compiled. Step 3 builds the
+# extension with `pip install ./python` into a virtual environment
 # (target/pyenv) in release, sharing this workspace's target/, and runs
 # pytest on python/tests/ (parity with the CLI, error messages, GIL release,
 # float32 and strided inputs, the Dask fleet example on 2 workers).
-# KILC_SKIP_RUST=1 skips step 1 (the binary must exist).
+# KILC_SKIP_RUST=1 skips steps 1 and 2 (the binary must exist).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
 
 if [ "${KILC_SKIP_RUST:-0}" != 1 ]; then
+  lean=$(cargo tree -p kilc --no-default-features -e normal --prefix none | grep -E '^(wgpu|plotters) ' || true)
+  if [ -n "$lean" ]; then
+    echo "kilc without default features still depends on: $lean" >&2
+    exit 1
+  fi
+  tests=()
+  for f in tests/*.rs; do
+    name=$(basename "$f" .rs)
+    [ "$name" = corpus_regressions ] || tests+=(--test "$name")
+  done
+  cargo test --release -p kilc --no-default-features --lib "${tests[@]}"
   cargo test --release --workspace
 fi
 

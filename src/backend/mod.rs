@@ -20,6 +20,7 @@
 //! structures built later).
 
 pub mod cpu;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 
 use crate::basis::Basis;

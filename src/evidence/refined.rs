@@ -28,7 +28,7 @@
 //! determinant is well conditioned (relative errors of the pivots) and stays
 //! the f64 path's. On the trial (N = 1200) this is 2.9e-7 nats from
 //! an independent 50-digit evaluation, 2.1e-7 with the TC term added
-//! (`tests/obf_exact.rs` checks 4e-6 nats, measured 9.2e-7, on a shorter
+//! (`cli/tests/obf_exact.rs` checks 4e-6 nats, measured 9.2e-7, on a shorter
 //! record against a double-double N-space oracle, where the f64 path misses
 //! by 5.9e-3).
 //!

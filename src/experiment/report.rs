@@ -156,7 +156,7 @@ pub fn results_page(
              noise floor (not for a re-tuned method, whose map changes between trials). The predicted error carries the friction and noise of trial 1 along unchanged (a linear prediction), \
              while the simulated friction follows the improving tracking: where friction is much of the remaining error the \
              prediction overstates the later trials. Linear and noise-free, prediction and simulation agree to rounding \
-             (`tests/robust.rs`).\n",
+             (`cli/tests/robust.rs`).\n",
         );
     }
     robust_section(&mut s, robust);

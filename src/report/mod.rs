@@ -1,4 +1,5 @@
-//! PNG figures of a KILC run, as pure functions of plain data.
+//! PNG figures of a KILC run, as pure functions of plain data (feature
+//! `plots`; [`index_md`], a text page, is always built).
 //!
 //! Every figure comes in two forms:
 //!
@@ -22,28 +23,48 @@
 //! [`evidence_landscape`], [`family_ranking`], [`prediction_check`],
 //! [`spectra`], [`robust`], [`export_check_png`]; the page [`index_md`]; the spectrum [`amplitude_spectrum`].
 
+#[cfg(feature = "plots")]
 mod common;
+#[cfg(feature = "plots")]
 mod convergence;
+#[cfg(feature = "plots")]
 mod export;
+#[cfg(feature = "plots")]
 mod impulse;
 mod index;
+#[cfg(feature = "plots")]
 mod landscape;
+#[cfg(feature = "plots")]
 mod ranking;
+#[cfg(feature = "plots")]
 mod robust;
+#[cfg(feature = "plots")]
 mod spectrum;
+#[cfg(feature = "plots")]
 mod structure_map;
+#[cfg(feature = "plots")]
 mod time;
 
+#[cfg(feature = "plots")]
 pub use common::{fonts_ready, PALETTE, SANS};
+#[cfg(feature = "plots")]
 pub use convergence::{convergence, convergence_png};
+#[cfg(feature = "plots")]
 pub use export::export_check_png;
+#[cfg(feature = "plots")]
 pub use impulse::{impulse_response, impulse_response_png};
 pub use index::index_md;
+#[cfg(feature = "plots")]
 pub use landscape::{evidence_landscape, evidence_landscape_png, Landscape};
+#[cfg(feature = "plots")]
 pub use ranking::{family_ranking, family_ranking_png};
+#[cfg(feature = "plots")]
 pub use robust::{robust, robust_png, RobustSeries};
+#[cfg(feature = "plots")]
 pub use spectrum::{amplitude_spectrum, spectra, spectra_png};
+#[cfg(feature = "plots")]
 pub use structure_map::{structure_map, structure_map_png, MapPoint};
+#[cfg(feature = "plots")]
 pub use time::{prediction_check, prediction_check_png, time_domain, time_domain_png, Series};
 
 /// Default figure size in pixels, `(width, height)`.
@@ -55,6 +76,7 @@ pub const MIN_SIZE: (u32, u32) = (400, 300);
 /// Largest accepted figure width or height in pixels.
 pub const MAX_SIDE: u32 = 8000;
 
+#[cfg(feature = "plots")]
 /// Write encoded PNG bytes to `path` atomically (temporary sibling, then rename).
 pub fn write_png(path: &std::path::Path, bytes: &[u8]) -> crate::error::Result<()> {
     let mut set = crate::io::OutputSet::new();

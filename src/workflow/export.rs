@@ -49,9 +49,22 @@ pub fn options(format: &str, float: bool, fixed: Option<&str>, physical: bool, l
 }
 
 /// The validation figure of an export, PNG bytes.
+#[cfg(feature = "plots")]
 pub fn figure(ex: &Export, sample_time: f64) -> Result<Vec<u8>> {
     let c = &ex.checks[0];
     crate::report::export_check_png(crate::report::DEFAULT_SIZE, sample_time, &c.reference, &c.signals)
+}
+
+/// The validation figure of an export: an error in a build without figures.
+#[cfg(not(feature = "plots"))]
+pub fn figure(_ex: &Export, _sample_time: f64) -> Result<Vec<u8>> {
+    Err(no_report_figure())
+}
+
+/// The error of a validation figure asked of a build without the `plots` feature.
+#[cfg(not(feature = "plots"))]
+fn no_report_figure() -> crate::error::KilcError {
+    crate::error::KilcError::input("--report", "the validation figure needs kilc's `plots` feature, which this build lacks")
 }
 
 /// The validation as JSON (what `export --json` prints and Python's `Posterior.export` returns).
@@ -84,6 +97,10 @@ fn write_into(mut outputs: OutputSet, ex: &Export, out: &Path, report: Option<&P
 /// Export the posterior, validate, and write the file (and the figure).
 pub fn export(job: &ExportJob) -> Result<Export> {
     check_file_destination(job.out)?;
+    #[cfg(not(feature = "plots"))]
+    if job.report.is_some() {
+        return Err(no_report_figure());
+    }
     if let Some(dir) = job.report {
         check_folder_destination(dir)?;
     }

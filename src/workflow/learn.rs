@@ -1,4 +1,5 @@
 //! `learn`: the posterior feedforward for the next trial from recorded trials.
+#[cfg(feature = "plots")]
 use super::figures;
 use super::inputs::{self, DataFiles};
 use crate::config::KilcConfig;
@@ -70,6 +71,12 @@ pub fn learn(job: &LearnJob) -> Result<Learned> {
         let file = PosteriorFile::from_posterior(&post, ts, inputs::data_identity(&trials)).with_reference(last_r);
         outputs.write(p, file.to_json().as_bytes())?;
     }
+    #[cfg(not(feature = "plots"))]
+    if job.plots {
+        let _ = trial; // its error is drawn in prediction_check.png
+        super::no_figures("the figures and index.md of learn");
+    }
+    #[cfg(feature = "plots")]
     if job.plots {
         let (pred, std) = post.predicted_error(&cl, &sig.r, &sig.y, ts);
         let dir = job.out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));

@@ -2,7 +2,7 @@
 //!
 //! Each job reads its inputs, runs, and writes its outputs all or nothing
 //! (through [`crate::io::OutputSet`]); it returns what it found, and the
-//! command line (`src/cli/`) only parses arguments, calls one job and prints
+//! command line (`cli/`, crate `kilc-cli`) only parses arguments, calls one job and prints
 //! the result. The Python package calls the same functions where it does the
 //! same work. The steps below the jobs (trial data, backend choice, a cold
 //! tune) are in [`crate::pipeline`].
@@ -18,6 +18,7 @@ pub mod apply;
 pub mod demo;
 pub mod evidence;
 pub mod export;
+#[cfg(feature = "plots")]
 pub mod figures;
 pub mod inputs;
 pub mod inspect;
@@ -30,3 +31,9 @@ pub mod warm;
 
 pub use inputs::DataFiles;
 pub use say::Say;
+
+/// What a job says where it would draw figures and the build has none.
+#[cfg(not(feature = "plots"))]
+pub(crate) fn no_figures(what: &str) {
+    eprintln!("note: {what} not drawn: kilc was built without its `plots` feature");
+}

@@ -4,7 +4,7 @@ use crate::config::KilcConfig;
 use crate::error::Result;
 use crate::io::OutputSet;
 use crate::model::{ClosedLoop, LoopModel};
-use crate::robust::{MemberReport, PlantSet, RecordedTrial, RobustReport, Update};
+use crate::robust::{PlantSet, RecordedTrial, RobustReport, Update};
 use std::path::Path;
 
 /// What `robust` is asked to do.
@@ -69,6 +69,17 @@ pub fn robust(job: &RobustJob) -> Result<RobustReport> {
 /// `robust.json` and, when some member has a stable closed loop, `robust.png` in `dir`.
 fn write_outputs(mut outputs: OutputSet, dir: &Path, rep: &RobustReport) -> Result<()> {
     outputs.write(&dir.join("robust.json"), inputs::json_text(rep, true)?.as_bytes())?;
+    #[cfg(feature = "plots")]
+    robust_figure(&mut outputs, dir, rep)?;
+    #[cfg(not(feature = "plots"))]
+    super::no_figures("robust.png");
+    outputs.commit()
+}
+
+/// `robust.png`: spectral radius and `sigma_max` of the stable members.
+#[cfg(feature = "plots")]
+fn robust_figure(outputs: &mut OutputSet, dir: &Path, rep: &RobustReport) -> Result<()> {
+    use crate::robust::MemberReport;
     let stable: Vec<&MemberReport> = rep.members.iter().filter(|m| m.spectral_radius.is_some() && m.sigma_max.is_some()).collect();
     // x: the plant gain, one series per (delay, model), when that names every member once; else the member's place in the set.
     let mut groups: Vec<crate::report::RobustSeries> = Vec::new();
@@ -99,7 +110,7 @@ fn write_outputs(mut outputs: OutputSet, dir: &Path, rep: &RobustReport) -> Resu
     } else {
         outputs.write(&dir.join("robust.png"), &crate::report::robust_png(crate::report::DEFAULT_SIZE, &series, x_desc)?)?;
     }
-    outputs.commit()
+    Ok(())
 }
 
 /// The text table of `robust` without `--json`: one row per member and the verdict.

@@ -6,9 +6,10 @@
 //! the learning model), `mismatch` (the same against each mismatched plant),
 //! `robust` (the report over the `[robust]` set), `transfer` (the new
 //! reference) and `outputs` (trial logs, summaries, results page, figures).
+#[cfg(feature = "plots")]
 use super::figures;
 use super::inputs::{self, json_text};
-use super::say::{progress_bar, PhaseTimes, Say, SearchProgress};
+use super::say::{progress_bar, Counter, PhaseTimes, Say, SearchProgress};
 use crate::backend::cpu::CpuBackend;
 use crate::data::fmt;
 use crate::error::Result;
@@ -179,18 +180,17 @@ fn tune_methods(exp: &mut Experiment, say: Say, phases: &mut PhaseTimes) -> Resu
 /// The methods' trials against `truth`, with a bar of trials done (on a
 /// terminal) and a line per re-tune and per finished method.
 fn run_with_progress(exp: &Experiment, truth: &Model, mismatch: Option<&Mismatch>, say: Say) -> Result<Vec<MethodRun>> {
-    let bar = progress_bar(say);
-    bar.set_length((exp.trials * exp.methods.len()) as u64);
-    bar.set_message("trials");
+    let trials = Counter::new(progress_bar(say), (exp.trials * exp.methods.len()) as u64, "trials");
+    let bar = trials.bar();
     let line = |text: String| {
-        if bar.is_hidden() {
-            say.note(&text);
+        if bar.drawn() {
+            bar.println(&text);
         } else {
-            bar.println(text);
+            say.note(&text);
         }
     };
     let report = |event: RunEvent| match event {
-        RunEvent::Trial { .. } => bar.inc(1),
+        RunEvent::Trial { .. } => trials.inc(),
         RunEvent::Retuned { method, step } => line(format!(
             "  {method}: re-tuned on trials 1..{} in {:.1} s ({} evaluations, {})",
             step.trials, step.elapsed_s, step.evaluations, step.chose
@@ -198,7 +198,7 @@ fn run_with_progress(exp: &Experiment, truth: &Model, mismatch: Option<&Mismatch
         RunEvent::Done { method, elapsed_s } => line(format!("  {method}: {} trials in {elapsed_s:.2} s", exp.trials)),
     };
     let runs = run_methods_reporting(exp, truth, &exp.methods, mismatch, &report);
-    bar.finish_and_clear();
+    bar.finish();
     runs
 }
 
@@ -253,6 +253,11 @@ fn write_outputs(mut outputs: OutputSet, job: &SimulateJob, study: &Study) -> Re
     if let Some(r) = job.results {
         outputs.write(r, page.as_bytes())?;
     }
+    #[cfg(not(feature = "plots"))]
+    if job.plots {
+        super::no_figures("the figures and index.md of the study");
+    }
+    #[cfg(feature = "plots")]
     if job.plots {
         stage_figures(&mut outputs, out, study)?;
     }
@@ -260,6 +265,7 @@ fn write_outputs(mut outputs: OutputSet, job: &SimulateJob, study: &Study) -> Re
 }
 
 /// The figures of the study and `index.md`.
+#[cfg(feature = "plots")]
 fn stage_figures(outputs: &mut OutputSet, out: &Path, study: &Study) -> Result<()> {
     let exp = &study.exp;
     let nominal = &study.nominal;
@@ -291,6 +297,7 @@ fn stage_figures(outputs: &mut OutputSet, out: &Path, study: &Study) -> Result<(
 }
 
 /// One curve per method: the worst member over the delays at each gain (12 curves would not read).
+#[cfg(feature = "plots")]
 fn robust_series(robust: &[(String, RobustReport)]) -> Vec<crate::report::RobustSeries> {
     robust
         .iter()

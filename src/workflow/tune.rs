@@ -1,6 +1,7 @@
 //! `tune`: choose the configuration that maximises the marginal likelihood of
 //! recorded trials, and write `best.json`, `posterior.json`, `statistics.json`,
 //! `candidates.csv`, `feedforward.csv`, `region.json` (and the figures).
+#[cfg(feature = "plots")]
 use super::figures;
 use super::inputs::{self, DataFiles};
 use super::say::{Say, SearchProgress};
@@ -180,6 +181,12 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     outputs.write(&out.join("candidates.csv"), crate::tune::output::candidates_csv(&result).as_bytes())?;
     outputs.write(&out.join("feedforward.csv"), inputs::feedforward_csv(&f, &f_std).as_bytes())?;
     outputs.write(&out.join("region.json"), inputs::json_text(&region_json(&result, &best), true)?.as_bytes())?;
+    #[cfg(not(feature = "plots"))]
+    if job.plots {
+        let _ = trial; // its error is drawn in prediction_check.png
+        super::no_figures("the tune's figures and index.md");
+    }
+    #[cfg(feature = "plots")]
     if job.plots {
         let mut index = figures::Index::default();
         figures::tuning(&mut index, &mut outputs, out, &result)?;

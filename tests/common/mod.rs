@@ -9,6 +9,7 @@ pub mod dd;
 pub mod fd;
 pub mod fixtures;
 pub mod folder;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod lcg;
 pub mod png;

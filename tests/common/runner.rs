@@ -6,9 +6,14 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-/// The binary under test: `KILC_TUNE_BIN`, or the one cargo built.
+/// The binary under test: `KILC_TUNE_BIN`, or the one cargo built (the
+/// tests of `kilc-cli`, whose binary it is; the library's tests have none).
 pub fn bin() -> String {
-    std::env::var("KILC_TUNE_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_kilc-tune").to_string())
+    match (std::env::var("KILC_TUNE_BIN"), option_env!("CARGO_BIN_EXE_kilc-tune")) {
+        (Ok(path), _) => path,
+        (Err(_), Some(path)) => path.to_string(),
+        (Err(_), None) => panic!("no kilc-tune binary: run this test from the kilc-cli package, or set KILC_TUNE_BIN"),
+    }
 }
 
 /// A command for the binary, without `RUST_BACKTRACE` (so a panic reads as a user sees it).
