@@ -17,7 +17,7 @@ use kilc::rng::Rng;
 use kilc::tune::candidate::{Candidate, Stage, Template};
 use kilc::tune::design;
 use kilc::tune::space::SearchSpace;
-use kilc::tune::CandidateEvaluation;
+use kilc::tune::{CandidateEvaluation, Tuner};
 use std::collections::HashMap;
 use std::hint::black_box;
 
@@ -150,12 +150,12 @@ fn bench_tune(c: &mut Criterion) {
     g.sample_size(10);
     let tc_only = SearchSpace::from_toml_str("families = [\"tc\"]\nn_ac = [100]\nn_c = [100]\n", "bench").unwrap();
     g.bench_function("tc-only tune of the printer structure (stage 1 + 2)", |b| {
-        b.iter(|| black_box(kilc::tune::tune(&p.stats, &tc_only, &p.zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap().best.log_evidence))
+        b.iter(|| black_box(Tuner::new(&p.stats).space(&tc_only).zeros(&p.zeros).run().unwrap().best.log_evidence))
     });
     g.bench_function("default tune, one trial (stage 1 + 2)", |b| {
         b.iter_batched(
             || (),
-            |_| black_box(kilc::tune::tune(&p.stats, &space, &p.zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap().best.log_evidence),
+            |_| black_box(Tuner::new(&p.stats).space(&space).zeros(&p.zeros).run().unwrap().best.log_evidence),
             BatchSize::PerIteration,
         )
     });
@@ -165,14 +165,7 @@ fn bench_tune(c: &mut Criterion) {
     let trials = [p.trial.clone()];
     let source = kilc::evidence::source::Trials { closed_loop: &p.closed_loop, sample_time: p.sample_time, trials: &trials };
     g.bench_function("default tune with pushing, one trial (kilc-tune tune)", |b| {
-        b.iter(|| {
-            black_box(
-                kilc::tune::tune_with(&p.stats, Some(&source), &space, &p.zeros, &CpuBackend, 0, &|_, _, _| {}, &Default::default())
-                    .unwrap()
-                    .best
-                    .log_evidence,
-            )
-        })
+        b.iter(|| black_box(Tuner::new(&p.stats).source(&source).space(&space).zeros(&p.zeros).run().unwrap().best.log_evidence))
     });
     g.finish();
 }
@@ -195,14 +188,7 @@ fn bench_tune_corpus(c: &mut Criterion) {
         let source = kilc::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: &case.signals };
         let zeros = case.model.plant.zeros();
         g.bench_function(label, |b| {
-            b.iter(|| {
-                black_box(
-                    kilc::tune::tune_with(&stats, Some(&source), &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &Default::default())
-                        .unwrap()
-                        .best
-                        .log_evidence,
-                )
-            })
+            b.iter(|| black_box(Tuner::new(&stats).source(&source).space(&space).zeros(&zeros).run().unwrap().best.log_evidence))
         });
     }
     g.finish();

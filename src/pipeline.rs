@@ -13,7 +13,7 @@ use crate::evidence::{posterior, Posterior, Statistics, TrialSignals};
 use crate::kernel::{FirLayout, KernelSpec};
 use crate::model::ClosedLoop;
 use crate::tune::space::SearchSpace;
-use crate::tune::{Progress, TuneResult};
+use crate::tune::{Progress, TuneResult, Tuner};
 
 /// Which evidence backend evaluates the candidates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -220,8 +220,7 @@ pub fn tune_signals(
     let built = backend.statistics(cl, sample_time, &full.basis(), signals)?;
     let stats = built.statistics;
     let source = BackendTrials { backend, closed_loop: cl, sample_time, trials: signals };
-    let opts = crate::tune::warm::TuneOptions { start: None };
-    let mut result = crate::tune::tune_with(&stats, Some(&source), space, zeros, backend, seed, progress, &opts)?;
+    let mut result = Tuner::new(&stats).source(&source).space(space).zeros(zeros).backend(backend).seed(seed).progress(progress).run()?;
     let mut best = result.best.clone();
     best.log_evidence = Some(reported_evidence(cl, sample_time, &result.best, signals)?);
     one_evidence(&mut best, &mut result);

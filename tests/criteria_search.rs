@@ -4,7 +4,6 @@
 //! compressed prior); their gradients against central differences; the
 //! reported `gamma` against the evidence's profiled `gamma*`; and tunes by
 //! GCV and by the evidence, each of which must win on its own criterion.
-use kilc::backend::cpu::CpuBackend;
 use kilc::config::KilcConfig;
 use kilc::evidence::bank::{evaluate_objective_on, evaluate_on, evaluate_with_gradient_objective_on, Objective};
 use kilc::evidence::criteria::{criteria, Criterion};
@@ -12,7 +11,7 @@ use kilc::evidence::source::StatisticsSource;
 use kilc::evidence::Prepared;
 use kilc::kernel::{DcParams, FirLayout, KernelSpec, SsParams, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
-use kilc::tune::tune;
+use kilc::tune::Tuner;
 
 mod common;
 use common::fd;
@@ -96,8 +95,8 @@ fn space(criterion: &str) -> SearchSpace {
 fn a_gcv_tune_wins_on_gcv_and_an_evidence_tune_on_the_evidence() {
     let p = problem();
     let stats = p.statistics(&p.basis(LAYOUT)).unwrap();
-    let by_gcv = tune(&stats, &space("gcv"), &[], &CpuBackend, 0, &|_, _, _| {}).unwrap().best;
-    let by_evidence = tune(&stats, &space("evidence"), &[], &CpuBackend, 0, &|_, _, _| {}).unwrap().best;
+    let by_gcv = Tuner::new(&stats).space(&space("gcv")).run().unwrap().best;
+    let by_evidence = Tuner::new(&stats).space(&space("evidence")).run().unwrap().best;
     assert_eq!(by_gcv.criterion, Some(Criterion::Gcv));
     assert_eq!(by_evidence.criterion, Some(Criterion::Evidence));
     // Each answer's criteria, recomputed independently of the search.
@@ -119,8 +118,8 @@ fn a_gcv_tune_wins_on_gcv_and_an_evidence_tune_on_the_evidence() {
 fn a_sure_tune_takes_the_evidence_optimums_noise_variance() {
     let p = problem();
     let stats = p.statistics(&p.basis(LAYOUT)).unwrap();
-    let by_evidence = tune(&stats, &space("evidence"), &[], &CpuBackend, 0, &|_, _, _| {}).unwrap().best;
-    let by_sure = tune(&stats, &space("sure"), &[], &CpuBackend, 0, &|_, _, _| {}).unwrap().best;
+    let by_evidence = Tuner::new(&stats).space(&space("evidence")).run().unwrap().best;
+    let by_sure = Tuner::new(&stats).space(&space("sure")).run().unwrap().best;
     let sigma2 = by_sure.noise_variance.expect("SURE records its noise variance");
     assert!(
         (sigma2 - by_evidence.gamma).abs() <= 1e-9 * by_evidence.gamma,
@@ -137,7 +136,7 @@ fn a_sure_tune_takes_the_evidence_optimums_noise_variance() {
     // A given noise variance is used as it is.
     let mut s = space("sure");
     s.noise_variance = Some(0.05);
-    let fixed = tune(&stats, &s, &[], &CpuBackend, 0, &|_, _, _| {}).unwrap().best;
+    let fixed = Tuner::new(&stats).space(&s).run().unwrap().best;
     assert_eq!(fixed.noise_variance, Some(0.05));
 }
 
@@ -169,12 +168,12 @@ fn nonlinear_sets_are_searched_and_the_best_set_wins() {
         let both = space_with_sets("[[\"coulomb\"], [\"coulomb\", \"velocity\"], []]", criterion);
         assert_eq!(both.nonlinear.union(), vec![Nonlinear::Coulomb, Nonlinear::Velocity]);
         let stats = p.statistics(&Basis { fir: Some(LAYOUT), nonlinear: both.nonlinear.union() }).unwrap();
-        let res = tune(&stats, &both, &[], &CpuBackend, 0, &|_, _, _| {}).unwrap();
+        let res = Tuner::new(&stats).space(&both).run().unwrap();
         // Each set tuned on its own, on statistics built for it alone.
         let single = |set: &str| {
             let s = space_with_sets(set, criterion);
             let st = p.statistics(&Basis { fir: Some(LAYOUT), nonlinear: s.nonlinear.union() }).unwrap();
-            tune(&st, &s, &[], &CpuBackend, 0, &|_, _, _| {}).unwrap()
+            Tuner::new(&st).space(&s).run().unwrap()
         };
         let singles = [single("[\"coulomb\"]"), single("[\"coulomb\", \"velocity\"]"), single("[]")];
         let best_single = singles.iter().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);

@@ -3,7 +3,6 @@
 //! gradient against central differences, validation, and a tuner run on data
 //! drawn from an OBF+TC prior where the sum must beat either term alone.
 use faer::Mat;
-use kilc::backend::cpu::CpuBackend;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::evidence::bank::{evaluate_on, evaluate_with_gradient_on};
@@ -11,7 +10,7 @@ use kilc::evidence::{log_evidence, nspace, posterior, Prepared, PriorFactor, Sta
 use kilc::kernel::grad::{contract_derivatives, factor_derivatives, from_unconstrained, to_unconstrained};
 use kilc::kernel::{build, FirLayout, KernelSpec, ObfParams, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
-use kilc::tune::tune;
+use kilc::tune::Tuner;
 
 mod common;
 use common::fd;
@@ -220,7 +219,7 @@ fn tuner_prefers_the_sum_on_data_from_an_obf_plus_tc_prior() {
         "sum space",
     )
     .unwrap();
-    let res = tune(&stats, &space, &[], &CpuBackend, 2, &|_, _, _| {}).unwrap();
+    let res = Tuner::new(&stats).space(&space).seed(2).run().unwrap();
     let best_of = |label: &str| {
         res.ranked
             .iter()

@@ -7,7 +7,7 @@ use kilc::basis::Basis;
 use kilc::evidence::source::StatisticsSource;
 use kilc::kernel::{build, DcParams, FirLayout, IdentityParams, KernelSpec, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
-use kilc::tune::{tune_with, TuneResult};
+use kilc::tune::{TuneResult, Tuner};
 
 mod common;
 use common::prior_data::Problem;
@@ -80,7 +80,7 @@ fn run(p: &Problem, space: &SearchSpace, seed: u64) -> TuneResult {
     let basis = Basis { fir: Some(FirLayout { n_ac: space.max_n_ac(), n_c: space.max_n_c() }), nonlinear: space.nonlinear.union() };
     let stats = p.statistics(&basis).unwrap();
     let backend = kilc::backend::cpu::CpuBackend;
-    tune_with(&stats, Some(p), space, &[], &backend, seed, &|_, _, _| {}, &Default::default()).unwrap()
+    Tuner::new(&stats).source(p).space(space).backend(&backend).seed(seed).run().unwrap()
 }
 
 #[test]

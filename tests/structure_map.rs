@@ -14,7 +14,7 @@ use kilc::evidence::{Prepared, Statistics, TrialSignals};
 use kilc::kernel::dc::DcParams;
 use kilc::kernel::KernelSpec;
 use kilc::tune::space::SearchSpace;
-use kilc::tune::{tune_with, TuneResult};
+use kilc::tune::{TuneResult, Tuner};
 
 const SPACE: &str = "families = [\"dc\"]\nstructure = \"map\"\n";
 
@@ -25,7 +25,7 @@ fn tune(trials: &[TrialSignals], seed: u64) -> TuneResult {
     let stats = Statistics::from_trials(&cl, 1e-3, &basis, trials).expect("statistics");
     let source = Trials { closed_loop: &cl, sample_time: 1e-3, trials };
     let backend = kilc::backend::cpu::CpuBackend;
-    tune_with(&stats, Some(&source), &space, &[], &backend, seed, &|_, _, _| {}, &Default::default()).expect("tune")
+    Tuner::new(&stats).source(&source).space(&space).backend(&backend).seed(seed).run().expect("tune")
 }
 
 /// DC in coordinates `[ln lambda_c, logit beta_c, atanh rho_c, ln lambda_ac, logit beta_ac, atanh rho_ac, ln alpha]` (ratio form).

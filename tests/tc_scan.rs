@@ -52,7 +52,6 @@
 mod common;
 
 use common::reference;
-use kilc::backend::cpu::CpuBackend;
 use kilc::basis::Basis;
 use kilc::config::KilcConfig;
 use kilc::evidence::bank::{evaluate_noise_on, Noise};
@@ -62,7 +61,7 @@ use kilc::experiment::Experiment;
 use kilc::kernel::{FirLayout, KernelSpec, TcParams};
 use kilc::model::Model;
 use kilc::tune::space::SearchSpace;
-use kilc::tune::tune_with;
+use kilc::tune::Tuner;
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -207,7 +206,7 @@ fn tc_only_on_the_nmp_plant_reaches_the_dense_scan_optimum() {
     let stats = Statistics::from_trials(&cl, ts, &basis, &signals).unwrap();
     let source = Trials { closed_loop: &cl, sample_time: ts, trials: &signals };
     let t_tune = Instant::now();
-    let res = tune_with(&stats, Some(&source), &space, &model.plant.zeros(), &CpuBackend, 0, &|_, _, _| {}, &Default::default()).unwrap();
+    let res = Tuner::new(&stats).source(&source).space(&space).zeros(&model.plant.zeros()).run().unwrap();
     let t_tune = t_tune.elapsed().as_secs_f64();
     let tuned = log_evidence(&stats, &res.best).unwrap();
     let reported = res.best.log_evidence.expect("log evidence");

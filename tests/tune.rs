@@ -8,7 +8,7 @@ use kilc::evidence::{log_evidence, Prepared, PriorFactor, Statistics};
 use kilc::kernel::{FirLayout, KernelSpec, TcParams};
 use kilc::tune::candidate::{scaled_config, Candidate, Stage};
 use kilc::tune::space::SearchSpace;
-use kilc::tune::{design, evaluate_one, gradient, templates, tune};
+use kilc::tune::{design, evaluate_one, gradient, templates, Tuner};
 use std::collections::HashMap;
 
 mod common;
@@ -142,7 +142,7 @@ fn tuner_beats_the_true_hyperparameters_on_data_from_a_tc_prior() {
         "tc space",
     )
     .unwrap();
-    let res = tune(&stats, &space, &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
+    let res = Tuner::new(&stats).space(&space).seed(1).run().unwrap();
     let best = res.best.log_evidence.unwrap();
     assert!(best >= lp_true, "tuned {best} < true {lp_true}");
     // The reported region (95 % Laplace intervals) contains the true decay rates.
@@ -247,8 +247,8 @@ fn stage_two_in_lockstep_batches_follows_the_same_paths() {
         "space",
     )
     .unwrap();
-    let a = tune(&stats, &space, &[], &CpuBackend, 3, &|_, _, _| {}).unwrap();
-    let b = tune(&stats, &space, &[], &Lockstep, 3, &|_, _, _| {}).unwrap();
+    let a = Tuner::new(&stats).space(&space).seed(3).run().unwrap();
+    let b = Tuner::new(&stats).space(&space).backend(&Lockstep).seed(3).run().unwrap();
     assert!(a.ranked.iter().filter(|r| r.candidate.stage == Stage::Refined).count() >= 3, "stage 2 ran");
     assert_eq!(a.best.log_evidence, b.best.log_evidence);
     assert_eq!(a.evaluations, b.evaluations);

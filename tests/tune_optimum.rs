@@ -2,7 +2,6 @@
 //! outside the old default range, an impulse response longer than the default
 //! structures, an optimum on a user-given bound, known and bounded noise, and
 //! two seeds on the printer data.
-use kilc::backend::cpu::CpuBackend;
 use kilc::basis::Basis;
 use kilc::config::KilcConfig;
 use kilc::evidence::bank::{evaluate_noise_on, evaluate_with_gradient_noise_on, Noise};
@@ -10,7 +9,7 @@ use kilc::evidence::source::StatisticsSource;
 use kilc::evidence::{log_evidence, Prepared, Statistics};
 use kilc::kernel::{DcParams, FirLayout, KernelSpec, ObfParams, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
-use kilc::tune::{tune, tune_with, TuneResult};
+use kilc::tune::{TuneResult, Tuner};
 
 mod common;
 use common::fd;
@@ -42,7 +41,7 @@ fn tuned_decay(truth: KernelSpec, layout: FirLayout, n: usize, alpha: f64, gamma
     let lp_true = log_evidence(&stats, &KilcConfig::new(Some(layout), p.nonlinear.clone(), truth, alpha, gamma)).unwrap();
     let (n_ac, n_c) = (layout.n_ac, layout.n_c);
     let s = space(&format!("families = [\"tc\"]\nsums = []\nn_ac = [{n_ac}]\nn_c = [{n_c}]\npoints = {points}\nrefine = 2\n"));
-    let res = tune(&stats, &s, &[], &CpuBackend, seed, &|_, _, _| {}).unwrap();
+    let res = Tuner::new(&stats).space(&s).seed(seed).run().unwrap();
     let best = res.best.log_evidence.unwrap();
     assert!(best >= lp_true, "tuned {best} < true {lp_true}");
     assert!(!edges(&res).iter().any(|e| e.starts_with("beta_c")), "edges: {:?}", edges(&res));
@@ -75,7 +74,7 @@ fn an_impulse_response_longer_than_the_default_structures_grows_the_fir() {
     let p = Problem::new(&truth, true_layout, 1800, alpha, gamma, 8);
     let s = space("families = [\"tc\"]\nsums = []\nn_ac = [2]\npoints = 96\nrefine = 2\nmax_evaluations = 400000\n");
     let stats = p.statistics(&p.basis(FirLayout { n_ac: 2, n_c: 100 })).unwrap();
-    let res = tune_with(&stats, Some(&p), &s, &[], &CpuBackend, 1, &|_, _, _| {}, &Default::default()).unwrap();
+    let res = Tuner::new(&stats).source(&p).space(&s).seed(1).run().unwrap();
     let n_c = res.best.n_c.unwrap();
     assert!(n_c >= 200, "the FIR did not grow enough: n_c = {n_c}");
     let full = p.statistics(&p.basis(true_layout)).unwrap();
@@ -99,7 +98,7 @@ fn an_optimum_on_a_user_given_bound_is_reported() {
     let p = Problem::new(&truth, layout, 500, 2.0, 1e-3, 4);
     let stats = p.statistics(&p.basis(layout)).unwrap();
     let s = space("families = [\"tc\"]\nsums = []\nn_ac = [4]\nn_c = [40]\npoints = 64\nrefine = 1\nbeta = { min = 0.3, max = 0.8 }\n");
-    let res = tune(&stats, &s, &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
+    let res = Tuner::new(&stats).space(&s).seed(1).run().unwrap();
     let bc = best_beta_c(&res);
     assert!((bc - 0.8).abs() < 1e-6, "beta_c {bc} should sit on the user's bound 0.8");
     let e = edges(&res);
@@ -115,13 +114,13 @@ fn known_and_bounded_noise_match_the_evidence_of_the_same_configuration() {
     let stats = p.statistics(&p.basis(layout)).unwrap();
     let base = "families = [\"tc\"]\nsums = []\nn_ac = [3]\nn_c = [20]\npoints = 64\nrefine = 1\n";
     // Profiled, for the unconstrained gamma*.
-    let free = tune(&stats, &space(base), &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
+    let free = Tuner::new(&stats).space(&space(base)).seed(1).run().unwrap();
     let g_star = free.best.gamma;
     for (extra, expect) in [
         (format!("gamma = {}", g_star * 3.0), g_star * 3.0),
         (format!("gamma = {{ min = {}, max = {} }}", g_star * 2.0, g_star * 5.0), g_star * 2.0),
     ] {
-        let res = tune(&stats, &space(&format!("{base}{extra}\n")), &[], &CpuBackend, 1, &|_, _, _| {}).unwrap();
+        let res = Tuner::new(&stats).space(&space(&format!("{base}{extra}\n"))).seed(1).run().unwrap();
         let b = &res.best;
         assert!((b.gamma - expect).abs() <= 1e-9 * expect, "{extra}: gamma {} vs {expect}", b.gamma);
         let lp = log_evidence(&stats, b).unwrap();
@@ -165,13 +164,7 @@ fn two_seeds_agree_on_the_printer_data() {
     let zeros = exp.model.plant.zeros();
     let lp: Vec<f64> = [1u64, 2]
         .iter()
-        .map(|&seed| {
-            tune_with(&stats, Some(&source), &s, &zeros, &CpuBackend, seed, &|_, _, _| {}, &Default::default())
-                .unwrap()
-                .best
-                .log_evidence
-                .unwrap()
-        })
+        .map(|&seed| Tuner::new(&stats).source(&source).space(&s).zeros(&zeros).seed(seed).run().unwrap().best.log_evidence.unwrap())
         .collect();
     // The target: the same best log evidence within 0.01 nats.
     assert!((lp[0] - lp[1]).abs() < 0.01, "seeds disagree: {lp:?}");
@@ -204,7 +197,7 @@ fn a_likelihood_with_two_basins_gives_the_better_one() {
     let s = space(
         "families = [\"obf\"]\nsums = []\nn_ac = [2]\nn_c = [40]\n[obf]\nmodel_zeros = false\nrandom_sets = 4\nrandom_poles = 1\nfunctions = [1]\n",
     );
-    let res = tune(&stats, &s, &[], &CpuBackend, 2, &|_, _, _| {}).unwrap();
+    let res = Tuner::new(&stats).space(&s).seed(2).run().unwrap();
     let best = res.best.log_evidence.unwrap();
     let KernelSpec::Obf(ObfParams { ref anticausal_poles, .. }) = res.best.kernel else { panic!("best is {:?}", res.best.kernel) };
     let (g, a, pac) = (res.best.gamma, res.best.alpha, anticausal_poles.clone());

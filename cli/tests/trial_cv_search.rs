@@ -6,7 +6,6 @@
 //! that wins on trial CV, and the evidence tune on the evidence; one trial,
 //! and statistics without their trials, refused with the reason; and the
 //! CLI's `tune --criterion trial-cv` writing CV into best.json.
-use kilc::backend::cpu::CpuBackend;
 use kilc::basis::{Basis, Nonlinear};
 use kilc::config::KilcConfig;
 use kilc::data::Trial;
@@ -17,7 +16,7 @@ use kilc::evidence::trial_cv::Folds;
 use kilc::evidence::{posterior, Prepared, Statistics, TrialSignals};
 use kilc::kernel::{DcParams, FirLayout, KernelSpec, SsParams, SumParams, TcParams};
 use kilc::tune::space::SearchSpace;
-use kilc::tune::{tune, tune_with, warm::TuneOptions};
+use kilc::tune::Tuner;
 use std::sync::Arc;
 
 #[path = "../../tests/common/mod.rs"]
@@ -131,9 +130,7 @@ fn a_trial_cv_tune_wins_on_trial_cv_and_an_evidence_tune_on_the_evidence() {
     let cl = closed_loop();
     let source = Trials { closed_loop: &cl, sample_time: TS, trials: &data };
     let stats = stats_of(&basis(), &data);
-    let run = |criterion: &str| {
-        tune_with(&stats, Some(&source), &space(criterion), &[], &CpuBackend, 0, &|_, _, _| {}, &TuneOptions::default()).unwrap()
-    };
+    let run = |criterion: &str| Tuner::new(&stats).source(&source).space(&space(criterion)).run().unwrap();
     let by_cv = run("trial-cv");
     let by_evidence = run("evidence");
     assert_eq!(by_cv.best.criterion, Some(Criterion::TrialCv));
@@ -165,13 +162,11 @@ fn trial_cv_needs_two_trials_and_their_own_statistics() {
     let cl = closed_loop();
     let stats1 = stats_of(&basis(), &data[..1]);
     let one = Trials { closed_loop: &cl, sample_time: TS, trials: &data[..1] };
-    let err = tune_with(&stats1, Some(&one), &space("trial-cv"), &[], &CpuBackend, 0, &|_, _, _| {}, &TuneOptions::default())
-        .unwrap_err()
-        .to_string();
+    let err = Tuner::new(&stats1).source(&one).space(&space("trial-cv")).run().unwrap_err().to_string();
     assert!(err.contains("trial-cv") && err.contains("two or more trials") && err.contains("got 1"), "{err}");
     // Statistics alone (no trials to split them by).
     let stats = stats_of(&basis(), &data);
-    let err = tune(&stats, &space("trial-cv"), &[], &CpuBackend, 0, &|_, _, _| {}).unwrap_err().to_string();
+    let err = Tuner::new(&stats).space(&space("trial-cv")).run().unwrap_err().to_string();
     assert!(err.contains("trial-cv") && err.contains("each trial"), "{err}");
     // Folds of one trial.
     let err = Folds::new(&[stats1]).unwrap_err().to_string();

@@ -9,8 +9,7 @@ use kilc::model::simulate_trial;
 use kilc::rng::Rng;
 use kilc::tune::candidate::Stage;
 use kilc::tune::space::SearchSpace;
-use kilc::tune::warm::TuneOptions;
-use kilc::tune::{tune, tune_with};
+use kilc::tune::Tuner;
 use std::path::Path;
 
 #[path = "../../tests/common/mod.rs"]
@@ -60,9 +59,8 @@ fn warm_start_on_two_trials_reaches_the_cold_optimum_with_fewer_evaluations() {
     let s1 = Statistics::from_trials(&cl, ts, &full, &[t1.clone()]).unwrap();
     let s2 = Statistics::from_trials(&cl, ts, &full, &[t2.clone()]).unwrap();
     let acc = s1.combine(&s2).unwrap();
-    let cold = tune(&acc, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}).unwrap();
-    let warm =
-        tune_with(&acc, None, &space, &zeros, &CpuBackend, 0, &|_, _, _| {}, &TuneOptions { start: Some(first.best.clone()) }).unwrap();
+    let cold = Tuner::new(&acc).space(&space).zeros(&zeros).run().unwrap();
+    let warm = Tuner::new(&acc).space(&space).zeros(&zeros).start(Some(first.best.clone())).run().unwrap();
     let (lc, lw) = (cold.best.log_evidence.unwrap(), warm.best.log_evidence.unwrap());
     eprintln!(
         "two trials: cold {lc:.4} ({} evaluations, {:.2} s, {}), warm {lw:.4} ({} evaluations, {:.2} s, {})",

@@ -177,20 +177,16 @@ pub fn run_methods_reporting(
                     // The update after trial 1 uses the configuration tuned on trial 1 (method.config).
                     if let (true, Some(stats)) = (j >= 1, &acc) {
                         let t0 = Instant::now();
-                        let opts = crate::tune::warm::TuneOptions { start: Some(config.clone()) };
                         let zeros = exp.model.plant.zeros();
                         // The signals so far serve only where the tuner grows an FIR order past the space's largest structure.
                         let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: &recorded };
-                        let res = crate::tune::tune_with(
-                            stats,
-                            Some(&source),
-                            &space,
-                            &zeros,
-                            &crate::backend::cpu::CpuBackend,
-                            t.seed,
-                            &|_, _, _| {},
-                            &opts,
-                        )?;
+                        let res = crate::tune::Tuner::new(stats)
+                            .source(&source)
+                            .space(&space)
+                            .zeros(&zeros)
+                            .seed(t.seed)
+                            .start(Some(config.clone()))
+                            .run()?;
                         config = res.best.clone();
                         config.elapsed_s = None;
                         let step = RetuneStep {
@@ -307,7 +303,8 @@ pub fn tune_on_trials(
     };
     let stats = Statistics::from_trials(&cl, ts, &basis, signals)?;
     let source = crate::evidence::source::Trials { closed_loop: &cl, sample_time: ts, trials: signals };
-    crate::tune::tune_with(&stats, Some(&source), &space, &exp.model.plant.zeros(), backend, tuned.seed, progress, &Default::default())
+    let zeros = exp.model.plant.zeros();
+    crate::tune::Tuner::new(&stats).source(&source).space(&space).zeros(&zeros).backend(backend).seed(tuned.seed).progress(progress).run()
 }
 
 /// The first `count` trials of `run` as the tuner takes them: the reference

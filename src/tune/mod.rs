@@ -40,10 +40,12 @@ pub mod state;
 pub mod stopping;
 pub mod structure;
 pub mod templates;
+pub mod tuner;
 pub mod warm;
 
 pub use evaluate::{evaluate_one, sort_ranked, CandidateEvaluation, Ranked};
 pub use templates::templates;
+pub use tuner::Tuner;
 
 use crate::backend::{EvidenceBackend, Request};
 use crate::config::KilcConfig;
@@ -96,29 +98,8 @@ impl TuneResult {
 /// Progress reporting hook: (done, total, stage).
 pub type Progress<'a> = &'a (dyn Fn(usize, usize, &str) + Sync);
 
-/// Run the whole search on statistics of the largest structure (FIR orders
-/// can shrink at an edge but not grow: see [`tune_with`]).
-pub fn tune(
-    stats: &Statistics,
-    space: &SearchSpace,
-    zeros: &[c64],
-    backend: &dyn EvidenceBackend,
-    seed: u64,
-    progress: Progress,
-) -> Result<TuneResult> {
-    tune_with(stats, None, space, zeros, backend, seed, progress, &warm::TuneOptions::default())
-}
-
-/// Run the whole search; `source` rebuilds statistics when an FIR order grows
-/// beyond the largest structure of `stats`; `opts` may warm-start it from a
-/// previous optimum ([`warm`]). The phases, each in its own file, take and
-/// return one search state ([`state::Search`]): the design ([`stage1`]),
-/// local refinement with nesting ([`local`]), the structure search
-/// ([`structure`]), the answer with its stopping rule ([`answer`]), the
-/// polish ([`finish`]), then the Laplace region ([`region`]), the landscape
-/// ([`landscape`]) and the diagnostics ([`diagnostics`]).
 #[allow(clippy::too_many_arguments)]
-pub fn tune_with(
+fn search(
     stats: &Statistics,
     source: Option<&dyn StatisticsSource>,
     space: &SearchSpace,
@@ -148,7 +129,7 @@ pub fn tune_with(
     Ok(res)
 }
 
-/// What every search of one tune shares (see [`tune_with`]).
+/// What every search of one tune shares (see [`Tuner`]).
 struct Shared<'a> {
     source: Option<&'a dyn StatisticsSource>,
     zeros: &'a [c64],
@@ -194,7 +175,7 @@ fn search_sets(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     Ok(best)
 }
 
-/// One search for one objective and one set of nonlinear columns (see [`tune_with`]).
+/// One search for one objective and one set of nonlinear columns (see [`Tuner`]).
 fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective: Objective) -> Result<TuneResult> {
     let Shared { source, zeros, backend, seed, progress, opts, start } = *run;
     let inputs = stage1::Inputs { stats, source, space, zeros, backend, seed, objective };

@@ -3,7 +3,7 @@
 //! evaluation count and budget, the backend. Phases live in their own files
 //! ([`super::stage1`], [`super::local`], [`super::nesting`], [`super::push`],
 //! [`super::orders`], [`super::families`], [`super::finish`]); none of them
-//! imports the orchestrator ([`super::tune_with`]).
+//! imports the orchestrator ([`super::Tuner`]).
 use super::candidate::{Candidate, Stage, Template};
 use super::evaluate::{CandidateEvaluation, Ranked};
 use super::refine::{refine_runs_with, Refinement};

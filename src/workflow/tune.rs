@@ -141,8 +141,16 @@ pub fn tune(job: &TuneJob) -> Result<TuneOutcome> {
     let source = crate::backend::BackendTrials { backend: backend.as_ref(), closed_loop: &cl, sample_time: ts, trials: &signals };
     // Stored statistics have no signals to rebuild from: with --accumulate the FIR orders cannot grow past them.
     let source: Option<&dyn StatisticsSource> = if stored.is_some() { None } else { Some(&source) };
-    let opts = crate::tune::warm::TuneOptions { start: start.clone() };
-    let mut result = crate::tune::tune_with(&stats, source, &space, &model.plant_zeros(), backend.as_ref(), job.seed, &report, &opts)?;
+    let zeros = model.plant_zeros();
+    let mut result = crate::tune::Tuner::new(&stats)
+        .source_opt(source)
+        .space(&space)
+        .zeros(&zeros)
+        .backend(backend.as_ref())
+        .seed(job.seed)
+        .progress(&report)
+        .start(start.clone())
+        .run()?;
     progress.finish();
     if start.is_some() && !result.ranked.iter().any(|r| r.candidate.stage == Stage::Start) {
         say.warn(

@@ -11,7 +11,7 @@ use kilc::experiment::{run_methods, Experiment, PRINTER_MODEL};
 use kilc::model::{simulate_trial, Model};
 use kilc::rng::Rng;
 use kilc::tune::space::SearchSpace;
-use kilc::tune::{tune_with, TuneResult};
+use kilc::tune::{TuneResult, Tuner};
 
 /// One data set: the learning model and the recorded trials' signals.
 pub struct DataSet {
@@ -94,7 +94,7 @@ pub fn tune_space(ds: &DataSet, space: &SearchSpace, seed: u64) -> Result<TuneRe
     let stats = Statistics::from_trials(&cl, ts, &basis, &ds.signals)?;
     let source = Trials { closed_loop: &cl, sample_time: ts, trials: &ds.signals };
     let backend = kilc::backend::cpu::CpuBackend;
-    tune_with(&stats, Some(&source), &space, &ds.model.plant.zeros(), &backend, seed, &|_, _, _| {}, &Default::default())
+    Tuner::new(&stats).source(&source).space(&space).zeros(&ds.model.plant.zeros()).backend(&backend).seed(seed).run()
 }
 
 /// `(family label, [n_ac, n_c], log evidence)` of a tune's answer.

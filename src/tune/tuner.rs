@@ -1,0 +1,111 @@
+//! [`Tuner`]: the one way into a search. Built once from the statistics it
+//! starts from, with everything else defaulted (the default search space,
+//! the CPU backend, seed 0, no progress, no plant zeros, a cold start), and
+//! run with [`Tuner::run`]. The CLI's `tune`, the experiments' tunes and
+//! re-tunes, the Python package and the tests all go through it.
+use super::space::SearchSpace;
+use super::{warm, Progress, TuneResult};
+use crate::backend::cpu::CpuBackend;
+use crate::backend::EvidenceBackend;
+use crate::config::KilcConfig;
+use crate::error::Result;
+use crate::evidence::source::StatisticsSource;
+use crate::evidence::Statistics;
+use faer::c64;
+use std::borrow::Cow;
+
+/// The progress hook of a tune nobody watches.
+fn silent(_: usize, _: usize, _: &str) {}
+
+/// One tune: its inputs, then [`Tuner::run`].
+///
+/// ```no_run
+/// # fn demo(stats: &kilc::evidence::Statistics) -> kilc::Result<()> {
+/// use kilc::tune::{space::SearchSpace, Tuner};
+/// let space = SearchSpace::default();
+/// let result = Tuner::new(stats).space(&space).seed(1).run()?;
+/// println!("{}", result.best.kernel.label());
+/// # Ok(()) }
+/// ```
+pub struct Tuner<'a> {
+    stats: &'a Statistics,
+    source: Option<&'a dyn StatisticsSource>,
+    space: Cow<'a, SearchSpace>,
+    zeros: &'a [c64],
+    backend: &'a dyn EvidenceBackend,
+    seed: u64,
+    progress: Progress<'a>,
+    start: Option<KilcConfig>,
+}
+
+impl<'a> Tuner<'a> {
+    /// A tune of `stats`, the square-root statistics of the search space's
+    /// largest structure (FIR orders can shrink at an edge, and grow past it
+    /// only with a [`Tuner::source`]).
+    pub fn new(stats: &'a Statistics) -> Self {
+        Tuner {
+            stats,
+            source: None,
+            space: Cow::Owned(SearchSpace::default()),
+            zeros: &[],
+            backend: &CpuBackend,
+            seed: 0,
+            progress: &silent,
+            start: None,
+        }
+    }
+
+    /// Where statistics of larger structures come from when an FIR order grows past `stats`.
+    pub fn source(mut self, source: &'a dyn StatisticsSource) -> Self {
+        self.source = Some(source);
+        self
+    }
+
+    /// [`Tuner::source`] where there may be none (stored statistics have no signals).
+    pub fn source_opt(mut self, source: Option<&'a dyn StatisticsSource>) -> Self {
+        self.source = source;
+        self
+    }
+
+    /// The search space (default: [`SearchSpace::default`]).
+    pub fn space(mut self, space: &'a SearchSpace) -> Self {
+        self.space = Cow::Borrowed(space);
+        self
+    }
+
+    /// The plant's zeros, where the OBF family takes its model poles from (default: none).
+    pub fn zeros(mut self, zeros: &'a [c64]) -> Self {
+        self.zeros = zeros;
+        self
+    }
+
+    /// The evidence backend (default: the CPU).
+    pub fn backend(mut self, backend: &'a dyn EvidenceBackend) -> Self {
+        self.backend = backend;
+        self
+    }
+
+    /// The seed of the quasi-random design (default 0).
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// The progress hook, called with (done, total, stage) (default: none).
+    pub fn progress(mut self, progress: Progress<'a>) -> Self {
+        self.progress = progress;
+        self
+    }
+
+    /// A previous optimum to start from (user units, as in `best.json`; default: cold).
+    pub fn start(mut self, start: Option<KilcConfig>) -> Self {
+        self.start = start;
+        self
+    }
+
+    /// Run the search.
+    pub fn run(&self) -> Result<TuneResult> {
+        let opts = warm::TuneOptions { start: self.start.clone() };
+        super::search(self.stats, self.source, &self.space, self.zeros, self.backend, self.seed, self.progress, &opts)
+    }
+}
