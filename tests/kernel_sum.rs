@@ -13,6 +13,7 @@ use kilc::tune::space::SearchSpace;
 use kilc::tune::Tuner;
 
 mod common;
+use common::compare::{max_abs_mat, rel_diff_mat};
 use common::fd;
 use common::lcg::Lcg;
 
@@ -28,31 +29,17 @@ fn sum() -> KernelSpec {
     KernelSpec::Sum(SumParams { terms: vec![obf_term(), tc_term()] })
 }
 
-fn max_abs(m: &Mat<f64>) -> f64 {
-    let mut v = 0.0f64;
-    for j in 0..m.ncols() {
-        for i in 0..m.nrows() {
-            v = v.max(m[(i, j)].abs());
-        }
-    }
-    v
-}
-
-fn rel(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
-    max_abs(&(a - b)) / max_abs(b).max(f64::MIN_POSITIVE)
-}
-
 #[test]
 fn sum_matrix_is_the_sum_of_the_terms_and_its_factor_is_exact() {
     let layout = FirLayout { n_ac: 4, n_c: 9 };
     let k = build(&sum(), layout).unwrap();
     let expect = build(&obf_term(), layout).unwrap().matrix() + build(&tc_term(), layout).unwrap().matrix();
-    assert!(rel(&k.matrix(), &expect) < 1e-14);
+    assert!(rel_diff_mat(&k.matrix(), &expect) < 1e-14);
     let f = k.factor().unwrap();
     assert!(!f.upper_triangular);
     // OBF: 4 + 2 functions, TC: one column per tap.
     assert_eq!(f.w.ncols(), 6 + layout.n_taps());
-    assert!(rel(&(&f.w * f.w.transpose()), &expect) < 1e-12);
+    assert!(rel_diff_mat(&(&f.w * f.w.transpose()), &expect) < 1e-12);
 }
 
 /// A small problem: FIR 3/8 plus a Coulomb column, N = 60.
@@ -140,12 +127,12 @@ fn sum_factor_derivatives_match_central_differences() {
     assert!(coords.iter().any(|(n, _)| n == "tc.logit_beta_ac"));
     let v0: Vec<f64> = coords.iter().map(|(_, v)| *v).collect();
     let w_at = |v: &[f64]| build(&from_unconstrained(&spec, v).unwrap(), layout).unwrap().factor().unwrap().w;
-    assert!(rel(&w_at(&v0), &f.w) < 1e-12, "round trip");
+    assert!(rel_diff_mat(&w_at(&v0), &f.w) < 1e-12, "round trip");
     for (i, d) in ders.iter().enumerate() {
         let h = 1e-5;
         let (vp, vm) = fd::steps(&v0, i, h);
         let fd = (w_at(&vp) - w_at(&vm)) * faer::Scale(1.0 / (2.0 * h));
-        let err = max_abs(&(&fd - &d.dw)) / (max_abs(&d.dw) + 1e-8 * max_abs(&f.w));
+        let err = max_abs_mat(&(&fd - &d.dw)) / (max_abs_mat(&d.dw) + 1e-8 * max_abs_mat(&f.w));
         assert!(err < 1e-6, "d/d{}: rel err {err}", d.name);
     }
     // The gradient's path contracts each term's derivatives with its own

@@ -4,24 +4,9 @@ use kilc::kernel::obf::takenaka_malmquist;
 use kilc::kernel::{build, DcParams, FirLayout, IdentityParams, KernelSpec, ObfParams, SsParams, TcParams};
 
 mod common;
+use common::compare::{max_abs_mat, rel_diff_mat};
 // The tests' LCG draws the random hyperparameters.
 use common::lcg::Lcg;
-
-fn max_abs(m: &Mat<f64>) -> f64 {
-    let mut x = 0.0f64;
-    for j in 0..m.ncols() {
-        for i in 0..m.nrows() {
-            x = x.max(m[(i, j)].abs());
-        }
-    }
-    x
-}
-
-fn rel_diff(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
-    assert_eq!((a.nrows(), a.ncols()), (b.nrows(), b.ncols()));
-    let d = a - b;
-    max_abs(&d) / max_abs(b).max(f64::MIN_POSITIVE)
-}
 
 fn wwt(w: &Mat<f64>) -> Mat<f64> {
     w * w.transpose()
@@ -118,7 +103,7 @@ fn identity_entries_and_factor() {
     check_entries(&k.matrix(), L, |t, s| if t == s { 2.5 } else { 0.0 });
     let f = k.factor().unwrap();
     assert!(f.upper_triangular);
-    assert!(rel_diff(&wwt(&f.w), &k.matrix()) < 1e-14);
+    assert!(rel_diff_mat(&wwt(&f.w), &k.matrix()) < 1e-14);
 }
 
 fn assert_upper(w: &Mat<f64>) {
@@ -151,7 +136,7 @@ fn triangular_factors_reproduce_matrix() {
             let f = k.factor().unwrap();
             assert!(f.upper_triangular, "{spec:?}");
             assert_upper(&f.w);
-            let e = rel_diff(&wwt(&f.w), &k.matrix());
+            let e = rel_diff_mat(&wwt(&f.w), &k.matrix());
             assert!(e < 1e-12, "{spec:?} {layout:?}: rel err {e}");
         }
     }
@@ -162,8 +147,8 @@ fn tc_is_dc_with_sqrt_beta() {
     let layout = FirLayout { n_ac: 6, n_c: 9 };
     let a = build(&tc(2.0, 0.64, 3.0, 0.25), layout).unwrap();
     let b = build(&dc(2.0, 0.64, 0.8, 3.0, 0.25, 0.5), layout).unwrap();
-    assert!(rel_diff(&a.matrix(), &b.matrix()) < 1e-14);
-    assert!(rel_diff(&a.factor().unwrap().w, &b.factor().unwrap().w) < 1e-14);
+    assert!(rel_diff_mat(&a.matrix(), &b.matrix()) < 1e-14);
+    assert!(rel_diff_mat(&a.factor().unwrap().w, &b.factor().unwrap().w) < 1e-14);
 }
 
 #[test]
@@ -177,7 +162,7 @@ fn tiny_beta_no_nan() {
                 assert!(f.w[(i, j)].is_finite());
             }
         }
-        assert!(rel_diff(&wwt(&f.w), &k.matrix()) < 1e-12);
+        assert!(rel_diff_mat(&wwt(&f.w), &k.matrix()) < 1e-12);
     }
 }
 
@@ -190,7 +175,7 @@ fn ss_with_underflowing_entries_still_factors_exactly() {
     let f = k.factor().expect("the SS factor of a singular matrix");
     assert!(!f.upper_triangular, "the Cholesky cannot have succeeded on a singular matrix");
     assert!(f.w.col_iter().all(|c| c.iter().all(|x| x.is_finite())));
-    assert!(rel_diff(&wwt(&f.w), &k.matrix()) < 1e-12);
+    assert!(rel_diff_mat(&wwt(&f.w), &k.matrix()) < 1e-12);
 }
 
 // ---------- OBF ----------
@@ -357,11 +342,11 @@ fn obf_matrix_and_factor_against_reference() {
         let k = build(&spec, layout).unwrap();
         let want = obf_reference(layout, &c, &ac, lambda, fc, fa, decay);
         let m = k.matrix();
-        assert!(rel_diff(&m, &want) < 1e-12, "matrix {spec:?}: {}", rel_diff(&m, &want));
+        assert!(rel_diff_mat(&m, &want) < 1e-12, "matrix {spec:?}: {}", rel_diff_mat(&m, &want));
         let f = k.factor().unwrap();
         assert!(!f.upper_triangular);
         assert_eq!(f.w.ncols(), fc + fa);
-        assert!(rel_diff(&wwt(&f.w), &want) < 1e-12, "factor {spec:?}");
+        assert!(rel_diff_mat(&wwt(&f.w), &want) < 1e-12, "factor {spec:?}");
     }
 }
 
@@ -371,8 +356,8 @@ fn obf_pair_order_in_list_does_not_matter_for_full_cycles() {
     let layout = FirLayout { n_ac: 4, n_c: 10 };
     let a = build(&obf(&[[0.3, -0.5], [0.6, 0.0], [0.3, 0.5]], &[], 2.0, None, None, None), layout).unwrap();
     let b = build(&obf(&[[0.6, 0.0], [0.3, 0.5], [0.3, -0.5]], &[], 2.0, None, None, None), layout).unwrap();
-    assert!(rel_diff(&a.matrix(), &b.matrix()) < 1e-12);
-    assert!(rel_diff(&wwt(&a.factor().unwrap().w), &b.matrix()) < 1e-12);
+    assert!(rel_diff_mat(&a.matrix(), &b.matrix()) < 1e-12);
+    assert!(rel_diff_mat(&wwt(&a.factor().unwrap().w), &b.matrix()) < 1e-12);
 }
 
 #[test]
@@ -382,11 +367,11 @@ fn obf_printer_poles_and_empty_sides() {
     let k = build(&spec, layout).unwrap();
     let f = k.factor().unwrap();
     assert_eq!(f.w.ncols(), 4);
-    assert!(rel_diff(&wwt(&f.w), &k.matrix()) < 1e-12);
+    assert!(rel_diff_mat(&wwt(&f.w), &k.matrix()) < 1e-12);
     // no poles at all: rank 0, zero matrix
     let k = build(&obf(&[], &[], 1.0, Some(3), Some(0), None), L).unwrap();
     assert_eq!(k.factor().unwrap().w.ncols(), 0);
-    assert_eq!(max_abs(&k.matrix()), 0.0);
+    assert_eq!(max_abs_mat(&k.matrix()), 0.0);
     // zero functions on one side
     let k = build(&obf(&[[0.5, 0.0]], &[[0.5, 0.0]], 1.0, Some(0), None, None), L).unwrap();
     assert_eq!(k.factor().unwrap().w.ncols(), 1);
@@ -421,14 +406,14 @@ fn random_kernels_symmetric_psd() {
             let m = k.matrix();
             for i in 0..m.nrows() {
                 for j in 0..m.ncols() {
-                    assert!((m[(i, j)] - m[(j, i)]).abs() <= 1e-14 * max_abs(&m), "{spec:?} not symmetric");
+                    assert!((m[(i, j)] - m[(j, i)]).abs() <= 1e-14 * max_abs_mat(&m), "{spec:?} not symmetric");
                 }
             }
             let ev = m.self_adjoint_eigenvalues(Side::Lower).unwrap();
             let (lo, hi) = (ev[0], ev[ev.len() - 1]);
             assert!(lo >= -1e-12 * hi, "{spec:?}: eigenvalues {lo} .. {hi}");
             let f = k.factor().unwrap();
-            assert!(rel_diff(&wwt(&f.w), &m) < 1e-12, "{spec:?}");
+            assert!(rel_diff_mat(&wwt(&f.w), &m) < 1e-12, "{spec:?}");
         }
     }
 }
@@ -484,7 +469,7 @@ fn factor_at(template: &KernelSpec, values: &[f64], layout: FirLayout) -> Mat<f6
 fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
     let (f, ders) = factor_derivatives(spec, layout).unwrap();
     let w = build(spec, layout).unwrap().factor().unwrap().w;
-    assert_eq!(rel_diff(&f.w, &w), 0.0, "factor_derivatives returns a different W");
+    assert_eq!(rel_diff_mat(&f.w, &w), 0.0, "factor_derivatives returns a different W");
     let coords = to_unconstrained(spec);
     let names: Vec<&str> = coords.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, expect);
@@ -492,15 +477,15 @@ fn check_gradient(spec: &KernelSpec, layout: FirLayout, expect: &[&str]) {
     assert_eq!(dnames, expect);
     let v0: Vec<f64> = coords.iter().map(|(_, v)| *v).collect();
     // the round trip reproduces the same factor
-    assert!(rel_diff(&factor_at(spec, &v0, layout), &w) < 1e-12);
+    assert!(rel_diff_mat(&factor_at(spec, &v0, layout), &w) < 1e-12);
     let h = 1e-5;
     for (i, d) in ders.iter().enumerate() {
         let (vp, vm) = common::fd::steps(&v0, i, h);
         let fd = (factor_at(spec, &vp, layout) - factor_at(spec, &vm, layout)) * faer::Scale(1.0 / (2.0 * h));
-        let scale = max_abs(&d.dw) + 1e-8 * max_abs(&w);
-        let err = max_abs(&(&fd - &d.dw)) / scale;
+        let scale = max_abs_mat(&d.dw) + 1e-8 * max_abs_mat(&w);
+        let err = max_abs_mat(&(&fd - &d.dw)) / scale;
         assert!(err < 1e-6, "{spec:?}: d/d{}: rel err {err}", d.name);
-        assert!(max_abs(&d.dw) > 0.0, "{}: zero derivative", d.name);
+        assert!(max_abs_mat(&d.dw) > 0.0, "{}: zero derivative", d.name);
     }
     check_contractions(spec, layout, &w, &ders);
 }

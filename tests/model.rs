@@ -11,6 +11,7 @@ use kilc::KilcError;
 use std::path::PathBuf;
 
 mod common;
+use common::compare::{max_abs, max_abs_diff, max_abs_mat, rel_diff, rel_diff_mat};
 
 // ---------------------------------------------------------------- double-double
 
@@ -171,16 +172,6 @@ fn printer() -> Model {
     }
 }
 
-fn max_abs(x: &[f64]) -> f64 {
-    x.iter().fold(0.0, |m, v| m.max(v.abs()))
-}
-
-fn rel_err(a: &[f64], b: &[f64]) -> f64 {
-    assert_eq!(a.len(), b.len());
-    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-    max_abs(&d) / max_abs(b)
-}
-
 // ------------------------------------------------------------------- tests
 
 #[test]
@@ -269,14 +260,14 @@ fn impulse_responses_match_double_double_oracle() {
     for n in [1200, 3000] {
         let ref_sp = dd_impulse(&num_sp, &den, n);
         let ref_s = dd_impulse(&num_s, &den, n);
-        let e_sp = rel_err(&cl.impulse_sp(n), &ref_sp);
-        let e_s = rel_err(&cl.impulse_s(n), &ref_s);
+        let e_sp = rel_diff(&cl.impulse_sp(n), &ref_sp);
+        let e_s = rel_diff(&cl.impulse_s(n), &ref_s);
         eprintln!("N = {n}: state space rel. error SP {e_sp:.2e}, S {e_s:.2e}");
         assert!(e_sp < 1e-11, "h_SP relative error {e_sp:e} at N = {n}");
         assert!(e_s < 1e-11, "h_S relative error {e_s:e} at N = {n}");
         // The plain f64 expanded-polynomial recursion, for comparison.
         let f = |p: &[Dd]| p.iter().map(|d| d.to_f64()).collect::<Vec<f64>>();
-        let naive = rel_err(&f64_impulse(&f(&num_sp), &f(&den), n), &ref_sp);
+        let naive = rel_diff(&f64_impulse(&f(&num_sp), &f(&den), n), &ref_sp);
         eprintln!("N = {n}: f64 polynomial recursion rel. error SP {naive:.2e}");
         // The oracle resolves errors far below what the naive f64 recursion makes.
         assert!(naive > 1e-11, "{naive:e}");
@@ -302,7 +293,7 @@ fn apply_sp_equals_dense_toeplitz_product() {
     assert_eq!(j[(0, 1)], 0.0);
     assert_eq!(j[(10, 7)], h[3]);
     let by_filter = cl.apply_sp(&u);
-    assert!(rel_err(&by_filter, &dense) < 1e-12);
+    assert!(rel_diff(&by_filter, &dense) < 1e-12);
     // The parallel version gives the same columns.
     let cols = vec![u.clone(), h.clone(), vec![1.0; n]];
     let out = cl.apply_sp_columns(&cols);
@@ -327,14 +318,14 @@ fn linear_simulation_matches_lifted_error_model() {
     let sr = cl.apply_s(&r);
     let jf = cl.apply_sp(&f);
     let lifted: Vec<f64> = sr.iter().zip(&jf).map(|(a, b)| a - b).collect();
-    let err = rel_err(&sim.e, &lifted);
+    let err = rel_diff(&sim.e, &lifted);
     assert!(err < 1e-10, "{err:e}");
     // y = r - e exactly in the noise-free case, and u is the plant input J-consistent: y = P u.
     for t in 0..n {
         assert!((sim.y[t] - (r[t] - sim.e[t])).abs() <= 1e-16);
     }
     let pu = m.plant.state_space().filter(&sim.u);
-    assert!(rel_err(&pu, &sim.y) < 1e-10);
+    assert!(rel_diff(&pu, &sim.y) < 1e-10);
 
     // Noise: e - e_linear = -S v with v drawn from the same seed, one normal per sample.
     let sigma = 1e-5;
@@ -345,7 +336,7 @@ fn linear_simulation_matches_lifted_error_model() {
     let sv = cl.apply_s(&v);
     let diff: Vec<f64> = noisy.e.iter().zip(&sim.e).map(|(a, b)| a - b).collect();
     let minus_sv: Vec<f64> = sv.iter().map(|x| -x).collect();
-    assert!(rel_err(&diff, &minus_sv) < 1e-8, "{:e}", rel_err(&diff, &minus_sv));
+    assert!(rel_diff(&diff, &minus_sv) < 1e-8, "{:e}", rel_diff(&diff, &minus_sv));
     // Measured minus true output is the noise itself.
     for t in 0..n {
         let meas = r[t] - noisy.e[t];
@@ -437,11 +428,11 @@ fn transfer_function_validation() {
     let mut u = vec![0.0; 60];
     u[0] = 1.0;
     let reference = f64_impulse(&num, &den, 60);
-    assert!(rel_err(&zpk.state_space().filter(&u), &reference) < 1e-13);
+    assert!(rel_diff(&zpk.state_space().filter(&u), &reference) < 1e-13);
     let biproper = Tf::from_zpk(vec![c(0.3, 0.4), c(0.3, -0.4)], vec![c(0.1, 0.0), c(0.9, 0.0)], 1.5);
     let biproper = biproper.unwrap_or_else(|e| panic!("{e}"));
     let reference = f64_impulse(&[1.5, -0.9, 0.375], &[1.0, -1.0, 0.09], 60);
-    assert!(rel_err(&biproper.state_space().filter(&u), &reference) < 1e-13);
+    assert!(rel_diff(&biproper.state_space().filter(&u), &reference) < 1e-13);
 }
 
 #[test]
@@ -453,8 +444,8 @@ fn biproper_plant_loop_and_ill_posed_loop() {
     // 1 + PC = (3 z + 0.8)/(z - 0.2): S = (z - 0.2)/(3 z + 0.8), SP = (z + 0.5)/(3 z + 0.8).
     let s_ref = f64_impulse(&[1.0 / 3.0, -0.2 / 3.0], &[1.0, 0.8 / 3.0], 20);
     let sp_ref = f64_impulse(&[1.0 / 3.0, 0.5 / 3.0], &[1.0, 0.8 / 3.0], 20);
-    assert!(rel_err(&cl.impulse_s(20), &s_ref) < 1e-14);
-    assert!(rel_err(&cl.impulse_sp(20), &sp_ref) < 1e-14);
+    assert!(rel_diff(&cl.impulse_s(20), &s_ref) < 1e-14);
+    assert!(rel_diff(&cl.impulse_sp(20), &sp_ref) < 1e-14);
     assert!((cl.poles()[0].re + 0.8 / 3.0).abs() < 1e-15);
     // 1 + Dp Dc = 0: ill-posed.
     let bad = TransferFunction::from_num_den(vec![-1.0], vec![1.0]).unwrap_or_else(|e| panic!("{e}"));
@@ -591,4 +582,15 @@ fn segments_deserialise_from_toml() {
     assert!(toml::from_str::<R>(unknown).is_err());
     let bad_kind = r#"segments = [{kind = "jump", duration = 0.1}]"#;
     assert!(toml::from_str::<R>(bad_kind).is_err());
+}
+
+#[test]
+fn the_shared_distances_of_known_numbers() {
+    assert_eq!(max_abs(&[1.0, -3.0, 2.0]), 3.0);
+    assert_eq!(max_abs_diff(&[1.0, 2.0], &[1.5, -1.0]), 3.0);
+    assert_eq!(rel_diff(&[1.0, 2.0], &[1.0, 4.0]), 0.5);
+    let a = faer::Mat::from_fn(2, 2, |i, j| (i + 2 * j) as f64);
+    let b = faer::Mat::from_fn(2, 2, |i, j| if (i, j) == (1, 1) { 4.0 } else { (i + 2 * j) as f64 });
+    assert_eq!(max_abs_mat(&b), 4.0);
+    assert_eq!(rel_diff_mat(&a, &b), 0.25);
 }

@@ -10,17 +10,13 @@ use kilc::tune::space::SearchSpace;
 use kilc::tune::{TuneResult, Tuner};
 
 mod common;
+use common::compare::rel_diff;
 use common::prior_data::Problem;
 
 fn matrix(spec: &KernelSpec, layout: FirLayout) -> Vec<f64> {
     let k = build(spec, layout).expect("kernel").matrix();
     let n = layout.n_taps();
     (0..n * n).map(|i| k[(i / n, i % n)]).collect()
-}
-
-fn max_rel_diff(a: &[f64], b: &[f64]) -> f64 {
-    let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
 }
 
 #[test]
@@ -31,7 +27,7 @@ fn dc_at_the_nested_values_of_tc_is_tc() {
     let f = dc_template.family_impl();
     let v = f.nested_values(&dc_template, &tc).expect("DC contains TC");
     let dc = f.with_values(&dc_template, &v);
-    assert!(max_rel_diff(&matrix(&dc, layout), &matrix(&tc, layout)) < 1e-14);
+    assert!(rel_diff(&matrix(&dc, layout), &matrix(&tc, layout)) < 1e-14);
 }
 
 #[test]
@@ -42,7 +38,7 @@ fn dc_near_the_limit_of_identity_is_close_to_identity() {
     let f = dc_template.family_impl();
     let dc = f.with_values(&dc_template, &f.nested_values(&dc_template, &id).expect("DC contains identity as a limit"));
     // beta = 1 - 1e-6 over 41 taps: within 41e-6 of lambda I.
-    assert!(max_rel_diff(&matrix(&dc, layout), &matrix(&id, layout)) < 1e-4);
+    assert!(rel_diff(&matrix(&dc, layout), &matrix(&id, layout)) < 1e-4);
     // TC does not contain identity.
     let tc = KernelSpec::Tc(TcParams { lambda_c: 1.0, beta_c: 0.5, lambda_ac: 1.0, beta_ac: 0.5 });
     assert!(tc.family_impl().nested_values(&tc, &id).is_none());
@@ -61,10 +57,10 @@ fn a_sum_at_the_nested_values_of_a_term_is_that_term() {
     // The TC term, and DC's nested TC through no term (DC is not a term): only the TC term holds it.
     let tc = KernelSpec::Tc(TcParams { lambda_c: 7.0, beta_c: 0.9, lambda_ac: 2.0, beta_ac: 0.3 });
     let at = f.with_values(&sum, &f.nested_values(&sum, &tc).expect("the sum holds TC"));
-    assert!(max_rel_diff(&matrix(&at, layout), &matrix(&tc, layout)) < 1e-14);
+    assert!(rel_diff(&matrix(&at, layout), &matrix(&tc, layout)) < 1e-14);
     let id = KernelSpec::Identity(IdentityParams { lambda: 4.0 });
     let at = f.with_values(&sum, &f.nested_values(&sum, &id).expect("the sum holds identity"));
-    assert!(max_rel_diff(&matrix(&at, layout), &matrix(&id, layout)) < 1e-14);
+    assert!(rel_diff(&matrix(&at, layout), &matrix(&id, layout)) < 1e-14);
     let dc = KernelSpec::Dc(DcParams { lambda_c: 1.0, beta_c: 0.5, rho_c: 0.1, lambda_ac: 1.0, beta_ac: 0.5, rho_ac: 0.1 });
     assert!(f.nested_values(&sum, &dc).is_none(), "no term contains DC");
 }

@@ -14,6 +14,7 @@ use std::path::Path;
 
 #[path = "../../tests/common/mod.rs"]
 mod common;
+use common::compare::rel_diff;
 use common::printer::{logged_trial as printer_trial, PRINTER_MODEL};
 use common::runner::{run, s, Run};
 
@@ -51,13 +52,6 @@ fn csv_cols(path: &Path) -> std::collections::BTreeMap<String, Vec<f64>> {
         }
     }
     head.into_iter().zip(cols).collect()
-}
-
-/// Largest difference relative to the largest magnitude of `want`.
-fn rel(got: &[f64], want: &[f64]) -> f64 {
-    assert_eq!(got.len(), want.len(), "lengths differ");
-    let scale = want.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
-    got.iter().zip(want).fold(0.0f64, |a, (g, w)| a.max((g - w).abs())) / scale
 }
 
 const TC_CONFIG: &str = r#"{"n_ac": 20, "n_c": 30, "nonlinear": ["coulomb", "acceleration"],
@@ -109,8 +103,8 @@ fn apply_on_the_recorded_reference_reproduces_learn() {
         let learned = csv_cols(&f);
         let applied = csv_cols(&a);
         assert_eq!(applied.keys().cloned().collect::<Vec<_>>(), vec!["f", "f_std", "r"], "{name}: columns of F.csv");
-        assert!(rel(&applied["r"], &t2.r) == 0.0, "{name}: r is echoed");
-        let (ef, es) = (rel(&applied["f"], &learned["f"]), rel(&applied["f_std"], &learned["f_std"]));
+        assert!(rel_diff(&applied["r"], &t2.r) == 0.0, "{name}: r is echoed");
+        let (ef, es) = (rel_diff(&applied["f"], &learned["f"]), rel_diff(&applied["f_std"], &learned["f_std"]));
         assert!(ef < 1e-12 && es < 1e-12, "{name}: f differs by {ef:e}, f_std by {es:e}");
         assert!(learned["f"].iter().any(|v| v.abs() > 0.0) && learned["f_std"].iter().any(|v| *v > 0.0), "{name}: non-trivial");
         // The posterior file identifies its data and is self-contained.
@@ -155,7 +149,7 @@ fn tune_writes_a_posterior_that_apply_reproduces() {
     let a = dir.path().join("A.csv");
     ok(&run(&["apply", "--posterior", &s(&out.join("posterior.json")), "--reference", &s(&d1), "--out", &s(&a)]));
     let (tuned, applied) = (csv_cols(&out.join("feedforward.csv")), csv_cols(&a));
-    assert!(rel(&applied["f"], &tuned["f"]) < 1e-12 && rel(&applied["f_std"], &tuned["f_std"]) < 1e-12);
+    assert!(rel_diff(&applied["f"], &tuned["f"]) < 1e-12 && rel_diff(&applied["f_std"], &tuned["f_std"]) < 1e-12);
     let best: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
     let post: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("posterior.json")).unwrap()).unwrap();
     assert_eq!(post["config"]["kernel"], best["kernel"], "the posterior carries tune's configuration");
@@ -289,7 +283,7 @@ fn f_std_agrees_with_an_n_space_posterior_covariance() {
         let c_new = &p_new * &cov * p_new.transpose();
         let f_want: Vec<f64> = (0..rn.len()).map(|i| f_want[(i, 0)]).collect();
         let std_want: Vec<f64> = (0..rn.len()).map(|i| c_new[(i, i)].max(0.0).sqrt()).collect();
-        let (ef, es) = (rel(&got["f"], &f_want), rel(&got["f_std"], &std_want));
+        let (ef, es) = (rel_diff(&got["f"], &f_want), rel_diff(&got["f_std"], &std_want));
         assert!(ef < 1e-9, "{label}: f differs from the N-space mean by {ef:e}");
         assert!(es < 1e-9, "{label}: f_std differs from the N-space covariance by {es:e}");
         assert!(std_want.iter().any(|v| *v > 1e-6), "{label}: the band is not trivial");

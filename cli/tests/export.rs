@@ -11,6 +11,7 @@ use std::process::Command;
 
 #[path = "../../tests/common/mod.rs"]
 mod common;
+use common::compare::{max_abs_diff, rel_diff};
 use common::printer::{logged_trial, out_and_back, PRINTER_MODEL};
 use common::runner::{run, s, Run};
 
@@ -39,17 +40,6 @@ fn column(path: &Path, name: &str) -> Vec<f64> {
     let mut lines = text.lines();
     let k = lines.next().unwrap().split(',').position(|h| h == name).expect("column");
     lines.map(|l| l.split(',').nth(k).unwrap().parse().unwrap()).collect()
-}
-
-/// Largest difference relative to the largest magnitude of `want`.
-fn rel(got: &[f64], want: &[f64]) -> f64 {
-    assert_eq!(got.len(), want.len(), "lengths differ");
-    let scale = want.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
-    max_abs(got, want) / scale
-}
-
-fn max_abs(got: &[f64], want: &[f64]) -> f64 {
-    got.iter().zip(want).fold(0.0f64, |a, (g, w)| a.max((g - w).abs()))
 }
 
 /// A folder with the printer model, one trial and a posterior learned with `config`.
@@ -185,7 +175,7 @@ fn the_double_header_reproduces_apply_and_fixed_and_float_stay_within_their_repo
         for (r, k) in [(&rec, 0), (&new, 1)] {
             let want = apply_f(&sub, &post, r);
             let got = run_header(&cc, &sub, &h, r);
-            assert!(rel(&got, &want) <= 1e-12, "{name}, reference {k}: double header off by {:e} relative", rel(&got, &want));
+            assert!(rel_diff(&got, &want) <= 1e-12, "{name}, reference {k}: double header off by {:e} relative", rel_diff(&got, &want));
             assert!(v["validation"][k]["full"]["max_abs"].as_f64().unwrap() <= 1e-12 * v["validation"][k]["peak_f"][0].as_f64().unwrap());
         }
         for q in ["Q31", "Q15"] {
@@ -195,7 +185,7 @@ fn the_double_header_reproduces_apply_and_fixed_and_float_stay_within_their_repo
                 let want = apply_f(&sub, &post, r);
                 let got = run_header(&cc, &sub, &hq, r);
                 let reported = v["validation"][k]["fixed"]["max_abs"].as_f64().unwrap();
-                let err = max_abs(&got, &want);
+                let err = max_abs_diff(&got, &want);
                 let peak = want.iter().fold(0.0f64, |a, x| a.max(x.abs()));
                 assert!(err <= reported * (1.0 + 1e-9) + 1e-13 * peak, "{name} {q} {k}: error {err:e} beyond the reported {reported:e}");
                 assert!(err >= reported * (1.0 - 1e-6) - 1e-13 * peak, "{name} {q} {k}: report {reported:e} is not this header's {err:e}");
@@ -208,10 +198,10 @@ fn the_double_header_reproduces_apply_and_fixed_and_float_stay_within_their_repo
         let want = apply_f(&sub, &post, &rec);
         let got = run_header(&cc, &sub, &hf, &rec);
         let reported = v["validation"][0]["float"]["max_abs"].as_f64().unwrap();
-        let err = max_abs(&got, &want);
+        let err = max_abs_diff(&got, &want);
         assert!((err - reported).abs() <= 1e-6 * reported.max(1e-30), "{name}: float header error {err:e}, reported {reported:e}");
         // Sanity: single precision, far from the double filter's rounding, far below the signal.
-        assert!(rel(&got, &want) > 1e-12 && rel(&got, &want) < 1e-2, "{name}: float header {:e} relative", rel(&got, &want));
+        assert!(rel_diff(&got, &want) > 1e-12 && rel_diff(&got, &want) < 1e-2, "{name}: float header {:e} relative", rel_diff(&got, &want));
     }
 }
 

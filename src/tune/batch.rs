@@ -152,8 +152,6 @@ pub fn refine_all<J: Sync, T: Send>(
             .collect();
         handles.into_iter().map(|h| h.join().ok().flatten()).collect()
     });
-    if std::env::var_os("KILC_TIMING").is_some() {
-        eprintln!("    {} refinements in {} backend batches", jobs.len(), batcher.rounds());
-    }
+    super::timing::line(|| format!("    {} refinements in {} backend batches", jobs.len(), batcher.rounds()));
     out
 }

@@ -60,15 +60,13 @@ pub fn limit_gaps(
 /// With `KILC_TIMING` set, one line on stderr: the seconds since `start` at
 /// the end of a phase and the evaluations made by then.
 pub fn trace(start: Instant, phase: &str, evaluations: usize) {
-    if std::env::var_os("KILC_TIMING").is_some() {
-        eprintln!("timing: {phase} done at {:.2} s, {evaluations} evaluations", start.elapsed().as_secs_f64());
-    }
+    super::timing::line(|| format!("timing: {phase} done at {:.2} s, {evaluations} evaluations", start.elapsed().as_secs_f64()));
 }
 
 /// With `KILC_TIMING` set, one line on stderr: the evaluations after stage 1
 /// by the structure's `n_ac + n_c` in hundreds ([`super::state::Search::work_by_size`]).
 pub fn trace_work(work: &std::collections::BTreeMap<usize, usize>) {
-    if std::env::var_os("KILC_TIMING").is_some() {
+    if super::timing::enabled() {
         let sizes: Vec<String> = work.iter().map(|(h, n)| format!("{}-{}: {n}", 100 * h, 100 * h + 99)).collect();
         eprintln!("timing: evaluations after stage 1 by n_ac + n_c: {}", sizes.join(", "));
     }

@@ -40,6 +40,7 @@ pub mod state;
 pub mod stopping;
 pub mod structure;
 pub mod templates;
+pub mod timing;
 pub mod tuner;
 pub mod warm;
 

@@ -172,7 +172,7 @@ pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<Str
         // L-BFGS; a single order that the search keeps is taken as kept.
         let kept = search.templates[found.candidate.template].layout == here;
         let found = if line == Line::Trade || !kept { confirm(search, found, line) } else { found };
-        if std::env::var_os("KILC_TIMING").is_some() {
+        if super::timing::enabled() {
             // Where the order search spends its time (one line per line searched).
             let l = search.templates[found.candidate.template].layout;
             eprintln!(
@@ -346,7 +346,7 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line) -> Refinement 
                 }
             }
         }
-        if std::env::var_os("KILC_TIMING").is_some() {
+        if super::timing::enabled() {
             for r in &done {
                 let l = search.templates[r.candidate.template].layout;
                 eprintln!("    confirm ({}, {}) {:.4} evals {} from {:.4}", l.n_ac, l.n_c, r.score, r.evaluations, best.score);

@@ -4,6 +4,7 @@
 //! double-double oracle, the seed corpus and the GPU backends.
 // Each test binary uses part of this module; the rest is not dead code.
 #![allow(dead_code)]
+pub mod compare;
 pub mod corpus;
 pub mod dd;
 pub mod fd;
