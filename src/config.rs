@@ -33,7 +33,7 @@ pub struct KilcConfig {
     pub log_evidence: Option<f64>,
     /// Written by `tune`: what the search maximised (`evidence`, `gcv`, `sure`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub criterion: Option<crate::evidence::criteria::Criterion>,
+    pub criterion: Option<Criterion>,
     /// Written by `tune`: the criterion's value here, in its own units (the
     /// log evidence in nats; GCV and SURE in units of `Y^2`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -197,6 +197,13 @@ impl KilcConfig {
         Ok(cfg)
     }
 
+    /// [`KilcConfig::from_json_str`] of JSON text written one key or value per
+    /// line, with the field path of each line (`paths`): an error is reported at
+    /// its field (`origin: kernel.lambda_x`) instead of a line and column.
+    pub fn from_json_lines(text: &str, origin: &str, paths: &[String]) -> Result<Self> {
+        Self::from_json_str(text, origin).map_err(|e| crate::field_paths::relocate(e, origin, paths))
+    }
+
     /// Read and parse a configuration file.
     pub fn load(path: &Path) -> Result<Self> {
         let text = crate::io::read_text(path)?;
@@ -303,5 +310,46 @@ impl KilcConfig {
     /// Pretty JSON text.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+}
+
+/// What the tuner maximises (`criterion` in a search space, `tune
+/// --criterion`): the evidence, or a criterion it minimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Criterion {
+    /// The marginal likelihood (empirical Bayes), the default.
+    #[default]
+    Evidence,
+    /// Generalised cross-validation (needs no noise variance).
+    Gcv,
+    /// SURE for the output (Mallows' C_p) at a fixed noise variance.
+    Sure,
+    /// Leave-one-trial-out cross-validation (two or more trials).
+    TrialCv,
+}
+
+impl Criterion {
+    /// Every criterion, in the order of the docs.
+    pub const ALL: [Criterion; 4] = [Criterion::Evidence, Criterion::Gcv, Criterion::Sure, Criterion::TrialCv];
+
+    /// The name in a space file and on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Criterion::Evidence => "evidence",
+            Criterion::Gcv => "gcv",
+            Criterion::Sure => "sure",
+            Criterion::TrialCv => "trial-cv",
+        }
+    }
+}
+
+impl std::str::FromStr for Criterion {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Criterion::ALL
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| format!("unknown criterion '{s}' (known: {})", Criterion::ALL.map(|c| c.name()).join(", ")))
     }
 }

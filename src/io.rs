@@ -92,3 +92,9 @@ fn non_finite_at(text: &str, line: usize, column: usize) -> bool {
     };
     starts(from) || (from > 0 && starts(from - 1))
 }
+
+/// A JSON value as text (serialising the library's own values cannot fail; if it does, say so).
+pub fn json_text(value: &impl serde::Serialize, pretty: bool) -> Result<String> {
+    let text = if pretty { serde_json::to_string_pretty(value) } else { serde_json::to_string(value) };
+    text.map_err(|e| KilcError::numerical("writing JSON", e.to_string()))
+}

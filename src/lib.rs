@@ -18,6 +18,7 @@
 //! * [`experiment`]: closed-loop trial experiments and the printer demo
 //! * [`corpus`]: the random plant corpus (seeded closed-loop motion systems and their trials)
 //! * [`export`]: a posterior as a real-time filter (C header, JSON, CSV), validated against `apply`
+//! * [`field_paths`]: parse errors of text written one field per line, moved to the field
 //! * [`io`], [`output`]: reading inputs (size-capped), and all-or-nothing output sets
 //! * [`limits`]: every bound on a size taken from a file or the command line
 //! * [`pipeline`]: the steps the CLI and the Python package share (trial data, backend choice, a cold tune)
@@ -39,6 +40,7 @@ pub mod error;
 pub mod evidence;
 pub mod experiment;
 pub mod export;
+pub mod field_paths;
 pub mod io;
 pub mod kernel;
 pub mod learning;

@@ -17,15 +17,15 @@ pub const MAX_SAMPLES: usize = 10_000_000;
 /// or zeros/poles) in a model file.
 pub const MAX_MODEL_ORDER: usize = 200;
 /// Largest FIR order (`n_ac`, `n_c`) of a configuration, posterior or statistics file.
-pub const MAX_FIR_ORDER: usize = crate::tune::space::MAX_ORDER;
+pub const MAX_FIR_ORDER: usize = 5_000;
 /// Most trials per method of an experiment (`simulate`'s `trials`).
 pub const MAX_TRIALS: usize = 1_000;
 /// Most trials (`--data` files and MAT columns together) of one command.
 pub const MAX_DATA_TRIALS: usize = 10_000;
 /// Most terms of a kernel sum.
-pub const MAX_SUM_TERMS: usize = crate::kernel::sum::MAX_TERMS;
+pub const MAX_SUM_TERMS: usize = 16;
 /// Most design points of a search space.
-pub const MAX_DESIGN_POINTS: usize = crate::tune::space::MAX_POINTS;
+pub const MAX_DESIGN_POINTS: usize = 65_536;
 /// Extra bytes a compressed MAT variable may inflate to beyond its declared
 /// values (its header: flags, size, name, padding).
 pub const MAT_HEADER_SLACK: usize = 64 << 10;

@@ -88,16 +88,120 @@ fn front_end_crates_stay_out_of_the_library() {
     }
 }
 
-#[test]
-fn source_files_stay_under_600_lines() {
+/// The files under `dirs` of `limit` lines or more.
+fn longer_than(dirs: &[&str], limit: usize) -> Vec<String> {
     let mut long = Vec::new();
-    for dir in ["src", "cli/src"] {
+    for dir in dirs {
         for p in sources(&root().join(dir)) {
             let n = std::fs::read_to_string(&p).unwrap().lines().count();
-            if n >= 600 {
+            if n >= limit {
                 long.push(format!("{} ({n} lines)", p.display()));
             }
         }
     }
+    long
+}
+
+#[test]
+fn source_files_stay_under_600_lines() {
+    let long = longer_than(&["src", "cli/src"], 600);
     assert!(long.is_empty(), "split these files: {long:?}");
+}
+
+#[test]
+fn binding_files_stay_under_400_lines() {
+    // The binding only converts types: its logic lives in the library.
+    let long = longer_than(&["python/src"], 400);
+    assert!(long.is_empty(), "split these files: {long:?}");
+}
+
+/// The library's layers, bottom up (docs/architecture.md): a module may use
+/// its own layer's modules and the layers below, never a layer above.
+const LAYERS: [&[&str]; 8] = [
+    &["error", "text", "linalg", "range", "rng", "field_paths"],
+    &["limits", "io", "output", "data"],
+    &["model", "reference", "basis"],
+    &["kernel"],
+    &["config", "evidence", "backend"],
+    &["tune"],
+    &["learning", "export", "experiment", "corpus", "report"],
+    &["pipeline", "workflow"],
+];
+
+/// The top-level modules of `src/` and, for each, the top-level modules its code names as `crate::NAME`.
+fn module_graph() -> std::collections::BTreeMap<String, std::collections::BTreeSet<String>> {
+    let src = root().join("src");
+    let mut modules = std::collections::BTreeMap::new();
+    for entry in std::fs::read_dir(&src).unwrap() {
+        let p = entry.unwrap().path();
+        let name = p.file_stem().unwrap().to_string_lossy().to_string();
+        if name == "lib" {
+            continue;
+        }
+        let files = if p.is_dir() { sources(&p) } else { vec![p.clone()] };
+        modules.insert(name, files);
+    }
+    let names: Vec<String> = modules.keys().cloned().collect();
+    modules
+        .iter()
+        .map(|(name, files)| {
+            let code: String = files.iter().map(|f| code(f)).collect::<Vec<_>>().join("\n");
+            let used = names.iter().filter(|other| *other != name && code.contains(&format!("crate::{other}::"))).cloned().collect();
+            (name.clone(), used)
+        })
+        .collect()
+}
+
+fn layer_of(module: &str) -> Option<usize> {
+    LAYERS.iter().position(|l| l.contains(&module))
+}
+
+#[test]
+fn every_module_has_a_layer_and_no_arrow_points_up() {
+    let graph = module_graph();
+    let mut wrong = Vec::new();
+    for (module, used) in &graph {
+        let Some(own) = layer_of(module) else {
+            wrong.push(format!("src/{module} is in no layer (add it to LAYERS and docs/architecture.md)"));
+            continue;
+        };
+        for other in used {
+            match layer_of(other) {
+                Some(l) if l > own => wrong.push(format!("{module} (layer {own}) uses {other} (layer {l})")),
+                _ => {}
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "{wrong:#?}");
+}
+
+#[test]
+fn the_module_graph_has_no_loop() {
+    let graph = module_graph();
+    // Depth-first search; a module met again while on the path closes a loop.
+    fn visit<'a>(
+        m: &'a str,
+        graph: &'a std::collections::BTreeMap<String, std::collections::BTreeSet<String>>,
+        path: &mut Vec<&'a str>,
+        done: &mut std::collections::BTreeSet<&'a str>,
+        loops: &mut Vec<String>,
+    ) {
+        if let Some(i) = path.iter().position(|p| *p == m) {
+            loops.push(format!("{} -> {m}", path[i..].join(" -> ")));
+            return;
+        }
+        if !done.insert(m) {
+            return;
+        }
+        path.push(m);
+        for n in graph.get(m).into_iter().flatten() {
+            visit(n, graph, path, done, loops);
+        }
+        path.pop();
+    }
+    let (mut done, mut loops) = (std::collections::BTreeSet::new(), Vec::new());
+    for m in graph.keys() {
+        visit(m, &graph, &mut Vec::new(), &mut done, &mut loops);
+    }
+    assert!(loops.is_empty(), "loops in the module graph: {loops:#?}");
 }

@@ -45,46 +45,7 @@ use crate::error::{KilcError, Result};
 use faer::{Mat, MatRef};
 use serde::Serialize;
 
-/// What the tuner maximises (`criterion` in a search space, `tune
-/// --criterion`): the evidence, or a criterion it minimises.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Criterion {
-    /// The marginal likelihood (empirical Bayes), the default.
-    #[default]
-    Evidence,
-    /// Generalised cross-validation (needs no noise variance).
-    Gcv,
-    /// SURE for the output (Mallows' C_p) at a fixed noise variance.
-    Sure,
-    /// Leave-one-trial-out cross-validation (two or more trials).
-    TrialCv,
-}
-
-impl Criterion {
-    /// Every criterion, in the order of the docs.
-    pub const ALL: [Criterion; 4] = [Criterion::Evidence, Criterion::Gcv, Criterion::Sure, Criterion::TrialCv];
-
-    /// The name in a space file and on the command line.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Criterion::Evidence => "evidence",
-            Criterion::Gcv => "gcv",
-            Criterion::Sure => "sure",
-            Criterion::TrialCv => "trial-cv",
-        }
-    }
-}
-
-impl std::str::FromStr for Criterion {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        Criterion::ALL
-            .into_iter()
-            .find(|c| c.name() == s)
-            .ok_or_else(|| format!("unknown criterion '{s}' (known: {})", Criterion::ALL.map(|c| c.name()).join(", ")))
-    }
-}
+pub use crate::config::Criterion;
 
 /// The criteria of one configuration on one data set (see the module docs
 /// for definitions and units).

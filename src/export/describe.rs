@@ -53,7 +53,7 @@ pub fn json(ex: &Export, opts: &Options) -> Result<String> {
     if let Some(l) = opts.limits.f {
         doc["limits"] = json!({"f": l, "df": opts.limits.df});
     }
-    crate::workflow::inputs::json_text(&doc, true)
+    crate::io::json_text(&doc, true)
 }
 
 /// The CSV table: `kind,name,tau,value,q` with one row per coefficient

@@ -33,7 +33,7 @@ pub struct SumParams {
 }
 
 /// Most terms in a sum (each term adds a factor block; a typo must not allocate gigabytes).
-pub const MAX_TERMS: usize = 16;
+pub const MAX_TERMS: usize = crate::limits::MAX_SUM_TERMS;
 
 /// The sum kernel of validated terms.
 pub struct SumKernel {

@@ -35,6 +35,7 @@ pub mod refine;
 pub mod region;
 pub mod simplex;
 pub mod space;
+pub mod space_forms;
 pub mod stage1;
 pub mod state;
 pub mod stopping;

@@ -1,4 +1,4 @@
-//! Tuner outputs: the ranking as CSV (`candidates.csv`).
+//! Tuner outputs: the ranking as a table and as CSV (`candidates.csv`).
 use super::TuneResult;
 use crate::data::fmt;
 use crate::kernel::FAMILIES;
@@ -26,14 +26,40 @@ pub fn kernel_columns() -> Vec<&'static str> {
     out
 }
 
-/// One row per evaluated candidate, best first, failures last with their reason.
-pub fn candidates_csv(res: &TuneResult) -> String {
+/// The ranking as a table: `columns` (the last is `status`) and one row of
+/// cells per evaluated candidate, best first, failures last with their
+/// reason; an empty cell is a column the candidate has no value for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CandidateTable {
+    /// The column names.
+    pub columns: Vec<String>,
+    /// The cells of each candidate, one per column.
+    pub rows: Vec<Vec<String>>,
+}
+
+impl CandidateTable {
+    /// Columns whose cells are text, never numbers (the rest are integers or floats).
+    pub const TEXT_COLUMNS: [&'static str; 5] = ["stage", "family", "nonlinear", "origin", "status"];
+
+    /// The table as CSV text (`candidates.csv`: no cell holds a comma).
+    pub fn to_csv(&self) -> String {
+        let mut out = self.columns.join(",");
+        out.push('\n');
+        for row in &self.rows {
+            out.push_str(&row.join(","));
+            out.push('\n');
+        }
+        out
+    }
+}
+
+/// The ranking of a search ([`CandidateTable`]).
+pub fn candidate_table(res: &TuneResult) -> CandidateTable {
     // The score column is the log evidence unless the search minimised a criterion.
     let score = if res.objective.noise().is_some() { "log_evidence" } else { "score" };
     let columns: Vec<&str> =
         LEAD.iter().copied().chain(kernel_columns()).chain(TAIL.map(|c| if c == "log_evidence" { score } else { c })).collect();
-    let mut out = columns.join(",");
-    out.push_str(",status\n");
+    let mut rows = Vec::with_capacity(res.ranked.len());
     for (i, r) in res.ranked.iter().enumerate() {
         let t = &res.templates[r.candidate.template];
         let cfg = res.config_of(r).unwrap_or_else(|| t.ratio_config(&r.candidate.x));
@@ -65,10 +91,14 @@ pub fn candidates_csv(res: &TuneResult) -> String {
             }
             Err(why) => format!("failed: {}", why.replace([',', '\n'], ";")),
         };
-        out.push_str(&cells.join(","));
-        out.push(',');
-        out.push_str(&status);
-        out.push('\n');
+        cells.push(status);
+        rows.push(cells);
     }
-    out
+    let columns = columns.into_iter().map(String::from).chain(std::iter::once("status".to_string())).collect();
+    CandidateTable { columns, rows }
+}
+
+/// `candidates.csv`: [`candidate_table`] as CSV text.
+pub fn candidates_csv(res: &TuneResult) -> String {
+    candidate_table(res).to_csv()
 }

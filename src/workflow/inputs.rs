@@ -149,8 +149,4 @@ pub fn reference_feedforward_csv(r: &[f64], f: &[f64], f_std: &[f64]) -> String 
     csv
 }
 
-/// A JSON value as text (serialising the library's own values cannot fail; if it does, say so).
-pub fn json_text(value: &impl serde::Serialize, pretty: bool) -> Result<String> {
-    let text = if pretty { serde_json::to_string_pretty(value) } else { serde_json::to_string(value) };
-    text.map_err(|e| KilcError::numerical("writing JSON", e.to_string()))
-}
+pub use crate::io::json_text;
