@@ -196,6 +196,11 @@ pub trait Family: Sync + Send + 'static {
         None
     }
 
+    /// See [`KernelFamily::stable_id`] (default: the family's registry name).
+    fn stable_id(&self, _p: &Self::Params) -> String {
+        Self::Params::NAME.to_string()
+    }
+
     /// A short label for tables (default: the family's name).
     fn label(&self, _p: &Self::Params) -> String {
         Self::Params::NAME.to_string()
@@ -294,6 +299,11 @@ pub trait KernelFamily: Sync + Send {
     /// A short label of the specification for tables (`tc`; `obf+tc` for a sum).
     fn label(&self, spec: &KernelSpec) -> String;
 
+    /// The kernel's identity in the search's design seeds: registry names
+    /// (`obf+tc` for a sum), which a change of [`KernelFamily::label`] leaves
+    /// alone, so that relabelling a family changes no answer.
+    fn stable_id(&self, spec: &KernelSpec) -> String;
+
     /// The `candidates.csv` columns this family fills, in order.
     fn columns(&self) -> &'static [&'static str];
 
@@ -361,6 +371,9 @@ impl<F: Family> KernelFamily for F {
     }
     fn label(&self, spec: &KernelSpec) -> String {
         F::Params::of(spec).map_or_else(|| F::Params::NAME.to_string(), |p| Family::label(self, p))
+    }
+    fn stable_id(&self, spec: &KernelSpec) -> String {
+        F::Params::of(spec).map_or_else(|| F::Params::NAME.to_string(), |p| Family::stable_id(self, p))
     }
     fn columns(&self) -> &'static [&'static str] {
         Family::columns(self)

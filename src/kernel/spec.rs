@@ -80,6 +80,11 @@ impl KernelSpec {
     pub fn label(&self) -> String {
         self.family_impl().label(self)
     }
+
+    /// The identity design seeds hash ([`KernelFamily::stable_id`]: registry names, not labels).
+    pub fn stable_id(&self) -> String {
+        self.family_impl().stable_id(self)
+    }
 }
 
 impl Default for KernelSpec {

@@ -239,6 +239,9 @@ impl Family for Sum {
     fn label(&self, p: &SumParams) -> String {
         p.terms.iter().map(|t| t.label()).collect::<Vec<_>>().join("+")
     }
+    fn stable_id(&self, p: &SumParams) -> String {
+        p.terms.iter().map(|t| t.stable_id()).collect::<Vec<_>>().join("+")
+    }
     fn columns(&self) -> &'static [&'static str] {
         &[]
     }

@@ -21,7 +21,7 @@ pub const POINTS: usize = 96;
 /// Of which the best distinct ones are refined.
 pub const STARTS: usize = 3;
 
-/// The design seed of the `place`-th kernel of the space (label `label`) at `layout`.
+/// The design seed of the `place`-th kernel of the space (identity `label`: [`crate::kernel::KernelSpec::stable_id`]) at `layout`.
 pub fn seed(place: usize, label: &str, layout: FirLayout) -> u64 {
     crate::text::fnv1a(format!("multistart|{place}|{label}|{}|{}", layout.n_ac, layout.n_c).bytes())
 }
@@ -36,7 +36,7 @@ pub fn at(search: &mut Search, kernels: &[usize], pooled: &[Refinement], layout:
     for (place, &k) in kernels.iter().enumerate() {
         let ti = search.template_at(k, layout);
         let t = &search.templates[ti];
-        let points = super::design::points(t, &vec![None; t.params.len()], POINTS, seed(place, &t.kernel.label(), layout));
+        let points = super::design::points(t, &vec![None; t.params.len()], POINTS, seed(place, &t.kernel.stable_id(), layout));
         designs.push((ti, points));
     }
     let jobs: Vec<(usize, Vec<f64>)> = designs.iter().flat_map(|(ti, ps)| ps.iter().map(move |p| (*ti, p.clone()))).collect();

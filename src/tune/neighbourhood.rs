@@ -41,8 +41,8 @@ const ROUNDS: usize = 40;
 /// doubling from 2.
 const PROBE_STEPS: i64 = 64;
 
-/// The seed of the design at `layout` for `family`: FNV-1a over the family
-/// label and the two orders (not the run's seed, nor the template's origin,
+/// The seed of the design at `layout` for `family`: FNV-1a over the kernel's
+/// stable identity ([`crate::kernel::KernelSpec::stable_id`]) and the two orders (not the run's seed, nor the template's origin,
 /// which records the path).
 pub fn seed(family: &str, layout: FirLayout) -> u64 {
     crate::text::fnv1a(format!("neighbourhood|{family}|{}|{}", layout.n_ac, layout.n_c).bytes())
@@ -151,7 +151,7 @@ pub fn starts_at(search: &mut Search, answer: &Refinement, layout: FirLayout, de
     if search.ensure_layout(layout).is_err() {
         return vec![];
     }
-    let family = search.templates[answer.candidate.template].kernel.label();
+    let family = search.templates[answer.candidate.template].kernel.stable_id();
     let ti = search.template_at(answer.candidate.template, layout);
     let x0 = search.templates[ti].clamp(&answer.candidate.x);
     let here = search.templates[answer.candidate.template].layout;
