@@ -171,10 +171,9 @@ pub fn reported_evidence(cl: &ClosedLoop, sample_time: f64, cfg: &KilcConfig, si
 
 /// One line describing the winner of a search (the CLI's and the Python package's summary).
 pub fn best_summary(best: &KilcConfig, res: &crate::tune::TuneResult) -> String {
-    use crate::evidence::criteria::Criterion;
     // By a criterion other than the evidence: its value first, the evidence beside it.
     let criterion = match (best.criterion, best.criterion_value) {
-        (Some(c), Some(v)) if c != Criterion::Evidence => format!("{} {v:.6e}, ", c.name()),
+        (Some(c), Some(v)) if !crate::evidence::criterion::rule(c).is_evidence() => format!("{} {v:.6e}, ", c.name()),
         _ => String::new(),
     };
     format!(

@@ -59,49 +59,7 @@ pub struct StatsBank {
     pub by_layout: HashMap<(usize, usize), Prepared>,
 }
 
-/// What an evaluation scores: the value the tuner maximises,
-/// [`Evaluation::score`]. Every score is on a log-likelihood scale (nats),
-/// so that the search's tolerances (0.01 nats between basins, 0.05 nats for
-/// one basin) mean the same for each.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Objective {
-    /// The log evidence `log p(Y)` with `gamma` entering as the noise model says.
-    Evidence(Noise),
-    /// `-N/2 ln GCV` (the profiled Gaussian log likelihood of a residual
-    /// variance of GCV): maximising it minimises GCV.
-    Gcv,
-    /// `-SURE / (2 sigma2)` with `sigma2` the fixed noise variance (user
-    /// units): maximising it minimises SURE.
-    Sure {
-        /// The noise variance SURE weighs `tr H` with, units of `gamma`.
-        sigma2: f64,
-    },
-    /// `-(N/2) ln(CV / N)` with `CV = sum_j ||Y_j - Phi_j theta*_{-j}||^2`
-    /// the leave-one-trial-out prediction error (user units, `N` the samples
-    /// of all trials): maximising it minimises CV. Scored on the folds kept
-    /// beside a structure's statistics ([`Prepared::folds`],
-    /// [`super::trial_cv`]): one factorisation per trial.
-    TrialCv,
-}
-
-impl Default for Objective {
-    fn default() -> Self {
-        Objective::Evidence(Noise::Profiled)
-    }
-}
-
-impl Objective {
-    /// The log evidence with profiled noise (the default objective).
-    pub const EVIDENCE: Objective = Objective::Evidence(Noise::Profiled);
-
-    /// The noise model where the objective is the evidence.
-    pub fn noise(&self) -> Option<Noise> {
-        match *self {
-            Objective::Evidence(n) => Some(n),
-            _ => None,
-        }
-    }
-}
+pub use super::criterion::Objective;
 
 /// What a backend is asked for, besides the configurations.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -168,20 +126,12 @@ pub fn evaluate_request(bank: &StatsBank, cfg: &KilcConfig, request: Request) ->
 
 /// The score of `cfg` (ratio form) for an objective, on one structure's statistics.
 pub fn evaluate_objective_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective) -> Result<Evaluation> {
-    match objective {
-        Objective::Evidence(noise) => evaluate_noise_on(prepared, cfg, noise),
-        Objective::TrialCv => super::trial_cv::score_on(prepared, cfg, false),
-        other => super::criteria::score_on(prepared, cfg, other, false),
-    }
+    objective.rule().score_on(prepared, cfg, objective, false)
 }
 
 /// [`evaluate_objective_on`] with the score's gradient.
 pub fn evaluate_with_gradient_objective_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective) -> Result<Evaluation> {
-    match objective {
-        Objective::Evidence(noise) => evaluate_with_gradient_noise_on(prepared, cfg, noise),
-        Objective::TrialCv => super::trial_cv::score_on(prepared, cfg, true),
-        other => super::criteria::score_on(prepared, cfg, other, true),
-    }
+    objective.rule().score_on(prepared, cfg, objective, true)
 }
 
 /// [`evaluate`] on one structure's statistics (profiled noise).

@@ -37,7 +37,7 @@
 //! one triangular inverse (`m^3 / 3`); the gradient adds `O(k m^2 + p k m)`
 //! products (k = rows of the statistics, `p + 1` once N exceeds p); trial CV
 //! costs one factorisation per trial plus `O(k p^3)` to combine statistics.
-use super::bank::{Evaluation, Objective};
+use super::bank::Evaluation;
 use super::stats::Statistics;
 use super::{matching, Prepared, PriorFactor, Solved};
 use crate::config::KilcConfig;
@@ -287,7 +287,7 @@ fn crit_n(sens: &Sensitivity<'_>) -> f64 {
 
 /// The criterion scores of a ratio-form configuration (`gamma = 1`, the
 /// scales as ratios to the noise variance) on one structure's statistics, on
-/// a log-likelihood scale ([`Objective`]): `-N/2 ln GCV` or `-SURE / (2
+/// a log-likelihood scale ([`super::criterion::Objective`]): `-N/2 ln GCV` (`sure_sigma2` `None`) or `-SURE / (2
 /// sigma2)`, with the gradient in the configuration's coordinates where
 /// asked. The evaluation's `gamma` is the profiled `gamma* = Y^T Sigma_1^-1 Y
 /// / N` at the configuration's `K / gamma` (the criteria fix only that ratio).
@@ -295,27 +295,21 @@ fn crit_n(sens: &Sensitivity<'_>) -> f64 {
 /// The gradient is one combination of the residual's and `tr H`'s
 /// sensitivities (`d score / dB = a d rho / dB + b d tr H / dB`), so it
 /// costs one product with `R_Phi^T` beyond the factor.
-pub fn score_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective, gradient: bool) -> Result<Evaluation> {
-    let sigma2 = match objective {
-        Objective::Sure { sigma2 } => {
+pub fn score_on(prepared: &Prepared, cfg: &KilcConfig, sure_sigma2: Option<f64>, gradient: bool) -> Result<Evaluation> {
+    let sigma2 = match sure_sigma2 {
+        Some(sigma2) => {
             check_sigma2(sigma2)?;
             if sigma2 == 0.0 {
                 return Err(KilcError::input("noise_variance", "SURE as a search criterion needs a noise variance > 0"));
             }
             sigma2
         }
-        Objective::Gcv => cfg.gamma,
-        Objective::Evidence(_) => {
-            return Err(KilcError::numerical("criteria", "the evidence is scored by evidence::bank, not by the criteria"));
-        }
-        Objective::TrialCv => {
-            return Err(KilcError::numerical("criteria", "trial cross-validation is scored by evidence::trial_cv, not by the criteria"));
-        }
+        None => cfg.gamma,
     };
     let value_of = |c: &Criteria, n: f64| -> f64 {
-        match objective {
-            Objective::Sure { sigma2 } => -c.sure / (2.0 * sigma2),
-            _ => -0.5 * n * c.gcv.ln(),
+        match sure_sigma2 {
+            Some(sigma2) => -c.sure / (2.0 * sigma2),
+            None => -0.5 * n * c.gcv.ln(),
         }
     };
     if !gradient {
@@ -329,9 +323,9 @@ pub fn score_on(prepared: &Prepared, cfg: &KilcConfig, objective: Objective, gra
     let c = sens.criteria;
     let n = crit_n(&sens);
     // Coefficients of d rho (normalised units) and d tr H in d score.
-    let (a, b) = match objective {
-        Objective::Sure { sigma2 } => (-sens.s2 / (2.0 * sigma2), -1.0),
-        _ => {
+    let (a, b) = match sure_sigma2 {
+        Some(sigma2) => (-sens.s2 / (2.0 * sigma2), -1.0),
+        None => {
             let rho_s = c.residual / sens.s2;
             (-n / (2.0 * rho_s), -n / (n - c.trace_hat))
         }

@@ -7,6 +7,7 @@
 
 pub mod bank;
 pub mod criteria;
+pub mod criterion;
 pub(crate) mod dd;
 pub mod measured;
 pub mod nspace;

@@ -186,10 +186,7 @@ pub fn diagnose(
         d.warnings.push(format!("stage 2 did not converge: gradient norm {:.3e} (tolerance {:.1e})", best.free_gradient_norm, tol));
     }
     if d.hessian_positive_definite == Some(false) {
-        d.warnings.push(match space.criterion {
-            crate::evidence::criteria::Criterion::Evidence => "the Hessian of the log evidence at the optimum is not negative definite: the optimum is a ridge or a saddle, and there is no Laplace region".into(),
-            c => format!("the Hessian of the {} score at the optimum is not negative definite: the optimum is a ridge or a saddle", c.name()),
-        });
+        d.warnings.push(space.rule().hessian_warning());
     }
     d
 }

@@ -115,7 +115,7 @@ fn search(
     space.validate()?;
     let run = Shared { source, zeros, backend, seed, progress, opts, start };
     // SURE without a given noise variance: the evidence optimum's gamma, found first.
-    let sure_sigma2 = if space.criterion == space::Criterion::Sure && space.noise_variance.is_none() {
+    let sure_sigma2 = if space.rule().needs_evidence_first(space.noise_variance) {
         let evidence_space = SearchSpace { criterion: space::Criterion::Evidence, ..space.clone() };
         let first = search_sets(stats, &evidence_space, &run, Objective::EVIDENCE)?;
         Some((first.best.gamma, first.evaluations))
@@ -201,12 +201,8 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
         m
     });
     let ratio = t.ratio_config(&best.candidate.x);
-    // Trial CV's evaluations carry gamma = CV / N; the answer takes the
-    // profiled gamma* at its ratios, as GCV's and SURE's do.
     let mut best = best;
-    if objective == Objective::TrialCv {
-        best.gamma = crate::evidence::bank::evaluate_on(bank.for_config(&ratio)?, &ratio)?.gamma;
-    }
+    best.gamma = objective.rule().answer_gamma(&bank, &ratio, best.gamma)?;
     let mut best_cfg = scaled_config(&ratio, best.gamma);
     let evidence_search = objective.noise().is_some();
     let (region, region_pd) =
@@ -275,7 +271,7 @@ pub const RUNNER_UP_NATS: f64 = 2.0;
 /// Record in `best` what the search maximised: the criterion, its value in
 /// its own units (GCV, SURE and trial CV in `Y^2`), SURE's noise variance,
 /// and the log evidence (profiled at the answer's ratios, for comparison,
-/// where the criterion is not the evidence).
+/// where the criterion is not the evidence): [`crate::evidence::criterion::Rule::record`].
 fn record_criterion(
     best: &mut KilcConfig,
     bank: &crate::evidence::bank::StatsBank,
@@ -285,34 +281,5 @@ fn record_criterion(
     score: f64,
 ) -> Result<()> {
     best.criterion = Some(space.criterion);
-    match objective {
-        Objective::Evidence(_) => {
-            best.log_evidence = Some(score);
-            best.criterion_value = Some(score);
-        }
-        Objective::Gcv | Objective::Sure { .. } => {
-            let prepared = bank.for_config(ratio)?;
-            let evidence = crate::evidence::bank::evaluate_on(prepared, ratio)?;
-            let sigma2 = match objective {
-                Objective::Sure { sigma2 } => sigma2,
-                _ => best.gamma,
-            };
-            let c = crate::evidence::criteria::criteria_on(prepared, best, sigma2)?;
-            best.log_evidence = Some(evidence.score);
-            best.criterion_value = Some(if matches!(objective, Objective::Gcv) { c.gcv } else { c.sure });
-            if let Objective::Sure { sigma2 } = objective {
-                best.noise_variance = Some(sigma2);
-            }
-        }
-        Objective::TrialCv => {
-            let prepared = bank.for_config(ratio)?;
-            let folds = prepared
-                .folds
-                .as_deref()
-                .ok_or_else(|| crate::error::KilcError::numerical("trial cross-validation", "the answer's structure has no folds"))?;
-            best.log_evidence = Some(crate::evidence::bank::evaluate_on(prepared, ratio)?.score);
-            best.criterion_value = Some(folds.cv(ratio)?);
-        }
-    }
-    Ok(())
+    objective.rule().record(best, bank, ratio, objective, score)
 }

@@ -258,14 +258,14 @@ impl SearchSpace {
             if !(s2.is_finite() && s2 > 0.0) {
                 return Err(KilcError::input("noise_variance", format!("must be positive and finite, got {s2}")));
             }
-            if self.criterion != Criterion::Sure {
+            if !self.rule().takes_noise_variance() {
                 return Err(KilcError::input(
                     "noise_variance",
                     format!("is SURE's noise variance; criterion is \"{}\"", self.criterion.name()),
                 ));
             }
         }
-        if self.gamma.is_some() && !matches!(self.criterion, Criterion::Evidence) {
+        if self.gamma.is_some() && !self.rule().takes_gamma() {
             return Err(KilcError::input(
                 "gamma",
                 format!("is the evidence's noise model; criterion \"{}\" fixes only the ratios K / gamma (SURE's noise variance is noise_variance)", self.criterion.name()),
@@ -408,20 +408,12 @@ impl SearchSpace {
     /// space's criterion; SURE's `sigma^2` is `noise_variance`, else
     /// `sure_sigma2` (the tuner passes the evidence optimum's `gamma`).
     pub fn objective(&self, sure_sigma2: Option<f64>) -> Result<Objective> {
-        Ok(match self.criterion {
-            Criterion::Evidence => Objective::Evidence(self.noise()),
-            Criterion::Gcv => Objective::Gcv,
-            Criterion::Sure => match self.noise_variance.or(sure_sigma2) {
-                Some(sigma2) => Objective::Sure { sigma2 },
-                None => {
-                    return Err(KilcError::input(
-                        "noise_variance",
-                        "SURE needs a noise variance: set noise_variance, or let the tuner take the evidence optimum's gamma",
-                    ))
-                }
-            },
-            Criterion::TrialCv => Objective::TrialCv,
-        })
+        self.rule().objective(self.noise(), self.noise_variance.or(sure_sigma2))
+    }
+
+    /// The rule of the space's criterion.
+    pub fn rule(&self) -> &'static dyn crate::evidence::criterion::Rule {
+        crate::evidence::criterion::rule(self.criterion)
     }
 }
 

@@ -84,7 +84,7 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
         v
     };
     // Trial CV: each trial's own statistics, whose subsets make every structure's folds.
-    let trials = if objective == crate::evidence::bank::Objective::TrialCv {
+    let trials = if objective.rule().needs_folds() {
         let src = source.ok_or_else(crate::evidence::source::no_trials)?;
         Some(src.trial_statistics(&stats.basis)?)
     } else {

@@ -159,7 +159,7 @@ impl Search<'_> {
             return Err(crate::error::KilcError::numerical("push", "no data to build larger statistics from"));
         };
         let mut prepared = Prepared::new(&from.subset(&sub)?);
-        if self.objective == Objective::TrialCv {
+        if self.objective.rule().needs_folds() {
             let trials = self.trials.as_deref().unwrap_or_default();
             prepared.folds = Some(folds_for(trials, &sub)?);
         }
@@ -215,7 +215,7 @@ impl Search<'_> {
     /// Where the objective is trial CV, make sure each trial's statistics
     /// cover `need` (rebuilt once from the source for a larger structure).
     fn ensure_trials(&mut self, need: FirLayout) -> Result<()> {
-        if self.objective != Objective::TrialCv {
+        if !self.objective.rule().needs_folds() {
             return Ok(());
         }
         let first = self.trials.as_ref().and_then(|t| t.first());
