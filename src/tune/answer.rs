@@ -32,7 +32,7 @@ pub struct Answer {
 }
 
 fn trace_best(search: &Search, phase: &str, r: &Refinement) {
-    let t = &search.templates[r.candidate.template];
+    let t = &search.templates()[r.candidate.template];
     search.trace(&format!("  {phase} -> {} {}/{} {:.5}", t.family, t.layout.n_ac, t.layout.n_c, r.score));
 }
 
@@ -50,9 +50,9 @@ pub fn settle_answer(
     let mut starts_reaching_answer = 0;
     let mut unseen_basin_chance = 1.0;
     let mut starts_since_answer = 0;
-    let expand = search.space.expand;
+    let expand = search.space().expand;
     for round in 0..COMPARE_ROUNDS {
-        let before = search.templates[best.candidate.template].clone();
+        let before = search.templates()[best.candidate.template].clone();
         // Other structures of the answer's kernel, then every kernel at the answer's structure.
         if expand {
             best = stopping::structures(search, best);
@@ -65,7 +65,7 @@ pub fn settle_answer(
         (starts_reaching_answer, unseen_basin_chance, starts_since_answer) = (hits, unseen, since);
         trace_best(search, "agree", &winner);
         best = winner;
-        let t = &search.templates[best.candidate.template];
+        let t = &search.templates()[best.candidate.template];
         // The structure search was made for this kernel and structure: a higher
         // value there (the stopping rule's starts) needs no second one.
         let settled = nesting::same_kernel(&before, t) && before.layout == t.layout;
@@ -79,11 +79,11 @@ pub fn settle_answer(
     }
     // The lattice and the walks from fixed starts; a new structure gets the families
     // and the stopping rule again, so that the table and the statistic describe the answer.
-    let before = search.templates[best.candidate.template].clone();
+    let before = search.templates()[best.candidate.template].clone();
     // Where the lattice is cheap, every kernel's own multistart at the answer's
     // structure first: one above the answer is the answer.
-    let others = if lattice::finest(search.order_limit).is_some() {
-        let layout = search.templates[best.candidate.template].layout;
+    let others = if lattice::finest(search.order_limit()).is_some() {
+        let layout = search.templates()[best.candidate.template].layout;
         let found = multistart::at(search, kernels, independent, layout);
         let mut replaced = None;
         if let Some(top) = found.into_iter().next().filter(|r| r.score > best.score + stopping::HIT_NATS) {
@@ -94,8 +94,9 @@ pub fn settle_answer(
         // family can lead at its own structures: corpus case 24).
         let mut others = rivals(search, &best);
         if let Some(old) = replaced {
-            let kept =
-                |r: &Refinement| nesting::same_kernel(&search.templates[r.candidate.template], &search.templates[old.candidate.template]);
+            let kept = |r: &Refinement| {
+                nesting::same_kernel(&search.templates()[r.candidate.template], &search.templates()[old.candidate.template])
+            };
             others.retain(|r| !kept(r));
             others.insert(0, old);
         }
@@ -113,7 +114,7 @@ pub fn settle_answer(
             best = end;
         }
     }
-    let t = &search.templates[best.candidate.template];
+    let t = &search.templates()[best.candidate.template];
     if !(nesting::same_kernel(&before, t) && before.layout == t.layout) {
         let (winner, table) = families::compare(search, kernels, best);
         families_at_answer = table;
@@ -142,10 +143,10 @@ pub fn project_simpler(search: &mut Search, kernels: &[usize], best: &Refinement
     if search.exhausted() {
         return;
     }
-    let t = search.templates[best.candidate.template].clone();
+    let t = search.templates()[best.candidate.template].clone();
     let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
     for &k in kernels {
-        let u = &search.templates[k];
+        let u = &search.templates()[k];
         if u.params.len() >= t.params.len() || u.nonlinear != t.nonlinear || nesting::same_kernel(u, &t) {
             continue;
         }
@@ -160,7 +161,7 @@ pub fn project_simpler(search: &mut Search, kernels: &[usize], best: &Refinement
             .collect();
         let Some(values) = values else { continue };
         let ti = search.template_at(k, t.layout);
-        let u = &search.templates[ti];
+        let u = &search.templates()[ti];
         let x: Vec<f64> = u.params.iter().zip(&values).map(|(p, &v)| p.transform.coord(v)).collect();
         let x = u.clamp(&x);
         if x.iter().all(|v| v.is_finite()) && !jobs.iter().any(|(j, y)| *j == ti && *y == x) {
@@ -178,7 +179,7 @@ pub fn project_simpler(search: &mut Search, kernels: &[usize], best: &Refinement
     if !jobs.is_empty() {
         let found = search.refine_jobs_long(&jobs, Stage::Answer);
         for r in &found {
-            let u = &search.templates[r.candidate.template];
+            let u = &search.templates()[r.candidate.template];
             search.trace(&format!("  projected onto {}: {:.5} (answer {:.5})", u.family, r.score, best.score));
         }
     }
@@ -191,10 +192,10 @@ pub fn project_simpler(search: &mut Search, kernels: &[usize], best: &Refinement
 /// extra hyperparameters do nothing, and which of the two a run names would
 /// otherwise depend on which refinement ended a few 1e-4 nats higher.
 pub fn simplest_tie(search: &Search, best: Refinement) -> Refinement {
-    let t = &search.templates[best.candidate.template];
+    let t = &search.templates()[best.candidate.template];
     let mut chosen: Option<(usize, f64, &crate::tune::Ranked)> = None;
     for (r, e) in refined_at(search, t) {
-        let u = &search.templates[r.candidate.template];
+        let u = &search.templates()[r.candidate.template];
         if u.params.len() >= t.params.len() || e.score < best.score - stopping::HIT_NATS {
             continue;
         }
@@ -207,7 +208,7 @@ pub fn simplest_tie(search: &Search, best: Refinement) -> Refinement {
     search.trace(&format!(
         "  simplest within {} nats -> {} {:.5} (was {} {:.5})",
         stopping::HIT_NATS,
-        search.templates[r.candidate.template].family,
+        search.templates()[r.candidate.template].family,
         score,
         t.family,
         best.score
@@ -221,12 +222,12 @@ fn refined_at<'s>(
     search: &'s Search,
     t: &'s super::candidate::Template,
 ) -> impl Iterator<Item = (&'s crate::tune::Ranked, &'s crate::backend::Evaluation)> + 's {
-    search.ranked.iter().filter_map(move |r| {
+    search.ranked().iter().filter_map(move |r| {
         if !matches!(r.candidate.stage, Stage::Refined | Stage::Nested | Stage::Pushed | Stage::Answer | Stage::Start) {
             return None;
         }
         let e = r.outcome.as_ref().ok()?;
-        let u = &search.templates[r.candidate.template];
+        let u = &search.templates()[r.candidate.template];
         (e.gradient.is_some() && u.layout == t.layout && u.nonlinear == t.nonlinear).then_some((r, e))
     })
 }
@@ -235,7 +236,7 @@ fn refined_at<'s>(
 fn as_refinement(search: &Search, r: &crate::tune::Ranked) -> Option<Refinement> {
     let e = r.outcome.as_ref().ok()?;
     let gradient = e.gradient.clone().unwrap_or_default();
-    let u = &search.templates[r.candidate.template];
+    let u = &search.templates()[r.candidate.template];
     let free_gradient_norm =
         super::refine::free_coords(u, &r.candidate.x, &gradient).iter().map(|&i| gradient[i] * gradient[i]).sum::<f64>().sqrt();
     Some(Refinement {
@@ -262,14 +263,14 @@ const RIVALS: usize = 2;
 /// the answer's structure can lead at its own (corpus case 24: obf+tc 39/96
 /// led DC at that structure on one seed, DC 50/112 lies 0.27 nats above it).
 fn rivals(search: &Search, best: &Refinement) -> Vec<Refinement> {
-    let t = &search.templates[best.candidate.template];
+    let t = &search.templates()[best.candidate.template];
     let mut per_family: Vec<(f64, &crate::tune::Ranked)> = Vec::new();
     for (r, e) in refined_at(search, t) {
-        let u = &search.templates[r.candidate.template];
+        let u = &search.templates()[r.candidate.template];
         if nesting::same_kernel(u, t) || e.score < best.score - RIVAL_NATS {
             continue;
         }
-        match per_family.iter_mut().find(|(_, o)| search.templates[o.candidate.template].family == u.family) {
+        match per_family.iter_mut().find(|(_, o)| search.templates()[o.candidate.template].family == u.family) {
             Some(p) if e.score > p.0 => *p = (e.score, r),
             Some(_) => {}
             None => per_family.push((e.score, r)),

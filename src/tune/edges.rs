@@ -92,9 +92,9 @@ pub fn corners(t: &Template, x: &[f64]) -> Vec<Vec<f64>> {
 /// and -1), where the user did not write the range: the boxes pushing would
 /// reach from those edges ([`push::widen_edges`]).
 pub fn to_corners(search: &mut Search, ti: usize) -> usize {
-    let mut t = search.templates[ti].clone();
+    let mut t = search.templates()[ti].clone();
     for p in &mut t.params {
-        if push::user_given(search.space, p.kind) {
+        if push::user_given(search.space(), p.kind) {
             continue;
         }
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
@@ -104,14 +104,14 @@ pub fn to_corners(search: &mut Search, ti: usize) -> usize {
             _ => {}
         }
     }
-    if t == search.templates[ti] {
+    if t == search.templates()[ti] {
         return ti;
     }
-    if let Some(i) = search.templates.iter().position(|u| *u == t) {
+    if let Some(i) = search.templates().iter().position(|u| *u == t) {
         return i;
     }
-    search.templates.push(t);
-    search.templates.len() - 1
+    search.push_template(t);
+    search.templates().len() - 1
 }
 
 /// The best refinement from `best`'s edge starts ([`starts`], the best
@@ -121,16 +121,16 @@ pub fn refine_from_edges(search: &mut Search, best: &Refinement) -> Option<Refin
         return None;
     }
     let ti = best.candidate.template;
-    let mut jobs: Vec<(usize, Vec<f64>)> = starts(&search.templates[ti], &best.candidate.x, true).into_iter().map(|x| (ti, x)).collect();
+    let mut jobs: Vec<(usize, Vec<f64>)> = starts(&search.templates()[ti], &best.candidate.x, true).into_iter().map(|x| (ti, x)).collect();
     let tc = to_corners(search, ti);
-    jobs.extend(corners(&search.templates[tc], &best.candidate.x).into_iter().map(|x| (tc, x)));
+    jobs.extend(corners(&search.templates()[tc], &best.candidate.x).into_iter().map(|x| (tc, x)));
     if jobs.is_empty() {
         return None;
     }
     let values = search.values(&jobs, Stage::Answer);
     let scored: Vec<(f64, (usize, Vec<f64>))> = jobs.into_iter().zip(values).filter_map(|(j, v)| v.ok().map(|e| (e.score, j))).collect();
     let chosen = super::state::best_distinct(scored, STARTS, |(_, x)| x);
-    let iterations = search.space.iterations;
+    let iterations = search.space().iterations;
     let found = search.refine_jobs_runs(&chosen, Stage::Answer, iterations, 2);
     found.into_iter().max_by(|a, b| a.score.total_cmp(&b.score))
 }
@@ -202,13 +202,13 @@ pub fn best_singles(search: &mut Search, jobs: &[(usize, Vec<f64>)]) -> Vec<(usi
     for (j, (ti, x)) in jobs.iter().enumerate() {
         all.push((*ti, x.clone()));
         owner.push(j);
-        for y in starts(&search.templates[*ti], x, false) {
+        for y in starts(&search.templates()[*ti], x, false) {
             all.push((*ti, y));
             owner.push(j);
         }
         let tc = to_corners(search, *ti);
-        let x = search.templates[tc].clamp(x);
-        for y in corners(&search.templates[tc], &x) {
+        let x = search.templates()[tc].clamp(x);
+        for y in corners(&search.templates()[tc], &x) {
             all.push((tc, y));
             owner.push(j);
         }

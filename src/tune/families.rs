@@ -24,11 +24,11 @@ fn best_points(search: &Search, kernels: &[usize]) -> Vec<Option<Vec<f64>>> {
     kernels
         .iter()
         .map(|&k| {
-            let t = &search.templates[k];
+            let t = &search.templates()[k];
             search
-                .ranked
+                .ranked()
                 .iter()
-                .filter(|r| r.candidate.stage != Stage::Grid && same_kernel(&search.templates[r.candidate.template], t))
+                .filter(|r| r.candidate.stage != Stage::Grid && same_kernel(&search.templates()[r.candidate.template], t))
                 .filter_map(|r| r.outcome.as_ref().ok().map(|e| (e.score, &r.candidate.x)))
                 .max_by(|a, b| a.0.total_cmp(&b.0))
                 .map(|(_, x)| x.clone())
@@ -40,17 +40,17 @@ fn best_points(search: &Search, kernels: &[usize]) -> Vec<Option<Vec<f64>>> {
 /// inside its containers there. Returns the best of all (never below `best`)
 /// and each kernel's optimum there, best first.
 pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Refinement, Vec<LocalOptimum>) {
-    let layout = search.templates[best.candidate.template].layout;
+    let layout = search.templates()[best.candidate.template].layout;
     let starts_anywhere = best_points(search, kernels);
     // Each kernel's starts there: its own best optimum moved, and the best of a few design points.
     let mut starts: Vec<(usize, Vec<f64>)> = Vec::new();
     for (&k, start) in kernels.iter().zip(starts_anywhere) {
-        if same_kernel(&search.templates[k], &search.templates[best.candidate.template]) {
+        if same_kernel(&search.templates()[k], &search.templates()[best.candidate.template]) {
             continue;
         }
         let ti = search.template_at(k, layout);
         let from = start.unwrap_or_else(|| {
-            search.templates[ti]
+            search.templates()[ti]
                 .params
                 .iter()
                 .map(|p| {
@@ -84,8 +84,8 @@ pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Ref
     // Each kernel's best at this structure.
     let mut per_kernel: Vec<Refinement> = Vec::new();
     for r in found {
-        let t = &search.templates[r.candidate.template];
-        match per_kernel.iter_mut().find(|o| same_kernel(&search.templates[o.candidate.template], t)) {
+        let t = &search.templates()[r.candidate.template];
+        match per_kernel.iter_mut().find(|o| same_kernel(&search.templates()[o.candidate.template], t)) {
             Some(o) if r.score > o.score => *o = r,
             Some(_) => {}
             None => per_kernel.push(r),
@@ -95,7 +95,7 @@ pub fn compare(search: &mut Search, kernels: &[usize], best: Refinement) -> (Ref
     let table = per_kernel
         .iter()
         .map(|r| {
-            let t = &search.templates[r.candidate.template];
+            let t = &search.templates()[r.candidate.template];
             LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], score: r.score }
         })
         .collect();

@@ -115,13 +115,13 @@ pub fn walk_starts(mut scored: Vec<(FirLayout, Refinement)>, spacing: usize, flo
 /// the lattice's best points; the answer.
 pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
     let mut refined = Refined::default();
-    let free = search.space.n_ac_given.is_none() && search.space.n_c_given.is_none();
-    let finest = finest(search.order_limit);
+    let free = search.space().n_ac_given.is_none() && search.space().n_c_given.is_none();
+    let finest = finest(search.order_limit());
     refined.wide = finest.is_some();
-    let Some((lattice, spacing)) = finest.filter(|_| search.space.expand && free && !search.exhausted()) else {
+    let Some((lattice, spacing)) = finest.filter(|_| search.space().expand && free && !search.exhausted()) else {
         return neighbourhood::settle_from(search, best, Vec::new(), &mut refined);
     };
-    let here = search.templates[best.candidate.template].layout;
+    let here = search.templates()[best.candidate.template].layout;
     let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
     let mut moved: Vec<(usize, Vec<f64>)> = Vec::new();
     for &layout in lattice.iter().filter(|&&l| l != here) {
@@ -134,7 +134,7 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
     let found = search.refine_jobs_runs(&jobs, Stage::Answer, ITERATIONS, 1);
     let mut scored: Vec<(FirLayout, Refinement)> = Vec::new();
     for r in found {
-        let l = search.templates[r.candidate.template].layout;
+        let l = search.templates()[r.candidate.template].layout;
         refined.offer((l.n_ac, l.n_c), r.clone());
         scored.push((l, r));
     }
@@ -145,7 +145,7 @@ pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
         starts
             .iter()
             .map(|r| {
-                let l = search.templates[r.candidate.template].layout;
+                let l = search.templates()[r.candidate.template].layout;
                 format!("{}/{} {:.3}", l.n_ac, l.n_c, r.score)
             })
             .collect::<Vec<_>>()

@@ -60,7 +60,7 @@ fn to_limits(search: &Search, t: &Template, x: &[f64]) -> Option<(Template, Vec<
     let mut changed = false;
     for (i, side) in edges(t, x) {
         let p = &t.params[i];
-        if user_given(search.space, p.kind) {
+        if user_given(search.space(), p.kind) {
             continue;
         }
         let Some(limit) = open_limit(p.transform, side) else { continue };
@@ -87,18 +87,16 @@ fn to_limits(search: &Search, t: &Template, x: &[f64]) -> Option<(Template, Vec<
 /// where it is and from the limits themselves in the widened boxes, the
 /// better kept when it improves on `best`.
 pub fn reach(search: &mut Search, best: Refinement) -> Refinement {
-    if !search.space.expand || search.exhausted() {
+    if !search.space().expand || search.exhausted() {
         return best;
     }
-    let t = search.templates[best.candidate.template].clone();
+    let t = search.templates()[best.candidate.template].clone();
     let Some((mut wider, at)) = to_limits(search, &t, &best.candidate.x) else { return best };
     wider.origin = format!("{} (to the limits)", t.origin);
     for q in &wider.params {
-        let e = search.wide.entry(q.name.clone()).or_insert((q.lo.min(q.hi), q.lo.max(q.hi)));
-        *e = (e.0.min(q.lo.min(q.hi)), e.1.max(q.lo.max(q.hi)));
+        search.widen(&q.name, q.lo, q.hi);
     }
-    search.templates.push(wider);
-    let ti = search.templates.len() - 1;
+    let ti = search.push_template(wider);
     let jobs = vec![(ti, best.candidate.x.clone()), (ti, at)];
     let found = search.refine_jobs(&jobs, Stage::Pushed);
     let mut best = best;

@@ -3,7 +3,6 @@
 //! to the best, then every nested family refined inside the families that
 //! contain it at each optimum's structure ([`super::nesting`]).
 use super::candidate::{Candidate, Stage};
-use super::evaluate::sort_ranked;
 use super::refine::{self, Refinement};
 use super::state::{record, Search};
 use super::{basins, batch, nesting, Progress};
@@ -32,27 +31,27 @@ pub struct Local {
 
 /// Refine from the design's basins (and `warm_starts`), polish, nest.
 pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress) -> Result<Local> {
-    let space = search.space;
+    let space = search.space();
     let mut starts = warm_starts.to_vec();
-    starts.extend(basins::starts(&search.templates, &search.ranked, space.refine));
+    starts.extend(basins::starts(&search.templates(), &search.ranked(), space.refine));
     // In parallel on the CPU, or in lockstep batches through a device backend (batch.rs).
     let refined: Vec<Refinement> = batch::refine_all(
-        search.backend,
-        &search.bank,
-        &search.templates,
-        search.objective,
+        search.backend(),
+        &search.bank(),
+        &search.templates(),
+        search.objective(),
         &starts,
         |s| s.template,
-        |s, point| refine::refine_runs_with(point, &search.templates, s, space.iterations, refine::RESTARTS, Stage::Refined),
+        |s, point| refine::refine_runs_with(point, &search.templates(), s, space.iterations, refine::RESTARTS, Stage::Refined),
     )
     .into_iter()
     .flatten()
     .collect();
-    let total = search.evaluations;
+    let total = search.evaluations();
     progress(total, total, "stage 2: refinement");
     for r in &refined {
-        search.evaluations += r.evaluations;
-        search.ranked.push(record(r));
+        search.count(r.evaluations);
+        search.push_ranked(record(r));
     }
     search.trace("stage 2");
     let mut refined = refined;
@@ -65,26 +64,26 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
         .enumerate()
         .map(|(i, r)| {
             let near = i < POLISHED && r.score > top - POLISH_NATS;
-            match search.bank.get(search.templates[r.candidate.template].layout) {
+            match search.bank().get(search.templates()[r.candidate.template].layout) {
                 Some(_) if near => {
                     let on = super::gradient::OnBackend {
-                        backend: search.backend,
-                        bank: &search.bank,
-                        templates: &search.templates,
+                        backend: search.backend(),
+                        bank: &search.bank(),
+                        templates: &search.templates(),
                         template: r.candidate.template,
-                        objective: search.objective,
+                        objective: search.objective(),
                     };
-                    refine::polish_on(&search.templates, r, &on)
+                    refine::polish_on(&search.templates(), r, &on)
                 }
                 _ => r.clone(),
             }
         })
         .collect();
     for (a, b) in refined.iter().zip(&polished) {
-        search.evaluations += b.evaluations - a.evaluations;
+        search.count(b.evaluations - a.evaluations);
     }
     // Nested families inside the families that contain them, at each optimum's structure.
-    let kernels = nesting::kernels(&search.templates);
+    let kernels = nesting::kernels(&search.templates());
     let mut polished = polished;
     let nested = nesting::nest(search, &kernels, &polished);
     polished.extend(nested);
@@ -92,16 +91,16 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
     let mut optima: Vec<&Refinement> = polished.iter().collect();
     optima.sort_by(|a, b| b.score.total_cmp(&a.score));
     for r in optima.iter().take(POLISHED) {
-        search.ranked.push(record(r));
+        search.push_ranked(record(r));
     }
     let Some(best) = optima.first().map(|r| (*r).clone()) else {
-        sort_ranked(&mut search.ranked);
-        let why = search.ranked.first().and_then(|r| r.outcome.as_ref().err().cloned()).unwrap_or_default();
+        search.sort_ranked();
+        let why = search.ranked().first().and_then(|r| r.outcome.as_ref().err().cloned()).unwrap_or_default();
         return Err(KilcError::numerical("tuner", format!("every candidate failed (first reason: {why})")));
     };
     let mut distinct: Vec<LocalOptimum> = Vec::new();
     for r in &optima {
-        let t = &search.templates[r.candidate.template];
+        let t = &search.templates()[r.candidate.template];
         let lo = LocalOptimum { family: t.family.clone(), structure: [t.layout.n_ac, t.layout.n_c], score: r.score };
         if !distinct.iter().any(|o| o.family == lo.family && o.structure == lo.structure && (o.score - lo.score).abs() < 1e-3) {
             distinct.push(lo);

@@ -93,30 +93,30 @@ pub fn held_orders(limit: usize) -> Vec<usize> {
 /// Whether the map applies: asked for (`structure = "map"`), the evidence, both orders free and growing, and
 /// a kernel whose prior has a closed-form precision.
 pub fn applies(search: &Search, best: &Refinement) -> bool {
-    search.space.structure == super::space::StructureSearch::Map && screenable(search, best) && search.source.is_some()
+    search.space().structure == super::space::StructureSearch::Map && screenable(search, best) && search.source().is_some()
 }
 
 /// Whether the structure plane can be screened from `best`: the evidence,
 /// both orders free and growing, and a kernel whose prior has a closed-form
 /// precision (the map's and the plane screen's condition, [`super::plane`]).
 pub(crate) fn screenable(search: &Search, best: &Refinement) -> bool {
-    search.space.expand
-        && search.space.n_ac_given.is_none()
-        && search.space.n_c_given.is_none()
-        && search.objective.noise().is_some()
-        && SidePrecision::supports(&search.templates[best.candidate.template].kernel)
+    search.space().expand
+        && search.space().n_ac_given.is_none()
+        && search.space().n_c_given.is_none()
+        && search.objective().noise().is_some()
+        && SidePrecision::supports(&search.templates()[best.candidate.template].kernel)
 }
 
 /// The statistics covering the whole plane up to the order limit (built once).
 pub(crate) fn plane_statistics<'s>(search: &'s mut Search) -> Option<&'s Statistics> {
-    let l = search.order_limit;
+    let l = search.order_limit();
     let need = FirLayout { n_ac: l, n_c: l };
     search.ensure_cover(&[need]).ok()?;
     let covers = |s: &Statistics| s.basis.fir.is_some_and(|f| f.n_ac >= l && f.n_c >= l);
-    if covers(search.stats) {
-        return Some(search.stats);
+    if covers(search.stats()) {
+        return Some(search.stats());
     }
-    search.larger.as_ref().filter(|s| covers(s))
+    search.larger().filter(|s| covers(s))
 }
 
 /// `v` into `out` at `k` where it is larger than what is there.
@@ -127,7 +127,7 @@ fn merge_max(out: &mut BTreeMap<(usize, usize), f64>, k: (usize, usize), v: f64)
 
 /// `r` into `found` at its structure where it is better than what is there.
 fn keep_better(search: &Search, found: &mut BTreeMap<(usize, usize), Refinement>, r: &Refinement) {
-    let l = search.templates[r.candidate.template].layout;
+    let l = search.templates()[r.candidate.template].layout;
     let key = (l.n_ac, l.n_c);
     if found.get(&key).is_none_or(|o| r.score > o.score) {
         found.insert(key, r.clone());
@@ -136,7 +136,7 @@ fn keep_better(search: &Search, found: &mut BTreeMap<(usize, usize), Refinement>
 
 /// The screen of one line at `r`'s hyperparameters into `out` (the best value per structure).
 pub(crate) fn screen(search: &Search, stats: &Statistics, r: &Refinement, line: ScreenLine, out: &mut BTreeMap<(usize, usize), f64>) {
-    let ratio = search.templates[r.candidate.template].ratio_config(&r.candidate.x);
+    let ratio = search.templates()[r.candidate.template].ratio_config(&r.candidate.x);
     if let Ok(values) = screen_line(stats, &ratio, line) {
         for (k, lp) in values {
             let l = line.layout(k);
@@ -217,7 +217,7 @@ pub(crate) fn profile(
     structures: &[(usize, usize)],
     found: &mut BTreeMap<(usize, usize), Refinement>,
 ) {
-    let kernel = search.templates[from.candidate.template].kernel.label();
+    let kernel = search.templates()[from.candidate.template].kernel.label();
     let mut jobs = Vec::new();
     for &(a, c) in structures {
         let layout = FirLayout { n_ac: a, n_c: c };
@@ -228,14 +228,14 @@ pub(crate) fn profile(
         jobs.push((ti, from.candidate.x.clone()));
         let near = found
             .iter()
-            .filter(|(_, r)| search.templates[r.candidate.template].kernel.label() == kernel)
+            .filter(|(_, r)| search.templates()[r.candidate.template].kernel.label() == kernel)
             .min_by_key(|(s, _)| (s.0.abs_diff(a) + s.1.abs_diff(c), **s))
             .map(|(_, r)| r.candidate.x.clone());
         if let Some(x) = near.filter(|x| super::state::distinct(x, &from.candidate.x)) {
             jobs.push((ti, x));
         }
     }
-    for r in search.refine_jobs_runs(&jobs, Stage::Pushed, search.space.iterations.min(PROFILE_ITERATIONS), 1) {
+    for r in search.refine_jobs_runs(&jobs, Stage::Pushed, search.space().iterations.min(PROFILE_ITERATIONS), 1) {
         keep_better(search, found, &r);
     }
 }
@@ -266,15 +266,15 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
     if !applies(search, best) {
         return None;
     }
-    let limit = search.order_limit;
+    let limit = search.order_limit();
     let stats = plane_statistics(search)?.clone();
     // The basins: the answer, then the best optimum of every other closed-form kernel.
     let mut basins: Vec<Refinement> = vec![best.clone()];
     let mut by_kernel: BTreeMap<String, Refinement> = BTreeMap::new();
     let mut same: Vec<Refinement> = Vec::new();
-    for r in search.ranked.iter().filter(|r| r.candidate.stage != Stage::Grid) {
+    for r in search.ranked().iter().filter(|r| r.candidate.stage != Stage::Grid) {
         let Ok(e) = &r.outcome else { continue };
-        let t = &search.templates[r.candidate.template];
+        let t = &search.templates()[r.candidate.template];
         if !SidePrecision::supports(&t.kernel) || e.score < best.score - BASIN_NATS || e.gradient.is_none() {
             continue;
         }
@@ -286,7 +286,7 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
             gradient: e.gradient.clone().unwrap_or_default(),
             ..best.clone()
         };
-        if label == search.templates[best.candidate.template].kernel.label() {
+        if label == search.templates()[best.candidate.template].kernel.label() {
             // The answer's kernel: its other distinct optima (other basins of the hyperparameters).
             same.push(rf());
             continue;
@@ -309,7 +309,7 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
     let mut map = StructureMap::default();
     let mut found: BTreeMap<(usize, usize), Refinement> = BTreeMap::new();
     for b in &basins {
-        let here = search.templates[b.candidate.template].layout;
+        let here = search.templates()[b.candidate.template].layout;
         let lines = lattice(limit, here);
         map.lines += lines.len();
         let mut screened = BTreeMap::new();
@@ -357,7 +357,7 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
             break;
         }
         let top = best_of(&found)?.clone();
-        let l = search.templates[top.candidate.template].layout;
+        let l = search.templates()[top.candidate.template].layout;
         let s = (l.n_ac, l.n_c);
         let mut todo: Vec<(usize, usize)> = neighbours(s, limit).into_iter().filter(|n| !found.contains_key(n)).collect();
         if !checked.contains(&s) {
@@ -395,12 +395,12 @@ pub fn map(search: &mut Search, best: &Refinement) -> Option<(Refinement, Struct
     }
     pooled(search, &mut found, limit);
     for (k, r) in &found {
-        let fam = search.templates[r.candidate.template].kernel.label();
+        let fam = search.templates()[r.candidate.template].kernel.label();
         map.profiled.insert(*k, (r.score, fam));
     }
     let answer = best_of(&found)?.clone();
     let answer = if answer.score > best.score { answer } else { best.clone() };
-    let l = search.templates[answer.candidate.template].layout;
+    let l = search.templates()[answer.candidate.template].layout;
     map.answer = Some((l.n_ac, l.n_c));
     Some((answer, map))
 }
@@ -425,7 +425,7 @@ fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>,
         // The pool: distinct optima per kernel, best first.
         let mut pool: Vec<(String, Vec<f64>)> = Vec::new();
         for r in &ranked {
-            let k = search.templates[r.candidate.template].kernel.label();
+            let k = search.templates()[r.candidate.template].kernel.label();
             if pool.iter().filter(|(pk, _)| *pk == k).count() < POOL
                 && pool.iter().all(|(pk, x)| *pk != k || super::state::distinct(x, &r.candidate.x))
             {
@@ -436,11 +436,11 @@ fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>,
         let mut jobs = Vec::new();
         for (i, r) in top.iter().enumerate() {
             let ti = r.candidate.template;
-            let k = search.templates[ti].kernel.label();
+            let k = search.templates()[ti].kernel.label();
             // More fresh points at the best structure than at the others.
             if i == 0 {
                 jobs.push((ti, r.candidate.x.clone()));
-                let seed = super::design::design_seed(LEAD_DESIGN_SEED, &search.templates[ti]);
+                let seed = super::design::design_seed(LEAD_DESIGN_SEED, &search.templates()[ti]);
                 for x in search.best_design_points(ti, LEAD_POINTS, seed, LEAD_STARTS) {
                     jobs.push((ti, x));
                 }
@@ -457,12 +457,12 @@ fn pooled(search: &mut Search, found: &mut BTreeMap<(usize, usize), Refinement>,
             keep_better(search, found, &r);
         }
         let Some(now) = best_of(found).cloned() else { return };
-        let moved = search.templates[now.candidate.template].layout != search.templates[lead.candidate.template].layout;
+        let moved = search.templates()[now.candidate.template].layout != search.templates()[lead.candidate.template].layout;
         if !moved && now.score <= lead.score + TOL {
             return;
         }
         // The new best's neighbours, profiled from it.
-        let l = search.templates[now.candidate.template].layout;
+        let l = search.templates()[now.candidate.template].layout;
         let todo: Vec<(usize, usize)> = neighbours((l.n_ac, l.n_c), limit).into_iter().filter(|n| !found.contains_key(n)).collect();
         profile(search, &now, &todo, found);
     }

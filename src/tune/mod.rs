@@ -187,11 +187,11 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     let (best, mut log) = structure::search_structure(&mut search, local.best, progress);
     let answer = answer::settle_answer(&mut search, &local.kernels, &local.independent, best, &mut log);
     let best = finish::polish(&mut search, answer.best.clone(), &mut log);
-    let objective = search.objective;
+    let objective = search.objective();
     let request = Request { gradients: false, objective };
-    diagnostics::trace_work(&search.work_by_size);
-    let state::Search { bank, templates, mut ranked, evaluations, structures, order_limit, started, map: structure_map, budget, .. } =
-        search;
+    diagnostics::trace_work(&search.work_by_size());
+    let state::Finished { bank, templates, mut ranked, evaluations, structures, order_limit, started, map: structure_map, budget } =
+        search.finish();
     sort_ranked(&mut ranked);
     let t = &templates[best.candidate.template];
     // The map's figure marks the tune's answer (the answer phase can move on

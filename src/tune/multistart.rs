@@ -35,7 +35,7 @@ pub fn at(search: &mut Search, kernels: &[usize], pooled: &[Refinement], layout:
     let mut designs: Vec<(usize, Vec<Vec<f64>>)> = Vec::new();
     for (place, &k) in kernels.iter().enumerate() {
         let ti = search.template_at(k, layout);
-        let t = &search.templates[ti];
+        let t = &search.templates()[ti];
         let points = super::design::points(t, &vec![None; t.params.len()], POINTS, seed(place, &t.kernel.stable_id(), layout));
         designs.push((ti, points));
     }
@@ -51,7 +51,7 @@ pub fn at(search: &mut Search, kernels: &[usize], pooled: &[Refinement], layout:
     // The search's own independent optima, each moved to the structure.
     for r in pooled {
         let ti = search.template_at(r.candidate.template, layout);
-        let x = search.templates[ti].clamp(&r.candidate.x);
+        let x = search.templates()[ti].clamp(&r.candidate.x);
         starts.push((ti, x));
     }
     let found = search.refine_jobs_long(&starts, Stage::Answer);
@@ -65,7 +65,7 @@ pub fn at(search: &mut Search, kernels: &[usize], pooled: &[Refinement], layout:
     }
     best.sort_by(|a, b| b.score.total_cmp(&a.score));
     let table: Vec<String> =
-        best.iter().take(6).map(|r| format!("{} {:.3}", search.templates[r.candidate.template].family, r.score)).collect();
+        best.iter().take(6).map(|r| format!("{} {:.3}", search.templates()[r.candidate.template].family, r.score)).collect();
     search.trace(&format!("  multistart at {}/{}: {}", layout.n_ac, layout.n_c, table.join(", ")));
     best
 }

@@ -140,7 +140,7 @@ impl Refined {
 }
 
 fn key(search: &Search, r: &Refinement) -> (usize, usize) {
-    let l = search.templates[r.candidate.template].layout;
+    let l = search.templates()[r.candidate.template].layout;
     (l.n_ac, l.n_c)
 }
 
@@ -151,10 +151,10 @@ pub fn starts_at(search: &mut Search, answer: &Refinement, layout: FirLayout, de
     if search.ensure_layout(layout).is_err() {
         return vec![];
     }
-    let family = search.templates[answer.candidate.template].kernel.stable_id();
+    let family = search.templates()[answer.candidate.template].kernel.stable_id();
     let ti = search.template_at(answer.candidate.template, layout);
-    let x0 = search.templates[ti].clamp(&answer.candidate.x);
-    let here = search.templates[answer.candidate.template].layout;
+    let x0 = search.templates()[ti].clamp(&answer.candidate.x);
+    let here = search.templates()[answer.candidate.template].layout;
     let mut starts = if design > 0 { search.best_design_points(ti, POINTS, seed(&family, layout), design) } else { vec![] };
     if with_point && layout != here && starts.iter().all(|s| super::state::distinct(s, &x0)) {
         starts.push(x0);
@@ -168,7 +168,7 @@ pub fn starts_at(search: &mut Search, answer: &Refinement, layout: FirLayout, de
 /// (corpus case 8: DC 22/23 refined from 20/23's optimum ends 0.1 nats above
 /// what a walk from elsewhere had found there).
 fn box_jobs(search: &mut Search, answer: &Refinement, limit: usize, free_ac: bool, free_c: bool) -> Vec<(usize, Vec<f64>)> {
-    let here = search.templates[answer.candidate.template].layout;
+    let here = search.templates()[answer.candidate.template].layout;
     let r = box_radius(here.n_ac + here.n_c);
     let mut jobs = Vec::new();
     for da in -r..=r {
@@ -185,9 +185,9 @@ fn box_jobs(search: &mut Search, answer: &Refinement, limit: usize, free_ac: boo
 
 /// One walk from `start` (see the module documentation); its answer.
 fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refinement {
-    let free_ac = search.space.n_ac_given.is_none();
-    let free_c = search.space.n_c_given.is_none();
-    let limit = search.order_limit;
+    let free_ac = search.space().n_ac_given.is_none();
+    let free_c = search.space().n_c_given.is_none();
+    let limit = search.order_limit();
     let mut local: BTreeMap<(usize, usize), Refinement> = BTreeMap::new();
     let k0 = key(search, &start);
     local.insert(k0, start.clone());
@@ -199,7 +199,7 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
             break;
         }
         let Some(answer) = choose(&local).cloned() else { break };
-        let here = search.templates[answer.candidate.template].layout;
+        let here = search.templates()[answer.candidate.template].layout;
         let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
         for layout in neighbourhood(here, limit, free_ac, free_c) {
             let k = (layout.n_ac, layout.n_c);
@@ -255,7 +255,7 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
         if jobs.is_empty() {
             break;
         }
-        let iterations = search.space.iterations;
+        let iterations = search.space().iterations;
         for r in search.refine_jobs_runs(&jobs, Stage::Answer, iterations, 1) {
             let k = key(search, &r);
             if local.get(&k).is_none_or(|o| r.score > o.score) {
@@ -264,7 +264,7 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
             refined.offer(k, r);
         }
         if let Some(now) = choose(&local) {
-            let l = search.templates[now.candidate.template].layout;
+            let l = search.templates()[now.candidate.template].layout;
             search.trace(&format!("  neighbourhood of {}/{}: answer {}/{} {:.5}", here.n_ac, here.n_c, l.n_ac, l.n_c, now.score));
         }
     }
@@ -287,7 +287,7 @@ pub fn settle_afresh(search: &mut Search, start: Refinement) -> Refinement {
 /// Walks from `best` and from each of `others` (best first), sharing
 /// `refined`; the answer is [`choose`] over the walks' ends.
 pub fn settle_from(search: &mut Search, best: Refinement, others: Vec<Refinement>, refined: &mut Refined) -> Refinement {
-    if !search.space.expand {
+    if !search.space().expand {
         return best;
     }
     let mut ends: BTreeMap<(usize, usize), Refinement> = BTreeMap::new();

@@ -57,13 +57,13 @@ pub fn nest(search: &mut Search, kernels: &[usize], optima: &[Refinement]) -> Ve
     let top = optima.iter().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
     let mut jobs: Vec<(usize, Vec<f64>)> = Vec::new();
     for inner in optima.iter().filter(|r| r.score > top - NEST_NATS) {
-        let layout = search.templates[inner.candidate.template].layout;
+        let layout = search.templates()[inner.candidate.template].layout;
         for &k in kernels {
-            if search.templates[k].kernel.family() == search.templates[inner.candidate.template].kernel.family() {
+            if search.templates()[k].kernel.family() == search.templates()[inner.candidate.template].kernel.family() {
                 continue;
             }
             let ti = search.template_at(k, layout);
-            if let Some(x) = embed(&search.templates, ti, inner) {
+            if let Some(x) = embed(&search.templates(), ti, inner) {
                 if !jobs.iter().any(|(j, y)| *j == ti && y == &x) {
                     jobs.push((ti, x));
                 }

@@ -112,9 +112,9 @@ impl Line {
 /// that must each improve: corpus case 31 ended at 24/185 and 28/181, 0.23
 /// nats apart, one tap below the limit 210).
 fn lines(search: &Search, here: FirLayout) -> Vec<Line> {
-    let free_ac = search.space.n_ac_given.is_none();
-    let free_c = search.space.n_c_given.is_none();
-    let limit = search.order_limit;
+    let free_ac = search.space().n_ac_given.is_none();
+    let free_c = search.space().n_c_given.is_none();
+    let limit = search.order_limit();
     let mut out = Vec::new();
     if free_ac && free_c && here.n_ac + here.n_c + (limit / 10).max(1) > limit {
         out.push(Line::Trade);
@@ -133,61 +133,61 @@ fn lines(search: &Search, here: FirLayout) -> Vec<Line> {
 /// evaluation budget. Returns the answer and one line per move made.
 pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<String>) {
     let mut log = Vec::new();
-    if !search.space.expand {
+    if !search.space().expand {
         return (best, log);
     }
     // The structure map where it applies (the evidence, closed-form kernels):
     // the structure found from a map of the plane, not walked to.
     if let Some((found, map)) = super::map::map(search, &best) {
-        let (a, b) = (search.templates[best.candidate.template].layout, search.templates[found.candidate.template].layout);
+        let (a, b) = (search.templates()[best.candidate.template].layout, search.templates()[found.candidate.template].layout);
         if a != b {
             log.push(format!("structure map: ({}, {}) -> ({}, {}), {:+.3} nats", a.n_ac, a.n_c, b.n_ac, b.n_c, found.score - best.score));
         }
-        if search.map.as_ref().is_none_or(|m| m.profiled.values().map(|v| v.0).fold(f64::NEG_INFINITY, f64::max) <= found.score) {
-            search.map = Some(map);
+        if search.map().is_none_or(|m| m.profiled.values().map(|v| v.0).fold(f64::NEG_INFINITY, f64::max) <= found.score) {
+            search.set_map(map);
         }
         return (found, log);
     }
     // The answer refined the way its neighbours will be, in the widest boxes.
-    let here = search.templates[best.candidate.template].layout;
+    let here = search.templates()[best.candidate.template].layout;
     let ti = search.template_at(best.candidate.template, here);
     if let Some(r) = lbfgs_at(search, &[(ti, best.candidate.x.clone())]).pop() {
-        search.evaluations += r.evaluations;
+        search.count(r.evaluations);
         if r.score >= best.score {
             best = r;
         }
     }
     let mut confirmed: Vec<Line> = Vec::new();
     for _ in 0..12 {
-        let here = search.templates[best.candidate.template].layout;
+        let here = search.templates()[best.candidate.template].layout;
         let Some(line) = lines(search, here).into_iter().find(|l| !confirmed.contains(l)) else { break };
         if search.exhausted() {
             log.push("order line search stopped by the evaluation budget (max_evaluations)".into());
             break;
         }
-        let (t0, e0) = (Instant::now(), search.evaluations);
+        let (t0, e0) = (Instant::now(), search.evaluations());
         let found = line_search(search, &best, line);
-        let (t1, e1) = (Instant::now(), search.evaluations);
+        let (t1, e1) = (Instant::now(), search.evaluations());
         // The trade line, and any line whose search moved, are checked by
         // L-BFGS; a single order that the search keeps is taken as kept.
-        let kept = search.templates[found.candidate.template].layout == here;
+        let kept = search.templates()[found.candidate.template].layout == here;
         let found = if line == Line::Trade || !kept { confirm(search, found, line) } else { found };
         if super::timing::enabled() {
             // Where the order search spends its time (one line per line searched).
-            let l = search.templates[found.candidate.template].layout;
+            let l = search.templates()[found.candidate.template].layout;
             eprintln!(
                 "  {:?}: search {:.2}s {} evals, confirm {:.2}s {} evals -> ({}, {}) {:.4}",
                 line,
                 (t1 - t0).as_secs_f64(),
                 e1 - e0,
                 t1.elapsed().as_secs_f64(),
-                search.evaluations - e1,
+                search.evaluations() - e1,
                 l.n_ac,
                 l.n_c,
                 found.score
             );
         }
-        let moved = search.templates[found.candidate.template].layout;
+        let moved = search.templates()[found.candidate.template].layout;
         if moved != here && found.score > best.score + TOL {
             log.push(format!(
                 "{}: ({}, {}) -> ({}, {}), {:+.3} nats",
@@ -213,22 +213,29 @@ pub fn settle(search: &mut Search, mut best: Refinement) -> (Refinement, Vec<Str
 /// The best structure on `line` through `best`'s structure (a local maximum
 /// of the refined evidence on the integers, or `best` itself).
 fn line_search(search: &mut Search, best: &Refinement, line: Line) -> Refinement {
-    let limit = search.order_limit;
-    let here = search.templates[best.candidate.template].layout;
+    let limit = search.order_limit();
+    let here = search.templates()[best.candidate.template].layout;
     let (lo, hi) = line.range(here, limit);
     let k0 = line.position(here);
     // The starting metric of the refinements: the Hessian at `best`, reused along the line.
-    if search.ensure_layout(search.templates[best.candidate.template].layout).is_err() {
+    if search.ensure_layout(search.templates()[best.candidate.template].layout).is_err() {
         return best.clone();
     }
-    let t = &search.templates[best.candidate.template];
+    let t = &search.templates()[best.candidate.template];
     let free = free_coords(t, &best.candidate.x, &best.gradient);
-    let h =
-        hessian_on(search.backend, &search.bank, &search.templates, best.candidate.template, &best.candidate.x, &free, search.objective);
+    let h = hessian_on(
+        search.backend(),
+        &search.bank(),
+        &search.templates(),
+        best.candidate.template,
+        &best.candidate.x,
+        &free,
+        search.objective(),
+    );
     let Some(metric) = h.ok().and_then(|h| abs_inverse(&h)) else {
         return best.clone();
     };
-    search.evaluations += 2 * free.len();
+    search.count(2 * free.len());
     let metric = LineMetric { metric, free };
     let mut f: BTreeMap<usize, Refinement> = BTreeMap::new();
     f.insert(k0, best.clone());
@@ -291,12 +298,12 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line) -> Refinement
 /// refines the next two positions that way at once (one per core), so a walk
 /// over several structures takes half the rounds.
 fn confirm(search: &mut Search, mut best: Refinement, line: Line) -> Refinement {
-    let limit = search.order_limit;
+    let limit = search.order_limit();
     let mut visited: Vec<usize> = Vec::new();
     let mut first = true;
     let mut direction: Option<bool> = None;
     for _ in 0..16 {
-        let here = search.templates[best.candidate.template].layout;
+        let here = search.templates()[best.candidate.template].layout;
         let (lo, hi) = line.range(here, limit);
         let k0 = line.position(here);
         visited.push(k0);
@@ -348,19 +355,19 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line) -> Refinement 
         }
         if super::timing::enabled() {
             for r in &done {
-                let l = search.templates[r.candidate.template].layout;
+                let l = search.templates()[r.candidate.template].layout;
                 eprintln!("    confirm ({}, {}) {:.4} evals {} from {:.4}", l.n_ac, l.n_c, r.score, r.evaluations, best.score);
             }
         }
         let before = best.score;
         for r in &done {
-            visited.push(line.position(search.templates[r.candidate.template].layout));
+            visited.push(line.position(search.templates()[r.candidate.template].layout));
         }
         let mut moved = false;
         for r in done {
             search.keep(&r);
             if r.score > best.score + TOL {
-                moved |= search.templates[r.candidate.template].layout != here;
+                moved |= search.templates()[r.candidate.template].layout != here;
                 best = r;
             }
         }
@@ -368,7 +375,7 @@ fn confirm(search: &mut Search, mut best: Refinement, line: Line) -> Refinement 
             break;
         }
         if moved {
-            direction = Some(line.position(search.templates[best.candidate.template].layout) > k0);
+            direction = Some(line.position(search.templates()[best.candidate.template].layout) > k0);
         } else {
             // The answer itself improved: its neighbours are checked again from there.
             visited.clear();
@@ -391,7 +398,7 @@ fn evaluate(
     ks: &[usize],
     f: &mut BTreeMap<usize, Refinement>,
 ) {
-    let limit = search.order_limit;
+    let limit = search.order_limit();
     let mut jobs = Vec::new();
     for &k in ks.iter().filter(|k| !f.contains_key(k)) {
         let layout = line.layout(here, k, limit);
@@ -409,16 +416,16 @@ fn evaluate(
         jobs.push((k, ti, x));
     }
     let done: Vec<(usize, Option<Refinement>)> = super::batch::refine_all(
-        search.backend,
-        &search.bank,
-        &search.templates,
-        search.objective,
+        search.backend(),
+        &search.bank(),
+        &search.templates(),
+        search.objective(),
         &jobs,
         |j| j.1,
         |(_, ti, x), point| {
-            let t = &search.templates[*ti];
+            let t = &search.templates()[*ti];
             let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: Stage::Pushed };
-            quasi_newton(point, &search.templates, &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, Stage::Pushed)
+            quasi_newton(point, &search.templates(), &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, Stage::Pushed)
         },
     )
     .into_iter()
@@ -439,13 +446,13 @@ fn evaluate(
 /// (`x` clamped into the template's box), all at once through the search's
 /// backend ([`super::batch::refine_all`]); the runs that gave a result.
 fn lbfgs_at(search: &mut Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
-    lbfgs_runs_at(search, jobs, search.space.iterations.min(LINE_ITERATIONS), 1)
+    lbfgs_runs_at(search, jobs, search.space().iterations.min(LINE_ITERATIONS), 1)
 }
 
 /// The space's iterations and two runs (the second from where the first
 /// stopped): the re-run of an unfinished refinement.
 fn lbfgs_long_at(search: &mut Search, jobs: &[(usize, Vec<f64>)]) -> Vec<Refinement> {
-    lbfgs_runs_at(search, jobs, search.space.iterations, 2)
+    lbfgs_runs_at(search, jobs, search.space().iterations, 2)
 }
 
 /// At most `runs` L-BFGS runs of `iterations` iterations per job, as [`lbfgs_at`].
@@ -453,15 +460,15 @@ fn lbfgs_runs_at(search: &mut Search, jobs: &[(usize, Vec<f64>)], iterations: u6
     search.ready_jobs(jobs);
     let search: &Search = search;
     super::batch::refine_all(
-        search.backend,
-        &search.bank,
-        &search.templates,
-        search.objective,
+        search.backend(),
+        &search.bank(),
+        &search.templates(),
+        search.objective(),
         jobs,
         |j| j.0,
         |(ti, x), point| {
-            let start = super::candidate::Candidate { template: *ti, x: search.templates[*ti].clamp(x), stage: Stage::Pushed };
-            refine_runs_with(point, &search.templates, &start, iterations, runs, Stage::Pushed)
+            let start = super::candidate::Candidate { template: *ti, x: search.templates()[*ti].clamp(x), stage: Stage::Pushed };
+            refine_runs_with(point, &search.templates(), &start, iterations, runs, Stage::Pushed)
         },
     )
     .into_iter()
@@ -473,16 +480,16 @@ fn lbfgs_runs_at(search: &mut Search, jobs: &[(usize, Vec<f64>)], iterations: u6
 /// kernel found anywhere in the search (other structures, other starts): the
 /// best of the basins, whatever path led here.
 pub fn basin_check(search: &mut Search, best: Refinement) -> Refinement {
-    let t = search.templates[best.candidate.template].clone();
+    let t = search.templates()[best.candidate.template].clone();
     let names: Vec<&str> = t.params.iter().map(|p| p.name.as_str()).collect();
     let mut seen: Vec<Vec<f64>> = vec![best.candidate.x.clone()];
     let mut starts = Vec::new();
     let mut pool: Vec<&super::evaluate::Ranked> = search
-        .ranked
+        .ranked()
         .iter()
         .filter(|r| r.candidate.stage != Stage::Grid && r.outcome.is_ok())
         .filter(|r| {
-            let u = &search.templates[r.candidate.template];
+            let u = &search.templates()[r.candidate.template];
             u.kernel.label() == t.kernel.label() && u.params.iter().map(|p| p.name.as_str()).eq(names.iter().copied())
         })
         .collect();

@@ -44,12 +44,12 @@ pub fn settle(search: &mut Search, answer: Refinement) -> Refinement {
     if !map::screenable(search, &answer) || search.exhausted() {
         return answer;
     }
-    let limit = search.order_limit;
+    let limit = search.order_limit();
     let Some(stats) = map::plane_statistics(search).cloned() else { return answer };
     let tc = edges::to_corners(search, ti);
-    let x = search.templates[tc].clamp(&answer.candidate.x);
+    let x = search.templates()[tc].clamp(&answer.candidate.x);
     let mut basins = vec![answer.clone()];
-    for y in edges::corners(&search.templates[tc], &x) {
+    for y in edges::corners(&search.templates()[tc], &x) {
         basins.push(Refinement { candidate: Candidate { template: tc, x: y, stage: Stage::Answer }, ..answer.clone() });
     }
     let lines: Vec<ScreenLine> = (1..limit).map(|a| ScreenLine { grow: Grow::Causal, held: a, max: limit - a }).collect();
@@ -67,14 +67,14 @@ pub fn settle(search: &mut Search, answer: Refinement) -> Refinement {
                 .collect();
             parts.into_iter().flatten().collect()
         };
-        search.evaluations += lines.len();
+        search.count(lines.len());
         let cands = candidates(&screened);
         let best_screened = screened.values().copied().fold(f64::NEG_INFINITY, f64::max);
         search.trace(&format!("  plane screen at {:.3}: best {:.3}, profiled {:?}", b.score, best_screened, cands));
         map::profile(search, b, &cands, &mut found);
     }
     let Some(top) = map::best_of(&found).cloned() else { return answer };
-    let l = search.templates[top.candidate.template].layout;
+    let l = search.templates()[top.candidate.template].layout;
     search.trace(&format!("  plane: best profiled {}/{} {:.5} (answer {:.5})", l.n_ac, l.n_c, top.score, answer.score));
     if top.score <= answer.score + super::stopping::HIT_NATS {
         return answer;

@@ -159,13 +159,13 @@ pub const EDGE_ROUNDS: usize = 3;
 /// when that gained more than [`GAIN`].
 pub fn widen_edges(search: &mut Search, best: &mut Refinement, log: &mut PushLog) -> bool {
     let pushes = &mut log.pushes;
-    let t = search.templates[best.candidate.template].clone();
+    let t = search.templates()[best.candidate.template].clone();
     let mut wider = t.clone();
     let mut what = Vec::new();
     for (i, side) in edges(&t, &best.candidate.x) {
         let p = &t.params[i];
         let key = (p.name.clone(), side);
-        if user_given(search.space, p.kind) {
+        if user_given(search.space(), p.kind) {
             log.stopped.insert(key, Stop::UserRange);
             continue;
         }
@@ -202,11 +202,9 @@ pub fn widen_edges(search: &mut Search, best: &mut Refinement, log: &mut PushLog
     if !what.is_empty() {
         wider.origin = format!("{} (widened)", t.origin);
         for q in &wider.params {
-            let e = search.wide.entry(q.name.clone()).or_insert((q.lo.min(q.hi), q.lo.max(q.hi)));
-            *e = (e.0.min(q.lo.min(q.hi)), e.1.max(q.lo.max(q.hi)));
+            search.widen(&q.name, q.lo, q.hi);
         }
-        search.templates.push(wider);
-        let ti = search.templates.len() - 1;
+        let ti = search.push_template(wider);
         let x = best.candidate.x.clone();
         if let Some(r) = search.refine_in(ti, &x, Stage::Pushed) {
             let gain = r.score - best.score;
@@ -230,7 +228,7 @@ pub fn widen_edges(search: &mut Search, best: &mut Refinement, log: &mut PushLog
 pub fn push(search: &mut Search, mut best: Refinement) -> (Refinement, PushLog) {
     let mut log = PushLog::default();
     let mut done_dirs: BTreeSet<&'static str> = BTreeSet::new();
-    if !search.space.expand {
+    if !search.space().expand {
         return (best, log);
     }
     for _round in 0..24 {
@@ -245,12 +243,12 @@ pub fn push(search: &mut Search, mut best: Refinement) -> (Refinement, PushLog) 
             if done_dirs.contains(name) || search.exhausted() {
                 continue;
             }
-            let cur = search.templates[best.candidate.template].layout;
-            let given_ac = search.space.n_ac_given.is_some();
-            let given_c = search.space.n_c_given.is_some();
+            let cur = search.templates()[best.candidate.template].layout;
+            let given_ac = search.space().n_ac_given.is_some();
+            let given_c = search.space().n_c_given.is_some();
             let at_end = |causal: bool| {
                 let here = if causal { cur.n_c } else { cur.n_ac };
-                let tried = search.structures.iter().map(|&(a, c)| if causal { c } else { a });
+                let tried = search.structures().iter().map(|&(a, c)| if causal { c } else { a });
                 if grow {
                     tried.into_iter().all(|v| v <= here)
                 } else {
@@ -270,9 +268,9 @@ pub fn push(search: &mut Search, mut best: Refinement) -> (Refinement, PushLog) 
             let step = |v: usize| if grow { (v * 2).max(v + 1) } else { v / 2 };
             let mut layout =
                 FirLayout { n_ac: if move_ac { step(cur.n_ac) } else { cur.n_ac }, n_c: if move_c { step(cur.n_c) } else { cur.n_c } };
-            if grow && layout.n_ac + layout.n_c > search.order_limit {
+            if grow && layout.n_ac + layout.n_c > search.order_limit() {
                 // Grow up to the limit, keeping the ratio of the moved orders.
-                let room = search.order_limit.saturating_sub(if move_ac { 0 } else { cur.n_ac } + if move_c { 0 } else { cur.n_c });
+                let room = search.order_limit().saturating_sub(if move_ac { 0 } else { cur.n_ac } + if move_c { 0 } else { cur.n_c });
                 let moved = (if move_ac { cur.n_ac } else { 0 }) + (if move_c { cur.n_c } else { 0 });
                 let f = room as f64 / moved.max(1) as f64;
                 if move_ac {
@@ -288,7 +286,7 @@ pub fn push(search: &mut Search, mut best: Refinement) -> (Refinement, PushLog) 
                 done_dirs.insert(name);
                 continue;
             }
-            if joint && search.structures.contains(&(layout.n_ac, layout.n_c)) && !at_end(false) {
+            if joint && search.structures().contains(&(layout.n_ac, layout.n_c)) && !at_end(false) {
                 continue;
             }
             if let Err(e) = search.ensure_layout(layout) {

@@ -127,9 +127,8 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
     }
     sort_ranked(&mut ranked);
     let order_limit = source.map_or(stats.n_samples, |s| s.shortest_trial()) / 3;
-    let search = Search {
+    let search = Search::new(super::state::Start {
         stats,
-        larger: None,
         source,
         space,
         objective,
@@ -139,18 +138,11 @@ pub fn design<'a>(input: &Inputs<'a>, progress: Progress, opts: &warm::TuneOptio
         evaluations: total,
         order_limit,
         structures: layouts.iter().copied().collect(),
-        wide: HashMap::new(),
         backend,
         seed,
-        budget: space.max_evaluations,
         started,
         trials,
-        map: None,
-        bank_use: HashMap::new(),
-        bank_clock: 0,
-        bank_pins: Default::default(),
-        work_by_size: Default::default(),
-    };
+    });
     search.trace("stage 1");
     Ok(Designed { search, warm_starts: warm.starts })
 }

@@ -91,11 +91,11 @@ pub fn unseen_mass(ends: &[f64]) -> f64 {
 pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinement]) -> (Refinement, usize, f64, usize) {
     let ti = best.candidate.template;
     let mut tried: Vec<Vec<f64>> = vec![best.candidate.x.clone()];
-    let t = &search.templates[ti];
+    let t = &search.templates()[ti];
     let made: Vec<&Refinement> = independent
         .iter()
         .filter(|r| {
-            let u = &search.templates[r.candidate.template];
+            let u = &search.templates()[r.candidate.template];
             super::nesting::same_kernel(u, t) && u.layout == t.layout
         })
         .collect();
@@ -114,7 +114,7 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
     // rounds: a rule that is not met never ends the search while the
     // evaluation budget lasts. Above it, each round costs seconds to
     // minutes and the budget would take hours: [`ROUNDS`] at most.
-    let capped = super::lattice::finest(search.order_limit).is_none();
+    let capped = super::lattice::finest(search.order_limit()).is_none();
     for round in 0.. {
         let settled = unseen_mass(&ends) < UNSEEN_MASS || record_chance(since) < RECORD_CHANCE;
         if hits >= AGREEING_STARTS || search.exhausted() || (round >= MIN_ROUNDS && settled) {
@@ -132,8 +132,8 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
             }
         }
         if starts.len() < STARTS_PER_ROUND {
-            let t = &search.templates[ti];
-            let seed = super::design::design_seed(search.seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(round as u64 + 1)), t);
+            let t = &search.templates()[ti];
+            let seed = super::design::design_seed(search.seed() ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(round as u64 + 1)), t);
             let points = design::points(t, &vec![None; t.params.len()], DESIGN_POINTS, seed);
             let jobs: Vec<(usize, Vec<f64>)> = points.iter().map(|x| (ti, x.clone())).collect();
             let values = search.values(&jobs, Stage::Answer);
@@ -155,7 +155,7 @@ pub fn agree(search: &mut Search, mut best: Refinement, independent: &[Refinemen
         tried.extend(starts.iter().cloned());
         let jobs: Vec<(usize, Vec<f64>)> = starts.into_iter().map(|x| (ti, x)).collect();
         // One L-BFGS run per start (a restart from where it stopped adds little on a ridge).
-        let iterations = search.space.iterations;
+        let iterations = search.space().iterations;
         for r in search.refine_jobs_runs(&jobs, Stage::Answer, iterations, 1) {
             ends.push(r.score);
             search.trace(&format!(
@@ -190,18 +190,18 @@ const STRUCTURE_APART: usize = 8;
 /// short quasi-Newton steps rank nearby structures only roughly, and two
 /// local maxima of the structure can lie in one bracket). Returns the best.
 pub fn structures(search: &mut Search, best: Refinement) -> Refinement {
-    let t = search.templates[best.candidate.template].clone();
+    let t = search.templates()[best.candidate.template].clone();
     let mut per_layout: Vec<(f64, usize, Vec<f64>)> = Vec::new();
-    for r in &search.ranked {
+    for r in search.ranked() {
         if matches!(r.candidate.stage, Stage::Grid | Stage::Hessian | Stage::Slice | Stage::Warm) {
             continue;
         }
-        let u = &search.templates[r.candidate.template];
+        let u = &search.templates()[r.candidate.template];
         let Ok(e) = &r.outcome else { continue };
         if !super::nesting::same_kernel(u, &t) || u.layout == t.layout || e.score < best.score - STRUCTURE_NATS {
             continue;
         }
-        match per_layout.iter_mut().find(|p| search.templates[p.1].layout == u.layout) {
+        match per_layout.iter_mut().find(|p| search.templates()[p.1].layout == u.layout) {
             Some(p) if e.score > p.0 => *p = (e.score, r.candidate.template, r.candidate.x.clone()),
             Some(_) => {}
             None => per_layout.push((e.score, r.candidate.template, r.candidate.x.clone())),
@@ -213,8 +213,8 @@ pub fn structures(search: &mut Search, best: Refinement) -> Refinement {
         a.n_ac.abs_diff(b.n_ac) > STRUCTURE_APART || a.n_c.abs_diff(b.n_c) > STRUCTURE_APART
     };
     for (_, ti, x) in per_layout {
-        let l = search.templates[ti].layout;
-        if chosen.len() < STRUCTURE_STARTS && apart(l, t.layout) && chosen.iter().all(|(j, _)| apart(search.templates[*j].layout, l)) {
+        let l = search.templates()[ti].layout;
+        if chosen.len() < STRUCTURE_STARTS && apart(l, t.layout) && chosen.iter().all(|(j, _)| apart(search.templates()[*j].layout, l)) {
             let tj = search.template_at(best.candidate.template, l);
             chosen.push((tj, x));
         }
@@ -245,12 +245,12 @@ const CLIMB_NATS: f64 = 10.0;
 /// The distinct refined optima of `best`'s kernel found anywhere, worst first
 /// (so that `pop` gives the best), moved into `best`'s template.
 fn earlier_optima(search: &Search, best: &Refinement) -> Vec<Vec<f64>> {
-    let t = &search.templates[best.candidate.template];
+    let t = &search.templates()[best.candidate.template];
     let mut pool: Vec<(f64, Vec<f64>)> = search
-        .ranked
+        .ranked()
         .iter()
         .filter(|r| !matches!(r.candidate.stage, Stage::Grid | Stage::Hessian | Stage::Slice | Stage::Warm))
-        .filter(|r| super::nesting::same_kernel(&search.templates[r.candidate.template], t))
+        .filter(|r| super::nesting::same_kernel(&search.templates()[r.candidate.template], t))
         .filter_map(|r| r.outcome.as_ref().ok().map(|e| (e.score, t.clamp(&r.candidate.x))))
         .collect();
     pool.sort_by(|a, b| a.0.total_cmp(&b.0));

@@ -9,7 +9,7 @@ use super::{limits, orders, Progress};
 
 /// Push, settle the orders, widen the new edges, check the basins.
 pub fn search_structure(search: &mut Search, first: Refinement, progress: Progress) -> (Refinement, PushLog) {
-    let total = search.evaluations;
+    let total = search.evaluations();
     progress(total, total, "pushing at edges");
     let (best, mut log) = push::push(search, first);
     let best = limits::reach(search, best);
@@ -20,7 +20,7 @@ pub fn search_structure(search: &mut Search, first: Refinement, progress: Progre
     search.trace("order line searches");
     // Edges the answer reached while its orders settled, then the basins.
     for _ in 0..push::EDGE_ROUNDS {
-        if search.exhausted() || !search.space.expand || !push::widen_edges(search, &mut best, &mut log) {
+        if search.exhausted() || !search.space().expand || !push::widen_edges(search, &mut best, &mut log) {
             break;
         }
         let (b, moves) = orders::settle(search, best);
@@ -28,7 +28,7 @@ pub fn search_structure(search: &mut Search, first: Refinement, progress: Progre
         log.order_moves.extend(moves);
     }
     search.trace("edges after settling");
-    let best = if search.space.expand { orders::basin_check(search, best) } else { best };
+    let best = if search.space().expand { orders::basin_check(search, best) } else { best };
     search.trace("FIR orders (basin check)");
     (best, log)
 }
