@@ -33,16 +33,16 @@ pub struct Local {
 pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress) -> Result<Local> {
     let space = search.space();
     let mut starts = warm_starts.to_vec();
-    starts.extend(basins::starts(&search.templates(), &search.ranked(), space.refine));
+    starts.extend(basins::starts(search.templates(), search.ranked(), space.refine));
     // In parallel on the CPU, or in lockstep batches through a device backend (batch.rs).
     let refined: Vec<Refinement> = batch::refine_all(
         search.backend(),
-        &search.bank(),
-        &search.templates(),
+        search.bank(),
+        search.templates(),
         search.objective(),
         &starts,
         |s| s.template,
-        |s, point| refine::refine_runs_with(point, &search.templates(), s, space.iterations, refine::RESTARTS, Stage::Refined),
+        |s, point| refine::refine_runs_with(point, search.templates(), s, space.iterations, refine::RESTARTS, Stage::Refined),
     )
     .into_iter()
     .flatten()
@@ -68,12 +68,12 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
                 Some(_) if near => {
                     let on = super::gradient::OnBackend {
                         backend: search.backend(),
-                        bank: &search.bank(),
-                        templates: &search.templates(),
+                        bank: search.bank(),
+                        templates: search.templates(),
                         template: r.candidate.template,
                         objective: search.objective(),
                     };
-                    refine::polish_on(&search.templates(), r, &on)
+                    refine::polish_on(search.templates(), r, &on)
                 }
                 _ => r.clone(),
             }
@@ -83,7 +83,7 @@ pub fn refine(search: &mut Search, warm_starts: &[Candidate], progress: Progress
         search.count(b.evaluations - a.evaluations);
     }
     // Nested families inside the families that contain them, at each optimum's structure.
-    let kernels = nesting::kernels(&search.templates());
+    let kernels = nesting::kernels(search.templates());
     let mut polished = polished;
     let nested = nesting::nest(search, &kernels, &polished);
     polished.extend(nested);

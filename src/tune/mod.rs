@@ -189,7 +189,7 @@ fn search_once(stats: &Statistics, space: &SearchSpace, run: &Shared, objective:
     let best = finish::polish(&mut search, answer.best.clone(), &mut log);
     let objective = search.objective();
     let request = Request { gradients: false, objective };
-    diagnostics::trace_work(&search.work_by_size());
+    diagnostics::trace_work(search.work_by_size());
     let state::Finished { bank, templates, mut ranked, evaluations, structures, order_limit, started, map: structure_map, budget } =
         search.finish();
     sort_ranked(&mut ranked);

@@ -63,7 +63,7 @@ pub fn nest(search: &mut Search, kernels: &[usize], optima: &[Refinement]) -> Ve
                 continue;
             }
             let ti = search.template_at(k, layout);
-            if let Some(x) = embed(&search.templates(), ti, inner) {
+            if let Some(x) = embed(search.templates(), ti, inner) {
                 if !jobs.iter().any(|(j, y)| *j == ti && y == &x) {
                     jobs.push((ti, x));
                 }

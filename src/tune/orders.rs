@@ -225,8 +225,8 @@ fn line_search(search: &mut Search, best: &Refinement, line: Line) -> Refinement
     let free = free_coords(t, &best.candidate.x, &best.gradient);
     let h = hessian_on(
         search.backend(),
-        &search.bank(),
-        &search.templates(),
+        search.bank(),
+        search.templates(),
         best.candidate.template,
         &best.candidate.x,
         &free,
@@ -417,15 +417,15 @@ fn evaluate(
     }
     let done: Vec<(usize, Option<Refinement>)> = super::batch::refine_all(
         search.backend(),
-        &search.bank(),
-        &search.templates(),
+        search.bank(),
+        search.templates(),
         search.objective(),
         &jobs,
         |j| j.1,
         |(_, ti, x), point| {
             let t = &search.templates()[*ti];
             let start = super::candidate::Candidate { template: *ti, x: t.clamp(x), stage: Stage::Pushed };
-            quasi_newton(point, &search.templates(), &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, Stage::Pushed)
+            quasi_newton(point, search.templates(), &start, &metric.metric, &metric.free, STEPS_PER_STRUCTURE, Stage::Pushed)
         },
     )
     .into_iter()
@@ -461,14 +461,14 @@ fn lbfgs_runs_at(search: &mut Search, jobs: &[(usize, Vec<f64>)], iterations: u6
     let search: &Search = search;
     super::batch::refine_all(
         search.backend(),
-        &search.bank(),
-        &search.templates(),
+        search.bank(),
+        search.templates(),
         search.objective(),
         jobs,
         |j| j.0,
         |(ti, x), point| {
             let start = super::candidate::Candidate { template: *ti, x: search.templates()[*ti].clamp(x), stage: Stage::Pushed };
-            refine_runs_with(point, &search.templates(), &start, iterations, runs, Stage::Pushed)
+            refine_runs_with(point, search.templates(), &start, iterations, runs, Stage::Pushed)
         },
     )
     .into_iter()
