@@ -205,3 +205,28 @@ fn the_module_graph_has_no_loop() {
     }
     assert!(loops.is_empty(), "loops in the module graph: {loops:#?}");
 }
+
+#[test]
+fn every_tuning_constant_is_documented_where_its_phase_lives() {
+    // The tuner's constants stay in the phase file that uses them, each with a
+    // doc comment saying what it bounds (issue 34: no undocumented knobs).
+    let mut bare = Vec::new();
+    for p in sources(&root().join("src/tune")) {
+        let text = std::fs::read_to_string(&p).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, l) in lines.iter().enumerate() {
+            let t = l.trim_start();
+            let top_level = !l.starts_with(' ');
+            if top_level && (t.starts_with("const ") || t.starts_with("pub const ") || t.starts_with("pub(crate) const ")) {
+                let mut j = i;
+                while j > 0 && lines[j - 1].trim_start().starts_with("#[") {
+                    j -= 1;
+                }
+                if j == 0 || !lines[j - 1].trim_start().starts_with("///") {
+                    bare.push(format!("{}:{}: {}", p.display(), i + 1, t));
+                }
+            }
+        }
+    }
+    assert!(bare.is_empty(), "constants without a doc comment: {bare:#?}");
+}

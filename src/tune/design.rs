@@ -1,6 +1,7 @@
 //! Stage-1 designs: scrambled Halton points in a template's coordinate box.
 use super::candidate::Template;
 
+/// The bases of the Halton sequence, one per coordinate (at most 16 coordinates are spread; more repeat them).
 const PRIMES: [u64; 16] = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53];
 
 fn radical_inverse(mut i: u64, base: u64, shift: f64) -> f64 {

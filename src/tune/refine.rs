@@ -19,6 +19,8 @@ use faer::Mat;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
+/// Weight of the squared distance outside the box that the L-BFGS cost adds
+/// (the box is kept by penalty, and points are clamped before they are scored).
 const PENALTY: f64 = 1e3;
 /// Newton iterations of the polish.
 const NEWTON_STEPS: usize = 8;
