@@ -192,9 +192,7 @@ impl KilcConfig {
 
     /// Parse JSON text; `origin` names the file in errors.
     pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
-        let cfg: KilcConfig = crate::io::parse_json(text, origin)?;
-        cfg.validate().map_err(|e| e.at(origin))?;
-        Ok(cfg)
+        crate::io::json_file(text, origin)
     }
 
     /// [`KilcConfig::from_json_str`] of JSON text written one key or value per
@@ -206,8 +204,7 @@ impl KilcConfig {
 
     /// Read and parse a configuration file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = crate::io::read_text(path)?;
-        Self::from_json_str(&text, &path.display().to_string())
+        crate::io::load_json(path)
     }
 
     /// The FIR layout, if any.
@@ -310,6 +307,12 @@ impl KilcConfig {
     /// Pretty JSON text.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+}
+
+impl crate::io::JsonFile for KilcConfig {
+    fn check(&self) -> Result<()> {
+        self.validate()
     }
 }
 

@@ -98,3 +98,32 @@ pub fn json_text(value: &impl serde::Serialize, pretty: bool) -> Result<String> 
     let text = if pretty { serde_json::to_string_pretty(value) } else { serde_json::to_string(value) };
     text.map_err(|e| KilcError::numerical("writing JSON", e.to_string()))
 }
+
+/// One of kilc's own JSON files (configuration, posterior, statistics): what
+/// [`json_file`] needs beyond parsing.
+pub trait JsonFile: serde::de::DeserializeOwned {
+    /// Check what the types cannot; errors name the field.
+    fn check(&self) -> Result<()>;
+    /// The digest the file stores and the digest of its content, where the format has one.
+    fn digests(&self) -> Option<(&str, String)> {
+        None
+    }
+}
+
+/// Parse, check and (where the file stores one) verify the digest of JSON text; `origin` names the file in errors.
+pub fn json_file<T: JsonFile>(text: &str, origin: &str) -> Result<T> {
+    let file: T = parse_json(text, origin)?;
+    file.check().map_err(|e| e.at(origin))?;
+    if file.digests().is_some_and(|(stored, content)| stored != content) {
+        return Err(KilcError::input(
+            format!("{origin}: digest"),
+            "does not match the file's content (it was edited or damaged after kilc wrote it); write it again with kilc, or delete the digest field to accept the edit",
+        ));
+    }
+    Ok(file)
+}
+
+/// Read a file ([`read_text`]) and [`json_file`] it.
+pub fn load_json<T: JsonFile>(path: &Path) -> Result<T> {
+    json_file(&read_text(path)?, &path.display().to_string())
+}

@@ -27,6 +27,14 @@
 //! * [`workflow`]: the jobs behind the commands (tune, simulate, demo, ...), one file per job; the
 //!   `kilc-tune` binary (crate `kilc-cli`, folder `cli/`) parses arguments and calls them
 //!
+//! The types most programs need are re-exported at the top: a model
+//! ([`LoopModel`], its [`ClosedLoop`]), the data of a trial
+//! ([`TrialSignals`]) and their square-root [`Statistics`], a configuration
+//! ([`KilcConfig`]) and its [`Posterior`], a search ([`SearchSpace`],
+//! [`Tuner`], [`TuneResult`]), the evidence backends ([`EvidenceBackend`],
+//! [`CpuBackend`], [`BackendChoice`]) and the posterior file that `apply`
+//! reads ([`PosteriorFile`]). `docs/architecture.md` draws the layers.
+//!
 //! Cargo features: `gpu` (default; the wgpu backend, [`backend::gpu`]) and `plots`
 //! (default; the PNG figures of [`report`]). Without them the library builds with
 //! neither wgpu nor plotters: `--backend auto` is the CPU and jobs say that no figures were drawn.
@@ -58,6 +66,16 @@ pub mod tune;
 pub mod workflow;
 
 pub use error::{KilcError, Result};
+
+// The types most programs need (see the crate documentation).
+pub use backend::{cpu::CpuBackend, EvidenceBackend};
+pub use config::{Criterion, KilcConfig};
+pub use evidence::posterior_file::PosteriorFile;
+pub use evidence::{Posterior, Statistics, TrialSignals};
+pub use model::{ClosedLoop, LoopModel};
+pub use pipeline::BackendChoice;
+pub use tune::space::SearchSpace;
+pub use tune::{TuneResult, Tuner};
 
 // Old paths of moved modules, kept so that the CLI, the experiments, the Python
 // package and the tests need no change.

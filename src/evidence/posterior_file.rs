@@ -138,21 +138,12 @@ impl PosteriorFile {
 
     /// Parse and validate JSON text; `origin` names the file in errors.
     pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
-        let file: PosteriorFile = crate::io::parse_json(text, origin)?;
-        file.validate().map_err(|e| e.at(origin))?;
-        if file.digest.as_ref().is_some_and(|d| *d != file.content_digest()) {
-            return Err(KilcError::input(
-                format!("{origin}: digest"),
-                "does not match the file's content (it was edited or damaged after kilc wrote it); write it again with kilc, or delete the digest field to accept the edit",
-            ));
-        }
-        Ok(file)
+        crate::io::json_file(text, origin)
     }
 
     /// Read and validate a posterior file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = crate::io::read_text(path)?;
-        Self::from_json_str(&text, &path.display().to_string())
+        crate::io::load_json(path)
     }
 
     /// Check what the types cannot: format, sizes, finiteness. Errors name the field.
@@ -252,5 +243,14 @@ impl PosteriorFile {
     /// are validated).
     pub fn feedforward(&self, r: &[f64]) -> (Vec<f64>, Vec<f64>) {
         self.to_posterior().feedforward(r, self.sample_time)
+    }
+}
+
+impl crate::io::JsonFile for PosteriorFile {
+    fn check(&self) -> Result<()> {
+        self.validate()
+    }
+    fn digests(&self) -> Option<(&str, String)> {
+        self.digest.as_deref().map(|d| (d, self.content_digest()))
     }
 }
