@@ -9,9 +9,7 @@
 //! differences of the analytic gradient polish the optimum until the gradient
 //! over the free coordinates (those not held at a bound) is negligible.
 use super::candidate::{Candidate, Stage, Template};
-use super::gradient::{evaluate_point, HessianFn};
-use crate::evidence::bank::Objective;
-use crate::evidence::Prepared;
+use super::gradient::HessianFn;
 use argmin::core::{CostFunction, Error as ArgminError, Executor, Gradient};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
@@ -54,7 +52,7 @@ pub struct Refinement {
     /// The refined point (inside the box).
     pub candidate: Candidate,
     /// The search's score there (the log evidence unless the space sets
-    /// another criterion: [`Objective`]).
+    /// another criterion: [`crate::evidence::bank::Objective`]).
     pub score: f64,
     /// Noise variance there (user units).
     pub gamma: f64,
@@ -198,38 +196,10 @@ fn norm(free: &[usize], g: &[f64]) -> f64 {
     free.iter().map(|&i| g[i] * g[i]).sum::<f64>().sqrt()
 }
 
-/// Refine `start` in template `templates[start.template]` on `prepared` by
-/// L-BFGS (see [`polish`] for the Newton steps that finish an optimum).
-///
-/// `None` when no point of the refinement could be evaluated.
-pub fn refine(
-    prepared: &Prepared,
-    templates: &[Template],
-    start: &Candidate,
-    iterations: u64,
-    objective: Objective,
-    stage: Stage,
-) -> Option<Refinement> {
-    refine_runs(prepared, templates, start, iterations, RESTARTS, objective, stage)
-}
-
-/// [`refine`] with at most `runs` L-BFGS runs.
-#[allow(clippy::too_many_arguments)]
-pub fn refine_runs(
-    prepared: &Prepared,
-    templates: &[Template],
-    start: &Candidate,
-    iterations: u64,
-    runs: usize,
-    objective: Objective,
-    stage: Stage,
-) -> Option<Refinement> {
-    let t = templates.get(start.template)?;
-    refine_runs_with(&|x: &[f64]| evaluate_point(prepared, t, x, objective), templates, start, iterations, runs, stage)
-}
-
-/// [`refine_runs`] with the evaluations from `point` (the CPU's, or one
-/// member of a backend batch across several runs).
+/// Refine `start` in template `templates[start.template]` by at most `runs`
+/// L-BFGS runs (see [`polish`] for the Newton steps that finish an optimum),
+/// with the evaluations from `point` (the CPU's, or one member of a backend
+/// batch across several runs). `None` when no point could be evaluated.
 pub fn refine_runs_with(
     point: PointFn<'_>,
     templates: &[Template],
