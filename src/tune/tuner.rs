@@ -12,7 +12,6 @@ use crate::error::Result;
 use crate::evidence::source::StatisticsSource;
 use crate::evidence::Statistics;
 use faer::c64;
-use std::borrow::Cow;
 
 /// The progress hook of a tune nobody watches.
 fn silent(_: usize, _: usize, _: &str) {}
@@ -30,7 +29,8 @@ fn silent(_: usize, _: usize, _: &str) {}
 pub struct Tuner<'a> {
     stats: &'a Statistics,
     source: Option<&'a dyn StatisticsSource>,
-    space: Cow<'a, SearchSpace>,
+    /// `None`: the default space, made when the tune runs.
+    space: Option<&'a SearchSpace>,
     zeros: &'a [c64],
     backend: &'a dyn EvidenceBackend,
     seed: u64,
@@ -43,16 +43,7 @@ impl<'a> Tuner<'a> {
     /// largest structure (FIR orders can shrink at an edge, and grow past it
     /// only with a [`Tuner::source`]).
     pub fn new(stats: &'a Statistics) -> Self {
-        Tuner {
-            stats,
-            source: None,
-            space: Cow::Owned(SearchSpace::default()),
-            zeros: &[],
-            backend: &CpuBackend,
-            seed: 0,
-            progress: &silent,
-            start: None,
-        }
+        Tuner { stats, source: None, space: None, zeros: &[], backend: &CpuBackend, seed: 0, progress: &silent, start: None }
     }
 
     /// Where statistics of larger structures come from when an FIR order grows past `stats`.
@@ -69,7 +60,7 @@ impl<'a> Tuner<'a> {
 
     /// The search space (default: [`SearchSpace::default`]).
     pub fn space(mut self, space: &'a SearchSpace) -> Self {
-        self.space = Cow::Borrowed(space);
+        self.space = Some(space);
         self
     }
 
@@ -106,6 +97,14 @@ impl<'a> Tuner<'a> {
     /// Run the search.
     pub fn run(&self) -> Result<TuneResult> {
         let opts = warm::TuneOptions { start: self.start.clone() };
-        super::search(self.stats, self.source, &self.space, self.zeros, self.backend, self.seed, self.progress, &opts)
+        let default;
+        let space = match self.space {
+            Some(s) => s,
+            None => {
+                default = SearchSpace::default();
+                &default
+            }
+        };
+        super::search(self.stats, self.source, space, self.zeros, self.backend, self.seed, self.progress, &opts)
     }
 }
