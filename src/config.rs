@@ -9,6 +9,25 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// A KILC configuration: structure, kernel, nonlinear prior scale and noise level.
+///
+/// The `--config` file and `best.json` (docs/formats.md); built in code with [`KilcConfig::new`]:
+///
+/// ```
+/// use kilc::basis::{FirLayout, Nonlinear};
+/// use kilc::kernel::KernelSpec;
+/// use kilc::KilcConfig;
+///
+/// # fn main() -> kilc::Result<()> {
+/// let cfg = KilcConfig::new(Some(FirLayout { n_ac: 20, n_c: 60 }), vec![Nonlinear::Coulomb], KernelSpec::default(), 1e-2, 1e-10);
+/// cfg.validate()?;
+/// assert_eq!(cfg.basis().n_theta(), 20 + 60 + 1 + 1); // taps -20..=60, then the Coulomb column
+/// let again = KilcConfig::from_json_str(&cfg.to_json(), "round trip")?;
+/// assert_eq!(again, cfg);
+/// // A bad field is named in the error.
+/// let err = KilcConfig::from_json_str(r#"{"n_ac": -3}"#, "bad.json").unwrap_err();
+/// assert!(err.to_string().contains("bad.json"), "{err}");
+/// # Ok(()) }
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct KilcConfig {
@@ -318,6 +337,14 @@ impl crate::io::JsonFile for KilcConfig {
 
 /// What the tuner maximises (`criterion` in a search space, `tune
 /// --criterion`): the evidence, or a criterion it minimises.
+///
+/// ```
+/// use kilc::Criterion;
+/// let c: Criterion = "trial-cv".parse().unwrap();
+/// assert_eq!(c, Criterion::TrialCv);
+/// assert_eq!(c.name(), "trial-cv");
+/// assert!("aic".parse::<Criterion>().unwrap_err().contains("gcv"));
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Criterion {

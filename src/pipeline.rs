@@ -15,7 +15,16 @@ use crate::model::ClosedLoop;
 use crate::tune::space::SearchSpace;
 use crate::tune::{Progress, TuneResult, Tuner};
 
-/// Which evidence backend evaluates the candidates.
+/// Which evidence backend evaluates the candidates (`--backend`).
+///
+/// ```
+/// use kilc::BackendChoice;
+/// assert_eq!("cpu".parse::<BackendChoice>().unwrap(), BackendChoice::Cpu);
+/// assert!("tpu".parse::<BackendChoice>().is_err());
+/// // `auto` is a GPU where one is found (feature `gpu`), else the CPU, and says which.
+/// let backend = kilc::pipeline::choose_backend(BackendChoice::Cpu, true).unwrap();
+/// assert!(backend.name().starts_with("cpu"));
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BackendChoice {
     /// A hardware GPU adapter when one is found (not a software rasteriser), else the CPU; says which on stderr.
@@ -161,7 +170,7 @@ pub fn posterior_of_best(
 
 /// The log evidence reported for an answer: what `kilc-tune evidence --config
 /// best.json` computes on the same data (statistics of exactly its structure,
-/// the quadratic term refined from the signals, [`crate::evidence::refined`]).
+/// the quadratic term refined from the signals, `crate::evidence::refined`).
 /// The search's own value comes from a column subset of a larger factor in
 /// f64 and agrees to about 1e-9 relative.
 pub fn reported_evidence(cl: &ClosedLoop, sample_time: f64, cfg: &KilcConfig, signals: &[TrialSignals]) -> Result<f64> {

@@ -32,10 +32,16 @@
 //!   of the other seeds; see docs/tuner.md.)
 //! * Case 28 (N 970 x 2): agreed before and after (DC 50/273); kept so that
 //!   the six cases here include one that no change of this kind fixed.
+//!
+//! Each test asserts that the three seeds agree (one family and structure,
+//! within 0.01 nats). The reference run of each case (ten times the stage-1
+//! design) is not repeated here: it took a third of this file's time in CI
+//! (the whole run had reached 27 of its 30 minutes), and it is the corpus
+//! report's measure (experiments/corpus/results.md, where each of these six
+//! cases' seeds equal their reference) and `tests/corpus_cases.rs`'s.
 mod common;
 
-use common::corpus::{answer, tune_default, tune_space, DataSet};
-use kilc::tune::space::SearchSpace;
+use common::corpus::{answer, tune_default, DataSet};
 
 /// Agreement tolerance [nats] (issue 31).
 const TOL: f64 = 0.01;
@@ -44,14 +50,10 @@ fn check(index: u64) {
     let c = kilc::corpus::case(index).expect("case");
     let ds = DataSet { name: "corpus case", model: c.model.clone(), signals: c.signals.clone() };
     let answers: Vec<_> = (0..3).map(|seed| answer(&tune_default(&ds, seed).expect("tune"))).collect();
-    // The reference: ten times the stage-1 design (experiments/corpus/runs.rs::reference_run).
-    let d = SearchSpace::default();
-    let reference = answer(&tune_space(&ds, &SearchSpace { points: 10 * d.points, ..d }, 0).expect("reference tune"));
     for a in &answers {
         assert_eq!((&a.0, a.1), (&answers[0].0, answers[0].1), "case {index}: seeds {answers:?}");
         assert!((a.2 - answers[0].2).abs() <= TOL, "case {index}: seeds {answers:?}");
     }
-    assert!(reference.2 <= answers[0].2 + TOL, "case {index}: the reference {reference:?} is above the seeds {answers:?}");
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! controller (C header, JSON or CSV), with its validation against `apply`.
 use crate::emit;
 use anyhow::Result;
-use kilc::export::physical::DERIVATIVES;
+use kilc::export::DERIVATIVES;
 use kilc::export::{Errors, Export};
 use kilc::workflow::export::{export, summary_json, ExportJob, FIGURE};
 use std::path::PathBuf;

@@ -3,7 +3,7 @@
 //! statistics those evaluations start from.
 //!
 //! A backend scores configurations against prepared statistics
-//! ([`StatsBank`]); it knows nothing of the tuner. The CPU backend ([`cpu`])
+//! ([`StatsBank`]); it knows nothing of the tuner. The CPU backend (`cpu`)
 //! is the reference; every other backend is tested against it.
 //!
 //! # Routing a tuner through a backend
@@ -19,7 +19,7 @@
 //! from [`EvidenceBackend::statistics`] (or a [`BackendTrials`] source for
 //! structures built later).
 
-pub mod cpu;
+internal! { mod cpu; }
 #[cfg(feature = "gpu")]
 pub mod gpu;
 
@@ -59,7 +59,7 @@ pub trait EvidenceBackend: Send + Sync {
         Ok(BuiltStatistics { statistics: Statistics::from_trials(cl, ts, basis, trials)?, device: "cpu".into() })
     }
     /// Whether stage 2's refinements gather their evaluations into one batch
-    /// per round ([`crate::tune::batch::Batcher`]; a device pays per
+    /// per round (`crate::tune::batch::Batcher`; a device pays per
     /// submission) instead of running independently in parallel (CPU threads,
     /// where waiting for the slowest run costs more than a batch saves).
     fn lockstep(&self) -> bool {
@@ -67,7 +67,7 @@ pub trait EvidenceBackend: Send + Sync {
     }
 }
 
-/// Recorded trials whose statistics a backend builds (a [`StatisticsSource`]
+/// Recorded trials whose statistics a backend builds (a `StatisticsSource`
 /// for the structures the tuner grows into).
 #[derive(Clone, Copy)]
 pub struct BackendTrials<'a> {

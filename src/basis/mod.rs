@@ -3,7 +3,7 @@
 //! Column order (the theta order everywhere): FIR taps `tau = -n_ac..=n_c`,
 //! then the nonlinear columns in the order the configuration lists them.
 
-pub mod derivative;
+internal! { mod derivative; }
 
 use crate::error::{KilcError, Result};
 use serde::{Deserialize, Serialize};

@@ -2,23 +2,23 @@
 //! with recorded trials, on which the tuner's answer must not depend on the
 //! seed (issue 31). `case(i)` is a pure function of `i`.
 //!
-//! * [`plant`]: rigid bodies with flexible modes, two-mass and belt drives,
-//!   sampled exactly ([`discrete`]), with input delays;
-//! * [`controller`]: the design rule for a crossover and a phase margin;
-//! * [`reference`]: cubic, quintic and jerk-limited moves;
-//! * [`trials`]: feedforward per trial, noise from the stated SNR, simulation;
+//! * `plant`: rigid bodies with flexible modes, two-mass and belt drives,
+//!   sampled exactly (`discrete`), with input delays;
+//! * `controller`: the design rule for a crossover and a phase margin;
+//! * `reference`: cubic, quintic and jerk-limited moves;
+//! * `trials`: feedforward per trial, noise from the stated SNR, simulation;
 //! * [`files`]: a case as a model TOML and trial CSVs for `kilc-tune`.
 //!
 //! The distributions, the design rule and the redraw rule are documented in
 //! `experiments/corpus/README.md`.
 
-pub mod controller;
-pub mod discrete;
-pub mod draw;
+internal! { mod controller; }
+internal! { mod discrete; }
+internal! { mod draw; }
 pub mod files;
-pub mod plant;
-pub mod reference;
-pub mod trials;
+internal! { mod plant; }
+internal! { mod reference; }
+internal! { mod trials; }
 
 use crate::error::{KilcError, Result};
 use crate::evidence::TrialSignals;
@@ -36,7 +36,7 @@ pub const MAX_ATTEMPTS: u64 = 64;
 /// Everything drawn for a case.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CaseSpec {
-    /// Sample time [s].
+    /// Sample time \[s\].
     pub ts: f64,
     /// Samples per trial.
     pub n: usize,
@@ -111,7 +111,7 @@ pub fn case(index: u64) -> Result<CorpusCase> {
     ))
 }
 
-/// The crossover limit [Hz]: `mode_ratio` times the first resonance and the
+/// The crossover limit \[Hz\]: `mode_ratio` times the first resonance and the
 /// lowest right-half-plane zero, and `fs / (30 (1 + delay))`.
 pub fn crossover_limit(spec: &PlantSpec, dd: &DesignDraw, ts: f64) -> f64 {
     let mut lim = 1.0 / (30.0 * ts * (1.0 + spec.delay as f64));

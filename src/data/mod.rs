@@ -1,19 +1,19 @@
 //! Trial logs: `r`, `e`, `f` required; `t`, `y`, `u` optional.
 //!
-//! * [`csv`]: CSV with a header row (a UTF-8 byte-order mark and CRLF line
+//! * `csv`: CSV with a header row (a UTF-8 byte-order mark and CRLF line
 //!   ends are accepted; decimal commas, non-numeric cells, NaN and inf are
 //!   errors naming the line and column; unknown columns are ignored with a
 //!   warning).
-//! * [`mat`]: level-5 MAT files (MATLAB's default `save`), variables as row or
+//! * `mat`: level-5 MAT files (MATLAB's default `save`), variables as row or
 //!   column vectors, or `N x k` matrices of `k` trials.
-//! * [`columns`]: the mapping from a log's own names and units to kilc's
+//! * `columns`: the mapping from a log's own names and units to kilc's
 //!   (`--columns r=pos_ref*1e-6,...` or a model file's `[data]` table).
-//! * [`timebase`]: the check of a log's time column against the model's sample time.
-pub mod columns;
-pub mod csv;
-pub mod mat;
-pub mod mat_write;
-pub mod timebase;
+//! * `timebase`: the check of a log's time column against the model's sample time.
+internal! { mod columns; }
+internal! { mod csv; }
+internal! { mod mat; }
+internal! { mod mat_write; }
+internal! { mod timebase; }
 
 pub use self::csv::{read_table, read_table_with, Table};
 /// Kept for the search-space messages (`tune::space`); the one definition is [`crate::text::one_line`].

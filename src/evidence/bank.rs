@@ -92,7 +92,7 @@ impl StatsBank {
 /// The value of one evaluated configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Evaluation {
-    /// The objective's value ([`Objective`]): the log evidence unless a
+    /// The objective's value (`Objective`): the log evidence unless a
     /// request asked for another criterion.
     pub score: f64,
     /// Noise variance in the user's units: the evidence's `gamma` (profiled,
@@ -150,16 +150,14 @@ pub fn evaluate_noise_on(prepared: &Prepared, cfg: &KilcConfig, noise: Noise) ->
     Ok(Evaluation { score: log_evidence, gamma, gradient: None, precision: "f64" })
 }
 
-/// Profiled log evidence and its gradient in the configuration's coordinates.
+/// Profiled log evidence and its gradient in the configuration's coordinates,
+/// on one structure's statistics.
 ///
 /// `d log p / d x_i = <d log p / d W, d W / d x_i>`: the first factor from
 /// [`Prepared::profiled_with_sensitivity`], the second from the kernel's exact
 /// factor derivatives and the `sqrt(alpha) I` block (`d sqrt(alpha) / d log alpha = sqrt(alpha) / 2`).
-pub fn evaluate_with_gradient(bank: &StatsBank, cfg: &KilcConfig) -> Result<Evaluation> {
-    evaluate_with_gradient_on(bank.for_config(cfg)?, cfg)
-}
-
-/// [`evaluate_with_gradient`] on one structure's statistics (profiled noise).
+/// The tuner calls [`evaluate_with_gradient_noise_on`]; this form is for the tests and benches.
+#[cfg(any(test, feature = "testing"))]
 pub fn evaluate_with_gradient_on(prepared: &Prepared, cfg: &KilcConfig) -> Result<Evaluation> {
     evaluate_with_gradient_noise_on(prepared, cfg, Noise::Profiled)
 }
@@ -184,7 +182,7 @@ fn prior_of(fir: Option<crate::kernel::KernelFactor>, cfg: &KilcConfig) -> (Prio
     (PriorFactor::new(fir, cfg.alpha, cfg.nonlinear.len()), nf, mf)
 }
 
-/// [`evaluate_with_gradient`] on one structure's statistics with a noise model.
+/// The profiled log evidence and its gradient on one structure's statistics with a noise model.
 ///
 /// At a fixed (or clamped) `gamma` the residual term of the profiled
 /// sensitivity changes weight: `d log p = -1/2 (dq / gamma_s + d log det A)`

@@ -27,7 +27,7 @@
 //!   of every trial but `j` (k factorisations for k trials).
 //!
 //! The code works in the statistics' normalised units (`Y / s`, the columns
-//! over their rms `D`, `gamma_s = gamma / s^2`, see [`super::stats`]); `H`
+//! over their rms `D`, `gamma_s = gamma / s^2`, see `super::stats`); `H`
 //! and `tr H` are the same in both, squared norms of `Y` scale by `s^2`.
 //! GCV and SURE (at a fixed `sigma^2`) depend on `K` and `gamma` only through
 //! `K / gamma`: scaling every prior scale and `gamma` together leaves them
@@ -287,7 +287,7 @@ fn crit_n(sens: &Sensitivity<'_>) -> f64 {
 
 /// The criterion scores of a ratio-form configuration (`gamma = 1`, the
 /// scales as ratios to the noise variance) on one structure's statistics, on
-/// a log-likelihood scale ([`super::criterion::Objective`]): `-N/2 ln GCV` (`sure_sigma2` `None`) or `-SURE / (2
+/// a log-likelihood scale (`super::criterion::Objective`): `-N/2 ln GCV` (`sure_sigma2` `None`) or `-SURE / (2
 /// sigma2)`, with the gradient in the configuration's coordinates where
 /// asked. The evaluation's `gamma` is the profiled `gamma* = Y^T Sigma_1^-1 Y
 /// / N` at the configuration's `K / gamma` (the criteria fix only that ratio).

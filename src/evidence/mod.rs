@@ -1,28 +1,32 @@
 //! Log marginal likelihood (evidence) and posterior of theta, in square-root form.
 //!
-//! With statistics `R` of the scaled `[Phi Y]` (see [`stats`]) and a prior
+//! With statistics `R` of the scaled `[Phi Y]` (see `stats`) and a prior
 //! factor `K = W W^T`, one candidate costs `O(p^2 m + m^3)` independent of N:
 //! `B = R_Phi D W / s`, then the stacked `[[B, r_y], [sqrt(gamma_s) I, 0]]` is
-//! triangularised ([`sqrt`]). DESIGN.md section 1 gives the formulas.
+//! triangularised (`sqrt`). DESIGN.md section 1 gives the formulas.
 
-pub mod bank;
+internal! { mod bank; }
 pub mod criteria;
-pub mod criterion;
+internal! { mod criterion; }
 pub(crate) mod dd;
-pub mod measured;
-pub mod nspace;
-pub mod posterior;
+internal! { mod measured; }
+internal! {
+    /// The N-space evidence and mean: the tests' independent form (only with `testing`).
+    #[cfg(any(test, feature = "testing"))]
+    mod nspace;
+}
+internal! { mod posterior; }
 pub mod posterior_file;
 mod prepared;
 mod prior;
-pub mod pullback;
-pub mod refined;
-pub mod screen;
-pub mod source;
-pub mod sqrt;
-pub mod stats;
+internal! { mod pullback; }
+internal! { mod refined; }
+internal! { mod screen; }
+internal! { mod source; }
+internal! { mod sqrt; }
+internal! { mod stats; }
 pub mod stats_file;
-pub mod trial_cv;
+internal! { mod trial_cv; }
 
 pub use bank::{Evaluation, StatsBank};
 pub use criteria::{Criteria, CriteriaGradient};

@@ -11,7 +11,31 @@ use crate::error::Result;
 use crate::evidence::Statistics;
 use faer::Mat;
 
-/// The posterior of theta for one configuration and data set.
+/// The posterior of theta for one configuration and data set ([`posterior`]).
+///
+/// With one column, the mean is the ridge estimate
+/// `alpha phi.y / (gamma + alpha |phi|^2)`:
+///
+/// ```
+/// use kilc::basis::{Basis, Nonlinear};
+/// use kilc::kernel::KernelSpec;
+/// use kilc::{KilcConfig, Statistics};
+///
+/// # fn main() -> kilc::Result<()> {
+/// let phi: Vec<f64> = (0..40).map(|t| (t as f64 * 0.3).sin()).collect();
+/// let y: Vec<f64> = phi.iter().enumerate().map(|(t, p)| 2.0 * p + 0.05 * ((t % 5) as f64 - 2.0)).collect();
+/// let stats = Statistics::from_columns(&Basis { fir: None, nonlinear: vec![Nonlinear::Velocity] }, &[phi.clone()], &y)?;
+/// let (alpha, gamma) = (10.0, 0.01);
+/// let cfg = KilcConfig::new(None, vec![Nonlinear::Velocity], KernelSpec::default(), alpha, gamma);
+/// let post = kilc::evidence::posterior(&stats, &cfg)?;
+/// let (pp, py) = (phi.iter().map(|v| v * v).sum::<f64>(), phi.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>());
+/// let ridge = alpha * py / (gamma + alpha * pp);
+/// assert!((post.theta[0] - ridge).abs() < 1e-12 * ridge.abs());
+/// // Its variance: alpha gamma / (gamma + alpha |phi|^2).
+/// let sd = (alpha * gamma / (gamma + alpha * pp)).sqrt();
+/// assert!((post.theta_std[0] - sd).abs() < 1e-12 * sd);
+/// # Ok(()) }
+/// ```
 #[derive(Debug, Clone)]
 pub struct Posterior {
     /// Posterior mean, theta order.

@@ -26,7 +26,7 @@ pub struct Prepared {
     /// Total samples.
     pub n_samples: usize,
     /// The leave-one-trial-out folds of the same structure, where the search
-    /// scores trial cross-validation ([`super::trial_cv`]); none otherwise.
+    /// scores trial cross-validation (`super::trial_cv`); none otherwise.
     pub folds: Option<std::sync::Arc<super::trial_cv::Folds>>,
 }
 
@@ -98,7 +98,7 @@ impl Prepared {
 
     /// Write `[B, r_y]`, `B = R_Phi D W * mult / s`, into the upper block of
     /// the square-root step's working matrix (`k x (m + 1)`), as
-    /// [`sqrt::triangularise_with`] asks: the first `upper` columns of `w`
+    /// `sqrt::triangularise_with` asks: the first `upper` columns of `w`
     /// are upper triangular and only their rows `0..=c` are written.
     pub fn fill_b(&self, w: &Mat<f64>, upper: usize, mult: f64, top: MatMut<'_, f64>, aux: &mut Vec<f64>) {
         self.fill_b_parts(w.as_ref(), upper, 0.0, 0, mult, top, aux)
@@ -550,7 +550,7 @@ impl Solved {
 
     /// `log p(Y)` as [`Self::log_evidence`] with the quadratic term
     /// `Y^T Sigma^-1 Y` given (dimensionless: the same in normalised and in
-    /// the user's units), e.g. refined by [`refined::evaluate`].
+    /// the user's units), e.g. refined by `refined::evaluate`.
     pub fn log_evidence_with_quadratic(&self, quad: f64) -> Result<f64> {
         let (n, m) = (self.n as f64, self.factor.m as f64);
         let g = self.gamma_s;

@@ -116,6 +116,7 @@ impl SqrtFactor {
 /// `r_y`). `upper` declares `B` upper triangular (`B[i, c] = 0` for `i > c`),
 /// which lowers the cost from `~2 k m^2` to `~2 m^3 / 3`. `gamma = 0` omits
 /// the lower block (plain least squares; then `m < k` is needed).
+#[cfg(any(test, feature = "testing"))]
 pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f64) -> SqrtFactor {
     triangularise_prefix(b_and_y, k, m, if upper { m } else { 0 }, gamma)
 }
@@ -124,6 +125,7 @@ pub fn triangularise(b_and_y: &[f64], k: usize, m: usize, upper: bool, gamma: f6
 /// upper triangular and the rest are dense (a kernel sum: a full-rank
 /// triangular term first, low-rank terms after). Any `m` when `gamma > 0`,
 /// including `m >= k`: the pivots of the later columns lie in the lower block.
+#[cfg(any(test, feature = "testing"))]
 pub fn triangularise_prefix(b_and_y: &[f64], k: usize, m: usize, upper_cols: usize, gamma: f64) -> SqrtFactor {
     assert_eq!(b_and_y.len(), k * (m + 1));
     triangularise_with(k, m, upper_cols, gamma, |mut top, _| {

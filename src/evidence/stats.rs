@@ -36,6 +36,35 @@ pub struct TrialSignals {
 }
 
 /// The triangular factor of the scaled `[Phi Y]` and its scales.
+///
+/// Everything the evidence, the posterior and the search read of the data.
+/// Built from trials ([`Statistics::from_trials`]) or from explicit columns;
+/// here one Coulomb column `phi` with prior variance `alpha` and noise
+/// `gamma`, whose log evidence has the closed form of a rank-one update,
+/// `-1/2 [N log 2 pi + (N-1) log gamma + log(gamma + alpha |phi|^2)
+/// + (|y|^2 - alpha (phi.y)^2 / (gamma + alpha |phi|^2)) / gamma]`:
+///
+/// ```
+/// use kilc::basis::{Basis, Nonlinear};
+/// use kilc::kernel::KernelSpec;
+/// use kilc::{KilcConfig, Statistics};
+///
+/// # fn main() -> kilc::Result<()> {
+/// let phi: Vec<f64> = (0..50).map(|t| if t % 7 < 3 { 1.0 } else { -1.0 }).collect();
+/// let y: Vec<f64> = (0..50).map(|t| 0.3 * phi[t] + 0.01 * ((t * 37 % 11) as f64 - 5.0)).collect();
+/// let basis = Basis { fir: None, nonlinear: vec![Nonlinear::Coulomb] };
+/// let stats = Statistics::from_columns(&basis, &[phi.clone()], &y)?;
+/// let (alpha, gamma) = (0.5, 1e-3);
+/// let cfg = KilcConfig::new(None, vec![Nonlinear::Coulomb], KernelSpec::default(), alpha, gamma);
+///
+/// let (pp, py, yy) = (phi.iter().map(|v| v * v).sum::<f64>(), phi.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>(), y.iter().map(|v| v * v).sum::<f64>());
+/// let n = y.len() as f64;
+/// let c = gamma + alpha * pp;
+/// let closed = -0.5 * (n * (2.0 * std::f64::consts::PI).ln() + (n - 1.0) * gamma.ln() + c.ln() + (yy - alpha * py * py / c) / gamma);
+/// let lp = kilc::evidence::log_evidence(&stats, &cfg)?;
+/// assert!((lp - closed).abs() < 1e-9 * closed.abs(), "{lp} against {closed}");
+/// # Ok(()) }
+/// ```
 #[derive(Debug, Clone)]
 pub struct Statistics {
     /// Column structure of `Phi` (theta order).

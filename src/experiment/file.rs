@@ -454,7 +454,7 @@ impl Experiment {
         exp
     }
 
-    /// RMSE floor of the measurement [m]: uniform quantisation (`q^2 / 12`) plus white noise.
+    /// RMSE floor of the measurement \[m\]: uniform quantisation (`q^2 / 12`) plus white noise.
     pub fn measurement_floor(&self) -> f64 {
         (self.settings.quantisation.map_or(0.0, |q| q * q / 12.0) + self.settings.noise_std.powi(2)).sqrt()
     }

@@ -1,10 +1,10 @@
 //! Closed-loop learning experiments: the experiment file, the trial runner,
 //! and the embedded printer demo.
 
-pub mod file;
-pub mod report;
-pub mod runner;
-pub mod transfer;
+internal! { mod file; }
+internal! { mod report; }
+internal! { mod runner; }
+internal! { mod transfer; }
 
 pub use file::{Experiment, Method, Mismatch, Retune, Transfer, TunedMethod};
 pub use runner::{

@@ -24,7 +24,7 @@ use std::time::Instant;
 pub struct RetuneStep {
     /// The tune used trials 1..=`trials` (it chose the configuration of the update after trial `trials`).
     pub trials: usize,
-    /// Wall time of the tune [s] (in `results.md`; not in `summary.json`, which is deterministic).
+    /// Wall time of the tune \[s\] (in `results.md`; not in `summary.json`, which is deterministic).
     #[serde(skip)]
     pub elapsed_s: f64,
     /// Evidence evaluations.
@@ -40,9 +40,9 @@ pub struct RetuneStep {
 pub struct MethodRun {
     /// Method name.
     pub name: String,
-    /// RMSE of the measured error per trial [m] (entry 0 is trial 1).
+    /// RMSE of the measured error per trial \[m\] (entry 0 is trial 1).
     pub rmse: Vec<f64>,
-    /// Largest absolute measured error per trial [m].
+    /// Largest absolute measured error per trial \[m\].
     pub max_abs_error: Vec<f64>,
     /// RMSE of the last trial.
     pub final_rmse: f64,
@@ -102,7 +102,7 @@ pub enum RunEvent<'a> {
     Done {
         /// Method name.
         method: &'a str,
-        /// Wall time of the method's trials [s].
+        /// Wall time of the method's trials \[s\].
         elapsed_s: f64,
     },
 }

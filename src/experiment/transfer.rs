@@ -57,13 +57,8 @@ fn max_abs(x: &[f64]) -> f64 {
 
 /// Lifted ILC on the experiment's reference: `exp.trials` trials of
 /// `f_{j+1} = f_j + L e_j`, `L = (J^T J + rho I)^-1 J^T` (square-root form),
-/// against the nominal truth. Returns the final-trial RMSE and the learned `f`
-/// (the feedforward for the next trial).
-pub fn lifted_ilc(exp: &Experiment, weight: f64) -> Result<(f64, Vec<f64>)> {
-    lifted_ilc_against(exp, &exp.model, weight)
-}
-
-/// [`lifted_ilc`] against the true plant `truth` (learning with `exp.model`).
+/// learning with `exp.model` against the true plant `truth`. Returns the
+/// final-trial RMSE and the learned `f` (the feedforward for the next trial).
 fn lifted_ilc_against(exp: &Experiment, truth: &Model, weight: f64) -> Result<(f64, Vec<f64>)> {
     let r = &exp.reference;
     let n = r.len();

@@ -2,25 +2,25 @@
 //! controller, validated against `apply` on the recorded reference and on
 //! any other reference given.
 //!
-//! * [`filter`]: the filter as `apply` computes it (taps, gains, preview,
+//! * `filter`: the filter as `apply` computes it (taps, gains, preview,
 //!   edge rule) and a sample-by-sample model of the exported C filter;
-//! * [`c_header`]: the C99 header (`--format c`);
-//! * [`describe`]: the JSON and CSV descriptions (`--format json|csv`);
-//! * [`fixed`]: fixed-point taps (`--fixed Q15|Q31`);
-//! * [`physical`]: the derivative-gain reduction (`--physical`);
-//! * [`validate`]: errors against `apply`, peaks and limits.
-pub mod c_header;
-pub mod describe;
-pub mod filter;
-pub mod fixed;
-pub mod physical;
-pub mod validate;
+//! * `c_header`: the C99 header (`--format c`);
+//! * `describe`: the JSON and CSV descriptions (`--format json|csv`);
+//! * `fixed`: fixed-point taps (`--fixed Q15|Q31`);
+//! * `physical`: the derivative-gain reduction (`--physical`);
+//! * `validate`: errors against `apply`, peaks and limits.
+internal! { mod c_header; }
+internal! { mod describe; }
+internal! { mod filter; }
+internal! { mod fixed; }
+internal! { mod physical; }
+internal! { mod validate; }
 
 use crate::error::{KilcError, Result};
 use crate::posterior_file::PosteriorFile;
 pub use filter::Filter;
 pub use fixed::QFormat;
-pub use physical::Physical;
+pub use physical::{Physical, DERIVATIVES};
 pub use validate::{Check, Errors, Limits};
 
 /// The export formats.

@@ -144,7 +144,7 @@ pub struct DevicePole {
 }
 
 /// The parameters of one family: the JSON fields after `"family"`.
-/// The registry ([`super::spec`]) implements it for every family's parameter type.
+/// The registry (`super::spec`) implements it for every family's parameter type.
 pub trait FamilyParams: Clone + PartialEq + Sized + 'static {
     /// The family's name as written in JSON (`"family": "tc"`).
     const NAME: &'static str;
@@ -273,7 +273,7 @@ pub trait KernelFamily: Sync + Send {
     /// Natural values (order of [`Self::hyperparameters`] of `container`, a
     /// specification of this family whose structure is kept) at which this
     /// family's kernel equals `inner`'s, or approaches it as a limit (a rate
-    /// at [`NEAR_ONE`], another term's scale at [`NEAR_ZERO`]); `None` when
+    /// at `NEAR_ONE`, another term's scale at `NEAR_ZERO`); `None` when
     /// this family does not contain `inner`. The tuner refines a nested
     /// family's optimum as a point of every family that contains it, so that
     /// the larger family's answer is never below the nested one's.

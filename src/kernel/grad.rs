@@ -6,10 +6,17 @@
 //! (`tc`: `log_lambda_c`, `logit_beta_c`, `log_lambda_ac`, `logit_beta_ac`, ...);
 //! the transforms are those of [`super::coords::Transform`].
 use super::family::KernelFamily;
-use super::{build, FirLayout, KernelFactor, KernelSpec};
+use super::{FirLayout, KernelSpec};
 use crate::error::{KilcError, Result};
-use faer::{Mat, MatRef};
+use faer::MatRef;
+// The coordinates and factor derivatives below are the tests' (the tuner contracts, [`contract_derivatives`]).
+#[cfg(any(test, feature = "testing"))]
+use {
+    super::{build, KernelFactor},
+    faer::Mat,
+};
 
+#[cfg(any(test, feature = "testing"))]
 /// The derivative of the factor `W` with respect to one unconstrained coordinate.
 #[derive(Debug, Clone)]
 pub struct FactorDerivative {
@@ -19,6 +26,7 @@ pub struct FactorDerivative {
     pub dw: Mat<f64>,
 }
 
+#[cfg(any(test, feature = "testing"))]
 /// The unconstrained coordinates of a specification, by name, in order.
 ///
 /// An invalid OBF pole list contributes no pole coordinates; [`from_unconstrained`]
@@ -27,6 +35,7 @@ pub fn to_unconstrained(spec: &KernelSpec) -> Vec<(String, f64)> {
     spec.family_impl().hyperparameters(spec).into_iter().map(|h| (h.coordinate.clone(), h.coord())).collect()
 }
 
+#[cfg(any(test, feature = "testing"))]
 /// Map unconstrained coordinates (in the order of [`to_unconstrained`] of the
 /// template) back to a specification with the template's structure.
 ///
@@ -54,6 +63,7 @@ pub fn from_unconstrained(spec_template: &KernelSpec, values: &[f64]) -> Result<
     Ok(spec)
 }
 
+#[cfg(any(test, feature = "testing"))]
 /// `W` and its derivatives with respect to every unconstrained coordinate
 /// (names and order of [`to_unconstrained`]).
 pub fn factor_derivatives(spec: &KernelSpec, layout: FirLayout) -> Result<(KernelFactor, Vec<FactorDerivative>)> {

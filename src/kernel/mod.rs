@@ -1,27 +1,29 @@
 //! Prior covariances of the FIR taps `tau = -n_ac..=n_c` (DESIGN.md section 2).
 //!
 //! Each family lives in one file (or folder, `obf/`) and implements [`Family`]
-//! ([`family`]) on its own parameter struct (`TcParams`, ...): its fields,
-//! hyperparameters in the one unconstrained parametrisation ([`coords`]),
+//! (`family`) on its own parameter struct (`TcParams`, ...): its fields,
+//! hyperparameters in the one unconstrained parametrisation (`coords`),
 //! factor and exact factor derivatives, its form on the GPU ([`DeviceForm`]),
 //! table cells, search options and templates, and its place in the default
 //! sum. Code outside `src/kernel/` sees every family as a [`KernelFamily`].
-//! The registry ([`spec`]) names each family once and generates the
+//! The registry (`spec`) names each family once and generates the
 //! configuration enum [`KernelSpec`] (`KernelSpec::Tc(TcParams)`, ...).
 //! Each built kernel implements [`FirKernel`]: the kernel matrix, and a factor
 //! `K = W W^T` that is exact (closed form) where one exists. Taps are indexed
 //! `tau + n_ac`, i.e. from `tau = -n_ac` up to `tau = n_c`.
 
-pub mod coords;
-pub mod dc;
-pub mod family;
-pub mod grad;
-pub mod identity;
-pub mod obf;
-pub mod spec;
-pub mod ss;
-pub mod sum;
-pub mod tc;
+#[macro_use]
+mod per_side;
+internal! { mod coords; }
+internal! { mod dc; }
+internal! { mod family; }
+internal! { mod grad; }
+internal! { mod identity; }
+internal! { mod obf; }
+internal! { mod spec; }
+internal! { mod ss; }
+internal! { mod sum; }
+internal! { mod tc; }
 
 pub use coords::{Hyper, Transform};
 pub use dc::DcParams;

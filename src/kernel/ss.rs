@@ -15,29 +15,17 @@
 //! `X(s) = int_0^s (s - u) dW(u)` at the knots `s = beta^i`, so each interval
 //! between consecutive knots contributes a rank-2 term in closed form, with
 //! closed-form derivatives: `W` is `n x 2n`, no pivot, no cancellation.
-use super::coords::Hyper;
-use super::family::{grid_template, Family, SearchContext, SearchTemplate};
-use super::tc::{per_side_hypers, PER_SIDE_COLUMNS};
+use super::family::Family;
 use super::{check_open_unit, check_scale, per_side_matrix};
 use super::{FirKernel, FirLayout, KernelFactor};
 use crate::error::{KilcError, Result};
 use faer::linalg::cholesky::llt::factor as llt;
 use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
 use faer::{Mat, Par};
-use serde::{Deserialize, Serialize};
 
-/// The parameters of `ss`: a scale and a decay rate per side.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SsParams {
-    /// Causal scale.
-    pub lambda_c: f64,
-    /// Causal decay rate in (0, 1).
-    pub beta_c: f64,
-    /// Anti-causal scale.
-    pub lambda_ac: f64,
-    /// Anti-causal decay rate in (0, 1).
-    pub beta_ac: f64,
+per_side_params! {
+    /// The parameters of `ss`: a scale and a decay rate per side.
+    SsParams
 }
 
 /// The SS kernel with independent causal and anti-causal blocks.
@@ -279,12 +267,7 @@ impl Family for Ss {
     fn kernel(&self, p: &SsParams, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
         Ok(Box::new(SsKernel::new(layout, p.lambda_c, p.beta_c, p.lambda_ac, p.beta_ac)?))
     }
-    fn hyperparameters(&self, p: &SsParams) -> Vec<Hyper> {
-        per_side_hypers([p.lambda_c, p.beta_c, p.lambda_ac, p.beta_ac])
-    }
-    fn with_values(&self, _template: &SsParams, v: &[f64]) -> SsParams {
-        SsParams { lambda_c: v[0], beta_c: v[1], lambda_ac: v[2], beta_ac: v[3] }
-    }
+    per_side_family_methods!(SsParams);
     fn factor_derivatives(&self, p: &SsParams, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
         let SsParams { lambda_c, beta_c, lambda_ac, beta_ac } = *p;
         let ss = SsKernel::new(layout, lambda_c, beta_c, lambda_ac, beta_ac)?;
@@ -296,14 +279,5 @@ impl Family for Ss {
             out.push(cholesky_derivative(&factor.w, &db));
         }
         Ok((factor, out))
-    }
-    fn columns(&self) -> &'static [&'static str] {
-        PER_SIDE_COLUMNS
-    }
-    fn landscape_axes(&self, _p: &SsParams) -> (String, String) {
-        ("beta_c".into(), "beta_ac".into())
-    }
-    fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
-        grid_template(self, SsParams { lambda_c: 1.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.9 }, ctx)
     }
 }

@@ -7,30 +7,19 @@
 //! `s_j = sqrt(1 - beta)` except `s_j = 1` at the end of the recursion
 //! (see [`super::dc`]), upper triangular in the global tap order.
 //! Coordinates: `log_lambda_c`, `logit_beta_c`, `log_lambda_ac`, `logit_beta_ac`.
-use super::coords::{Hyper, Transform};
 use super::dc::{contract_side, for_each_side_entry, half_powers};
-use super::family::{grid_template, ClosedForm, DeviceForm, Family, SearchContext, SearchTemplate};
+use super::family::{ClosedForm, DeviceForm, Family};
 use super::{check_open_unit, check_scale, per_side_matrix, FirKernel, FirLayout, KernelFactor};
 use crate::error::Result;
 use faer::{Mat, MatRef};
-use serde::{Deserialize, Serialize};
 
-/// The parameters of `tc`: a scale and a decay rate per side.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TcParams {
-    /// Causal scale.
-    pub lambda_c: f64,
-    /// Causal decay rate in (0, 1).
-    pub beta_c: f64,
-    /// Anti-causal scale.
-    pub lambda_ac: f64,
-    /// Anti-causal decay rate in (0, 1).
-    pub beta_ac: f64,
+per_side_params! {
+    /// The parameters of `tc`: a scale and a decay rate per side.
+    TcParams
 }
 
 impl TcParams {
-    /// `(lambda, beta)` of the causal side, then of the anti-causal side.
+    /// `(causal, lambda, beta)` of the causal side, then of the anti-causal side.
     pub(crate) fn sides(&self) -> [(bool, f64, f64); 2] {
         [(true, self.lambda_c, self.beta_c), (false, self.lambda_ac, self.beta_ac)]
     }
@@ -135,19 +124,6 @@ fn side_derivatives(layout: FirLayout, causal: bool, lambda: f64, beta: f64) -> 
     (dl, db)
 }
 
-/// The hyperparameters shared by the per-side families `tc` and `ss`.
-pub(crate) fn per_side_hypers([lambda_c, beta_c, lambda_ac, beta_ac]: [f64; 4]) -> Vec<Hyper> {
-    vec![
-        Hyper::standard("lambda_c", Transform::Log, lambda_c),
-        Hyper::standard("beta_c", Transform::Logit, beta_c),
-        Hyper::standard("lambda_ac", Transform::Log, lambda_ac),
-        Hyper::standard("beta_ac", Transform::Logit, beta_ac),
-    ]
-}
-
-/// The `candidates.csv` columns of the per-side families `tc` and `ss`.
-pub(crate) const PER_SIDE_COLUMNS: &[&str] = &["lambda_c", "beta_c", "lambda_ac", "beta_ac"];
-
 /// The family `tc`.
 #[derive(Debug, Clone, Copy)]
 pub struct Tc;
@@ -157,12 +133,7 @@ impl Family for Tc {
     fn kernel(&self, p: &TcParams, layout: FirLayout) -> Result<Box<dyn FirKernel>> {
         Ok(Box::new(TcKernel::new(layout, p.lambda_c, p.beta_c, p.lambda_ac, p.beta_ac)?))
     }
-    fn hyperparameters(&self, p: &TcParams) -> Vec<Hyper> {
-        per_side_hypers([p.lambda_c, p.beta_c, p.lambda_ac, p.beta_ac])
-    }
-    fn with_values(&self, _template: &TcParams, v: &[f64]) -> TcParams {
-        TcParams { lambda_c: v[0], beta_c: v[1], lambda_ac: v[2], beta_ac: v[3] }
-    }
+    per_side_family_methods!(TcParams);
     fn factor_derivatives(&self, p: &TcParams, layout: FirLayout) -> Result<(KernelFactor, Vec<Mat<f64>>)> {
         let factor = self.kernel(p, layout)?.factor()?;
         let mut out = Vec::with_capacity(4);
@@ -196,17 +167,8 @@ impl Family for Tc {
         out.extend(side(p.lambda_ac, p.beta_ac).into_iter().map(|d| ClosedForm { causal: zero, anticausal: d }));
         Some(out)
     }
-    fn columns(&self) -> &'static [&'static str] {
-        PER_SIDE_COLUMNS
-    }
-    fn landscape_axes(&self, _p: &TcParams) -> (String, String) {
-        ("beta_c".into(), "beta_ac".into())
-    }
     /// The default sum's smooth remainder, after OBF.
     fn default_sum_place(&self) -> Option<usize> {
         Some(1)
-    }
-    fn search_templates(&self, ctx: &SearchContext) -> Vec<SearchTemplate> {
-        grid_template(self, TcParams { lambda_c: 1.0, beta_c: 0.9, lambda_ac: 1.0, beta_ac: 0.9 }, ctx)
     }
 }

@@ -36,7 +36,22 @@ use faer::c64;
 use std::path::Path;
 use toml::{Table, Value};
 
-/// A model file of either kind: P and C, or a measured closed loop.
+/// A model file of either kind: P and C, or a measured closed loop
+/// (docs/formats.md#model); [`LoopModel::load`] reads one.
+///
+/// ```
+/// use kilc::LoopModel;
+///
+/// # fn main() -> kilc::Result<()> {
+/// let no_files = |name: &str| Err(kilc::KilcError::input(name, "no response files here"));
+/// let text = "sample_time = 1e-3\n[plant]\nnum = [0.0, 1e-3]\nden = [1.0, -1.0]\n[controller]\nnum = [100.0]\nden = [1.0]\n";
+/// let model = LoopModel::from_toml_str(text, "integrator.toml", no_files)?;
+/// let cl = model.closed_loop()?;
+/// // J = SP of P = 1e-3 / (z - 1) under C = 100: the first samples of its impulse response.
+/// let j = cl.impulse_sp(3);
+/// assert!((j[1] - 1e-3).abs() < 1e-15 && (j[2] - 0.9e-3).abs() < 1e-15, "{j:?}");
+/// # Ok(()) }
+/// ```
 #[derive(Debug, Clone)]
 pub enum LoopModel {
     /// Transfer functions of plant and controller.

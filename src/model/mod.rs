@@ -1,11 +1,11 @@
 //! Discrete-time SISO models: transfer functions, the closed loop `S = 1/(1+PC)`,
 //! `J = SP`, lifted products by filtering, and closed-loop trial simulation.
 
-pub mod closed_loop;
-pub mod file;
-pub mod simulate;
-pub mod statespace;
-pub mod tf;
+internal! { mod closed_loop; }
+internal! { mod file; }
+internal! { mod simulate; }
+internal! { mod statespace; }
+internal! { mod tf; }
 
 pub use closed_loop::{ClosedLoop, MeasuredResponse};
 pub use file::{LoopModel, MeasuredModel, Model};

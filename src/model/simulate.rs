@@ -22,13 +22,13 @@ use crate::rng::Rng;
 /// Physical effects of a simulated trial.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrialSettings {
-    /// Coulomb friction level at the plant input [V], opposing the simulated velocity.
+    /// Coulomb friction level at the plant input \[V\], opposing the simulated velocity.
     pub coulomb: f64,
     /// Encoder resolution [m per count]; `None` for no quantisation.
     pub quantisation: Option<f64>,
-    /// Standard deviation of white measurement noise [m].
+    /// Standard deviation of white measurement noise \[m\].
     pub noise_std: f64,
-    /// Symmetric plant-input saturation [V]; `None` for none.
+    /// Symmetric plant-input saturation \[V\]; `None` for none.
     pub saturation: Option<f64>,
 }
 

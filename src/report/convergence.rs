@@ -13,7 +13,7 @@ const CV: &str = "convergence";
 /// `k` for trial `k + 1` (trials are numbered from 1, as in `results.md`); they are shown in mm on a log
 /// axis, RMSE solid with circles and max |e| dashed with triangles, one colour
 /// per method. All values must be finite and positive (a log axis cannot show
-/// zero). `noise_floor_m` [m], if given, is drawn as a horizontal black dotted
+/// zero). `noise_floor_m` \[m\], if given, is drawn as a horizontal black dotted
 /// line labelled "noise floor".
 pub fn convergence(path: &Path, size: (u32, u32), runs: &[(String, Vec<f64>, Vec<f64>)], noise_floor_m: Option<f64>) -> Result<()> {
     write_figure(path, convergence_png(size, runs, noise_floor_m))

@@ -10,7 +10,7 @@ use plotters::prelude::*;
 const EC: &str = "export_check";
 
 /// The figure as PNG bytes: upper panel `f` of `apply`, of the exported
-/// filter and of the physical reduction [feedforward units] over time [s];
+/// filter and of the physical reduction [feedforward units] over time \[s\];
 /// lower panel `log10 |error|` of each form against `apply` (exact zeros are
 /// drawn at 1e-18 of the peak |f|).
 pub fn export_check_png(size: (u32, u32), ts: f64, reference: &str, s: &Signals) -> Result<Vec<u8>> {

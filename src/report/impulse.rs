@@ -18,7 +18,7 @@ const IR: &str = "impulse_response";
 /// `theta` and `theta_std` hold the FIR taps in theta order (`tau = -n_ac`
 /// first); they may also be the full posterior (FIR taps followed by the
 /// `nonlinear.len()` nonlinear coefficients), in which case only the FIR part
-/// is plotted here. Taps map reference [m] to feedforward [V] (unit V/m).
+/// is plotted here. Taps map reference \[m\] to feedforward \[V\] (unit V/m).
 pub fn impulse_response(
     path: &Path,
     size: (u32, u32),

@@ -27,7 +27,7 @@ pub fn robust(path: &Path, size: (u32, u32), series: &[RobustSeries], x_desc: &s
 /// with the convergence limit 1 dashed) and `sigma_max` (bottom, log scale, with
 /// the monotonic limit 1 dashed), one colour per series, against `x` (`x_desc`,
 /// e.g. the plant gain or the member index). Values must be finite and >= 0;
-/// `sigma_max` below [`SIGMA_FLOOR`] (the learning model itself gives exactly 0) is drawn at the floor.
+/// `sigma_max` below `SIGMA_FLOOR` (the learning model itself gives exactly 0) is drawn at the floor.
 pub fn robust_png(size: (u32, u32), series: &[RobustSeries], x_desc: &str) -> Result<Vec<u8>> {
     if series.iter().all(|s| s.1.is_empty()) {
         return Err(input_error(RB, "no members to plot"));

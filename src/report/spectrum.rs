@@ -154,10 +154,10 @@ const SP: &str = "spectra";
 /// Dynamic range shown below the largest amplitude (decades).
 const DECADES_SHOWN: f64 = 10.0;
 
-/// Write the amplitude spectra of `signals` (sample time `ts` [s]) to `path`.
+/// Write the amplitude spectra of `signals` (sample time `ts` \[s\]) to `path`.
 ///
 /// Each `(name, samples)` is transformed with [`amplitude_spectrum`] and
-/// drawn on log-log axes (frequency [Hz] from the first non-zero bin up to
+/// drawn on log-log axes (frequency \[Hz\] from the first non-zero bin up to
 /// Nyquist, amplitude in the signal's unit; put the unit in the name).
 /// The amplitude axis spans at most 10 decades below the largest amplitude;
 /// smaller amplitudes (and exact zeros) are drawn on the lower edge.

@@ -11,9 +11,9 @@ use std::path::Path;
 pub struct Series {
     /// Legend name of the method, e.g. `"KILC (OBF)"`.
     pub name: String,
-    /// Tracking error `e` [m], one value per sample.
+    /// Tracking error `e` \[m\], one value per sample.
     pub error: Vec<f64>,
-    /// Applied feedforward `f` [V], one value per sample.
+    /// Applied feedforward `f` \[V\], one value per sample.
     pub feedforward: Vec<f64>,
 }
 
@@ -40,10 +40,10 @@ fn check_time_domain(t: &[f64], reference: &[f64], series: &[Series]) -> Result<
 
 /// Write the time-domain figure (like the paper's Fig. 4) to `path`.
 ///
-/// Two panels share the time axis `t` [s]: the tracking error [mm] of each
-/// method with the reference `reference` [m] scaled into the panel (so its
+/// Two panels share the time axis `t` \[s\]: the tracking error \[mm\] of each
+/// method with the reference `reference` \[m\] scaled into the panel (so its
 /// largest magnitude equals the largest error magnitude; labelled
-/// "reference (scaled)"), and the feedforward [V] of each method.
+/// "reference (scaled)"), and the feedforward \[V\] of each method.
 pub fn time_domain(path: &Path, size: (u32, u32), t: &[f64], reference: &[f64], series: &[Series]) -> Result<()> {
     write_figure(path, time_domain_png(size, t, reference, series))
 }

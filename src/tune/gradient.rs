@@ -13,14 +13,10 @@ use crate::evidence::bank::{evaluate_with_gradient_objective_on, Objective};
 use crate::evidence::Prepared;
 use faer::Mat;
 
-/// Profiled log evidence and its gradient with respect to `x`.
+/// Profiled log evidence and its gradient with respect to `x` (the tests' entry; the tuner calls [`evaluate_point`]).
+#[cfg(any(test, feature = "testing"))]
 pub fn score_and_gradient(prepared: &Prepared, t: &Template, x: &[f64]) -> Result<(f64, Vec<f64>)> {
-    score_and_gradient_objective(prepared, t, x, Objective::EVIDENCE)
-}
-
-/// The score of an objective (the evidence with a noise model, or a criterion) and its gradient with respect to `x`.
-pub fn score_and_gradient_objective(prepared: &Prepared, t: &Template, x: &[f64], objective: Objective) -> Result<(f64, Vec<f64>)> {
-    evaluate_point(prepared, t, x, objective).map(|(lp, _, g)| (lp, g))
+    evaluate_point(prepared, t, x, Objective::EVIDENCE).map(|(lp, _, g)| (lp, g))
 }
 
 /// Score, noise variance (user units) and gradient with respect to `x`, from one factorisation.
@@ -47,17 +43,7 @@ pub fn point_of(e: crate::backend::Evaluation, n: usize) -> Result<(f64, f64, Ve
 pub const HESSIAN_STEP: f64 = 3e-2;
 
 /// The Hessian of the log evidence at `x` (symmetrised), from central
-/// differences of the analytic gradient over the coordinates in `free`, on the CPU.
-pub fn hessian(prepared: &Prepared, t: &Template, x: &[f64], free: &[usize], objective: Objective) -> Result<Mat<f64>> {
-    use rayon::prelude::*;
-    // The 2 d gradients are independent: evaluate them in parallel.
-    let points = difference_points(x, free);
-    let grads: Vec<Vec<f64>> =
-        points.par_iter().map(|p| score_and_gradient_objective(prepared, t, p, objective).map(|(_, g)| g)).collect::<Result<_>>()?;
-    assemble(free, &grads)
-}
-
-/// [`hessian`] with the 2 d gradients evaluated by `backend` as one batch
+/// differences of the analytic gradient over the coordinates in `free`, with the 2 d gradients evaluated by `backend` as one batch
 /// (on a GPU backend, the device computes the gradients of closed-form families).
 pub fn hessian_on(
     backend: &dyn EvidenceBackend,

@@ -116,7 +116,8 @@ pub fn log_axis(t: &Template, i: usize) -> bool {
     matches!(t.params[i].transform, Transform::Log | Transform::Logit)
 }
 
-/// The axis label of coordinate `i`: the name, `1 - name` for decay rates.
+/// The axis label of coordinate `i`: the name, `1 - name` for decay rates (the figures').
+#[cfg(feature = "plots")]
 pub fn axis_label(t: &Template, i: usize) -> String {
     match t.params[i].transform {
         Transform::Logit => format!("1 - {}", t.params[i].name),

@@ -2,45 +2,45 @@
 //! quasi-random batch evaluated by an [`EvidenceBackend`], and stage-2
 //! refinement with argmin from the best distinct candidates.
 //!
-//! The search knows nothing about kernels beyond [`Template::ratio_config`]:
+//! The search knows nothing about kernels beyond `Template::ratio_config`:
 //! the score is the problem (the log evidence, or `-N/2 ln GCV`, `-SURE /
 //! (2 sigma^2)` or `-N/2 ln(CV / N)` where the space sets `criterion`:
-//! [`Objective`]), the
+//! `Objective`), the
 //! design and argmin are solvers over it.
 
 pub(crate) mod answer;
 pub(crate) mod basins;
 pub(crate) mod batch;
-pub mod candidate;
-pub mod design;
+internal! { mod candidate; }
+internal! { mod design; }
 pub(crate) mod diagnostics;
 pub(crate) mod edges;
-pub mod evaluate;
+internal! { mod evaluate; }
 pub(crate) mod families;
 pub(crate) mod finish;
-pub mod gradient;
-pub mod landscape;
+internal! { mod gradient; }
+internal! { mod landscape; }
 pub(crate) mod lattice;
 pub(crate) mod limits;
 pub(crate) mod local;
-pub mod map;
+internal! { mod map; }
 pub(crate) mod multistart;
-pub mod neighbourhood;
+internal! { mod neighbourhood; }
 pub(crate) mod nesting;
 pub(crate) mod orders;
 pub mod output;
 pub(crate) mod plane;
 pub(crate) mod push;
 pub(crate) mod refine;
-pub mod region;
-pub mod simplex;
+internal! { mod region; }
+internal! { mod simplex; }
 pub mod space;
 pub(crate) mod space_forms;
 pub(crate) mod stage1;
 pub(crate) mod state;
-pub mod stopping;
+internal! { mod stopping; }
 pub(crate) mod structure;
-pub mod templates;
+internal! { mod templates; }
 pub(crate) mod timing;
 pub(crate) mod tuner;
 pub(crate) mod warm;
@@ -83,9 +83,9 @@ pub struct TuneResult {
     pub region_pd: Option<bool>,
     /// What the search maximised (the log evidence by default).
     pub objective: Objective,
-    /// The answer's score for that objective (see [`Objective`]).
+    /// The answer's score for that objective (see `Objective`).
     pub score: f64,
-    /// The structure map of the answer's structure search, where it applied ([`map`]).
+    /// The structure map of the answer's structure search, where it applied (`map`).
     pub structure_map: Option<map::StructureMap>,
 }
 

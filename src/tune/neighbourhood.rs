@@ -271,12 +271,6 @@ fn walk(search: &mut Search, start: Refinement, refined: &mut Refined) -> Refine
     choose(&local).cloned().unwrap_or(start)
 }
 
-/// Refine the neighbourhood of `best` (see the module documentation) until
-/// the answer's neighbourhood ([`choose`]) is refined; the answer.
-pub fn settle(search: &mut Search, best: Refinement) -> Refinement {
-    settle_from(search, best, Vec::new(), &mut Refined::default())
-}
-
 /// A wide walk from `start` with a record of its own: a point in another
 /// basin of the hyperparameters (an edge start, a screened structure)
 /// refines the structures earlier walks refined from their own points.

@@ -8,10 +8,8 @@
 //! negative Hessian is not positive definite there is no Laplace region and
 //! none is reported. Scales are in the user's units (times gamma).
 use super::candidate::Template;
-use super::gradient::{hessian, HessianFn};
+use super::gradient::HessianFn;
 use crate::error::Result;
-use crate::evidence::bank::Objective;
-use crate::evidence::Prepared;
 use faer::linalg::solvers::DenseSolveCore;
 use faer::Mat;
 use serde::Serialize;
@@ -34,26 +32,9 @@ pub struct Interval {
 /// Two-sided 95 % normal quantile.
 pub const Z95: f64 = 1.959963984540054;
 
-/// Laplace intervals at `x` (the optimum) with quantile `z`, and whether the
+/// Laplace intervals at `x` (the optimum) with quantile `z`, from a Hessian
+/// given by `hessian_at` (a backend's, [`super::gradient::hessian_on`]), and whether the
 /// negative Hessian is positive definite (no intervals when it is not).
-pub fn laplace_region(prepared: &Prepared, t: &Template, x: &[f64], gamma: f64, z: f64) -> Result<Vec<Interval>> {
-    Ok(laplace_region_objective(prepared, t, x, gamma, z, Objective::EVIDENCE)?.0)
-}
-
-/// [`laplace_region_with`] with the CPU's Hessian.
-pub fn laplace_region_objective(
-    prepared: &Prepared,
-    t: &Template,
-    x: &[f64],
-    gamma: f64,
-    z: f64,
-    objective: Objective,
-) -> Result<(Vec<Interval>, bool)> {
-    laplace_region_with(t, x, gamma, z, &|x: &[f64], free: &[usize]| hessian(prepared, t, x, free, objective))
-}
-
-/// [`laplace_region`] with a Hessian from `hessian_at` (the CPU's or a
-/// backend's, [`super::gradient::hessian_on`]); also returns positive definiteness.
 ///
 /// Hyperparameters on an edge of their box ([`super::push::edges`]) are held
 /// there: the region is that of the others, conditional on them, and they get

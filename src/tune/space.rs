@@ -58,7 +58,22 @@ pub enum ScaleUnits {
     User,
 }
 
-/// The search space of the tuner.
+/// The search space of the tuner (the `--space` file, docs/formats.md).
+///
+/// Every key has a default; a file names only what it changes, and a bad
+/// value is reported with its file and line:
+///
+/// ```
+/// use kilc::SearchSpace;
+///
+/// # fn main() -> kilc::Result<()> {
+/// let space = SearchSpace::from_toml_str("families = [\"dc\"]\nn_ac = [10, 20]\nn_c = [40, 80]\n", "space.toml")?;
+/// assert_eq!((space.max_n_ac(), space.max_n_c()), (20, 80));
+/// assert_eq!(space.points, SearchSpace::default().points);
+/// let err = SearchSpace::from_toml_str("refine = 4\npoints = \"many\"\n", "space.toml").unwrap_err();
+/// assert!(err.to_string().starts_with("space.toml:2:"), "{err}");
+/// # Ok(()) }
+/// ```
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SearchSpace {
@@ -111,7 +126,7 @@ pub struct SearchSpace {
     pub expand: bool,
     /// How the FIR structure is chosen where the orders are free: the order
     /// line searches (`lines`, the default) or the structure map (`map`,
-    /// [`super::map`]; TC, DC and the ridge, the evidence only).
+    /// `super::map`; TC, DC and the ridge, the evidence only).
     #[serde(default)]
     pub structure: StructureSearch,
     /// Most evidence evaluations of the whole search (default 400,000: a safety
@@ -177,10 +192,10 @@ fn default_iterations() -> u64 {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum StructureSearch {
-    /// Integer line searches along `n_ac`, `n_c` and the order limit ([`super::orders`]).
+    /// Integer line searches along `n_ac`, `n_c` and the order limit (`super::orders`).
     #[default]
     Lines,
-    /// The structure map ([`super::map`]): screened lattice, profiles, continuation, pooled rounds.
+    /// The structure map (`super::map`): screened lattice, profiles, continuation, pooled rounds.
     Map,
 }
 

@@ -18,12 +18,28 @@ fn silent(_: usize, _: usize, _: &str) {}
 
 /// One tune: its inputs, then [`Tuner::run`].
 ///
-/// ```no_run
-/// # fn demo(stats: &kilc::evidence::Statistics) -> kilc::Result<()> {
-/// use kilc::tune::{space::SearchSpace, Tuner};
-/// let space = SearchSpace::default();
-/// let result = Tuner::new(stats).space(&space).seed(1).run()?;
-/// println!("{}", result.best.kernel.label());
+/// The statistics must hold the space's largest structure
+/// ([`crate::pipeline::largest_structure`]); the crate documentation builds
+/// them from a simulated trial, as the hidden lines here do. The seed changes
+/// the order of the work, and on this small case not the answer:
+///
+/// ```
+/// use kilc::{SearchSpace, Tuner};
+/// # use kilc::model::{try_simulate_trial, TrialSettings};
+/// # use kilc::reference::{Profile, Segment};
+/// # fn main() -> kilc::Result<()> {
+/// # let model = kilc::LoopModel::from_toml_str(kilc::experiment::PRINTER_MODEL, "printer", |n: &str| Err(kilc::KilcError::input(n, "none")))?;
+/// # let (cl, ts) = (model.closed_loop()?, model.sample_time());
+/// # let r = kilc::reference::build(&[Segment::Rest { duration: 0.02 }, Segment::Move { distance: 0.01, duration: 0.15, profile: Profile::Cubic }, Segment::Rest { duration: 0.03 }], ts)?;
+/// # let f = vec![0.0; r.len()];
+/// # let trial = try_simulate_trial(model.transfer().unwrap(), &r, &f, &TrialSettings { noise_std: 1e-7, ..TrialSettings::linear() }, &mut kilc::rng::Rng::new(3))?;
+/// # let signals = [kilc::pipeline::trial_signals(&cl, &r, &trial.e, &f)];
+/// let space = SearchSpace::from_toml_str("families = [\"dc\", \"tc\"]\nn_ac = [2, 4]\nn_c = [4, 8]\nnonlinear = []\n", "space")?;
+/// # let stats = kilc::Statistics::from_trials(&cl, ts, &kilc::pipeline::largest_structure(&space).basis(), &signals)?;
+/// let first = Tuner::new(&stats).space(&space).seed(0).run()?;
+/// let second = Tuner::new(&stats).space(&space).seed(1).run()?;
+/// assert_eq!((first.best.kernel.label(), first.best.n_ac, first.best.n_c), (second.best.kernel.label(), second.best.n_ac, second.best.n_c));
+/// assert!(first.evaluations > 0 && first.best.log_evidence.is_some());
 /// # Ok(()) }
 /// ```
 pub struct Tuner<'a> {

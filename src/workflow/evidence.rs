@@ -11,7 +11,7 @@ use std::path::Path;
 pub struct EvidenceValue {
     /// Residual, `tr H`, GCV, SURE (and trial CV with two or more trials); see docs/criteria.md.
     pub criteria: Criteria,
-    /// Log evidence [nats] (quadratic term refined from the signals).
+    /// Log evidence \[nats\] (quadratic term refined from the signals).
     pub log_evidence: f64,
     /// Samples over all trials.
     pub n_samples: usize,

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 pub struct Inspection {
     /// The model file.
     pub path: PathBuf,
-    /// Sample time [s].
+    /// Sample time \[s\].
     pub sample_time: f64,
     /// Whether every closed-loop pole lies strictly inside the unit disk.
     pub stable: bool,

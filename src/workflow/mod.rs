@@ -9,9 +9,9 @@
 //!
 //! * [`inspect`], [`learn`], [`apply`], [`export`], [`evidence`], [`tune`], [`robust`],
 //!   [`simulate`], [`demo`]: the jobs;
-//! * [`inputs`]: model, trial logs and their data `Y = e + J f`;
-//! * [`warm`]: a tune's warm start and stored statistics;
-//! * [`figures`]: the PNG figures and `index.md` of each job;
+//! * `inputs`: model, trial logs and their data `Y = e + J f`;
+//! * `warm`: a tune's warm start and stored statistics;
+//! * `figures`: the PNG figures and `index.md` of each job;
 //! * [`say`]: progress, summary and warning lines, phase timings.
 
 pub mod apply;
@@ -19,15 +19,15 @@ pub mod demo;
 pub mod evidence;
 pub mod export;
 #[cfg(feature = "plots")]
-pub mod figures;
-pub mod inputs;
+internal! { mod figures; }
+internal! { mod inputs; }
 pub mod inspect;
 pub mod learn;
 pub mod robust;
 pub mod say;
 pub mod simulate;
 pub mod tune;
-pub mod warm;
+internal! { mod warm; }
 
 pub use inputs::DataFiles;
 pub use say::Say;

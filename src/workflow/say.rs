@@ -156,7 +156,7 @@ impl PhaseTimes {
         }
     }
 
-    /// Sum over the phases [s].
+    /// Sum over the phases \[s\].
     pub fn total(&self) -> f64 {
         self.phases.iter().map(|(_, s)| s).sum()
     }

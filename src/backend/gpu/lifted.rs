@@ -7,7 +7,7 @@
 //! one buffer, one dispatch filters them all, and the outputs come back in
 //! one read-back. Needs an adapter with `SHADER_F64`.
 //!
-//! The tuner's statistics do not come through here: [`super::statistics`]
+//! The tuner's statistics do not come through here: `super::statistics`
 //! builds the lifted products block by block on the device and folds them
 //! into the square-root factor without reading them back. This function is
 //! for callers that need the filtered columns themselves. It compiles its

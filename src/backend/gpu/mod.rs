@@ -16,21 +16,21 @@
 //!
 //! Adapters without `SHADER_F64` run the same shader in f32 on the
 //! normalised statistics, but only for structures whose statistics satisfy
-//! the f32 rule of [`precision`] (a bound from the condition number of the
+//! the f32 rule of `precision` (a bound from the condition number of the
 //! equilibrated factor); every other candidate is evaluated on the CPU in
 //! f64, and the best f32 candidates of each batch are re-evaluated on the
 //! CPU in f64 (see [`GpuOptions::verify_top`]). Each result says its
 //! arithmetic ([`Evaluation::precision`]).
 //!
 //! The square-root statistics themselves are built on the device too
-//! ([`statistics`], f64 only), through [`EvidenceBackend::statistics`].
+//! (`statistics`, f64 only), through [`EvidenceBackend::statistics`].
 //!
 //! Stage 2, landscape and region: [`EvidenceBackend::evaluate_configs`] with
 //! `request.gradients = false` runs any batch on the device (fixed, bounded
 //! or profiled noise); with `request.gradients = true` the device computes
 //! values and gradients for closed-form factors (TC, DC, identity) in f64 with
 //! profiled noise, pulled back through the prior factor as the CPU does
-//! ([`crate::evidence::pullback`]); every other item, and those whose factor's
+//! (`crate::evidence::pullback`); every other item, and those whose factor's
 //! pivots are too far apart for the pull-back, is computed on the CPU in f64
 //! (rayon across the items).
 
@@ -39,8 +39,8 @@ mod buffers;
 mod evidence;
 pub mod lifted;
 mod pack;
-pub mod precision;
-pub mod statistics;
+internal! { mod precision; }
+internal! { mod statistics; }
 
 pub use adapters::{adapter_filter_from_env, list_adapters, AdapterInfo, AdapterList};
 use adapters::{describe, enumerate, instance, type_rank};
@@ -82,7 +82,7 @@ pub struct GpuOptions {
     /// Cap on any one device buffer in bytes (None: the adapter's limits, at most 256 MiB);
     /// a small cap forces many chunks per batch.
     pub max_buffer_bytes: Option<u64>,
-    /// Rows per block of the device statistics (None: [`statistics::DEFAULT_BLOCK_ROWS`],
+    /// Rows per block of the device statistics (None: `statistics::DEFAULT_BLOCK_ROWS`,
     /// fewer where the buffer limits require); a small value forces many blocks.
     pub stats_block_rows: Option<usize>,
     /// Items per slice of a batch (None: 4,096); the host packs a slice while

@@ -34,10 +34,9 @@ mod poles;
 mod recursion;
 mod search;
 
-pub use poles::MAX_FUNCTIONS;
 pub(crate) use poles::{group_poles, PoleGroup};
 pub use recursion::takenaka_malmquist;
-pub use search::{poles_from_zeros, DecayRange, ObfSearch};
+pub use search::ObfSearch;
 
 use super::coords::{Hyper, Transform};
 use super::family::{DeviceForm, DevicePole, Family, PoleForm, SearchContext, SearchTemplate};
@@ -105,11 +104,6 @@ impl ObfKernel {
         check_count("kernel.functions_c", &groups_c, count_c)?;
         check_count("kernel.functions_ac", &groups_ac, count_ac)?;
         Ok(Self { layout, groups_c, groups_ac, count_c, count_ac, lambda, decay })
-    }
-
-    /// Number of factor columns (`functions_c + functions_ac`, zero for a side without poles).
-    pub fn rank(&self) -> usize {
-        self.count_c + self.count_ac
     }
 
     /// Add `sum_k w_k Re(phi_k phi_k^H)` of one side, by the complex recursion.

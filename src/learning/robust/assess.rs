@@ -51,12 +51,12 @@ pub struct MemberReport {
     pub stable_loop: bool,
     /// Predicted RMSE of trial 10 relative to trial 1 (the recorded trial).
     pub error_ratio_10: Option<f64>,
-    /// Predicted RMSE of trials 1..=10 [m] (trial 1 is the recorded one).
+    /// Predicted RMSE of trials 1..=10 \[m\] (trial 1 is the recorded one).
     pub predicted_rmse: Vec<f64>,
     /// Plant gain factor, when the member has one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub plant_gain: Option<f64>,
-    /// Delay added to the plant [samples].
+    /// Delay added to the plant \[samples\].
     pub delay: usize,
     /// The member's own model file, when it has one.
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -19,10 +19,10 @@
 //! `f_{j+1} = Psi theta_{j+1}`. It is linear and noise-free; friction and noise
 //! of the recorded trial stay in `e_1` and are carried along, not modelled.
 //!
-//! [`set`] reads the set of plants, [`assess`] assesses the update on each member.
+//! `set` reads the set of plants, `assess` assesses the update on each member.
 
-pub mod assess;
-pub mod set;
+internal! { mod assess; }
+internal! { mod set; }
 
 pub use assess::{assess_set, summarise, MemberReport, RecordedTrial, RobustReport, Update};
 pub use set::{grid_name, Member, PlantSet, MAX_DELAY, MAX_MEMBERS};

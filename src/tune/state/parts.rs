@@ -153,10 +153,6 @@ impl<'a> Search<'a> {
     pub fn structures(&self) -> &BTreeSet<(usize, usize)> {
         &self.structures
     }
-    /// The widest box each parameter name was given by pushing.
-    pub fn wide(&self) -> &HashMap<String, (f64, f64)> {
-        &self.wide
-    }
     /// The evidence backend.
     pub fn backend(&self) -> &'a dyn crate::backend::EvidenceBackend {
         self.backend
