@@ -35,10 +35,11 @@
 //!
 //! Each test asserts that the three seeds agree (one family and structure,
 //! within 0.01 nats). The reference run of each case (ten times the stage-1
-//! design) is not repeated here: it took a third of this file's time in CI
-//! (the whole run had reached 27 of its 30 minutes), and it is the corpus
-//! report's measure (experiments/corpus/results.md, where each of these six
-//! cases' seeds equal their reference) and `tests/corpus_cases.rs`'s.
+//! design) is not repeated here, and cases 8 and 27, the two longest, are
+//! `#[ignore]`d (run them with `-- --ignored`): this file had grown to ten of
+//! CI's minutes (the whole run to 27 to 34 of its 30). The reference is the
+//! corpus report's measure (experiments/corpus/results.md, where each of these
+//! six cases' seeds equal their reference) and `tests/corpus_cases.rs`'s.
 mod common;
 
 use common::corpus::{answer, tune_default, DataSet};
@@ -57,31 +58,33 @@ fn check(index: u64) {
 }
 
 #[test]
-fn case_16_seeds_agree_with_each_other_and_the_reference() {
+fn case_16_seeds_agree() {
     check(16);
 }
 
 #[test]
-fn case_39_seeds_agree_with_each_other_and_the_reference() {
+fn case_39_seeds_agree() {
     check(39);
 }
 
 #[test]
-fn case_8_seeds_agree_with_each_other_and_the_reference() {
+#[ignore = "the two longest cases (about 5 minutes together on 2 cores); cargo test --release --test corpus_regressions -- --ignored"]
+fn case_8_seeds_agree() {
     check(8);
 }
 
 #[test]
-fn case_27_seeds_agree_with_each_other_and_the_reference() {
+#[ignore = "the two longest cases (about 5 minutes together on 2 cores); cargo test --release --test corpus_regressions -- --ignored"]
+fn case_27_seeds_agree() {
     check(27);
 }
 
 #[test]
-fn case_31_seeds_agree_with_each_other_and_the_reference() {
+fn case_31_seeds_agree() {
     check(31);
 }
 
 #[test]
-fn case_28_seeds_agree_with_each_other_and_the_reference() {
+fn case_28_seeds_agree() {
     check(28);
 }

@@ -5,7 +5,9 @@
 #
 # Step 1 builds the library alone without its default features (no wgpu, no
 # plotters: `cargo tree` must list neither) and runs its unit tests and its
-# integration tests but the corpus regressions (the longest, run in step 2).
+# integration tests but the six longest searches (corpus regressions, seed
+# corpus, structure map, large data, nesting, tune optimum: 139 of the step's
+# 169 test seconds in CI; they use neither feature and run in step 2).
 # Step 2 is `cargo test --release --workspace`: the library's tests with its
 # features, the CLI's (cli/tests/, which run the binary), and python/ (no
 # Rust tests); it also builds target/release/kilc-tune, which the Python
@@ -30,7 +32,10 @@ if [ "${KILC_SKIP_RUST:-0}" != 1 ]; then
   tests=()
   for f in tests/*.rs; do
     name=$(basename "$f" .rs)
-    [ "$name" = corpus_regressions ] || tests+=(--test "$name")
+    case "$name" in
+      corpus_regressions | seed_corpus | structure_map | large_data | nesting | tune_optimum) ;;
+      *) tests+=(--test "$name") ;;
+    esac
   done
   cargo test --release -p kilc --no-default-features --lib "${tests[@]}"
   cargo test --release --workspace

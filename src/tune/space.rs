@@ -38,10 +38,9 @@ pub const MAX_REFINE: usize = 64;
 pub const MAX_ITERATIONS: u64 = 10_000;
 /// Largest FIR order in `n_ac` / `n_c`.
 pub const MAX_ORDER: usize = crate::limits::MAX_FIR_ORDER;
-/// Most entries in a list of a space file (`n_ac`, `n_c`, `families`, `sums`, `obf.functions`, poles).
+/// Most entries in a list of a space file (`n_ac`, `n_c`, `families`, `sums`;
+/// the `[obf]` table's lists have their own bound, [`crate::kernel::ObfSearch::check_counts`]).
 pub const MAX_LIST: usize = 64;
-/// Largest count in the `[obf]` table (`random_sets`, `random_poles`, each entry of `functions`).
-pub const MAX_OBF_COUNT: usize = 64;
 /// Most terms in a searched sum (a sum's templates are the product of its terms').
 pub const MAX_SEARCH_TERMS: usize = 4;
 /// Most stage-1 evaluations a space may ask for (templates x structures x points).
@@ -336,9 +335,6 @@ impl SearchSpace {
         let lists = [
             ("families", self.families.len()),
             ("sums", self.sums.as_ref().map_or(0, Vec::len)),
-            ("obf.functions", self.obf.functions.len()),
-            ("obf.causal_poles", self.obf.causal_poles.len()),
-            ("obf.anticausal_poles", self.obf.anticausal_poles.len()),
         ];
         for (name, len) in lists {
             if len > MAX_LIST {
@@ -353,12 +349,8 @@ impl SearchSpace {
                 ));
             }
         }
-        over("obf.random_sets", self.obf.random_sets as u64, MAX_OBF_COUNT as u64)?;
-        over("obf.random_poles", self.obf.random_poles as u64, MAX_OBF_COUNT as u64)?;
-        for (i, &f) in self.obf.functions.iter().enumerate() {
-            over(&format!("obf.functions[{i}]"), f as u64, MAX_OBF_COUNT as u64)?;
-        }
-        Ok(())
+        // The family's own table bounds itself.
+        self.obf.check_counts()
     }
 
     /// Check the FIR orders against the record length N.

@@ -52,6 +52,36 @@ pub struct ObfSearch {
     pub decay: DecayRange,
 }
 
+/// Most entries in a list of the `[obf]` table (`functions`, `causal_poles`, `anticausal_poles`).
+pub const MAX_OBF_LIST: usize = 64;
+/// Largest count in the `[obf]` table (`random_sets`, `random_poles`, each entry of `functions`).
+pub const MAX_OBF_COUNT: usize = 64;
+
+impl ObfSearch {
+    /// Bounds on the table's counts and lists, checked before any work (each
+    /// error names its field, e.g. `obf.functions[0]`, and the limit).
+    pub fn check_counts(&self) -> Result<()> {
+        let lists = [
+            ("obf.functions", self.functions.len()),
+            ("obf.causal_poles", self.causal_poles.len()),
+            ("obf.anticausal_poles", self.anticausal_poles.len()),
+        ];
+        for (name, len) in lists {
+            if len > MAX_OBF_LIST {
+                return Err(KilcError::input(name, format!("has {len} entries, more than the limit {MAX_OBF_LIST}")));
+            }
+        }
+        let counts = [("obf.random_sets".to_string(), self.random_sets), ("obf.random_poles".to_string(), self.random_poles)];
+        let functions = self.functions.iter().enumerate().map(|(i, &f)| (format!("obf.functions[{i}]"), f));
+        for (field, got) in counts.into_iter().chain(functions) {
+            if got > MAX_OBF_COUNT {
+                return Err(KilcError::input(field, format!("{got} is more than the limit {MAX_OBF_COUNT}")));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The decay range of [`ObfSearch`]: exactly two numbers `[min, max]` or `{ min, max }`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DecayRange {
