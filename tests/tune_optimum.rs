@@ -236,3 +236,50 @@ fn a_likelihood_with_two_basins_gives_the_better_one() {
     assert!(best >= grid_best - 1e-6, "tuned {best} < brute force {grid_best}; peaks {peaks:?}");
     assert!(edges(&res).is_empty(), "edges: {:?}", edges(&res));
 }
+
+#[test]
+fn held_poles_stay_at_their_seeds_and_the_weight_is_the_best_there() {
+    // The two-mode data above; the space's poles, 0.3 causal and -0.2
+    // anti-causal, lie at neither mode. Held, the answer keeps them exactly
+    // and its lambda is the brute-force best at them; tuned, the poles move
+    // to a mode and the evidence is higher.
+    let layout = FirLayout { n_ac: 2, n_c: 40 };
+    let truth = KernelSpec::Sum(SumParams { terms: vec![obf1(0.6, 1.0), obf1(-0.7, 0.6)] });
+    let p = Problem::new(&truth, layout, 600, 1.0, 1e-3, 9);
+    let stats = p.statistics(&p.basis(layout)).unwrap();
+    let text = |hold: bool| {
+        format!(
+            "families = [\"obf\"]\nsums = []\nn_ac = [2]\nn_c = [40]\n[obf]\nmodel_zeros = false\nrandom_sets = 0\n\
+             causal_poles = [[0.3, 0.0]]\nanticausal_poles = [[-0.2, 0.0]]\nfunctions = [1]\nhold_poles = {hold}\n"
+        )
+    };
+    let poles = |res: &TuneResult| match res.best.kernel {
+        KernelSpec::Obf(ObfParams { ref causal_poles, ref anticausal_poles, .. }) => (causal_poles[0][0], anticausal_poles[0][0]),
+        ref k => panic!("best is {k:?}"),
+    };
+    let held = Tuner::new(&stats).space(&space(&text(true))).seed(1).run().unwrap();
+    let (pc, pa) = poles(&held);
+    assert!((pc - 0.3).abs() < 1e-12 && (pa + 0.2).abs() < 1e-12, "held poles moved to {pc}, {pa}");
+    let (g, a, lp) = (held.best.gamma, held.best.alpha, held.best.log_evidence.unwrap());
+    let prepared = Prepared::new(&stats);
+    let grid_best = (0..481)
+        .map(|j| {
+            let lambda = 10f64.powf(-6.0 + 12.0 * j as f64 / 480.0);
+            let k = KernelSpec::Obf(ObfParams {
+                causal_poles: vec![[0.3, 0.0]],
+                anticausal_poles: vec![[-0.2, 0.0]],
+                lambda: lambda / g,
+                functions_c: Some(1),
+                functions_ac: Some(1),
+                decay: None,
+            });
+            let cfg = KilcConfig::new(Some(layout), p.nonlinear.clone(), k, a / g, 1.0);
+            evaluate_noise_on(&prepared, &cfg, Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.score)
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(lp >= grid_best - 1e-6, "held answer {lp} < brute force over lambda {grid_best}");
+    let tuned = Tuner::new(&stats).space(&space(&text(false))).seed(1).run().unwrap();
+    let (tc, _) = poles(&tuned);
+    assert!((tc - 0.3).abs() > 0.05, "tuned causal pole stayed at {tc}");
+    assert!(tuned.best.log_evidence.unwrap() > lp + 1.0, "tuning the poles gained nothing: {} against {lp}", tuned.best.log_evidence.unwrap());
+}

@@ -50,6 +50,11 @@ pub struct ObfSearch {
     /// Weight decay range `[min, max]`.
     #[serde(default = "default_decay")]
     pub decay: DecayRange,
+    /// Hold every template's poles at their seeds (the model's zeros, the
+    /// space's poles, the random sets) through the whole search, so that only
+    /// `lambda` and `decay` are tuned (default false: the poles are tuned too).
+    #[serde(default)]
+    pub hold_poles: bool,
 }
 
 /// Most entries in a list of the `[obf]` table (`functions`, `causal_poles`, `anticausal_poles`).
@@ -124,6 +129,7 @@ impl Default for ObfSearch {
             anticausal_poles: vec![],
             functions: default_functions(),
             decay: default_decay(),
+            hold_poles: false,
         }
     }
 }
@@ -254,8 +260,8 @@ pub(crate) fn search_templates(ctx: &SearchContext) -> Vec<SearchTemplate> {
             let lam = Hyper::standard("lambda", Transform::Log, 1.0);
             let dec = Hyper::standard("decay", Transform::Logit, 0.5);
             let mut bounds = vec![coord_box(&lam, ctx.scale.0, ctx.scale.1), coord_box(&dec, dlo, dhi)];
-            for &(lo, hi, t) in bc.iter().chain(&ba) {
-                bounds.push((t.coord(lo), t.coord(hi)));
+            for (&(lo, hi, t), &x) in bc.iter().chain(&ba).zip(xc.iter().chain(&xa)) {
+                bounds.push(if ctx.obf.hold_poles { (x, x) } else { (t.coord(lo), t.coord(hi)) });
             }
             let mut fixed = vec![None, None];
             fixed.extend(xc.iter().chain(&xa).map(|&x| Some(x)));
