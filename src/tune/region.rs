@@ -37,11 +37,13 @@ pub const Z95: f64 = 1.959963984540054;
 /// negative Hessian is positive definite (no intervals when it is not).
 ///
 /// Hyperparameters on an edge of their box ([`super::push::edges`]) are held
-/// there: the region is that of the others, conditional on them, and they get
-/// no interval (`diagnostics` lists them).
+/// there, as are those whose box is one point (OBF's held poles): the region
+/// is that of the others, conditional on them, and they get no interval
+/// (`diagnostics` lists those on an edge).
 pub fn laplace_region_with(t: &Template, x: &[f64], gamma: f64, z: f64, hessian_at: HessianFn<'_>) -> Result<(Vec<Interval>, bool)> {
     let on_edge: Vec<usize> = super::push::edges(t, x).into_iter().map(|(i, _)| i).collect();
-    let free: Vec<usize> = (0..x.len()).filter(|i| !on_edge.contains(i)).collect();
+    let held = |i: usize| t.params[i].lo == t.params[i].hi;
+    let free: Vec<usize> = (0..x.len()).filter(|&i| !on_edge.contains(&i) && !held(i)).collect();
     if free.is_empty() {
         return Ok((vec![], true));
     }
