@@ -281,5 +281,9 @@ fn held_poles_stay_at_their_seeds_and_the_weight_is_the_best_there() {
     let tuned = Tuner::new(&stats).space(&space(&text(false))).seed(1).run().unwrap();
     let (tc, _) = poles(&tuned);
     assert!((tc - 0.3).abs() > 0.05, "tuned causal pole stayed at {tc}");
-    assert!(tuned.best.log_evidence.unwrap() > lp + 1.0, "tuning the poles gained nothing: {} against {lp}", tuned.best.log_evidence.unwrap());
+    assert!(
+        tuned.best.log_evidence.unwrap() > lp + 1.0,
+        "tuning the poles gained nothing: {} against {lp}",
+        tuned.best.log_evidence.unwrap()
+    );
 }

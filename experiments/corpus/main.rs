@@ -3,7 +3,7 @@
 //! ```text
 //! cargo run --release --example corpus -- list   --cases 0..40
 //! cargo run --release --example corpus -- write  --cases 0..40 --out DIR
-//! cargo run --release --example corpus -- run    --cases 0..40 --seeds 0,1,2 [--no-reference] [--runs FILE]
+//! cargo run --release --example corpus -- run    --cases 0..40 --seeds 0,1,2 [--no-reference] [--runs FILE] [--space FILE]
 //! cargo run --release --example corpus -- report --cases 0..40 [--runs FILE] [--out FILE.md]
 //! ```
 //!
@@ -12,7 +12,9 @@
 //! ([`runs::reference_run`]), each tune in a child process of this example
 //! (`one`), and appends one JSON line per tune to the runs file
 //! (`experiments/corpus/runs.jsonl`); runs already there are skipped, so a
-//! long run resumes. `report` writes `results.md` and `results_seconds.png` from
+//! long run resumes. `--space FILE` tunes in that search space instead of the
+//! default (the reference with ten times its `points`), for measuring a
+//! candidate default; keep its runs in their own `--runs` file. `report` writes `results.md` and `results_seconds.png` from
 //! whatever runs the file holds.
 mod args;
 #[path = "../../tests/common/corpus.rs"]
@@ -34,7 +36,8 @@ fn main() {
 }
 
 /// The commands and their options.
-const USAGE: &str = "usage: corpus list|write|run|report|one [--cases A..B] [--seeds 0,1,2] [--runs FILE] [--out PATH] [--no-reference]";
+const USAGE: &str =
+    "usage: corpus list|write|run|report|one [--cases A..B] [--seeds 0,1,2] [--runs FILE] [--out PATH] [--no-reference] [--space FILE]";
 
 fn dispatch(argv: &[String]) -> Result<(), String> {
     // As kilc-tune does: the peak memory recorded is the command line's.
@@ -69,12 +72,12 @@ fn dispatch(argv: &[String]) -> Result<(), String> {
         Some("run") => {
             let seeds = args::indices(argv, "--seeds", 0..3)?;
             let reference = !argv.iter().any(|a| a == "--no-reference");
-            runs::run_all(&cases, &seeds, reference, &runs_file)
+            runs::run_all(&cases, &seeds, reference, &runs_file, args::value(argv, "--space"))
         }
         Some("one") => {
             let case: u64 = args::value(argv, "--case").ok_or("one: --case I")?.parse().map_err(|_| "one: --case: not a number")?;
             let run = args::value(argv, "--run").ok_or("one: --run seed:S|reference")?;
-            runs::one(case, run)
+            runs::one(case, run, args::value(argv, "--space"))
         }
         Some("report") => {
             let out = PathBuf::from(args::value(argv, "--out").unwrap_or("experiments/corpus/results.md"));

@@ -39,6 +39,9 @@ pub struct Record {
     pub warnings: Vec<String>,
     /// The error, when the tune failed.
     pub error: Option<String>,
+    /// The search space file of the tune (`--space`); absent: the default space.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub space: Option<String>,
 }
 
 fn data_set(c: &CorpusCase) -> DataSet {
@@ -47,8 +50,23 @@ fn data_set(c: &CorpusCase) -> DataSet {
 
 /// The design knob of the reference run: stage-1 points per family and structure, ten times the default.
 pub fn reference_space() -> SearchSpace {
-    let d = SearchSpace::default();
+    reference_of(SearchSpace::default())
+}
+
+/// The reference run's space for the seeds' space `d`: ten times its stage-1 design.
+fn reference_of(d: SearchSpace) -> SearchSpace {
     SearchSpace { points: 10 * d.points, ..d }
+}
+
+/// The seeds' search space: the file `path` (`--space`), or the default.
+pub fn seed_space(path: Option<&str>) -> Result<SearchSpace, String> {
+    match path {
+        None => Ok(SearchSpace::default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("--space {p}: {e}"))?;
+            SearchSpace::from_toml_str(&text, p).map_err(|e| e.to_string())
+        }
+    }
 }
 
 /// THE REFERENCE RUN of a case (issue 31). For now: one tune with ten times
@@ -71,16 +89,22 @@ fn usage() -> (f64, Option<f64>) {
     (u.ru_maxrss as f64 / 1024.0, Some(secs(u.ru_utime) + secs(u.ru_stime)))
 }
 
-/// The child: tune case `case` for `run`, print one JSON line.
-pub fn one(case: u64, run: &str) -> Result<(), String> {
+/// The child: tune case `case` for `run` in the space of file `space_file`
+/// (`None`: the default space), print one JSON line.
+pub fn one(case: u64, run: &str, space_file: Option<&str>) -> Result<(), String> {
     let c = kilc::corpus::case(case).map_err(|e| e.to_string())?;
+    let space = seed_space(space_file)?;
     let start = std::time::Instant::now();
-    let res = match run {
-        "reference" => reference_run(&c),
-        s => {
+    let res = match (run, space_file) {
+        ("reference", None) => reference_run(&c),
+        ("reference", Some(_)) => tune_space(&data_set(&c), &reference_of(space), 0),
+        (s, _) => {
             let seed: u64 =
                 s.strip_prefix("seed:").and_then(|v| v.parse().ok()).ok_or(format!("--run {s}: expected seed:S or reference"))?;
-            tune_default(&data_set(&c), seed)
+            match space_file {
+                None => tune_default(&data_set(&c), seed),
+                Some(_) => tune_space(&data_set(&c), &space, seed),
+            }
         }
     };
     let seconds = start.elapsed().as_secs_f64();
@@ -99,6 +123,7 @@ pub fn one(case: u64, run: &str) -> Result<(), String> {
         starts: 0,
         warnings: Vec::new(),
         error: None,
+        space: space_file.map(String::from),
     };
     match res {
         Ok(r) => {
@@ -134,8 +159,11 @@ pub fn load(path: &Path) -> Vec<Record> {
         .collect()
 }
 
-/// Run every (case, run) not yet in the runs file, one child at a time, appending each record.
-pub fn run_all(cases: &[u64], seeds: &[u64], reference: bool, path: &Path) -> Result<(), String> {
+/// Run every (case, run) not yet in the runs file, one child at a time, appending
+/// each record; `space_file` (`--space`) replaces the default space of every run.
+pub fn run_all(cases: &[u64], seeds: &[u64], reference: bool, path: &Path, space_file: Option<&str>) -> Result<(), String> {
+    // A bad space file fails here, before any child runs.
+    seed_space(space_file)?;
     let done: HashSet<(u64, String)> = load(path).into_iter().map(|r| (r.case, r.run)).collect();
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let mut kinds: Vec<String> = seeds.iter().map(|s| format!("seed:{s}")).collect();
@@ -148,11 +176,12 @@ pub fn run_all(cases: &[u64], seeds: &[u64], reference: bool, path: &Path) -> Re
                 continue;
             }
             eprintln!("case {case} {run} ...");
-            let out = std::process::Command::new(&exe)
-                .args(["one", "--case", &case.to_string(), "--run", run])
-                .stderr(std::process::Stdio::inherit())
-                .output()
-                .map_err(|e| e.to_string())?;
+            let mut child = std::process::Command::new(&exe);
+            child.args(["one", "--case", &case.to_string(), "--run", run]);
+            if let Some(f) = space_file {
+                child.args(["--space", f]);
+            }
+            let out = child.stderr(std::process::Stdio::inherit()).output().map_err(|e| e.to_string())?;
             let text = String::from_utf8_lossy(&out.stdout);
             let line = match text.lines().rev().find(|l| l.starts_with('{')) {
                 Some(l) => l.to_string(),
@@ -172,6 +201,7 @@ pub fn run_all(cases: &[u64], seeds: &[u64], reference: bool, path: &Path) -> Re
                         starts: 0,
                         warnings: Vec::new(),
                         error: Some(format!("child process failed ({})", out.status)),
+                        space: space_file.map(String::from),
                     };
                     serde_json::to_string(&rec).map_err(|e| e.to_string())?
                 }

@@ -332,10 +332,7 @@ impl SearchSpace {
                 over(&format!("{name}[{i}]"), v as u64, MAX_ORDER as u64)?;
             }
         }
-        let lists = [
-            ("families", self.families.len()),
-            ("sums", self.sums.as_ref().map_or(0, Vec::len)),
-        ];
+        let lists = [("families", self.families.len()), ("sums", self.sums.as_ref().map_or(0, Vec::len))];
         for (name, len) in lists {
             if len > MAX_LIST {
                 return Err(KilcError::input(name, format!("has {len} entries, more than the limit {MAX_LIST}")));
