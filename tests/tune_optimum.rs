@@ -184,6 +184,34 @@ fn obf1(xi: f64, lambda: f64) -> KernelSpec {
     })
 }
 
+/// The best profiled evidence of a one-function-per-side OBF kernel with
+/// poles `(causal, anti-causal)` over `lambda` on a log grid of `steps`
+/// intervals from 1e-6 to 1e6, at the answer's `(gamma, alpha)` (ratios to gamma).
+fn best_over_lambda(
+    prepared: &Prepared,
+    layout: FirLayout,
+    nonlinear: &[kilc::basis::Nonlinear],
+    poles: (&[[f64; 2]], &[[f64; 2]]),
+    (g, a): (f64, f64),
+    steps: usize,
+) -> f64 {
+    (0..=steps)
+        .map(|j| {
+            let lambda = 10f64.powf(-6.0 + 12.0 * j as f64 / steps as f64);
+            let k = KernelSpec::Obf(ObfParams {
+                causal_poles: poles.0.to_vec(),
+                anticausal_poles: poles.1.to_vec(),
+                lambda: lambda / g,
+                functions_c: Some(1),
+                functions_ac: Some(1),
+                decay: None,
+            });
+            let cfg = KilcConfig::new(Some(layout), nonlinear.to_vec(), k, a / g, 1.0);
+            evaluate_noise_on(prepared, &cfg, Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.score)
+        })
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
 #[test]
 fn a_likelihood_with_two_basins_gives_the_better_one() {
     // The causal response holds two modes, 0.6^k and (-0.7)^k: a one-function
@@ -207,22 +235,7 @@ fn a_likelihood_with_two_basins_gives_the_better_one() {
     let profile: Vec<(f64, f64)> = (0..199)
         .map(|i| {
             let xi = -0.99 + 1.98 * i as f64 / 198.0;
-            let top = (0..241)
-                .map(|j| {
-                    let lambda = 10f64.powf(-6.0 + 12.0 * j as f64 / 240.0);
-                    let k = KernelSpec::Obf(ObfParams {
-                        causal_poles: vec![[xi, 0.0]],
-                        anticausal_poles: pac.clone(),
-                        lambda: lambda / g,
-                        functions_c: Some(1),
-                        functions_ac: Some(1),
-                        decay: None,
-                    });
-                    let cfg = KilcConfig::new(Some(layout), p.nonlinear.clone(), k, a / g, 1.0);
-                    evaluate_noise_on(&prepared, &cfg, Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.score)
-                })
-                .fold(f64::NEG_INFINITY, f64::max);
-            (xi, top)
+            (xi, best_over_lambda(&prepared, layout, &p.nonlinear, (&[[xi, 0.0]], &pac), (g, a), 240))
         })
         .collect();
     // Two separated local maxima of the profile, far apart in nats: the test is about two basins.
@@ -262,21 +275,7 @@ fn held_poles_stay_at_their_seeds_and_the_weight_is_the_best_there() {
     assert!((pc - 0.3).abs() < 1e-12 && (pa + 0.2).abs() < 1e-12, "held poles moved to {pc}, {pa}");
     let (g, a, lp) = (held.best.gamma, held.best.alpha, held.best.log_evidence.unwrap());
     let prepared = Prepared::new(&stats);
-    let grid_best = (0..481)
-        .map(|j| {
-            let lambda = 10f64.powf(-6.0 + 12.0 * j as f64 / 480.0);
-            let k = KernelSpec::Obf(ObfParams {
-                causal_poles: vec![[0.3, 0.0]],
-                anticausal_poles: vec![[-0.2, 0.0]],
-                lambda: lambda / g,
-                functions_c: Some(1),
-                functions_ac: Some(1),
-                decay: None,
-            });
-            let cfg = KilcConfig::new(Some(layout), p.nonlinear.clone(), k, a / g, 1.0);
-            evaluate_noise_on(&prepared, &cfg, Noise::Profiled).map_or(f64::NEG_INFINITY, |e| e.score)
-        })
-        .fold(f64::NEG_INFINITY, f64::max);
+    let grid_best = best_over_lambda(&prepared, layout, &p.nonlinear, (&[[0.3, 0.0]], &[[-0.2, 0.0]]), (g, a), 480);
     assert!(lp >= grid_best - 1e-6, "held answer {lp} < brute force over lambda {grid_best}");
     let tuned = Tuner::new(&stats).space(&space(&text(false))).seed(1).run().unwrap();
     let (tc, _) = poles(&tuned);
