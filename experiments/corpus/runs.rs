@@ -1,5 +1,5 @@
 //! One tune per child process, recorded as JSON lines; the reference run.
-use crate::common_corpus::{answer, tune_default, tune_space, DataSet};
+use crate::common_corpus::{answer, tune_space, DataSet};
 use kilc::corpus::CorpusCase;
 use kilc::tune::space::SearchSpace;
 use serde::{Deserialize, Serialize};
@@ -48,16 +48,6 @@ fn data_set(c: &CorpusCase) -> DataSet {
     DataSet { name: "corpus case", model: c.model.clone(), signals: c.signals.clone() }
 }
 
-/// The design knob of the reference run: stage-1 points per family and structure, ten times the default.
-pub fn reference_space() -> SearchSpace {
-    reference_of(SearchSpace::default())
-}
-
-/// The reference run's space for the seeds' space `d`: ten times its stage-1 design.
-fn reference_of(d: SearchSpace) -> SearchSpace {
-    SearchSpace { points: 10 * d.points, ..d }
-}
-
 /// The seeds' search space: the file `path` (`--space`), or the default.
 pub fn seed_space(path: Option<&str>) -> Result<SearchSpace, String> {
     match path {
@@ -69,12 +59,12 @@ pub fn seed_space(path: Option<&str>) -> Result<SearchSpace, String> {
     }
 }
 
-/// THE REFERENCE RUN of a case (issue 31). For now: one tune with ten times
-/// the design (`points`, seed 0); the report pools it with every seed's
-/// answer and takes the best. The lead redirects this function to the full
-/// structure map once it lands.
-pub fn reference_run(c: &CorpusCase) -> kilc::Result<kilc::tune::TuneResult> {
-    tune_space(&data_set(c), &reference_space(), 0)
+/// THE REFERENCE RUN of a case (issue 31) for the seeds' space `space`. For
+/// now: one tune with ten times its design (`points`, seed 0); the report
+/// pools it with every seed's answer and takes the best. The lead redirects
+/// this function to the full structure map once it lands.
+pub fn reference_run(c: &CorpusCase, space: SearchSpace) -> kilc::Result<kilc::tune::TuneResult> {
+    tune_space(&data_set(c), &SearchSpace { points: 10 * space.points, ..space }, 0)
 }
 
 /// Peak resident set [MB] and user plus system CPU seconds of this process.
@@ -95,16 +85,12 @@ pub fn one(case: u64, run: &str, space_file: Option<&str>) -> Result<(), String>
     let c = kilc::corpus::case(case).map_err(|e| e.to_string())?;
     let space = seed_space(space_file)?;
     let start = std::time::Instant::now();
-    let res = match (run, space_file) {
-        ("reference", None) => reference_run(&c),
-        ("reference", Some(_)) => tune_space(&data_set(&c), &reference_of(space), 0),
-        (s, _) => {
+    let res = match run {
+        "reference" => reference_run(&c, space),
+        s => {
             let seed: u64 =
                 s.strip_prefix("seed:").and_then(|v| v.parse().ok()).ok_or(format!("--run {s}: expected seed:S or reference"))?;
-            match space_file {
-                None => tune_default(&data_set(&c), seed),
-                Some(_) => tune_space(&data_set(&c), &space, seed),
-            }
+            tune_space(&data_set(&c), &space, seed)
         }
     };
     let seconds = start.elapsed().as_secs_f64();
