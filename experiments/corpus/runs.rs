@@ -150,7 +150,9 @@ pub fn load(path: &Path) -> Vec<Record> {
 pub fn run_all(cases: &[u64], seeds: &[u64], reference: bool, path: &Path, space_file: Option<&str>) -> Result<(), String> {
     // A bad space file fails here, before any child runs.
     seed_space(space_file)?;
-    let done: HashSet<(u64, String)> = load(path).into_iter().map(|r| (r.case, r.run)).collect();
+    // Runs of another space in the same file are not this space's runs.
+    let done: HashSet<(u64, String)> =
+        load(path).into_iter().filter(|r| r.space.as_deref() == space_file).map(|r| (r.case, r.run)).collect();
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let mut kinds: Vec<String> = seeds.iter().map(|s| format!("seed:{s}")).collect();
     if reference {
